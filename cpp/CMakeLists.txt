@@ -1,0 +1,27 @@
+# SPDX-License-Identifier: MIT
+add_library(facecap_pcl STATIC
+  src/take.cpp
+  src/point_cloud.cpp
+  src/io/io.cpp
+  src/io/c3d.cpp
+  src/io/csv.cpp
+  src/io/trc.cpp
+  src/io/vicon_csv.cpp
+  src/detail/text_table.cpp
+  src/detail/atomic_file.cpp
+  src/detail/take_builder.cpp
+)
+add_library(facecap_pcl::facecap_pcl ALIAS facecap_pcl)
+target_include_directories(facecap_pcl
+  PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include>
+    $<INSTALL_INTERFACE:include>
+  PRIVATE
+    ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_include_directories(facecap_pcl SYSTEM PUBLIC ${PCL_INCLUDE_DIRS})
+target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d)
+target_compile_features(facecap_pcl PUBLIC cxx_std_17)
+target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
+  $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
+# The wheel's libezc3d.so is found next to the Python package at run time.
+set(FACECAP_EZC3D_PKG_DIR "${FACECAP_EZC3D_PKG_DIR}" PARENT_SCOPE)

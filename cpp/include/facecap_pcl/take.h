@@ -1,0 +1,158 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: the Take, a marker capture of #F frames by #M markers.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace facecap_pcl {
+
+/// Row-major #N by 3 matrix: a NumPy (N, 3) float64 C array maps onto it.
+using RowMatrixX3d = Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>;
+
+/// Per-sample provenance bits stored in Take::flags().
+enum SampleFlag : std::uint8_t {
+    kCaptured = 1,  ///< the sample came from the capture as a labeled point
+    kLabeled = 2,   ///< it came from an unlabeled fragment joined to the marker
+    kFilled = 4,    ///< it was estimated by gap filling
+    kFiltered = 8,  ///< it was changed by noise removal
+};
+
+/// Normalizes a unit name: "mm", "millimeter(s)", "cm", "centimeter(s)",
+/// "m", "meter(s)" (case-insensitive, anything after the first word ignored).
+/// \throws std::invalid_argument for anything else.
+std::string normalize_units(const std::string& units);
+
+/// How many millimetres one unit is: 1 for "mm", 10 for "cm", 1000 for "m".
+double millimetres_per_unit(const std::string& units);
+
+/// A capture: #F by #M by 3 positions in one contiguous C-order buffer, a
+/// missing sample is NaN (never 0). Unlabeled fragments live beside it as
+/// #F by #U by 3, NaN outside each fragment's span.
+class Take {
+public:
+    Take() = default;
+
+    /// A take of `frames` frames with every sample missing.
+    /// \throws std::invalid_argument for duplicate or empty marker names, a
+    ///         rate that is not positive and finite, or unknown units.
+    Take(std::size_t frames,
+         std::vector<std::string> names,
+         double rate,
+         const std::string& units = "mm",
+         long first_frame = 0);
+
+    std::size_t num_frames() const { return frames_; }
+    std::size_t num_markers() const { return names_.size(); }
+    std::size_t num_unlabeled() const { return unlabeled_names_.size(); }
+
+    const std::vector<std::string>& names() const { return names_; }
+    double rate() const { return rate_; }
+    const std::string& units() const { return units_; }
+    long first_frame() const { return first_frame_; }
+    double duration_s() const { return frames_ / rate_; }
+
+    void set_rate(double rate);
+    void set_units(const std::string& units);  ///< relabels, does not scale
+    void set_first_frame(long first_frame) { first_frame_ = first_frame; }
+    void rename_marker(std::size_t marker, const std::string& name);
+
+    /// Index of marker `name`. \throws std::invalid_argument naming it.
+    std::size_t marker_index(const std::string& name) const;
+    bool has_marker(const std::string& name) const;
+
+    // --- labeled positions, #F by #M by 3 -----------------------------------
+    double* positions_data() { return positions_.data(); }
+    const double* positions_data() const { return positions_.data(); }
+    std::vector<double>& positions() { return positions_; }
+    const std::vector<double>& positions() const { return positions_; }
+
+    /// One frame as a #M by 3 row-major view of the take's memory.
+    Eigen::Map<RowMatrixX3d> frame(std::size_t f);
+    Eigen::Map<const RowMatrixX3d> frame(std::size_t f) const;
+
+    Eigen::Map<Eigen::Vector3d> at(std::size_t f, std::size_t m) {
+        return Eigen::Map<Eigen::Vector3d>(&positions_[(f * num_markers() + m) * 3]);
+    }
+    Eigen::Map<const Eigen::Vector3d> at(std::size_t f, std::size_t m) const {
+        return Eigen::Map<const Eigen::Vector3d>(
+                &positions_[(f * num_markers() + m) * 3]);
+    }
+    /// True when the sample has three finite coordinates.
+    bool present(std::size_t f, std::size_t m) const;
+    std::size_t count_present() const;
+
+    // --- per-sample provenance, #F by #M SampleFlag bits ----------------------
+    std::vector<std::uint8_t>& flags() { return flags_; }
+    const std::vector<std::uint8_t>& flags() const { return flags_; }
+    std::uint8_t flag(std::size_t f, std::size_t m) const {
+        return flags_[f * num_markers() + m];
+    }
+    /// Sets kCaptured on every present sample that has no flag yet.
+    void mark_present_as_captured();
+
+    // --- optional residuals, #F by #M (empty when the source had none) -------
+    std::vector<double>& residuals() { return residuals_; }
+    const std::vector<double>& residuals() const { return residuals_; }
+    bool has_residuals() const { return !residuals_.empty(); }
+
+    // --- unlabeled fragments, #F by #U by 3 -----------------------------------
+    const std::vector<std::string>& unlabeled_names() const {
+        return unlabeled_names_;
+    }
+    std::vector<double>& unlabeled() { return unlabeled_; }
+    const std::vector<double>& unlabeled() const { return unlabeled_; }
+    /// Appends one fragment column (all NaN) and returns its index.
+    std::size_t add_unlabeled(const std::string& name);
+    /// Replaces all fragments: `data` is #F by #U by 3.
+    void set_unlabeled(std::vector<double> data, std::vector<std::string> names);
+    Eigen::Map<const Eigen::Vector3d> unlabeled_at(std::size_t f,
+                                                   std::size_t u) const {
+        return Eigen::Map<const Eigen::Vector3d>(
+                &unlabeled_[(f * num_unlabeled() + u) * 3]);
+    }
+    Eigen::Map<Eigen::Vector3d> unlabeled_at(std::size_t f, std::size_t u) {
+        return Eigen::Map<Eigen::Vector3d>(&unlabeled_[(f * num_unlabeled() + u) * 3]);
+    }
+    bool unlabeled_present(std::size_t f, std::size_t u) const;
+
+    /// A copy with positions (and unlabeled points) scaled to `units`.
+    Take to_units(const std::string& units) const;
+
+    /// The file this take was read from ("" when built in memory). Writers
+    /// refuse to write onto it.
+    const std::string& source_path() const { return source_path_; }
+    void set_source_path(std::string path) { source_path_ = std::move(path); }
+
+private:
+    std::size_t frames_ = 0;
+    std::vector<std::string> names_;
+    double rate_ = 0.0;
+    std::string units_ = "mm";
+    long first_frame_ = 0;
+    std::vector<double> positions_;
+    std::vector<std::uint8_t> flags_;
+    std::vector<double> residuals_;
+    std::vector<std::string> unlabeled_names_;
+    std::vector<double> unlabeled_;
+    std::string source_path_;
+};
+
+/// One run of consecutive missing frames of one marker, [first, first+length).
+struct Gap {
+    std::size_t marker = 0;
+    std::size_t first = 0;
+    std::size_t length = 0;
+    bool interior = false;  ///< valid samples on both sides
+};
+
+/// Every gap of every marker, in marker then frame order.
+std::vector<Gap> find_gaps(const Take& take);
+
+/// The gaps of one marker (or of one unlabeled column's present span).
+std::vector<Gap> find_gaps(const Take& take, std::size_t marker);
+
+}  // namespace facecap_pcl

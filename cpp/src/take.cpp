@@ -1,0 +1,211 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: Take storage, validation and unit conversion.
+#include "facecap_pcl/take.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <unordered_set>
+
+namespace facecap_pcl {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+void check_names(const std::vector<std::string>& names, const char* what) {
+    std::unordered_set<std::string> seen;
+    for (std::size_t i = 0; i < names.size(); ++i) {
+        if (names[i].empty() && std::string(what) == "marker")
+            throw std::invalid_argument("marker " + std::to_string(i) +
+                                        " has an empty name");
+        if (!names[i].empty() && !seen.insert(names[i]).second)
+            throw std::invalid_argument("duplicate " + std::string(what) +
+                                        " name '" + names[i] + "'");
+    }
+}
+
+}  // namespace
+
+std::string normalize_units(const std::string& units) {
+    std::string word;
+    for (char c : units) {
+        if (std::isspace(static_cast<unsigned char>(c)) || c == '(') {
+            if (word.empty()) continue;
+            break;
+        }
+        word += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+    }
+    if (word == "mm" || word == "millimeter" || word == "millimeters" ||
+        word == "millimetre" || word == "millimetres")
+        return "mm";
+    if (word == "cm" || word == "centimeter" || word == "centimeters" ||
+        word == "centimetre" || word == "centimetres")
+        return "cm";
+    if (word == "m" || word == "meter" || word == "meters" || word == "metre" ||
+        word == "metres")
+        return "m";
+    throw std::invalid_argument("unknown units '" + units +
+                                "' (expected mm, cm or m)");
+}
+
+double millimetres_per_unit(const std::string& units) {
+    const std::string u = normalize_units(units);
+    if (u == "mm") return 1.0;
+    if (u == "cm") return 10.0;
+    return 1000.0;
+}
+
+Take::Take(std::size_t frames,
+           std::vector<std::string> names,
+           double rate,
+           const std::string& units,
+           long first_frame)
+    : frames_(frames),
+      names_(std::move(names)),
+      units_(normalize_units(units)),
+      first_frame_(first_frame) {
+    check_names(names_, "marker");
+    set_rate(rate);
+    positions_.assign(frames_ * names_.size() * 3, kNaN);
+    flags_.assign(frames_ * names_.size(), 0);
+}
+
+void Take::set_rate(double rate) {
+    if (!(rate > 0.0) || !std::isfinite(rate))
+        throw std::invalid_argument("frame rate must be positive and finite, got " +
+                                    std::to_string(rate));
+    rate_ = rate;
+}
+
+void Take::set_units(const std::string& units) { units_ = normalize_units(units); }
+
+void Take::rename_marker(std::size_t marker, const std::string& name) {
+    if (marker >= names_.size())
+        throw std::out_of_range("no marker " + std::to_string(marker));
+    std::vector<std::string> renamed = names_;
+    renamed[marker] = name;
+    check_names(renamed, "marker");
+    names_ = std::move(renamed);
+}
+
+std::size_t Take::marker_index(const std::string& name) const {
+    auto it = std::find(names_.begin(), names_.end(), name);
+    if (it == names_.end())
+        throw std::invalid_argument("unknown marker '" + name + "'");
+    return static_cast<std::size_t>(it - names_.begin());
+}
+
+bool Take::has_marker(const std::string& name) const {
+    return std::find(names_.begin(), names_.end(), name) != names_.end();
+}
+
+Eigen::Map<RowMatrixX3d> Take::frame(std::size_t f) {
+    if (f >= frames_) throw std::out_of_range("no frame " + std::to_string(f));
+    return Eigen::Map<RowMatrixX3d>(&positions_[f * num_markers() * 3],
+                                    static_cast<Eigen::Index>(num_markers()), 3);
+}
+
+Eigen::Map<const RowMatrixX3d> Take::frame(std::size_t f) const {
+    if (f >= frames_) throw std::out_of_range("no frame " + std::to_string(f));
+    return Eigen::Map<const RowMatrixX3d>(&positions_[f * num_markers() * 3],
+                                          static_cast<Eigen::Index>(num_markers()),
+                                          3);
+}
+
+bool Take::present(std::size_t f, std::size_t m) const {
+    const double* p = &positions_[(f * num_markers() + m) * 3];
+    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+}
+
+std::size_t Take::count_present() const {
+    std::size_t n = 0;
+    for (std::size_t f = 0; f < frames_; ++f)
+        for (std::size_t m = 0; m < num_markers(); ++m) n += present(f, m);
+    return n;
+}
+
+void Take::mark_present_as_captured() {
+    for (std::size_t f = 0; f < frames_; ++f)
+        for (std::size_t m = 0; m < num_markers(); ++m) {
+            std::uint8_t& fl = flags_[f * num_markers() + m];
+            if (present(f, m) && fl == 0) fl = kCaptured;
+        }
+}
+
+std::size_t Take::add_unlabeled(const std::string& name) {
+    const std::size_t u_old = num_unlabeled();
+    std::vector<double> grown(frames_ * (u_old + 1) * 3, kNaN);
+    for (std::size_t f = 0; f < frames_; ++f)
+        std::copy_n(&unlabeled_[f * u_old * 3], u_old * 3, &grown[f * (u_old + 1) * 3]);
+    std::vector<std::string> names = unlabeled_names_;
+    names.push_back(name);
+    check_names(names, "unlabeled");
+    unlabeled_ = std::move(grown);
+    unlabeled_names_ = std::move(names);
+    return u_old;
+}
+
+void Take::set_unlabeled(std::vector<double> data, std::vector<std::string> names) {
+    if (data.size() != frames_ * names.size() * 3)
+        throw std::invalid_argument(
+                "unlabeled data has " + std::to_string(data.size()) +
+                " values, expected frames x fragments x 3 = " +
+                std::to_string(frames_ * names.size() * 3));
+    check_names(names, "unlabeled");
+    unlabeled_ = std::move(data);
+    unlabeled_names_ = std::move(names);
+}
+
+bool Take::unlabeled_present(std::size_t f, std::size_t u) const {
+    const double* p = &unlabeled_[(f * num_unlabeled() + u) * 3];
+    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+}
+
+Take Take::to_units(const std::string& units) const {
+    const std::string target = normalize_units(units);
+    Take out = *this;
+    const double s = millimetres_per_unit(units_) / millimetres_per_unit(target);
+    if (s != 1.0) {
+        for (double& v : out.positions_) v *= s;
+        for (double& v : out.unlabeled_) v *= s;
+    }
+    out.units_ = target;
+    return out;
+}
+
+std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
+    if (marker >= take.num_markers())
+        throw std::out_of_range("no marker " + std::to_string(marker));
+    std::vector<Gap> gaps;
+    const std::size_t n = take.num_frames();
+    std::size_t f = 0;
+    while (f < n) {
+        if (take.present(f, marker)) {
+            ++f;
+            continue;
+        }
+        std::size_t g = f;
+        while (g < n && !take.present(g, marker)) ++g;
+        Gap gap;
+        gap.marker = marker;
+        gap.first = f;
+        gap.length = g - f;
+        gap.interior = f > 0 && g < n;
+        gaps.push_back(gap);
+        f = g;
+    }
+    return gaps;
+}
+
+std::vector<Gap> find_gaps(const Take& take) {
+    std::vector<Gap> all;
+    for (std::size_t m = 0; m < take.num_markers(); ++m) {
+        std::vector<Gap> g = find_gaps(take, m);
+        all.insert(all.end(), g.begin(), g.end());
+    }
+    return all;
+}
+
+}  // namespace facecap_pcl

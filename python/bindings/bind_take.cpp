@@ -1,0 +1,217 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl bindings: Take, SampleFlag, Gap, point clouds.
+#include <pybind11/numpy.h>
+#include <pybind11/stl.h>
+
+#include <cmath>
+#include <sstream>
+
+#include "bindings.h"
+#include "facecap_pcl/point_cloud.h"
+#include "facecap_pcl/take.h"
+#include "numpy_take.h"
+
+namespace py = pybind11;
+
+namespace facecap_pcl {
+namespace bindings {
+namespace {
+
+Take make_take(const py::object& positions, std::vector<std::string> names, double rate,
+               const std::string& units, const py::object& unlabeled,
+               py::object unlabeled_names, long first_frame) {
+    auto pos = as_points(positions, 3, 3, "positions", "(frames, markers, 3)");
+    if (static_cast<std::size_t>(pos.shape(1)) != names.size())
+        throw py::value_error("positions has " + std::to_string(pos.shape(1)) +
+                              " marker columns but " + std::to_string(names.size()) +
+                              " names were given");
+    const std::size_t frames = static_cast<std::size_t>(pos.shape(0));
+    Take take(frames, std::move(names), rate, units, first_frame);
+    std::copy_n(pos.data(), pos.size(), take.positions_data());
+    // Inf is not a position: treat it as missing, as NaN is.
+    for (double& v : take.positions())
+        if (!std::isfinite(v)) v = std::nan("");
+    for (std::size_t f = 0; f < frames; ++f)
+        for (std::size_t mk = 0; mk < take.num_markers(); ++mk)
+            if (!take.present(f, mk))
+                for (int c = 0; c < 3; ++c) take.positions()[(f * take.num_markers() + mk) * 3 + c] = std::nan("");
+    take.mark_present_as_captured();
+    if (!unlabeled.is_none()) {
+        auto un = as_points(unlabeled, 3, 3, "unlabeled", "(frames, fragments, 3)");
+        if (static_cast<std::size_t>(un.shape(0)) != frames)
+            throw py::value_error("unlabeled has " + std::to_string(un.shape(0)) +
+                                  " frames but positions has " + std::to_string(frames));
+        std::vector<std::string> un_names;
+        if (unlabeled_names.is_none()) {
+            for (py::ssize_t u = 0; u < un.shape(1); ++u) un_names.push_back("*" + std::to_string(u));
+        } else {
+            un_names = unlabeled_names.cast<std::vector<std::string>>();
+        }
+        if (static_cast<py::ssize_t>(un_names.size()) != un.shape(1))
+            throw py::value_error("unlabeled has " + std::to_string(un.shape(1)) +
+                                  " fragment columns but " + std::to_string(un_names.size()) +
+                                  " unlabeled_names were given");
+        std::vector<double> data(un.data(), un.data() + un.size());
+        for (double& v : data)
+            if (!std::isfinite(v)) v = std::nan("");
+        take.set_unlabeled(std::move(data), std::move(un_names));
+    } else if (!unlabeled_names.is_none() && py::len(unlabeled_names) > 0) {
+        throw py::value_error("unlabeled_names given without unlabeled positions");
+    }
+    return take;
+}
+
+}  // namespace
+
+void bind_take(py::module_& m) {
+    m.attr("CAPTURED") = py::int_(static_cast<int>(kCaptured));
+    m.attr("LABELED") = py::int_(static_cast<int>(kLabeled));
+    m.attr("FILLED") = py::int_(static_cast<int>(kFilled));
+    m.attr("FILTERED") = py::int_(static_cast<int>(kFiltered));
+
+    py::class_<Gap>(m, "Gap", "A run of consecutive missing frames of one marker.")
+            .def(py::init<>())
+            .def_readwrite("marker", &Gap::marker, "Marker index.")
+            .def_readwrite("first", &Gap::first, "First missing frame (0-based index).")
+            .def_readwrite("length", &Gap::length, "Number of missing frames.")
+            .def_readwrite("interior", &Gap::interior, "True when valid samples lie on both sides.")
+            .def("__repr__", [](const Gap& g) {
+                std::ostringstream s;
+                s << "Gap(marker=" << g.marker << ", first=" << g.first << ", length=" << g.length
+                  << ", interior=" << (g.interior ? "True" : "False") << ")";
+                return s.str();
+            });
+
+    py::class_<Take>(m, "Take", R"doc(
+A marker capture: frames x markers x 3 float64 positions, NaN where missing.
+
+Parameters
+----------
+positions : array_like, shape (frames, markers, 3)
+names : list of str
+    One unique, non-empty name per marker.
+rate : float
+    Frame rate in Hz.
+units : str, default "mm"
+    "mm", "cm" or "m".
+unlabeled : array_like, shape (frames, fragments, 3), optional
+    Unlabeled trajectory fragments, NaN outside each fragment's span.
+unlabeled_names : list of str, optional
+    Vicon-style names ("*12"); default "*0", "*1", ...
+first_frame : int, default 0
+    Number of the first frame in the source file.
+
+Raises
+------
+ValueError
+    Wrong shape or dtype, names that do not match the columns, duplicate
+    names, a non-positive rate or unknown units.
+)doc")
+            .def(py::init(&make_take), py::arg("positions"), py::arg("names"), py::arg("rate"),
+                 py::arg("units") = "mm", py::arg("unlabeled") = py::none(),
+                 py::arg("unlabeled_names") = py::none(), py::arg("first_frame") = 0)
+            .def_property(
+                    "positions",
+                    [](py::object self) {
+                        Take& t = self.cast<Take&>();
+                        return view(t.positions_data(),
+                                    {static_cast<py::ssize_t>(t.num_frames()),
+                                     static_cast<py::ssize_t>(t.num_markers()), 3},
+                                    self);
+                    },
+                    [](Take& t, const py::object& value) {
+                        auto a = as_points(value, 3, 3, "positions", "(frames, markers, 3)");
+                        if (static_cast<std::size_t>(a.shape(0)) != t.num_frames() ||
+                            static_cast<std::size_t>(a.shape(1)) != t.num_markers())
+                            throw py::value_error("positions must keep the shape (" +
+                                                  std::to_string(t.num_frames()) + ", " +
+                                                  std::to_string(t.num_markers()) + ", 3)");
+                        std::copy_n(a.data(), a.size(), t.positions_data());
+                    },
+                    "frames x markers x 3 view of the take's memory (no copy); NaN = missing.")
+            .def_property_readonly(
+                    "flags",
+                    [](py::object self) {
+                        Take& t = self.cast<Take&>();
+                        return view(t.flags().data(),
+                                    {static_cast<py::ssize_t>(t.num_frames()),
+                                     static_cast<py::ssize_t>(t.num_markers())},
+                                    self);
+                    },
+                    "frames x markers uint8 provenance bits (CAPTURED, LABELED, FILLED, FILTERED).")
+            .def_property_readonly(
+                    "unlabeled",
+                    [](py::object self) {
+                        Take& t = self.cast<Take&>();
+                        return view(t.unlabeled().data(),
+                                    {static_cast<py::ssize_t>(t.num_frames()),
+                                     static_cast<py::ssize_t>(t.num_unlabeled()), 3},
+                                    self);
+                    },
+                    "frames x fragments x 3 view of the unlabeled fragments.")
+            .def_property_readonly(
+                    "residuals",
+                    [](py::object self) -> py::object {
+                        Take& t = self.cast<Take&>();
+                        if (!t.has_residuals()) return py::none();
+                        return view(t.residuals().data(),
+                                    {static_cast<py::ssize_t>(t.num_frames()),
+                                     static_cast<py::ssize_t>(t.num_markers())},
+                                    self);
+                    },
+                    "frames x markers residuals from the source (C3D), -1 at gaps; None if absent.")
+            .def_property_readonly("names", &Take::names)
+            .def_property_readonly("unlabeled_names", &Take::unlabeled_names)
+            .def_property("rate", &Take::rate, &Take::set_rate, "Frame rate in Hz.")
+            .def_property("units", &Take::units, &Take::set_units,
+                          "Length units; assigning relabels without scaling (see to_units).")
+            .def_property("first_frame", &Take::first_frame, &Take::set_first_frame)
+            .def_property_readonly("num_frames", &Take::num_frames)
+            .def_property_readonly("num_markers", &Take::num_markers)
+            .def_property_readonly("num_unlabeled", &Take::num_unlabeled)
+            .def_property_readonly("duration", &Take::duration_s, "Duration in seconds.")
+            .def_property_readonly("source_path", &Take::source_path,
+                                   "The file this take was read from ('' if built in memory).")
+            .def("marker_index", &Take::marker_index, py::arg("name"),
+                 "Index of a marker. Raises ValueError for an unknown name.")
+            .def("to_units", &Take::to_units, py::arg("units"),
+                 "A copy with positions scaled to `units` ('mm', 'cm' or 'm').")
+            .def("copy", [](const Take& t) { return Take(t); }, "A deep copy.")
+            .def("__copy__", [](const Take& t) { return Take(t); })
+            .def("__deepcopy__", [](const Take& t, py::dict) { return Take(t); }, py::arg("memo"))
+            .def("gaps", [](const Take& t) { return find_gaps(t); },
+                 "Every gap of every marker, in marker then frame order.")
+            .def(
+                    "frame_cloud",
+                    [](const Take& t, std::size_t f, bool unlabeled) {
+                        FrameCloud fc = unlabeled ? unlabeled_point_cloud(t, f) : frame_point_cloud(t, f);
+                        py::array_t<double> pts({static_cast<py::ssize_t>(fc.cloud->size()), py::ssize_t{3}});
+                        auto p = pts.mutable_unchecked<2>();
+                        for (std::size_t i = 0; i < fc.cloud->size(); ++i) {
+                            p(i, 0) = (*fc.cloud)[i].x;
+                            p(i, 1) = (*fc.cloud)[i].y;
+                            p(i, 2) = (*fc.cloud)[i].z;
+                        }
+                        return py::make_tuple(pts, py::array_t<int>(fc.ids.size(), fc.ids.data()));
+                    },
+                    py::arg("frame"), py::arg("unlabeled") = false,
+                    R"doc(The present points of one frame as the PCL cloud sees them.
+
+Returns
+-------
+points : ndarray, shape (n, 3)
+    float32 precision, as stored in pcl::PointXYZ.
+ids : ndarray of int, shape (n,)
+    The marker (or fragment) index of each point.
+)doc")
+            .def("__repr__", [](const Take& t) {
+                std::ostringstream s;
+                s << "Take(frames=" << t.num_frames() << ", markers=" << t.num_markers()
+                  << ", rate=" << t.rate() << ", units='" << t.units() << "', unlabeled="
+                  << t.num_unlabeled() << ")";
+                return s.str();
+            });
+}
+
+}  // namespace bindings
+}  // namespace facecap_pcl

@@ -1,0 +1,14 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl bindings: one bind_<x> function per public header.
+#pragma once
+
+#include <pybind11/pybind11.h>
+
+namespace facecap_pcl {
+namespace bindings {
+
+void bind_take(pybind11::module_& m);
+void bind_io(pybind11::module_& m);
+
+}  // namespace bindings
+}  // namespace facecap_pcl

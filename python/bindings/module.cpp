@@ -1,0 +1,16 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl bindings: the one PYBIND11_MODULE.
+#include <pybind11/pybind11.h>
+
+#include "bindings.h"
+#include "facecap_pcl/errors.h"
+
+namespace py = pybind11;
+
+PYBIND11_MODULE(_core, m) {
+    m.doc() = "facecap_pcl C++ core: takes, I/O and the cleaning pipeline";
+    py::register_exception<facecap_pcl::IoError>(m, "IoError", PyExc_OSError);
+    py::register_exception<facecap_pcl::FormatError>(m, "FormatError", PyExc_ValueError);
+    facecap_pcl::bindings::bind_take(m);
+    facecap_pcl::bindings::bind_io(m);
+}

@@ -1,0 +1,38 @@
+# SPDX-License-Identifier: MIT
+"""facecap_pcl: noise-robust facial motion-capture cleaning in local coordinates.
+
+The C++ core (``facecap_pcl._core``) holds the take model, the readers and
+writers and the cleaning stages; this package re-exports it and adds the
+pure-Python parts (CLI, statistics).
+"""
+
+from ._core import (  # noqa: F401
+    CAPTURED,
+    FILLED,
+    FILTERED,
+    LABELED,
+    FormatError,
+    Gap,
+    IoError,
+    Take,
+    detect_format,
+)
+from .io import read, write  # noqa: F401
+from .stats import take_stats  # noqa: F401
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "CAPTURED",
+    "FILLED",
+    "FILTERED",
+    "LABELED",
+    "FormatError",
+    "Gap",
+    "IoError",
+    "Take",
+    "detect_format",
+    "read",
+    "write",
+    "take_stats",
+]

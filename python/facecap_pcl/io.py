@@ -1,0 +1,55 @@
+# SPDX-License-Identifier: MIT
+"""Reading and writing takes: C3D (through ezc3d's C++ library), TRC, the
+project's CSV layout, and Vicon Nexus "Trajectories" CSV (read only)."""
+
+from __future__ import annotations
+
+import os
+from typing import Optional, Union
+
+from . import _core
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+
+def read(
+    path: PathLike,
+    format: Optional[str] = None,
+    *,
+    rate: Optional[float] = None,
+    units: Optional[str] = None,
+) -> "_core.Take":
+    """Read a take.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    format : {"c3d", "trc", "csv", "vicon_csv"}, optional
+        Default: from the suffix (and, for .csv, the first line).
+    rate : float, optional
+        Frame rate in Hz; replaces (or supplies) the file's.
+    units : {"mm", "cm", "m"}, optional
+        Replaces (or supplies) the file's units; values are not scaled.
+
+    Raises
+    ------
+    FormatError
+        (a ValueError) for a truncated, malformed or inconsistent file; the
+        message names the file and where it failed.
+    OSError
+        When the file cannot be opened or read.
+    """
+    if rate is not None and not rate > 0:
+        raise ValueError(f"rate must be positive, got {rate!r}")
+    return _core._read(os.fspath(path), format or "", float(rate or 0.0), units or "")
+
+
+def write(take: "_core.Take", path: PathLike, format: Optional[str] = None) -> None:
+    """Write a take atomically (format from the suffix: .c3d, .trc, .csv).
+
+    The file appears complete or not at all. Writing onto the file the take
+    was read from is refused with an OSError.
+    """
+    if not isinstance(take, _core.Take):
+        raise TypeError(f"write() needs a facecap_pcl.Take, got {type(take).__name__}")
+    _core._write(take, os.fspath(path), format or "")

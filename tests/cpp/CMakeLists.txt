@@ -1,0 +1,16 @@
+# SPDX-License-Identifier: MIT
+find_package(GTest CONFIG REQUIRED)
+include(GoogleTest)
+
+add_executable(facecap_tests
+  test_take.cpp
+  test_io.cpp
+)
+target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
+target_compile_options(facecap_tests PRIVATE -Wall -Wextra
+  $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
+target_compile_definitions(facecap_tests PRIVATE
+  FACECAP_DATA_DIR="${PROJECT_SOURCE_DIR}/data"
+  FACECAP_SHARED_DIR="${PROJECT_SOURCE_DIR}/../shared")
+set_target_properties(facecap_tests PROPERTIES BUILD_RPATH "${FACECAP_EZC3D_PKG_DIR}")
+gtest_discover_tests(facecap_tests DISCOVERY_TIMEOUT 60)

@@ -1,0 +1,98 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: the Take model and its point-cloud view.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "facecap_pcl/point_cloud.h"
+#include "facecap_pcl/take.h"
+#include "test_util.h"
+
+namespace facecap_pcl {
+namespace {
+
+TEST(Take, NewTakeIsAllMissingNotZero) {
+    Take t(3, {"A", "B"}, 60.0);
+    ASSERT_EQ(t.positions().size(), 3u * 2u * 3u);
+    for (double v : t.positions()) EXPECT_TRUE(std::isnan(v));
+    EXPECT_EQ(t.count_present(), 0u);
+    EXPECT_DOUBLE_EQ(t.duration_s(), 0.05);
+}
+
+TEST(Take, RejectsDuplicateAndEmptyNames) {
+    EXPECT_THROW(Take(1, {"A", "A"}, 60.0), std::invalid_argument);
+    EXPECT_THROW(Take(1, {"A", ""}, 60.0), std::invalid_argument);
+    try {
+        Take(1, {"Chin", "Chin"}, 60.0);
+        FAIL();
+    } catch (const std::invalid_argument& e) {
+        EXPECT_NE(std::string(e.what()).find("Chin"), std::string::npos);
+    }
+}
+
+TEST(Take, RejectsBadRateAndUnits) {
+    EXPECT_THROW(Take(1, {"A"}, 0.0), std::invalid_argument);
+    EXPECT_THROW(Take(1, {"A"}, std::nan("")), std::invalid_argument);
+    EXPECT_THROW(Take(1, {"A"}, 60.0, "furlong"), std::invalid_argument);
+}
+
+TEST(Take, FrameMapIsAViewOfTheBuffer) {
+    Take t(2, {"A", "B"}, 60.0);
+    t.frame(1)(1, 2) = 42.0;
+    EXPECT_EQ(t.positions()[(1 * 2 + 1) * 3 + 2], 42.0);
+    EXPECT_EQ(t.frame(1).data(), t.positions_data() + 6);
+    EXPECT_THROW(t.frame(2), std::out_of_range);
+}
+
+TEST(Take, UnitConversionScalesPositionsAndFragments) {
+    Take t = testing::make_gappy_take();
+    Take cm = t.to_units("centimeter");
+    EXPECT_EQ(cm.units(), "cm");
+    EXPECT_DOUBLE_EQ(cm.at(20, 2).x(), t.at(20, 2).x() / 10.0);
+    EXPECT_DOUBLE_EQ(cm.unlabeled_at(12, 0).y(), t.unlabeled_at(12, 0).y() / 10.0);
+    EXPECT_TRUE(testing::same_missing(t, cm));
+    Take back = cm.to_units("mm");
+    EXPECT_NEAR(testing::max_abs_diff(t, back), 0.0, 1e-12);
+}
+
+TEST(Take, NormalizesUnitSpellings) {
+    EXPECT_EQ(normalize_units("centimeter (Maya currentUnit -l centimeter)"), "cm");
+    EXPECT_EQ(normalize_units("MM"), "mm");
+    EXPECT_EQ(normalize_units("metres"), "m");
+    EXPECT_THROW(normalize_units(""), std::invalid_argument);
+}
+
+TEST(Take, FindsGapsWithInteriorAndEdgeKinds) {
+    Take t = testing::make_gappy_take();
+    std::vector<Gap> gaps = find_gaps(t);
+    ASSERT_EQ(gaps.size(), 2u);
+    EXPECT_EQ(gaps[0].marker, 1u);
+    EXPECT_EQ(gaps[0].first, 10u);
+    EXPECT_EQ(gaps[0].length, 5u);
+    EXPECT_TRUE(gaps[0].interior);
+    EXPECT_EQ(gaps[1].marker, 3u);
+    EXPECT_EQ(gaps[1].first, 0u);
+    EXPECT_EQ(gaps[1].length, 3u);
+    EXPECT_FALSE(gaps[1].interior);
+}
+
+TEST(Take, FlagsFollowPresence) {
+    Take t = testing::make_gappy_take();
+    EXPECT_EQ(t.flag(12, 1), 0);
+    EXPECT_EQ(t.flag(12, 0), kCaptured);
+}
+
+TEST(PointCloud, HoldsPresentMarkersWithTheirIds) {
+    Take t = testing::make_gappy_take();
+    FrameCloud fc = frame_point_cloud(t, 12);
+    ASSERT_EQ(fc.cloud->size(), 3u);
+    EXPECT_EQ(fc.ids, (std::vector<int>{0, 2, 3}));
+    EXPECT_FLOAT_EQ((*fc.cloud)[1].x, static_cast<float>(t.at(12, 2).x()));
+    FrameCloud un = unlabeled_point_cloud(t, 12);
+    ASSERT_EQ(un.cloud->size(), 1u);
+    EXPECT_EQ(unlabeled_point_cloud(t, 30).cloud->size(), 0u);
+    EXPECT_THROW(frame_point_cloud(t, 50), std::out_of_range);
+}
+
+}  // namespace
+}  // namespace facecap_pcl

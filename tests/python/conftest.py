@@ -1,0 +1,27 @@
+# SPDX-License-Identifier: MIT
+"""Shared fixtures: the repository's data/ and the workplace's ../shared data."""
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / "data"
+SHARED = ROOT.parent / "shared" / "data" / "real"
+
+
+@pytest.fixture(scope="session")
+def data_dir() -> Path:
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def shared_real() -> Path:
+    """../shared/data/real. In CI it must be there (a missing folder fails);
+    a user with only the repository gets a skip for these few tests."""
+    if not SHARED.is_dir():
+        if os.environ.get("CI"):
+            pytest.fail(f"CI run without the shared data folder {SHARED}")
+        pytest.skip(f"{SHARED} not present (unlicensed files are not shipped in data/)")
+    return SHARED

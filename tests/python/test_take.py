@@ -1,0 +1,106 @@
+# SPDX-License-Identifier: MIT
+"""The Take model as Python sees it."""
+
+import numpy as np
+import pytest
+
+import facecap_pcl as fc
+
+
+def make(frames=5, markers=3):
+    pos = np.arange(frames * markers * 3, dtype=float).reshape(frames, markers, 3)
+    return fc.Take(pos, [f"M{i}" for i in range(markers)], 120.0)
+
+
+def test_positions_is_a_view_of_the_cpp_buffer():
+    t = make()
+    a, b = t.positions, t.positions
+    assert np.shares_memory(a, b)
+    a[2, 1, 0] = -7.5
+    assert t.positions[2, 1, 0] == -7.5
+    # the view outlives the Python name of the take
+    view = make().positions
+    assert view.shape == (5, 3, 3) and view[4, 2, 2] == 44.0
+
+
+def test_constructor_copies_input_and_keeps_values():
+    pos = np.random.default_rng(0).normal(size=(4, 2, 3))
+    t = fc.Take(pos, ["a", "b"], 60.0, units="cm", first_frame=12)
+    assert not np.shares_memory(pos, t.positions)
+    np.testing.assert_array_equal(t.positions, pos)
+    assert (t.rate, t.units, t.first_frame, t.num_frames) == (60.0, "cm", 12, 4)
+    assert t.flags.dtype == np.uint8 and (t.flags == fc.CAPTURED).all()
+
+
+@pytest.mark.parametrize(
+    "pos, names, match",
+    [
+        (np.zeros((4, 2)), ["a", "b"], r"shape \(frames, markers, 3\), got \(4, 2\)"),
+        (np.zeros((4, 2, 2)), ["a", "b"], r"got \(4, 2, 2\)"),
+        (np.zeros((4, 2, 3)), ["a"], "2 marker columns but 1 names"),
+        (np.zeros((4, 2, 3)), ["a", "a"], "duplicate marker name 'a'"),
+        (np.array([[["x", "y", "z"]]]), ["a"], "real numbers"),
+        (np.zeros((4, 1, 3), dtype=complex), ["a"], "real numbers"),
+    ],
+)
+def test_constructor_rejects_bad_input_with_value_error(pos, names, match):
+    with pytest.raises(ValueError, match=match):
+        fc.Take(pos, names, 60.0)
+
+
+def test_constructor_rejects_bad_rate_and_units():
+    with pytest.raises(ValueError, match="rate"):
+        fc.Take(np.zeros((1, 1, 3)), ["a"], -1.0)
+    with pytest.raises(ValueError, match="units"):
+        fc.Take(np.zeros((1, 1, 3)), ["a"], 60.0, units="inch")
+
+
+def test_missing_is_nan_and_inf_counts_as_missing():
+    pos = np.ones((3, 2, 3))
+    pos[1, 0, 2] = np.nan
+    pos[2, 1, 0] = np.inf
+    t = fc.Take(pos, ["a", "b"], 60.0)
+    assert np.isnan(t.positions[1, 0]).all() and np.isnan(t.positions[2, 1]).all()
+    assert t.flags[1, 0] == 0 and t.flags[0, 0] == fc.CAPTURED
+    gaps = t.gaps()
+    assert [(g.marker, g.first, g.length, g.interior) for g in gaps] == [
+        (0, 1, 1, True),
+        (1, 2, 1, False),
+    ]
+
+
+def test_unlabeled_fragments_and_names():
+    un = np.full((5, 2, 3), np.nan)
+    un[1:3, 0] = 1.0
+    t = fc.Take(np.ones((5, 1, 3)), ["a"], 60.0, unlabeled=un, unlabeled_names=["*4", "*9"])
+    assert t.unlabeled_names == ["*4", "*9"] and t.unlabeled.shape == (5, 2, 3)
+    np.testing.assert_array_equal(np.isfinite(t.unlabeled).all(axis=2), np.isfinite(un).all(axis=2))
+    with pytest.raises(ValueError, match="2 fragment columns but 1"):
+        fc.Take(np.ones((5, 1, 3)), ["a"], 60.0, unlabeled=un, unlabeled_names=["*4"])
+    with pytest.raises(ValueError, match="4 frames but positions has 5"):
+        fc.Take(np.ones((5, 1, 3)), ["a"], 60.0, unlabeled=un[:4])
+
+
+def test_to_units_scales_and_returns_a_copy():
+    t = make()
+    m = t.to_units("m")
+    assert m.units == "m" and t.units == "mm"
+    np.testing.assert_allclose(m.positions, t.positions / 1000.0)
+    assert not np.shares_memory(m.positions, t.positions)
+
+
+def test_marker_index_names_unknown_marker():
+    t = make()
+    assert t.marker_index("M2") == 2
+    with pytest.raises(ValueError, match="unknown marker 'Nose'"):
+        t.marker_index("Nose")
+
+
+def test_frame_cloud_holds_present_markers():
+    t = make()
+    t.positions[1, 1] = np.nan
+    pts, ids = t.frame_cloud(1)
+    assert list(ids) == [0, 2]
+    np.testing.assert_allclose(pts, t.positions[1, [0, 2]], rtol=1e-6)
+    with pytest.raises(IndexError):
+        t.frame_cloud(99)

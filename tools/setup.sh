@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# SPDX-License-Identifier: MIT
+# Set up facecap_pcl on Debian 12 (idempotent): system packages, a virtual
+# environment in .venv, and the package with its test extras.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(
+  build-essential cmake ninja-build pkg-config
+  libpcl-dev libceres-dev libflann-dev libeigen3-dev libqhull-dev libgtest-dev
+  python3-venv
+)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "setup: installing system packages: ${missing[*]}"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO="sudo"; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+  echo "setup: creating .venv"
+  "$PY" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip
+# Build requirements go into the venv so that rebuilds reuse build/ (no isolation).
+.venv/bin/python -m pip install -q "scikit-build-core>=0.10" "pybind11>=2.12" "ezc3d==1.7.2"
+echo "setup: building and installing facecap_pcl"
+CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
+  .venv/bin/python -m pip install -q --no-build-isolation ".[test]"
+echo "setup: done ($(.venv/bin/python -c 'import facecap_pcl; print("facecap_pcl", facecap_pcl.__version__)'))"
