@@ -7,6 +7,8 @@ pybind11_add_module(_core
   bindings/module.cpp
   bindings/bind_take.cpp
   bindings/bind_io.cpp
+  bindings/bind_marker_mesh.cpp
+  bindings/bind_gap_filling.cpp
 )
 target_link_libraries(_core PRIVATE facecap_pcl::facecap_pcl ezc3d)
 target_compile_options(_core PRIVATE -Wall -Wextra

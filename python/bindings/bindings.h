@@ -9,6 +9,8 @@ namespace bindings {
 
 void bind_take(pybind11::module_& m);
 void bind_io(pybind11::module_& m);
+void bind_marker_mesh(pybind11::module_& m);
+void bind_gap_filling(pybind11::module_& m);
 
 }  // namespace bindings
 }  // namespace facecap_pcl

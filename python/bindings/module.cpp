@@ -13,4 +13,6 @@ PYBIND11_MODULE(_core, m) {
     py::register_exception<facecap_pcl::FormatError>(m, "FormatError", PyExc_ValueError);
     facecap_pcl::bindings::bind_take(m);
     facecap_pcl::bindings::bind_io(m);
+    facecap_pcl::bindings::bind_marker_mesh(m);
+    facecap_pcl::bindings::bind_gap_filling(m);
 }

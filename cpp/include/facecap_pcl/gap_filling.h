@@ -1,0 +1,63 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: hole filling (Park 2010 §4.3) and simple temporal baselines.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+/// Options for fill_gaps.
+struct GapFillOptions {
+    /// "local" (default): fit frames + the local deformation d blended across
+    /// the gap from its ends; "park2010": the paper's Eq. 3 as written
+    /// (Lipman frames, consistent reference subsets, no blending);
+    /// "linear" / "spline" (cubic Hermite): per-marker interpolation in time.
+    std::string method = "local";
+    /// "" picks the method's own ("fit" for local, "lipman" for park2010).
+    std::string frame_method;
+    /// "" picks the method's own ("residual" for local, "uniform" for
+    /// park2010); see NeighborWeighting.
+    std::string weighting;
+    /// Gaps longer than this many frames stay missing (0: no limit).
+    int max_gap_frames = 0;
+    /// The same limit in seconds (0: no limit); the stricter one applies.
+    double max_gap_s = 0.0;
+    /// A marker is estimated only from at least this many present neighbors.
+    int min_neighbors = 2;
+};
+
+/// A gap that stayed (partly) missing, and why.
+struct UnfilledGap {
+    std::string marker;
+    std::size_t first = 0;   ///< first missing frame (0-based)
+    std::size_t length = 0;  ///< frames still missing in this run
+    std::string reason;      ///< "longer than max_gap", "no usable neighbors", ...
+};
+
+struct GapFillReport {
+    std::string method;
+    std::size_t filled = 0;         ///< samples filled
+    std::size_t still_missing = 0;  ///< samples still missing
+    std::vector<UnfilledGap> unfilled;
+    std::vector<std::size_t> filled_per_marker;  ///< in take order
+};
+
+struct GapFillResult {
+    Take take;
+    GapFillReport report;
+};
+
+/// Fills missing samples. Filled samples get the kFilled flag; nothing is
+/// invented for a marker without usable neighbors (it is reported instead).
+/// `mesh` may be null for "linear"/"spline", and for the others then is
+/// built from the take's first complete frame.
+/// \throws std::invalid_argument for an unknown method or a mesh naming a
+///         marker the take lacks.
+GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh,
+                        const GapFillOptions& options = {});
+
+}  // namespace facecap_pcl

@@ -1,0 +1,119 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: local frames, local coordinates and neighbor predictions
+// (Park 2010 §4.1-4.2, Eqs. 1-3).
+#pragma once
+
+#include <Eigen/Core>
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+/// How the frame of a marker is built from its present neighbors.
+enum class FrameMethod {
+    /// Least-squares rotation (Kabsch/Horn) of the neighborhood's reference
+    /// offsets onto the present ones: robust under deformation.
+    kFit,
+    /// Park 2010 / Lipman et al. 2005: the mean normal of the triangles
+    /// around the marker plus the direction to one fixed neighbor.
+    kLipman,
+};
+
+/// How Eq. 3 combines the neighbors' estimates.
+enum class NeighborWeighting {
+    kUniform,   ///< the paper's plain mean
+    /// Each estimate weighted by 1 / (floor^2 + the mean squared residual of
+    /// its neighborhood fit): a neighbor whose own neighborhood deforms (so
+    /// that its frame is uncertain) counts less. "fit" frames only.
+    kResidual,
+};
+
+/// "fit" or "lipman". \throws std::invalid_argument otherwise.
+FrameMethod parse_frame_method(const std::string& name);
+std::string to_string(FrameMethod method);
+/// "uniform" or "residual". \throws std::invalid_argument otherwise.
+NeighborWeighting parse_weighting(const std::string& name);
+std::string to_string(NeighborWeighting weighting);
+
+/// Predicts markers from their present neighbors.
+///
+/// Positions passed in are #M by 3 in the mesh's marker order, NaN where
+/// missing. Each frame is built from the neighbors present at that frame,
+/// and its reference frame from exactly the same subset in the reference
+/// pose, so that a missing neighbor does not bias the prediction.
+class LocalPredictor {
+public:
+    /// `residual_floor` is the floor of kResidual weights, as a fraction of
+    /// the mesh's mean edge length (0.03: about 1 mm on a face).
+    explicit LocalPredictor(const MarkerMesh& mesh, FrameMethod method = FrameMethod::kFit,
+                            NeighborWeighting weighting = NeighborWeighting::kUniform,
+                            double residual_floor = 0.03);
+
+    const MarkerMesh& mesh() const { return *mesh_; }
+    FrameMethod method() const { return method_; }
+    NeighborWeighting weighting() const { return weighting_; }
+
+    /// The rotation R taking marker j's reference neighborhood to its present
+    /// one, built from j's neighbors present in `positions` other than
+    /// `exclude_a` and `exclude_b`: current offset ~= R * reference offset.
+    /// \return false when fewer than two usable, non-collinear neighbors.
+    bool relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation,
+                           int exclude_a = -1, int exclude_b = -1) const;
+
+    /// Eq. 2: neighbor j's estimate of marker i. With "lipman" frames it is
+    /// the paper's p_j + R (q_i - q_j); with "fit" frames the rotation is
+    /// fitted about the centroid c of j and its usable neighbors, giving
+    /// c_p + R (q_i - c_q), which no single marker's own motion dominates.
+    /// `residual` (optional) receives the fit's mean squared residual.
+    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out,
+                      int exclude = -1, double* residual = nullptr) const;
+
+    /// Eq. 3: the (weighted) mean of the estimates of marker i from its
+    /// present neighbors (i's own position is never used). `exclude` is one
+    /// more marker to ignore. \return how many neighbors contributed (0: none).
+    int predict(int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
+
+    /// Number of i's neighbors present in `positions`.
+    int present_neighbors(int i, const double* positions) const;
+
+private:
+    bool lipman_frame(int j, const std::vector<int>& subset, const double* positions,
+                      bool reference, Eigen::Matrix3d* frame) const;
+
+    const MarkerMesh* mesh_;
+    FrameMethod method_;
+    NeighborWeighting weighting_;
+    double floor2_;  // squared residual floor, in squared take units
+};
+
+/// Local coordinates of every mesh edge at every frame (Eq. 1):
+/// `p~_ij^f = R_i^f (p_j^f - p_i^f)` for each directed edge (i, j), with the
+/// frame of i built from all of its present neighbors. Coordinates are
+/// expressed in the axes of the reference pose (R_i^f = R_rel^T, the inverse
+/// of the relative rotation), so the reference local coordinates are the
+/// reference offsets; for "lipman" this is the paper's Lipman-frame
+/// coordinate rotated by the fixed reference frame. NaN where the frame of i
+/// or marker j is missing.
+struct LocalCoordinates {
+    std::vector<std::pair<int, int>> edges;  ///< directed (i, j), mesh order
+    std::vector<double> values;              ///< #F by #E by 3
+};
+
+/// \throws std::invalid_argument when the mesh names a marker the take lacks.
+LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
+                                   FrameMethod method = FrameMethod::kFit);
+
+/// True when all three coordinates are finite.
+inline bool finite3(const double* p) {
+    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+}
+
+/// Copies frame f of `take` into #M by 3 mesh order (`out` is resized).
+void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
+                  std::vector<double>& out);
+
+}  // namespace facecap_pcl

@@ -1,0 +1,84 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl bindings: fill_gaps.
+#include <pybind11/stl.h>
+
+#include "bind_util.h"
+#include "bindings.h"
+#include "facecap_pcl/gap_filling.h"
+
+namespace py = pybind11;
+
+namespace facecap_pcl {
+namespace bindings {
+
+void bind_gap_filling(py::module_& m) {
+    py::class_<GapFillOptions> opts(m, "GapFillOptions", "Options for fill_gaps.");
+    def_kwargs_init(opts);
+    opts.def_readwrite("method", &GapFillOptions::method,
+                       "'local' (default), 'park2010', 'linear' or 'spline'.")
+            .def_readwrite("frame_method", &GapFillOptions::frame_method,
+                           "'' (the method's own), 'fit' or 'lipman'.")
+            .def_readwrite("weighting", &GapFillOptions::weighting,
+                           "'' (the method's own), 'uniform' or 'residual'.")
+            .def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames,
+                           "Longer gaps stay missing (0: no limit).")
+            .def_readwrite("max_gap_s", &GapFillOptions::max_gap_s, "The same limit in seconds (0: none).")
+            .def_readwrite("min_neighbors", &GapFillOptions::min_neighbors,
+                           "Neighbors needed to estimate a marker.")
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "GapFillOptions",
+                                   {"method", "frame_method", "weighting", "max_gap_frames", "max_gap_s", "min_neighbors"});
+            });
+
+    py::class_<UnfilledGap>(m, "UnfilledGap", "A run of samples that stayed missing.")
+            .def_readonly("marker", &UnfilledGap::marker)
+            .def_readonly("first", &UnfilledGap::first)
+            .def_readonly("length", &UnfilledGap::length)
+            .def_readonly("reason", &UnfilledGap::reason)
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "UnfilledGap", {"marker", "first", "length", "reason"});
+            });
+
+    py::class_<GapFillReport>(m, "GapFillReport")
+            .def_readonly("method", &GapFillReport::method)
+            .def_readonly("filled", &GapFillReport::filled)
+            .def_readonly("still_missing", &GapFillReport::still_missing)
+            .def_readonly("unfilled", &GapFillReport::unfilled)
+            .def_readonly("filled_per_marker", &GapFillReport::filled_per_marker)
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "GapFillReport", {"method", "filled", "still_missing"});
+            });
+
+    py::class_<GapFillResult>(m, "GapFillResult")
+            .def_readonly("take", &GapFillResult::take)
+            .def_readonly("report", &GapFillResult::report)
+            .def("__repr__", [](py::object self) {
+                return "GapFillResult(take=" + std::string(py::repr(self.attr("take"))) +
+                       ", report=" + std::string(py::repr(self.attr("report"))) + ")";
+            });
+
+    m.def(
+            "fill_gaps",
+            [](const Take& take, const MarkerMesh* mesh, const GapFillOptions& options) {
+                return fill_gaps(take, mesh, options);
+            },
+            py::arg("take"), py::arg("mesh") = nullptr, py::arg("options") = GapFillOptions(),
+            py::call_guard<py::gil_scoped_release>(), R"doc(Fill missing samples.
+
+Parameters
+----------
+take : Take
+mesh : MarkerMesh, optional
+    Default: MarkerMesh.from_take(take) (not needed for linear/spline).
+options : GapFillOptions, optional
+
+Returns
+-------
+GapFillResult
+    ``result.take`` (a new take; filled samples carry FILLED) and
+    ``result.report`` (counts, unfilled gaps with reasons).
+)doc");
+}
+
+}  // namespace bindings
+}  // namespace facecap_pcl
