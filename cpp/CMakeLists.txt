@@ -5,6 +5,9 @@ add_library(facecap_pcl STATIC
   src/marker_mesh.cpp
   src/local_coords.cpp
   src/gap_filling.cpp
+  src/denoising.cpp
+  src/labeling.cpp
+  src/pipeline.cpp
   src/io/io.cpp
   src/io/c3d.cpp
   src/io/csv.cpp

@@ -71,7 +71,9 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 
 }  // namespace
 
-GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFillOptions& options) {
+GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFillOptions& options,
+                        const ProgressFn& progress) {
+    ProgressTicker ticker(progress, "fill", take.num_frames());
     const std::string& method = options.method;
     if (method != "local" && method != "park2010" && method != "linear" && method != "spline")
         throw std::invalid_argument("unknown gap-fill method '" + method +
@@ -138,6 +140,7 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
         std::vector<std::size_t> cursor(mm, 0);
         std::vector<int> candidates;
         for (std::size_t f = 0; f < nf; ++f) {
+            ticker.tick(f);
             gather_frame(take, cols, f, pos);
             candidates.clear();
             for (std::size_t i = 0; i < mm; ++i)

@@ -11,6 +11,8 @@ void bind_take(pybind11::module_& m);
 void bind_io(pybind11::module_& m);
 void bind_marker_mesh(pybind11::module_& m);
 void bind_gap_filling(pybind11::module_& m);
+void bind_denoising(pybind11::module_& m);
+void bind_labeling(pybind11::module_& m);
 
 }  // namespace bindings
 }  // namespace facecap_pcl

@@ -15,4 +15,6 @@ PYBIND11_MODULE(_core, m) {
     facecap_pcl::bindings::bind_io(m);
     facecap_pcl::bindings::bind_marker_mesh(m);
     facecap_pcl::bindings::bind_gap_filling(m);
+    facecap_pcl::bindings::bind_denoising(m);
+    facecap_pcl::bindings::bind_labeling(m);
 }

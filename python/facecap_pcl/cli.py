@@ -12,8 +12,12 @@ import tempfile
 from pathlib import Path
 from typing import List, Optional
 
-from . import _core
+import numpy as np
+
+from . import _core, simulate
 from .io import read, write
+from .pipeline import clean
+from .report import to_dict
 from .stats import take_stats
 
 
@@ -60,6 +64,120 @@ def cmd_convert(args) -> int:
     write(take, args.output)
     print(f"wrote {args.output}: {take.num_markers} markers, {take.num_frames} frames, {take.units}")
     return 0
+
+
+def _clean_options(args) -> "_core.CleanOptions":
+    o = _core.CleanOptions(label=not args.no_label, fill=not args.no_fill, denoise=not args.no_denoise)
+    lo, fo, do = o.label_options, o.fill_options, o.denoise_options
+    if args.threshold is not None:
+        lo.threshold_ratio = args.threshold
+    if args.fill_method:
+        fo.method = args.fill_method
+    if args.max_gap is not None:
+        fo.max_gap_s = args.max_gap
+    if args.kernel:
+        do.kernel = args.kernel
+    if args.half_width is not None:
+        do.half_width_s = args.half_width
+    if args.cutoff is not None:
+        do.cutoff_hz = args.cutoff
+    if args.no_spikes:
+        do.reject_spikes = False
+    o.label_options, o.fill_options, o.denoise_options = lo, fo, do
+    return o
+
+
+def _progress_bar(take, enabled: bool):
+    """A tqdm bar per stage for long takes (on a terminal), else None."""
+    if not enabled:
+        return None, lambda: None
+    from tqdm import tqdm
+
+    state = {"bar": None, "stage": None}
+
+    def update(stage: str, fraction: float) -> None:
+        if stage != state["stage"]:
+            if state["bar"] is not None:
+                state["bar"].close()
+            state["bar"] = tqdm(total=100, desc=f"{stage:<16}", unit="%", leave=False,
+                                bar_format="{desc} {bar} {percentage:3.0f}%")
+            state["stage"] = stage
+        bar = state["bar"]
+        bar.update(int(round(100 * fraction)) - bar.n)
+
+    def close() -> None:
+        if state["bar"] is not None:
+            state["bar"].close()
+
+    return update, close
+
+
+def print_clean_summary(take, result, out=None) -> None:
+    """The one-screen summary of a clean."""
+    out = out or sys.stdout
+    rep = result.report
+    p = lambda *a: print(*a, file=out)  # noqa: E731
+    p(f"  {rep.frames} frames x {rep.markers} markers; mesh {result.mesh.triangles.shape[0]} triangles, "
+      f"mean edge {result.mesh.mean_edge_length:.2f} {take.units}")
+    p(f"  missing samples: {rep.missing_before} before, {rep.missing_after} after")
+    if rep.labeled:
+        lab = rep.label
+        p(f"  label:   {len(lab.assignments)} fragments joined ({lab.labeled_samples} samples), "
+          f"{len(lab.rejections)} left unlabeled, {len(lab.swaps)} swaps undone")
+    if rep.filled:
+        fill = rep.fill
+        p(f"  fill:    {fill.filled} samples filled ({fill.method}), {fill.still_missing} still missing "
+          f"in {len(fill.unfilled)} gaps")
+        worst = sorted(fill.unfilled, key=lambda g: -g.length)[:3]
+        for g in worst:
+            p(f"           left: {g.marker} frames {g.first}..{g.first + g.length - 1} ({g.reason})")
+    if rep.denoised:
+        dn = rep.denoise
+        p(f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, cutoff {dn.cutoff_hz:.2f} Hz), "
+          f"{dn.spikes_removed} spikes removed, {dn.unfiltered} kept (no neighbors)")
+    names = take.names
+    if rep.filled and len(names):
+        per = np.array(rep.fill.filled_per_marker)
+        order = np.argsort(-per)[:3]
+        worst = ", ".join(f"{names[i]} ({per[i]} filled)" for i in order if per[i] > 0)
+        if worst:
+            p(f"  worst markers: {worst}")
+
+
+def cmd_clean(args) -> int:
+    take = read(args.input, args.format, rate=args.rate, units=args.units)
+    mesh = None
+    if args.mesh:
+        mesh = _core.MarkerMesh.load(args.mesh, take)
+    options = _clean_options(args)
+    show = not args.quiet and sys.stderr.isatty() and take.num_frames * take.num_markers > 200_000
+    update, close = _progress_bar(take, show)
+    try:
+        result = clean(take, mesh, options, progress=update)
+    finally:
+        close()
+    write(result.take, args.output)
+    if args.report:
+        report = to_dict(result.report)
+        report["input"] = str(args.input)
+        report["output"] = str(args.output)
+        _write_text_atomic(Path(args.report), json.dumps(report, indent=2) + "\n")
+    if args.save_mesh:
+        result.mesh.save(args.save_mesh)
+    if not args.quiet:
+        print(f"cleaned {args.input} -> {args.output}")
+        print_clean_summary(take, result)
+    return 0
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
 def _find_data_dir(explicit: Optional[str]) -> Path:
@@ -126,6 +244,40 @@ def cmd_demo(args) -> int:
             back = read(target)
             print(f"  converted -> {target.name}: {back.num_markers} markers, "
                   f"{back.num_frames} frames, {back.units}")
+        # The main job: damage the clean sample the way a far-away body setup
+        # does (occlusions that come back as unlabeled fragments, ghosts,
+        # noise and spikes), clean it, and score it against the original.
+        rng = np.random.default_rng(2010)
+        mesh = _core.MarkerMesh.from_take(mm)
+        frag = simulate.fragment(mm, rng, mesh=mesh)
+        damaged, _ = simulate.add_noise(frag.take, rng, sigma_mm=1.0)
+        write(damaged, tmp / "JawMoCap_damaged.c3d")
+        result = clean(damaged, mesh)
+        write(result.take, tmp / "JawMoCap_cleaned.c3d")
+        write(result.take, tmp / "JawMoCap_cleaned.csv")
+        mesh.save(tmp / "JawMoCap_marker_mesh.txt")
+        report = to_dict(result.report)
+        err = np.linalg.norm(result.take.positions - mm.positions, axis=2)
+        noisy = np.linalg.norm(damaged.positions - mm.positions, axis=2)
+        right = sum(a.samples for a in result.report.label.assignments if frag.truth[a.fragment] == a.marker)
+        wrong = sum(1 for a in result.report.label.assignments if frag.truth[a.fragment] != a.marker)
+        truth_samples = sum(n for k, n in frag.samples.items() if frag.truth[k] is not None)
+        report["demo_score"] = {
+            "fragments": len(frag.truth),
+            "fragment_samples_labeled_correctly_pct": 100.0 * right / max(truth_samples, 1),
+            "wrong_merges": wrong,
+            "rms_error_mm_damaged": float(np.sqrt(np.nanmean(noisy**2))),
+            "rms_error_mm_cleaned": float(np.sqrt(np.nanmean(err**2))),
+            "samples_still_missing": int(np.isnan(err).sum()),
+        }
+        with open(tmp / "clean_report.json", "w") as f:
+            json.dump(report, f, indent=2)
+        print("  cleaned a damaged copy (JawMoCap_damaged.c3d -> JawMoCap_cleaned.c3d):")
+        print_clean_summary(mm, result)
+        sc = report["demo_score"]
+        print(f"  score vs the original: {sc['fragment_samples_labeled_correctly_pct']:.2f}% of "
+              f"{sc['fragments']} fragments' samples labeled right, {sc['wrong_merges']} wrong merges; "
+              f"RMS error {sc['rms_error_mm_damaged']:.2f} mm -> {sc['rms_error_mm_cleaned']:.2f} mm")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -158,6 +310,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to-units", choices=["mm", "cm", "m"], help="scale to these units")
     _add_read_options(p)
     p.set_defaults(func=cmd_convert)
+
+    p = sub.add_parser("clean", help="label fragments, fill gaps and denoise a take")
+    p.add_argument("input")
+    p.add_argument("-o", "--output", required=True, help="the cleaned take (.c3d, .trc, .csv)")
+    p.add_argument("--mesh", help="marker mesh topology file (default: triangulate the first complete frame)")
+    p.add_argument("--save-mesh", help="write the marker mesh used to this file")
+    p.add_argument("--report", help="write the JSON report here")
+    p.add_argument("--no-label", action="store_true", help="skip labeling")
+    p.add_argument("--no-fill", action="store_true", help="skip gap filling")
+    p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
+    p.add_argument("--threshold", type=float, help="labeling radius, x mean edge length (default 0.5)")
+    p.add_argument("--fill-method", choices=["local", "park2010", "linear", "spline"])
+    p.add_argument("--max-gap", type=float, help="longest gap to fill, seconds (default: no limit)")
+    p.add_argument("--kernel", choices=["butterworth", "mean", "gaussian", "savgol", "butterworth_global"])
+    p.add_argument("--half-width", type=float, help="denoise window half-width, seconds")
+    p.add_argument("--cutoff", type=float, help="butterworth cutoff, Hz")
+    p.add_argument("--no-spikes", action="store_true", help="keep spikes")
+    p.add_argument("-q", "--quiet", action="store_true")
+    _add_read_options(p)
+    p.set_defaults(func=cmd_clean)
 
     p = sub.add_parser("demo", help="run the main job on the shipped sample")
     p.add_argument("--data", help="the sample data folder (default ./data)")

@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/progress.h"
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
@@ -58,6 +59,6 @@ struct GapFillResult {
 /// \throws std::invalid_argument for an unknown method or a mesh naming a
 ///         marker the take lacks.
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh,
-                        const GapFillOptions& options = {});
+                        const GapFillOptions& options = {}, const ProgressFn& progress = {});
 
 }  // namespace facecap_pcl

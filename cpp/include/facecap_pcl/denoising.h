@@ -1,0 +1,92 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: noise removal in local coordinates (Park 2010 §4.4, Eqs. 4-6).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/progress.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+/// Options for denoise.
+struct DenoiseOptions {
+    /// How the local deformation d = p - p^ (Eq. 4) is smoothed over time:
+    /// "butterworth" (default: zero-phase low-pass on d, the best measured,
+    /// docs/cleaning.md), "mean" (the paper's Eq. 5), "gaussian", "savgol"
+    /// (local polynomial); or "butterworth_global", the zero-phase low-pass
+    /// of the global positions that the paper argues against.
+    std::string kernel = "butterworth";
+    /// Half-width of the mean / gaussian / savgol window in seconds (the
+    /// paper's k = 5 frames at 120 Hz). Gaussian: sigma = half-width / 2.
+    double half_width_s = 5.0 / 120.0;
+    /// Cutoff of the butterworth kernels in Hz; 0: the -3 dB cutoff of the
+    /// mean window, 0.443 * rate / (2k + 1), so that the two compare fairly.
+    double cutoff_hz = 0.0;
+    int butterworth_order = 2;  ///< even, 2..8
+    int savgol_order = 2;       ///< polynomial degree of "savgol"
+    /// Rounds of p <- p^(p) + S(p_captured - p^(p)): the neighbors' estimate
+    /// p^ comes from the previous round's denoised positions, while d is
+    /// always measured against the captured data, so nothing is smoothed
+    /// twice. 1 is the paper's Eq. 6 exactly; more rounds also remove the
+    /// neighbors' own noise from the estimate.
+    int iterations = 5;
+    std::string frame_method = "fit";
+    /// Uniform weights average the neighbors' noise best (measured); the
+    /// residual weights that help gap filling concentrate it.
+    std::string weighting = "uniform";
+    int min_neighbors = 2;
+    /// Spike rejection: a sample whose d jumps from its temporal median by
+    /// more than spike_z robust standard deviations (per coordinate, from the
+    /// median of the 3-D jump, which is 1.54 sigma for Gaussian noise), and by more than
+    /// spike_min x the mean edge length, is treated as missing and refilled
+    /// from its neighbors and the smoothed d.
+    bool reject_spikes = true;
+    double spike_z = 5.0;
+    double spike_min = 0.12;
+};
+
+struct Spike {
+    std::string marker;
+    std::size_t frame = 0;
+    double size = 0.0;      ///< |d - median d| in take units
+    bool refilled = false;  ///< false: no estimate was possible, left missing
+};
+
+struct DenoiseReport {
+    std::string kernel;
+    int half_width_frames = 0;
+    double cutoff_hz = 0.0;
+    std::size_t filtered = 0;    ///< samples changed by the filter
+    std::size_t unfiltered = 0;  ///< present samples with no usable neighbors (kept)
+    std::size_t spikes_removed = 0;
+    std::vector<Spike> spikes;
+};
+
+struct DenoiseResult {
+    Take take;
+    DenoiseReport report;
+};
+
+/// Smooths the local deformation over time and puts it back on the
+/// neighbor estimate (Eq. 6), so that rigid motion keeps the face's shape.
+/// Missing samples stay missing; windows never spread NaN. `mesh` may be
+/// null (built from the take) and is unused by "butterworth_global".
+/// \throws std::invalid_argument for an unknown kernel or bad parameters.
+DenoiseResult denoise(const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options = {},
+                      const ProgressFn& progress = {});
+
+/// Zero-phase Butterworth low-pass of one series (scipy's sosfiltfilt with
+/// odd padding); NaN splits the series into runs filtered separately.
+/// \throws std::invalid_argument for a cutoff outside (0, rate/2) or an odd order.
+std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
+                                         int order = 2);
+
+/// NaN-aware smoothing of one series: "mean", "gaussian" or "savgol" over
+/// +-half_width samples (only the present samples of a window count).
+std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel,
+                                  int half_width, int savgol_order = 2);
+
+}  // namespace facecap_pcl

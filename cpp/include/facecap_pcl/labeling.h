@@ -1,0 +1,85 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: labeling of unlabeled fragments (Park 2010 §4.2).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/progress.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+/// Options for label.
+struct LabelOptions {
+    /// A fragment is a candidate for a missing marker when it lies closer to
+    /// the marker's neighbor estimate than this x the mean edge length of the
+    /// marker mesh (the paper's 50%).
+    double threshold_ratio = 0.5;
+    /// A candidate is accepted only if its mean distance to the estimate over
+    /// its whole span is at most this x the mean edge length (true matches on
+    /// the AnimFace takes stay under 0.2)...
+    double accept_ratio = 0.25;
+    /// ...at most this fraction of its samples lie farther than the threshold...
+    double max_outlier_fraction = 0.1;
+    /// ...and at least this fraction of its samples, and min_evidence_frames
+    /// of them, could be checked (the marker had enough present neighbors
+    /// there). Others wait for a later round, when more neighbors may be labeled.
+    double min_evidence = 0.2;
+    int min_evidence_frames = 5;
+    /// Neighbors needed for an estimate.
+    int min_neighbors = 2;
+    /// Each fragment is probed for candidates at least this often (seconds).
+    double probe_interval_s = 0.1;
+    /// Detect and undo swaps between labeled markers first.
+    bool fix_swaps = true;
+    std::string frame_method = "fit";
+    std::string weighting = "residual";
+    int max_rounds = 100;
+};
+
+/// A fragment joined to a marker.
+struct LabelAssignment {
+    std::string fragment;
+    std::string marker;
+    std::size_t first = 0, last = 0;  ///< frames (inclusive)
+    std::size_t samples = 0;
+    double mean_distance = 0.0;  ///< to the marker's estimate, take units
+};
+
+/// A fragment left unlabeled, and why.
+struct LabelRejection {
+    std::string fragment;
+    std::size_t first = 0, last = 0, samples = 0;
+    std::string reason;
+    std::string nearest_marker;          ///< the best candidate tried ("" if none)
+    double nearest_mean_distance = 0.0;  ///< its mean distance (NaN if none)
+};
+
+/// A run of frames in which two labeled markers had swapped and were put back.
+struct SwapFix {
+    std::string marker_a, marker_b;
+    std::size_t first = 0, last = 0;
+};
+
+struct LabelReport {
+    double threshold = 0.0;  ///< take units
+    std::size_t labeled_samples = 0;
+    std::size_t rounds = 0;
+    std::vector<LabelAssignment> assignments;
+    std::vector<LabelRejection> rejections;
+    std::vector<SwapFix> swaps;
+};
+
+struct LabelResult {
+    Take take;  ///< assigned fragments joined (kLabeled); the rest stay unlabeled
+    LabelReport report;
+};
+
+/// Joins unlabeled fragments to the markers they belong to. `mesh` may be
+/// null (built from the take's first complete frame).
+LabelResult label(const Take& take, const MarkerMesh* mesh, const LabelOptions& options = {},
+                  const ProgressFn& progress = {});
+
+}  // namespace facecap_pcl

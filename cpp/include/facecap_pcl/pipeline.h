@@ -1,0 +1,46 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: the whole cleaning pipeline, label -> fill -> denoise.
+#pragma once
+
+#include <optional>
+
+#include "facecap_pcl/denoising.h"
+#include "facecap_pcl/gap_filling.h"
+#include "facecap_pcl/labeling.h"
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+struct CleanOptions {
+    bool label = true;
+    bool fill = true;
+    bool denoise = true;
+    LabelOptions label_options;
+    GapFillOptions fill_options;
+    DenoiseOptions denoise_options;
+    MarkerMeshOptions mesh_options;  ///< when the mesh is built from the take
+};
+
+struct CleanReport {
+    bool labeled = false, filled = false, denoised = false;  ///< which stages ran
+    LabelReport label;
+    GapFillReport fill;
+    DenoiseReport denoise;
+    std::size_t frames = 0, markers = 0;
+    std::size_t missing_before = 0, missing_after = 0;
+};
+
+struct CleanResult {
+    Take take;
+    MarkerMesh mesh;  ///< the mesh used (built from the take if none was given)
+    CleanReport report;
+};
+
+/// Labels fragments, fills gaps, then denoises (each stage can be turned
+/// off). Every stage sees the previous one's output; flags record what each
+/// sample went through.
+CleanResult clean(const Take& take, const MarkerMesh* mesh = nullptr, const CleanOptions& options = {},
+                  const ProgressFn& progress = {});
+
+}  // namespace facecap_pcl

@@ -1,0 +1,349 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: local-coordinate denoising.
+#include "facecap_pcl/denoising.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <optional>
+#include <stdexcept>
+
+#include "facecap_pcl/local_coords.h"
+
+namespace facecap_pcl {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+struct Biquad {
+    double b0, b1, b2, a1, a2;
+};
+
+// Butterworth low-pass as cascaded biquads (bilinear transform with
+// pre-warping; the same poles as scipy.signal.butter).
+std::vector<Biquad> butterworth_sections(double rate, double cutoff, int order) {
+    std::vector<Biquad> sos;
+    const double w0 = 2.0 * M_PI * cutoff / rate;
+    const double cw = std::cos(w0), sw = std::sin(w0);
+    for (int k = 0; k < order / 2; ++k) {
+        const double q = 1.0 / (2.0 * std::cos(M_PI * (2.0 * k + 1.0) / (2.0 * order)));
+        const double alpha = sw / (2.0 * q), a0 = 1.0 + alpha;
+        sos.push_back({(1.0 - cw) / 2.0 / a0, (1.0 - cw) / a0, (1.0 - cw) / 2.0 / a0,
+                       -2.0 * cw / a0, (1.0 - alpha) / a0});
+    }
+    return sos;
+}
+
+// One pass of the cascade over `x` in place, each section started in its
+// steady state for a constant input x[0] (scipy's sosfilt_zi * x[0]).
+void sos_pass(const std::vector<Biquad>& sos, std::vector<double>& x) {
+    if (x.empty()) return;
+    double in0 = x[0];
+    for (const Biquad& s : sos) {
+        // Transposed direct form II; low-pass DC gain is 1, so y = x0 at rest.
+        double z2 = (s.b2 - s.a2) * in0;
+        double z1 = (s.b1 - s.a1) * in0 + z2;
+        for (double& v : x) {
+            const double in = v, y = s.b0 * in + z1;
+            z1 = s.b1 * in - s.a1 * y + z2;
+            z2 = s.b2 * in - s.a2 * y;
+            v = y;
+        }
+        in0 = x[0];
+    }
+}
+
+void filtfilt_run(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y) {
+    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1).
+    const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1);
+    std::vector<double> e(n + 2 * pad);
+    for (std::size_t i = 0; i < pad; ++i) {
+        e[i] = 2.0 * x[0] - x[pad - i];
+        e[pad + n + i] = 2.0 * x[n - 1] - x[n - 2 - i];
+    }
+    std::copy(x, x + n, e.begin() + static_cast<std::ptrdiff_t>(pad));
+    sos_pass(sos, e);
+    std::reverse(e.begin(), e.end());
+    sos_pass(sos, e);
+    std::reverse(e.begin(), e.end());
+    std::copy_n(e.begin() + static_cast<std::ptrdiff_t>(pad), n, y);
+}
+
+}  // namespace
+
+std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
+                                         int order) {
+    if (!(cutoff_hz > 0.0) || !(cutoff_hz < rate / 2.0))
+        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " +
+                                    std::to_string(rate / 2.0) + ") Hz, got " + std::to_string(cutoff_hz));
+    if (order < 2 || order > 8 || order % 2 != 0)
+        throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
+    const std::vector<Biquad> sos = butterworth_sections(rate, cutoff_hz, order);
+    std::vector<double> y(x.size(), kNaN);
+    std::size_t i = 0;
+    while (i < x.size()) {
+        if (!std::isfinite(x[i])) {
+            ++i;
+            continue;
+        }
+        std::size_t j = i;
+        while (j < x.size() && std::isfinite(x[j])) ++j;
+        if (j - i >= 2) filtfilt_run(sos, &x[i], j - i, &y[i]);
+        else y[i] = x[i];
+        i = j;
+    }
+    return y;
+}
+
+std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel,
+                                  int half_width, int savgol_order) {
+    const std::ptrdiff_t n = static_cast<std::ptrdiff_t>(x.size()), k = half_width;
+    std::vector<double> y(x.size(), kNaN);
+    if (kernel == "mean") {
+        // Prefix sums of the present values and their count: O(n) for any width.
+        std::vector<double> sum(x.size() + 1, 0.0);
+        std::vector<std::ptrdiff_t> cnt(x.size() + 1, 0);
+        for (std::ptrdiff_t i = 0; i < n; ++i) {
+            const bool ok = std::isfinite(x[i]);
+            sum[i + 1] = sum[i] + (ok ? x[i] : 0.0);
+            cnt[i + 1] = cnt[i] + ok;
+        }
+        for (std::ptrdiff_t i = 0; i < n; ++i) {
+            const std::ptrdiff_t a = std::max<std::ptrdiff_t>(0, i - k), b = std::min(n, i + k + 1);
+            const std::ptrdiff_t c = cnt[b] - cnt[a];
+            if (c > 0) y[i] = (sum[b] - sum[a]) / static_cast<double>(c);
+        }
+        return y;
+    }
+    if (kernel == "gaussian") {
+        const double sigma = std::max(0.5, k / 2.0);
+        std::vector<double> w(static_cast<std::size_t>(k) + 1);
+        for (std::ptrdiff_t t = 0; t <= k; ++t) w[t] = std::exp(-0.5 * (t / sigma) * (t / sigma));
+        for (std::ptrdiff_t i = 0; i < n; ++i) {
+            double s = 0.0, ws = 0.0;
+            for (std::ptrdiff_t t = -k; t <= k; ++t) {
+                const std::ptrdiff_t j = i + t;
+                if (j < 0 || j >= n || !std::isfinite(x[j])) continue;
+                s += w[std::abs(t)] * x[j];
+                ws += w[std::abs(t)];
+            }
+            if (ws > 0.0) y[i] = s / ws;
+        }
+        return y;
+    }
+    if (kernel == "savgol") {
+        const int deg = std::max(0, savgol_order);
+        Eigen::MatrixXd a;
+        Eigen::VectorXd b;
+        for (std::ptrdiff_t i = 0; i < n; ++i) {
+            int present = 0;
+            for (std::ptrdiff_t t = -k; t <= k; ++t) {
+                const std::ptrdiff_t j = i + t;
+                present += j >= 0 && j < n && std::isfinite(x[j]);
+            }
+            if (present == 0) continue;
+            const int d = std::min(deg, present - 1);
+            a.resize(present, d + 1);
+            b.resize(present);
+            int r = 0;
+            for (std::ptrdiff_t t = -k; t <= k; ++t) {
+                const std::ptrdiff_t j = i + t;
+                if (j < 0 || j >= n || !std::isfinite(x[j])) continue;
+                double p = 1.0;
+                for (int c = 0; c <= d; ++c, p *= static_cast<double>(t)) a(r, c) = p;
+                b(r++) = x[j];
+            }
+            // The fitted polynomial at t = 0 is its constant term.
+            y[i] = a.colPivHouseholderQr().solve(b)(0);
+        }
+        return y;
+    }
+    throw std::invalid_argument("unknown smoothing kernel '" + kernel + "'");
+}
+
+DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
+                      const ProgressFn& progress) {
+    const std::string& kernel = o.kernel;
+    if (kernel != "mean" && kernel != "gaussian" && kernel != "savgol" && kernel != "butterworth" &&
+        kernel != "butterworth_global")
+        throw std::invalid_argument("unknown denoise kernel '" + kernel +
+                                    "' (expected mean, gaussian, savgol, butterworth or butterworth_global)");
+    if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
+    DenoiseResult result{take, {}};
+    Take& out = result.take;
+    DenoiseReport& rep = result.report;
+    rep.kernel = kernel;
+    const std::size_t nf = take.num_frames(), nm = take.num_markers();
+    rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
+    const int k = rep.half_width_frames;
+    rep.cutoff_hz = o.cutoff_hz > 0.0 ? o.cutoff_hz : 0.443 * take.rate() / (2.0 * k + 1.0);
+    const bool butter = kernel == "butterworth" || kernel == "butterworth_global";
+    if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
+    if (nf == 0 || (k == 0 && !butter)) return result;
+    auto smooth = [&](const std::vector<double>& s) {
+        return butter ? butterworth_filtfilt(s, take.rate(), rep.cutoff_hz, o.butterworth_order)
+                      : smooth_series(s, kernel, k, o.savgol_order);
+    };
+    std::vector<double> series(nf), smoothed;
+    if (kernel == "butterworth_global") {
+        for (std::size_t m = 0; m < nm; ++m)
+            for (int c = 0; c < 3; ++c) {
+                for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
+                smoothed = smooth(series);
+                for (std::size_t f = 0; f < nf; ++f)
+                    if (take.present(f, m)) out.at(f, m)(c) = smoothed[f];
+            }
+        for (std::size_t f = 0; f < nf; ++f)
+            for (std::size_t m = 0; m < nm; ++m)
+                if (take.present(f, m)) out.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
+        return result;
+    }
+    if (o.iterations < 1) throw std::invalid_argument("iterations must be at least 1");
+    std::optional<MarkerMesh> own;
+    if (!mesh_in) own = MarkerMesh::from_take(take);
+    const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const std::size_t mm = cols.size();
+    const LocalPredictor pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting));
+    // cap: the captured positions in mesh order (spikes become NaN); cur: the
+    // positions the neighbors' estimates are taken from in this round.
+    std::vector<double> cap(nf * mm * 3), cur, phat(nf * mm * 3, kNaN), d(nf * mm * 3, kNaN);
+    std::vector<double> pos;
+    for (std::size_t f = 0; f < nf; ++f) {
+        gather_frame(take, cols, f, pos);
+        std::copy(pos.begin(), pos.end(), cap.begin() + static_cast<std::ptrdiff_t>(f * mm * 3));
+    }
+    cur = cap;
+    std::vector<std::uint8_t> spike(nf * mm, 0);
+    // Eq. 4 for every present sample of frame f: d = p - p^ (p^ from the neighbors only).
+    auto compute_frame = [&](std::size_t f) {
+        const double* cf = &cur[f * mm * 3];
+        for (std::size_t i = 0; i < mm; ++i) {
+            double* ph = &phat[(f * mm + i) * 3];
+            double* di = &d[(f * mm + i) * 3];
+            ph[0] = ph[1] = ph[2] = di[0] = di[1] = di[2] = kNaN;
+            if (!take.present(f, cols[i])) continue;
+            Eigen::Vector3d p;
+            if (pred.predict(static_cast<int>(i), cf, &p) < o.min_neighbors) continue;
+            const double* c0 = &cap[(f * mm + i) * 3];
+            for (int c = 0; c < 3; ++c) {
+                ph[c] = p(c);
+                di[c] = c0[c] - p(c);  // NaN for a spike
+            }
+        }
+    };
+    for (std::size_t f = 0; f < nf; ++f) compute_frame(f);
+    if (o.reject_spikes) {
+        const int w = std::max(k, 2);
+        std::vector<double> r(nf, kNaN), window;
+        std::vector<std::uint8_t> dirty(nf, 0);
+        for (std::size_t i = 0; i < mm; ++i) {
+            // Robust z-score of |d - temporal median of d| (the sample itself left out).
+            for (std::size_t f = 0; f < nf; ++f) {
+                r[f] = kNaN;
+                const double* di = &d[(f * mm + i) * 3];
+                if (!std::isfinite(di[0])) continue;
+                double dev2 = 0.0;
+                for (int c = 0; c < 3 && std::isfinite(dev2); ++c) {
+                    window.clear();
+                    for (std::ptrdiff_t t = -w; t <= w; ++t) {
+                        const std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) + t;
+                        if (g < 0 || g >= static_cast<std::ptrdiff_t>(nf) || t == 0) continue;
+                        const double v = d[(g * mm + i) * 3 + c];
+                        if (std::isfinite(v)) window.push_back(v);
+                    }
+                    if (window.size() < 2) {
+                        dev2 = kNaN;
+                        break;
+                    }
+                    std::nth_element(window.begin(), window.begin() + window.size() / 2, window.end());
+                    const double mdn = window[window.size() / 2];
+                    dev2 += (di[c] - mdn) * (di[c] - mdn);
+                }
+                r[f] = std::sqrt(dev2);
+            }
+            std::vector<double> valid;
+            for (double v : r)
+                if (std::isfinite(v)) valid.push_back(v);
+            if (valid.size() < 10) continue;
+            std::nth_element(valid.begin(), valid.begin() + valid.size() / 2, valid.end());
+            // The median of a 3-D Gaussian's norm (Maxwell) is 1.5382 sigma.
+            const double sigma = valid[valid.size() / 2] / 1.5382;
+            const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
+            for (std::size_t f = 0; f < nf; ++f)
+                if (std::isfinite(r[f]) && r[f] > limit) {
+                    spike[f * mm + i] = 1;
+                    dirty[f] = 1;
+                    rep.spikes.push_back({take.names()[cols[i]], f, r[f], false});
+                }
+        }
+        // Without the spikes, the neighbors' estimates at those frames change.
+        for (std::size_t f = 0; f < nf; ++f)
+            if (dirty[f]) {
+                for (std::size_t i = 0; i < mm; ++i)
+                    if (spike[f * mm + i])
+                        for (int c = 0; c < 3; ++c)
+                            cap[(f * mm + i) * 3 + c] = cur[(f * mm + i) * 3 + c] = kNaN;
+                compute_frame(f);
+            }
+    }
+    // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
+    std::vector<double> dbar(nf * mm * 3, kNaN);
+    ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
+    for (int round = 0; round < o.iterations; ++round) {
+        if (round > 0)
+            for (std::size_t f = 0; f < nf; ++f) compute_frame(f), ticker.tick(round * nf + f);
+        for (std::size_t i = 0; i < mm; ++i)
+            for (int c = 0; c < 3; ++c) {
+                for (std::size_t f = 0; f < nf; ++f) series[f] = d[(f * mm + i) * 3 + c];
+                smoothed = smooth(series);
+                if (kernel == "butterworth") {
+                    // filtfilt leaves spike frames (NaN) empty: bridge them from the run ends.
+                    const std::vector<double> bridge = smooth_series(series, "mean", std::max(k, 2));
+                    for (std::size_t f = 0; f < nf; ++f)
+                        if (!std::isfinite(smoothed[f])) smoothed[f] = bridge[f];
+                }
+                for (std::size_t f = 0; f < nf; ++f) dbar[(f * mm + i) * 3 + c] = smoothed[f];
+            }
+        std::vector<double> next = cur;
+        for (std::size_t f = 0; f < nf; ++f)
+            for (std::size_t i = 0; i < mm; ++i) {
+                if (!take.present(f, cols[i])) continue;
+                const double* ph = &phat[(f * mm + i) * 3];
+                const double* db = &dbar[(f * mm + i) * 3];
+                double* nx = &next[(f * mm + i) * 3];
+                if (std::isfinite(ph[0]) && std::isfinite(db[0]))
+                    for (int c = 0; c < 3; ++c) nx[c] = ph[c] + db[c];
+            }
+        cur.swap(next);
+    }
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const std::size_t m = cols[i];
+            if (!take.present(f, m)) continue;
+            const double* ph = &phat[(f * mm + i) * 3];
+            const double* db = &dbar[(f * mm + i) * 3];
+            const bool is_spike = spike[f * mm + i];
+            if (!std::isfinite(ph[0]) || !std::isfinite(db[0])) {
+                if (is_spike) {
+                    out.at(f, m).setConstant(kNaN);
+                    out.flags()[f * nm + m] = 0;
+                } else {
+                    ++rep.unfiltered;
+                }
+                continue;
+            }
+            for (int c = 0; c < 3; ++c) out.at(f, m)(c) = cur[(f * mm + i) * 3 + c];
+            std::uint8_t& fl = out.flags()[f * nm + m];
+            fl = static_cast<std::uint8_t>(is_spike ? (kFilled | kFiltered) : (fl | kFiltered));
+            ++rep.filtered;
+        }
+    for (Spike& s : rep.spikes) {
+        s.refilled = out.present(s.frame, take.marker_index(s.marker));
+        ++rep.spikes_removed;
+    }
+    return result;
+}
+
+}  // namespace facecap_pcl

@@ -1,0 +1,270 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: greedy labeling with whole-span consistency.
+#include "facecap_pcl/labeling.h"
+
+#include <pcl/kdtree/kdtree_flann.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <map>
+#include <optional>
+#include <set>
+#include <stdexcept>
+
+#include "facecap_pcl/local_coords.h"
+#include "facecap_pcl/point_cloud.h"
+
+namespace facecap_pcl {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+struct Fragment {
+    std::size_t column = 0;
+    std::vector<std::size_t> frames;
+    bool assigned = false;
+    // The best candidate seen, for the rejection report.
+    std::string reason = "no marker estimate within the threshold at any probe frame";
+    int nearest = -1;
+    double nearest_mean = kNaN;
+};
+
+struct Evaluation {
+    bool ok = false;
+    double mean = kNaN;
+    std::string reason;
+};
+
+struct Proposal {
+    double mean;
+    std::size_t fragment;
+    int marker;  // mesh index
+};
+
+// Undoes swaps: at a frame where markers i and k both sit far from their
+// neighbor estimates but each sits near the other's, exchange them.
+std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::vector<int>& cols,
+                               const LocalPredictor& pred, double thr, int min_neighbors) {
+    std::map<std::pair<int, int>, std::vector<std::size_t>> swapped;
+    std::vector<double> pos;
+    const std::size_t mm = cols.size();
+    std::vector<int> flagged;
+    for (std::size_t f = 0; f < take.num_frames(); ++f) {
+        gather_frame(take, cols, f, pos);
+        flagged.clear();
+        Eigen::Vector3d p;
+        for (std::size_t i = 0; i < mm; ++i) {
+            if (!finite3(&pos[3 * i])) continue;
+            if (pred.predict(static_cast<int>(i), pos.data(), &p) < min_neighbors) continue;
+            if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - p).norm() > thr)
+                flagged.push_back(static_cast<int>(i));
+        }
+        std::set<int> done;
+        for (std::size_t a = 0; a < flagged.size(); ++a)
+            for (std::size_t b = a + 1; b < flagged.size(); ++b) {
+                const int i = flagged[a], k = flagged[b];
+                if (done.count(i) || done.count(k)) continue;
+                Eigen::Vector3d pi, pk;
+                if (pred.predict(i, pos.data(), &pi, k) < min_neighbors ||
+                    pred.predict(k, pos.data(), &pk, i) < min_neighbors)
+                    continue;
+                const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
+                const double kept = (xi - pi).norm() + (xk - pk).norm();
+                const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
+                if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
+                    const Eigen::Vector3d tmp = take.at(f, cols[i]);
+                    take.at(f, cols[i]) = take.at(f, cols[k]);
+                    take.at(f, cols[k]) = tmp;
+                    for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
+                    done.insert(i);
+                    done.insert(k);
+                    swapped[{std::min(i, k), std::max(i, k)}].push_back(f);
+                }
+            }
+    }
+    std::vector<SwapFix> runs;
+    for (const auto& [pair, frames] : swapped) {
+        std::size_t s = 0;
+        while (s < frames.size()) {
+            std::size_t e = s;
+            while (e + 1 < frames.size() && frames[e + 1] == frames[e] + 1) ++e;
+            runs.push_back({mesh.names()[pair.first], mesh.names()[pair.second], frames[s], frames[e]});
+            s = e + 1;
+        }
+    }
+    return runs;
+}
+
+}  // namespace
+
+LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o,
+                  const ProgressFn& progress) {
+    if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
+    if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
+    LabelResult result{take, {}};
+    Take& out = result.take;
+    LabelReport& rep = result.report;
+    std::optional<MarkerMesh> own;
+    if (!mesh_in) own = MarkerMesh::from_take(take);
+    const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const std::size_t mm = cols.size(), nf = take.num_frames(), nm = take.num_markers();
+    const LocalPredictor pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting));
+    const double thr = o.threshold_ratio * mesh.mean_edge_length();
+    const double accept = o.accept_ratio * mesh.mean_edge_length();
+    rep.threshold = thr;
+    if (o.fix_swaps) rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors);
+
+    std::vector<Fragment> frags;
+    for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {
+        Fragment fr;
+        fr.column = u;
+        for (std::size_t f = 0; f < nf; ++f)
+            if (take.unlabeled_present(f, u)) fr.frames.push_back(f);
+        if (!fr.frames.empty()) frags.push_back(std::move(fr));
+    }
+    const std::size_t stride =
+            std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(o.probe_interval_s * take.rate())));
+    std::vector<double> pos;
+    // Whole-span check of fragment u as marker i (mesh index).
+    auto evaluate = [&](const Fragment& fr, int i) {
+        Evaluation ev;
+        for (std::size_t g : fr.frames)
+            if (out.present(g, cols[i])) {
+                ev.reason = "overlaps the trajectory of its nearest marker in time";
+                return ev;
+            }
+        std::size_t n_eval = 0, n_out = 0;
+        double sum = 0.0;
+        Eigen::Vector3d p;
+        for (std::size_t g : fr.frames) {
+            gather_frame(out, cols, g, pos);
+            if (pred.predict(i, pos.data(), &p) < o.min_neighbors) continue;
+            const double dist = (take.unlabeled_at(g, fr.column) - p).norm();
+            ++n_eval;
+            n_out += dist > thr;
+            sum += dist;
+        }
+        ev.mean = n_eval ? sum / static_cast<double>(n_eval) : kNaN;
+        const double need = std::max(std::min<double>(o.min_evidence_frames, fr.frames.size()),
+                                     o.min_evidence * fr.frames.size());
+        if (n_eval == 0 || static_cast<double>(n_eval) < need) {
+            ev.reason = "too few frames where its nearest marker could be estimated";
+            return ev;
+        }
+        if (static_cast<double>(n_out) > o.max_outlier_fraction * n_eval || !(ev.mean <= accept)) {
+            ev.reason = "drifts away from its nearest marker's estimate over its span";
+            return ev;
+        }
+        ev.ok = true;
+        return ev;
+    };
+    auto note = [&](Fragment& fr, int i, const Evaluation& ev) {
+        if (fr.nearest < 0 || (std::isfinite(ev.mean) && !(ev.mean >= fr.nearest_mean))) {
+            fr.nearest = i;
+            fr.nearest_mean = ev.mean;
+            fr.reason = ev.ok ? "another fragment fits its marker better" : ev.reason;
+        }
+    };
+    for (int round = 0; round < o.max_rounds; ++round) {
+        ++rep.rounds;
+        // Probe frames: each unassigned fragment every `stride` frames and at its end.
+        std::set<std::size_t> probes;
+        for (const Fragment& fr : frags) {
+            if (fr.assigned) continue;
+            for (std::size_t k = 0; k < fr.frames.size(); k += stride) probes.insert(fr.frames[k]);
+            probes.insert(fr.frames.back());
+        }
+        std::set<std::pair<std::size_t, int>> tried;
+        std::vector<Proposal> proposals;
+        std::vector<int> frag_of_column(take.num_unlabeled(), -1);
+        for (std::size_t k = 0; k < frags.size(); ++k)
+            if (!frags[k].assigned) frag_of_column[frags[k].column] = static_cast<int>(k);
+        pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+        std::vector<int> hits;
+        std::vector<float> sqd;
+        ProgressTicker ticker(progress, "label (round " + std::to_string(round + 1) + ")", probes.size());
+        std::size_t probe_no = 0;
+        for (std::size_t f : probes) {
+            ticker.tick(probe_no++);
+            FrameCloud cloud{pcl::PointCloud<pcl::PointXYZ>::Ptr(new pcl::PointCloud<pcl::PointXYZ>), {}};
+            for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {
+                if (frag_of_column[u] < 0 || !take.unlabeled_present(f, u)) continue;
+                const auto v = take.unlabeled_at(f, u);
+                cloud.cloud->push_back(pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()),
+                                                     static_cast<float>(v.z())));
+                cloud.ids.push_back(frag_of_column[u]);
+            }
+            if (cloud.cloud->empty()) continue;
+            tree.setInputCloud(cloud.cloud);
+            gather_frame(out, cols, f, pos);
+            const std::vector<double> frame_pos = pos;
+            for (std::size_t i = 0; i < mm; ++i) {
+                if (finite3(&frame_pos[3 * i])) continue;
+                if (pred.present_neighbors(static_cast<int>(i), frame_pos.data()) < o.min_neighbors) continue;
+                Eigen::Vector3d p;
+                if (pred.predict(static_cast<int>(i), frame_pos.data(), &p) < o.min_neighbors) continue;
+                const pcl::PointXYZ q(static_cast<float>(p.x()), static_cast<float>(p.y()),
+                                      static_cast<float>(p.z()));
+                if (tree.radiusSearch(q, thr, hits, sqd) <= 0) continue;
+                for (int h : hits) {
+                    const std::size_t fk = static_cast<std::size_t>(cloud.ids[h]);
+                    if (!tried.insert({fk, static_cast<int>(i)}).second) continue;
+                    const Evaluation ev = evaluate(frags[fk], static_cast<int>(i));
+                    note(frags[fk], static_cast<int>(i), ev);
+                    if (ev.ok) proposals.push_back({ev.mean, fk, static_cast<int>(i)});
+                }
+            }
+        }
+        // The best total fit wins a contested fragment or marker.
+        std::sort(proposals.begin(), proposals.end(), [](const Proposal& a, const Proposal& b) {
+            return a.mean < b.mean || (a.mean == b.mean && a.fragment < b.fragment);
+        });
+        std::size_t applied = 0;
+        for (const Proposal& pr : proposals) {
+            Fragment& fr = frags[pr.fragment];
+            if (fr.assigned) continue;
+            const std::size_t m = static_cast<std::size_t>(cols[pr.marker]);
+            bool overlap = false;
+            for (std::size_t g : fr.frames) overlap |= out.present(g, m);
+            if (overlap) continue;
+            for (std::size_t g : fr.frames) {
+                out.at(g, m) = take.unlabeled_at(g, fr.column);
+                out.flags()[g * nm + m] = kLabeled;
+                out.unlabeled_at(g, fr.column).setConstant(kNaN);
+            }
+            fr.assigned = true;
+            ++applied;
+            rep.labeled_samples += fr.frames.size();
+            rep.assignments.push_back({take.unlabeled_names()[fr.column], take.names()[m], fr.frames.front(),
+                                       fr.frames.back(), fr.frames.size(), pr.mean});
+        }
+        if (applied == 0) break;
+    }
+    // Keep only the fragments nobody took.
+    std::vector<std::string> keep_names;
+    std::vector<std::size_t> keep;
+    for (const Fragment& fr : frags)
+        if (!fr.assigned) {
+            keep.push_back(fr.column);
+            keep_names.push_back(take.unlabeled_names()[fr.column]);
+            LabelRejection rj;
+            rj.fragment = take.unlabeled_names()[fr.column];
+            rj.first = fr.frames.front();
+            rj.last = fr.frames.back();
+            rj.samples = fr.frames.size();
+            rj.reason = fr.reason;
+            rj.nearest_marker = fr.nearest >= 0 ? mesh.names()[fr.nearest] : "";
+            rj.nearest_mean_distance = fr.nearest_mean;
+            rep.rejections.push_back(rj);
+        }
+    std::vector<double> rest(nf * keep.size() * 3);
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t k = 0; k < keep.size(); ++k)
+            for (int c = 0; c < 3; ++c) rest[(f * keep.size() + k) * 3 + c] = take.unlabeled_at(f, keep[k])(c);
+    out.set_unlabeled(std::move(rest), std::move(keep_names));
+    return result;
+}
+
+}  // namespace facecap_pcl

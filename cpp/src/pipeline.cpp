@@ -1,0 +1,36 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: the cleaning pipeline.
+#include "facecap_pcl/pipeline.h"
+
+namespace facecap_pcl {
+
+CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
+                  const ProgressFn& progress) {
+    CleanResult result{take, mesh ? *mesh : MarkerMesh::from_take(take, std::nullopt, options.mesh_options), {}};
+    CleanReport& rep = result.report;
+    rep.frames = take.num_frames();
+    rep.markers = take.num_markers();
+    rep.missing_before = take.num_frames() * take.num_markers() - take.count_present();
+    if (options.label) {
+        LabelResult r = label(result.take, &result.mesh, options.label_options, progress);
+        result.take = std::move(r.take);
+        rep.label = std::move(r.report);
+        rep.labeled = true;
+    }
+    if (options.fill) {
+        GapFillResult r = fill_gaps(result.take, &result.mesh, options.fill_options, progress);
+        result.take = std::move(r.take);
+        rep.fill = std::move(r.report);
+        rep.filled = true;
+    }
+    if (options.denoise) {
+        DenoiseResult r = denoise(result.take, &result.mesh, options.denoise_options, progress);
+        result.take = std::move(r.take);
+        rep.denoise = std::move(r.report);
+        rep.denoised = true;
+    }
+    rep.missing_after = take.num_frames() * take.num_markers() - result.take.count_present();
+    return result;
+}
+
+}  // namespace facecap_pcl

@@ -1,0 +1,92 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl bindings: denoise and its filters.
+#include <pybind11/numpy.h>
+#include <pybind11/stl.h>
+
+#include "bind_util.h"
+#include "bindings.h"
+#include "facecap_pcl/denoising.h"
+
+namespace py = pybind11;
+
+namespace facecap_pcl {
+namespace bindings {
+
+void bind_denoising(py::module_& m) {
+    py::class_<DenoiseOptions> opts(m, "DenoiseOptions", "Options for denoise.");
+    def_kwargs_init(opts);
+    opts.def_readwrite("kernel", &DenoiseOptions::kernel,
+                       "'mean' (default), 'gaussian', 'savgol', 'butterworth', or 'butterworth_global'.")
+            .def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
+                           "Window half-width in seconds (paper: 5 frames at 120 Hz).")
+            .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,
+                           "Butterworth cutoff (0: the mean window's -3 dB cutoff).")
+            .def_readwrite("butterworth_order", &DenoiseOptions::butterworth_order)
+            .def_readwrite("savgol_order", &DenoiseOptions::savgol_order)
+            .def_readwrite("iterations", &DenoiseOptions::iterations,
+                           "Rounds of p <- p^(p) + S(p_captured - p^(p)); 1 is the paper's Eq. 6.")
+            .def_readwrite("frame_method", &DenoiseOptions::frame_method, "'fit' or 'lipman'.")
+            .def_readwrite("weighting", &DenoiseOptions::weighting, "'residual' or 'uniform'.")
+            .def_readwrite("min_neighbors", &DenoiseOptions::min_neighbors)
+            .def_readwrite("reject_spikes", &DenoiseOptions::reject_spikes)
+            .def_readwrite("spike_z", &DenoiseOptions::spike_z, "Robust z-score above which a sample is a spike.")
+            .def_readwrite("spike_min", &DenoiseOptions::spike_min,
+                           "...and its jump exceeds this x the mean edge length.")
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "DenoiseOptions",
+                                   {"kernel", "half_width_s", "cutoff_hz", "reject_spikes", "spike_z"});
+            });
+    py::class_<Spike>(m, "Spike", "A rejected spike.")
+            .def_readonly("marker", &Spike::marker)
+            .def_readonly("frame", &Spike::frame)
+            .def_readonly("size", &Spike::size)
+            .def_readonly("refilled", &Spike::refilled)
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "Spike", {"marker", "frame", "size", "refilled"});
+            });
+    py::class_<DenoiseReport>(m, "DenoiseReport")
+            .def_readonly("kernel", &DenoiseReport::kernel)
+            .def_readonly("half_width_frames", &DenoiseReport::half_width_frames)
+            .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz)
+            .def_readonly("filtered", &DenoiseReport::filtered)
+            .def_readonly("unfiltered", &DenoiseReport::unfiltered)
+            .def_readonly("spikes_removed", &DenoiseReport::spikes_removed)
+            .def_readonly("spikes", &DenoiseReport::spikes)
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "DenoiseReport",
+                                   {"kernel", "half_width_frames", "filtered", "unfiltered", "spikes_removed"});
+            });
+    py::class_<DenoiseResult>(m, "DenoiseResult")
+            .def_readonly("take", &DenoiseResult::take)
+            .def_readonly("report", &DenoiseResult::report);
+
+    m.def(
+            "denoise",
+            [](const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options) {
+                return denoise(take, mesh, options);
+            },
+            py::arg("take"), py::arg("mesh") = nullptr, py::arg("options") = DenoiseOptions(),
+            py::call_guard<py::gil_scoped_release>(), R"doc(Remove noise in local coordinates (Eqs. 4-6).
+
+The local deformation d = p - p^ (captured minus the neighbors' estimate) is
+smoothed over time and put back on the estimate, so a rigid motion keeps the
+face's shape and nothing lags. Spikes are treated as missing and refilled.
+
+Returns
+-------
+DenoiseResult
+    ``result.take`` (changed samples carry FILTERED; refilled spikes also
+    FILLED) and ``result.report``.
+)doc");
+    m.def("butterworth_filtfilt",
+          [](const std::vector<double>& x, double rate, double cutoff_hz, int order) {
+              return butterworth_filtfilt(x, rate, cutoff_hz, order);
+          },
+          py::arg("x"), py::arg("rate"), py::arg("cutoff_hz"), py::arg("order") = 2,
+          "Zero-phase Butterworth low-pass of a series (NaN splits it into runs).");
+    m.def("smooth_series", &smooth_series, py::arg("x"), py::arg("kernel"), py::arg("half_width"),
+          py::arg("savgol_order") = 2, "NaN-aware mean / gaussian / savgol smoothing of a series.");
+}
+
+}  // namespace bindings
+}  // namespace facecap_pcl

@@ -1,0 +1,49 @@
+# SPDX-License-Identifier: MIT
+"""The cleaning pipeline as Python sees it."""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+from . import _core
+from .report import to_dict, to_json
+
+
+def clean(
+    take: "_core.Take",
+    mesh: Optional["_core.MarkerMesh"] = None,
+    options: Optional["_core.CleanOptions"] = None,
+    progress: Optional[Callable[[str, float], None]] = None,
+) -> "_core.CleanResult":
+    """Label fragments, fill gaps and denoise, in that order.
+
+    Parameters
+    ----------
+    take : Take
+    mesh : MarkerMesh, optional
+        Default: ``MarkerMesh.from_take(take)`` (the first frame with every marker).
+    options : CleanOptions, optional
+        Which stages run (``label``, ``fill``, ``denoise``) and their options.
+    progress : callable(stage: str, fraction: float), optional
+        Called about every 1% of each stage (from the worker thread, with the
+        GIL held); exceptions it raises are reported and ignored.
+
+    Returns
+    -------
+    CleanResult
+        ``result.take``: the cleaned take, with LABELED / FILLED / FILTERED
+        flags; ``result.mesh``: the marker mesh used; ``result.report``: one
+        report for all stages (``result.report.to_json()``).
+    """
+    return _core._clean(take, mesh, options if options is not None else _core.CleanOptions(), progress)
+
+
+# Every report type serializes the same way.
+for _cls in (
+    _core.CleanReport,
+    _core.LabelReport,
+    _core.GapFillReport,
+    _core.DenoiseReport,
+):
+    _cls.to_dict = to_dict
+    _cls.to_json = to_json

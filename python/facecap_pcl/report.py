@@ -1,0 +1,43 @@
+# SPDX-License-Identifier: MIT
+"""Turning the C++ report structs into plain dicts and JSON."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+
+def to_dict(obj: Any) -> Any:
+    """Recursively convert a report (pybind11 struct, list, number) to plain data.
+
+    NaN becomes None so that the result is valid JSON.
+    """
+    if obj is None or isinstance(obj, (bool, int, str)):
+        return obj
+    if isinstance(obj, float):
+        return None if math.isnan(obj) else obj
+    if isinstance(obj, np.generic):
+        return to_dict(obj.item())
+    if isinstance(obj, np.ndarray):
+        return [to_dict(v) for v in obj.tolist()]
+    if isinstance(obj, dict):
+        return {str(k): to_dict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_dict(v) for v in obj]
+    out = {}
+    for name in dir(type(obj)):
+        if name.startswith("_"):
+            continue
+        attr = getattr(type(obj), name)
+        if isinstance(attr, property) or type(attr).__name__ == "property":
+            out[name] = to_dict(getattr(obj, name))
+    return out
+
+
+def to_json(obj: Any, **kwargs) -> str:
+    """JSON text of a report (see to_dict)."""
+    kwargs.setdefault("indent", 2)
+    return json.dumps(to_dict(obj), **kwargs)
