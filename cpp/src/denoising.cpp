@@ -289,7 +289,8 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             }
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
-    std::vector<double> dbar(nf * mm * 3, kNaN);
+    std::vector<double> dbar(nf * mm * 3, kNaN), prev_phat, prev_dbar;
+    double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         if (round > 0)
@@ -307,16 +308,36 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 for (std::size_t f = 0; f < nf; ++f) dbar[(f * mm + i) * 3 + c] = smoothed[f];
             }
         std::vector<double> next = cur;
+        double change = 0.0;
+        std::size_t changed = 0;
         for (std::size_t f = 0; f < nf; ++f)
             for (std::size_t i = 0; i < mm; ++i) {
                 if (!take.present(f, cols[i])) continue;
                 const double* ph = &phat[(f * mm + i) * 3];
                 const double* db = &dbar[(f * mm + i) * 3];
                 double* nx = &next[(f * mm + i) * 3];
-                if (std::isfinite(ph[0]) && std::isfinite(db[0]))
-                    for (int c = 0; c < 3; ++c) nx[c] = ph[c] + db[c];
+                const double* cu = &cur[(f * mm + i) * 3];
+                if (!std::isfinite(ph[0]) || !std::isfinite(db[0])) continue;
+                for (int c = 0; c < 3; ++c) {
+                    nx[c] = ph[c] + db[c];
+                    if (std::isfinite(cu[c])) change += (nx[c] - cu[c]) * (nx[c] - cu[c]);
+                }
+                ++changed;
             }
+        // Each round's update must shrink: where the neighbor extrapolation of
+        // a mesh amplifies some mode, the rounds would diverge. Stop there and
+        // keep the previous round (its estimates and smoothed d, too).
+        change = changed ? std::sqrt(change / static_cast<double>(changed)) : 0.0;
+        if (round >= 2 && change > last_change) {
+            phat.swap(prev_phat);
+            dbar.swap(prev_dbar);
+            break;
+        }
+        last_change = change;
+        prev_phat = phat;
+        prev_dbar = dbar;
         cur.swap(next);
+        rep.iterations = round + 1;
     }
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {

@@ -125,6 +125,21 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
             *d = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i) - p;
             return true;
         };
+        const std::size_t window = std::max<std::size_t>(
+                1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
+        // Mean d over the captured run next to a gap end, walking away from it.
+        auto end_deformation = [&](std::size_t start, int step, int i, Eigen::Vector3d* d) {
+            Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
+            std::size_t n = 0;
+            for (std::size_t k = 0; k < window; ++k) {
+                const long f = static_cast<long>(start) + step * static_cast<long>(k);
+                if (f < 0 || f >= static_cast<long>(nf) || !take.present(f, cols[i])) break;
+                if (deformation_at(static_cast<std::size_t>(f), i, &one)) sum += one, ++n;
+            }
+            if (n == 0) return false;
+            *d = sum / static_cast<double>(n);
+            return true;
+        };
         for (const Gap& g : gaps) {
             const int i = mesh_of[g.marker];
             if (i < 0) continue;
@@ -132,8 +147,8 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
             b.first = g.first;
             b.end = g.first + g.length;
             if (method == "local") {
-                if (g.first > 0) b.has0 = deformation_at(g.first - 1, i, &b.d0);
-                if (b.end < nf) b.has1 = deformation_at(b.end, i, &b.d1);
+                if (g.first > 0) b.has0 = end_deformation(g.first - 1, -1, i, &b.d0);
+                if (b.end < nf) b.has1 = end_deformation(b.end, +1, i, &b.d1);
             }
             blend[i].push_back(b);
         }

@@ -47,6 +47,7 @@ void bind_denoising(py::module_& m) {
     py::class_<DenoiseReport>(m, "DenoiseReport")
             .def_readonly("kernel", &DenoiseReport::kernel)
             .def_readonly("half_width_frames", &DenoiseReport::half_width_frames)
+            .def_readonly("iterations", &DenoiseReport::iterations, "Rounds actually used.")
             .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz)
             .def_readonly("filtered", &DenoiseReport::filtered)
             .def_readonly("unfiltered", &DenoiseReport::unfiltered)

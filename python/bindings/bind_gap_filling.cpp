@@ -25,6 +25,8 @@ void bind_gap_filling(py::module_& m) {
             .def_readwrite("max_gap_s", &GapFillOptions::max_gap_s, "The same limit in seconds (0: none).")
             .def_readwrite("min_neighbors", &GapFillOptions::min_neighbors,
                            "Neighbors needed to estimate a marker.")
+            .def_readwrite("blend_window_s", &GapFillOptions::blend_window_s,
+                           "'local': d at a gap end is averaged over this many seconds.")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "GapFillOptions",
                                    {"method", "frame_method", "weighting", "max_gap_frames", "max_gap_s", "min_neighbors"});

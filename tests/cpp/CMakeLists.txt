@@ -5,6 +5,11 @@ include(GoogleTest)
 add_executable(facecap_tests
   test_take.cpp
   test_io.cpp
+  test_marker_mesh.cpp
+  test_local_coords.cpp
+  test_gap_filling.cpp
+  test_denoising.cpp
+  test_labeling.cpp
 )
 target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
 target_compile_options(facecap_tests PRIVATE -Wall -Wextra

@@ -10,6 +10,8 @@
 #include <random>
 #include <string>
 
+#include <Eigen/Geometry>
+
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
@@ -69,6 +71,44 @@ inline double max_abs_diff(const Take& a, const Take& b) {
         if (std::isfinite(a.positions()[i]))
             d = std::max(d, std::abs(a.positions()[i] - b.positions()[i]));
     return d;
+}
+
+}  // namespace testing
+}  // namespace facecap_pcl
+
+namespace facecap_pcl {
+namespace testing {
+
+/// A synthetic "face": a 6 x 5 grid of markers on a spherical cap (radius
+/// 120 mm, spacing ~25 mm), moving rigidly with a smooth rotation and
+/// translation; `bend` adds a non-rigid sinusoidal bulge of that amplitude.
+inline Take make_face_take(std::size_t frames = 120, double bend = 0.0) {
+    std::vector<std::string> names;
+    RowMatrixX3d ref(30, 3);
+    for (int r = 0; r < 5; ++r)
+        for (int c = 0; c < 6; ++c) {
+            const double x = (c - 2.5) * 25.0 + (r % 2) * 7.0, y = (r - 2.0) * 25.0;
+            const double z = std::sqrt(120.0 * 120.0 - x * x - y * y) - 120.0;
+            ref.row(r * 6 + c) << x, y, z;
+            names.push_back("M" + std::to_string(r) + std::to_string(c));
+        }
+    Take t(frames, names, 120.0, "mm");
+    for (std::size_t f = 0; f < frames; ++f) {
+        const double s = static_cast<double>(f) / 120.0;
+        const Eigen::Matrix3d rot =
+                (Eigen::AngleAxisd(0.6 * std::sin(2.1 * s), Eigen::Vector3d::UnitY()) *
+                 Eigen::AngleAxisd(0.3 * std::sin(1.3 * s + 0.4), Eigen::Vector3d::UnitX()) *
+                 Eigen::AngleAxisd(0.2 * std::cos(0.7 * s), Eigen::Vector3d::UnitZ()))
+                        .toRotationMatrix();
+        const Eigen::Vector3d shift(40.0 * std::sin(s), 15.0 * s, 1000.0 + 10.0 * std::cos(3.0 * s));
+        for (int m = 0; m < 30; ++m) {
+            Eigen::Vector3d p = ref.row(m).transpose();
+            if (bend != 0.0 && f > 0) p.z() += bend * std::sin(4.0 * s) * std::cos(p.x() / 40.0);
+            t.at(f, m) = rot * p + shift;
+        }
+    }
+    t.mark_present_as_captured();
+    return t;
 }
 
 }  // namespace testing

@@ -31,7 +31,8 @@ struct DenoiseOptions {
     /// p^ comes from the previous round's denoised positions, while d is
     /// always measured against the captured data, so nothing is smoothed
     /// twice. 1 is the paper's Eq. 6 exactly; more rounds also remove the
-    /// neighbors' own noise from the estimate.
+    /// neighbors' own noise from the estimate. Rounds stop early (keeping the
+    /// last good one) when an update grows instead of shrinking.
     int iterations = 5;
     std::string frame_method = "fit";
     /// Uniform weights average the neighbors' noise best (measured); the
@@ -58,6 +59,7 @@ struct Spike {
 struct DenoiseReport {
     std::string kernel;
     int half_width_frames = 0;
+    int iterations = 0;  ///< rounds actually used (see DenoiseOptions::iterations)
     double cutoff_hz = 0.0;
     std::size_t filtered = 0;    ///< samples changed by the filter
     std::size_t unfiltered = 0;  ///< present samples with no usable neighbors (kept)

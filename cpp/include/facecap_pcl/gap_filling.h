@@ -29,6 +29,10 @@ struct GapFillOptions {
     double max_gap_s = 0.0;
     /// A marker is estimated only from at least this many present neighbors.
     int min_neighbors = 2;
+    /// "local": the deformation d at each gap end is the mean over up to this
+    /// many seconds of captured samples next to the gap, so that the noise of
+    /// one sample is not carried across the whole gap.
+    double blend_window_s = 0.05;
 };
 
 /// A gap that stayed (partly) missing, and why.

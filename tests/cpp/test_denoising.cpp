@@ -1,0 +1,114 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: denoising.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "facecap_pcl/denoising.h"
+#include "test_util.h"
+
+namespace facecap_pcl {
+namespace {
+
+double edge_rms(const Take& a, const Take& truth, const MarkerMesh& mesh) {
+    double s = 0.0;
+    std::size_t n = 0;
+    for (std::size_t f = 0; f < a.num_frames(); ++f)
+        for (const auto& [i, j] : mesh.edges()) {
+            const double la = (a.at(f, i) - a.at(f, j)).norm(), lt = (truth.at(f, i) - truth.at(f, j)).norm();
+            s += (la - lt) * (la - lt);
+            ++n;
+        }
+    return std::sqrt(s / static_cast<double>(n));
+}
+
+double rms(const Take& a, const Take& truth) {
+    double s = 0.0;
+    std::size_t n = 0;
+    for (std::size_t f = 0; f < a.num_frames(); ++f)
+        for (std::size_t m = 0; m < a.num_markers(); ++m)
+            if (a.present(f, m)) s += (a.at(f, m) - truth.at(f, m)).squaredNorm(), ++n;
+    return std::sqrt(s / static_cast<double>(n));
+}
+
+class Kernels : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(Kernels, RigidMotionKeepsTheShape) {
+    const Take t = testing::make_face_take(240);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    DenoiseOptions o;
+    o.kernel = GetParam();
+    const DenoiseResult r = denoise(t, &mesh, o);
+    EXPECT_LT(testing::max_abs_diff(r.take, t), 1e-6) << GetParam();
+    EXPECT_LT(edge_rms(r.take, t, mesh), 1e-7);
+    EXPECT_EQ(r.report.spikes_removed, 0u);
+    EXPECT_EQ(r.report.filtered, 240u * 30u);
+}
+
+INSTANTIATE_TEST_SUITE_P(All, Kernels, ::testing::Values("butterworth", "mean", "gaussian", "savgol"));
+
+TEST(Denoising, GlobalButterworthBreaksTheShapeUnderRotationButLocalDoesNot) {
+    const Take t = testing::make_face_take(480);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    DenoiseOptions local, global;
+    global.kernel = "butterworth_global";
+    local.cutoff_hz = global.cutoff_hz = 1.0;
+    const double e_local = edge_rms(denoise(t, &mesh, local).take, t, mesh);
+    const double e_global = edge_rms(denoise(t, &mesh, global).take, t, mesh);
+    EXPECT_LT(e_local, 1e-6);
+    EXPECT_GT(e_global, 1e-3);
+}
+
+TEST(Denoising, RemovesNoiseAndSpikes) {
+    const Take truth = testing::make_face_take(600, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = truth;
+    std::mt19937 gen(5);
+    std::normal_distribution<double> n(0.0, 1.0);
+    for (double& v : noisy.positions()) v += n(gen);
+    const std::size_t spike_f = 300, spike_m = 14;
+    noisy.at(spike_f, spike_m) += Eigen::Vector3d(12.0, 0.0, 0.0);
+    const DenoiseResult r = denoise(noisy, &mesh, {});
+    // This face turns faster than the real takes; docs/cleaning.md has the real-data bar.
+    EXPECT_LT(rms(r.take, truth), 0.7 * rms(noisy, truth));
+    EXPECT_GE(r.report.iterations, 2);
+    bool found = false;
+    for (const Spike& s : r.report.spikes) found |= s.frame == spike_f && s.marker == "M22" && s.refilled;
+    EXPECT_TRUE(found);
+    EXPECT_LT((r.take.at(spike_f, spike_m) - truth.at(spike_f, spike_m)).norm(), 3.0);
+    EXPECT_EQ(r.take.flag(spike_f, spike_m), kFilled | kFiltered);
+    EXPECT_EQ(r.take.flag(10, 3), kCaptured | kFiltered);
+}
+
+TEST(Denoising, WindowsDoNotSpreadGaps) {
+    Take t = testing::make_face_take(100);
+    for (std::size_t f = 40; f < 50; ++f) t.at(f, 14).setConstant(std::nan(""));
+    const DenoiseResult r = denoise(t, nullptr, {});
+    for (std::size_t f = 0; f < 100; ++f) EXPECT_EQ(r.take.present(f, 14), f < 40 || f >= 50) << f;
+    EXPECT_LT(testing::max_abs_diff(r.take, t), 1e-6);
+}
+
+TEST(Denoising, SmoothSeriesIgnoresMissingSamples) {
+    const std::vector<double> x{1.0, 2.0, std::nan(""), 4.0, 5.0};
+    const std::vector<double> m = smooth_series(x, "mean", 1);
+    EXPECT_DOUBLE_EQ(m[0], 1.5);
+    EXPECT_DOUBLE_EQ(m[1], 1.5);
+    EXPECT_DOUBLE_EQ(m[2], 3.0);
+    EXPECT_DOUBLE_EQ(m[4], 4.5);
+    const std::vector<double> s = smooth_series({0, 1, 4, 9, 16, 25, 36}, "savgol", 2, 2);
+    for (std::size_t i = 0; i < s.size(); ++i) EXPECT_NEAR(s[i], double(i * i), 1e-9);  // exact on a parabola
+    EXPECT_THROW(smooth_series(x, "median", 1), std::invalid_argument);
+}
+
+TEST(Denoising, ButterworthKeepsDcAndRemovesHighFrequency) {
+    std::vector<double> x(400);
+    for (std::size_t i = 0; i < x.size(); ++i) x[i] = 5.0 + std::sin(2 * M_PI * 40.0 * i / 120.0);
+    const std::vector<double> y = butterworth_filtfilt(x, 120.0, 4.0, 4);
+    for (std::size_t i = 50; i < 350; ++i) EXPECT_NEAR(y[i], 5.0, 0.01);
+    EXPECT_THROW(butterworth_filtfilt(x, 120.0, 70.0), std::invalid_argument);
+    EXPECT_THROW(butterworth_filtfilt(x, 120.0, 4.0, 3), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace facecap_pcl

@@ -1,0 +1,157 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: gap filling.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "facecap_pcl/gap_filling.h"
+#include "facecap_pcl/io/io.h"
+#include "test_util.h"
+
+namespace facecap_pcl {
+namespace {
+
+void cut(Take& t, std::size_t m, std::size_t first, std::size_t last) {
+    for (std::size_t f = first; f <= last; ++f) {
+        t.at(f, m).setConstant(std::nan(""));
+        t.flags()[f * t.num_markers() + m] = 0;
+    }
+}
+
+class MeshMethods : public ::testing::TestWithParam<const char*> {};
+
+TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
+    const Take truth = testing::make_face_take(120);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    cut(t, 14, 20, 80);  // interior marker
+    cut(t, 0, 30, 119);  // a corner, to the end of the take
+    cut(t, 15, 50, 60);  // a neighbor of 14, at the same time
+    GapFillOptions o;
+    o.method = GetParam();
+    const GapFillResult r = fill_gaps(t, &mesh, o);
+    EXPECT_EQ(r.report.still_missing, 0u);
+    EXPECT_EQ(r.report.filled, 61u + 90u + 11u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
+    EXPECT_EQ(r.take.flag(40, 14), kFilled);
+    EXPECT_EQ(r.take.flag(10, 14), kCaptured);
+    EXPECT_EQ(r.report.filled_per_marker[14], 61u);
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, MeshMethods, ::testing::Values("local", "park2010"));
+
+TEST(GapFilling, LocalMethodBlendsTheDeformationAtBothEnds) {
+    // A bending face: the filled value meets the captured one at both ends.
+    const Take truth = testing::make_face_take(120, 6.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    cut(t, 14, 40, 70);
+    const GapFillResult local = fill_gaps(t, &mesh, {});
+    GapFillOptions plain;
+    plain.method = "park2010";
+    const GapFillResult paper = fill_gaps(t, &mesh, plain);
+    const double jump_local = (local.take.at(40, 14) - truth.at(39, 14)).norm();
+    const double jump_paper = (paper.take.at(40, 14) - truth.at(39, 14)).norm();
+    EXPECT_LT(jump_local, jump_paper);
+    double err_local = 0.0, err_paper = 0.0;
+    for (std::size_t f = 40; f <= 70; ++f) {
+        err_local += (local.take.at(f, 14) - truth.at(f, 14)).norm();
+        err_paper += (paper.take.at(f, 14) - truth.at(f, 14)).norm();
+    }
+    EXPECT_LT(err_local, err_paper);
+}
+
+TEST(GapFilling, BeatsLinearInterpolationOnRealData) {
+    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    const std::size_t a = truth.marker_index("Chin_L2"), b = truth.marker_index("Chin_R2");
+    cut(t, a, 200, 700);
+    cut(t, b, 200, 700);
+    GapFillOptions lin;
+    lin.method = "linear";
+    const GapFillResult ours = fill_gaps(t, &mesh, {}), linear = fill_gaps(t, &mesh, lin);
+    auto mean_err = [&](const Take& x) {
+        double s = 0.0;
+        for (std::size_t f = 200; f <= 700; ++f)
+            s += (x.at(f, a) - truth.at(f, a)).norm() + (x.at(f, b) - truth.at(f, b)).norm();
+        return s / (2.0 * 501.0);
+    };
+    const double e_ours = mean_err(ours.take), e_lin = mean_err(linear.take);
+    EXPECT_LT(e_ours, 2.24);  // the numpy prototype's number (docs/cleaning.md)
+    EXPECT_LT(e_ours, e_lin);
+}
+
+TEST(GapFilling, MaxGapLeavesLongGapsAndReportsThem) {
+    const Take truth = testing::make_face_take(120);
+    Take t = truth;
+    cut(t, 3, 10, 19);   // 10 frames
+    cut(t, 5, 30, 89);   // 60 frames = 0.5 s
+    GapFillOptions o;
+    o.max_gap_s = 0.25;  // 30 frames
+    const GapFillResult r = fill_gaps(t, nullptr, o);
+    EXPECT_TRUE(r.take.present(15, 3));
+    EXPECT_FALSE(r.take.present(50, 5));
+    ASSERT_EQ(r.report.unfilled.size(), 1u);
+    EXPECT_EQ(r.report.unfilled[0].marker, "M05");
+    EXPECT_EQ(r.report.unfilled[0].length, 60u);
+    EXPECT_NE(r.report.unfilled[0].reason.find("max_gap"), std::string::npos);
+}
+
+TEST(GapFilling, NeverInventsAMarkerWithoutNeighbors) {
+    const Take truth = testing::make_face_take(30);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    cut(t, 14, 10, 12);
+    for (int k : mesh.neighbors(14)) cut(t, static_cast<std::size_t>(k), 10, 12);
+    GapFillOptions o;
+    o.min_neighbors = 2;
+    const GapFillResult r = fill_gaps(t, &mesh, o);
+    // Its neighbors are filled from theirs first; then 14 can be estimated.
+    EXPECT_EQ(r.report.still_missing, 0u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
+    // A whole frame missing: nothing to estimate from, all reported.
+    Take blank = truth;
+    for (std::size_t m = 0; m < 30; ++m) cut(blank, m, 7, 7);
+    const GapFillResult b = fill_gaps(blank, &mesh, o);
+    EXPECT_EQ(b.report.still_missing, 30u);
+    EXPECT_EQ(b.report.unfilled.size(), 30u);
+    EXPECT_NE(b.report.unfilled[0].reason.find("no usable neighbors"), std::string::npos);
+    for (std::size_t m = 0; m < 30; ++m) EXPECT_FALSE(b.take.present(7, m));
+}
+
+TEST(GapFilling, TemporalMethodsInterpolateAndSkipEdges) {
+    Take t(10, {"A"}, 10.0);
+    for (std::size_t f = 0; f < 10; ++f) t.at(f, 0) = Eigen::Vector3d(f, 2.0 * f, 3.0);
+    t.mark_present_as_captured();
+    cut(t, 0, 3, 5);
+    cut(t, 0, 9, 9);
+    for (const char* m : {"linear", "spline"}) {
+        GapFillOptions o;
+        o.method = m;
+        const GapFillResult r = fill_gaps(t, nullptr, o);
+        for (std::size_t f = 3; f <= 5; ++f)
+            EXPECT_NEAR((r.take.at(f, 0) - Eigen::Vector3d(f, 2.0 * f, 3.0)).norm(), 0.0, 1e-12) << m;
+        EXPECT_FALSE(r.take.present(9, 0));
+        ASSERT_EQ(r.report.unfilled.size(), 1u);
+        EXPECT_NE(r.report.unfilled[0].reason.find("start or end"), std::string::npos);
+    }
+    GapFillOptions bad;
+    bad.method = "magic";
+    EXPECT_THROW(fill_gaps(t, nullptr, bad), std::invalid_argument);
+}
+
+TEST(GapFilling, OneMarkerTakeIsADefinedResult) {
+    Take t(5, {"A"}, 10.0);
+    t.at(0, 0).setZero();
+    t.mark_present_as_captured();
+    // a mesh cannot be built from one marker: a clear error, not a crash
+    EXPECT_THROW(fill_gaps(t, nullptr, {}), std::invalid_argument);
+    GapFillOptions lin;
+    lin.method = "linear";
+    const GapFillResult r = fill_gaps(t, nullptr, lin);
+    EXPECT_EQ(r.report.still_missing, 4u);
+}
+
+}  // namespace
+}  // namespace facecap_pcl

@@ -1,0 +1,115 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: labeling.
+#include <gtest/gtest.h>
+
+#include <map>
+
+#include "facecap_pcl/labeling.h"
+#include "facecap_pcl/pipeline.h"
+#include "test_util.h"
+
+namespace facecap_pcl {
+namespace {
+
+// Cuts marker m out of [first, last] and moves its samples after the gap,
+// up to `until`, into a new fragment named `name`.
+void fragment_after_gap(Take& t, std::size_t m, std::size_t first, std::size_t last, std::size_t until,
+                        const std::string& name) {
+    const std::size_t u = t.add_unlabeled(name);
+    for (std::size_t f = first; f <= until; ++f) {
+        if (f > last) t.unlabeled_at(f, u) = t.at(f, m);
+        t.at(f, m).setConstant(std::nan(""));
+        t.flags()[f * t.num_markers() + m] = 0;
+    }
+}
+
+TEST(Labeling, RecoversGroundTruthOnSyntheticFragments) {
+    const Take truth = testing::make_face_take(240, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    fragment_after_gap(t, 14, 50, 60, 239, "*1");
+    fragment_after_gap(t, 15, 55, 70, 239, "*2");  // its neighbor, overlapping in time
+    fragment_after_gap(t, 0, 100, 130, 239, "*3");  // a corner
+    // a ghost: a reflection that follows marker 20 at 1.2 mean edge lengths
+    const std::size_t g = t.add_unlabeled("*4");
+    for (std::size_t f = 80; f < 120; ++f)
+        t.unlabeled_at(f, g) = truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length());
+    const LabelResult r = label(t, &mesh, {});
+    std::map<std::string, std::string> got;
+    for (const auto& a : r.report.assignments) got[a.fragment] = a.marker;
+    EXPECT_EQ(got["*1"], "M22");
+    EXPECT_EQ(got["*2"], "M23");
+    EXPECT_EQ(got["*3"], "M00");
+    EXPECT_EQ(got.count("*4"), 0u);
+    ASSERT_EQ(r.report.rejections.size(), 1u);
+    EXPECT_EQ(r.report.rejections[0].fragment, "*4");
+    EXPECT_FALSE(r.report.rejections[0].reason.empty());
+    ASSERT_EQ(r.take.num_unlabeled(), 1u);
+    EXPECT_EQ(r.take.unlabeled_names()[0], "*4");
+    EXPECT_EQ(r.take.flag(100, 14), kLabeled);
+    EXPECT_FALSE(r.take.present(55, 14));  // the gap itself stays a gap
+    EXPECT_NEAR((r.take.at(100, 14) - truth.at(100, 14)).norm(), 0.0, 1e-12);
+    EXPECT_EQ(r.report.labeled_samples, 179u + 169u + 109u);
+}
+
+TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
+    // Two missing neighbors at once; one fragment belongs to 14. Marker 15
+    // may also see it within the radius, but 14 fits over the whole span.
+    const Take truth = testing::make_face_take(200);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    fragment_after_gap(t, 14, 40, 50, 199, "*1");
+    for (std::size_t f = 40; f < 200; ++f) t.at(f, 15).setConstant(std::nan(""));
+    LabelOptions o;
+    o.threshold_ratio = 1.2;  // wide enough that marker 15 is a candidate too
+    const LabelResult r = label(t, &mesh, o);
+    ASSERT_EQ(r.report.assignments.size(), 1u);
+    EXPECT_EQ(r.report.assignments[0].marker, "M22");
+}
+
+TEST(Labeling, UndoesASwapBetweenNeighbors) {
+    const Take truth = testing::make_face_take(120);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    for (std::size_t f = 30; f <= 45; ++f) {
+        const Eigen::Vector3d a = t.at(f, 14);
+        t.at(f, 14) = t.at(f, 15);
+        t.at(f, 15) = a;
+    }
+    const LabelResult r = label(t, &mesh, {});
+    ASSERT_EQ(r.report.swaps.size(), 1u);
+    EXPECT_EQ(r.report.swaps[0].first, 30u);
+    EXPECT_EQ(r.report.swaps[0].last, 45u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
+}
+
+TEST(Labeling, CleanTakeIsLeftAlone) {
+    const Take truth = testing::make_face_take(60, 2.0);
+    const LabelResult r = label(truth, nullptr, {});
+    EXPECT_TRUE(r.report.assignments.empty());
+    EXPECT_TRUE(r.report.swaps.empty());
+    EXPECT_EQ(testing::max_abs_diff(r.take, truth), 0.0);
+}
+
+TEST(Pipeline, CleansAFragmentedNoisyTake) {
+    const Take truth = testing::make_face_take(240, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    fragment_after_gap(t, 14, 50, 60, 239, "*1");
+    for (std::size_t f = 100; f < 110; ++f) t.at(f, 3).setConstant(std::nan(""));
+    const CleanResult r = clean(t, &mesh, {});
+    EXPECT_TRUE(r.report.labeled && r.report.filled && r.report.denoised);
+    EXPECT_EQ(r.report.missing_after, 0u);
+    EXPECT_EQ(r.report.label.assignments.size(), 1u);
+    EXPECT_EQ(r.report.fill.filled, 11u + 10u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 0.5);
+    EXPECT_EQ(r.take.flag(55, 14), kFilled | kFiltered);
+    EXPECT_EQ(r.take.flag(150, 14), kLabeled | kFiltered);
+    CleanOptions none;
+    none.label = none.fill = none.denoise = false;
+    const CleanResult n = clean(t, &mesh, none);
+    EXPECT_EQ(testing::max_abs_diff(n.take, t), 0.0);
+}
+
+}  // namespace
+}  // namespace facecap_pcl

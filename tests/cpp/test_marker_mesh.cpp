@@ -1,0 +1,124 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: the marker mesh.
+#include <gtest/gtest.h>
+
+#include <set>
+
+#include "facecap_pcl/io/io.h"
+#include "facecap_pcl/marker_mesh.h"
+#include "test_util.h"
+
+namespace facecap_pcl {
+namespace {
+
+TEST(MarkerMesh, TriangulatesTheGridAsAManifoldOpenSurface) {
+    const Take t = testing::make_face_take(3);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    EXPECT_EQ(mesh.reference_frame(), 0);
+    EXPECT_EQ(mesh.num_markers(), 30u);
+    // Euler: an open disc has V - E + F = 1.
+    const long v = 30, e = static_cast<long>(mesh.edges().size()), f = mesh.triangles().rows();
+    EXPECT_EQ(v - e + f, 1);
+    for (std::size_t i = 0; i < 30; ++i) EXPECT_GE(mesh.neighbors(i).size(), 2u) << i;
+    EXPECT_TRUE(mesh.on_boundary(0));   // a grid corner
+    EXPECT_FALSE(mesh.on_boundary(8));  // an interior marker
+    EXPECT_NEAR(mesh.mean_edge_length(), 28.0, 6.0);
+}
+
+TEST(MarkerMesh, OrientsNormalsOutOfTheFace) {
+    // On a cap the middle bulges outward from the centroid: the outward axis.
+    const MarkerMesh mesh = MarkerMesh::from_take(testing::make_face_take(1));
+    const auto& r = mesh.reference();
+    const Eigen::Vector3d centroid = r.colwise().mean().transpose();
+    const Eigen::Vector3d out = (r.row(14).transpose() + r.row(15).transpose()) / 2.0 - centroid;
+    const auto& tri = mesh.triangles();
+    for (Eigen::Index k = 0; k < tri.rows(); ++k) {
+        const Eigen::Vector3d a = r.row(tri(k, 0)), b = r.row(tri(k, 1)), c = r.row(tri(k, 2));
+        EXPECT_GT((b - a).cross(c - a).dot(out), 0.0) << "triangle " << k;
+    }
+}
+
+TEST(MarkerMesh, RealAnimFaceMeshIsUsable) {
+    const Take t = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv");
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    EXPECT_EQ(mesh.num_markers(), 41u);
+    for (std::size_t i = 0; i < 41; ++i) EXPECT_GE(mesh.neighbors(i).size(), 2u) << mesh.names()[i];
+    EXPECT_GT(mesh.triangles().rows(), 55);
+}
+
+TEST(MarkerMesh, SavesAndLoadsTopologyByName) {
+    testing::TempDir dir;
+    const Take t = testing::make_face_take(2);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    mesh.save(dir.file("mesh.txt"));
+    const MarkerMesh back = MarkerMesh::load(dir.file("mesh.txt"), t);
+    ASSERT_EQ(back.triangles().rows(), mesh.triangles().rows());
+    EXPECT_EQ(back.triangles(), mesh.triangles());
+    EXPECT_EQ(back.edges(), mesh.edges());
+}
+
+TEST(MarkerMesh, LoadNamesFileLineAndUnknownMarker) {
+    testing::TempDir dir;
+    const Take t = testing::make_face_take(2);
+    testing::write_text(dir.file("bad.txt"), "# comment\nM00 M01 M10\nM00 Nose M11\n");
+    try {
+        MarkerMesh::load(dir.file("bad.txt"), t);
+        FAIL();
+    } catch (const FormatError& e) {
+        const std::string msg = e.what();
+        EXPECT_NE(msg.find("bad.txt:3"), std::string::npos) << msg;
+        EXPECT_NE(msg.find("'Nose'"), std::string::npos) << msg;
+    }
+    testing::write_text(dir.file("two.txt"), "M00 M01\n");
+    EXPECT_THROW(MarkerMesh::load(dir.file("two.txt"), t), FormatError);
+}
+
+TEST(MarkerMesh, ReferenceFrameWithMissingMarkersIsAClearError) {
+    Take t = testing::make_face_take(5);
+    for (std::size_t f = 0; f < 5; ++f) t.at(f, 7).setConstant(std::nan(""));
+    try {
+        MarkerMesh::from_take(t);
+        FAIL();
+    } catch (const std::invalid_argument& e) {
+        EXPECT_NE(std::string(e.what()).find("no frame has every marker"), std::string::npos);
+        EXPECT_NE(std::string(e.what()).find("M11"), std::string::npos) << e.what();
+    }
+    Take u = testing::make_face_take(5);
+    u.at(2, 3).setConstant(std::nan(""));
+    try {
+        MarkerMesh::from_take(u, std::size_t{2});
+        FAIL();
+    } catch (const std::invalid_argument& e) {
+        EXPECT_NE(std::string(e.what()).find("reference frame 2 lacks 1 marker(s): M03"), std::string::npos)
+                << e.what();
+    }
+    EXPECT_EQ(MarkerMesh::from_take(u).reference_frame(), 0);
+}
+
+TEST(MarkerMesh, CollinearAndTinyTakesAreRejected) {
+    Take line(2, {"A", "B", "C", "D"}, 60.0);
+    for (std::size_t f = 0; f < 2; ++f)
+        for (int m = 0; m < 4; ++m) line.at(f, m) = Eigen::Vector3d(10.0 * m, 0.0, 0.0);
+    EXPECT_THROW(MarkerMesh::from_take(line), std::invalid_argument);
+    Take one(2, {"A"}, 60.0);
+    one.at(0, 0).setZero();
+    one.at(1, 0).setZero();
+    EXPECT_THROW(MarkerMesh::from_take(one), std::invalid_argument);
+}
+
+TEST(MarkerMesh, ExplicitTrianglesAreValidated) {
+    RowMatrixX3d ref(3, 3);
+    ref << 0, 0, 0, 1, 0, 0, 0, 1, 0;
+    Triangles ok(1, 3), bad(1, 3), rep(1, 3);
+    ok << 0, 1, 2;
+    bad << 0, 1, 3;
+    rep << 0, 1, 1;
+    EXPECT_NO_THROW(MarkerMesh({"a", "b", "c"}, ref, ok));
+    EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, bad), std::invalid_argument);
+    EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, rep), std::invalid_argument);
+    ref(1, 0) = std::nan("");
+    EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, ok), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace facecap_pcl

@@ -1,0 +1,222 @@
+# SPDX-License-Identifier: MIT
+"""The cleaning stages from Python: mesh, local coordinates, fill, label, denoise, clean."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.signal import butter, sosfiltfilt
+from scipy.spatial.transform import Rotation
+
+import facecap_pcl as fc
+
+
+@pytest.fixture(scope="module")
+def nose(data_dir):
+    return fc.read(data_dir / "animface" / "NoseMoCap.csv").to_units("mm")
+
+
+@pytest.fixture(scope="module")
+def nose_mesh(nose):
+    return fc.MarkerMesh.from_take(nose)
+
+
+def rigidly_moved(take, seed=0):
+    """A copy under a random rigid motion that changes every frame."""
+    rng = np.random.default_rng(seed)
+    out = take.copy()
+    frames = take.num_frames
+    rot = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.01, (frames, 3)), axis=0))
+    shift = np.cumsum(rng.normal(0, 1.0, (frames, 3)), axis=0)
+    out.positions[:] = np.einsum("fij,fmj->fmi", rot.as_matrix(), take.positions) + shift[:, None, :]
+    return out
+
+
+def test_mesh_api_and_topology_file(nose, nose_mesh, tmp_path):
+    m = nose_mesh
+    assert m.num_markers == 41 and m.triangles.shape[1] == 3 and m.reference.shape == (41, 3)
+    assert 30 < m.mean_edge_length < 40  # mm, on this face
+    chin = nose.marker_index("Chin_L2")
+    assert m.on_boundary(chin) and len(m.neighbors(chin)) >= 2
+    m.save(tmp_path / "mesh.txt")
+    text = (tmp_path / "mesh.txt").read_text()
+    assert "Chin_L2" in text
+    back = fc.MarkerMesh.load(tmp_path / "mesh.txt", nose)
+    np.testing.assert_array_equal(back.triangles, m.triangles)
+    (tmp_path / "bad.txt").write_text("Chin_L2 Chin_R2 Nowhere\n")
+    with pytest.raises(fc.FormatError, match=r"bad.txt:1: unknown marker 'Nowhere'"):
+        fc.MarkerMesh.load(tmp_path / "bad.txt", nose)
+
+
+def test_mesh_needs_a_complete_frame(nose):
+    t = nose.copy()
+    t.positions[:, 3] = np.nan
+    with pytest.raises(ValueError, match="no frame has every marker"):
+        fc.MarkerMesh.from_take(t)
+
+
+@pytest.mark.parametrize("method", ["fit", "lipman"])
+def test_local_coordinates_are_rigid_invariant_on_real_data(nose, nose_mesh, method):
+    moved = rigidly_moved(nose)
+    a, edges = fc.local_coordinates(nose, nose_mesh, method)
+    b, _ = fc.local_coordinates(moved, nose_mesh, method)
+    assert a.shape == (nose.num_frames, len(edges), 3) and np.isfinite(a).all()
+    assert np.abs(a - b).max() < 1e-9
+
+
+def test_predictor_estimates_a_marker_from_its_neighbors(nose, nose_mesh):
+    p = fc.LocalPredictor(nose_mesh, "fit")
+    frame = nose.positions[500].copy()
+    i = nose.marker_index("Chin")
+    truth = frame[i].copy()
+    frame[i] = np.nan
+    est, n = p.predict(frame, i)
+    assert n == len(nose_mesh.neighbors(i))
+    assert np.linalg.norm(est - truth) < 5.0  # mm
+    est, n = p.predict(np.full((41, 3), np.nan), i)
+    assert est is None and n == 0
+
+
+def test_fill_gaps_paper_protocol_beats_prototype_and_linear(nose, nose_mesh):
+    cut = fc.simulate.cut_gaps(nose, ["Chin_L2", "Chin_R2"], 200, 700)
+    idx = [nose.marker_index("Chin_L2"), nose.marker_index("Chin_R2")]
+    truth = nose.positions[200:701][:, idx]
+    err = {}
+    for method in ("local", "park2010", "linear"):
+        r = fc.fill_gaps(cut, nose_mesh, fc.GapFillOptions(method=method))
+        assert r.report.still_missing == 0 and r.report.filled == 2 * 501
+        assert (r.take.flags[200:701][:, idx] == fc.FILLED).all()
+        err[method] = np.linalg.norm(r.take.positions[200:701][:, idx] - truth, axis=2).mean()
+    assert err["local"] <= 1.82  # the numpy prototype's number on this take
+    assert err["local"] < err["park2010"] < err["linear"]
+
+
+def test_fill_options_and_report(nose, nose_mesh):
+    o = fc.GapFillOptions(method="spline", max_gap_s=0.5)
+    assert "spline" in repr(o) and o.max_gap_s == 0.5
+    with pytest.raises(TypeError, match="unknown option 'methd'"):
+        fc.GapFillOptions(methd="local")
+    cut = fc.simulate.cut_gaps(nose, ["Chin"], 100, 199)
+    r = fc.fill_gaps(cut, nose_mesh, o)
+    assert r.report.still_missing == 100
+    (gap,) = r.report.unfilled
+    assert (gap.marker, gap.first, gap.length) == ("Chin", 100, 100)
+    assert "max_gap" in gap.reason
+    json.loads(r.report.to_json())
+    with pytest.raises(ValueError, match="unknown gap-fill method"):
+        fc.fill_gaps(cut, nose_mesh, fc.GapFillOptions(method="magic"))
+
+
+def test_label_recovers_real_fragments_without_wrong_merges(data_dir):
+    take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
+    mesh = fc.MarkerMesh.from_take(take)
+    sim = fc.simulate.fragment(take, np.random.default_rng(11), mesh=mesh)
+    assert any(v is None for v in sim.truth.values()) and len(sim.truth) > 20
+    r = fc.label(sim.take, mesh)
+    right = sum(a.samples for a in r.report.assignments if sim.truth[a.fragment] == a.marker)
+    wrong = [a for a in r.report.assignments if sim.truth[a.fragment] != a.marker]
+    total = sum(n for k, n in sim.samples.items() if sim.truth[k] is not None)
+    assert not wrong
+    assert right / total >= 0.995
+    ghosts = {k for k, v in sim.truth.items() if v is None}
+    assert {j.fragment for j in r.report.rejections} >= ghosts
+    assert set(r.take.unlabeled_names) == {j.fragment for j in r.report.rejections}
+    assert all(j.reason for j in r.report.rejections)
+    labeled = (r.take.flags & fc.LABELED) > 0
+    assert labeled.sum() == r.report.labeled_samples == right
+
+
+def test_denoise_halves_noise_on_real_data(nose, nose_mesh):
+    noisy, spikes = fc.simulate.add_noise(nose, np.random.default_rng(0))
+    r = fc.denoise(noisy, nose_mesh)
+    rms = lambda t: np.sqrt(np.mean(np.sum((t.positions - nose.positions) ** 2, axis=2)))  # noqa: E731
+    assert rms(r.take) <= 0.5 * rms(noisy)
+    found = np.zeros_like(spikes)
+    for s in r.report.spikes:
+        found[s.frame, nose.marker_index(s.marker)] = True
+    assert (found & spikes).sum() >= 0.95 * spikes.sum()
+    assert ((r.take.flags & fc.FILTERED) > 0).all()
+
+
+def test_denoise_commutes_with_rigid_motion(nose, nose_mesh):
+    """Denoising a rigidly moved take gives the same result, rigidly moved:
+    the shape it produces does not depend on the head's motion."""
+    rot = Rotation.from_rotvec([0.3, -0.5, 0.2]).as_matrix()
+    shift = np.array([100.0, -40.0, 250.0])
+    moved = nose.copy()
+    moved.positions[:] = nose.positions @ rot.T + shift
+    opts = fc.DenoiseOptions(reject_spikes=False)
+    a = fc.denoise(nose, nose_mesh, opts).take.positions @ rot.T + shift
+    b = fc.denoise(moved, nose_mesh, opts).take.positions
+    assert np.abs(a - b).max() < 1e-6
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_butterworth_matches_scipy(order):
+    x = np.cumsum(np.random.default_rng(1).normal(size=500))
+    ours = np.array(fc.butterworth_filtfilt(list(x), 120.0, 6.0, order))
+    ref = sosfiltfilt(butter(order, 6.0, fs=120.0, output="sos"), x)
+    np.testing.assert_allclose(ours, ref, atol=1e-8)
+
+
+def test_clean_pipeline_flags_report_and_progress(data_dir):
+    take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
+    rng = np.random.default_rng(4)
+    sim = fc.simulate.fragment(take, rng)
+    damaged, _ = fc.simulate.add_noise(sim.take, rng)
+    calls = []
+    r = fc.clean(damaged, progress=lambda stage, frac: calls.append((stage, frac)))
+    assert r.report.labeled and r.report.filled and r.report.denoised
+    assert r.report.missing_after == 0 < r.report.missing_before
+    assert {s.split(" ")[0] for s, _ in calls} == {"label", "fill", "denoise"}
+    assert all(0.0 < f <= 1.0 for _, f in calls)
+    flags = r.take.flags
+    assert ((flags & fc.LABELED) > 0).any() and ((flags & fc.FILLED) > 0).any()
+    assert ((flags & fc.FILTERED) > 0).all()
+    rms = lambda t: np.sqrt(np.nanmean(np.sum((t.positions - take.positions) ** 2, axis=2)))  # noqa: E731
+    assert rms(r.take) < 0.75 * rms(damaged)
+    d = json.loads(r.report.to_json())
+    assert d["label"]["assignments"] and d["fill"]["method"] == "local"
+    # stages can be switched off
+    only = fc.clean(damaged, r.mesh, fc.CleanOptions(label=False, denoise=False))
+    assert not only.report.labeled and only.report.filled and not only.report.denoised
+
+
+def test_edge_cases_give_defined_results(nose, nose_mesh):
+    t = nose.copy()
+    t.positions[300] = np.nan  # a whole frame missing
+    t.positions[400:410, nose.marker_index("Chin")] = np.nan
+    r = fc.clean(t, nose_mesh)
+    assert np.isnan(r.take.positions[300]).all()
+    assert np.isfinite(r.take.positions[400:410]).all()
+    assert any(g.first == 300 and g.length == 1 for g in r.report.fill.unfilled)
+    one = fc.Take(np.ones((5, 1, 3)), ["A"], 60.0)
+    with pytest.raises(ValueError, match="at least 3 markers"):
+        fc.clean(one)
+
+
+def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path):
+    take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
+    sim = fc.simulate.fragment(take, np.random.default_rng(2))
+    fc.write(sim.take, tmp_path / "in.c3d")
+    r = subprocess.run(
+        [sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o", str(tmp_path / "out.csv"),
+         "--report", str(tmp_path / "rep.json"), "--save-mesh", str(tmp_path / "mesh.txt")],
+        capture_output=True, text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    assert "fragments joined" in r.stdout and "samples filled" in r.stdout
+    out = fc.read(tmp_path / "out.csv")
+    assert np.isfinite(out.positions).all()
+    assert ((out.flags & fc.LABELED) > 0).any()  # flags survive CSV
+    rep = json.loads((tmp_path / "rep.json").read_text())
+    assert rep["input"].endswith("in.c3d") and rep["label"]["assignments"]
+    r2 = subprocess.run(
+        [sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o", str(tmp_path / "o2.c3d"),
+         "--mesh", str(tmp_path / "mesh.txt"), "--no-label", "--no-denoise", "-q"],
+        capture_output=True, text=True,
+    )
+    assert r2.returncode == 0, r2.stderr
+    assert fc.read(tmp_path / "o2.c3d").num_unlabeled == sim.take.num_unlabeled
