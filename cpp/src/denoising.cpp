@@ -3,6 +3,7 @@
 #include "facecap_pcl/denoising.h"
 
 #include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -215,6 +216,24 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         std::copy(pos.begin(), pos.end(), cap.begin() + static_cast<std::ptrdiff_t>(f * mm * 3));
     }
     cur = cap;
+    // The head's rotation per frame (all present markers onto the reference).
+    // d is smoothed, and spikes are judged, in the head's axes: averaging d
+    // in global axes while the head turns would shrink it, and the clean
+    // would depend on how the head moved.
+    std::vector<Eigen::Matrix3d> head(nf, Eigen::Matrix3d::Identity());
+    for (std::size_t f = 0; f < nf; ++f) {
+        std::vector<int> ids;
+        for (std::size_t i = 0; i < mm; ++i)
+            if (finite3(&cap[(f * mm + i) * 3])) ids.push_back(static_cast<int>(i));
+        if (ids.size() < 3) continue;
+        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+        for (std::size_t k = 0; k < ids.size(); ++k) {
+            src.col(k) = mesh.reference().row(ids[k]).transpose();
+            dst.col(k) = Eigen::Map<const Eigen::Vector3d>(&cap[(f * mm + ids[k]) * 3]);
+        }
+        const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
+        if (t.allFinite()) head[f] = t.topLeftCorner<3, 3>();
+    }
     std::vector<std::uint8_t> spike(nf * mm, 0);
     // Eq. 4 for every present sample of frame f: d = p - p^ (p^ from the neighbors only).
     auto compute_frame = [&](std::size_t f) {
@@ -226,10 +245,11 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             if (!take.present(f, cols[i])) continue;
             Eigen::Vector3d p;
             if (pred.predict(static_cast<int>(i), cf, &p) < o.min_neighbors) continue;
-            const double* c0 = &cap[(f * mm + i) * 3];
+            const Eigen::Vector3d local =
+                    head[f].transpose() * (Eigen::Map<const Eigen::Vector3d>(&cap[(f * mm + i) * 3]) - p);
             for (int c = 0; c < 3; ++c) {
                 ph[c] = p(c);
-                di[c] = c0[c] - p(c);  // NaN for a spike
+                di[c] = local(c);  // in the head's axes; NaN for a spike
             }
         }
     };
@@ -318,8 +338,9 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 double* nx = &next[(f * mm + i) * 3];
                 const double* cu = &cur[(f * mm + i) * 3];
                 if (!std::isfinite(ph[0]) || !std::isfinite(db[0])) continue;
+                const Eigen::Vector3d back = head[f] * Eigen::Map<const Eigen::Vector3d>(db);
                 for (int c = 0; c < 3; ++c) {
-                    nx[c] = ph[c] + db[c];
+                    nx[c] = ph[c] + back(c);
                     if (std::isfinite(cu[c])) change += (nx[c] - cu[c]) * (nx[c] - cu[c]);
                 }
                 ++changed;

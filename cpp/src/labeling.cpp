@@ -127,6 +127,58 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     const std::size_t stride =
             std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(o.probe_interval_s * take.rate())));
     std::vector<double> pos;
+    const long horizon = std::lround(o.continuity_s * take.rate());
+    // Present frames of each mesh marker in `out`, refreshed every round.
+    std::vector<std::vector<std::size_t>> present(mm);
+    auto refresh_present = [&]() {
+        for (std::size_t i = 0; i < mm; ++i) {
+            present[i].clear();
+            for (std::size_t f = 0; f < nf; ++f)
+                if (out.present(f, cols[i])) present[i].push_back(f);
+        }
+    };
+    // d = p - p^ of marker i at frame f (a labeled sample), or false.
+    auto deformation_at = [&](int i, std::size_t f, Eigen::Vector3d* d) {
+        std::vector<double> q;
+        gather_frame(out, cols, f, q);
+        Eigen::Vector3d p;
+        if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;
+        *d = Eigen::Map<const Eigen::Vector3d>(&q[3 * i]) - p;
+        return true;
+    };
+    // The expected offset of marker i over [first, last] from its labeled
+    // samples just before and after (the gap-filling blend, §4.3).
+    struct Offset {
+        Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
+        long f0 = -1, f1 = -1;
+        Eigen::Vector3d at(std::size_t g) const {
+            if (f0 >= 0 && f1 >= 0) {
+                const double t = static_cast<double>(static_cast<long>(g) - f0) / static_cast<double>(f1 - f0);
+                return (1.0 - t) * d0 + t * d1;
+            }
+            if (f0 >= 0) return d0;
+            if (f1 >= 0) return d1;
+            return Eigen::Vector3d::Zero();
+        }
+    };
+    auto offset_for = [&](int i, std::size_t first, std::size_t last) {
+        Offset off;
+        if (horizon <= 0) return off;
+        const auto& pf = present[i];
+        auto it = std::lower_bound(pf.begin(), pf.end(), first);
+        if (it != pf.begin()) {
+            const std::size_t f = *std::prev(it);
+            if (static_cast<long>(first) - static_cast<long>(f) <= horizon && deformation_at(i, f, &off.d0))
+                off.f0 = static_cast<long>(f);
+        }
+        auto jt = std::upper_bound(pf.begin(), pf.end(), last);
+        if (jt != pf.end()) {
+            const std::size_t f = *jt;
+            if (static_cast<long>(f) - static_cast<long>(last) <= horizon && deformation_at(i, f, &off.d1))
+                off.f1 = static_cast<long>(f);
+        }
+        return off;
+    };
     // Whole-span check of fragment u as marker i (mesh index).
     auto evaluate = [&](const Fragment& fr, int i) {
         Evaluation ev;
@@ -135,25 +187,35 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                 ev.reason = "overlaps the trajectory of its nearest marker in time";
                 return ev;
             }
-        std::size_t n_eval = 0, n_out = 0;
-        double sum = 0.0;
+        // Two hypotheses: the plain estimate p^ (the paper), and p^ plus the
+        // deformation carried across the gap. d depends on which neighbors
+        // gave p^, so the carried one can be worse: the better one is judged.
+        const Offset off = offset_for(i, fr.frames.front(), fr.frames.back());
+        const bool has_off = off.f0 >= 0 || off.f1 >= 0;
+        std::size_t n_eval = 0, n_out[2] = {0, 0};
+        double sum[2] = {0.0, 0.0};
         Eigen::Vector3d p;
         for (std::size_t g : fr.frames) {
             gather_frame(out, cols, g, pos);
             if (pred.predict(i, pos.data(), &p) < o.min_neighbors) continue;
-            const double dist = (take.unlabeled_at(g, fr.column) - p).norm();
+            const Eigen::Vector3d x = take.unlabeled_at(g, fr.column);
+            const double d0 = (x - p).norm();
+            const double d1 = has_off ? (x - p - off.at(g)).norm() : d0;
             ++n_eval;
-            n_out += dist > thr;
-            sum += dist;
+            n_out[0] += d0 > thr;
+            n_out[1] += d1 > thr;
+            sum[0] += d0;
+            sum[1] += d1;
         }
-        ev.mean = n_eval ? sum / static_cast<double>(n_eval) : kNaN;
+        const int h = sum[1] < sum[0] ? 1 : 0;
+        ev.mean = n_eval ? sum[h] / static_cast<double>(n_eval) : kNaN;
         const double need = std::max(std::min<double>(o.min_evidence_frames, fr.frames.size()),
                                      o.min_evidence * fr.frames.size());
         if (n_eval == 0 || static_cast<double>(n_eval) < need) {
             ev.reason = "too few frames where its nearest marker could be estimated";
             return ev;
         }
-        if (static_cast<double>(n_out) > o.max_outlier_fraction * n_eval || !(ev.mean <= accept)) {
+        if (static_cast<double>(n_out[h]) > o.max_outlier_fraction * n_eval || !(ev.mean <= accept)) {
             ev.reason = "drifts away from its nearest marker's estimate over its span";
             return ev;
         }
@@ -169,6 +231,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     };
     for (int round = 0; round < o.max_rounds; ++round) {
         ++rep.rounds;
+        refresh_present();
         // Probe frames: each unassigned fragment every `stride` frames and at its end.
         std::set<std::size_t> probes;
         for (const Fragment& fr : frags) {
@@ -205,10 +268,15 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                 if (pred.present_neighbors(static_cast<int>(i), frame_pos.data()) < o.min_neighbors) continue;
                 Eigen::Vector3d p;
                 if (pred.predict(static_cast<int>(i), frame_pos.data(), &p) < o.min_neighbors) continue;
-                const pcl::PointXYZ q(static_cast<float>(p.x()), static_cast<float>(p.y()),
-                                      static_cast<float>(p.z()));
-                if (tree.radiusSearch(q, thr, hits, sqd) <= 0) continue;
-                for (int h : hits) {
+                const Offset off = offset_for(static_cast<int>(i), f, f);
+                std::vector<int> found;
+                for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
+                    const pcl::PointXYZ q(static_cast<float>(e.x()), static_cast<float>(e.y()),
+                                          static_cast<float>(e.z()));
+                    if (tree.radiusSearch(q, thr, hits, sqd) > 0) found.insert(found.end(), hits.begin(), hits.end());
+                    if (off.f0 < 0 && off.f1 < 0) break;
+                }
+                for (int h : found) {
                     const std::size_t fk = static_cast<std::size_t>(cloud.ids[h]);
                     if (!tried.insert({fk, static_cast<int>(i)}).second) continue;
                     const Evaluation ev = evaluate(frags[fk], static_cast<int>(i));

@@ -26,6 +26,8 @@ void bind_labeling(py::module_& m) {
                            "Smallest fraction of a fragment's samples that must be checkable.")
             .def_readwrite("min_neighbors", &LabelOptions::min_neighbors)
             .def_readwrite("probe_interval_s", &LabelOptions::probe_interval_s)
+            .def_readwrite("continuity_s", &LabelOptions::continuity_s,
+                           "Carry the local deformation d across gaps up to this many seconds (0: paper).")
             .def_readwrite("fix_swaps", &LabelOptions::fix_swaps)
             .def_readwrite("frame_method", &LabelOptions::frame_method)
             .def_readwrite("weighting", &LabelOptions::weighting)

@@ -148,6 +148,26 @@ TEST(C3d, RejectsTruncatedFile) {
     }
 }
 
+TEST(C3d, RoundTripsManyPoints) {
+    // 255+ points need LABELS2 in C3D; this once produced unreadable files.
+    TempDir dir;
+    std::vector<std::string> names;
+    for (int i = 0; i < 260; ++i) names.push_back("M" + std::to_string(i));
+    Take t(4, names, 120.0, "cm");
+    for (std::size_t f = 0; f < 4; ++f)
+        for (std::size_t m = 0; m < 260; ++m) t.at(f, m) = Eigen::Vector3d(1.0 + m, 2.0 + f, 3.0);
+    for (int u = 0; u < 50; ++u) {
+        const std::size_t k = t.add_unlabeled("*" + std::to_string(u));
+        t.unlabeled_at(1, k) = Eigen::Vector3d(u, 1.0, 1.0);
+    }
+    io::write(t, dir.file("many.c3d"));
+    const Take b = io::read(dir.file("many.c3d"));
+    EXPECT_EQ(b.names(), t.names());
+    EXPECT_EQ(b.num_unlabeled(), 50u);
+    EXPECT_EQ(b.units(), "cm");
+    EXPECT_LE(testing::max_abs_diff(t, b), 1e-5);
+}
+
 TEST(C3d, RejectsWrongMagicByte) {
     TempDir dir;
     write_text(dir.file("bad.c3d"), std::string(2048, '\x02'));

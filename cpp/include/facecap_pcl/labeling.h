@@ -32,6 +32,12 @@ struct LabelOptions {
     int min_neighbors = 2;
     /// Each fragment is probed for candidates at least this often (seconds).
     double probe_interval_s = 0.1;
+    /// A marker's local deformation d = p - p^ persists across a gap (as in
+    /// gap filling): the expected position is p^ + d, with d taken from the
+    /// marker's labeled samples next to the gap if they are at most this many
+    /// seconds away (interpolated when both sides have one). 0: the paper's
+    /// plain estimate p^.
+    double continuity_s = 3.0;
     /// Detect and undo swaps between labeled markers first.
     bool fix_swaps = true;
     std::string frame_method = "fit";

@@ -205,9 +205,6 @@ void write_c3d(const Take& take, const std::string& path) {
         ezc3d::ParametersNS::GroupNS::Parameter rate("RATE");
         rate.set(std::vector<double>{take.rate()}, {1});
         c3d.parameter("POINT", rate);
-        ezc3d::ParametersNS::GroupNS::Parameter units("UNITS");
-        units.set(std::vector<std::string>{take.units()}, {1});
-        c3d.parameter("POINT", units);
         c3d.point(names);
         std::vector<ezc3d::DataNS::Frame> frames;
         frames.reserve(take.num_frames());
@@ -231,6 +228,11 @@ void write_c3d(const Take& take, const std::string& path) {
             frames.push_back(std::move(frame));
         }
         c3d.frames(frames);
+        // POINT:UNITS only now: set before the points, ezc3d writes files
+        // with 255 or more points that no reader (ezc3d included) accepts.
+        ezc3d::ParametersNS::GroupNS::Parameter units("UNITS");
+        units.set(std::vector<std::string>{take.units()}, {1});
+        c3d.parameter("POINT", units);
         c3d.setFirstFrame(static_cast<std::size_t>(take.first_frame()));
         c3d.write(file.temp_path());
         fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
