@@ -5,6 +5,7 @@ add_library(facecap_pcl STATIC
   src/marker_mesh.cpp
   src/local_coords.cpp
   src/gap_filling.cpp
+  src/fill_models.cpp
   src/denoising.cpp
   src/labeling.cpp
   src/pipeline.cpp

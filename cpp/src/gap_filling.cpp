@@ -3,10 +3,14 @@
 #include "facecap_pcl/gap_filling.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <iterator>
+#include <limits>
 #include <optional>
 #include <stdexcept>
 
+#include "detail/fill_models.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {
@@ -16,6 +20,9 @@ struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
     Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
     bool has0 = false, has1 = false;
+    // Weights of the neutral-reference estimate, the local PCA, the
+    // stabilized global PCA and the plain global PCA.
+    std::array<double, 4> weight{1.0, 0.0, 0.0, 0.0};
 
     // The local deformation d interpolated across the gap from its ends
     // (constant from the one end an edge gap has; zero with neither).
@@ -69,15 +76,196 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
     }
 }
 
+// The neighbor-based methods: Eq. 3 greedy per frame (most present
+// neighbors first; filled markers serve as neighbors), with
+//  - "park2010": Lipman frames, uniform mean, no blending (the paper);
+//  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
+//  - "pca_global": PCA of the whole marker set in the head's frame;
+//  - "local_neutral": fit frames, residual weights, blended end deformation;
+//  - "local": per gap, four estimators (the neutral-reference one, the local
+//    PCA, the stabilized and the plain global PCA) weighted by how well each
+//    predicts the captured frames around the gap (inverse variance of its
+//    error there), then the same end blending.
+void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
+                         const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
+                         const GapFillOptions& options, const std::string& method, ProgressTicker& ticker) {
+    const std::size_t nm = take.num_markers(), nf = take.num_frames(), mm = cols.size();
+    const bool blend = method == "local" || method == "local_neutral";
+    const bool use_pca = method == "local" || method == "pca_ph2006";
+    const FrameMethod fm = options.frame_method.empty()
+                                   ? (method == "park2010" ? FrameMethod::kLipman : FrameMethod::kFit)
+                                   : parse_frame_method(options.frame_method);
+    const NeighborWeighting wt =
+            options.weighting.empty()
+                    ? (method == "park2010" || method == "pca_ph2006" ? NeighborWeighting::kUniform
+                                                                       : NeighborWeighting::kResidual)
+                    : parse_weighting(options.weighting);
+    const LocalPredictor pred(mesh, fm, wt);
+    std::optional<detail::LocalPca> pca;
+    std::optional<detail::GlobalPca> gpca, gpca_plain;
+    if (use_pca) pca.emplace(take, cols, pred);
+    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true);
+    if (method == "local") gpca_plain.emplace(take, cols, mesh, false);
+    std::vector<int> mesh_of(nm, -1);
+    for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
+    using Mix = std::array<double, 4>;
+    // The estimate of marker i from positions p: the weighted mean of the
+    // estimators with a weight that can give one; with none of them, the
+    // neutral-reference estimate if it has weight or "local" asked for it.
+    auto estimate = [&](int i, const double* p, const Mix& w, Eigen::Vector3d* out_p) {
+        std::array<Eigen::Vector3d, 4> e;
+        for (auto& v : e) v.setZero();
+        std::array<bool, 4> ok{false, false, false, false};
+        const bool want0 = w[0] > 0.0 || method == "local";
+        if (want0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
+        if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1]) >= options.min_neighbors;
+        if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
+        if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
+        double total = 0.0;
+        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+        for (int k = 0; k < 4; ++k)
+            if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
+        if (total > 0.0) *out_p = sum / total;
+        else if (ok[0]) *out_p = e[0];
+        else return false;
+        return true;
+    };
+    std::vector<double> pos;
+    auto error_at = [&](std::size_t f, int i, const Mix& w, Eigen::Vector3d* d) {
+        gather_frame(take, cols, f, pos);
+        const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
+        for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+        Eigen::Vector3d p;
+        if (!estimate(i, pos.data(), w, &p)) return false;
+        *d = truth - p;
+        return true;
+    };
+    const std::size_t window = std::max<std::size_t>(
+            1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
+    // Calibration frames on each side of a gap: 0.5 s (1.5 and 3 s measured worse).
+    const std::size_t calib = static_cast<std::size_t>(std::lround(0.5 * take.rate()));
+    // Captured frames of marker i next to a gap end, walking away from it.
+    auto run_from = [&](std::size_t start, int step, int i, std::size_t count) {
+        std::vector<std::size_t> fr;
+        for (std::size_t k = 0; k < count; ++k) {
+            const long f = static_cast<long>(start) + step * static_cast<long>(k);
+            if (f < 0 || f >= static_cast<long>(nf) || !take.present(f, cols[i])) break;
+            fr.push_back(static_cast<std::size_t>(f));
+        }
+        return fr;
+    };
+    auto mean_error = [&](const std::vector<std::size_t>& frames, int i, const Mix& w, Eigen::Vector3d* d) {
+        Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
+        std::size_t n = 0;
+        for (std::size_t f : frames)
+            if (error_at(f, i, w, &one)) sum += one, ++n;
+        if (n == 0) return false;
+        *d = sum / static_cast<double>(n);
+        return true;
+    };
+    // Spread of an estimator's error about its mean on each side: what the
+    // end blending cannot remove.
+    auto spread = [&](const std::vector<std::size_t>& before, const std::vector<std::size_t>& after, int i,
+                      const Mix& w) {
+        double ss = 0.0;
+        std::size_t n = 0;
+        for (const auto* side : {&before, &after}) {
+            std::vector<Eigen::Vector3d> e;
+            Eigen::Vector3d one;
+            for (std::size_t f : *side)
+                if (error_at(f, i, w, &one)) e.push_back(one);
+            if (e.size() < 2) continue;
+            Eigen::Vector3d m = Eigen::Vector3d::Zero();
+            for (const auto& v : e) m += v;
+            m /= static_cast<double>(e.size());
+            for (const auto& v : e) ss += (v - m).squaredNorm();
+            n += e.size();
+        }
+        return n ? ss / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN();
+    };
+    std::vector<std::vector<BlendGap>> blend_of(mm);
+    // Only guards a zero variance (an estimator exact on the calibration frames).
+    const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
+    for (const Gap& g : gaps) {
+        const int i = mesh_of[g.marker];
+        if (i < 0) continue;
+        BlendGap b;
+        b.first = g.first;
+        b.end = g.first + g.length;
+        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0}
+                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0}
+                                            : Mix{1.0, 0.0, 0.0, 0.0};
+        const std::vector<std::size_t> before = g.first > 0 ? run_from(g.first - 1, -1, i, calib) : std::vector<std::size_t>{};
+        const std::vector<std::size_t> after = b.end < nf ? run_from(b.end, +1, i, calib) : std::vector<std::size_t>{};
+        if (method == "local") {
+            // Inverse-variance weights from the calibration frames; an
+            // estimator that cannot be checked there gets no weight.
+            Mix w{0.0, 0.0, 0.0, 0.0};
+            double total = 0.0;
+            for (int k = 0; k < 4; ++k) {
+                Mix unit{0.0, 0.0, 0.0, 0.0};
+                unit[k] = 1.0;
+                const double v = k == 0 || (k == 1 && pca) || (k == 2 && gpca && gpca->ok()) ||
+                                                 (k == 3 && gpca_plain && gpca_plain->ok())
+                                         ? spread(before, after, i, unit)
+                                         : std::numeric_limits<double>::quiet_NaN();
+                // Plain inverse variance (sharper 1/v^2 and winner-take-all measured worse).
+                if (std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
+            }
+            if (total > 0.0) b.weight = w;
+        }
+        if (blend) {
+            auto first_n = [&](const std::vector<std::size_t>& v) {
+                return std::vector<std::size_t>(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(std::min(window, v.size())));
+            };
+            b.has0 = mean_error(first_n(before), i, b.weight, &b.d0);
+            b.has1 = mean_error(first_n(after), i, b.weight, &b.d1);
+        }
+        blend_of[i].push_back(b);
+    }
+    std::vector<std::size_t> cursor(mm, 0);
+    std::vector<int> candidates;
+    for (std::size_t f = 0; f < nf; ++f) {
+        ticker.tick(f);
+        gather_frame(take, cols, f, pos);
+        candidates.clear();
+        for (std::size_t i = 0; i < mm; ++i)
+            if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]]) candidates.push_back(static_cast<int>(i));
+        while (!candidates.empty()) {
+            std::size_t best = 0;
+            int best_count = -1;
+            for (std::size_t k = 0; k < candidates.size(); ++k) {
+                const int c = pred.present_neighbors(candidates[k], pos.data());
+                if (c > best_count) best_count = c, best = k;
+            }
+            if (best_count < options.min_neighbors) break;
+            const int i = candidates[best];
+            candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
+            std::vector<BlendGap>& bl = blend_of[i];
+            while (cursor[i] < bl.size() && bl[cursor[i]].end <= f) ++cursor[i];
+            const BlendGap* gap = cursor[i] < bl.size() && bl[cursor[i]].first <= f ? &bl[cursor[i]] : nullptr;
+            Eigen::Vector3d p;
+            if (!estimate(i, pos.data(), gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0}, &p)) continue;
+            if (gap) p += gap->offset(f);
+            for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
+            out.at(f, cols[i]) = p;
+            out.flags()[f * nm + cols[i]] = kFilled;
+        }
+    }
+}
+
 }  // namespace
 
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFillOptions& options,
                         const ProgressFn& progress) {
     ProgressTicker ticker(progress, "fill", take.num_frames());
     const std::string& method = options.method;
-    if (method != "local" && method != "park2010" && method != "linear" && method != "spline")
+    static const char* const kMethods[] = {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern",
+                                           "rigid", "gloersen2016", "linear", "spline"};
+    if (std::find(std::begin(kMethods), std::end(kMethods), method) == std::end(kMethods))
         throw std::invalid_argument("unknown gap-fill method '" + method +
-                                    "' (expected local, park2010, linear or spline)");
+                                    "' (expected local, local_neutral, park2010, pca_ph2006, pca_global, pattern, rigid, "
+                                    "gloersen2016, linear or spline)");
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
     GapFillResult result{take, {}};
@@ -103,86 +291,11 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
         if (!mesh_in) own = MarkerMesh::from_take(take);
         const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
         const std::vector<int> cols = mesh_to_take_columns(mesh, take);
-        const std::size_t mm = cols.size();
         for (int c : cols) in_mesh[c] = true;
-        const FrameMethod fm = options.frame_method.empty()
-                                       ? (method == "local" ? FrameMethod::kFit : FrameMethod::kLipman)
-                                       : parse_frame_method(options.frame_method);
-        const NeighborWeighting wt =
-                options.weighting.empty()
-                        ? (method == "local" ? NeighborWeighting::kResidual : NeighborWeighting::kUniform)
-                        : parse_weighting(options.weighting);
-        const LocalPredictor pred(mesh, fm, wt);
-        // Per mesh marker, its gaps with the local deformation at both ends.
-        std::vector<int> mesh_of(nm, -1);
-        for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
-        std::vector<std::vector<BlendGap>> blend(mm);
-        std::vector<double> pos;
-        auto deformation_at = [&](std::size_t f, int i, Eigen::Vector3d* d) {
-            gather_frame(take, cols, f, pos);
-            Eigen::Vector3d p;
-            if (pred.predict(i, pos.data(), &p) < options.min_neighbors) return false;
-            *d = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i) - p;
-            return true;
-        };
-        const std::size_t window = std::max<std::size_t>(
-                1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
-        // Mean d over the captured run next to a gap end, walking away from it.
-        auto end_deformation = [&](std::size_t start, int step, int i, Eigen::Vector3d* d) {
-            Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
-            std::size_t n = 0;
-            for (std::size_t k = 0; k < window; ++k) {
-                const long f = static_cast<long>(start) + step * static_cast<long>(k);
-                if (f < 0 || f >= static_cast<long>(nf) || !take.present(f, cols[i])) break;
-                if (deformation_at(static_cast<std::size_t>(f), i, &one)) sum += one, ++n;
-            }
-            if (n == 0) return false;
-            *d = sum / static_cast<double>(n);
-            return true;
-        };
-        for (const Gap& g : gaps) {
-            const int i = mesh_of[g.marker];
-            if (i < 0) continue;
-            BlendGap b;
-            b.first = g.first;
-            b.end = g.first + g.length;
-            if (method == "local") {
-                if (g.first > 0) b.has0 = end_deformation(g.first - 1, -1, i, &b.d0);
-                if (b.end < nf) b.has1 = end_deformation(b.end, +1, i, &b.d1);
-            }
-            blend[i].push_back(b);
-        }
-        std::vector<std::size_t> cursor(mm, 0);
-        std::vector<int> candidates;
-        for (std::size_t f = 0; f < nf; ++f) {
-            ticker.tick(f);
-            gather_frame(take, cols, f, pos);
-            candidates.clear();
-            for (std::size_t i = 0; i < mm; ++i)
-                if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]])
-                    candidates.push_back(static_cast<int>(i));
-            // Greedy (§4.3): the marker with the most present neighbors first;
-            // once filled it serves as a neighbor of the others.
-            while (!candidates.empty()) {
-                std::size_t best = 0;
-                int best_count = -1;
-                for (std::size_t k = 0; k < candidates.size(); ++k) {
-                    const int c = pred.present_neighbors(candidates[k], pos.data());
-                    if (c > best_count) best_count = c, best = k;
-                }
-                if (best_count < options.min_neighbors) break;
-                const int i = candidates[best];
-                candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
-                Eigen::Vector3d p;
-                if (pred.predict(i, pos.data(), &p) < options.min_neighbors) continue;
-                std::vector<BlendGap>& bl = blend[i];
-                while (cursor[i] < bl.size() && bl[cursor[i]].end <= f) ++cursor[i];
-                if (cursor[i] < bl.size() && bl[cursor[i]].first <= f) p += bl[cursor[i]].offset(f);
-                for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
-                out.at(f, cols[i]) = p;
-                out.flags()[f * nm + cols[i]] = kFilled;
-            }
-        }
+        if (method == "pattern") detail::fill_pattern(take, out, cols, gaps, blocked_gap);
+        else if (method == "rigid") detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
+        else if (method == "gloersen2016") detail::fill_gloersen(take, out, mesh, cols, blocked);
+        else fill_from_neighbors(take, out, mesh, cols, gaps, blocked, options, method, ticker);
     }
     // Report what was filled and what is left, with reasons.
     report.filled_per_marker.assign(nm, 0);

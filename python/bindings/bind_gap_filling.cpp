@@ -15,7 +15,8 @@ void bind_gap_filling(py::module_& m) {
     py::class_<GapFillOptions> opts(m, "GapFillOptions", "Options for fill_gaps.");
     def_kwargs_init(opts);
     opts.def_readwrite("method", &GapFillOptions::method,
-                       "'local' (default), 'park2010', 'linear' or 'spline'.")
+                       "'local' (default), 'local_neutral', 'pca_global', 'park2010', 'pca_ph2006', 'pattern', "
+                       "'rigid', 'gloersen2016', 'linear' or 'spline'.")
             .def_readwrite("frame_method", &GapFillOptions::frame_method,
                            "'' (the method's own), 'fit' or 'lipman'.")
             .def_readwrite("weighting", &GapFillOptions::weighting,

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "facecap_pcl/gap_filling.h"
 #include "facecap_pcl/io/io.h"
@@ -38,7 +39,68 @@ TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
     EXPECT_EQ(r.report.filled_per_marker[14], 61u);
 }
 
-INSTANTIATE_TEST_SUITE_P(Methods, MeshMethods, ::testing::Values("local", "park2010"));
+INSTANTIATE_TEST_SUITE_P(Methods, MeshMethods,
+                         ::testing::Values("local", "local_neutral", "park2010", "pca_ph2006", "pca_global"));
+
+TEST(GapFilling, RigidBodyFillRecoversARigidGapExactly) {
+    const Take truth = testing::make_face_take(120);
+    Take t = truth;
+    cut(t, 14, 20, 80);
+    cut(t, 0, 30, 119);  // an edge gap: carried from one end only
+    GapFillOptions o;
+    o.method = "rigid";
+    const GapFillResult r = fill_gaps(t, nullptr, o);
+    EXPECT_EQ(r.report.still_missing, 0u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
+}
+
+TEST(GapFilling, PatternFillRecoversATranslatingMarkerExactly) {
+    // Pattern fill assumes the target moves like its donor up to a linear
+    // drift: exact for a translating face with a linearly drifting marker.
+    Take truth(100, {"A", "B", "C", "D"}, 100.0);
+    for (std::size_t f = 0; f < 100; ++f) {
+        const Eigen::Vector3d shift(10.0 * std::sin(0.1 * f), 5.0 * std::cos(0.07 * f), 0.3 * f);
+        const Eigen::Vector3d drift(0.02 * f, 0.0, -0.01 * f);
+        truth.at(f, 0) = Eigen::Vector3d(0, 0, 0) + shift + drift;
+        truth.at(f, 1) = Eigen::Vector3d(30, 0, 0) + shift;
+        truth.at(f, 2) = Eigen::Vector3d(0, 30, 0) + shift;
+        truth.at(f, 3) = Eigen::Vector3d(30, 30, 5) + shift;
+    }
+    truth.mark_present_as_captured();
+    Take t = truth;
+    cut(t, 0, 30, 60);
+    GapFillOptions o;
+    o.method = "pattern";
+    const GapFillResult r = fill_gaps(t, nullptr, o);
+    EXPECT_EQ(r.report.still_missing, 0u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-9);
+}
+
+TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
+    // Every coordinate is a fixed mix of two latent signals: rank 2.
+    const int markers = 8;
+    std::vector<std::string> names;
+    for (int m = 0; m < markers; ++m) names.push_back("M" + std::to_string(m));
+    Take truth(300, names, 100.0);
+    std::mt19937 gen(3);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    Eigen::MatrixXd mix(3 * markers, 3);
+    for (Eigen::Index k = 0; k < mix.size(); ++k) mix(k) = u(gen);
+    for (std::size_t f = 0; f < 300; ++f) {
+        const Eigen::Vector3d latent(1.0, 20.0 * std::sin(0.05 * f), 15.0 * std::cos(0.031 * f));
+        const Eigen::VectorXd x = mix * latent;
+        for (int m = 0; m < markers; ++m)
+            truth.at(f, m) = Eigen::Vector3d(40.0 * (m % 4), 40.0 * (m / 4), 3.0 * m) + x.segment<3>(3 * m);
+    }
+    truth.mark_present_as_captured();
+    Take t = truth;
+    cut(t, 2, 100, 180);
+    GapFillOptions o;
+    o.method = "gloersen2016";
+    const GapFillResult r = fill_gaps(t, nullptr, o);
+    EXPECT_EQ(r.report.still_missing, 0u);
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
+}
 
 TEST(GapFilling, LocalMethodBlendsTheDeformationAtBothEnds) {
     // A bending face: the filled value meets the captured one at both ends.
@@ -50,6 +112,11 @@ TEST(GapFilling, LocalMethodBlendsTheDeformationAtBothEnds) {
     GapFillOptions plain;
     plain.method = "park2010";
     const GapFillResult paper = fill_gaps(t, &mesh, plain);
+    GapFillOptions neutral;
+    neutral.method = "local_neutral";
+    const GapFillResult neutral_fill = fill_gaps(t, &mesh, neutral);
+    EXPECT_LT((neutral_fill.take.at(40, 14) - truth.at(39, 14)).norm(),
+              (paper.take.at(40, 14) - truth.at(39, 14)).norm());
     const double jump_local = (local.take.at(40, 14) - truth.at(39, 14)).norm();
     const double jump_paper = (paper.take.at(40, 14) - truth.at(39, 14)).norm();
     EXPECT_LT(jump_local, jump_paper);

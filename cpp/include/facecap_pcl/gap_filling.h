@@ -13,9 +13,19 @@ namespace facecap_pcl {
 
 /// Options for fill_gaps.
 struct GapFillOptions {
-    /// "local" (default): fit frames + the local deformation d blended across
-    /// the gap from its ends; "park2010": the paper's Eq. 3 as written
-    /// (Lipman frames, consistent reference subsets, no blending);
+    /// "local" (default, ours): per gap, the neutral-reference local estimate
+    /// (fit frames, residual-weighted neighbors), PCA on local coordinates,
+    /// and PCA of the whole marker set (in the head's frame and plain), each
+    /// weighted by the inverse variance of its error on the captured frames
+    /// around the gap, plus the local deformation blended from the gap ends.
+    /// Ablations: "local_neutral" (the neutral estimate + blending alone),
+    /// "pca_global" (head-frame global PCA alone).
+    /// Baselines: "park2010" (the paper's Eq. 3 as written: Lipman frames,
+    /// consistent reference subsets, no blending); "pca_ph2006" (Park &
+    /// Hodgins 2006 PCA on local coordinates, our reconstruction);
+    /// "pattern" (Vicon pattern fill from the best-correlated donor);
+    /// "rigid" (Vicon/QTM rigid-body fill from 3+ neighbors);
+    /// "gloersen2016" (Gløersen & Federolf 2016 weighted PCA, R2);
     /// "linear" / "spline" (cubic Hermite): per-marker interpolation in time.
     std::string method = "local";
     /// "" picks the method's own ("fit" for local, "lipman" for park2010).

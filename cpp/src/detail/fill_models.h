@@ -1,0 +1,90 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl (private): the gap-fill models beside the local estimate:
+// PCA on local coordinates (Park & Hodgins 2006, our reconstruction), Vicon's
+// pattern and rigid-body fills, and Gløersen & Federolf 2016's PCA.
+#pragma once
+
+#include <Eigen/Core>
+#include <vector>
+
+#include "facecap_pcl/local_coords.h"
+#include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+namespace detail {
+
+/// Per marker j, PCA of its neighborhood's local coordinates
+/// z_j = [R^T (p_k - p_j)]_{k in N_j}, learned from the frames of the take
+/// where j and all its neighbors are present (METHOD-PH2006 §1.2).
+class LocalPca {
+public:
+    /// `columns` maps mesh markers to take columns. `variance` is the share
+    /// of variance the kept components reach (0.95).
+    LocalPca(const Take& take, const std::vector<int>& columns, const LocalPredictor& predictor,
+             double variance = 0.95, std::size_t max_training_frames = 4000);
+
+    /// Neighbor j's estimate of missing marker i: fit the components to the
+    /// observed local coordinates of j's other present neighbors (ridge,
+    /// lambda = 1e-3 sigma_1^2), rebuild i's. False when j has no model
+    /// (too few training frames) or no frame at `positions`.
+    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
+
+    /// The mean of predict_from over i's present neighbors (Eq. 3 with PCA).
+    int predict(int i, const double* positions, Eigen::Vector3d* out) const;
+
+private:
+    struct Model {
+        bool ok = false;
+        Eigen::VectorXd mean;  // 3 |N_j|
+        Eigen::MatrixXd basis; // 3 |N_j| by K
+        double lambda = 0.0;
+    };
+    const LocalPredictor* pred_;
+    std::vector<Model> models_;
+};
+
+/// PCA over the whole marker set, learned from the take's complete frames
+/// (Gløersen & Federolf 2016, weighted variant R2): for each marker i the
+/// columns are weighted by exp(-d^2 / (2 s^2)), d the distance to i in the
+/// mean pose and s = 2 x the mesh's mean edge length, and i is rebuilt from
+/// the components fitted to the present markers. With `stabilize`, every
+/// frame is first brought to the mean pose by a rigid fit of its present
+/// markers, so that the components model expression, not head motion.
+class GlobalPca {
+public:
+    GlobalPca(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh, bool stabilize,
+              double variance = 0.99, std::size_t max_training_frames = 4000);
+    bool ok() const { return ok_; }
+    /// Marker i from the present markers of `positions` (#M by 3, mesh order).
+    bool predict(int i, const double* positions, Eigen::Vector3d* out) const;
+
+private:
+    bool ok_ = false;
+    bool stabilize_;
+    Eigen::RowVectorXd mean_, sd_;
+    Eigen::Matrix3Xd mean_pose_;
+    std::vector<Eigen::MatrixXd> basis_;  // per marker: 3M by K
+    std::vector<Eigen::RowVectorXd> weight_;
+};
+
+/// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear
+/// interpolation across the gap, D the donor: the neighbor present over the
+/// whole gap whose motion correlates best with the target's around it.
+void fill_pattern(const Take& in, Take& out, const std::vector<int>& columns,
+                  const std::vector<Gap>& gaps, const std::vector<bool>& blocked);
+
+/// The rigid-body fill of Vicon / QTM: a rigid transform of 3+ neighbors
+/// (present over the whole gap) carries the target from each gap end; the
+/// two are blended linearly across the gap.
+void fill_rigid(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& columns,
+                const std::vector<Gap>& gaps, const std::vector<bool>& blocked);
+
+/// Gløersen & Federolf 2016 (PLoS ONE 11(3):e0152616), weighted variant R2
+/// (GlobalPca without stabilization), each missing sample rebuilt from the
+/// captured markers of its frame.
+void fill_gloersen(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& columns,
+                   const std::vector<std::uint8_t>& blocked_sample);
+
+}  // namespace detail
+}  // namespace facecap_pcl

@@ -1,0 +1,349 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: gap-fill models beside the local estimate.
+#include "detail/fill_models.h"
+
+#include <Eigen/Dense>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+namespace facecap_pcl {
+namespace detail {
+namespace {
+
+inline Eigen::Map<const Eigen::Vector3d> at3(const double* p, int i) {
+    return Eigen::Map<const Eigen::Vector3d>(p + 3 * i);
+}
+
+// Smallest count of leading singular values whose squares reach `share`.
+Eigen::Index components_for(const Eigen::VectorXd& s, double share) {
+    const double total = s.squaredNorm();
+    double acc = 0.0;
+    for (Eigen::Index k = 0; k < s.size(); ++k) {
+        acc += s(k) * s(k);
+        if (acc >= share * total) return k + 1;
+    }
+    return s.size();
+}
+
+// Evenly spaced picks of at most `cap` items.
+std::vector<std::size_t> thin(const std::vector<std::size_t>& v, std::size_t cap) {
+    if (v.size() <= cap) return v;
+    std::vector<std::size_t> out;
+    for (std::size_t k = 0; k < cap; ++k) out.push_back(v[k * v.size() / cap]);
+    return out;
+}
+
+bool present_over(const Take& t, std::size_t m, std::size_t a, std::size_t b) {
+    for (std::size_t f = a; f <= b; ++f)
+        if (!t.present(f, m)) return false;
+    return true;
+}
+
+}  // namespace
+
+LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPredictor& pred,
+                   double variance, std::size_t max_frames)
+    : pred_(&pred), models_(cols.size()) {
+    const MarkerMesh& mesh = pred.mesh();
+    std::vector<double> pos;
+    for (std::size_t j = 0; j < cols.size(); ++j) {
+        const std::vector<int>& nb = mesh.neighbors(j);
+        const std::size_t dims = 3 * nb.size();
+        std::vector<std::size_t> frames;
+        for (std::size_t f = 0; f < take.num_frames(); ++f) {
+            bool all = take.present(f, cols[j]);
+            for (std::size_t k = 0; k < nb.size() && all; ++k) all = take.present(f, cols[nb[k]]);
+            if (all) frames.push_back(f);
+        }
+        frames = thin(frames, max_frames);
+        if (nb.size() < 2 || frames.size() < std::max<std::size_t>(dims, 30)) continue;
+        Eigen::MatrixXd z(frames.size(), dims);
+        std::size_t rows = 0;
+        for (std::size_t f : frames) {
+            gather_frame(take, cols, f, pos);
+            Eigen::Matrix3d r;
+            if (!pred.relative_rotation(static_cast<int>(j), pos.data(), &r)) continue;
+            for (std::size_t k = 0; k < nb.size(); ++k)
+                z.block<1, 3>(rows, 3 * k) =
+                        (r.transpose() * (at3(pos.data(), nb[k]) - at3(pos.data(), static_cast<int>(j)))).transpose();
+            ++rows;
+        }
+        if (rows < std::max<std::size_t>(dims, 30)) continue;
+        z.conservativeResize(rows, Eigen::NoChange);
+        Model& md = models_[j];
+        md.mean = z.colwise().mean().transpose();
+        const Eigen::MatrixXd c = z.rowwise() - md.mean.transpose();
+        Eigen::BDCSVD<Eigen::MatrixXd> svd(c, Eigen::ComputeThinV);
+        const Eigen::Index k = components_for(svd.singularValues(), variance);
+        md.basis = svd.matrixV().leftCols(k);
+        md.lambda = 1e-3 * svd.singularValues()(0) * svd.singularValues()(0) / static_cast<double>(rows - 1);
+        md.ok = true;
+    }
+}
+
+bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude) const {
+    const Model& md = models_[j];
+    if (!md.ok) return false;
+    Eigen::Matrix3d r;
+    if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
+    const std::vector<int>& nb = pred_->mesh().neighbors(j);
+    std::vector<Eigen::Index> obs;
+    Eigen::Index target = -1;
+    for (std::size_t k = 0; k < nb.size(); ++k) {
+        if (nb[k] == i) target = static_cast<Eigen::Index>(k);
+        else if (nb[k] != exclude && finite3(positions + 3 * nb[k])) obs.push_back(static_cast<Eigen::Index>(k));
+    }
+    if (target < 0 || obs.empty()) return false;
+    const Eigen::Index n_obs = 3 * static_cast<Eigen::Index>(obs.size());
+    const Eigen::Index kk = std::min<Eigen::Index>(md.basis.cols(), n_obs - 1);
+    if (kk < 1) return false;
+    Eigen::MatrixXd u(n_obs, kk);
+    Eigen::VectorXd y(n_obs);
+    for (std::size_t t = 0; t < obs.size(); ++t) {
+        const Eigen::Vector3d zk = r.transpose() * (at3(positions, nb[obs[t]]) - at3(positions, j));
+        u.middleRows(3 * t, 3) = md.basis.block(3 * obs[t], 0, 3, kk);
+        y.segment<3>(3 * t) = zk - md.mean.segment<3>(3 * obs[t]);
+    }
+    const Eigen::MatrixXd a = u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk);
+    const Eigen::VectorXd coef = a.ldlt().solve(u.transpose() * y);
+    const Eigen::Vector3d zi = md.mean.segment<3>(3 * target) + md.basis.block(3 * target, 0, 3, kk) * coef;
+    *out = at3(positions, j) + r * zi;
+    return true;
+}
+
+int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out) const {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
+    int n = 0;
+    for (int j : pred_->mesh().neighbors(i)) {
+        if (!finite3(positions + 3 * j)) continue;
+        if (predict_from(j, i, positions, &one)) sum += one, ++n;
+    }
+    if (n > 0) *out = sum / n;
+    return n;
+}
+
+void fill_pattern(const Take& in, Take& out, const std::vector<int>& cols,
+                  const std::vector<Gap>& gaps, const std::vector<bool>& blocked) {
+    const std::size_t nf = in.num_frames();
+    const std::size_t window = static_cast<std::size_t>(std::lround(in.rate()));  // 1 s each side
+    std::vector<int> mesh_of(in.num_markers(), -1);
+    for (std::size_t i = 0; i < cols.size(); ++i) mesh_of[cols[i]] = static_cast<int>(i);
+    for (std::size_t g = 0; g < gaps.size(); ++g) {
+        const Gap& gap = gaps[g];
+        if (!gap.interior || blocked[g] || mesh_of[gap.marker] < 0) continue;
+        const std::size_t m = gap.marker, a = gap.first - 1, b = gap.first + gap.length;
+        // The donor: present over [a, b], best correlated with the target
+        // (mean Pearson r over the axes) on the samples around the gap.
+        int donor = -1;
+        double best = -2.0;
+        for (std::size_t k = 0; k < cols.size(); ++k) {
+            const std::size_t d = cols[k];
+            if (d == m || !present_over(in, d, a, b)) continue;
+            std::vector<std::size_t> win;
+            for (std::size_t f = a > window ? a - window : 0; f <= std::min(nf - 1, b + window); ++f)
+                if ((f <= a || f >= b) && in.present(f, m) && in.present(f, d)) win.push_back(f);
+            if (win.size() < 5) continue;
+            double r = 0.0;
+            for (int c = 0; c < 3; ++c) {
+                double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
+                for (std::size_t f : win) {
+                    const double x = in.at(f, m)(c), y = in.at(f, d)(c);
+                    sx += x, sy += y, sxx += x * x, syy += y * y, sxy += x * y;
+                }
+                const double n = static_cast<double>(win.size());
+                const double cov = sxy - sx * sy / n, vx = sxx - sx * sx / n, vy = syy - sy * sy / n;
+                r += (vx > 0 && vy > 0) ? cov / std::sqrt(vx * vy) : 0.0;
+            }
+            if (r / 3.0 > best) best = r / 3.0, donor = static_cast<int>(d);
+        }
+        if (donor < 0) continue;
+        const Eigen::Vector3d fa = in.at(a, m), fb = in.at(b, m), da = in.at(a, donor), db = in.at(b, donor);
+        for (std::size_t f = gap.first; f < b; ++f) {
+            const double t = static_cast<double>(f - a) / static_cast<double>(b - a);
+            out.at(f, m) = ((1 - t) * fa + t * fb) - ((1 - t) * da + t * db) + in.at(f, donor);
+            out.flags()[f * out.num_markers() + m] = kFilled;
+        }
+    }
+}
+
+void fill_rigid(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
+                const std::vector<Gap>& gaps, const std::vector<bool>& blocked) {
+    const std::size_t nf = in.num_frames();
+    std::vector<int> mesh_of(in.num_markers(), -1);
+    for (std::size_t i = 0; i < cols.size(); ++i) mesh_of[cols[i]] = static_cast<int>(i);
+    for (std::size_t g = 0; g < gaps.size(); ++g) {
+        const Gap& gap = gaps[g];
+        const int i = mesh_of[gap.marker];
+        if (blocked[g] || i < 0) continue;
+        const bool has_a = gap.first > 0, has_b = gap.first + gap.length < nf;
+        const std::size_t a = has_a ? gap.first - 1 : gap.first;
+        const std::size_t b = has_b ? gap.first + gap.length : gap.first + gap.length - 1;
+        // Donors: 1-ring, then 2-ring neighbors present over the whole span.
+        std::vector<int> donors;
+        std::vector<int> ring = mesh.neighbors(i);
+        for (int pass = 0; pass < 2 && donors.size() < 3; ++pass) {
+            for (int k : ring)
+                if (k != i && std::find(donors.begin(), donors.end(), k) == donors.end() &&
+                    present_over(in, cols[k], a, b))
+                    donors.push_back(k);
+            std::vector<int> next;
+            for (int k : ring)
+                for (int q : mesh.neighbors(k))
+                    if (q != i && std::find(ring.begin(), ring.end(), q) == ring.end()) next.push_back(q);
+            ring = next;
+        }
+        if (donors.size() < 3) continue;
+        auto cloud = [&](std::size_t f) {
+            Eigen::Matrix3Xd c(3, donors.size());
+            for (std::size_t k = 0; k < donors.size(); ++k) c.col(k) = in.at(f, cols[donors[k]]);
+            return c;
+        };
+        const Eigen::Matrix3Xd ca = cloud(a), cb = cloud(b);
+        for (std::size_t f = gap.first; f < gap.first + gap.length; ++f) {
+            const Eigen::Matrix3Xd cf = cloud(f);
+            Eigen::Vector3d pa = Eigen::Vector3d::Zero(), pb = Eigen::Vector3d::Zero();
+            if (has_a) {
+                const Eigen::Matrix4d t = Eigen::umeyama(ca, cf, false);
+                pa = t.topLeftCorner<3, 3>() * in.at(a, gap.marker) + t.topRightCorner<3, 1>();
+            }
+            if (has_b) {
+                const Eigen::Matrix4d t = Eigen::umeyama(cb, cf, false);
+                pb = t.topLeftCorner<3, 3>() * in.at(b, gap.marker) + t.topRightCorner<3, 1>();
+            }
+            const double w = has_a && has_b ? static_cast<double>(f - a) / static_cast<double>(b - a) : (has_a ? 0.0 : 1.0);
+            out.at(f, gap.marker) = (1.0 - w) * pa + w * pb;
+            out.flags()[f * out.num_markers() + gap.marker] = kFilled;
+        }
+    }
+}
+
+namespace {
+
+// The rigid transform taking the present markers of `p` onto `pose`.
+bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d* r, Eigen::Vector3d* t) {
+    std::vector<int> ids;
+    for (Eigen::Index i = 0; i < pose.cols(); ++i)
+        if (finite3(p + 3 * i)) ids.push_back(static_cast<int>(i));
+    if (ids.size() < 3) return false;
+    Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+    for (std::size_t k = 0; k < ids.size(); ++k) {
+        src.col(k) = at3(p, ids[k]);
+        dst.col(k) = pose.col(ids[k]);
+    }
+    const Eigen::Matrix4d m = Eigen::umeyama(src, dst, false);
+    if (!m.allFinite()) return false;
+    *r = m.topLeftCorner<3, 3>();
+    *t = m.topRightCorner<3, 1>();
+    return true;
+}
+
+}  // namespace
+
+GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
+                     double variance, std::size_t max_frames)
+    : stabilize_(stabilize) {
+    const std::size_t nf = take.num_frames(), mm = cols.size();
+    std::vector<std::size_t> complete;
+    for (std::size_t f = 0; f < nf; ++f) {
+        bool all = true;
+        for (std::size_t i = 0; i < mm && all; ++i) all = take.present(f, cols[i]);
+        if (all) complete.push_back(f);
+    }
+    complete = thin(complete, max_frames);
+    if (complete.size() < 10) return;
+    const Eigen::Index dims = static_cast<Eigen::Index>(3 * mm);
+    std::vector<std::vector<double>> frames(complete.size());
+    for (std::size_t r = 0; r < complete.size(); ++r) gather_frame(take, cols, complete[r], frames[r]);
+    mean_pose_ = mesh.reference().transpose();
+    Eigen::MatrixXd x(complete.size(), dims);
+    // Two passes: bring every frame onto the pose, then onto the mean of those.
+    for (int pass = 0; pass < (stabilize ? 2 : 1); ++pass) {
+        for (std::size_t r = 0; r < complete.size(); ++r) {
+            Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
+            Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+            if (stabilize) fit_to_pose(frames[r].data(), mean_pose_, &rot, &tr);
+            for (std::size_t i = 0; i < mm; ++i)
+                x.block<1, 3>(r, 3 * i) = (rot * at3(frames[r].data(), static_cast<int>(i)) + tr).transpose();
+        }
+        const Eigen::RowVectorXd m = x.colwise().mean();
+        for (std::size_t i = 0; i < mm; ++i) mean_pose_.col(i) = m.segment<3>(3 * i).transpose();
+    }
+    mean_ = x.colwise().mean();
+    sd_ = ((x.rowwise() - mean_).array().square().colwise().sum() / static_cast<double>(complete.size() - 1)).sqrt();
+    for (Eigen::Index c = 0; c < dims; ++c)
+        if (!(sd_(c) > 1e-12)) sd_(c) = 1.0;
+    const Eigen::MatrixXd norm = (x.rowwise() - mean_).array().rowwise() / sd_.array();
+    const double s = 2.0 * mesh.mean_edge_length();
+    basis_.resize(mm);
+    weight_.resize(mm);
+    for (std::size_t i = 0; i < mm; ++i) {
+        Eigen::RowVectorXd w(dims);
+        for (std::size_t k = 0; k < mm; ++k) {
+            const double d = (mean_.segment<3>(3 * k) - mean_.segment<3>(3 * i)).norm();
+            w.segment<3>(3 * k).setConstant(std::exp(-d * d / (2.0 * s * s)));
+        }
+        Eigen::BDCSVD<Eigen::MatrixXd> svd(norm.array().rowwise() * w.array(), Eigen::ComputeThinV);
+        basis_[i] = svd.matrixV().leftCols(components_for(svd.singularValues(), variance));
+        weight_[i] = w;
+    }
+    ok_ = true;
+}
+
+bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
+    if (!ok_) return false;
+    const Eigen::Index mm = mean_pose_.cols();
+    Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+    if (stabilize_) {
+        std::vector<double> q(p, p + 3 * mm);
+        for (int c = 0; c < 3; ++c) q[3 * i + c] = std::nan("");
+        if (!fit_to_pose(q.data(), mean_pose_, &rot, &tr)) return false;
+    }
+    const Eigen::MatrixXd& v = basis_[i];
+    const Eigen::RowVectorXd& w = weight_[i];
+    std::vector<Eigen::Index> obs;
+    for (Eigen::Index k = 0; k < mm; ++k)
+        if (k != i && finite3(p + 3 * k))
+            for (int c = 0; c < 3; ++c) obs.push_back(3 * k + c);
+    const Eigen::Index kk = std::min<Eigen::Index>(v.cols(), static_cast<Eigen::Index>(obs.size()) - 1);
+    if (kk < 1) return false;
+    Eigen::MatrixXd vo(obs.size(), kk);
+    Eigen::VectorXd yo(obs.size());
+    for (std::size_t r = 0; r < obs.size(); ++r) {
+        const int k = static_cast<int>(obs[r] / 3), c = static_cast<int>(obs[r] % 3);
+        const Eigen::Vector3d xk = rot * at3(p, k) + tr;
+        vo.row(r) = v.row(obs[r]).leftCols(kk);
+        yo(r) = (xk(c) - mean_(obs[r])) / sd_(obs[r]) * w(obs[r]);
+    }
+    const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
+    Eigen::Vector3d xi;
+    for (int c = 0; c < 3; ++c) {
+        const Eigen::Index col = 3 * i + c;
+        xi(c) = v.row(col).leftCols(kk).dot(coef) / w(col) * sd_(col) + mean_(col);
+    }
+    *out = rot.transpose() * (xi - tr);
+    return true;
+}
+
+void fill_gloersen(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
+                   const std::vector<std::uint8_t>& blocked_sample) {
+    const GlobalPca model(in, cols, mesh, false);
+    if (!model.ok()) return;
+    const std::size_t nm = in.num_markers();
+    std::vector<double> pos;
+    for (std::size_t f = 0; f < in.num_frames(); ++f) {
+        gather_frame(in, cols, f, pos);
+        for (std::size_t i = 0; i < cols.size(); ++i) {
+            if (in.present(f, cols[i]) || blocked_sample[f * nm + cols[i]]) continue;
+            Eigen::Vector3d p;
+            if (!model.predict(static_cast<int>(i), pos.data(), &p)) continue;
+            out.at(f, cols[i]) = p;
+            out.flags()[f * nm + cols[i]] = kFilled;
+        }
+    }
+}
+
+}  // namespace detail
+}  // namespace facecap_pcl
