@@ -2,6 +2,7 @@
 // facecap_pcl: gap filling.
 #include "facecap_pcl/gap_filling.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -20,9 +21,10 @@ struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
     Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
     bool has0 = false, has1 = false;
+    long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
     // Weights of the neutral-reference estimate, the local PCA, the
-    // stabilized global PCA and the plain global PCA.
-    std::array<double, 4> weight{1.0, 0.0, 0.0, 0.0};
+    // stabilized and the plain global PCA, and the rigid carry from the ends.
+    std::array<double, 5> weight{1.0, 0.0, 0.0, 0.0, 0.0};
 
     // The local deformation d interpolated across the gap from its ends
     // (constant from the one end an edge gap has; zero with neither).
@@ -82,10 +84,11 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
 //  - "pca_global": PCA of the whole marker set in the head's frame;
 //  - "local_neutral": fit frames, residual weights, blended end deformation;
-//  - "local": per gap, four estimators (the neutral-reference one, the local
-//    PCA, the stabilized and the plain global PCA) weighted by how well each
-//    predicts the captured frames around the gap (inverse variance of its
-//    error there), then the same end blending.
+//  - "local": per gap, five estimators (the neutral-reference one, the local
+//    PCA, the stabilized and the plain global PCA, the rigid carry from the
+//    gap ends) weighted by the inverse of the mean squared error each makes
+//    on a gap of the same length simulated in the captured data next to the
+//    real one, then the same end blending.
 void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
                          const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
                          const GapFillOptions& options, const std::string& method, ProgressTicker& ticker) {
@@ -108,22 +111,56 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     if (method == "local") gpca_plain.emplace(take, cols, mesh, false);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
-    using Mix = std::array<double, 4>;
+    using Mix = std::array<double, 5>;
+    // Gap ends (-1: none) for the rigid carry: neighbors present at f and at
+    // an end move marker i's sample at that end rigidly (Horn / umeyama).
+    struct Ends {
+        long e0 = -1, e1 = -1;
+    };
+    auto rigid_carry = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+        double wsum = 0.0;
+        for (const long e : {ends.e0, ends.e1}) {
+            if (e < 0) continue;
+            std::vector<int> donors;
+            for (int k : mesh.neighbors(i))
+                if (finite3(p + 3 * k) && take.present(static_cast<std::size_t>(e), cols[k])) donors.push_back(k);
+            if (donors.size() < 3) continue;
+            Eigen::Matrix3Xd src(3, donors.size()), dst(3, donors.size());
+            for (std::size_t k = 0; k < donors.size(); ++k) {
+                src.col(k) = take.at(static_cast<std::size_t>(e), cols[donors[k]]);
+                dst.col(k) = Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k]);
+            }
+            const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
+            const Eigen::Vector3d moved =
+                    t.topLeftCorner<3, 3>() * take.at(static_cast<std::size_t>(e), cols[i]) + t.topRightCorner<3, 1>();
+            // Linear blend across the gap: the nearer end counts more.
+            const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);
+            const double w = other < 0 ? 1.0 : std::abs(other - static_cast<double>(f));
+            sum += w * moved;
+            wsum += w;
+        }
+        if (!(wsum > 0.0)) return false;
+        *out_p = sum / wsum;
+        return true;
+    };
     // The estimate of marker i from positions p: the weighted mean of the
     // estimators with a weight that can give one; with none of them, the
     // neutral-reference estimate if it has weight or "local" asked for it.
-    auto estimate = [&](int i, const double* p, const Mix& w, Eigen::Vector3d* out_p) {
-        std::array<Eigen::Vector3d, 4> e;
+    auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& w,
+                        Eigen::Vector3d* out_p) {
+        std::array<Eigen::Vector3d, 5> e;
         for (auto& v : e) v.setZero();
-        std::array<bool, 4> ok{false, false, false, false};
+        std::array<bool, 5> ok{false, false, false, false, false};
         const bool want0 = w[0] > 0.0 || method == "local";
         if (want0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
         if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1]) >= options.min_neighbors;
         if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
         if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
+        if (w[4] > 0.0) ok[4] = rigid_carry(i, p, f, ends, &e[4]);
         double total = 0.0;
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        for (int k = 0; k < 4; ++k)
+        for (int k = 0; k < 5; ++k)
             if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
         if (total > 0.0) *out_p = sum / total;
         else if (ok[0]) *out_p = e[0];
@@ -131,19 +168,18 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         return true;
     };
     std::vector<double> pos;
-    auto error_at = [&](std::size_t f, int i, const Mix& w, Eigen::Vector3d* d) {
+    // truth - estimate at a captured frame f, with marker i taken out.
+    auto error_at = [&](std::size_t f, int i, const Ends& ends, const Mix& w, Eigen::Vector3d* d) {
         gather_frame(take, cols, f, pos);
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
         Eigen::Vector3d p;
-        if (!estimate(i, pos.data(), w, &p)) return false;
+        if (!estimate(i, pos.data(), f, ends, w, &p)) return false;
         *d = truth - p;
         return true;
     };
     const std::size_t window = std::max<std::size_t>(
             1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
-    // Calibration frames on each side of a gap: 0.5 s (1.5 and 3 s measured worse).
-    const std::size_t calib = static_cast<std::size_t>(std::lround(0.5 * take.rate()));
     // Captured frames of marker i next to a gap end, walking away from it.
     auto run_from = [&](std::size_t start, int step, int i, std::size_t count) {
         std::vector<std::size_t> fr;
@@ -154,72 +190,88 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         }
         return fr;
     };
-    auto mean_error = [&](const std::vector<std::size_t>& frames, int i, const Mix& w, Eigen::Vector3d* d) {
+    // The mean of truth - estimate over the first `window` frames of a run.
+    auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
+                               Eigen::Vector3d* d) {
         Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
         std::size_t n = 0;
-        for (std::size_t f : frames)
-            if (error_at(f, i, w, &one)) sum += one, ++n;
+        for (std::size_t k = 0; k < run.size() && k < window; ++k)
+            if (error_at(run[k], i, ends, w, &one)) sum += one, ++n;
         if (n == 0) return false;
         *d = sum / static_cast<double>(n);
         return true;
     };
-    // Spread of an estimator's error about its mean on each side: what the
-    // end blending cannot remove.
-    auto spread = [&](const std::vector<std::size_t>& before, const std::vector<std::size_t>& after, int i,
-                      const Mix& w) {
+    // Calibration: a gap of the real one's length (at most 2 s) simulated in
+    // the captured run just before it, or just after, filled the way the real
+    // one will be (estimate + blended end deformation); its mean squared error.
+    const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
+    auto simulated_error = [&](int i, std::size_t first, std::size_t end, const Mix& w) {
         double ss = 0.0;
         std::size_t n = 0;
-        for (const auto* side : {&before, &after}) {
-            std::vector<Eigen::Vector3d> e;
-            Eigen::Vector3d one;
-            for (std::size_t f : *side)
-                if (error_at(f, i, w, &one)) e.push_back(one);
-            if (e.size() < 2) continue;
-            Eigen::Vector3d m = Eigen::Vector3d::Zero();
-            for (const auto& v : e) m += v;
-            m /= static_cast<double>(e.size());
-            for (const auto& v : e) ss += (v - m).squaredNorm();
-            n += e.size();
+        const std::size_t len = std::min(end - first, max_sim);
+        for (int side = 0; side < 2; ++side) {
+            // The captured run next to the real gap: [lo, hi] inclusive.
+            std::vector<std::size_t> run = side == 0 ? (first > 0 ? run_from(first - 1, -1, i, len + 2 * window + 2)
+                                                                  : std::vector<std::size_t>{})
+                                                     : (end < nf ? run_from(end, +1, i, len + 2 * window + 2)
+                                                                 : std::vector<std::size_t>{});
+            if (run.size() < 2 * window + 3) continue;
+            std::sort(run.begin(), run.end());
+            const std::size_t sim_len = std::min(len, run.size() - 2 * window);
+            const std::size_t s0 = run[0] + window, s1 = s0 + sim_len;  // simulated [s0, s1)
+            Ends ends;
+            ends.e0 = static_cast<long>(s0) - 1;
+            ends.e1 = static_cast<long>(s1);
+            std::vector<std::size_t> before, after;
+            for (long f = ends.e0; f >= static_cast<long>(run[0]); --f) before.push_back(static_cast<std::size_t>(f));
+            for (std::size_t f = s1; f <= run.back(); ++f) after.push_back(f);
+            Eigen::Vector3d d0, d1, one;
+            if (!end_deformation(before, i, ends, w, &d0) || !end_deformation(after, i, ends, w, &d1)) continue;
+            const std::size_t step = std::max<std::size_t>(1, sim_len / 30);
+            for (std::size_t f = s0; f < s1; f += step) {
+                if (!error_at(f, i, ends, w, &one)) continue;
+                const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
+                ss += (one - ((1.0 - t) * d0 + t * d1)).squaredNorm();
+                ++n;
+            }
         }
         return n ? ss / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN();
     };
     std::vector<std::vector<BlendGap>> blend_of(mm);
     // Only guards a zero variance (an estimator exact on the calibration frames).
     const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
+    const bool have[5] = {true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(), method == "local"};
     for (const Gap& g : gaps) {
         const int i = mesh_of[g.marker];
         if (i < 0) continue;
         BlendGap b;
         b.first = g.first;
         b.end = g.first + g.length;
-        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0}
-                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0}
-                                            : Mix{1.0, 0.0, 0.0, 0.0};
-        const std::vector<std::size_t> before = g.first > 0 ? run_from(g.first - 1, -1, i, calib) : std::vector<std::size_t>{};
-        const std::vector<std::size_t> after = b.end < nf ? run_from(b.end, +1, i, calib) : std::vector<std::size_t>{};
+        b.e0 = g.first > 0 ? static_cast<long>(g.first) - 1 : -1;
+        b.e1 = b.end < nf ? static_cast<long>(b.end) : -1;
+        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0, 0.0}
+                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0, 0.0}
+                                            : Mix{1.0, 0.0, 0.0, 0.0, 0.0};
         if (method == "local") {
-            // Inverse-variance weights from the calibration frames; an
-            // estimator that cannot be checked there gets no weight.
-            Mix w{0.0, 0.0, 0.0, 0.0};
+            // Inverse-variance weights from the simulated gaps; an estimator
+            // that cannot be checked there gets no weight.
+            Mix w{0.0, 0.0, 0.0, 0.0, 0.0};
             double total = 0.0;
-            for (int k = 0; k < 4; ++k) {
-                Mix unit{0.0, 0.0, 0.0, 0.0};
+            for (int k = 0; k < 5; ++k) {
+                if (!have[k]) continue;
+                Mix unit{0.0, 0.0, 0.0, 0.0, 0.0};
                 unit[k] = 1.0;
-                const double v = k == 0 || (k == 1 && pca) || (k == 2 && gpca && gpca->ok()) ||
-                                                 (k == 3 && gpca_plain && gpca_plain->ok())
-                                         ? spread(before, after, i, unit)
-                                         : std::numeric_limits<double>::quiet_NaN();
-                // Plain inverse variance (sharper 1/v^2 and winner-take-all measured worse).
+                const double v = simulated_error(i, b.first, b.end, unit);
                 if (std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
             }
             if (total > 0.0) b.weight = w;
         }
         if (blend) {
-            auto first_n = [&](const std::vector<std::size_t>& v) {
-                return std::vector<std::size_t>(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(std::min(window, v.size())));
-            };
-            b.has0 = mean_error(first_n(before), i, b.weight, &b.d0);
-            b.has1 = mean_error(first_n(after), i, b.weight, &b.d1);
+            const Ends ends{b.e0, b.e1};
+            b.has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window), i, ends,
+                                                   b.weight, &b.d0);
+            b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window), i, ends,
+                                                   b.weight, &b.d1);
         }
         blend_of[i].push_back(b);
     }
@@ -245,7 +297,8 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             while (cursor[i] < bl.size() && bl[cursor[i]].end <= f) ++cursor[i];
             const BlendGap* gap = cursor[i] < bl.size() && bl[cursor[i]].first <= f ? &bl[cursor[i]] : nullptr;
             Eigen::Vector3d p;
-            if (!estimate(i, pos.data(), gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0}, &p)) continue;
+            const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
+            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0, 0.0}, &p)) continue;
             if (gap) p += gap->offset(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;

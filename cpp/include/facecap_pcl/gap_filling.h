@@ -15,9 +15,11 @@ namespace facecap_pcl {
 struct GapFillOptions {
     /// "local" (default, ours): per gap, the neutral-reference local estimate
     /// (fit frames, residual-weighted neighbors), PCA on local coordinates,
-    /// and PCA of the whole marker set (in the head's frame and plain), each
-    /// weighted by the inverse variance of its error on the captured frames
-    /// around the gap, plus the local deformation blended from the gap ends.
+    /// PCA of the whole marker set (in the head's frame and plain) and the
+    /// rigid carry of the neighbors from the gap ends, each weighted by the
+    /// inverse of its mean squared error on a gap of the same length (at
+    /// most 2 s) simulated in the captured data next to the real one, plus
+    /// the local deformation blended from the gap ends.
     /// Ablations: "local_neutral" (the neutral estimate + blending alone),
     /// "pca_global" (head-frame global PCA alone).
     /// Baselines: "park2010" (the paper's Eq. 3 as written: Lipman frames,
