@@ -33,5 +33,5 @@ fi
 .venv/bin/python -m pip install -q "scikit-build-core>=0.10" "pybind11>=2.12" "ezc3d==1.7.2"
 echo "setup: building and installing facecap_pcl"
 CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
-  .venv/bin/python -m pip install -q --no-build-isolation ".[test]"
+  .venv/bin/python -m pip install -q --no-build-isolation ".[test,eval]"
 echo "setup: done ($(.venv/bin/python -c 'import facecap_pcl; print("facecap_pcl", facecap_pcl.__version__)'))"

@@ -23,8 +23,9 @@ struct BlendGap {
     bool has0 = false, has1 = false;
     long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
     // Weights of the neutral-reference estimate, the local PCA, the
-    // stabilized and the plain global PCA, and the rigid carry from the ends.
-    std::array<double, 5> weight{1.0, 0.0, 0.0, 0.0, 0.0};
+    // stabilized and the plain global PCA, the rigid carry from the ends,
+    // and the temporal (cubic Hermite) interpolation between the ends.
+    std::array<double, 6> weight{1.0, 0.0, 0.0, 0.0, 0.0, 0.0};
 
     // The local deformation d interpolated across the gap from its ends
     // (constant from the one end an edge gap has; zero with neither).
@@ -84,9 +85,9 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
 //  - "pca_global": PCA of the whole marker set in the head's frame;
 //  - "local_neutral": fit frames, residual weights, blended end deformation;
-//  - "local": per gap, five estimators (the neutral-reference one, the local
+//  - "local": per gap, six estimators (the neutral-reference one, the local
 //    PCA, the stabilized and the plain global PCA, the rigid carry from the
-//    gap ends) weighted by the inverse of the mean squared error each makes
+//    gap ends, the temporal interpolation between them) weighted by the inverse of the mean squared error each makes
 //    on a gap of the same length simulated in the captured data next to the
 //    real one, then the same end blending.
 void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
@@ -111,7 +112,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     if (method == "local") gpca_plain.emplace(take, cols, mesh, false);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
-    using Mix = std::array<double, 5>;
+    using Mix = std::array<double, 6>;
     // Gap ends (-1: none) for the rigid carry: neighbors present at f and at
     // an end move marker i's sample at that end rigidly (Horn / umeyama).
     struct Ends {
@@ -144,23 +145,39 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         *out_p = sum / wsum;
         return true;
     };
+    // Cubic Hermite between the captured samples at both ends, tangents from
+    // the samples beyond them (the "spline" method, per frame).
+    auto temporal = [&](int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+        if (ends.e0 < 0 || ends.e1 < 0) return false;
+        const std::size_t a = static_cast<std::size_t>(ends.e0), b = static_cast<std::size_t>(ends.e1);
+        const std::size_t m = static_cast<std::size_t>(cols[i]);
+        const Eigen::Vector3d p0 = take.at(a, m), p1 = take.at(b, m);
+        const double h = static_cast<double>(b - a), t = static_cast<double>(f - a) / h;
+        Eigen::Vector3d m0 = p1 - p0, m1 = p1 - p0;
+        if (a >= 1 && take.present(a - 1, m)) m0 = (p0 - take.at(a - 1, m)) * h;
+        if (b + 1 < nf && take.present(b + 1, m)) m1 = (take.at(b + 1, m) - p1) * h;
+        const double t2 = t * t, t3 = t2 * t;
+        *out_p = (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * m1;
+        return true;
+    };
     // The estimate of marker i from positions p: the weighted mean of the
     // estimators with a weight that can give one; with none of them, the
     // neutral-reference estimate if it has weight or "local" asked for it.
     auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& w,
                         Eigen::Vector3d* out_p) {
-        std::array<Eigen::Vector3d, 5> e;
+        std::array<Eigen::Vector3d, 6> e;
         for (auto& v : e) v.setZero();
-        std::array<bool, 5> ok{false, false, false, false, false};
+        std::array<bool, 6> ok{false, false, false, false, false, false};
         const bool want0 = w[0] > 0.0 || method == "local";
         if (want0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
         if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1]) >= options.min_neighbors;
         if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
         if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
         if (w[4] > 0.0) ok[4] = rigid_carry(i, p, f, ends, &e[4]);
+        if (w[5] > 0.0) ok[5] = temporal(i, f, ends, &e[5]);
         double total = 0.0;
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        for (int k = 0; k < 5; ++k)
+        for (int k = 0; k < 6; ++k)
             if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
         if (total > 0.0) *out_p = sum / total;
         else if (ok[0]) *out_p = e[0];
@@ -190,15 +207,33 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         }
         return fr;
     };
-    // The mean of truth - estimate over the first `window` frames of a run.
+    // The local deformation at a gap end: per estimator, the mean of
+    // truth - estimate over the first `window` frames of the run next to the
+    // end, combined with the weights. The rigid carry and the temporal
+    // interpolation are anchored at the end sample (d = 0 there); measured
+    // beyond it they would only show their extrapolation error.
     auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
                                Eigen::Vector3d* d) {
-        Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
-        std::size_t n = 0;
-        for (std::size_t k = 0; k < run.size() && k < window; ++k)
-            if (error_at(run[k], i, ends, w, &one)) sum += one, ++n;
-        if (n == 0) return false;
-        *d = sum / static_cast<double>(n);
+        Eigen::Vector3d total = Eigen::Vector3d::Zero();
+        double wsum = 0.0;
+        for (int k = 0; k < 6; ++k) {
+            if (!(w[k] > 0.0)) continue;
+            if (k >= 4) {
+                wsum += w[k];
+                continue;
+            }
+            Mix unit{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+            unit[k] = 1.0;
+            Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
+            std::size_t n = 0;
+            for (std::size_t q = 0; q < run.size() && q < window; ++q)
+                if (error_at(run[q], i, ends, unit, &one)) sum += one, ++n;
+            if (n == 0) continue;
+            total += w[k] * sum / static_cast<double>(n);
+            wsum += w[k];
+        }
+        if (!(wsum > 0.0)) return false;
+        *d = total / wsum;
         return true;
     };
     // Calibration: a gap of the real one's length (at most 2 s) simulated in
@@ -240,7 +275,8 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     std::vector<std::vector<BlendGap>> blend_of(mm);
     // Only guards a zero variance (an estimator exact on the calibration frames).
     const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
-    const bool have[5] = {true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(), method == "local"};
+    const bool have[6] = {true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(),
+                          method == "local", method == "local"};
     for (const Gap& g : gaps) {
         const int i = mesh_of[g.marker];
         if (i < 0) continue;
@@ -249,17 +285,17 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         b.end = g.first + g.length;
         b.e0 = g.first > 0 ? static_cast<long>(g.first) - 1 : -1;
         b.e1 = b.end < nf ? static_cast<long>(b.end) : -1;
-        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0, 0.0}
-                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0, 0.0}
-                                            : Mix{1.0, 0.0, 0.0, 0.0, 0.0};
+        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0, 0.0, 0.0}
+                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0, 0.0, 0.0}
+                                            : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0};
         if (method == "local") {
             // Inverse-variance weights from the simulated gaps; an estimator
             // that cannot be checked there gets no weight.
-            Mix w{0.0, 0.0, 0.0, 0.0, 0.0};
+            Mix w{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
             double total = 0.0;
-            for (int k = 0; k < 5; ++k) {
+            for (int k = 0; k < 6; ++k) {
                 if (!have[k]) continue;
-                Mix unit{0.0, 0.0, 0.0, 0.0, 0.0};
+                Mix unit{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
                 unit[k] = 1.0;
                 const double v = simulated_error(i, b.first, b.end, unit);
                 if (std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
@@ -298,7 +334,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             const BlendGap* gap = cursor[i] < bl.size() && bl[cursor[i]].first <= f ? &bl[cursor[i]] : nullptr;
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
-            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0, 0.0}, &p)) continue;
+            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0}, &p)) continue;
             if (gap) p += gap->offset(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;

@@ -286,6 +286,34 @@ def cmd_demo(args) -> int:
     return 0
 
 
+def cmd_evaluate(args) -> int:
+    import shlex
+
+    from . import evaluate
+
+    words = ["facecap", "evaluate", str(args.take), "--task", args.task, "--protocol", args.protocol,
+             "--seed", str(args.seed), "--out", str(args.out)]
+    if args.methods:
+        words += ["--methods", *args.methods]
+    if args.markers:
+        words += ["--markers", *args.markers]
+    if args.task == "fill" and args.protocol == "random":
+        words += ["--events", str(args.events)]
+    command = shlex.join(words)
+    result = evaluate.run(
+        args.take, args.task, args.protocol, args.methods, args.seed, args.out,
+        markers=args.markers, events=args.events, force=args.force,
+        read_options=dict(format=args.format, rate=args.rate, units=args.units), command=command,
+    )
+    print(f"facecap evaluate: {args.take}, task {args.task}"
+          + (f", {args.protocol} protocol" if args.task == "fill" else "") + f" ({result['run_time_s']:.1f} s)")
+    for line in evaluate.summary_lines(result):
+        print(line)
+    print(f"outputs in {args.out}/ (results.md, results.json"
+          + (", " + ", ".join(result["plots"]) if result.get("plots") else "") + ")")
+    return 0
+
+
 def _add_read_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--format", choices=["c3d", "trc", "csv", "vicon_csv"], help="input format")
     p.add_argument("--rate", type=float, help="override the frame rate (Hz)")
@@ -321,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fill", action="store_true", help="skip gap filling")
     p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
     p.add_argument("--threshold", type=float, help="labeling radius, x mean edge length (default 0.5)")
-    p.add_argument("--fill-method", choices=["local", "park2010", "linear", "spline"])
+    p.add_argument("--fill-method", choices=["local", "local_neutral", "park2010", "pca_ph2006", "pca_global",
+                                             "gloersen2016", "pattern", "rigid", "linear", "spline"])
     p.add_argument("--max-gap", type=float, help="longest gap to fill, seconds (default: no limit)")
     p.add_argument("--kernel", choices=["butterworth", "mean", "gaussian", "savgol", "butterworth_global"])
     p.add_argument("--half-width", type=float, help="denoise window half-width, seconds")
@@ -336,6 +365,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="facecap-demo-out", help="output folder (new)")
     p.add_argument("--force", action="store_true", help="replace an earlier demo output")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("evaluate", help="score gap filling, labeling or denoising against baselines and peers")
+    p.add_argument("take", help="a clean take (the ground truth); errors are reported in mm")
+    p.add_argument("--task", choices=["fill", "label", "denoise"], default="fill")
+    p.add_argument("--protocol", choices=["paper", "random"], default="paper",
+                   help="fill: 'paper' (two markers over frames 200..700) or 'random' (seeded random gaps)")
+    p.add_argument("--methods", nargs="+", metavar="M",
+                   help="fill methods: library names (local park2010 linear spline ...), peers "
+                        "(gapfill.spline gapfill.pattern gapfill.rigid ktk.linear ktk.cubic ktk.cluster) "
+                        "or the groups all, library, peers (default: all)")
+    p.add_argument("--markers", nargs=2, metavar=("A", "B"), help="paper protocol: the two markers to delete "
+                   "(default Chin_L2 Chin_R2)")
+    p.add_argument("--seed", type=int, default=0, help="np.random.default_rng seed (random, label, denoise)")
+    p.add_argument("--events", type=int, default=40, help="random protocol: occlusion events (default 40)")
+    p.add_argument("--out", default="facecap-eval-out", help="output folder (new)")
+    p.add_argument("--force", action="store_true", help="replace an earlier evaluate output")
+    _add_read_options(p)
+    p.set_defaults(func=cmd_evaluate)
     return parser
 
 

@@ -15,8 +15,9 @@ namespace facecap_pcl {
 struct GapFillOptions {
     /// "local" (default, ours): per gap, the neutral-reference local estimate
     /// (fit frames, residual-weighted neighbors), PCA on local coordinates,
-    /// PCA of the whole marker set (in the head's frame and plain) and the
-    /// rigid carry of the neighbors from the gap ends, each weighted by the
+    /// PCA of the whole marker set (in the head's frame and plain), the
+    /// rigid carry of the neighbors from the gap ends and the cubic
+    /// interpolation between them, each weighted by the
     /// inverse of its mean squared error on a gap of the same length (at
     /// most 2 s) simulated in the captured data next to the real one, plus
     /// the local deformation blended from the gap ends.
