@@ -28,19 +28,17 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import hashlib
 import os
 import platform
-import shlex
 import subprocess
 import sys
-import tempfile
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 import facecap_pcl as fc
+from _docgen import command_line, core_build
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(REPO, "data", "animface")
@@ -174,23 +172,8 @@ def git_head() -> str:
         return "unknown"
 
 
-def core_build() -> str:
-    """sha256 prefix and mtime of the installed compiled core, to identify the build measured."""
-    path = getattr(fc._core, "__file__", None)
-    if not path or not os.path.exists(path):
-        return "unknown"
-    with open(path, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).hexdigest()[:12]
-    mtime = _dt.datetime.fromtimestamp(os.path.getmtime(path)).astimezone().strftime("%Y-%m-%d %H:%M:%S %Z")
-    return f"`{os.path.basename(path)}` sha256 {digest}, modified {mtime}"
 
 
-def command_line() -> str:
-    exe = sys.executable
-    rel = os.path.relpath(exe, REPO)
-    if not rel.startswith(".."):
-        exe = rel
-    return shlex.join([exe] + sys.argv)
 
 
 # --------------------------------------------------------------------------- section 1
@@ -607,21 +590,6 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
 # --------------------------------------------------------------------------- main
 
 
-def write_atomic(path: str, text: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".md", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
@@ -691,7 +659,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "",
     ]
     doc = "\n".join(header) + "\n" + "\n".join([s1, s2, s3, s4])
-    write_atomic(args.out, doc.rstrip() + "\n")
+    fc.write_text_atomic(args.out, doc.rstrip() + "\n", make_parents=True)
     print(f"wrote {args.out} in {total:.1f} s", file=sys.stderr)
     return 0
 

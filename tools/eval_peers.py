@@ -20,11 +20,8 @@ that is missing or fails is a row with its error, never a silent gap.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import hashlib
 import os
 import platform
-import shlex
 import subprocess
 import sys
 import time
@@ -34,6 +31,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 import facecap_pcl as fc
+from _docgen import command_line, core_build
 from facecap_pcl import evaluate as ev
 
 REPO = Path(__file__).resolve().parents[1]
@@ -52,36 +50,10 @@ def run_cmd(args: List[str]) -> str:
         return ""
 
 
-def core_build() -> str:
-    path = getattr(fc._core, "__file__", None)
-    if not path or not os.path.exists(path):
-        return "unknown"
-    with open(path, "rb") as fh:
-        digest = hashlib.sha256(fh.read()).hexdigest()[:12]
-    mtime = _dt.datetime.fromtimestamp(os.path.getmtime(path), _dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
-    return f"`{os.path.basename(path)}` sha256 {digest}, modified {mtime}"
 
 
-def command_line() -> str:
-    exe = sys.executable
-    try:
-        rel = os.path.relpath(exe, REPO)
-        if not rel.startswith(".."):
-            exe = rel
-    except ValueError:
-        pass
-    return shlex.join([exe] + sys.argv)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 f2 = ev.fmt
@@ -711,7 +683,7 @@ def main(argv=None) -> int:
         "",
     ]
     doc = "\n".join(header) + "\n" + prose + "\n" + s1 + "\n" + s2 + "\n" + s3 + "\n" + s4
-    write_atomic(out, doc.rstrip() + "\n")
+    fc.write_text_atomic(out, doc.rstrip() + "\n", make_parents=True)
     print(f"wrote {out} ({total:.1f} s)", file=sys.stderr)
     return 0
 

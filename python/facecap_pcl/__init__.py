@@ -45,7 +45,7 @@ from ._core import (  # noqa: F401
     SwapFix,
     label,
 )
-from .io import read, write  # noqa: F401
+from .io import read, write, write_text_atomic  # noqa: F401
 from .pipeline import clean  # noqa: F401
 from . import simulate  # noqa: F401
 from .stats import take_stats  # noqa: F401
@@ -92,5 +92,6 @@ __all__ = [
     "label",
     "simulate",
     "write",
+    "write_text_atomic",
     "take_stats",
 ]

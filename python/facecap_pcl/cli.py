@@ -15,7 +15,7 @@ from typing import List, Optional
 import numpy as np
 
 from . import _core, simulate
-from .io import read, write
+from .io import read, write, write_text_atomic
 from .pipeline import clean
 from .report import to_dict
 from .stats import take_stats
@@ -161,23 +161,13 @@ def cmd_clean(args) -> int:
         report = to_dict(result.report)
         report["input"] = str(args.input)
         report["output"] = str(args.output)
-        _write_text_atomic(Path(args.report), json.dumps(report, indent=2) + "\n")
+        write_text_atomic(args.report, json.dumps(report, indent=2) + "\n")
     if args.save_mesh:
         result.mesh.save(args.save_mesh)
     if not args.quiet:
         print(f"cleaned {args.input} -> {args.output}")
         print_clean_summary(take, result)
     return 0
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _find_data_dir(explicit: Optional[str]) -> Path:

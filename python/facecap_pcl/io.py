@@ -5,6 +5,7 @@ project's CSV layout, and Vicon Nexus "Trajectories" CSV (read only)."""
 from __future__ import annotations
 
 import os
+import tempfile
 from typing import Optional, Union
 
 from . import _core
@@ -53,3 +54,27 @@ def write(take: "_core.Take", path: PathLike, format: Optional[str] = None) -> N
     if not isinstance(take, _core.Take):
         raise TypeError(f"write() needs a facecap_pcl.Take, got {type(take).__name__}")
     _core._write(take, os.fspath(path), format or "")
+
+
+def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> None:
+    """Write a text file atomically: a temporary file in the same folder,
+    then a rename, so the file appears complete or not at all.
+
+    The new file gets the usual permissions (0666 less the umask).
+    """
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    if make_parents:
+        os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.tmp-", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
