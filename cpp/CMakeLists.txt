@@ -9,6 +9,7 @@ add_library(facecap_pcl STATIC
   src/denoising.cpp
   src/labeling.cpp
   src/pipeline.cpp
+  src/deformation.cpp
   src/io/io.cpp
   src/io/c3d.cpp
   src/io/csv.cpp
@@ -26,7 +27,7 @@ target_include_directories(facecap_pcl
   PRIVATE
     ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_include_directories(facecap_pcl SYSTEM PUBLIC ${PCL_INCLUDE_DIRS})
-target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d Qhull::qhull_r)
+target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d Qhull::qhull_r Ceres::ceres)
 target_compile_features(facecap_pcl PUBLIC cxx_std_17)
 target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)

@@ -10,6 +10,7 @@ add_executable(facecap_tests
   test_gap_filling.cpp
   test_denoising.cpp
   test_labeling.cpp
+  test_deformation.cpp
 )
 target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
 target_compile_options(facecap_tests PRIVATE -Wall -Wextra

@@ -2,6 +2,7 @@
 // facecap_pcl: umbrella header.
 #pragma once
 
+#include "facecap_pcl/deformation.h"
 #include "facecap_pcl/denoising.h"
 #include "facecap_pcl/errors.h"
 #include "facecap_pcl/gap_filling.h"

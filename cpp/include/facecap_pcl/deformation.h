@@ -1,0 +1,90 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: the building blocks of surface deformation (Park 2010 §5,
+// Park & Hodgins 2006): a region's rigid motion (Horn 1987), its quadratic
+// deformation refined with Ceres, and a radial-basis interpolant of what is left.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/LU>
+#include <string>
+
+#include "facecap_pcl/take.h"
+
+namespace facecap_pcl {
+
+/// x -> rotation * x + translation.
+struct RigidTransform {
+    Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d translation = Eigen::Vector3d::Zero();
+    Eigen::Vector3d apply(const Eigen::Vector3d& x) const { return rotation * x + translation; }
+};
+
+/// Horn's closed-form absolute orientation with unit quaternions (JOSA A
+/// 4(4), 1987): the rotation and translation minimizing
+/// sum_k w_k |R src_k + t - dst_k|^2. `weights` (#N) may be empty.
+/// \throws std::invalid_argument for mismatched sizes, fewer than 3 points
+///         or non-positive total weight.
+RigidTransform horn_fit(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::Ref<const RowMatrixX3d>& dst,
+                        const Eigen::VectorXd& weights = Eigen::VectorXd());
+
+/// A region's rigid + quadratic deformation of reference positions q:
+/// x = R (c + u + L u + Q f(u)) + t, with u = q - c, c the region's
+/// reference centroid and f(u) = [x^2, y^2, z^2, xy, yz, zx]
+/// (bending, twisting and bulging; Park & Hodgins 2006).
+struct QuadraticDeformation {
+    RigidTransform rigid;
+    Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d linear = Eigen::Matrix3d::Zero();                    ///< L (identity at 0)
+    Eigen::Matrix<double, 3, 6> quadratic = Eigen::Matrix<double, 3, 6>::Zero();  ///< Q
+    Eigen::Vector3d apply(const Eigen::Vector3d& q) const;
+};
+
+struct QuadraticFitOptions {
+    /// Weight of the pull toward the identity (L = 0, Q = 0), relative to a
+    /// marker residual of the region's size.
+    double regularization = 1e-3;
+    /// Scale of the robust (Cauchy) loss, as a fraction of the region's size;
+    /// 0 disables it.
+    double robust_scale = 0.05;
+    int max_iterations = 50;
+    bool fit_quadratic = true;  ///< false: rigid + linear only
+};
+
+struct QuadraticFitSummary {
+    std::string status;  ///< Ceres termination ("CONVERGENCE", "NO_CONVERGENCE", ...)
+    int iterations = 0;
+    double initial_cost = 0.0, final_cost = 0.0;
+    double rms_residual = 0.0;  ///< at the markers, take units
+};
+
+struct QuadraticFitResult {
+    QuadraticDeformation deformation;
+    QuadraticFitSummary summary;
+};
+
+/// Fits the deformation of reference points `ref` (#N by 3) onto `cur`
+/// (#N by 3) with per-point `weights` (or empty). Starts from `init` (the
+/// previous frame's, for a warm start) or, when null, from Horn's rigid fit.
+QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, const Eigen::Ref<const RowMatrixX3d>& cur,
+                                 const Eigen::VectorXd& weights = Eigen::VectorXd(),
+                                 const QuadraticDeformation* init = nullptr, const QuadraticFitOptions& options = {});
+
+/// Radial-basis interpolation over centers c_k (#K by 3) with the kernel
+/// phi(r) = r (the 3-D biharmonic spline) plus an affine term. The system is
+/// factored once; each frame is one solve.
+class RbfInterpolant {
+public:
+    /// \throws std::invalid_argument for fewer than 4 centers or coincident ones.
+    explicit RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers);
+    /// Coefficients for `values` (#K by 3) at the centers: (#K + 4) by 3.
+    Eigen::MatrixX3d solve(const Eigen::Ref<const RowMatrixX3d>& values) const;
+    /// The interpolant at `points` (#P by 3).
+    RowMatrixX3d evaluate(const Eigen::Ref<const RowMatrixX3d>& points, const Eigen::MatrixX3d& coefficients) const;
+    std::size_t num_centers() const { return static_cast<std::size_t>(centers_.rows()); }
+
+private:
+    RowMatrixX3d centers_;
+    Eigen::PartialPivLU<Eigen::MatrixXd> lu_;
+};
+
+}  // namespace facecap_pcl
