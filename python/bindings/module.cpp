@@ -17,4 +17,5 @@ PYBIND11_MODULE(_core, m) {
     facecap_pcl::bindings::bind_gap_filling(m);
     facecap_pcl::bindings::bind_denoising(m);
     facecap_pcl::bindings::bind_labeling(m);
+    facecap_pcl::bindings::bind_deformation(m);
 }
