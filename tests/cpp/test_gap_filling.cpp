@@ -19,6 +19,12 @@ void cut(Take& t, std::size_t m, std::size_t first, std::size_t last) {
     }
 }
 
+GapFillResult fill_with(const Take& t, const char* method, const MarkerMesh* mesh = nullptr) {
+    GapFillOptions o;
+    o.method = method;
+    return fill_gaps(t, mesh, o);
+}
+
 class MeshMethods : public ::testing::TestWithParam<const char*> {};
 
 TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
@@ -28,9 +34,7 @@ TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
     cut(t, 14, 20, 80);  // interior marker
     cut(t, 0, 30, 119);  // a corner, to the end of the take
     cut(t, 15, 50, 60);  // a neighbor of 14, at the same time
-    GapFillOptions o;
-    o.method = GetParam();
-    const GapFillResult r = fill_gaps(t, &mesh, o);
+    const GapFillResult r = fill_with(t, GetParam(), &mesh);
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_EQ(r.report.filled, 61u + 90u + 11u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
@@ -47,9 +51,7 @@ TEST(GapFilling, RigidBodyFillRecoversARigidGapExactly) {
     Take t = truth;
     cut(t, 14, 20, 80);
     cut(t, 0, 30, 119);  // an edge gap: carried from one end only
-    GapFillOptions o;
-    o.method = "rigid";
-    const GapFillResult r = fill_gaps(t, nullptr, o);
+    const GapFillResult r = fill_with(t, "rigid");
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
 }
@@ -69,9 +71,7 @@ TEST(GapFilling, PatternFillRecoversATranslatingMarkerExactly) {
     truth.mark_present_as_captured();
     Take t = truth;
     cut(t, 0, 30, 60);
-    GapFillOptions o;
-    o.method = "pattern";
-    const GapFillResult r = fill_gaps(t, nullptr, o);
+    const GapFillResult r = fill_with(t, "pattern");
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-9);
 }
@@ -95,9 +95,7 @@ TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
     truth.mark_present_as_captured();
     Take t = truth;
     cut(t, 2, 100, 180);
-    GapFillOptions o;
-    o.method = "gloersen2016";
-    const GapFillResult r = fill_gaps(t, nullptr, o);
+    const GapFillResult r = fill_with(t, "gloersen2016");
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
 }
