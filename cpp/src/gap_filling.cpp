@@ -50,30 +50,29 @@ std::size_t gap_limit(const Take& take, const GapFillOptions& o) {
     return limit;
 }
 
+// Marker m at frame f, interpolated in time between the captured samples at
+// frames a < f < b: linear, or cubic Hermite with tangents from the samples
+// beyond a and b (the chord where those are missing).
+Eigen::Vector3d interpolate(const Take& take, std::size_t m, std::size_t a, std::size_t b, std::size_t f,
+                            bool spline) {
+    const Eigen::Vector3d p0 = take.at(a, m), p1 = take.at(b, m);
+    const double h = static_cast<double>(b - a), t = (static_cast<double>(f) - static_cast<double>(a)) / h;
+    if (!spline) return (1.0 - t) * p0 + t * p1;
+    Eigen::Vector3d m0 = p1 - p0, m1 = p1 - p0;
+    if (a >= 1 && take.present(a - 1, m)) m0 = (p0 - take.at(a - 1, m)) * h;
+    if (b + 1 < take.num_frames() && take.present(b + 1, m)) m1 = (take.at(b + 1, m) - p1) * h;
+    const double t2 = t * t, t3 = t2 * t;
+    return (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * m1;
+}
+
 void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool spline,
                    const std::vector<bool>& blocked_gap) {
     for (std::size_t g = 0; g < gaps.size(); ++g) {
         const Gap& gap = gaps[g];
         if (!gap.interior || blocked_gap[g]) continue;
         const std::size_t m = gap.marker, a = gap.first - 1, b = gap.first + gap.length;
-        const Eigen::Vector3d p0 = in.at(a, m), p1 = in.at(b, m);
-        const double h = static_cast<double>(b - a);
-        Eigen::Vector3d m0 = (p1 - p0), m1 = (p1 - p0);  // per gap span
-        if (spline) {
-            if (a >= 1 && in.present(a - 1, m)) m0 = (p0 - in.at(a - 1, m)) * h;
-            if (b + 1 < in.num_frames() && in.present(b + 1, m)) m1 = (in.at(b + 1, m) - p1) * h;
-        }
         for (std::size_t f = gap.first; f < b; ++f) {
-            const double t = static_cast<double>(f - a) / h;
-            Eigen::Vector3d v;
-            if (spline) {
-                const double t2 = t * t, t3 = t2 * t;
-                v = (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * p1 +
-                    (t3 - t2) * m1;
-            } else {
-                v = (1.0 - t) * p0 + t * p1;
-            }
-            out.at(f, m) = v;
+            out.at(f, m) = interpolate(in, m, a, b, f, spline);
             out.flags()[f * out.num_markers() + m] = kFilled;
         }
     }
@@ -145,19 +144,11 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         *out_p = sum / wsum;
         return true;
     };
-    // Cubic Hermite between the captured samples at both ends, tangents from
-    // the samples beyond them (the "spline" method, per frame).
+    // The "spline" method's interpolation between the gap ends, per frame.
     auto temporal = [&](int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
         if (ends.e0 < 0 || ends.e1 < 0) return false;
-        const std::size_t a = static_cast<std::size_t>(ends.e0), b = static_cast<std::size_t>(ends.e1);
-        const std::size_t m = static_cast<std::size_t>(cols[i]);
-        const Eigen::Vector3d p0 = take.at(a, m), p1 = take.at(b, m);
-        const double h = static_cast<double>(b - a), t = static_cast<double>(f - a) / h;
-        Eigen::Vector3d m0 = p1 - p0, m1 = p1 - p0;
-        if (a >= 1 && take.present(a - 1, m)) m0 = (p0 - take.at(a - 1, m)) * h;
-        if (b + 1 < nf && take.present(b + 1, m)) m1 = (take.at(b + 1, m) - p1) * h;
-        const double t2 = t * t, t3 = t2 * t;
-        *out_p = (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * m1;
+        *out_p = interpolate(take, static_cast<std::size_t>(cols[i]), static_cast<std::size_t>(ends.e0),
+                             static_cast<std::size_t>(ends.e1), f, true);
         return true;
     };
     // The estimate of marker i from positions p: the weighted mean of the
