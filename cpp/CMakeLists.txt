@@ -10,6 +10,7 @@ add_library(facecap_pcl STATIC
   src/labeling.cpp
   src/pipeline.cpp
   src/deformation.cpp
+  src/face_model.cpp
   src/io/io.cpp
   src/io/c3d.cpp
   src/io/csv.cpp

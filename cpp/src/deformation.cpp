@@ -170,24 +170,29 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
     return result;
 }
 
-RbfInterpolant::RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers) : centers_(centers) {
-    const Eigen::Index k = centers_.rows();
-    if (k < 4) throw std::invalid_argument("an RBF interpolant needs at least 4 centers");
-    Eigen::MatrixXd a = Eigen::MatrixXd::Zero(k + 4, k + 4);
+RbfInterpolant::RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine)
+    : centers_(centers), affine_(affine) {
+    const Eigen::Index k = centers_.rows(), extra = affine ? 4 : 0;
+    if (k < (affine ? 4 : 1))
+        throw std::invalid_argument(affine ? "an RBF interpolant with an affine term needs at least 4 centers"
+                                           : "an RBF interpolant needs at least 1 center");
+    Eigen::MatrixXd a = Eigen::MatrixXd::Zero(k + extra, k + extra);
     for (Eigen::Index i = 0; i < k; ++i) {
         for (Eigen::Index j = 0; j < k; ++j) a(i, j) = (centers_.row(i) - centers_.row(j)).norm();
+        if (!affine) continue;
         a(i, k) = a(k, i) = 1.0;
         for (int c = 0; c < 3; ++c) a(i, k + 1 + c) = a(k + 1 + c, i) = centers_(i, c);
     }
     lu_.compute(a);
-    if (!(std::abs(lu_.determinant()) > 0.0) || !std::isfinite(lu_.determinant()))
-        throw std::invalid_argument("RBF centers are degenerate (coincident or coplanar-collinear)");
+    const double det = lu_.determinant();
+    if (!(std::abs(det) > 0.0) || !std::isfinite(det) || lu_.rcond() < 1e-12)
+        throw std::invalid_argument("RBF centers are degenerate (coincident, or coplanar with an affine term)");
 }
 
 Eigen::MatrixX3d RbfInterpolant::solve(const Eigen::Ref<const RowMatrixX3d>& values) const {
     const Eigen::Index k = centers_.rows();
     if (values.rows() != k) throw std::invalid_argument("RBF values need one row per center");
-    Eigen::MatrixX3d rhs = Eigen::MatrixX3d::Zero(k + 4, 3);
+    Eigen::MatrixX3d rhs = Eigen::MatrixX3d::Zero(k + (affine_ ? 4 : 0), 3);
     rhs.topRows(k) = values;
     return lu_.solve(rhs);
 }
@@ -195,9 +200,11 @@ Eigen::MatrixX3d RbfInterpolant::solve(const Eigen::Ref<const RowMatrixX3d>& val
 RowMatrixX3d RbfInterpolant::evaluate(const Eigen::Ref<const RowMatrixX3d>& points,
                                       const Eigen::MatrixX3d& coef) const {
     const Eigen::Index k = centers_.rows();
+    if (coef.rows() != k + (affine_ ? 4 : 0)) throw std::invalid_argument("RBF coefficients of the wrong size");
     RowMatrixX3d out(points.rows(), 3);
     for (Eigen::Index p = 0; p < points.rows(); ++p) {
-        Eigen::RowVector3d v = coef.row(k) + points.row(p) * coef.middleRows(k + 1, 3);
+        Eigen::RowVector3d v = Eigen::RowVector3d::Zero();
+        if (affine_) v = coef.row(k) + points.row(p) * coef.middleRows(k + 1, 3);
         for (Eigen::Index i = 0; i < k; ++i) v += (points.row(p) - centers_.row(i)).norm() * coef.row(i);
         out.row(p) = v;
     }

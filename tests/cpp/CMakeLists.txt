@@ -11,6 +11,7 @@ add_executable(facecap_tests
   test_denoising.cpp
   test_labeling.cpp
   test_deformation.cpp
+  test_face_model.cpp
 )
 target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
 target_compile_options(facecap_tests PRIVATE -Wall -Wextra

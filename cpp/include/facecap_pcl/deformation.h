@@ -70,20 +70,25 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
                                  const QuadraticDeformation* init = nullptr, const QuadraticFitOptions& options = {});
 
 /// Radial-basis interpolation over centers c_k (#K by 3) with the kernel
-/// phi(r) = r (the 3-D biharmonic spline) plus an affine term. The system is
-/// factored once; each frame is one solve.
+/// phi(r) = r (the 3-D biharmonic spline), plus an affine term unless
+/// `affine` is false (when an earlier stage already carries the low-order
+/// part; the distance matrix of distinct points is never singular). The
+/// system is factored once; each frame is one solve.
 class RbfInterpolant {
 public:
-    /// \throws std::invalid_argument for fewer than 4 centers or coincident ones.
-    explicit RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers);
+    /// \throws std::invalid_argument for too few centers (4 with the affine
+    ///         term, 1 without) or degenerate ones.
+    explicit RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine = true);
     /// Coefficients for `values` (#K by 3) at the centers: (#K + 4) by 3.
     Eigen::MatrixX3d solve(const Eigen::Ref<const RowMatrixX3d>& values) const;
     /// The interpolant at `points` (#P by 3).
     RowMatrixX3d evaluate(const Eigen::Ref<const RowMatrixX3d>& points, const Eigen::MatrixX3d& coefficients) const;
     std::size_t num_centers() const { return static_cast<std::size_t>(centers_.rows()); }
+    bool affine() const { return affine_; }
 
 private:
     RowMatrixX3d centers_;
+    bool affine_ = true;
     Eigen::PartialPivLU<Eigen::MatrixXd> lu_;
 };
 

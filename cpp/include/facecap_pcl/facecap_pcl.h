@@ -5,6 +5,7 @@
 #include "facecap_pcl/deformation.h"
 #include "facecap_pcl/denoising.h"
 #include "facecap_pcl/errors.h"
+#include "facecap_pcl/face_model.h"
 #include "facecap_pcl/gap_filling.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/labeling.h"
