@@ -12,6 +12,7 @@ pybind11_add_module(_core
   bindings/bind_denoising.cpp
   bindings/bind_labeling.cpp
   bindings/bind_deformation.cpp
+  bindings/bind_face_model.cpp
 )
 target_link_libraries(_core PRIVATE facecap_pcl::facecap_pcl ezc3d)
 target_compile_options(_core PRIVATE -Wall -Wextra

@@ -170,8 +170,9 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
     return result;
 }
 
-RbfInterpolant::RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine)
+RbfInterpolant::RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine, double smoothing)
     : centers_(centers), affine_(affine) {
+    if (!(smoothing >= 0.0) || !std::isfinite(smoothing)) throw std::invalid_argument("RBF smoothing must be >= 0");
     const Eigen::Index k = centers_.rows(), extra = affine ? 4 : 0;
     if (k < (affine ? 4 : 1))
         throw std::invalid_argument(affine ? "an RBF interpolant with an affine term needs at least 4 centers"
@@ -179,6 +180,7 @@ RbfInterpolant::RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bo
     Eigen::MatrixXd a = Eigen::MatrixXd::Zero(k + extra, k + extra);
     for (Eigen::Index i = 0; i < k; ++i) {
         for (Eigen::Index j = 0; j < k; ++j) a(i, j) = (centers_.row(i) - centers_.row(j)).norm();
+        a(i, i) -= smoothing;  // phi = r is conditionally negative definite: smoothing enters with a minus
         if (!affine) continue;
         a(i, k) = a(k, i) = 1.0;
         for (int c = 0; c < 3; ++c) a(i, k + 1 + c) = a(k + 1 + c, i) = centers_(i, c);

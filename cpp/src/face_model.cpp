@@ -568,9 +568,13 @@ DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, c
                     dst.row(static_cast<Eigen::Index>(i)) = take.at(f, take_index[static_cast<std::size_t>(use[i])]).transpose();
                 }
                 const Eigen::VectorXd wv = Eigen::Map<const Eigen::VectorXd>(w.data(), static_cast<Eigen::Index>(w.size()));
-                if (quadratic) {
-                    const QuadraticFitResult fit = fit_quadratic(
-                            src, dst, wv, options.warm_start && has_previous[r] ? &previous[r] : nullptr, options.quadratic);
+                const int n = static_cast<int>(use.size());
+                if (quadratic && n >= options.min_markers_affine) {
+                    QuadraticFitOptions qo = options.quadratic;
+                    qo.fit_quadratic = qo.fit_quadratic && n >= options.min_markers_quadratic;
+                    QuadraticDeformation* warm = options.warm_start && has_previous[r] ? &previous[r] : nullptr;
+                    if (warm && !qo.fit_quadratic) warm->quadratic.setZero();
+                    const QuadraticFitResult fit = fit_quadratic(src, dst, wv, warm, qo);
                     def = fit.deformation;
                     rr.status.push_back(fit.summary.status);
                     rr.iterations.push_back(fit.summary.iterations);
@@ -593,7 +597,18 @@ DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, c
                 rms = std::sqrt(resid.squaredNorm() / static_cast<double>(src.rows()));
                 if (rbf) {
                     auto it = R.rbf.find(mask);
-                    if (it == R.rbf.end()) it = R.rbf.emplace(mask, RbfInterpolant(src, false)).first;
+                    if (it == R.rbf.end()) {
+                        const double smoothing = options.rbf_smoothing * R.radius;
+                        std::optional<RbfInterpolant> made;
+                        if (options.rbf_affine && src.rows() >= 4) {
+                            try {
+                                made.emplace(src, true, smoothing);
+                            } catch (const std::invalid_argument&) {
+                            }
+                        }
+                        if (!made) made.emplace(src, false, smoothing);
+                        it = R.rbf.emplace(mask, std::move(*made)).first;
+                    }
                     interp = &it->second;
                     coef = interp->solve(resid);
                 }

@@ -87,9 +87,11 @@ void bind_deformation(py::module_& m) {
             py::arg("ref"), py::arg("cur"), py::arg("weights") = py::none(), py::arg("init") = nullptr,
             py::arg("options") = QuadraticFitOptions(),
             "Rigid + quadratic deformation of a region refined with Ceres (robust loss, pull to identity).");
-    py::class_<RbfInterpolant>(m, "RbfInterpolant", "Biharmonic RBF (phi = r) plus affine term, factored once.")
-            .def(py::init([](const py::object& centers) { return RbfInterpolant(points(centers, "centers")); }),
-                 py::arg("centers"))
+    py::class_<RbfInterpolant>(m, "RbfInterpolant", "Biharmonic RBF (phi = r), with an affine term unless affine=False; factored once.")
+            .def(py::init([](const py::object& centers, bool affine, double smoothing) {
+                     return RbfInterpolant(points(centers, "centers"), affine, smoothing);
+                 }),
+                 py::arg("centers"), py::arg("affine") = true, py::arg("smoothing") = 0.0)
             .def("solve", [](const RbfInterpolant& r, const py::object& v) { return r.solve(points(v, "values")); },
                  py::arg("values"))
             .def("evaluate",
@@ -97,7 +99,8 @@ void bind_deformation(py::module_& m) {
                      return r.evaluate(points(p, "points"), coef);
                  },
                  py::arg("points"), py::arg("coefficients"))
-            .def_property_readonly("num_centers", &RbfInterpolant::num_centers);
+            .def_property_readonly("num_centers", &RbfInterpolant::num_centers)
+            .def_property_readonly("affine", &RbfInterpolant::affine);
 }
 
 }  // namespace bindings

@@ -136,16 +136,7 @@ LabelResult
     m.def(
             "_clean",
             [](const Take& take, const MarkerMesh* mesh, const CleanOptions& options, py::object progress) {
-                ProgressFn fn;
-                if (!progress.is_none())
-                    fn = [progress](const std::string& stage, double fraction) {
-                        py::gil_scoped_acquire gil;
-                        try {
-                            progress(stage, fraction);
-                        } catch (py::error_already_set& e) {
-                            e.discard_as_unraisable("facecap_pcl progress callback");
-                        }
-                    };
+                const ProgressFn fn = python_progress(progress);
                 py::gil_scoped_release release;
                 return clean(take, mesh, options, fn);
             },

@@ -2,7 +2,10 @@
 // facecap_pcl bindings: helpers for options/report types.
 #pragma once
 
+#include <pybind11/functional.h>
 #include <pybind11/pybind11.h>
+
+#include "facecap_pcl/progress.h"
 
 #include <sstream>
 #include <string>
@@ -12,21 +15,24 @@ namespace bindings {
 
 namespace py = pybind11;
 
-/// Options(**kwargs): each keyword sets the field of that name; an unknown
-/// keyword is a TypeError that lists the fields.
+/// `value` with each keyword setting the field of that name; an unknown
+/// keyword is a TypeError.
+template <typename T>
+T with_kwargs(T value, const py::kwargs& kwargs) {
+    py::object obj = py::cast(value);
+    for (auto item : kwargs) {
+        const std::string key = py::str(item.first);
+        if (!py::hasattr(obj, key.c_str()) || key.rfind("_", 0) == 0)
+            throw py::type_error("unknown option '" + key + "'");
+        obj.attr(key.c_str()) = item.second;
+    }
+    return obj.cast<T>();
+}
+
+/// Options(**kwargs): each keyword sets the field of that name.
 template <typename T>
 void def_kwargs_init(py::class_<T>& cls) {
-    cls.def(py::init([](const py::kwargs& kwargs) {
-                T value;
-                py::object obj = py::cast(value);
-                for (auto item : kwargs) {
-                    const std::string key = py::str(item.first);
-                    if (!py::hasattr(obj, key.c_str()) || key.rfind("_", 0) == 0)
-                        throw py::type_error("unknown option '" + key + "'");
-                    obj.attr(key.c_str()) = item.second;
-                }
-                return obj.cast<T>();
-            }),
+    cls.def(py::init([](const py::kwargs& kwargs) { return with_kwargs(T(), kwargs); }),
             "Every field can be given as a keyword argument.");
 }
 
@@ -42,6 +48,20 @@ inline std::string repr_fields(const py::object& obj, const char* name,
     }
     s << ")";
     return s.str();
+}
+
+/// A ProgressFn calling the Python callable `progress(stage, fraction)` with
+/// the GIL held (empty for None). An exception in it is reported, not raised.
+inline ProgressFn python_progress(const py::object& progress) {
+    if (progress.is_none()) return {};
+    return [progress](const std::string& stage, double fraction) {
+        py::gil_scoped_acquire gil;
+        try {
+            progress(stage, fraction);
+        } catch (py::error_already_set& e) {
+            e.discard_as_unraisable("facecap_pcl progress callback");
+        }
+    };
 }
 
 }  // namespace bindings

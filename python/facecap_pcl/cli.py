@@ -15,6 +15,7 @@ from typing import List, Optional
 import numpy as np
 
 from . import _core, simulate
+from .face import find_data_dir
 from .io import read, write, write_text_atomic
 from .pipeline import clean
 from .report import to_dict
@@ -170,36 +171,95 @@ def cmd_clean(args) -> int:
     return 0
 
 
-def _find_data_dir(explicit: Optional[str]) -> Path:
-    candidates: List[Path] = []
-    if explicit:
-        candidates.append(Path(explicit))
-    if os.environ.get("FACECAP_DATA"):
-        candidates.append(Path(os.environ["FACECAP_DATA"]))
-    candidates.append(Path.cwd() / "data")
-    for c in candidates:
-        if (c / "animface").is_dir():
-            return c
-    raise _core.IoError(
-        "cannot find the sample data: run from the repository root (which has data/animface/), "
-        "or pass --data DIR or set FACECAP_DATA"
-    )
-
-
-def _new_out_dir(out: Path, force: bool) -> Path:
+def _new_out_dir(out: Path, force: bool, command: str = "demo") -> Path:
+    """A temporary folder beside `out`, published onto it by `_publish`. An
+    existing `out` is replaced only with --force and only when `facecap
+    <command>` made it."""
+    stamp = f".facecap-{command}"
     if out.exists():
         if not force:
             raise _core.IoError(
                 f"'{out}' exists; pass --force to replace it, or --out another folder"
             )
-        if not (out / ".facecap-demo").exists():
+        if not (out / stamp).exists():
             raise _core.IoError(
-                f"'{out}' exists and was not made by 'facecap demo'; refusing to replace it"
+                f"'{out}' exists and was not made by 'facecap {command}'; refusing to replace it"
             )
     parent = out.resolve().parent
+    parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
-    (tmp / ".facecap-demo").write_text("made by facecap demo\n")
+    (tmp / stamp).write_text(f"made by facecap {command}\n")
     return tmp
+
+
+def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, stages=("rigid", "quadratic", "rbf"),
+                 obj: bool = False, progress: bool = True, quiet: bool = False) -> dict:
+    """Drive `mesh` with `take` and write into `folder`: animation.glb,
+    animation.pc2, previews.png (mesh beside the markers), the registered
+    reference mesh (reference.obj), the region map used (regions.json), the
+    deformation report (deform_report.json) and, with `obj`, an OBJ per
+    frame (obj/). Returns the report as a dict."""
+    from .export import render_previews, write_glb, write_obj_sequence, write_pc2
+    from .face import FaceModel, regions_to_json
+
+    model = FaceModel(mesh, take, regions=regions, correspondences=correspondences)
+    result = model.deform(take, _core.DeformOptions(stages=tuple(stages)), progress=progress)
+    glb = write_glb(result, folder / "animation.glb")
+    write_pc2(result, folder / "animation.pc2")
+    if obj:
+        write_obj_sequence(result, folder / "obj")
+    ref = result.vertices[0]
+    disp = np.linalg.norm(result.vertices - ref[None], axis=2).mean(axis=1)
+    peak = int(np.argmax(disp))
+    frames = sorted({0, peak, result.num_frames // 3, (2 * result.num_frames) // 3})
+    render_previews(result, folder / "previews.png", frames, markers=take.positions,
+                    title="deformed mesh (shaded) and captured markers (dots)")
+    write_text_atomic(folder / "regions.json", regions_to_json(model.regions))
+    faces = np.asarray(model.faces)
+    lines = [f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in model.reference_vertices.tolist()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    write_text_atomic(folder / "reference.obj", "# facecap_pcl: the mesh registered to the markers' reference pose\n"
+                      + "\n".join(lines) + "\n")
+    rep = result.report
+    out = {
+        "stages": list(rep.stages), "frames": rep.frames, "seconds": rep.seconds,
+        "frames_with_flipped_triangles": rep.frames_with_flips,
+        "max_flipped_triangles": int(max(rep.flipped_triangles, default=0)),
+        "registration": {"scale": model.alignment.scale, "reference_frame": model.reference_frame,
+                         "max_marker_to_surface": float(max(s.distance for s in model.surface_points))},
+        "glb": glb, "preview_frames": frames,
+        "segmentation": model.segmentation,
+        "regions": [{"name": r.name, "markers": list(r.markers), "not_converged": r.not_converged,
+                     "fallback_frames": r.fallback_frames, "max_iterations": r.max_iterations,
+                     "max_final_cost": r.max_final_cost, "mean_rms_residual": r.mean_rms_residual,
+                     "max_rms_residual": r.max_rms_residual, "worst_frame": r.worst_frame}
+                    for r in rep.regions],
+    }
+    write_text_atomic(folder / "deform_report.json", json.dumps(out, indent=2) + "\n")
+    if not quiet:
+        print(rep.summary(), end="")
+        print(f"  glb: {glb['targets']} morph targets, worst vertex error {glb['max_error']:.4g} {take.units}")
+    return out
+
+
+def cmd_animate(args) -> int:
+    from .face import sample_mesh_path
+
+    take = read(args.take, args.format, rate=args.rate, units=args.units)
+    if args.clean:
+        take = clean(take).take
+    mesh = args.mesh or sample_mesh_path()
+    out = Path(args.output)
+    tmp = _new_out_dir(out, args.force, "animate")
+    try:
+        animate_into(tmp, take, mesh, regions=args.regions, correspondences=args.landmarks, stages=args.stages,
+                     obj=args.obj, progress=not args.quiet, quiet=args.quiet)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _publish(tmp, out)
+    print(f"facecap animate: outputs in {out}/")
+    return 0
 
 
 def _publish(tmp: Path, out: Path) -> None:
@@ -215,7 +275,7 @@ def _publish(tmp: Path, out: Path) -> None:
 
 
 def cmd_demo(args) -> int:
-    data = _find_data_dir(args.data)
+    data = find_data_dir(args.data)
     out = Path(args.out)
     tmp = _new_out_dir(out, args.force)
     try:
@@ -268,6 +328,10 @@ def cmd_demo(args) -> int:
         print(f"  score vs the original: {sc['fragment_samples_labeled_correctly_pct']:.2f}% of "
               f"{sc['fragments']} fragments' samples labeled right, {sc['wrong_merges']} wrong merges; "
               f"RMS error {sc['rms_error_mm_damaged']:.2f} mm -> {sc['rms_error_mm_cleaned']:.2f} mm")
+        # Then the animation: the shipped ICT-FaceKit face driven by the cleaned markers.
+        print("  animating the ICT-FaceKit face with the cleaned markers (animation/):")
+        (tmp / "animation").mkdir()
+        animate_into(tmp / "animation", result.take, data / "meshes" / "ict_face_area_neutral.obj")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -349,6 +413,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     p.set_defaults(func=cmd_clean)
+
+    p = sub.add_parser("animate", help="drive a face mesh with a (clean) take: glTF, PC2, OBJ, previews")
+    p.add_argument("take")
+    p.add_argument("--mesh", help="the neutral face mesh (OBJ, PLY, ...; default: the shipped ICT-FaceKit face)")
+    p.add_argument("--regions", help="region map JSON (default: the 7-region AnimFace map when the markers match, "
+                                     "else an automatic segmentation, saved as regions.json)")
+    p.add_argument("--landmarks", help="correspondence JSON: markers to mesh vertices or landmark names "
+                                       "(default: AnimFace to the shipped ICT mesh)")
+    p.add_argument("--stages", nargs="+", choices=["rigid", "quadratic", "rbf"],
+                   default=["rigid", "quadratic", "rbf"])
+    p.add_argument("--clean", action="store_true", help="clean the take first (label, fill, denoise)")
+    p.add_argument("--obj", action="store_true", help="also write one OBJ per frame (obj/)")
+    p.add_argument("-o", "--output", required=True, help="output folder (new)")
+    p.add_argument("--force", action="store_true", help="replace an earlier animate output")
+    p.add_argument("-q", "--quiet", action="store_true")
+    _add_read_options(p)
+    p.set_defaults(func=cmd_animate)
 
     p = sub.add_parser("demo", help="run the main job on the shipped sample")
     p.add_argument("--data", help="the sample data folder (default ./data)")

@@ -4,6 +4,7 @@ project's CSV layout, and Vicon Nexus "Trajectories" CSV (read only)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from typing import Optional, Union
@@ -56,9 +57,11 @@ def write(take: "_core.Take", path: PathLike, format: Optional[str] = None) -> N
     _core._write(take, os.fspath(path), format or "")
 
 
-def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> None:
-    """Write a text file atomically: a temporary file in the same folder,
-    then a rename, so the file appears complete or not at all.
+@contextlib.contextmanager
+def atomic_output(path: PathLike, mode: str = "wb", make_parents: bool = False):
+    """Open a temporary file beside `path` for writing and rename it onto
+    `path` when the block ends without an error (deleted otherwise), so the
+    file appears complete or not at all.
 
     The new file gets the usual permissions (0666 less the umask).
     """
@@ -68,8 +71,8 @@ def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> 
         os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.tmp-", dir=folder)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
+            yield fh
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
@@ -78,3 +81,9 @@ def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> 
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> None:
+    """Write a text file atomically (see `atomic_output`)."""
+    with atomic_output(path, "w", make_parents) as fh:
+        fh.write(text)

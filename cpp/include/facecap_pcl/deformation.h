@@ -78,7 +78,10 @@ class RbfInterpolant {
 public:
     /// \throws std::invalid_argument for too few centers (4 with the affine
     ///         term, 1 without) or degenerate ones.
-    explicit RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine = true);
+    /// `smoothing` > 0 is added to the kernel's diagonal: the interpolant
+    /// then approximates instead of passing through the values (a smoothing
+    /// spline), which resists noise at the centers.
+    explicit RbfInterpolant(const Eigen::Ref<const RowMatrixX3d>& centers, bool affine = true, double smoothing = 0.0);
     /// Coefficients for `values` (#K by 3) at the centers: (#K + 4) by 3.
     Eigen::MatrixX3d solve(const Eigen::Ref<const RowMatrixX3d>& values) const;
     /// The interpolant at `points` (#P by 3).

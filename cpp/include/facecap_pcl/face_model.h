@@ -97,6 +97,17 @@ struct DeformOptions {
     /// from the centroid; farther vertices get the value at that radius
     /// instead of a growing extrapolation. 0 or less: no limit.
     double extrapolation_radius = 1.0;
+    /// The RBF stage's kernel: with an affine term (when the region's
+    /// markers allow it) or without, and its smoothing as a fraction of the
+    /// region radius (0: exact interpolation of the marker residuals).
+    /// A region fits its quadratic terms only with at least this many
+    /// present markers, its linear (affine) terms with at least
+    /// min_markers_affine, and is rigid below that (Park & Hodgins 2006:
+    /// 9 and 4, so that no fit is under-determined).
+    int min_markers_quadratic = 9;
+    int min_markers_affine = 4;
+    bool rbf_affine = false;
+    double rbf_smoothing = 0.0;
 };
 
 /// One region's solver record over the take.
