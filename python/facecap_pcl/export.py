@@ -102,27 +102,43 @@ def read_pc2(path: PathLike) -> np.ndarray:
 
 
 def motion_basis(result, tolerance: float, max_components: int = 64, frames=None):
-    """A low-rank model of the animation: the reference shape plus K
-    displacement components (PCA by SVD) with per-frame weights, the smallest
-    K whose worst vertex error is within `tolerance` (take units), at most
-    `max_components`. Returns (base (V, 3), components (K, V, 3), weights
-    (F, K), max_error)."""
+    """A low-rank model of the animation: the first frame's shape plus K
+    displacement components (PCA) with per-frame weights, the smallest K
+    (binary search) whose worst vertex error is within `tolerance` (take
+    units), at most `max_components`. Returns (base (V, 3), components
+    (K, V, 3), weights (F, K), max_error).
+
+    The components come from the eigenvectors of the frames' Gram matrix
+    (F x F), far cheaper than an SVD of the F x 3V displacements."""
     idx = _frames(result, frames)
     x = result.vertices[idx].reshape(len(idx), -1).astype(np.float64)
     base = x[0].copy()
     d = x - base
-    u, s, vt = np.linalg.svd(d, full_matrices=False)
-    k_max = min(max_components, len(s))
-    rest = d  # what the first k components leave, updated one rank-1 term at a time
-    k = 0
-    while True:
-        err = float(np.sqrt(np.max(np.sum(rest.reshape(len(idx), -1, 3) ** 2, axis=2)))) if len(idx) else 0.0
-        if err <= tolerance or k == k_max:
-            break
-        rest = rest - np.outer(u[:, k] * s[k], vt[k])
-        k += 1
     v = result.num_vertices
-    return base.reshape(v, 3), vt[:k].reshape(k, v, 3), u[:, :k] * s[:k], err
+    evals, evecs = np.linalg.eigh(d @ d.T)
+    order = np.argsort(evals)[::-1]
+    evals, evecs = np.clip(evals[order], 0.0, None), evecs[:, order]
+    rank = int(np.sum(evals > evals[0] * 1e-14)) if len(evals) and evals[0] > 0 else 0
+    k_max = min(max_components, rank)
+    weights_all = evecs[:, :k_max] * np.sqrt(evals[:k_max])           # F x K (U S)
+    comps_all = (evecs[:, :k_max].T @ d) / np.sqrt(evals[:k_max])[:, None]  # K x 3V (V^T)
+
+    def error(k: int) -> float:
+        rest = d - weights_all[:, :k] @ comps_all[:k] if k else d
+        return float(np.sqrt(np.max(np.sum(rest.reshape(len(idx), -1, 3) ** 2, axis=2)))) if len(idx) else 0.0
+
+    lo, hi = 0, k_max
+    err_hi = error(hi)
+    if err_hi <= tolerance:
+        while lo < hi:  # smallest k within tolerance
+            mid = (lo + hi) // 2
+            e = error(mid)
+            if e <= tolerance:
+                hi, err_hi = mid, e
+            else:
+                lo = mid + 1
+    k = hi
+    return base.reshape(v, 3), comps_all[:k].reshape(k, v, 3), weights_all[:, :k], err_hi
 
 
 def write_glb(result, path: PathLike, frames: Optional[Sequence[int]] = None, tolerance: Optional[float] = None,

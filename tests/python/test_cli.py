@@ -88,6 +88,11 @@ def test_demo_writes_new_folder_and_refuses_to_overwrite(data_dir, tmp_path):
     assert info["markers"] == 41 and info["frames"] == 1590
     for suffix in (".csv", ".trc", ".c3d"):
         assert (out / f"JawMoCap_mm{suffix}").stat().st_size > 0
+    # The demo also animates the ICT face with the cleaned markers.
+    anim = json.loads((out / "animation" / "deform_report.json").read_text())
+    assert anim["frames"] == 1590 and anim["frames_with_flipped_triangles"] == 0
+    for name in ("animation.glb", "animation.pc2", "previews.png"):
+        assert (out / "animation" / name).stat().st_size > 0
     stamp = (out / "info.json").stat().st_mtime_ns
     r = run("demo", "--data", data_dir, "--out", out)
     assert r.returncode == 2 and "--force" in r.stderr

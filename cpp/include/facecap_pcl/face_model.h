@@ -80,11 +80,13 @@ struct DeformOptions {
     /// Any of "rigid", "quadratic", "rbf", applied in that order; "rigid" is
     /// always there.
     std::vector<std::string> stages = {"rigid", "quadratic", "rbf"};
-    /// The quadratic fit; the pull toward the identity is 1e-2 here (it
-    /// measured best on the ICT expression ground truth, docs/deformation.md).
+    /// The quadratic fit; the pull toward the identity is 0.1 here: on the
+    /// ICT expression ground truth the full model is as good from 0.01 to
+    /// 0.3, and in leave-one-marker-out on the AnimFace takes 0.1 is where
+    /// each stage improves on the one before (docs/deformation.md).
     QuadraticFitOptions quadratic = [] {
         QuadraticFitOptions o;
-        o.regularization = 1e-2;
+        o.regularization = 0.1;
         return o;
     }();
     bool warm_start = true;  ///< start each region's fit from the previous frame
