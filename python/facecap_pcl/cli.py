@@ -5,10 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import sys
-import tempfile
 from pathlib import Path
 from typing import List, Optional
 
@@ -16,7 +13,7 @@ import numpy as np
 
 from . import _core, simulate
 from .face import find_data_dir
-from .io import read, write, write_text_atomic
+from .io import new_output_folder, read, write, write_text_atomic
 from .pipeline import clean
 from .report import to_dict
 from .stats import take_stats
@@ -171,27 +168,6 @@ def cmd_clean(args) -> int:
     return 0
 
 
-def _new_out_dir(out: Path, force: bool, command: str = "demo") -> Path:
-    """A temporary folder beside `out`, published onto it by `_publish`. An
-    existing `out` is replaced only with --force and only when `facecap
-    <command>` made it."""
-    stamp = f".facecap-{command}"
-    if out.exists():
-        if not force:
-            raise _core.IoError(
-                f"'{out}' exists; pass --force to replace it, or --out another folder"
-            )
-        if not (out / stamp).exists():
-            raise _core.IoError(
-                f"'{out}' exists and was not made by 'facecap {command}'; refusing to replace it"
-            )
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
-    (tmp / stamp).write_text(f"made by facecap {command}\n")
-    return tmp
-
-
 def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, stages=("rigid", "quadratic", "rbf"),
                  obj: bool = False, progress: bool = True, quiet: bool = False) -> dict:
     """Drive `mesh` with `take` and write into `folder`: animation.glb,
@@ -250,35 +226,17 @@ def cmd_animate(args) -> int:
         take = clean(take).take
     mesh = args.mesh or sample_mesh_path()
     out = Path(args.output)
-    tmp = _new_out_dir(out, args.force, "animate")
-    try:
+    with new_output_folder(out, args.force, "animate") as tmp:
         animate_into(tmp, take, mesh, regions=args.regions, correspondences=args.landmarks, stages=args.stages,
                      obj=args.obj, progress=not args.quiet, quiet=args.quiet)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _publish(tmp, out)
     print(f"facecap animate: outputs in {out}/")
     return 0
-
-
-def _publish(tmp: Path, out: Path) -> None:
-    if out.exists():
-        old = out.with_name(f".{out.name}-old")
-        if old.exists():
-            shutil.rmtree(old)
-        out.rename(old)
-        tmp.rename(out)
-        shutil.rmtree(old)
-    else:
-        tmp.rename(out)
 
 
 def cmd_demo(args) -> int:
     data = find_data_dir(args.data)
     out = Path(args.out)
-    tmp = _new_out_dir(out, args.force)
-    try:
+    with new_output_folder(out, args.force, "demo") as tmp:
         sample = data / "animface" / "JawMoCap.c3d"
         print(f"facecap demo: sample {sample}")
         take = read(sample)
@@ -332,10 +290,6 @@ def cmd_demo(args) -> int:
         print("  animating the ICT-FaceKit face with the cleaned markers (animation/):")
         (tmp / "animation").mkdir()
         animate_into(tmp / "animation", result.take, data / "meshes" / "ict_face_area_neutral.obj")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _publish(tmp, out)
     print(f"outputs in {out}/")
     return 0
 

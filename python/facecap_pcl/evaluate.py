@@ -45,9 +45,7 @@ import json
 import math
 import os
 import platform
-import shutil
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
@@ -55,7 +53,7 @@ from typing import Any, Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 
 from . import _core, simulate
-from .io import read
+from .io import check_output_folder, new_output_folder, read
 
 # --------------------------------------------------------------------------- constants
 
@@ -104,7 +102,6 @@ MAX_LAG_S = 0.5
 
 TASKS = ("fill", "label", "denoise")
 PROTOCOLS = ("paper", "random")
-OUT_MARKER = ".facecap-evaluate"
 
 
 # --------------------------------------------------------------------------- metrics
@@ -1263,36 +1260,6 @@ def make_plots(result: Dict[str, Any], out_dir, names: Sequence[str], prefix: st
 # --------------------------------------------------------------------------- run (the CLI's job)
 
 
-def _check_out_dir(out: Path, force: bool) -> None:
-    if out.exists():
-        if not force:
-            raise _core.IoError(f"'{out}' exists; pass --force to replace it, or --out another folder")
-        if not (out / OUT_MARKER).exists():
-            raise _core.IoError(f"'{out}' exists and was not made by 'facecap evaluate'; refusing to replace it")
-
-
-def _new_out_dir(out: Path, force: bool) -> Path:
-    _check_out_dir(out, force)
-    parent = out.resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the output is an ordinary folder
-    (tmp / OUT_MARKER).write_text("made by facecap evaluate\n")
-    return tmp
-
-
-def _publish(tmp: Path, out: Path) -> None:
-    if out.exists():
-        old = out.with_name(f".{out.name}-old-{os.getpid()}")
-        out.rename(old)
-        tmp.rename(out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        tmp.rename(out)
-
-
 def environment() -> Dict[str, Any]:
     """Date, machine, versions: what a result was measured with."""
     from . import __version__
@@ -1329,7 +1296,7 @@ def run(
     if markers and not (task == "fill" and protocol == "paper"):
         raise ValueError("--markers applies to --task fill --protocol paper only")
     out = Path(out_dir)
-    _check_out_dir(out, force)  # before the work, not after it
+    check_output_folder(out, force, "evaluate")  # before the work, not after it
     take = read(take_path, **(read_options or {}))
     mm = _mm(take)
     mesh = _core.MarkerMesh.from_take(mm)
@@ -1348,17 +1315,12 @@ def run(
     if command:
         result["command"] = command
     result["environment"] = environment()
-    tmp = _new_out_dir(out, force)
-    try:
+    with new_output_folder(out, force, "evaluate") as tmp:
         plots = make_plots(result, tmp, list(mm.names), title=f"{Path(str(take_path)).name}: {task}"
                            + (f" ({protocol})" if task == "fill" else ""))
         result["plots"] = plots
         (tmp / "results.json").write_text(json.dumps(to_jsonable(result), indent=2) + "\n")
         (tmp / "results.md").write_text(results_md(result, Path(str(take_path)).name, plots))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    _publish(tmp, out)
     return result
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from typing import Optional, Union
 
@@ -87,3 +88,46 @@ def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> 
     """Write a text file atomically (see `atomic_output`)."""
     with atomic_output(path, "w", make_parents) as fh:
         fh.write(text)
+
+
+def check_output_folder(out: PathLike, force: bool, command: str) -> None:
+    """An output folder of `facecap <command>` may be made: it is new, or
+    `force` is given and an earlier `facecap <command>` made it (a stamp
+    file inside says so). Raises IoError otherwise."""
+    out = os.fspath(out)
+    if os.path.exists(out):
+        if not force:
+            raise _core.IoError(f"'{out}' exists; pass --force to replace it, or --out another folder")
+        if not os.path.exists(os.path.join(out, f".facecap-{command}")):
+            raise _core.IoError(f"'{out}' exists and was not made by 'facecap {command}'; refusing to replace it")
+
+
+@contextlib.contextmanager
+def new_output_folder(out: PathLike, force: bool, command: str):
+    """Yield a temporary folder beside `out` to write into; when the block
+    ends without an error it replaces `out` (see `check_output_folder`),
+    else it is deleted. `out` thus appears complete or not at all."""
+    check_output_folder(out, force, command)
+    out = os.path.abspath(os.fspath(out))
+    parent = os.path.dirname(out)
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}-", dir=parent)
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the output is an ordinary folder
+        with open(os.path.join(tmp, f".facecap-{command}"), "w") as fh:
+            fh.write(f"made by facecap {command}\n")
+        from pathlib import Path
+
+        yield Path(tmp)
+        if os.path.exists(out):
+            old = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}-old-", dir=parent)
+            os.replace(out, os.path.join(old, "previous"))
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
