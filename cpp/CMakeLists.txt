@@ -11,6 +11,7 @@ add_library(facecap_pcl STATIC
   src/pipeline.cpp
   src/deformation.cpp
   src/face_model.cpp
+  src/online.cpp
   src/io/io.cpp
   src/io/c3d.cpp
   src/io/csv.cpp
@@ -34,3 +35,21 @@ target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
 # The wheel's libezc3d.so is found next to the Python package at run time.
 set(FACECAP_EZC3D_PKG_DIR "${FACECAP_EZC3D_PKG_DIR}" PARENT_SCOPE)
+
+# --- the installed CMake package: find_package(facecap_pcl) ---------------------
+include(GNUInstallDirs)
+include(CMakePackageConfigHelpers)
+install(TARGETS facecap_pcl EXPORT facecap_pclTargets
+  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR} COMPONENT devel
+  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY include/facecap_pcl DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} COMPONENT devel)
+set(FACECAP_CMAKE_DIR ${CMAKE_INSTALL_LIBDIR}/cmake/facecap_pcl)
+install(EXPORT facecap_pclTargets NAMESPACE facecap_pcl:: DESTINATION ${FACECAP_CMAKE_DIR} COMPONENT devel)
+configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/facecap_pclConfig.cmake.in
+  ${CMAKE_CURRENT_BINARY_DIR}/facecap_pclConfig.cmake INSTALL_DESTINATION ${FACECAP_CMAKE_DIR})
+write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/facecap_pclConfigVersion.cmake
+  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_CURRENT_BINARY_DIR}/facecap_pclConfig.cmake
+  ${CMAKE_CURRENT_BINARY_DIR}/facecap_pclConfigVersion.cmake
+  ${PROJECT_SOURCE_DIR}/cmake/FindEzc3dWheel.cmake
+  DESTINATION ${FACECAP_CMAKE_DIR} COMPONENT devel)

@@ -13,6 +13,7 @@ pybind11_add_module(_core
   bindings/bind_labeling.cpp
   bindings/bind_deformation.cpp
   bindings/bind_face_model.cpp
+  bindings/bind_online.cpp
 )
 target_link_libraries(_core PRIVATE facecap_pcl::facecap_pcl ezc3d)
 target_compile_options(_core PRIVATE -Wall -Wextra

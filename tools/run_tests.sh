@@ -13,5 +13,15 @@ cmake -S . -B build/cpp-tests -G Ninja -DCMAKE_BUILD_TYPE=Release \
 cmake --build build/cpp-tests -j "${CMAKE_BUILD_PARALLEL_LEVEL:-2}"
 ctest --test-dir build/cpp-tests --output-on-failure
 
+echo "== C++ package: install, then build and run examples/ against it"
+prefix="$(mktemp -d)"
+trap 'rm -rf "$prefix"' EXIT
+cmake --install build/cpp-tests --prefix "$prefix/usr" --component devel >/dev/null
+cmake -S examples -B "$prefix/build" -G Ninja -DCMAKE_PREFIX_PATH="$prefix/usr" \
+  -DPython_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
+cmake --build "$prefix/build"
+"$prefix/build/offline_clean" data/animface/JawMoCap.c3d "$prefix/JawMoCap_cleaned.c3d"
+"$prefix/build/streaming" data/animface/JawMoCap.c3d 6
+
 echo "== Python tests (pytest)"
 .venv/bin/python -m pytest -q

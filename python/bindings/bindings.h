@@ -15,6 +15,7 @@ void bind_denoising(pybind11::module_& m);
 void bind_labeling(pybind11::module_& m);
 void bind_deformation(pybind11::module_& m);
 void bind_face_model(pybind11::module_& m);
+void bind_online(pybind11::module_& m);
 
 }  // namespace bindings
 }  // namespace facecap_pcl

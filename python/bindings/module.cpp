@@ -19,4 +19,5 @@ PYBIND11_MODULE(_core, m) {
     facecap_pcl::bindings::bind_labeling(m);
     facecap_pcl::bindings::bind_deformation(m);
     facecap_pcl::bindings::bind_face_model(m);
+    facecap_pcl::bindings::bind_online(m);
 }

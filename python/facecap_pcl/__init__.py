@@ -63,6 +63,9 @@ from ._core import (  # noqa: F401
     SimilarityTransform,
     SurfacePoint,
     similarity_fit,
+    OnlineCleaner,
+    OnlineFrame,
+    OnlineOptions,
 )
 from .export import read_pc2, render_previews, write_glb, write_mesh_animation, write_obj_sequence, write_pc2  # noqa: F401
 from .face import (  # noqa: F401
@@ -145,6 +148,9 @@ __all__ = [
     "SimilarityTransform",
     "SurfacePoint",
     "similarity_fit",
+    "OnlineCleaner",
+    "OnlineFrame",
+    "OnlineOptions",
     "FaceModel",
     "default_correspondences",
     "default_regions",

@@ -238,6 +238,7 @@ def render_previews(result, path: PathLike, frames: Sequence[int], markers: Opti
 
     path = os.fspath(path)
     _refuse_existing(path, overwrite)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     idx = _frames(result, frames)
     faces = np.asarray(result.faces)
     fig, axes = plt.subplots(1, len(idx), figsize=(3.2 * len(idx), 4.0), squeeze=False)

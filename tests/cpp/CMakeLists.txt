@@ -12,6 +12,7 @@ add_executable(facecap_tests
   test_labeling.cpp
   test_deformation.cpp
   test_face_model.cpp
+  test_online.cpp
 )
 target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
 target_compile_options(facecap_tests PRIVATE -Wall -Wextra

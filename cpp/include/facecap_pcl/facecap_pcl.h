@@ -11,6 +11,7 @@
 #include "facecap_pcl/labeling.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/online.h"
 #include "facecap_pcl/pipeline.h"
 #include "facecap_pcl/point_cloud.h"
 #include "facecap_pcl/take.h"

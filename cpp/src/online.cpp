@@ -1,0 +1,230 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl: frame-by-frame cleaning with a fixed look-ahead.
+#include "facecap_pcl/online.h"
+
+#include <pcl/kdtree/kdtree_flann.h>
+#include <pcl/point_types.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+#include <tuple>
+
+#include "facecap_pcl/deformation.h"
+
+namespace facecap_pcl {
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+}  // namespace
+
+OnlineCleaner::OnlineCleaner(const Take& reference_take, const OnlineOptions& options, const MarkerMesh* mesh)
+    : names_(reference_take.names()),
+      mesh_(mesh ? *mesh : MarkerMesh::from_take(reference_take)),
+      predictor_(mesh_, parse_frame_method(options.frame_method)),
+      options_(options) {
+    if (options.lookahead < 0 || options.history < 0)
+        throw std::invalid_argument("OnlineOptions: lookahead and history must be >= 0");
+    if (!(options.label_radius > 0.0)) throw std::invalid_argument("OnlineOptions: label_radius must be > 0");
+    to_mesh_.assign(names_.size(), -1);
+    for (std::size_t k = 0; k < mesh_.names().size(); ++k)
+        to_mesh_[reference_take.marker_index(mesh_.names()[k])] = static_cast<int>(k);
+    // Gaussian weights over [-history, lookahead], sigma a third of the span.
+    const int span = options.history + options.lookahead;
+    const double sigma = std::max(1.0, span / 3.0);
+    for (int k = -options.history; k <= options.lookahead; ++k)
+        weights_.push_back(std::exp(-0.5 * (k / sigma) * (k / sigma)));
+}
+
+std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const double* unlabeled,
+                                               std::size_t num_unlabeled) {
+    const std::size_t nm = mesh_.names().size();
+    Pending f;
+    f.index = pushed_++;
+    f.p.assign(nm * 3, kNaN);
+    f.flags.assign(nm, 0);
+    for (std::size_t m = 0; m < names_.size(); ++m) {
+        const int k = to_mesh_[m];
+        if (k < 0) continue;
+        const double* src = labeled + 3 * m;
+        if (std::isfinite(src[0]) && std::isfinite(src[1]) && std::isfinite(src[2])) {
+            std::copy_n(src, 3, &f.p[3 * static_cast<std::size_t>(k)]);
+            f.flags[static_cast<std::size_t>(k)] = kCaptured;
+        }
+    }
+    std::vector<int> missing;
+    for (std::size_t i = 0; i < nm; ++i)
+        if (!f.flags[i]) missing.push_back(static_cast<int>(i));
+
+    // 1. Label: unlabeled points near a missing marker's prediction, nearest first.
+    // Where a missing marker is expected: where it was in the last frame if
+    // it was seen there (the fragment goes on), else its neighbors'
+    // prediction plus its last local deformation.
+    std::vector<double> pred(nm * 3, kNaN);
+    auto predict = [&](int i) {
+        const auto k = static_cast<std::size_t>(i);
+        if (!window_.empty() && (window_.back().flags[k] & (kCaptured | kLabeled))) {
+            std::copy_n(&window_.back().p[3 * k], 3, &pred[3 * k]);
+            return true;
+        }
+        Eigen::Vector3d out;
+        if (predictor_.predict(i, f.p.data(), &out) > 0) {
+            if (!held_.empty() && !window_.empty()) out += window_.back().head * Eigen::Map<const Eigen::Vector3d>(&held_[3 * k]);
+            for (int c = 0; c < 3; ++c) pred[3 * k + static_cast<std::size_t>(c)] = out(c);
+            return true;
+        }
+        return false;
+    };
+    if (options_.label && num_unlabeled > 0 && !missing.empty()) {
+        pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+        std::vector<int> cloud_index;
+        for (std::size_t u = 0; u < num_unlabeled; ++u) {
+            const double* q = unlabeled + 3 * u;
+            if (!(std::isfinite(q[0]) && std::isfinite(q[1]) && std::isfinite(q[2]))) continue;
+            cloud->push_back(pcl::PointXYZ(static_cast<float>(q[0]), static_cast<float>(q[1]), static_cast<float>(q[2])));
+            cloud_index.push_back(static_cast<int>(u));
+        }
+        if (!cloud->empty()) {
+            pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+            tree.setInputCloud(cloud);
+            const double radius = options_.label_radius * mesh_.mean_edge_length();
+            std::vector<std::tuple<double, int, int>> pairs;  // distance, marker, point
+            std::vector<int> idx;
+            std::vector<float> d2;
+            for (int i : missing) {
+                if (!predict(i)) continue;
+                const double* p = &pred[3 * static_cast<std::size_t>(i)];
+                const pcl::PointXYZ query(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
+                if (tree.radiusSearch(query, radius, idx, d2) > 0)
+                    for (std::size_t c = 0; c < idx.size(); ++c)
+                        pairs.emplace_back(std::sqrt(d2[c]), i, cloud_index[static_cast<std::size_t>(idx[c])]);
+            }
+            std::sort(pairs.begin(), pairs.end());
+            std::vector<bool> used(num_unlabeled, false);
+            for (const auto& [dist, i, u] : pairs) {
+                if (used[static_cast<std::size_t>(u)] || f.flags[static_cast<std::size_t>(i)]) continue;
+                used[static_cast<std::size_t>(u)] = true;
+                std::copy_n(unlabeled + 3 * static_cast<std::size_t>(u), 3, &f.p[3 * static_cast<std::size_t>(i)]);
+                f.flags[static_cast<std::size_t>(i)] = kLabeled;
+            }
+        }
+    }
+
+    // The head's motion from the captured and labeled markers.
+    {
+        std::vector<int> use;
+        for (std::size_t i = 0; i < nm; ++i)
+            if (f.flags[i]) use.push_back(static_cast<int>(i));
+        if (use.size() >= 3) {
+            RowMatrixX3d src(static_cast<Eigen::Index>(use.size()), 3), dst(src.rows(), 3);
+            for (std::size_t k = 0; k < use.size(); ++k) {
+                src.row(static_cast<Eigen::Index>(k)) = mesh_.reference().row(use[k]);
+                for (int c = 0; c < 3; ++c)
+                    dst(static_cast<Eigen::Index>(k), c) = f.p[3 * static_cast<std::size_t>(use[k]) + static_cast<std::size_t>(c)];
+            }
+            const RigidTransform h = horn_fit(src, dst);
+            f.head = h.rotation;
+            f.head_t = h.translation;
+        } else if (!window_.empty()) {
+            f.head = window_.back().head;
+            f.head_t = window_.back().head_t;
+        }
+    }
+
+    // Local deformation d = R_head^T (p - p^) of each captured or labeled
+    // marker, kept as the marker's latest: a fill adds it to the prediction,
+    // so that the filled trajectory continues the captured one.
+    if (held_.empty()) held_.assign(nm * 3, 0.0);
+    if (options_.fill) {
+        for (std::size_t i = 0; i < nm; ++i) {
+            if (!(f.flags[i] & (kCaptured | kLabeled))) continue;
+            Eigen::Vector3d out;
+            if (predictor_.predict(static_cast<int>(i), f.p.data(), &out) == 0) continue;
+            const Eigen::Vector3d d = f.head.transpose() * (Eigen::Map<const Eigen::Vector3d>(&f.p[3 * i]) - out);
+            for (int c = 0; c < 3; ++c) held_[3 * i + static_cast<std::size_t>(c)] = d(c);
+        }
+        // 2. Fill: two passes, the second using the first one's fills.
+        for (int pass = 0; pass < 2; ++pass) {
+            std::vector<std::pair<int, Eigen::Vector3d>> filled;
+            for (std::size_t i = 0; i < nm; ++i) {
+                if (std::isfinite(f.p[3 * i])) continue;
+                Eigen::Vector3d out;
+                if (predictor_.predict(static_cast<int>(i), f.p.data(), &out) > 0)
+                    filled.emplace_back(static_cast<int>(i),
+                                        out + f.head * Eigen::Map<const Eigen::Vector3d>(&held_[3 * static_cast<std::size_t>(i)]));
+            }
+            for (const auto& [i, x] : filled) {
+                for (int c = 0; c < 3; ++c) f.p[3 * static_cast<std::size_t>(i) + static_cast<std::size_t>(c)] = x(c);
+                f.flags[static_cast<std::size_t>(i)] = kFilled;
+            }
+        }
+    }
+
+    // Positions in the head's frame, for the noise filter.
+    f.s.assign(nm * 3, kNaN);
+    for (std::size_t i = 0; i < nm; ++i) {
+        if (!std::isfinite(f.p[3 * i])) continue;
+        const Eigen::Vector3d x = f.head.transpose() * (Eigen::Map<const Eigen::Vector3d>(&f.p[3 * i]) - f.head_t);
+        for (int c = 0; c < 3; ++c) f.s[3 * i + static_cast<std::size_t>(c)] = x(c);
+    }
+    window_.push_back(std::move(f));
+    const long due = pushed_ - 1 - options_.lookahead;
+    if (due < 0) return std::nullopt;
+    const std::size_t slot = static_cast<std::size_t>(due - window_.front().index);
+    OnlineFrame out = emit(slot);
+    while (!window_.empty() && window_.front().index < due + 1 - options_.history) window_.pop_front();
+    return out;
+}
+
+OnlineFrame OnlineCleaner::emit(std::size_t slot) {
+    const Pending& f = window_[slot];
+    const std::size_t nm = mesh_.names().size();
+    OnlineFrame out;
+    out.index = f.index;
+    out.positions.assign(names_.size() * 3, kNaN);
+    out.flags.assign(names_.size(), 0);
+    std::vector<double> p = f.p;
+    std::vector<std::uint8_t> flags = f.flags;
+    if (options_.denoise) {
+        for (std::size_t i = 0; i < nm; ++i) {
+            if (!std::isfinite(f.s[3 * i])) continue;
+            Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+            double wsum = 0.0;
+            for (std::size_t s = 0; s < window_.size(); ++s) {
+                const long offset = window_[s].index - f.index;
+                if (offset < -options_.history || offset > options_.lookahead) continue;
+                const double* x = &window_[s].s[3 * i];
+                if (!std::isfinite(x[0])) continue;
+                const double w = weights_[static_cast<std::size_t>(offset + options_.history)];
+                sum += w * Eigen::Map<const Eigen::Vector3d>(x);
+                wsum += w;
+            }
+            const Eigen::Vector3d x = f.head * (sum / wsum) + f.head_t;
+            for (int c = 0; c < 3; ++c) p[3 * i + static_cast<std::size_t>(c)] = x(c);
+            flags[i] |= kFiltered;
+        }
+    }
+    for (std::size_t m = 0; m < names_.size(); ++m) {
+        const int k = to_mesh_[m];
+        if (k < 0) continue;
+        std::copy_n(&p[3 * static_cast<std::size_t>(k)], 3, &out.positions[3 * m]);
+        out.flags[m] = flags[static_cast<std::size_t>(k)];
+    }
+    ++emitted_;
+    last_ = out;
+    return out;
+}
+
+std::vector<OnlineFrame> OnlineCleaner::flush() {
+    std::vector<OnlineFrame> out;
+    while (emitted_ < pushed_) {
+        const long due = emitted_;
+        out.push_back(emit(static_cast<std::size_t>(due - window_.front().index)));
+        while (!window_.empty() && window_.front().index < due + 1 - options_.history) window_.pop_front();
+    }
+    return out;
+}
+
+}  // namespace facecap_pcl
