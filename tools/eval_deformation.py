@@ -164,12 +164,19 @@ def takes_section() -> list:
         model = fc.FaceModel(os.path.join(DATA, "meshes", "ict_face_area_neutral.obj"), take)
         r = model.deform(take)
         rep = r.report
+        if name == "Jaw":
+            disp = np.linalg.norm(r.vertices - r.vertices[0][None], axis=2).mean(axis=1)
+            frames = sorted({0, int(np.argmax(disp)), rep.frames // 3, 2 * rep.frames // 3})
+            fc.render_previews(r, os.path.join(REPO, "docs", "deformation", "jaw_previews.png"), frames,
+                               markers=take.positions, title="JawMoCap: the ICT face driven by the markers (dots)",
+                               overwrite=True)
         worst = max(rep.regions, key=lambda x: x.max_rms_residual)
         out.append(f"| {name} | {rep.frames} | {rep.frames_with_flips} | {max(rep.flipped_triangles)} | "
                    f"{sum(x.not_converged for x in rep.regions)} | {max(x.max_iterations for x in rep.regions)} | "
                    f"{worst.name} {worst.max_rms_residual * 10:.2f} (frame {worst.worst_frame}) | "
                    f"{rep.seconds:.1f} ({1000 * rep.seconds / rep.frames:.1f}) |")
-    out += ["", "Registration of the ICT face to each take's first frame: a similarity from 14 landmark "
+    out += ["", "![Jaw take: the deformed ICT face with the captured markers](deformation/jaw_previews.png)", "",
+            "Registration of the ICT face to each take's first frame: a similarity from 14 landmark "
             "correspondences, the other markers snapped to the closest surface point, then three snap-and-warp "
             "passes so that the surface passes through the markers.", ""]
     return out

@@ -233,6 +233,16 @@ def cmd_animate(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from . import bench
+
+    result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41)
+    print(bench.table(result), end="")
+    if args.json:
+        write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
+    return 0
+
+
 def cmd_demo(args) -> int:
     data = find_data_dir(args.data)
     out = Path(args.out)
@@ -384,6 +394,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     p.set_defaults(func=cmd_animate)
+
+    p = sub.add_parser("bench", help="time every stage on a long synthetic take, and the fill peers beside it")
+    p.add_argument("--minutes", type=float, default=1.0, help="take length (default 1)")
+    p.add_argument("--markers", type=int, default=56, help="41, 56 or up to 200 (default 56)")
+    p.add_argument("--fill-methods", nargs="+", metavar="M", help="fill methods and peers to compare")
+    p.add_argument("--json", help="also write the results here")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="run the main job on the shipped sample")
     p.add_argument("--data", help="the sample data folder (default ./data)")

@@ -1,0 +1,148 @@
+# SPDX-License-Identifier: MIT
+"""`facecap bench`: throughput and peak memory of every stage on a long
+take, and the fill baselines and peers timed on the same take beside their
+accuracy.
+
+Peak memory is the process's resident high-water mark (VmHWM), reset before
+each stage through /proc/self/clear_refs, minus what was resident before the
+stage: the stage's own peak."""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+import numpy as np
+
+from . import _core
+from .io import read, write
+
+FILL_COMPARE = ["local", "park2010", "pca_ph2006", "gloersen2016", "pattern", "rigid", "linear",
+                "gapfill.pattern", "gapfill.rigid", "ktk.cluster"]
+
+
+def _vm(key: str) -> float:
+    """A /proc/self/status field in MB (0 where unavailable)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return 0.0
+
+
+def _reset_peak() -> None:
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+    except OSError:
+        pass
+
+
+def measure(name: str, fn: Callable[[], Any], marker_frames: int) -> Dict[str, Any]:
+    """Run fn once; time, throughput and its own peak memory."""
+    _reset_peak()
+    before = _vm("VmRSS")
+    t0 = time.perf_counter()
+    out = fn()
+    dt = time.perf_counter() - t0
+    peak = max(_vm("VmHWM") - before, 0.0)
+    return {"stage": name, "seconds": dt, "marker_frames_per_s": marker_frames / dt if dt > 0 else float("inf"),
+            "peak_mb": peak, "_out": out}
+
+
+def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Optional[Sequence[str]] = None,
+        deform: bool = True, online_frames: int = 2000, progress: Callable[[str], None] = print) -> Dict[str, Any]:
+    """Benchmark every stage on a `minutes`-long take of `markers` markers
+    (facecap_pcl.longtake). Returns {"take", "stages", "fill"}."""
+    from . import evaluate, longtake
+    from .face import FaceModel, sample_mesh_path
+
+    clean_take, damaged = longtake.long_take(minutes, markers, seed)
+    raw_mb = damaged.positions.nbytes / 1e6
+    mf = damaged.num_frames * damaged.num_markers
+    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers, "rate": damaged.rate,
+            "raw_mb": raw_mb, "missing_pct": 100.0 * float(np.isnan(damaged.positions).any(axis=2).mean())}
+    stages: List[Dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "bench.c3d")
+        stages.append(measure("write C3D", lambda: write(damaged, path), mf))
+        progress(f"  write C3D {stages[-1]['seconds']:.2f} s")
+        stages.append(measure("read C3D", lambda: read(path), mf))
+        progress(f"  read C3D {stages[-1]['seconds']:.2f} s")
+    mesh = _core.MarkerMesh.from_take(clean_take)
+    filled = measure("fill (local)", lambda: _core.fill_gaps(damaged, mesh), mf)
+    stages.append(filled)
+    progress(f"  fill {filled['seconds']:.2f} s")
+    den = measure("denoise", lambda: _core.denoise(filled["_out"].take, mesh), mf)
+    stages.append(den)
+    progress(f"  denoise {den['seconds']:.2f} s")
+    from .pipeline import clean as clean_fn
+
+    full = measure("clean (label, fill, denoise)", lambda: clean_fn(damaged, mesh), mf)
+    stages.append(full)
+    progress(f"  clean {full['seconds']:.2f} s")
+    truth = clean_take.positions
+    err = np.linalg.norm(full["_out"].take.positions - truth, axis=2)
+    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
+    n = min(online_frames, damaged.num_frames)
+    oc = _core.OnlineCleaner(clean_take, _core.OnlineOptions())
+
+    def online():
+        for f in range(n):
+            oc.push(damaged.positions[f])
+
+    on = measure(f"online push ({n} frames)", online, n * damaged.num_markers)
+    on["us_per_frame"] = 1e6 * on["seconds"] / n
+    stages.append(on)
+    progress(f"  online {on['us_per_frame']:.0f} us/frame")
+    if deform and damaged.num_markers == 41:
+        model = FaceModel(sample_mesh_path(), _core.Take(clean_take.positions[:1].copy(), list(clean_take.names),
+                                                         clean_take.rate, "mm"))
+        k = min(damaged.num_frames, 1200)
+        part = _core.Take(full["_out"].take.positions[:k].copy(), list(clean_take.names), clean_take.rate, "mm")
+        d = measure(f"deform ({k} frames, 9,409 vertices)", lambda: model.deform(part), k * 41)
+        stages.append(d)
+        progress(f"  deform {d['seconds']:.2f} s")
+    # Fill baselines and peers on the same take: time and accuracy.
+    fills = []
+    missing = ~np.isfinite(damaged.positions).all(axis=2)
+    for method in fill_methods or FILL_COMPARE:
+        rec = evaluate.run_fill(method, damaged, mesh)
+        row = {"method": method, "status": rec["status"], "seconds": rec["time_s"], "message": rec["message"]}
+        if rec["_positions"] is not None:
+            e = np.linalg.norm(rec["_positions"] - truth, axis=2)[missing]
+            row["rms_mm"] = float(np.sqrt(np.nanmean(e ** 2)))
+            row["unfilled_pct"] = 100.0 * float(np.isnan(e).mean())
+        fills.append(row)
+        progress(f"  fill {method}: {row['seconds']:.2f} s, {row.get('rms_mm', float('nan')):.2f} mm")
+    for s in stages:
+        s.pop("_out", None)
+    return {"take": info, "stages": stages, "fill": fills}
+
+
+def table(result: Dict[str, Any]) -> str:
+    t = result["take"]
+    lines = [f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "
+             f"{t['missing_pct']:.1f}% missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
+             f"{t['clean_rms_mm']:.2f} mm",
+             "", "| stage | seconds | marker-frames/s | peak MB (x raw) |", "| --- | --- | --- | --- |"]
+    for s in result["stages"]:
+        extra = f" ({s['us_per_frame']:.0f} us/frame)" if "us_per_frame" in s else ""
+        lines.append(f"| {s['stage']}{extra} | {s['seconds']:.2f} | {s['marker_frames_per_s']:.3g} | "
+                     f"{s['peak_mb']:.0f} ({s['peak_mb'] / max(t['raw_mb'], 1e-9):.1f}) |")
+    ours = next((f for f in result["fill"] if f["method"] == "local"), None)
+    lines += ["", "| fill method | seconds | our speed-up | RMS error at the gaps, mm | unfilled % |",
+              "| --- | --- | --- | --- | --- |"]
+    for f in result["fill"]:
+        if f["status"] != "ok":
+            lines.append(f"| {f['method']} | - | - | {f['status']}: {f['message']} | - |")
+            continue
+        speed = f["seconds"] / ours["seconds"] if ours and ours["seconds"] > 0 else float("nan")
+        lines.append(f"| {f['method']} | {f['seconds']:.2f} | {speed:.2f}x | {f['rms_mm']:.2f} | "
+                     f"{f['unfilled_pct']:.1f} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,46 @@
+# SPDX-License-Identifier: MIT
+"""Long benchmark takes and the bench tool (timings are not asserted)."""
+
+import numpy as np
+import pytest
+
+from facecap_pcl import bench, longtake
+
+
+@pytest.mark.parametrize("markers", [41, 56, 200])
+def test_long_take_shapes_and_continuity(markers):
+    clean, damaged = longtake.long_take(0.5, markers, seed=1)
+    assert clean.num_frames == 3600 and clean.num_markers == markers and clean.rate == 120.0
+    p = clean.positions
+    assert np.isfinite(p).all()
+    # Chained with blended joins: no frame-to-frame jump beyond what the face does (mm at 120 Hz).
+    step = np.linalg.norm(np.diff(p, axis=0), axis=2)
+    assert step.max() < 5.0
+    # Damage: gaps and noise, never on the clean copy.
+    miss = np.isnan(damaged.positions).any(axis=2)
+    assert 0.02 < miss.mean() < 0.5
+    noise = np.nanstd(damaged.positions - p)
+    assert 0.5 < noise < 3.0
+
+
+def test_dense_markers_move_with_the_face():
+    clean, _ = longtake.long_take(0.1, 56)
+    names = list(clean.names)
+    assert names[41:] == [f"X{i:03d}" for i in range(15)]
+    # A new marker is the mean of the markers it comes from: it stays between them.
+    p = clean.positions
+    centroid = p[:, :41].mean(axis=1)
+    assert np.all(np.linalg.norm(p[:, 41:] - centroid[:, None], axis=2) < 120.0)
+
+
+def test_bench_runs_every_stage_and_compares_fills():
+    result = bench.run(0.05, 41, fill_methods=["linear", "park2010"], online_frames=100, progress=lambda s: None)
+    stages = [s["stage"] for s in result["stages"]]
+    assert stages[:5] == ["write C3D", "read C3D", "fill (local)", "denoise", "clean (label, fill, denoise)"]
+    assert any(s.startswith("online") for s in stages) and any(s.startswith("deform") for s in stages)
+    assert all(s["seconds"] > 0 for s in result["stages"])
+    assert [f["method"] for f in result["fill"]] == ["linear", "park2010"]
+    assert all(f["status"] == "ok" and f["rms_mm"] > 0 for f in result["fill"])
+    assert result["take"]["clean_rms_mm"] < 2.0
+    text = bench.table(result)
+    assert "| fill method |" in text and "park2010" in text
