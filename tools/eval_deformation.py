@@ -126,6 +126,7 @@ def loo_section(step: int) -> list:
     ]
     per_region = {}
     means = {len(s): [] for s in STAGE_SETS}
+    per_take = {}
     for name in TAKES:
         take = fc.read(os.path.join(DATA, "animface", f"{name}MoCap.csv"))
         sub = fc.Take(take.positions[::step].copy(), list(take.names), take.rate / step, take.units)
@@ -135,14 +136,22 @@ def loo_section(step: int) -> list:
             res = de.leave_one_out(model, sub, stages)
             err = np.concatenate([v for v in res.values()]) * 10.0
             means[len(stages)].append(float(np.nanmean(err)))
+            per_take.setdefault(name, {})[len(stages)] = (float(np.nanmean(err)), float(np.nanpercentile(err, 95)))
             cells.append(f"{np.nanmean(err):.2f} / {np.nanpercentile(err, 95):.2f} / {np.nanmax(err):.2f}")
             if len(stages) == 3:
                 for r in model.regions.regions:
                     members = model.regions.members(r)
                     per_region.setdefault(r, []).append(float(np.nanmean([np.nanmean(res[m]) for m in members]) * 10))
         out.append(f"| {name} | {sub.num_frames} | " + " | ".join(cells) + " |")
+    behind = [n for n, v in per_take.items() if v[3][0] > min(v[1][0], v[2][0])]
     out += ["", "Mean over the four takes: " + ", ".join(
         f"{LABEL[k]} {np.mean(v):.2f} mm" for k, v in means.items()) + ".", "",
+            ("The full model has the lowest mean on every take." if not behind else
+             "The full model has the lowest mean on every take but " + ", ".join(
+                 f"{n} (mean {per_take[n][3][0]:.2f} vs {min(per_take[n][1][0], per_take[n][2][0]):.2f} mm; "
+                 f"p95 {per_take[n][3][1]:.2f} vs {min(per_take[n][1][1], per_take[n][2][1]):.2f} mm)"
+                 for n in behind) + ", where the RBF spreads the neighbours' residuals, mostly noise after the "
+             "quadratic fit, onto the missing marker."), "",
             "Full model, mean leave-one-out error per region (mm, mean of the four takes): " + ", ".join(
                 f"{r} {np.mean(v):.2f}" for r, v in per_region.items()) + ".", ""]
     return out
@@ -156,7 +165,7 @@ def takes_section() -> list:
         "folded when its normal turns against its reference normal.",
         "",
         "| take | frames | frames with folded triangles | max folded in a frame | Ceres not converged "
-        "(region-frames) | max iterations | worst region (max RMS fit residual, mm, frame) | time, s (ms/frame) |",
+        "(region-frames) | max iterations | worst region (max RMS fit residual, mm, frame) | wall time, s (ms/frame) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for name in TAKES:
@@ -175,7 +184,9 @@ def takes_section() -> list:
                    f"{sum(x.not_converged for x in rep.regions)} | {max(x.max_iterations for x in rep.regions)} | "
                    f"{worst.name} {worst.max_rms_residual * 10:.2f} (frame {worst.worst_frame}) | "
                    f"{rep.seconds:.1f} ({1000 * rep.seconds / rep.frames:.1f}) |")
-    out += ["", "![Jaw take: the deformed ICT face with the captured markers](deformation/jaw_previews.png)", "",
+    out += ["", "Max iterations 51 is Ceres' limit of 50 reached (the not-converged region-frames); the wall "
+            "times come from a 2-core machine that may be running other work (docs/performance.md has the "
+            "benchmark).", "", "![Jaw take: the deformed ICT face with the captured markers](deformation/jaw_previews.png)", "",
             "Registration of the ICT face to each take's first frame: a similarity from 14 landmark "
             "correspondences, the other markers snapped to the closest surface point, then three snap-and-warp "
             "passes so that the surface passes through the markers.", ""]
