@@ -21,6 +21,7 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search)
 find_package(Qhull CONFIG REQUIRED)  # Delaunay of the marker reference pose
 find_package(Ceres 2.1 REQUIRED)      # the quadratic stage of surface deformation
+find_package(OpenMP REQUIRED COMPONENTS CXX)  # threads across gaps and frames
 
 # ezc3d's C++ library comes with its PyPI wheel (BUILD-NOTES): ask the Python
 # interpreter where it lives and fix the wheel's broken include path.

@@ -29,7 +29,7 @@ target_include_directories(facecap_pcl
   PRIVATE
     ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_include_directories(facecap_pcl SYSTEM PUBLIC ${PCL_INCLUDE_DIRS})
-target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d Qhull::qhull_r Ceres::ceres)
+target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d Qhull::qhull_r Ceres::ceres OpenMP::OpenMP_CXX)
 target_compile_features(facecap_pcl PUBLIC cxx_std_17)
 target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)

@@ -2,9 +2,12 @@
 // facecap_pcl: gap filling.
 #include "facecap_pcl/gap_filling.h"
 
+#include <omp.h>
+
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <iterator>
 #include <limits>
@@ -175,9 +178,9 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         else return false;
         return true;
     };
-    std::vector<double> pos;
     // truth - estimate at a captured frame f, with marker i taken out.
     auto error_at = [&](std::size_t f, int i, const Ends& ends, const Mix& w, Eigen::Vector3d* d) {
+        thread_local std::vector<double> pos;
         gather_frame(take, cols, f, pos);
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
@@ -268,7 +271,13 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
     const bool have[6] = {true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(),
                           method == "local", method == "local"};
-    for (const Gap& g : gaps) {
+    // Each gap's calibration is independent of the others': in parallel,
+    // gathered in gap order.
+    std::vector<std::optional<BlendGap>> per_gap(gaps.size());
+    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (std::size_t gi = 0; gi < gaps.size(); ++gi) {
+        const Gap& g = gaps[gi];
         const int i = mesh_of[g.marker];
         if (i < 0) continue;
         BlendGap b;
@@ -300,14 +309,19 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window), i, ends,
                                                    b.weight, &b.d1);
         }
-        blend_of[i].push_back(b);
+        per_gap[gi] = b;
     }
-    std::vector<std::size_t> cursor(mm, 0);
-    std::vector<int> candidates;
+    for (std::size_t gi = 0; gi < gaps.size(); ++gi)
+        if (per_gap[gi]) blend_of[static_cast<std::size_t>(mesh_of[gaps[gi].marker])].push_back(*per_gap[gi]);
+    // Frames are filled independently of each other: in parallel.
+    std::atomic<std::size_t> done{0};
+#pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
-        ticker.tick(f);
+        if (omp_get_thread_num() == 0) ticker.tick(done.load());
+        ++done;
+        std::vector<double> pos;
+        std::vector<int> candidates;
         gather_frame(take, cols, f, pos);
-        candidates.clear();
         for (std::size_t i = 0; i < mm; ++i)
             if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]]) candidates.push_back(static_cast<int>(i));
         while (!candidates.empty()) {
@@ -320,9 +334,10 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             if (best_count < options.min_neighbors) break;
             const int i = candidates[best];
             candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
-            std::vector<BlendGap>& bl = blend_of[i];
-            while (cursor[i] < bl.size() && bl[cursor[i]].end <= f) ++cursor[i];
-            const BlendGap* gap = cursor[i] < bl.size() && bl[cursor[i]].first <= f ? &bl[cursor[i]] : nullptr;
+            const std::vector<BlendGap>& bl = blend_of[i];
+            const auto it = std::upper_bound(bl.begin(), bl.end(), f,
+                                             [](std::size_t frame, const BlendGap& g) { return frame < g.end; });
+            const BlendGap* gap = it != bl.end() && it->first <= f ? &*it : nullptr;
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
             if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0}, &p)) continue;

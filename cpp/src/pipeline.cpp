@@ -18,7 +18,9 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
         rep.labeled = true;
     }
     if (options.fill) {
-        GapFillResult r = fill_gaps(result.take, &result.mesh, options.fill_options, progress);
+        GapFillOptions fo = options.fill_options;
+        if (options.threads > 0) fo.threads = options.threads;
+        GapFillResult r = fill_gaps(result.take, &result.mesh, fo, progress);
         result.take = std::move(r.take);
         rep.fill = std::move(r.report);
         rep.filled = true;

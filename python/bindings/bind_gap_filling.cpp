@@ -28,6 +28,8 @@ void bind_gap_filling(py::module_& m) {
                            "Neighbors needed to estimate a marker.")
             .def_readwrite("blend_window_s", &GapFillOptions::blend_window_s,
                            "'local': d at a gap end is averaged over this many seconds.")
+            .def_readwrite("threads", &GapFillOptions::threads,
+                           "threads across gaps and frames (0: all cores); the result does not depend on it")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "GapFillOptions",
                                    {"method", "frame_method", "weighting", "max_gap_frames", "max_gap_s", "min_neighbors"});

@@ -56,9 +56,11 @@ def measure(name: str, fn: Callable[[], Any], marker_frames: int) -> Dict[str, A
 
 
 def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Optional[Sequence[str]] = None,
-        deform: bool = True, online_frames: int = 2000, progress: Callable[[str], None] = print) -> Dict[str, Any]:
+        deform: bool = True, online_frames: int = 2000, progress: Callable[[str], None] = print,
+        threads: int = 0) -> Dict[str, Any]:
     """Benchmark every stage on a `minutes`-long take of `markers` markers
-    (facecap_pcl.longtake). Returns {"take", "stages", "fill"}."""
+    (facecap_pcl.longtake), the clean with `threads` threads (0: all cores)
+    and, beside it, single-threaded. Returns {"take", "stages", "fill"}."""
     from . import evaluate, longtake
     from .face import FaceModel, sample_mesh_path
 
@@ -75,7 +77,8 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
         stages.append(measure("read C3D", lambda: read(path), mf))
         progress(f"  read C3D {stages[-1]['seconds']:.2f} s")
     mesh = _core.MarkerMesh.from_take(clean_take)
-    filled = measure("fill (local)", lambda: _core.fill_gaps(damaged, mesh), mf)
+    fo = _core.GapFillOptions(threads=threads)
+    filled = measure(f"fill (local, {threads or os.cpu_count()} threads)", lambda: _core.fill_gaps(damaged, mesh, fo), mf)
     stages.append(filled)
     progress(f"  fill {filled['seconds']:.2f} s")
     den = measure("denoise", lambda: _core.denoise(filled["_out"].take, mesh), mf)
@@ -83,9 +86,15 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     progress(f"  denoise {den['seconds']:.2f} s")
     from .pipeline import clean as clean_fn
 
-    full = measure("clean (label, fill, denoise)", lambda: clean_fn(damaged, mesh), mf)
+    full = measure(f"clean (label, fill, denoise; {threads or os.cpu_count()} threads)",
+                   lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
     stages.append(full)
     progress(f"  clean {full['seconds']:.2f} s")
+    one = measure("clean, 1 thread", lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=1)), mf)
+    stages.append(one)
+    progress(f"  clean, 1 thread {one['seconds']:.2f} s")
+    info["threads_identical"] = bool(np.array_equal(one["_out"].take.positions, full["_out"].take.positions,
+                                                    equal_nan=True))
     truth = clean_take.positions
     err = np.linalg.norm(full["_out"].take.positions - truth, axis=2)
     info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
@@ -129,13 +138,14 @@ def table(result: Dict[str, Any]) -> str:
     t = result["take"]
     lines = [f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "
              f"{t['missing_pct']:.1f}% missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
-             f"{t['clean_rms_mm']:.2f} mm",
+             f"{t['clean_rms_mm']:.2f} mm; the clean with all threads and with one thread "
+             f"{'agree exactly' if t.get('threads_identical') else 'DIFFER'}",
              "", "| stage | seconds | marker-frames/s | peak MB (x raw) |", "| --- | --- | --- | --- |"]
     for s in result["stages"]:
         extra = f" ({s['us_per_frame']:.0f} us/frame)" if "us_per_frame" in s else ""
         lines.append(f"| {s['stage']}{extra} | {s['seconds']:.2f} | {s['marker_frames_per_s']:.3g} | "
                      f"{s['peak_mb']:.0f} ({s['peak_mb'] / max(t['raw_mb'], 1e-9):.1f}) |")
-    ours = next((f for f in result["fill"] if f["method"] == "local"), None)
+    ours = next((f for f in result["fill"] if f["method"] == "local"), None)  # run_fill: all cores
     lines += ["", "| fill method | seconds | our speed-up | RMS error at the gaps, mm | unfilled % |",
               "| --- | --- | --- | --- | --- |"]
     for f in result["fill"]:

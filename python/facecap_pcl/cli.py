@@ -65,7 +65,8 @@ def cmd_convert(args) -> int:
 
 
 def _clean_options(args) -> "_core.CleanOptions":
-    o = _core.CleanOptions(label=not args.no_label, fill=not args.no_fill, denoise=not args.no_denoise)
+    o = _core.CleanOptions(label=not args.no_label, fill=not args.no_fill, denoise=not args.no_denoise,
+                           threads=args.threads)
     lo, fo, do = o.label_options, o.fill_options, o.denoise_options
     if args.threshold is not None:
         lo.threshold_ratio = args.threshold
@@ -236,7 +237,8 @@ def cmd_animate(args) -> int:
 def cmd_bench(args) -> int:
     from . import bench
 
-    result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41)
+    result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
+                       threads=args.threads)
     print(bench.table(result), end="")
     if args.json:
         write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
@@ -374,6 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--half-width", type=float, help="denoise window half-width, seconds")
     p.add_argument("--cutoff", type=float, help="butterworth cutoff, Hz")
     p.add_argument("--no-spikes", action="store_true", help="keep spikes")
+    p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores); same result")
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     p.set_defaults(func=cmd_clean)
@@ -399,6 +402,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--minutes", type=float, default=1.0, help="take length (default 1)")
     p.add_argument("--markers", type=int, default=56, help="41, 56 or up to 200 (default 56)")
     p.add_argument("--fill-methods", nargs="+", metavar="M", help="fill methods and peers to compare")
+    p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores)")
     p.add_argument("--json", help="also write the results here")
     p.set_defaults(func=cmd_bench)
 

@@ -147,6 +147,28 @@ TEST(GapFilling, BeatsLinearInterpolationOnRealData) {
     EXPECT_LT(e_ours, e_lin);
 }
 
+TEST(GapFilling, TheResultDoesNotDependOnTheThreadCount) {
+    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/CheeksMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    // Many overlapping gaps, so that threads share frames and markers.
+    for (std::size_t m = 0; m < t.num_markers(); m += 3) cut(t, m, 100 + 7 * m, 160 + 11 * m);
+    cut(t, truth.marker_index("Chin_L2"), 200, 700);
+    GapFillOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    const GapFillResult a = fill_gaps(t, &mesh, one), b = fill_gaps(t, &mesh, four);
+    ASSERT_EQ(a.take.positions().size(), b.take.positions().size());
+    std::size_t differ = 0;
+    for (std::size_t k = 0; k < a.take.positions().size(); ++k) {
+        const double x = a.take.positions()[k], y = b.take.positions()[k];
+        differ += !(x == y || (std::isnan(x) && std::isnan(y)));
+    }
+    EXPECT_EQ(differ, 0u);
+    EXPECT_EQ(a.take.flags(), b.take.flags());
+    EXPECT_GT(a.report.filled, 1000u);
+}
+
 TEST(GapFilling, MaxGapLeavesLongGapsAndReportsThem) {
     const Take truth = testing::make_face_take(120);
     Take t = truth;

@@ -34,9 +34,12 @@ def test_dense_markers_move_with_the_face():
 
 
 def test_bench_runs_every_stage_and_compares_fills():
-    result = bench.run(0.05, 41, fill_methods=["linear", "park2010"], online_frames=100, progress=lambda s: None)
+    result = bench.run(0.05, 41, fill_methods=["linear", "park2010"], online_frames=100, progress=lambda s: None,
+                       threads=2)
     stages = [s["stage"] for s in result["stages"]]
-    assert stages[:5] == ["write C3D", "read C3D", "fill (local)", "denoise", "clean (label, fill, denoise)"]
+    assert stages[:3] == ["write C3D", "read C3D", "fill (local, 2 threads)"]
+    assert stages[3:6] == ["denoise", "clean (label, fill, denoise; 2 threads)", "clean, 1 thread"]
+    assert result["take"]["threads_identical"]
     assert any(s.startswith("online") for s in stages) and any(s.startswith("deform") for s in stages)
     assert all(s["seconds"] > 0 for s in result["stages"])
     assert [f["method"] for f in result["fill"]] == ["linear", "park2010"]

@@ -46,6 +46,10 @@ struct GapFillOptions {
     /// many seconds of captured samples next to the gap, so that the noise of
     /// one sample is not carried across the whole gap.
     double blend_window_s = 0.05;
+    /// Threads for the neighbor-based methods (OpenMP, across gaps and
+    /// frames); 0: as many as the machine has. The result does not depend
+    /// on it.
+    int threads = 0;
 };
 
 /// A gap that stayed (partly) missing, and why.
