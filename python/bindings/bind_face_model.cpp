@@ -14,6 +14,18 @@ namespace py = pybind11;
 namespace facecap_pcl {
 namespace bindings {
 
+namespace {
+
+// A frames x (vertices or markers) x 3 view of one of a DeformResult's buffers, kept alive by it.
+py::array_t<float> frames_view(const py::object& self, std::vector<float> DeformResult::*member, bool markers) {
+    auto& r = self.cast<DeformResult&>();
+    const std::size_t cols = markers ? r.marker_names.size() : r.num_vertices;
+    return view<float>((r.*member).data(),
+                       {static_cast<py::ssize_t>(r.num_frames), static_cast<py::ssize_t>(cols), 3}, self);
+}
+
+}  // namespace
+
 void bind_face_model(py::module_& m) {
     py::class_<RegionMap>(m, "RegionMap",
                           "Markers grouped into regions; a border marker may have weights in several.")
@@ -100,24 +112,11 @@ void bind_face_model(py::module_& m) {
             });
     py::class_<DeformResult>(m, "DeformResult", "The deformed mesh over a take, in the take's units.")
             .def_property_readonly(
-                    "vertices",
-                    [](py::object self) {
-                        auto& r = self.cast<DeformResult&>();
-                        return view<float>(r.vertices.data(),
-                                           {static_cast<py::ssize_t>(r.num_frames),
-                                            static_cast<py::ssize_t>(r.num_vertices), 3},
-                                           self);
-                    },
+                    "vertices", [](py::object self) { return frames_view(self, &DeformResult::vertices, false); },
                     "frames x vertices x 3 (float32, a view of the result's memory)")
             .def_property_readonly(
                     "marker_surface",
-                    [](py::object self) {
-                        auto& r = self.cast<DeformResult&>();
-                        return view<float>(r.marker_surface.data(),
-                                           {static_cast<py::ssize_t>(r.num_frames),
-                                            static_cast<py::ssize_t>(r.marker_names.size()), 3},
-                                           self);
-                    },
+                    [](py::object self) { return frames_view(self, &DeformResult::marker_surface, true); },
                     "frames x markers x 3: each marker's bound surface point on the deformed mesh")
             .def_readonly("marker_names", &DeformResult::marker_names)
             .def_readonly("faces", &DeformResult::faces)

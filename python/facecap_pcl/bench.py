@@ -134,6 +134,25 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     return {"take": info, "stages": stages, "fill": fills}
 
 
+def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
+    """C3D write and read of a long take (the I/O targets), with peak memory."""
+    from . import longtake
+
+    _, damaged = longtake.long_take(minutes, markers, seed)
+    mf = damaged.num_frames * damaged.num_markers
+    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
+            "raw_mb": damaged.positions.nbytes / 1e6}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "long.c3d")
+        w = measure("write C3D", lambda: write(damaged, path), mf)
+        info["file_mb"] = os.path.getsize(path) / 1e6
+        del damaged
+        r = measure("read C3D", lambda: read(path), mf)
+    for x in (w, r):
+        x.pop("_out", None)
+    return {"take": info, "stages": [w, r]}
+
+
 def table(result: Dict[str, Any]) -> str:
     t = result["take"]
     lines = [f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "

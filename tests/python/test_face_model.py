@@ -35,36 +35,35 @@ def jaw_result(jaw_model, jaw):
 # --- files and their errors -----------------------------------------------------------
 
 
-def test_malformed_mesh_names_file_and_line(tmp_path):
-    bad = tmp_path / "face.obj"
-    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 zero\nf 1 2 3\n")
-    with pytest.raises(fc.FormatError, match=r"face\.obj:3: vertex"):
-        fc.load_mesh(bad)
-    bad.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n")
-    with pytest.raises(fc.FormatError, match=r"face\.obj:4: face vertex 7 is out of range"):
-        fc.load_mesh(bad)
+BAD_FILES = [
+    ("face.obj", "v 0 0 0\nv 1 0 0\nv 0 1 zero\nf 1 2 3\n", "load_mesh", r"face\.obj:3: vertex"),
+    ("face.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "load_mesh", r"face\.obj:4: face vertex 7 is out of range"),
+    ("regions.json", '{\n "markers": {\n  "A": "r1",\n  "B": "r1",\n  "C": {"r1": -1}\n }\n}\n', "load_regions",
+     r"regions\.json:5: marker 'C'.*-1"),
+    ("regions.json", '{\n "markers": {\n  "A": "r1",\n  "B": "r1"\n }\n}\n', "load_regions",
+     r"regions\.json:\d+: region 'r1' has 2 marker"),
+    ("regions.json", '{\n "markers": {\n  "A": "r1",,\n }\n}\n', "load_regions",
+     r"regions\.json:3:\d+: malformed region map"),
+    ("corr.json", '{"correspondences": {\n "NoseHead": 4857,\n "Chin": -3\n}}\n', "load_correspondences",
+     r"corr\.json:3: correspondence 'Chin'"),
+]
+
+
+@pytest.mark.parametrize("name,text,loader,error", BAD_FILES)
+def test_malformed_file_names_file_and_line(tmp_path, name, text, loader, error):
+    path = tmp_path / name
+    path.write_text(text)
+    with pytest.raises(fc.FormatError, match=error):
+        getattr(fc, loader)(path)
+
+
+def test_missing_mesh_file(tmp_path):
     with pytest.raises(fc.IoError, match="no such mesh"):
         fc.load_mesh(tmp_path / "missing.obj")
 
 
-def test_malformed_region_map_names_file_and_line(tmp_path):
-    path = tmp_path / "regions.json"
-    path.write_text('{\n "markers": {\n  "A": "r1",\n  "B": "r1",\n  "C": {"r1": -1}\n }\n}\n')
-    with pytest.raises(fc.FormatError, match=r"regions\.json:5: marker 'C'.*-1"):
-        fc.load_regions(path)
-    path.write_text('{\n "markers": {\n  "A": "r1",\n  "B": "r1"\n }\n}\n')
-    with pytest.raises(fc.FormatError, match=r"regions\.json:\d+: region 'r1' has 2 marker"):
-        fc.load_regions(path)
-    path.write_text('{\n "markers": {\n  "A": "r1",,\n }\n}\n')
-    with pytest.raises(fc.FormatError, match=r"regions\.json:3:\d+: malformed region map"):
-        fc.load_regions(path)
-
-
-def test_malformed_correspondences_name_file_and_line(tmp_path):
+def test_unknown_landmark_is_named(tmp_path):
     path = tmp_path / "corr.json"
-    path.write_text('{"correspondences": {\n "NoseHead": 4857,\n "Chin": -3\n}}\n')
-    with pytest.raises(fc.FormatError, match=r"corr\.json:3: correspondence 'Chin'"):
-        fc.load_correspondences(path)
     path.write_text('{"correspondences": {\n "NoseHead": "no_such_landmark",\n "Chin": 966,\n "Mouth_Up": 0}}\n')
     corr, _ = fc.load_correspondences(path)
     take = fc.Take(np.zeros((2, 3, 3)) + np.eye(3), ["NoseHead", "Chin", "Mouth_Up"], 60.0, "cm")
