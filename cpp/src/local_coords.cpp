@@ -100,25 +100,40 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
                                        int exclude_a, int exclude_b) const {
     if (!finite3(positions + 3 * j)) return false;
     const std::vector<int>& nbrs = mesh_->neighbors(j);
+    const RowMatrixX3d& ref = mesh_->reference();
+    if (method_ == FrameMethod::kFit) {
+        // Kabsch without a general SVD (the hot spot of every stage): with
+        // h = U S V^T, the eigenvectors of h^T h (closed form) are V, u_i =
+        // h v_i / s_i, and R = v1 u1^T + v2 u2^T + det(V) v3 (u1 x u2)^T,
+        // which also holds for a planar neighborhood (s3 = 0).
+        const Eigen::Vector3d pj = row(positions, j);
+        const Eigen::Vector3d qj = ref.row(j).transpose();
+        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+        int used = 0;
+        for (int k : nbrs) {
+            if (k == exclude_a || k == exclude_b || !finite3(positions + 3 * k)) continue;
+            h.noalias() += (ref.row(k).transpose() - qj) * (row(positions, k) - pj).transpose();
+            ++used;
+        }
+        if (used < 2) return false;
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+        eig.computeDirect(h.transpose() * h);
+        const Eigen::Matrix3d& v = eig.eigenvectors();  // ascending eigenvalues: v.col(2) is the largest
+        const Eigen::Vector3d v1 = v.col(2), v2 = v.col(1), v3 = v1.cross(v2);
+        const Eigen::Vector3d a1 = h * v1, a2 = h * v2;
+        const double s1 = a1.norm(), s2 = a2.norm();
+        if (!(s1 > 0.0) || !(s2 > 1e-9 * s1)) return false;  // collinear neighborhood
+        const Eigen::Vector3d u1 = a1 / s1;
+        const Eigen::Vector3d u2 = (a2 - u1.dot(a2) * u1).normalized();
+        // v3 = v1 x v2, so det([v1 v2 v3]) = 1.
+        *rotation = v1 * u1.transpose() + v2 * u2.transpose() + v3 * u1.cross(u2).transpose();
+        return true;
+    }
     std::vector<int> subset;
     subset.reserve(nbrs.size());
     for (int k : nbrs)
         if (k != exclude_a && k != exclude_b && finite3(positions + 3 * k)) subset.push_back(k);
     if (subset.size() < 2) return false;
-    const RowMatrixX3d& ref = mesh_->reference();
-    if (method_ == FrameMethod::kFit) {
-        const Eigen::Vector3d pj = row(positions, j);
-        const Eigen::Vector3d qj = ref.row(j).transpose();
-        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-        for (int k : subset) h += (ref.row(k).transpose() - qj) * (row(positions, k) - pj).transpose();
-        Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
-        const Eigen::Vector3d s = svd.singularValues();
-        if (!(s(1) > 1e-9 * s(0))) return false;  // collinear neighborhood
-        Eigen::Matrix3d d = Eigen::Matrix3d::Identity();
-        d(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
-        *rotation = svd.matrixV() * d * svd.matrixU().transpose();
-        return true;
-    }
     Eigen::Matrix3d cur, refr;
     if (!lipman_frame(j, subset, positions, false, &cur) || !lipman_frame(j, subset, positions, true, &refr))
         return false;
