@@ -63,17 +63,13 @@ def ground_truth_section(seeds, frames) -> list:
         head = np.empty_like(truth)
         for f in range(frames):
             head[f] = fc.horn_fit(ref_pos, take.positions[f, head_idx]).apply(neutral)
-
-        class _R:  # vertex_error_stats takes an object with .vertices
-            vertices = head
-
-        rows["head"].append(de.vertex_error_stats(_R, truth))
-        inner_rows["head"].append(de.vertex_error_stats(_R, truth, inner))
+        rows["head"].append(de.vertex_error_stats(head, truth))
+        inner_rows["head"].append(de.vertex_error_stats(head, truth, inner))
         moved.append(float(np.linalg.norm(truth - head, axis=2).mean() * 10))
         for stages in STAGE_SETS:
             r = model.deform(take, fc.DeformOptions(stages=stages))
-            rows[len(stages)].append(de.vertex_error_stats(r, truth))
-            inner_rows[len(stages)].append(de.vertex_error_stats(r, truth, inner))
+            rows[len(stages)].append(de.vertex_error_stats(r.vertices, truth))
+            inner_rows[len(stages)].append(de.vertex_error_stats(r.vertices, truth, inner))
             flips[len(stages)] += r.report.frames_with_flips
 
     def avg(lst, key):
@@ -174,9 +170,7 @@ def takes_section() -> list:
         r = model.deform(take)
         rep = r.report
         if name == "Jaw":
-            disp = np.linalg.norm(r.vertices - r.vertices[0][None], axis=2).mean(axis=1)
-            frames = sorted({0, int(np.argmax(disp)), rep.frames // 3, 2 * rep.frames // 3})
-            fc.render_previews(r, os.path.join(REPO, "docs", "deformation", "jaw_previews.png"), frames,
+            fc.render_previews(r, os.path.join(REPO, "docs", "deformation", "jaw_previews.png"), fc.preview_frames(r),
                                markers=take.positions, title="JawMoCap: the ICT face driven by the markers (dots)",
                                overwrite=True)
         worst = max(rep.regions, key=lambda x: x.max_rms_residual)

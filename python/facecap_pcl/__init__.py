@@ -67,7 +67,7 @@ from ._core import (  # noqa: F401
     OnlineFrame,
     OnlineOptions,
 )
-from .export import read_pc2, render_previews, write_glb, write_mesh_animation, write_obj_sequence, write_pc2  # noqa: F401
+from .export import obj_text, preview_frames, read_pc2, render_previews, write_glb, write_mesh_animation, write_obj_sequence, write_pc2  # noqa: F401
 from .face import (  # noqa: F401
     FaceModel,
     default_correspondences,
@@ -163,6 +163,8 @@ __all__ = [
     "sample_mesh_path",
     "save_regions",
     "segment_regions",
+    "obj_text",
+    "preview_frames",
     "read_pc2",
     "render_previews",
     "write_glb",

@@ -144,7 +144,7 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
             "raw_mb": damaged.positions.nbytes / 1e6}
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "long.c3d")
-        w = measure("write C3D", lambda: write(damaged, path), mf)
+        w = measure("write C3D", lambda take=damaged: write(take, path), mf)
         info["file_mb"] = os.path.getsize(path) / 1e6
         del damaged
         r = measure("read C3D", lambda: read(path), mf)

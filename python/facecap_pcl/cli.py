@@ -176,7 +176,7 @@ def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, s
     reference mesh (reference.obj), the region map used (regions.json), the
     deformation report (deform_report.json) and, with `obj`, an OBJ per
     frame (obj/). Returns the report as a dict."""
-    from .export import render_previews, write_glb, write_obj_sequence, write_pc2
+    from .export import obj_text, preview_frames, render_previews, write_glb, write_obj_sequence, write_pc2
     from .face import FaceModel, regions_to_json
 
     model = FaceModel(mesh, take, regions=regions, correspondences=correspondences)
@@ -185,18 +185,12 @@ def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, s
     write_pc2(result, folder / "animation.pc2")
     if obj:
         write_obj_sequence(result, folder / "obj")
-    ref = result.vertices[0]
-    disp = np.linalg.norm(result.vertices - ref[None], axis=2).mean(axis=1)
-    peak = int(np.argmax(disp))
-    frames = sorted({0, peak, result.num_frames // 3, (2 * result.num_frames) // 3})
+    frames = preview_frames(result)
     render_previews(result, folder / "previews.png", frames, markers=take.positions,
                     title="deformed mesh (shaded) and captured markers (dots)")
     write_text_atomic(folder / "regions.json", regions_to_json(model.regions))
-    faces = np.asarray(model.faces)
-    lines = [f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in model.reference_vertices.tolist()]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
-    write_text_atomic(folder / "reference.obj", "# facecap_pcl: the mesh registered to the markers' reference pose\n"
-                      + "\n".join(lines) + "\n")
+    write_text_atomic(folder / "reference.obj", obj_text(model.reference_vertices, model.faces,
+                                                         "facecap_pcl: the mesh registered to the markers' reference pose"))
     rep = result.report
     out = {
         "stages": list(rep.stages), "frames": rep.frames, "seconds": rep.seconds,

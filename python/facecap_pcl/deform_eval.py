@@ -106,10 +106,12 @@ def ground_truth_take(marker_vertices: Dict[str, int], frames: int = 600, rate: 
     return take, truth.astype(np.float32), w
 
 
-def vertex_error_stats(result, truth: np.ndarray, mask: Optional[np.ndarray] = None, scale_mm: float = 10.0) -> dict:
-    """Mean, p95 and max of the vertex error (mm) over frames and vertices
-    (those of `mask`, when given)."""
-    err = np.linalg.norm(result.vertices.astype(np.float64) - truth, axis=2) * scale_mm
+def vertex_error_stats(vertices: np.ndarray, truth: np.ndarray, mask: Optional[np.ndarray] = None,
+                       scale_mm: float = 10.0) -> dict:
+    """Mean, p95 and max of the vertex error (mm) of `vertices` (frames x V
+    x 3, e.g. a DeformResult's) over frames and vertices (those of `mask`,
+    when given)."""
+    err = np.linalg.norm(np.asarray(vertices, dtype=np.float64) - truth, axis=2) * scale_mm
     if mask is not None:
         err = err[:, mask]
     return {"mean": float(err.mean()), "p95": float(np.percentile(err, 95)), "max": float(err.max())}

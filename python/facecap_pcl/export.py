@@ -6,15 +6,13 @@ point cache, a glTF 2.0 binary (.glb, through pygltflib), and PNG previews
 from __future__ import annotations
 
 import os
-import shutil
 import struct
-import tempfile
 from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
 
-from .io import PathLike, atomic_output
+from .io import PathLike, atomic_folder, atomic_output
 
 
 def _frames(result, frames: Optional[Sequence[int]]) -> np.ndarray:
@@ -33,6 +31,13 @@ def _refuse_existing(path: str, overwrite: bool) -> None:
         raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
 
 
+def obj_text(vertices: np.ndarray, faces: np.ndarray, header: str) -> str:
+    """A triangle mesh as OBJ text (1-based faces) after a '#' header line."""
+    lines = [f"# {header}"] + [f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in np.asarray(vertices).tolist()]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(faces).tolist()]
+    return "\n".join(lines) + "\n"
+
+
 def write_obj_sequence(result, folder: PathLike, frames: Optional[Sequence[int]] = None,
                        overwrite: bool = False) -> Path:
     """One OBJ per frame (``frame_000000.obj`` ...; the number is the take's
@@ -40,35 +45,20 @@ def write_obj_sequence(result, folder: PathLike, frames: Optional[Sequence[int]]
     and renamed into it, so it appears complete or not at all."""
     folder = os.path.abspath(os.fspath(folder))
     _refuse_existing(folder, overwrite)
-    parent = os.path.dirname(folder)
-    os.makedirs(parent, exist_ok=True)
-    tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(folder)}.tmp-", dir=parent)
-    try:
-        faces = "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in np.asarray(result.faces))
-        vertices = result.vertices
+    with atomic_folder(folder) as tmp:
         for f in _frames(result, frames):
-            body = "\n".join(f"v {x:.6g} {y:.6g} {z:.6g}" for x, y, z in vertices[f].tolist())
-            with open(os.path.join(tmp, f"frame_{result.first_frame + int(f):06d}.obj"), "w") as fh:
-                fh.write(f"# facecap_pcl deformed mesh, frame {result.first_frame + int(f)}, units {result.units}\n")
-                fh.write(body + "\n" + faces)
-        os.chmod(tmp, 0o777 & ~_umask())
-        if os.path.exists(folder):
-            old = tempfile.mkdtemp(prefix=f".{os.path.basename(folder)}.old-", dir=parent)
-            os.replace(folder, os.path.join(old, "x"))
-            os.replace(tmp, folder)
-            shutil.rmtree(old)
-        else:
-            os.replace(tmp, folder)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+            n = result.first_frame + int(f)
+            (tmp / f"frame_{n:06d}.obj").write_text(
+                obj_text(result.vertices[f], result.faces, f"facecap_pcl deformed mesh, frame {n}, units {result.units}"))
     return Path(folder)
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def preview_frames(result) -> list:
+    """Frames worth a preview: the first, the most deformed (largest mean
+    vertex displacement from the first) and two between."""
+    disp = np.linalg.norm(result.vertices - result.vertices[0][None], axis=2).mean(axis=1)
+    n = result.num_frames
+    return sorted({0, int(np.argmax(disp)), n // 3, (2 * n) // 3})
 
 
 def write_pc2(result, path: PathLike, frames: Optional[Sequence[int]] = None, overwrite: bool = False) -> Path:
@@ -270,5 +260,5 @@ def render_previews(result, path: PathLike, frames: Sequence[int], markers: Opti
     return Path(path)
 
 
-__all__ = ["write_mesh_animation", "write_obj_sequence", "write_pc2", "read_pc2", "write_glb", "motion_basis",
+__all__ = ["write_mesh_animation", "write_obj_sequence", "obj_text", "preview_frames", "write_pc2", "read_pc2", "write_glb", "motion_basis",
            "render_previews"]

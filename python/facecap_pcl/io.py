@@ -8,6 +8,7 @@ import contextlib
 import os
 import shutil
 import tempfile
+from pathlib import Path
 from typing import Optional, Union
 
 from . import _core
@@ -74,9 +75,7 @@ def atomic_output(path: PathLike, mode: str = "wb", make_parents: bool = False):
     try:
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
             yield fh
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -103,23 +102,16 @@ def check_output_folder(out: PathLike, force: bool, command: str) -> None:
 
 
 @contextlib.contextmanager
-def new_output_folder(out: PathLike, force: bool, command: str):
+def atomic_folder(out: PathLike):
     """Yield a temporary folder beside `out` to write into; when the block
-    ends without an error it replaces `out` (see `check_output_folder`),
+    ends without an error it replaces `out` (any earlier one is removed),
     else it is deleted. `out` thus appears complete or not at all."""
-    check_output_folder(out, force, command)
     out = os.path.abspath(os.fspath(out))
     parent = os.path.dirname(out)
     os.makedirs(parent, exist_ok=True)
     tmp = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}-", dir=parent)
     try:
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes it private; the output is an ordinary folder
-        with open(os.path.join(tmp, f".facecap-{command}"), "w") as fh:
-            fh.write(f"made by facecap {command}\n")
-        from pathlib import Path
-
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it private; the output is an ordinary folder
         yield Path(tmp)
         if os.path.exists(out):
             old = tempfile.mkdtemp(prefix=f".{os.path.basename(out)}-old-", dir=parent)
@@ -131,3 +123,19 @@ def new_output_folder(out: PathLike, force: bool, command: str):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+@contextlib.contextmanager
+def new_output_folder(out: PathLike, force: bool, command: str):
+    """An `atomic_folder` for `facecap <command>`'s output, stamped as its
+    own, after `check_output_folder`."""
+    check_output_folder(out, force, command)
+    with atomic_folder(out) as tmp:
+        (tmp / f".facecap-{command}").write_text(f"made by facecap {command}\n")
+        yield tmp
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -121,7 +121,8 @@ def test_full_model_beats_rigid_on_ict_ground_truth(jaw):
     model = fc.FaceModel(mesh, take, correspondences=mv)
     err = {}
     for stages in [("rigid",), ("rigid", "quadratic"), ("rigid", "quadratic", "rbf")]:
-        err[len(stages)] = de.vertex_error_stats(model.deform(take, fc.DeformOptions(stages=stages)), truth)["mean"]
+        err[len(stages)] = de.vertex_error_stats(model.deform(take, fc.DeformOptions(stages=stages)).vertices,
+                                                 truth)["mean"]
     assert err[3] < 0.9 * err[1], err
     assert err[2] < err[1], err
 
