@@ -5,6 +5,7 @@ include(GoogleTest)
 add_executable(facecap_tests
   test_take.cpp
   test_io.cpp
+  test_io_fuzz_regressions.cpp
   test_marker_mesh.cpp
   test_local_coords.cpp
   test_gap_filling.cpp

@@ -17,6 +17,7 @@
 #include "detail/take_builder.h"
 #include "detail/text_table.h"
 #include "facecap_pcl/io/io.h"
+#include "io_private.h"
 
 namespace facecap_pcl {
 namespace io {
@@ -126,6 +127,7 @@ Take read_csv(const std::string& path, double rate_override,
             for (int c = 0; c < 3; ++c)
                 row[m * 3 + c] = detail::parse_cell(cells[xyz_col[m] + c], reader,
                                                     xyz_col[m] + c, header[xyz_col[m] + c]);
+            check_whole_sample(&row[m * 3], reader, names[m]);
             if (with_flags) {
                 frow[m] = 0;
                 if (flag_of[m] != SIZE_MAX && !detail::trim(cells[flag_of[m]]).empty()) {
@@ -173,15 +175,15 @@ Take read_csv(const std::string& path, double rate_override,
 }
 
 void write_csv(const Take& take, const std::string& path) {
-    detail::AtomicFile file(path, take.source_path());
-    std::ofstream& out = file.stream();
     const std::size_t m = take.num_markers(), u = take.num_unlabeled();
     std::vector<std::string> cols;
     for (const auto& n : take.names()) cols.push_back(n);
-    for (std::size_t j = 0; j < u; ++j) {
-        const std::string& n = take.unlabeled_names()[j];
-        cols.push_back(detail::is_unlabeled_name(n) ? n : "*" + (n.empty() ? std::to_string(j) : n));
-    }
+    for (auto& n : unlabeled_column_names(take)) cols.push_back(std::move(n));
+    // Names are written unquoted, so refuse those that would not read back
+    // as the same name (a TRC or C3D label may hold a comma).
+    check_writable_names(cols, path, "CSV", ",\n\r");
+    detail::AtomicFile file(path, take.source_path());
+    std::ofstream& out = file.stream();
     bool with_flags = false;
     for (auto f : take.flags()) with_flags |= (f & ~kCaptured) != 0;
     out << "# facecap_pcl take\n# units: " << take.units() << "\n# rate: ";

@@ -15,6 +15,7 @@
 #include "detail/take_builder.h"
 #include "detail/text_table.h"
 #include "facecap_pcl/io/io.h"
+#include "io_private.h"
 
 namespace facecap_pcl {
 namespace io {
@@ -43,9 +44,11 @@ Take read_trc(const std::string& path) {
     for (std::size_t k = 0; k < keys.size(); ++k) {
         const std::string_view key = detail::trim(keys[k]);
         if (key == "DataRate") rate = detail::parse_cell(cells[k], reader, k, key);
-        else if (key == "NumFrames") num_frames = detail::parse_integer(cells[k], reader, k, key);
-        else if (key == "NumMarkers") num_markers = detail::parse_integer(cells[k], reader, k, key);
-        else if (key == "Units") units = std::string(detail::trim(cells[k]));
+        else if (key == "NumFrames" || key == "NumMarkers") {
+            const long v = detail::parse_integer(cells[k], reader, k, key);
+            if (v < 0) reader.fail(std::string(key) + " is " + std::to_string(v) + " (must not be negative)");
+            (key == "NumFrames" ? num_frames : num_markers) = v;
+        } else if (key == "Units") units = std::string(detail::trim(cells[k]));
     }
     if (!(rate > 0.0)) reader.fail("DataRate must be a positive number");
     need("marker names");
@@ -86,13 +89,15 @@ Take read_trc(const std::string& path) {
                         std::to_string(prev) + " (frames must be consecutive)");
         prev = fr;
         detail::parse_cell(cells[1], reader, 1, "Time");
-        for (std::size_t m = 0; m < names.size(); ++m)
+        for (std::size_t m = 0; m < names.size(); ++m) {
             for (int c = 0; c < 3; ++c) {
                 const std::size_t k = 2 + m * 3 + c;
                 row[m * 3 + c] = k < cells.size()
                                          ? detail::parse_cell(cells[k], reader, k, names[m])
                                          : std::nan("");
             }
+            check_whole_sample(&row[m * 3], reader, names[m]);
+        }
         builder.add_frame(row.data());
         ++frames;
     }
@@ -109,10 +114,13 @@ Take read_trc(const std::string& path) {
 }
 
 void write_trc(const Take& take, const std::string& path) {
-    detail::AtomicFile file(path, take.source_path());
-    std::ofstream& out = file.stream();
     const std::size_t m = take.num_markers(), u = take.num_unlabeled();
     const std::size_t n = m + u;
+    const std::vector<std::string> fragments = unlabeled_column_names(take);
+    check_writable_names(take.names(), path, "TRC", "\t\n\r");
+    check_writable_names(fragments, path, "TRC", "\t\n\r");
+    detail::AtomicFile file(path, take.source_path());
+    std::ofstream& out = file.stream();
     std::string rate;
     detail::append_number(rate, take.rate());
     const std::string base = std::filesystem::path(path).filename().string();
@@ -122,12 +130,8 @@ void write_trc(const Take& take, const std::string& path) {
         << rate << '\t' << rate << '\t' << take.num_frames() << '\t' << n << '\t'
         << take.units() << '\t' << rate << '\t' << take.first_frame() + 1 << '\t'
         << take.num_frames() << "\nFrame#\tTime";
-    for (std::size_t j = 0; j < n; ++j) {
-        std::string name = j < m ? take.names()[j] : take.unlabeled_names()[j - m];
-        if (j >= m && !detail::is_unlabeled_name(name))
-            name = "*" + (name.empty() ? std::to_string(j - m) : name);
-        out << '\t' << name << "\t\t";
-    }
+    for (std::size_t j = 0; j < n; ++j)
+        out << '\t' << (j < m ? take.names()[j] : fragments[j - m]) << "\t\t";
     out << "\n\t";
     for (std::size_t j = 0; j < n; ++j)
         out << "\tX" << j + 1 << "\tY" << j + 1 << "\tZ" << j + 1;

@@ -15,6 +15,7 @@
 #include "detail/take_builder.h"
 #include "detail/text_table.h"
 #include "facecap_pcl/io/io.h"
+#include "io_private.h"
 
 namespace facecap_pcl {
 namespace io {
@@ -51,7 +52,8 @@ Take read_vicon_csv(const std::string& path) {
     std::unordered_map<std::string, int> count;
     for (const auto& f : full) {
         const std::size_t colon = f.rfind(':');
-        names.push_back(colon == std::string::npos ? f : f.substr(colon + 1));
+        names.emplace_back(colon == std::string::npos ? std::string_view(f)
+                                                      : detail::trim(std::string_view(f).substr(colon + 1)));
         ++count[names.back()];
     }
     for (std::size_t i = 0; i < names.size(); ++i)
@@ -84,10 +86,12 @@ Take read_vicon_csv(const std::string& path) {
             reader.fail("frame " + std::to_string(fr) + " follows frame " +
                         std::to_string(prev) + " (frames must be consecutive)");
         prev = fr;
-        for (std::size_t m = 0; m < names.size(); ++m)
+        for (std::size_t m = 0; m < names.size(); ++m) {
             for (int c = 0; c < 3; ++c)
                 row[m * 3 + c] = detail::parse_cell(cells[2 + m * 3 + c], reader,
                                                     2 + m * 3 + c, names[m]);
+            check_whole_sample(&row[m * 3], reader, names[m]);
+        }
         builder.add_frame(row.data());
         ++frames;
     }
