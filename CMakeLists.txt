@@ -16,6 +16,13 @@ endif()
 option(FACECAP_BUILD_PYTHON "Build the pybind11 module facecap_pcl._core" ${SKBUILD})
 option(FACECAP_BUILD_TESTS "Build the GoogleTest suite (run by ctest)" OFF)
 option(FACECAP_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
+set(FACECAP_SANITIZE "" CACHE STRING
+  "Sanitizers for every target, e.g. address,undefined (a separate build folder; see tools/run_tests.sh)")
+if(FACECAP_SANITIZE)
+  # -fno-sanitize-recover: a UBSan report fails the test instead of scrolling by.
+  add_compile_options(-fsanitize=${FACECAP_SANITIZE} -fno-sanitize-recover=all -fno-omit-frame-pointer)
+  add_link_options(-fsanitize=${FACECAP_SANITIZE})
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(PCL 1.12 REQUIRED COMPONENTS common kdtree search)

@@ -31,6 +31,9 @@ target_include_directories(facecap_pcl
 target_include_directories(facecap_pcl SYSTEM PUBLIC ${PCL_INCLUDE_DIRS})
 target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE ezc3d Qhull::qhull_r Ceres::ceres OpenMP::OpenMP_CXX)
 target_compile_features(facecap_pcl PUBLIC cxx_std_17)
+# Threads come from our own OpenMP loops over gaps, frames and markers; Eigen's
+# nested parallel products would only spin on the same cores.
+target_compile_definitions(facecap_pcl PRIVATE EIGEN_DONT_PARALLELIZE)
 target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
 # The wheel's libezc3d.so is found next to the Python package at run time.

@@ -2,6 +2,8 @@
 // facecap_pcl: local-coordinate denoising.
 #include "facecap_pcl/denoising.h"
 
+#include <omp.h>
+
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -186,6 +188,8 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         return butter ? butterworth_filtfilt(s, take.rate(), rep.cutoff_hz, o.butterworth_order)
                       : smooth_series(s, kernel, k, o.savgol_order);
     };
+    // Bad filter settings throw here, before any parallel region.
+    if (butter) (void)butterworth_filtfilt({0.0, 0.0}, take.rate(), rep.cutoff_hz, o.butterworth_order);
     std::vector<double> series(nf), smoothed;
     if (kernel == "butterworth_global") {
         for (std::size_t m = 0; m < nm; ++m)
@@ -220,7 +224,9 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
     // in global axes while the head turns would shrink it, and the clean
     // would depend on how the head moved.
+    const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
     std::vector<Eigen::Matrix3d> head(nf, Eigen::Matrix3d::Identity());
+#pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
         std::vector<int> ids;
         for (std::size_t i = 0; i < mm; ++i)
@@ -253,12 +259,20 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             }
         }
     };
-    for (std::size_t f = 0; f < nf; ++f) compute_frame(f);
+    auto compute_all = [&](const std::vector<std::uint8_t>* only) {
+#pragma omp parallel for schedule(static) num_threads(threads)
+        for (std::size_t f = 0; f < nf; ++f)
+            if (!only || (*only)[f]) compute_frame(f);
+    };
+    compute_all(nullptr);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
-        std::vector<double> r(nf, kNaN), window;
         std::vector<std::uint8_t> dirty(nf, 0);
+        // Per marker, in parallel; the spikes are gathered in marker order.
+        std::vector<std::vector<Spike>> found(mm);
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i) {
+            std::vector<double> r(nf, kNaN), window;
             // Robust z-score of |d - temporal median of d| (the sample itself left out).
             for (std::size_t f = 0; f < nf; ++f) {
                 r[f] = kNaN;
@@ -292,33 +306,31 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             const double sigma = valid[valid.size() / 2] / 1.5382;
             const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
             for (std::size_t f = 0; f < nf; ++f)
-                if (std::isfinite(r[f]) && r[f] > limit) {
-                    spike[f * mm + i] = 1;
-                    dirty[f] = 1;
-                    rep.spikes.push_back({take.names()[cols[i]], f, r[f], false});
-                }
+                if (std::isfinite(r[f]) && r[f] > limit) found[i].push_back({take.names()[cols[i]], f, r[f], false});
         }
-        // Without the spikes, the neighbors' estimates at those frames change.
-        for (std::size_t f = 0; f < nf; ++f)
-            if (dirty[f]) {
-                for (std::size_t i = 0; i < mm; ++i)
-                    if (spike[f * mm + i])
-                        for (int c = 0; c < 3; ++c)
-                            cap[(f * mm + i) * 3 + c] = cur[(f * mm + i) * 3 + c] = kNaN;
-                compute_frame(f);
+        for (std::size_t i = 0; i < mm; ++i)
+            for (const Spike& sp : found[i]) {
+                spike[sp.frame * mm + i] = 1;
+                dirty[sp.frame] = 1;
+                for (int c = 0; c < 3; ++c) cap[(sp.frame * mm + i) * 3 + c] = cur[(sp.frame * mm + i) * 3 + c] = kNaN;
+                rep.spikes.push_back(sp);
             }
+        // Without the spikes, the neighbors' estimates at those frames change.
+        compute_all(&dirty);
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     std::vector<double> dbar(nf * mm * 3, kNaN), prev_phat, prev_dbar;
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
-        if (round > 0)
-            for (std::size_t f = 0; f < nf; ++f) compute_frame(f), ticker.tick(round * nf + f);
+        ticker.tick(static_cast<std::size_t>(round) * nf);
+        if (round > 0) compute_all(nullptr);
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i)
             for (int c = 0; c < 3; ++c) {
+                std::vector<double> series(nf);
                 for (std::size_t f = 0; f < nf; ++f) series[f] = d[(f * mm + i) * 3 + c];
-                smoothed = smooth(series);
+                std::vector<double> smoothed = smooth(series);
                 if (kernel == "butterworth") {
                     // filtfilt leaves spike frames (NaN) empty: bridge them from the run ends.
                     const std::vector<double> bridge = smooth_series(series, "mean", std::max(k, 2));
@@ -328,8 +340,10 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 for (std::size_t f = 0; f < nf; ++f) dbar[(f * mm + i) * 3 + c] = smoothed[f];
             }
         std::vector<double> next = cur;
-        double change = 0.0;
-        std::size_t changed = 0;
+        // Per-frame sums, added in frame order: the same for any thread count.
+        std::vector<double> change_of(nf, 0.0);
+        std::vector<std::size_t> changed_of(nf, 0);
+#pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t f = 0; f < nf; ++f)
             for (std::size_t i = 0; i < mm; ++i) {
                 if (!take.present(f, cols[i])) continue;
@@ -341,10 +355,13 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 const Eigen::Vector3d back = head[f] * Eigen::Map<const Eigen::Vector3d>(db);
                 for (int c = 0; c < 3; ++c) {
                     nx[c] = ph[c] + back(c);
-                    if (std::isfinite(cu[c])) change += (nx[c] - cu[c]) * (nx[c] - cu[c]);
+                    if (std::isfinite(cu[c])) change_of[f] += (nx[c] - cu[c]) * (nx[c] - cu[c]);
                 }
-                ++changed;
+                ++changed_of[f];
             }
+        double change = 0.0;
+        std::size_t changed = 0;
+        for (std::size_t f = 0; f < nf; ++f) change += change_of[f], changed += changed_of[f];
         // Each round's update must shrink: where the neighbor extrapolation of
         // a mesh amplifies some mode, the rounds would diverge. Stop there and
         // keep the previous round (its estimates and smoothed d, too).

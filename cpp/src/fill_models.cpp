@@ -278,14 +278,25 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     const double s = 2.0 * mesh.mean_edge_length();
     basis_.resize(mm);
     weight_.resize(mm);
+    // Marker i's PCA is that of the data with column weights w: the right
+    // singular vectors of X W are the eigenvectors of W (X^T X) W, so one
+    // Gram matrix serves every marker (3M by 3M, not frames by 3M, per marker).
+    Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(dims, dims);
+    gram.selfadjointView<Eigen::Lower>().rankUpdate(norm.transpose());
+    gram = gram.selfadjointView<Eigen::Lower>();
     for (std::size_t i = 0; i < mm; ++i) {
         Eigen::RowVectorXd w(dims);
         for (std::size_t k = 0; k < mm; ++k) {
             const double d = (mean_.segment<3>(3 * k) - mean_.segment<3>(3 * i)).norm();
             w.segment<3>(3 * k).setConstant(std::exp(-d * d / (2.0 * s * s)));
         }
-        Eigen::BDCSVD<Eigen::MatrixXd> svd(norm.array().rowwise() * w.array(), Eigen::ComputeThinV);
-        basis_[i] = svd.matrixV().leftCols(components_for(svd.singularValues(), variance));
+        const Eigen::MatrixXd gw = w.transpose().asDiagonal() * gram * w.asDiagonal();
+        const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(gw);
+        // Descending, as singular values: sqrt of the (clamped) eigenvalues.
+        const Eigen::VectorXd sv = eig.eigenvalues().reverse().cwiseMax(0.0).cwiseSqrt();
+        const Eigen::Index k = components_for(sv, variance);
+        // Stored transposed: row r of the basis is a contiguous column here.
+        basis_[i] = eig.eigenvectors().rightCols(k).rowwise().reverse().transpose();
         weight_[i] = w;
     }
     ok_ = true;
@@ -297,31 +308,67 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
     Eigen::Vector3d tr = Eigen::Vector3d::Zero();
     if (stabilize_) {
-        std::vector<double> q(p, p + 3 * mm);
+        thread_local std::vector<double> q;
+        q.assign(p, p + 3 * mm);
         for (int c = 0; c < 3; ++c) q[3 * i + c] = std::nan("");
         if (!fit_to_pose(q.data(), mean_pose_, &rot, &tr)) return false;
     }
-    const Eigen::MatrixXd& v = basis_[i];
+    const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
-    std::vector<Eigen::Index> obs;
-    for (Eigen::Index k = 0; k < mm; ++k)
-        if (k != i && finite3(p + 3 * k))
-            for (int c = 0; c < 3; ++c) obs.push_back(3 * k + c);
-    const Eigen::Index kk = std::min<Eigen::Index>(v.cols(), static_cast<Eigen::Index>(obs.size()) - 1);
-    if (kk < 1) return false;
-    Eigen::MatrixXd vo(obs.size(), kk);
-    Eigen::VectorXd yo(obs.size());
-    for (std::size_t r = 0; r < obs.size(); ++r) {
-        const int k = static_cast<int>(obs[r] / 3), c = static_cast<int>(obs[r] % 3);
-        const Eigen::Vector3d xk = rot * at3(p, k) + tr;
-        vo.row(r) = v.row(obs[r]).leftCols(kk);
-        yo(r) = (xk(c) - mean_(obs[r])) / sd_(obs[r]) * w(obs[r]);
+    thread_local Eigen::VectorXd y, rhs, coef;
+    thread_local Eigen::MatrixXd g, u;
+    thread_local std::vector<Eigen::Index> miss;
+    y.setZero(3 * mm);
+    miss.clear();
+    Eigen::Index observed = 0;
+    for (Eigen::Index k = 0; k < mm; ++k) {
+        if (k == i || !finite3(p + 3 * k)) {
+            for (int c = 0; c < 3; ++c) miss.push_back(3 * k + c);
+            continue;
+        }
+        ++observed;
+        const Eigen::Vector3d xk = rot * at3(p, static_cast<int>(k)) + tr;
+        for (int c = 0; c < 3; ++c) {
+            const Eigen::Index r = 3 * k + c;
+            y(r) = (xk(c) - mean_(r)) / sd_(r) * w(r);
+        }
     }
-    const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
+    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), 3 * observed - 1);
+    if (kk < 1) return false;
+    // Least squares for the coefficients on the observed rows of the basis.
+    // Its columns are orthonormal over all rows, so the normal matrix is
+    // I - U U^T, U the few unobserved rows (as columns): by Woodbury, its
+    // inverse costs an m by m solve (m unobserved rows, K components, m << K
+    // for noisy data that keeps many). Unless those rows carry a component it
+    // is well conditioned; where they do, the pivoted QR of the observed
+    // rows decides.
+    rhs.noalias() = vt.topRows(kk) * y;
+    const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
+    u.resize(kk, nmiss);
+    for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
+    g.setIdentity(nmiss, nmiss);
+    g.selfadjointView<Eigen::Lower>().rankUpdate(u.transpose(), -1.0);
+    const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(g);
+    const Eigen::VectorXd dia = llt.matrixLLT().diagonal();
+    if (llt.info() == Eigen::Success && dia.minCoeff() > 1e-3) {
+        coef = rhs + u * llt.solve(u.transpose() * rhs);
+    } else {
+        std::vector<Eigen::Index> obs;
+        for (Eigen::Index k = 0; k < mm; ++k)
+            if (k != i && finite3(p + 3 * k))
+                for (int c = 0; c < 3; ++c) obs.push_back(3 * k + c);
+        Eigen::MatrixXd vo(obs.size(), kk);
+        Eigen::VectorXd yo(obs.size());
+        for (std::size_t r = 0; r < obs.size(); ++r) {
+            vo.row(static_cast<Eigen::Index>(r)) = vt.col(obs[r]).head(kk).transpose();
+            yo(static_cast<Eigen::Index>(r)) = y(obs[r]);
+        }
+        coef = vo.colPivHouseholderQr().solve(yo);
+    }
     Eigen::Vector3d xi;
     for (int c = 0; c < 3; ++c) {
         const Eigen::Index col = 3 * i + c;
-        xi(c) = v.row(col).leftCols(kk).dot(coef) / w(col) * sd_(col) + mean_(col);
+        xi(c) = vt.col(col).head(kk).dot(coef) / w(col) * sd_(col) + mean_(col);
     }
     *out = rot.transpose() * (xi - tr);
     return true;

@@ -112,7 +112,7 @@ LabelResult
             .def_readwrite("fill_options", &CleanOptions::fill_options)
             .def_readwrite("denoise_options", &CleanOptions::denoise_options)
             .def_readwrite("mesh_options", &CleanOptions::mesh_options)
-            .def_readwrite("threads", &CleanOptions::threads, "threads for gap filling (0: all cores)")
+            .def_readwrite("threads", &CleanOptions::threads, "threads for gap filling and denoising (0: all cores)")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "CleanOptions", {"label", "fill", "denoise"});
             });

@@ -81,6 +81,35 @@ TEST(Denoising, RemovesNoiseAndSpikes) {
     EXPECT_EQ(r.take.flag(10, 3), kCaptured | kFiltered);
 }
 
+TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
+    const Take truth = testing::make_face_take(600, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = truth;
+    std::mt19937 gen(11);
+    std::normal_distribution<double> n(0.0, 1.0);
+    for (double& v : noisy.positions()) v += n(gen);
+    for (std::size_t f = 100; f < 600; f += 37) noisy.at(f, f % noisy.num_markers()) += Eigen::Vector3d(0.0, 15.0, 0.0);
+    for (std::size_t f = 200; f < 260; ++f) noisy.at(f, 5).setConstant(std::nan(""));
+    DenoiseOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    const DenoiseResult a = denoise(noisy, &mesh, one), b = denoise(noisy, &mesh, four);
+    std::size_t differ = 0;
+    for (std::size_t k = 0; k < a.take.positions().size(); ++k) {
+        const double x = a.take.positions()[k], y = b.take.positions()[k];
+        differ += !(x == y || (std::isnan(x) && std::isnan(y)));
+    }
+    EXPECT_EQ(differ, 0u);
+    EXPECT_EQ(a.take.flags(), b.take.flags());
+    EXPECT_EQ(a.report.iterations, b.report.iterations);
+    ASSERT_EQ(a.report.spikes.size(), b.report.spikes.size());
+    EXPECT_GT(a.report.spikes.size(), 5u);
+    for (std::size_t k = 0; k < a.report.spikes.size(); ++k) {
+        EXPECT_EQ(a.report.spikes[k].marker, b.report.spikes[k].marker);
+        EXPECT_EQ(a.report.spikes[k].frame, b.report.spikes[k].frame);
+    }
+}
+
 TEST(Denoising, WindowsDoNotSpreadGaps) {
     Take t = testing::make_face_take(100);
     for (std::size_t f = 40; f < 50; ++f) t.at(f, 14).setConstant(std::nan(""));

@@ -47,6 +47,9 @@ struct DenoiseOptions {
     bool reject_spikes = true;
     double spike_z = 5.0;
     double spike_min = 0.12;
+    /// Threads (OpenMP, across frames and markers); 0: as many as the machine
+    /// has. The result does not depend on it.
+    int threads = 0;
 };
 
 struct Spike {

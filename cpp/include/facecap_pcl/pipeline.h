@@ -20,8 +20,9 @@ struct CleanOptions {
     GapFillOptions fill_options;
     DenoiseOptions denoise_options;
     MarkerMeshOptions mesh_options;  ///< when the mesh is built from the take
-    /// Threads for the stages that run in parallel (gap filling); > 0
-    /// overrides fill_options.threads. The result does not depend on it.
+    /// Threads for the stages that run in parallel (gap filling and
+    /// denoising); > 0 overrides fill_options.threads and
+    /// denoise_options.threads. The result does not depend on it.
     int threads = 0;
 };
 

@@ -64,7 +64,7 @@ private:
     bool stabilize_;
     Eigen::RowVectorXd mean_, sd_;
     Eigen::Matrix3Xd mean_pose_;
-    std::vector<Eigen::MatrixXd> basis_;  // per marker: 3M by K
+    std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
     std::vector<Eigen::RowVectorXd> weight_;
 };
 
