@@ -13,6 +13,15 @@ cmake -S . -B build/cpp-tests -G Ninja -DCMAKE_BUILD_TYPE=Release \
 cmake --build build/cpp-tests -j "${CMAKE_BUILD_PARALLEL_LEVEL:-2}"
 ctest --test-dir build/cpp-tests --output-on-failure
 
+echo "== C++ tests under AddressSanitizer and UndefinedBehaviorSanitizer"
+# -O1 with line tables and Eigen's assertions on (no NDEBUG); any report fails.
+cmake -S . -B build/asan -G Ninja -DCMAKE_BUILD_TYPE=None "-DCMAKE_CXX_FLAGS=-O1 -g1" \
+  -DFACECAP_SANITIZE=address,undefined -DFACECAP_BUILD_TESTS=ON -DFACECAP_WARNINGS_AS_ERRORS=ON \
+  -DPython_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
+cmake --build build/asan -j "${CMAKE_BUILD_PARALLEL_LEVEL:-2}"
+ASAN_OPTIONS=detect_leaks=1:halt_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+  ctest --test-dir build/asan --output-on-failure -j 2
+
 echo "== C++ package: install, then build and run examples/ against it"
 prefix="$(mktemp -d)"
 trap 'rm -rf "$prefix"' EXIT

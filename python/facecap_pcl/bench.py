@@ -81,7 +81,8 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     filled = measure(f"fill (local, {threads or os.cpu_count()} threads)", lambda: _core.fill_gaps(damaged, mesh, fo), mf)
     stages.append(filled)
     progress(f"  fill {filled['seconds']:.2f} s")
-    den = measure("denoise", lambda: _core.denoise(filled["_out"].take, mesh), mf)
+    den = measure(f"denoise ({threads or os.cpu_count()} threads)",
+                  lambda: _core.denoise(filled["_out"].take, mesh, _core.DenoiseOptions(threads=threads)), mf)
     stages.append(den)
     progress(f"  denoise {den['seconds']:.2f} s")
     from .pipeline import clean as clean_fn

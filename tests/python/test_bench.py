@@ -38,7 +38,7 @@ def test_bench_runs_every_stage_and_compares_fills():
                        threads=2)
     stages = [s["stage"] for s in result["stages"]]
     assert stages[:3] == ["write C3D", "read C3D", "fill (local, 2 threads)"]
-    assert stages[3:6] == ["denoise", "clean (label, fill, denoise; 2 threads)", "clean, 1 thread"]
+    assert stages[3:6] == ["denoise (2 threads)", "clean (label, fill, denoise; 2 threads)", "clean, 1 thread"]
     assert result["take"]["threads_identical"]
     assert any(s.startswith("online") for s in stages) and any(s.startswith("deform") for s in stages)
     assert all(s["seconds"] > 0 for s in result["stages"])
