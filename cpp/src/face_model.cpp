@@ -172,6 +172,7 @@ FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
                      const Take& reference_take, RegionMap regions, const std::map<std::string, int>& correspondences,
                      const FaceModelOptions& options)
     : faces_(faces), regions_(std::move(regions)) {
+    check_coordinates(reference_take, "FaceModel");
     const Eigen::Index nv = vertices.rows();
     if (nv < 3 || faces_.rows() < 1) throw std::invalid_argument("the mesh needs at least 3 vertices and 1 face");
     if (!vertices.allFinite()) {
@@ -429,6 +430,7 @@ DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, c
         else if (s != "rigid")
             throw std::invalid_argument("unknown deformation stage '" + s + "' (rigid, quadratic, rbf)");
     }
+    check_coordinates(take, "deform");
     const std::size_t nm = markers_.size(), nr = regions_.regions.size(), nf = take.num_frames();
     const auto nv = static_cast<std::size_t>(vertices_.rows());
     std::vector<std::size_t> take_index(nm);

@@ -102,6 +102,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                   const ProgressFn& progress) {
     if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
     if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
+    check_coordinates(take, "label");
     LabelResult result{take, {}};
     Take& out = result.take;
     LabelReport& rep = result.report;

@@ -191,6 +191,7 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
 }
 
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, FrameMethod method) {
+    check_coordinates(take, "local_coordinates");
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     LocalPredictor pred(mesh, method);
     LocalCoordinates out;

@@ -22,9 +22,11 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 OnlineCleaner::OnlineCleaner(const Take& reference_take, const OnlineOptions& options, const MarkerMesh* mesh)
     : names_(reference_take.names()),
+      units_(reference_take.units()),
       mesh_(mesh ? *mesh : MarkerMesh::from_take(reference_take)),
       predictor_(mesh_, parse_frame_method(options.frame_method)),
       options_(options) {
+    check_coordinates(reference_take, "OnlineCleaner");
     if (options.lookahead < 0 || options.history < 0)
         throw std::invalid_argument("OnlineOptions: lookahead and history must be >= 0");
     if (!(options.label_radius > 0.0)) throw std::invalid_argument("OnlineOptions: label_radius must be > 0");
@@ -41,6 +43,10 @@ OnlineCleaner::OnlineCleaner(const Take& reference_take, const OnlineOptions& op
 std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const double* unlabeled,
                                                std::size_t num_unlabeled) {
     const std::size_t nm = mesh_.names().size();
+    // Before anything is held: a refused frame leaves the cleaner as it was.
+    const std::string what = "OnlineCleaner.push (frame " + std::to_string(pushed_) + ")";
+    check_coordinates(labeled, names_.size(), units_, names_, what);
+    if (unlabeled) check_coordinates(unlabeled, num_unlabeled, units_, {}, what + ", unlabeled");
     Pending f;
     f.index = pushed_++;
     f.p.assign(nm * 3, kNaN);

@@ -6,6 +6,7 @@ namespace facecap_pcl {
 
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
                   const ProgressFn& progress) {
+    check_coordinates(take, "clean");
     CleanResult result{take, mesh ? *mesh : MarkerMesh::from_take(take, std::nullopt, options.mesh_options), {}};
     CleanReport& rep = result.report;
     rep.frames = take.num_frames();

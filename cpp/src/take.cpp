@@ -5,7 +5,9 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <iomanip>
 #include <limits>
+#include <sstream>
 #include <stdexcept>
 #include <unordered_set>
 
@@ -20,6 +22,10 @@ void check_names(const std::vector<std::string>& names, const char* what) {
         if (names[i].empty() && std::string(what) == "marker")
             throw std::invalid_argument("marker " + std::to_string(i) +
                                         " has an empty name");
+        if (names[i][0] == '*' && std::string(what) == "marker")
+            throw std::invalid_argument("marker name '" + names[i] +
+                                        "' starts with '*', which marks an unlabeled "
+                                        "fragment in every take file; rename it");
         if (!names[i].empty() && !seen.insert(names[i]).second)
             throw std::invalid_argument("duplicate " + std::string(what) +
                                         " name '" + names[i] + "'");
@@ -138,7 +144,7 @@ std::size_t Take::add_unlabeled(const std::string& name) {
     const std::size_t u_old = num_unlabeled();
     std::vector<double> grown(frames_ * (u_old + 1) * 3, kNaN);
     for (std::size_t f = 0; f < frames_; ++f)
-        std::copy_n(&unlabeled_[f * u_old * 3], u_old * 3, &grown[f * (u_old + 1) * 3]);
+        std::copy_n(unlabeled_.data() + f * u_old * 3, u_old * 3, grown.data() + f * (u_old + 1) * 3);
     std::vector<std::string> names = unlabeled_names_;
     names.push_back(name);
     check_names(names, "unlabeled");
@@ -173,6 +179,64 @@ Take Take::to_units(const std::string& units) const {
     }
     out.units_ = target;
     return out;
+}
+
+namespace {
+
+std::string number(double v) {
+    std::ostringstream s;
+    s << std::setprecision(10) << v;
+    return s.str();
+}
+
+// The first present point of `xyz` (#count by 3) with a coordinate beyond
+// `limit`, or count.
+std::size_t first_out_of_range(const double* xyz, std::size_t count, double limit, double* value) {
+    for (std::size_t i = 0; i < count; ++i) {
+        const double* p = xyz + 3 * i;
+        if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
+        for (int c = 0; c < 3; ++c)
+            if (std::abs(p[c]) > limit) {
+                *value = p[c];
+                return i;
+            }
+    }
+    return count;
+}
+
+[[noreturn]] void out_of_range(const std::string& what, const std::string& point, const std::string& where,
+                               double value, const std::string& units) {
+    throw std::invalid_argument(what + ": " + point + where + " has coordinate " + number(value) + " " + units +
+                                ", beyond the +-" + number(kMaxCoordinateMm / millimetres_per_unit(units)) +
+                                " " + units + " (1000 km) a capture can hold: a corrupt sample; set it to "
+                                "NaN to mark it missing");
+}
+
+}  // namespace
+
+void check_coordinates(const Take& take, const std::string& what) {
+    const double limit = kMaxCoordinateMm / millimetres_per_unit(take.units());
+    const std::size_t nm = take.num_markers(), nu = take.num_unlabeled();
+    double v = 0.0;
+    for (std::size_t f = 0; f < take.num_frames(); ++f) {
+        std::size_t i = first_out_of_range(take.positions_data() + f * nm * 3, nm, limit, &v);
+        if (i < nm)
+            out_of_range(what, "marker '" + take.names()[i] + "'", " at frame " + std::to_string(f), v, take.units());
+        if (nu == 0) continue;
+        i = first_out_of_range(take.unlabeled().data() + f * nu * 3, nu, limit, &v);
+        if (i < nu)
+            out_of_range(what, "unlabeled fragment '" + take.unlabeled_names()[i] + "'",
+                         " at frame " + std::to_string(f), v, take.units());
+    }
+}
+
+void check_coordinates(const double* xyz, std::size_t count, const std::string& units,
+                       const std::vector<std::string>& names, const std::string& what) {
+    double v = 0.0;
+    const std::size_t i = first_out_of_range(xyz, count, kMaxCoordinateMm / millimetres_per_unit(units), &v);
+    if (i < count)
+        out_of_range(what, i < names.size() ? "marker '" + names[i] + "'" : "point " + std::to_string(i), "", v,
+                     units);
 }
 
 std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {

@@ -64,6 +64,8 @@ void bind_denoising(py::module_& m) {
     m.def(
             "denoise",
             [](const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options) {
+                // Here until denoise() checks its input itself (as clean and label do).
+                check_coordinates(take, "denoise");
                 return denoise(take, mesh, options);
             },
             py::arg("take"), py::arg("mesh") = nullptr, py::arg("options") = DenoiseOptions(),

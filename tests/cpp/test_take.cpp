@@ -30,6 +30,41 @@ TEST(Take, RejectsDuplicateAndEmptyNames) {
     }
 }
 
+TEST(Take, RejectsMarkerNamesThatMarkUnlabeledFragments) {
+    EXPECT_THROW(Take(1, {"*3", "A"}, 60.0), std::invalid_argument);
+    Take t(1, {"A", "B"}, 60.0);
+    EXPECT_THROW(t.rename_marker(0, "*1"), std::invalid_argument);
+    t.set_unlabeled(std::vector<double>(3, 1.0), {"*1"});  // fragments may
+    EXPECT_EQ(t.unlabeled_names()[0], "*1");
+}
+
+TEST(Take, CheckCoordinatesNamesMarkerFrameAndValue) {
+    Take t(3, {"A", "Chin"}, 60.0, "m");
+    for (double& v : t.positions()) v = 1.0;
+    t.at(0, 0) = Eigen::Vector3d::Constant(std::nan(""));  // missing samples are skipped
+    EXPECT_NO_THROW(check_coordinates(t, "clean"));
+    t.at(2, 1) = Eigen::Vector3d(0.0, 2e6, 0.0);  // 2000 km in metres: beyond the 1e6 m limit
+    try {
+        check_coordinates(t, "clean");
+        FAIL();
+    } catch (const std::invalid_argument& e) {
+        const std::string msg = e.what();
+        EXPECT_NE(msg.find("clean: marker 'Chin' at frame 2 has coordinate 2000000 m, beyond the +-1000000 m"),
+                  std::string::npos)
+                << msg;
+    }
+    t.at(2, 1) = Eigen::Vector3d(0.0, 9e5, 0.0);  // 900 km: allowed
+    EXPECT_NO_THROW(check_coordinates(t, "clean"));
+    std::vector<double> un(3 * 3, std::nan(""));
+    un[1 * 3 + 0] = -1e300;  // frame 1, fragment 0: a point only with all three coordinates
+    un[1 * 3 + 1] = un[1 * 3 + 2] = 0.0;
+    t.set_unlabeled(un, {"*7"});
+    EXPECT_THROW(check_coordinates(t, "label"), std::invalid_argument);
+    const double frame[6] = {1.0, 2.0, 3.0, 4.0, 1e10, 6.0};
+    EXPECT_NO_THROW(check_coordinates(frame, 1, "mm", {"A"}, "push"));
+    EXPECT_THROW(check_coordinates(frame, 2, "mm", {"A", "B"}, "push"), std::invalid_argument);
+}
+
 TEST(Take, RejectsBadRateAndUnits) {
     EXPECT_THROW(Take(1, {"A"}, 0.0), std::invalid_argument);
     EXPECT_THROW(Take(1, {"A"}, std::nan("")), std::invalid_argument);

@@ -60,6 +60,8 @@ public:
     /// Pushes one frame: `labeled` is #M by 3 in the reference take's marker
     /// order (NaN where missing), `unlabeled` #U by 3. Returns the cleaned
     /// frame that is due, or nothing while the look-ahead fills.
+    /// \throws std::invalid_argument, leaving the cleaner unchanged, for a
+    ///         coordinate beyond kMaxCoordinateMm (see check_coordinates).
     std::optional<OnlineFrame> push(const double* labeled, const double* unlabeled = nullptr,
                                     std::size_t num_unlabeled = 0);
     /// The frames still held back (at the end of a capture).
@@ -84,6 +86,7 @@ private:
     OnlineFrame emit(std::size_t slot);
 
     std::vector<std::string> names_;
+    std::string units_;  // of the reference take, for the coordinate range check
     MarkerMesh mesh_;
     LocalPredictor predictor_;
     OnlineOptions options_;

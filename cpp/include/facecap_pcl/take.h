@@ -141,6 +141,24 @@ private:
     std::string source_path_;
 };
 
+/// The largest coordinate magnitude a take may hold, in millimetres (1000 km).
+/// A larger value is a corrupt sample, not a position: its squares lose the
+/// precision (or overflow) that local frames and filters need, and the float
+/// point clouds of the k-d trees cannot hold it.
+constexpr double kMaxCoordinateMm = 1e9;
+
+/// Checks every present sample (labeled and unlabeled) against
+/// kMaxCoordinateMm in the take's units. `what` (e.g. "clean") starts the
+/// message.
+/// \throws std::invalid_argument naming the marker or fragment, the frame and
+///         the value of the first sample out of range.
+void check_coordinates(const Take& take, const std::string& what);
+
+/// The same check on one frame of `count` points (#count by 3, NaN missing)
+/// named `names` (may be empty: points are then numbered), for streaming input.
+void check_coordinates(const double* xyz, std::size_t count, const std::string& units,
+                       const std::vector<std::string>& names, const std::string& what);
+
 /// One run of consecutive missing frames of one marker, [first, first+length).
 struct Gap {
     std::size_t marker = 0;
