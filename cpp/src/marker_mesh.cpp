@@ -8,9 +8,11 @@ extern "C" {
 
 #include <Eigen/Dense>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <numeric>
 #include <set>
 #include <stdexcept>
 #include <unordered_map>
@@ -168,6 +170,18 @@ MarkerMesh::MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference,
             triangles_(t, 0) == triangles_(t, 2))
             throw std::invalid_argument("triangle " + std::to_string(t) + " repeats a marker");
     }
+    // A repeated triangle would count its edges twice, so a boundary edge
+    // would pass for an interior one.
+    std::map<std::array<int, 3>, Eigen::Index> seen_triangles;
+    for (Eigen::Index t = 0; t < triangles_.rows(); ++t) {
+        std::array<int, 3> key{triangles_(t, 0), triangles_(t, 1), triangles_(t, 2)};
+        std::sort(key.begin(), key.end());
+        const auto [it, fresh] = seen_triangles.emplace(key, t);
+        if (!fresh)
+            throw std::invalid_argument("triangle " + std::to_string(t) + " (" + names_[key[0]] + " " +
+                                        names_[key[1]] + " " + names_[key[2]] + ") repeats triangle " +
+                                        std::to_string(it->second));
+    }
     build_adjacency();
 }
 
@@ -208,8 +222,17 @@ MarkerMesh MarkerMesh::from_take(const Take& take, std::optional<std::size_t> re
     if (take.num_markers() < 3)
         throw std::invalid_argument("a marker mesh needs at least 3 markers, the take has " +
                                     std::to_string(take.num_markers()));
+    check_coordinates(take, "marker mesh");
     const std::size_t f = pick_reference_frame(take, reference_frame);
-    const RowMatrixX3d p = frame_positions(take, f);
+    const RowMatrixX3d p_take = frame_positions(take, f);
+    // Work in the order of the marker names, not of the take's columns: Qhull
+    // settles near-cocircular quads (and the peeling settles ties) by input
+    // order, and the mesh must not depend on how the columns are ordered.
+    std::vector<int> order(static_cast<std::size_t>(p_take.rows()));
+    std::iota(order.begin(), order.end(), 0);
+    std::sort(order.begin(), order.end(), [&](int a, int b) { return take.names()[a] < take.names()[b]; });
+    RowMatrixX3d p(p_take.rows(), 3);
+    for (Eigen::Index k = 0; k < p.rows(); ++k) p.row(k) = p_take.row(order[static_cast<std::size_t>(k)]);
     const Eigen::RowVector3d centroid = p.colwise().mean();
     const RowMatrixX3d c = p.rowwise() - centroid;
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(c.transpose() * c);
@@ -291,8 +314,9 @@ MarkerMesh MarkerMesh::from_take(const Take& take, std::optional<std::size_t> re
     }
     Triangles out(static_cast<Eigen::Index>(kept.size()), 3);
     for (std::size_t t = 0; t < kept.size(); ++t)
-        out.row(static_cast<Eigen::Index>(t)) << kept[t][0], kept[t][1], kept[t][2];
-    return MarkerMesh(take.names(), p, out, static_cast<long>(f));
+        for (int k = 0; k < 3; ++k)
+            out(static_cast<Eigen::Index>(t), k) = order[static_cast<std::size_t>(kept[t][static_cast<std::size_t>(k)])];
+    return MarkerMesh(take.names(), p_take, out, static_cast<long>(f));
 }
 
 MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
@@ -301,6 +325,7 @@ MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
     std::unordered_map<std::string, int> index;
     for (std::size_t i = 0; i < take.num_markers(); ++i) index[take.names()[i]] = static_cast<int>(i);
     std::vector<std::array<int, 3>> tris;
+    std::map<std::array<int, 3>, std::size_t> first_line;
     std::string_view line;
     while (reader.next(line)) {
         const std::size_t hash = line.find('#');
@@ -326,9 +351,14 @@ MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
             t[k] = it->second;
         }
         if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) reader.fail("the triangle repeats a marker");
+        std::array<int, 3> key = t;
+        std::sort(key.begin(), key.end());
+        const auto [it, fresh] = first_line.emplace(key, reader.line_number());
+        if (!fresh) reader.fail("the triangle repeats the one on line " + std::to_string(it->second));
         tris.push_back(t);
     }
     if (tris.empty()) throw FormatError(path + ": no triangles");
+    check_coordinates(take, "marker mesh");
     const std::size_t f = pick_reference_frame(take, reference_frame);
     Triangles out(static_cast<Eigen::Index>(tris.size()), 3);
     for (std::size_t t = 0; t < tris.size(); ++t)
@@ -337,6 +367,12 @@ MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
 }
 
 void MarkerMesh::save(const std::string& path) const {
+    // load() splits lines at spaces, tabs and commas and cuts comments at '#'.
+    for (const auto& n : names_)
+        if (n.find_first_of(" \t\r\n,#") != std::string::npos)
+            throw std::invalid_argument("cannot save the marker mesh to '" + path + "': marker name '" + n +
+                                        "' holds a space, tab, newline, comma or '#', which a topology file "
+                                        "cannot carry; rename the marker");
     detail::AtomicFile file(path, "");
     std::ofstream& out = file.stream();
     out << "# facecap_pcl marker mesh: " << triangles_.rows() << " triangles over " << names_.size()

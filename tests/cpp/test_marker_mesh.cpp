@@ -2,6 +2,7 @@
 // facecap_pcl tests: the marker mesh.
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <set>
 
 #include "facecap_pcl/io/io.h"
@@ -118,6 +119,35 @@ TEST(MarkerMesh, ExplicitTrianglesAreValidated) {
     EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, rep), std::invalid_argument);
     ref(1, 0) = std::nan("");
     EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, ok), std::invalid_argument);
+}
+
+TEST(MarkerMesh, RepeatedTrianglesAreRejected) {
+    RowMatrixX3d ref(3, 3);
+    ref << 0, 0, 0, 1, 0, 0, 0, 1, 0;
+    Triangles twice(2, 3);
+    twice << 0, 1, 2, 2, 0, 1;  // the same triangle, turned
+    EXPECT_THROW(MarkerMesh({"a", "b", "c"}, ref, twice), std::invalid_argument);
+    testing::TempDir dir;
+    const Take t = testing::make_face_take(2);
+    testing::write_text(dir.file("rep.txt"), "M00 M01 M10\nM10 M00 M01\n");
+    try {
+        MarkerMesh::load(dir.file("rep.txt"), t);
+        FAIL();
+    } catch (const FormatError& e) {
+        EXPECT_NE(std::string(e.what()).find("rep.txt:2: the triangle repeats the one on line 1"), std::string::npos)
+                << e.what();
+    }
+}
+
+TEST(MarkerMesh, SaveRefusesNamesATopologyFileCannotCarry) {
+    RowMatrixX3d ref(3, 3);
+    ref << 0, 0, 0, 1, 0, 0, 0, 1, 0;
+    Triangles tri(1, 3);
+    tri << 0, 1, 2;
+    testing::TempDir dir;
+    const MarkerMesh mesh({"Left Cheek", "b", "c"}, ref, tri);
+    EXPECT_THROW(mesh.save(dir.file("m.txt")), std::invalid_argument);
+    EXPECT_FALSE(std::filesystem::exists(dir.file("m.txt")));
 }
 
 }  // namespace
