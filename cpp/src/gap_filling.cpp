@@ -329,7 +329,10 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             int best_count = -1;
             for (std::size_t k = 0; k < candidates.size(); ++k) {
                 const int c = pred.present_neighbors(candidates[k], pos.data());
-                if (c > best_count) best_count = c, best = k;
+                // Ties go to the first name, not the first column: the fill must not depend on marker order.
+                if (c > best_count || (c == best_count && mesh.names()[static_cast<std::size_t>(candidates[k])] <
+                                                                  mesh.names()[static_cast<std::size_t>(candidates[best])]))
+                    best_count = c, best = k;
             }
             if (best_count < options.min_neighbors) break;
             const int i = candidates[best];
