@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _core, simulate
 from .face import find_data_dir
-from .io import new_output_folder, read, write, write_text_atomic
+from .io import check_output_folder, check_outputs, new_output_folder, read, write, write_text_atomic
 from .pipeline import clean
 from .report import to_dict
 from .stats import take_stats
@@ -56,6 +56,7 @@ def cmd_info(args) -> int:
 def cmd_convert(args) -> int:
     if Path(args.output).exists() and Path(args.output).resolve() == Path(args.input).resolve():
         raise _core.IoError(f"refusing to convert '{args.input}' onto itself")
+    check_outputs({"OUT": args.output}, {"input": args.input})  # a hard link to it, too
     take = read(args.input, args.format, rate=args.rate, units=args.units)
     if args.to_units:
         take = take.to_units(args.to_units)
@@ -144,6 +145,9 @@ def print_clean_summary(take, result, out=None) -> None:
 
 
 def cmd_clean(args) -> int:
+    # Before the work: no output may replace an input or another output.
+    check_outputs({"-o": args.output, "--report": args.report, "--save-mesh": args.save_mesh},
+                  {"input": args.input, "--mesh file": args.mesh})
     take = read(args.input, args.format, rate=args.rate, units=args.units)
     mesh = None
     if args.mesh:
@@ -216,12 +220,14 @@ def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, s
 def cmd_animate(args) -> int:
     from .face import sample_mesh_path
 
+    out = Path(args.output)
+    inputs = [args.take, args.mesh, args.regions, args.landmarks]
+    check_output_folder(out, args.force, "animate", inputs)  # before the work, not after it
     take = read(args.take, args.format, rate=args.rate, units=args.units)
     if args.clean:
         take = clean(take).take
     mesh = args.mesh or sample_mesh_path()
-    out = Path(args.output)
-    with new_output_folder(out, args.force, "animate") as tmp:
+    with new_output_folder(out, args.force, "animate", inputs) as tmp:
         animate_into(tmp, take, mesh, regions=args.regions, correspondences=args.landmarks, stages=args.stages,
                      obj=args.obj, progress=not args.quiet, quiet=args.quiet)
     print(f"facecap animate: outputs in {out}/")
@@ -242,7 +248,7 @@ def cmd_bench(args) -> int:
 def cmd_demo(args) -> int:
     data = find_data_dir(args.data)
     out = Path(args.out)
-    with new_output_folder(out, args.force, "demo") as tmp:
+    with new_output_folder(out, args.force, "demo", inputs=[data]) as tmp:
         sample = data / "animface" / "JawMoCap.c3d"
         print(f"facecap demo: sample {sample}")
         take = read(sample)

@@ -1296,7 +1296,7 @@ def run(
     if markers and not (task == "fill" and protocol == "paper"):
         raise ValueError("--markers applies to --task fill --protocol paper only")
     out = Path(out_dir)
-    check_output_folder(out, force, "evaluate")  # before the work, not after it
+    check_output_folder(out, force, "evaluate", inputs=[take_path])  # before the work, not after it
     take = read(take_path, **(read_options or {}))
     mm = _mm(take)
     mesh = _core.MarkerMesh.from_take(mm)
@@ -1315,7 +1315,7 @@ def run(
     if command:
         result["command"] = command
     result["environment"] = environment()
-    with new_output_folder(out, force, "evaluate") as tmp:
+    with new_output_folder(out, force, "evaluate", inputs=[take_path]) as tmp:
         plots = make_plots(result, tmp, list(mm.names), title=f"{Path(str(take_path)).name}: {task}"
                            + (f" ({protocol})" if task == "fill" else ""))
         result["plots"] = plots

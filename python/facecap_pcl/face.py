@@ -53,6 +53,18 @@ def _line_of(text: str, needle: str) -> int:
     return text.count("\n", 0, pos) + 1 if pos >= 0 else 1
 
 
+def _check_markers_known(path: str, what: str, markers, take_names) -> None:
+    """A file's markers must be markers of the take: FormatError naming the
+    file, the line and the first unknown marker otherwise."""
+    known = set(take_names)
+    unknown = [m for m in markers if m not in known]
+    if unknown:
+        with open(path, encoding="utf-8") as fh:
+            line = _line_of(fh.read(), json.dumps(unknown[0]))
+        raise _core.FormatError(f"{path}:{line}: the {what} names marker {unknown[0]!r}, which the take does not "
+                                f"have ({len(unknown)} unknown: {unknown[:5]}; the take's: {sorted(known)[:8]}...)")
+
+
 def _load_json(path: PathLike, what: str):
     path = os.fspath(path)
     try:
@@ -408,7 +420,9 @@ class FaceModel(_core._FaceModel):
             else:
                 regions, self.segmentation = segment_regions(reference_take)
         elif not isinstance(regions, _core.RegionMap):
-            regions = load_regions(regions)
+            regions_path = os.fspath(regions)
+            regions = load_regions(regions_path)
+            _check_markers_known(regions_path, "region map", regions.weights, names)
         file_landmarks = None
         if correspondences is None:
             corr = default_correspondences()
@@ -417,7 +431,9 @@ class FaceModel(_core._FaceModel):
                                  "shipped ICT-FaceKit mesh; give a marker -> vertex/landmark mapping (at least 3)")
             correspondences = corr
         elif not isinstance(correspondences, Mapping):
-            correspondences, file_landmarks = load_correspondences(correspondences)
+            corr_path = os.fspath(correspondences)
+            correspondences, file_landmarks = load_correspondences(corr_path)
+            _check_markers_known(corr_path, "correspondence file", correspondences, names)
         if landmarks is None:
             landmarks = file_landmarks or _mesh_landmarks(mesh_path)
         elif not isinstance(landmarks, Mapping):

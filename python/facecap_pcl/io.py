@@ -9,7 +9,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Optional, Union
+from typing import Dict, Optional, Sequence, Union
 
 from . import _core
 
@@ -89,11 +89,48 @@ def write_text_atomic(path: PathLike, text: str, make_parents: bool = False) -> 
         fh.write(text)
 
 
-def check_output_folder(out: PathLike, force: bool, command: str) -> None:
+def _same_file(a: str, b: str) -> bool:
+    """True when `a` and `b` are one file: the same path, a hard link or a
+    symbolic link to it. A path that does not exist yet is the same as
+    another only when both resolve to the same name."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.realpath(a) == os.path.realpath(b)
+
+
+def check_outputs(outputs: Dict[str, Optional[PathLike]], inputs: Dict[str, Optional[PathLike]]) -> None:
+    """Refuse, before any work, a run that would write one of its `inputs`
+    (including through a hard or symbolic link) or write two outputs to one
+    file. Both map an option name ("-o", "--report", "input") to a path or
+    None (not given). Raises IoError naming both."""
+    outs = [(k, os.fspath(v)) for k, v in outputs.items() if v is not None]
+    ins = [(k, os.fspath(v)) for k, v in inputs.items() if v is not None]
+    for i, (key, out) in enumerate(outs):
+        for what, path in ins:
+            if os.path.exists(path) and _same_file(out, path):
+                raise _core.IoError(f"refusing to write {key} '{out}': it is the {what} '{path}'; "
+                                    "write to a new path instead")
+        for key2, out2 in outs[:i]:
+            if _same_file(out, out2):
+                raise _core.IoError(f"{key2} '{out2}' and {key} '{out}' are the same file; give each its own path")
+
+
+def check_output_folder(out: PathLike, force: bool, command: str,
+                        inputs: Sequence[Optional[PathLike]] = ()) -> None:
     """An output folder of `facecap <command>` may be made: it is new, or
     `force` is given and an earlier `facecap <command>` made it (a stamp
-    file inside says so). Raises IoError otherwise."""
+    file inside says so), and it holds none of the run's `inputs` (replacing
+    the folder would delete them). Raises IoError otherwise."""
     out = os.fspath(out)
+    real = os.path.realpath(out)
+    for path in inputs:
+        if path is None:
+            continue
+        inside = os.path.realpath(os.fspath(path))
+        if inside == real or inside.startswith(real.rstrip(os.sep) + os.sep):
+            raise _core.IoError(f"refusing to write the folder '{out}': it holds the input '{os.fspath(path)}', "
+                                "which replacing it would delete; pass --out another folder")
     if os.path.exists(out):
         if not force:
             raise _core.IoError(f"'{out}' exists; pass --force to replace it, or --out another folder")
@@ -126,10 +163,10 @@ def atomic_folder(out: PathLike):
 
 
 @contextlib.contextmanager
-def new_output_folder(out: PathLike, force: bool, command: str):
+def new_output_folder(out: PathLike, force: bool, command: str, inputs: Sequence[Optional[PathLike]] = ()):
     """An `atomic_folder` for `facecap <command>`'s output, stamped as its
     own, after `check_output_folder`."""
-    check_output_folder(out, force, command)
+    check_output_folder(out, force, command, inputs)
     with atomic_folder(out) as tmp:
         (tmp / f".facecap-{command}").write_text(f"made by facecap {command}\n")
         yield tmp
