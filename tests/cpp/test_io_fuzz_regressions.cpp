@@ -5,10 +5,17 @@
 // where it failed, or a take the library can write and read back.
 #include <gtest/gtest.h>
 
+#include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
+#include <fstream>
 #include <initializer_list>
+#include <iterator>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
 #include "facecap_pcl/io/io.h"
 #include "test_util.h"
@@ -39,6 +46,57 @@ void expect_format_error(const std::string& path, const std::string& format,
     }
 }
 
+// One scalar C3D parameter to overwrite in place.
+struct Patch {
+    const char* group;
+    const char* name;
+    double value;
+};
+
+// The bytes of `take` written as C3D, with each patched scalar parameter
+// GROUP:NAME set to its value in place (stored as the file stores it: int16
+// or float).
+std::string c3d_with(const Take& take, const std::vector<Patch>& patches) {
+    TempDir dir;
+    io::write(take, dir.file("t.c3d"));
+    std::ifstream in(dir.file("t.c3d"), std::ios::binary);
+    std::string b((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    auto u8 = [&](std::size_t at) { return static_cast<unsigned char>(b.at(at)); };
+    auto s8 = [&](std::size_t at) { return static_cast<int>(static_cast<signed char>(b.at(at))); };
+    for (const Patch& patch : patches) {
+        int group_id = 0;
+        bool done = false;
+        std::size_t pos = (u8(0) - 1) * 512 + 4;
+        while (!done && s8(pos) != 0) {
+            const std::size_t n = static_cast<std::size_t>(std::abs(s8(pos)));
+            const int id = s8(pos + 1);
+            const std::string record = b.substr(pos + 2, n);
+            const std::size_t offset_at = pos + 2 + n;
+            if (id < 0 && record == patch.group) group_id = -id;
+            if (id > 0 && id == group_id && record == patch.name) {
+                const int type = s8(offset_at + 2);
+                EXPECT_EQ(s8(offset_at + 3), 0) << patch.name << " is not a scalar";
+                char* data = &b[offset_at + 4];
+                if (type == 2) {
+                    const auto v = static_cast<std::uint16_t>(static_cast<std::int16_t>(patch.value));
+                    data[0] = static_cast<char>(v & 0xFF);
+                    data[1] = static_cast<char>(v >> 8);
+                } else {
+                    EXPECT_EQ(type, 4);
+                    const float f = static_cast<float>(patch.value);
+                    std::memcpy(data, &f, 4);  // Intel: little-endian IEEE
+                }
+                done = true;
+            }
+            const std::size_t offset = u8(offset_at) | (u8(offset_at + 1) << 8);
+            if (offset == 0) break;
+            pos = offset_at + offset;
+        }
+        EXPECT_TRUE(done) << "no parameter " << patch.group << ":" << patch.name;
+    }
+    return b;
+}
+
 // --- C3D ------------------------------------------------------------------------
 
 // A parameter whose dimensions claim more data than the file holds: ezc3d
@@ -57,6 +115,14 @@ TEST(FuzzRegressionC3d, RefusesNonFiniteHeaderRate) {
 // Points but no labels: the reader returned a take without any marker.
 TEST(FuzzRegressionC3d, RefusesPointsWithoutLabels) {
     expect_format_error(corpus("c3d", "regress_no_labels.c3d"), "c3d", {"no point labels"});
+}
+
+// Header frames 5..4 (none) over 41 points: ezc3d read no frame and the
+// reader returned a take of 0 frames, which the CSV writer wrote as a file
+// its reader refuses ("no data rows"). Found by the smoke run.
+TEST(FuzzRegressionC3d, RefusesFileWithoutFrames) {
+    expect_format_error(corpus("c3d", "regress_no_frames.c3d"), "c3d",
+                        {"no frames of point data"});
 }
 
 // A label with a tab at its end was kept as is (only spaces were trimmed),
@@ -93,6 +159,44 @@ TEST(FuzzRegressionWrite, GivesUnnamedFragmentsUniqueNames) {
     }
 }
 
+// ezc3d takes the frame, point and analog counts from POINT:FRAMES,
+// POINT:USED and ANALOG:USED/RATE where they disagree with the header, and
+// allocates and indexes by them: a file whose parameters claim more than it
+// holds is refused before ezc3d reads it. (Found reading ezc3d while fixing
+// the findings above, not by the fuzzer.)
+TEST(FuzzRegressionC3d, ChecksTheCountsEzc3dTakesFromParameters) {
+    const Take t = testing::make_gappy_take();  // 50 frames, 5 points, 120 Hz
+    TempDir dir;
+    const std::string path = dir.file("claims.c3d");
+    struct Case {
+        std::vector<Patch> patches;
+        const char* message;
+    };
+    const std::vector<Case> cases = {
+            {{{"POINT", "FRAMES", 30000}}, "truncated C3D: 30000 frames of 5 points"},
+            {{{"POINT", "USED", 30000}}, "frames of 30000 points"},
+            {{{"POINT", "USED", -2}}, "POINT:USED is negative"},
+            {{{"POINT", "USED", 0}}, "no 3D points"},
+            {{{"POINT", "RATE", std::nan("")}}, "POINT:RATE is not a finite number"},
+            {{{"POINT", "RATE", 1e30}}, "POINT:RATE"},
+            {{{"ANALOG", "RATE", -120}}, "ANALOG:RATE"},
+            {{{"ANALOG", "USED", 4}, {"ANALOG", "RATE", 1200}},
+             "ANALOG:SCALE has 0 values for 4 analog channels"},
+    };
+    // The unpatched file reads: the checks do not refuse a good file. Nor
+    // do they refuse 65535 frames (int16 -1), which ezc3d takes as "read to
+    // the end of the file" (Vicon's way past 65535 frames).
+    testing::write_text(path, c3d_with(t, {}));
+    EXPECT_EQ(io::read(path).num_frames(), 50u);
+    testing::write_text(path, c3d_with(t, {{"POINT", "FRAMES", -1}}));
+    EXPECT_EQ(io::read(path).num_frames(), 50u);
+    for (const Case& c : cases) {
+        testing::write_text(path, c3d_with(t, c.patches));
+        SCOPED_TRACE(std::string(c.patches[0].group) + ":" + c.patches[0].name);
+        expect_format_error(path, "c3d", {c.message});
+    }
+}
+
 // --- text formats -------------------------------------------------------------------
 
 // A row giving only some of a marker's coordinates made a half-present sample
@@ -109,6 +213,16 @@ TEST(FuzzRegressionText, RefusesSamplesWithSomeCoordinatesMissing) {
 TEST(FuzzRegressionTrc, RefusesNegativeNumFrames) {
     expect_format_error(corpus("trc", "regress_negative_numframes.trc"), "trc",
                         {":3:", "NumFrames is -3"});
+}
+
+// Bare "frame<TAB>time" rows under a header naming 2000 markers: each row
+// was padded to 6000 missing values, so 45 kB of file made a 19 MB take (a
+// 0.2 MB file, 1000 markers x 10000 rows: 240 MB). Found by the property
+// tests (tests/python/test_properties.py), not by the fuzzer, whose inputs
+// stay under 64 kB.
+TEST(FuzzRegressionTrc, RefusesShortRowsThatWouldBlowUpTheTake) {
+    expect_format_error(corpus("trc", "regress_short_rows_blowup.trc"), "trc",
+                        {"far fewer fields than the 2000 markers need"});
 }
 
 // A TRC marker name with a comma reads fine, but the CSV writer wrote it

@@ -410,6 +410,9 @@ Take read_c3d(const std::string& path) {
         throw FormatError(path + ": C3D file has no point labels (POINT:LABELS is empty or "
                           "names only model outputs such as angles)");
     const std::size_t frames = c3d->data().nbFrames();
+    // As the text readers refuse a file without data rows (a take without
+    // frames cannot be written as CSV or TRC and read back).
+    if (frames == 0) throw FormatError(path + ": C3D file has no frames of point data");
     const std::size_t npts = c3d->header().nb3dPoints();
     for (std::size_t i : keep)
         if (i >= npts)

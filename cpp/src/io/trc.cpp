@@ -10,6 +10,7 @@
 //   1<TAB>0.000<TAB>x<TAB>y<TAB>z ...       <- empty fields are missing samples
 #include <cmath>
 #include <filesystem>
+#include <limits>
 
 #include "detail/atomic_file.h"
 #include "detail/take_builder.h"
@@ -75,8 +76,24 @@ Take read_trc(const std::string& path) {
     std::vector<double> row(names.size() * 3);
     long first_frame = 0, prev = 0;
     std::size_t frames = 0;
+    // Short rows are padded with missing samples, so a small file of bare
+    // "frame<TAB>time" rows under a header naming many markers would make a
+    // take thousands of times its size. A file that writes its empty fields
+    // holds at least one byte per coordinate (8 in the take); allow 16 bytes
+    // of take per byte of file, plus 16 MB for small files.
+    std::error_code size_ec;
+    const std::uintmax_t file_bytes = std::filesystem::file_size(path, size_ec);
+    const std::uintmax_t max_take_bytes =
+            size_ec ? std::numeric_limits<std::uintmax_t>::max() : 16 * file_bytes + (16u << 20);
+    const std::uintmax_t frame_bytes = names.size() * 3 * sizeof(double);
     while (reader.next(line)) {
         if (detail::trim(line).empty()) continue;
+        if ((frames + 1) * frame_bytes > max_take_bytes)
+            reader.fail("the rows give far fewer fields than the " + std::to_string(names.size()) +
+                        " markers need: " + std::to_string(frames + 1) + " frames would take " +
+                        std::to_string(((frames + 1) * frame_bytes) >> 20) + " MB for a file of " +
+                        std::to_string(file_bytes) + " bytes (short rows are padded with missing "
+                        "samples)");
         detail::split(line, '\t', cells);
         // Some writers drop trailing empty fields of missing markers.
         if (cells.size() > ncol + 1 || cells.size() < 2)
