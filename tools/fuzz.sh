@@ -90,14 +90,15 @@ for t in "${targets[@]}"; do
     -max_total_time="$seconds" -timeout="$timeout_s" -rss_limit_mb="$rss_mb" \
     -max_len=65536 -print_final_stats=1 -artifact_prefix="$art/" \
     >"$log" 2>&1 || rc=$?
-  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
-  cov=$(grep -Eo 'cov: [0-9]+ ft: [0-9]+' "$log" | tail -1)
-  corp=$(grep -Eo 'corp: [0-9]+/[0-9]+[a-zA-Z]*' "$log" | tail -1)
+  # (|| true: a target that dies at start-up prints no stats lines)
+  execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1 || true)
+  cov=$(grep -aEo 'cov: [0-9]+ ft: [0-9]+' "$log" | tail -1 || true)
+  corp=$(grep -aEo 'corp: [0-9]+/[0-9]+[a-zA-Z]*' "$log" | tail -1 || true)
   line="$t: rc=$rc executions=${execs:-?} ${cov:-cov: ?} ${corp:-corp: ?}"
   if [ "$rc" -ne 0 ]; then
     status=1
     line+="  FAILED (see $log; input under $art/)"
-    grep -E 'ERROR: |FUZZ FINDING|SUMMARY|Test unit written' "$log" | head -8 >&2 || true
+    grep -aE 'ERROR: |FUZZ FINDING|SUMMARY|Test unit written' "$log" | head -8 >&2 || true
   fi
   echo "fuzz: $line"
   summary+=("$line")
