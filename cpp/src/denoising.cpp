@@ -173,6 +173,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         throw std::invalid_argument("unknown denoise kernel '" + kernel +
                                     "' (expected mean, gaussian, savgol, butterworth or butterworth_global)");
     if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
+    check_coordinates(take, "denoise");
     DenoiseResult result{take, {}};
     Take& out = result.take;
     DenoiseReport& rep = result.report;
@@ -267,33 +268,58 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     compute_all(nullptr);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
-        std::vector<std::uint8_t> dirty(nf, 0);
-        // Per marker, in parallel; the spikes are gathered in marker order.
-        std::vector<std::vector<Spike>> found(mm);
+        // d is judged in the reference pose's principal axes: a per-axis
+        // median is not rotation-equivariant, and in these axes (which turn
+        // with the capture, up to a sign per axis, which the median keeps)
+        // the verdict does not depend on how the capture was oriented.
+        Eigen::Matrix3d canon = Eigen::Matrix3d::Identity();
+        {
+            const RowMatrixX3d& ref = mesh.reference();
+            const Eigen::RowVector3d mean = ref.colwise().mean();
+            const Eigen::Matrix3d cov = (ref.rowwise() - mean).transpose() * (ref.rowwise() - mean);
+            const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+            if (eig.info() == Eigen::Success) canon = eig.eigenvectors().transpose();
+        }
+        auto canonical = [&](std::size_t f, std::size_t i) {
+            return Eigen::Vector3d(canon * Eigen::Map<const Eigen::Vector3d>(&d[(f * mm + i) * 3]));
+        };
+        // A suspect: |d - temporal median of d| (the sample itself left out)
+        // beyond the marker's robust limit.
+        struct Suspect {
+            std::size_t i = 0, f = 0;
+            double size = 0.0, limit = 0.0;
+            Eigen::Vector3d median = Eigen::Vector3d::Zero();
+        };
+        std::vector<std::vector<Suspect>> suspects(mm);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i) {
             std::vector<double> r(nf, kNaN), window;
-            // Robust z-score of |d - temporal median of d| (the sample itself left out).
+            std::vector<Eigen::Vector3d> median(nf, Eigen::Vector3d::Zero());
             for (std::size_t f = 0; f < nf; ++f) {
-                r[f] = kNaN;
-                const double* di = &d[(f * mm + i) * 3];
-                if (!std::isfinite(di[0])) continue;
+                if (!std::isfinite(d[(f * mm + i) * 3])) continue;
+                const Eigen::Vector3d di = canonical(f, i);
                 double dev2 = 0.0;
                 for (int c = 0; c < 3 && std::isfinite(dev2); ++c) {
                     window.clear();
                     for (std::ptrdiff_t t = -w; t <= w; ++t) {
                         const std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) + t;
                         if (g < 0 || g >= static_cast<std::ptrdiff_t>(nf) || t == 0) continue;
-                        const double v = d[(g * mm + i) * 3 + c];
-                        if (std::isfinite(v)) window.push_back(v);
+                        if (!std::isfinite(d[(g * mm + i) * 3])) continue;
+                        window.push_back(canonical(static_cast<std::size_t>(g), i)(c));
                     }
                     if (window.size() < 2) {
                         dev2 = kNaN;
                         break;
                     }
-                    std::nth_element(window.begin(), window.begin() + window.size() / 2, window.end());
-                    const double mdn = window[window.size() / 2];
-                    dev2 += (di[c] - mdn) * (di[c] - mdn);
+                    // The true median (the mean of the middle two for an even count):
+                    // it changes sign with the axis, which a plain pick would not.
+                    const std::size_t half = window.size() / 2;
+                    std::nth_element(window.begin(), window.begin() + static_cast<std::ptrdiff_t>(half), window.end());
+                    median[f](c) = window[half];
+                    if (window.size() % 2 == 0)
+                        median[f](c) = 0.5 * (median[f](c) + *std::max_element(
+                                window.begin(), window.begin() + static_cast<std::ptrdiff_t>(half)));
+                    dev2 += (di(c) - median[f](c)) * (di(c) - median[f](c));
                 }
                 r[f] = std::sqrt(dev2);
             }
@@ -306,15 +332,53 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             const double sigma = valid[valid.size() / 2] / 1.5382;
             const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
             for (std::size_t f = 0; f < nf; ++f)
-                if (std::isfinite(r[f]) && r[f] > limit) found[i].push_back({take.names()[cols[i]], f, r[f], false});
+                if (std::isfinite(r[f]) && r[f] > limit) suspects[i].push_back({i, f, r[f], limit, median[f]});
         }
+        // A spike also throws off its neighbors' estimates, and so their d:
+        // per frame, the worst suspect (relative to its limit) is a spike; it
+        // is taken out, the frame recomputed, and the other suspects judged
+        // again, until none is left. Frames are independent: in parallel.
+        std::vector<std::vector<Suspect>> in_frame(nf);
         for (std::size_t i = 0; i < mm; ++i)
-            for (const Spike& sp : found[i]) {
-                spike[sp.frame * mm + i] = 1;
-                dirty[sp.frame] = 1;
-                for (int c = 0; c < 3; ++c) cap[(sp.frame * mm + i) * 3 + c] = cur[(sp.frame * mm + i) * 3 + c] = kNaN;
-                rep.spikes.push_back(sp);
+            for (const Suspect& sp : suspects[i]) in_frame[sp.f].push_back(sp);
+        std::vector<std::size_t> frames;
+        for (std::size_t f = 0; f < nf; ++f)
+            if (!in_frame[f].empty()) frames.push_back(f);
+        std::vector<std::vector<Suspect>> accepted(frames.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+        for (std::size_t q = 0; q < frames.size(); ++q) {
+            const std::size_t f = frames[q];
+            std::vector<Suspect> left = in_frame[f];
+            while (!left.empty()) {
+                const auto worst = std::max_element(left.begin(), left.end(), [](const Suspect& a, const Suspect& b) {
+                    return a.size / a.limit < b.size / b.limit || (a.size / a.limit == b.size / b.limit && a.i > b.i);
+                });
+                const Suspect sp = *worst;
+                left.erase(worst);
+                accepted[q].push_back(sp);
+                for (int c = 0; c < 3; ++c) cap[(f * mm + sp.i) * 3 + c] = cur[(f * mm + sp.i) * 3 + c] = kNaN;
+                if (left.empty()) break;
+                compute_frame(f);
+                std::vector<Suspect> still;
+                for (Suspect s2 : left) {
+                    if (!std::isfinite(d[(f * mm + s2.i) * 3])) continue;
+                    s2.size = (canonical(f, s2.i) - s2.median).norm();
+                    if (s2.size > s2.limit) still.push_back(s2);
+                }
+                left.swap(still);
             }
+        }
+        std::vector<std::uint8_t> dirty(nf, 0);
+        std::vector<std::vector<Spike>> found(mm);
+        for (std::size_t q = 0; q < frames.size(); ++q)
+            for (const Suspect& sp : accepted[q]) {
+                spike[sp.f * mm + sp.i] = 1;
+                dirty[sp.f] = 1;
+                found[sp.i].push_back({take.names()[cols[sp.i]], sp.f, sp.size, false});
+            }
+        // Reported in marker order, then frame order.
+        for (std::size_t i = 0; i < mm; ++i)
+            for (const Spike& sp : found[i]) rep.spikes.push_back(sp);
         // Without the spikes, the neighbors' estimates at those frames change.
         compute_all(&dirty);
     }

@@ -162,8 +162,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         std::array<Eigen::Vector3d, 6> e;
         for (auto& v : e) v.setZero();
         std::array<bool, 6> ok{false, false, false, false, false, false};
-        const bool want0 = w[0] > 0.0 || method == "local";
-        if (want0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
+        if (w[0] > 0.0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
         if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1]) >= options.min_neighbors;
         if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
         if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
@@ -173,10 +172,14 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
         for (int k = 0; k < 6; ++k)
             if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
-        if (total > 0.0) *out_p = sum / total;
-        else if (ok[0]) *out_p = e[0];
-        else return false;
-        return true;
+        if (total > 0.0) {
+            *out_p = sum / total;
+            return true;
+        }
+        // With no estimator able to give one, "local" falls back on the
+        // neutral-reference estimate (which had no weight, or it would count).
+        if (w[0] > 0.0 || method != "local") return false;
+        return pred.predict(i, p, out_p) >= options.min_neighbors;
     };
     // truth - estimate at a captured frame f, with marker i taken out.
     auto error_at = [&](std::size_t f, int i, const Ends& ends, const Mix& w, Eigen::Vector3d* d) {
@@ -366,6 +369,7 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
                                     "gloersen2016, linear or spline)");
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
+    check_coordinates(take, "fill_gaps");
     GapFillResult result{take, {}};
     Take& out = result.take;
     GapFillReport& report = result.report;

@@ -27,7 +27,9 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
         rep.filled = true;
     }
     if (options.denoise) {
-        DenoiseResult r = denoise(result.take, &result.mesh, options.denoise_options, progress);
+        DenoiseOptions dn = options.denoise_options;
+        if (options.threads > 0) dn.threads = options.threads;
+        DenoiseResult r = denoise(result.take, &result.mesh, dn, progress);
         result.take = std::move(r.take);
         rep.denoise = std::move(r.report);
         rep.denoised = true;

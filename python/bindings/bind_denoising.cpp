@@ -32,6 +32,8 @@ void bind_denoising(py::module_& m) {
             .def_readwrite("spike_z", &DenoiseOptions::spike_z, "Robust z-score above which a sample is a spike.")
             .def_readwrite("spike_min", &DenoiseOptions::spike_min,
                            "...and its jump exceeds this x the mean edge length.")
+            .def_readwrite("threads", &DenoiseOptions::threads,
+                           "threads across frames and markers (0: all cores); the result does not depend on it")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "DenoiseOptions",
                                    {"kernel", "half_width_s", "cutoff_hz", "reject_spikes", "spike_z"});
@@ -64,8 +66,6 @@ void bind_denoising(py::module_& m) {
     m.def(
             "denoise",
             [](const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options) {
-                // Here until denoise() checks its input itself (as clean and label do).
-                check_coordinates(take, "denoise");
                 return denoise(take, mesh, options);
             },
             py::arg("take"), py::arg("mesh") = nullptr, py::arg("options") = DenoiseOptions(),

@@ -65,8 +65,6 @@ void bind_gap_filling(py::module_& m) {
     m.def(
             "fill_gaps",
             [](const Take& take, const MarkerMesh* mesh, const GapFillOptions& options) {
-                // Here until fill_gaps() checks its input itself (as clean and label do).
-                check_coordinates(take, "fill_gaps");
                 return fill_gaps(take, mesh, options);
             },
             py::arg("take"), py::arg("mesh") = nullptr, py::arg("options") = GapFillOptions(),
