@@ -237,5 +237,22 @@ TEST(FuzzRegressionCsv, WriterRefusesNamesItCannotReadBack) {
     EXPECT_EQ(io::read(dir.file("comma.trc")).names(), t.names());
 }
 
+// Found by the output tests (tests/python/test_outputs.py), which write what
+// a writer may be handed: a take without frames was written as a file its
+// reader refuses, and a C3D label with a leading space came back trimmed.
+// The writers now refuse both, before creating any file.
+TEST(FuzzRegressionWrite, RefusesTakesItsReaderWouldNotReadBack) {
+    TempDir dir;
+    const Take empty(0, {"A", "B"}, 60.0);
+    Take spaced = testing::make_gappy_take(3);
+    spaced.rename_marker(0, " A");
+    for (const char* suffix : {".csv", ".trc", ".c3d"}) {
+        const std::string out = dir.file(std::string("t") + suffix);
+        EXPECT_THROW(io::write(empty, out), std::invalid_argument) << suffix;
+        EXPECT_THROW(io::write(spaced, out), std::invalid_argument) << suffix;
+        EXPECT_FALSE(std::filesystem::exists(out)) << suffix;
+    }
+}
+
 }  // namespace
 }  // namespace facecap_pcl

@@ -451,10 +451,13 @@ Take read_c3d(const std::string& path) {
 }
 
 void write_c3d(const Take& take, const std::string& path) {
-    detail::AtomicFile file(path, take.source_path());
     const std::size_t m = take.num_markers();
     std::vector<std::string> names = take.names();
     for (auto& n : unlabeled_column_names(take)) names.push_back(std::move(n));
+    // The reader trims labels and ezc3d ends them at a NUL.
+    check_writable_names(names, path, "C3D", std::string_view("\0", 1));
+    check_has_frames(take, path, "C3D");
+    detail::AtomicFile file(path, take.source_path());
     if (take.first_frame() < 0)
         throw std::invalid_argument("cannot write '" + path + "': C3D frames start at 0 or later, first_frame is " +
                                     std::to_string(take.first_frame()));

@@ -182,6 +182,7 @@ void write_csv(const Take& take, const std::string& path) {
     // Names are written unquoted, so refuse those that would not read back
     // as the same name (a TRC or C3D label may hold a comma).
     check_writable_names(cols, path, "CSV", ",\n\r");
+    check_has_frames(take, path, "CSV");
     detail::AtomicFile file(path, take.source_path());
     std::ofstream& out = file.stream();
     bool with_flags = false;

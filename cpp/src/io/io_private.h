@@ -6,6 +6,7 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <string_view>
 #include <unordered_set>
 #include <vector>
 
@@ -55,12 +56,21 @@ inline std::vector<std::string> unlabeled_column_names(const Take& take) {
 /// \throws std::invalid_argument naming the file and the name.
 inline void check_writable_names(const std::vector<std::string>& names,
                                  const std::string& path, const char* format,
-                                 const char* forbidden) {
+                                 std::string_view forbidden) {
     for (const auto& n : names)
         if (n.find_first_of(forbidden) != std::string::npos || n != detail::trim(n))
             throw std::invalid_argument("cannot write '" + path + "' as " + format +
-                                        ": the name '" + n +
-                                        "' has a separator, a line break or spaces at its ends");
+                                        ": the name '" + n + "' holds a character " + format +
+                                        " cannot carry in a name, or spaces at its ends");
+}
+
+/// Every format needs at least one frame (the text readers refuse a file
+/// without data rows, the C3D reader one without frames).
+/// \throws std::invalid_argument naming the file.
+inline void check_has_frames(const Take& take, const std::string& path, const char* format) {
+    if (take.num_frames() == 0)
+        throw std::invalid_argument("cannot write '" + path + "' as " + format +
+                                    ": the take has no frames (the file needs at least one)");
 }
 
 }  // namespace io

@@ -136,6 +136,7 @@ void write_trc(const Take& take, const std::string& path) {
     const std::vector<std::string> fragments = unlabeled_column_names(take);
     check_writable_names(take.names(), path, "TRC", "\t\n\r");
     check_writable_names(fragments, path, "TRC", "\t\n\r");
+    check_has_frames(take, path, "TRC");
     detail::AtomicFile file(path, take.source_path());
     std::ofstream& out = file.stream();
     std::string rate;
