@@ -59,6 +59,20 @@ def write(take: "_core.Take", path: PathLike, format: Optional[str] = None) -> N
     _core._write(take, os.fspath(path), format or "")
 
 
+def _sync_folder(folder: str) -> None:
+    """fsync a folder, so that a rename in it survives a power cut (best effort)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 @contextlib.contextmanager
 def atomic_output(path: PathLike, mode: str = "wb", make_parents: bool = False):
     """Open a temporary file beside `path` for writing and rename it onto
@@ -75,8 +89,11 @@ def atomic_output(path: PathLike, mode: str = "wb", make_parents: bool = False):
     try:
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as fh:
             yield fh
+            fh.flush()
+            os.fsync(fh.fileno())  # on the disk before the rename: a power cut leaves old or new
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+        _sync_folder(folder)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)

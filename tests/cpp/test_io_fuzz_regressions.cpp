@@ -244,7 +244,7 @@ TEST(FuzzRegressionCsv, WriterRefusesNamesItCannotReadBack) {
 TEST(FuzzRegressionWrite, RefusesTakesItsReaderWouldNotReadBack) {
     TempDir dir;
     const Take empty(0, {"A", "B"}, 60.0);
-    Take spaced = testing::make_gappy_take(3);
+    Take spaced = testing::make_gappy_take();
     spaced.rename_marker(0, " A");
     for (const char* suffix : {".csv", ".trc", ".c3d"}) {
         const std::string out = dir.file(std::string("t") + suffix);

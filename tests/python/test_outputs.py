@@ -108,7 +108,7 @@ def test_cleaned_take_reads_back_with_its_flags(data_dir, tmp_path):
 # What a writer cannot carry it must refuse (with the path and the name in
 # the message) rather than write a file its own reader refuses or misreads.
 # The names and fragment-name cases were fixed in the readers/writers by the
-# fuzzing work (7540c0f); the cases marked xfail still lose data.
+# fuzzing work (7540c0f), the frameless takes and C3D label ends in 46bbdab.
 UNWRITABLE = [
     ("csv", dict(names=["a,b", "B"]), "a comma in a CSV header name", False),
     ("csv", dict(names=["a\nb", "B"]), "a newline in a CSV header name", False),
@@ -116,14 +116,14 @@ UNWRITABLE = [
     ("trc", dict(names=["a\nb", "B"]), "a newline in a TRC name", False),
     ("csv", dict(names=[" a", "B"]), "a leading space, trimmed by the CSV reader", False),
     ("trc", dict(names=["a ", "B"]), "a trailing space, trimmed by the TRC reader", False),
-    ("c3d", dict(names=[" a", "B"]), "a leading space, trimmed by the C3D reader: ' a' reads back as 'a'", True),
+    ("c3d", dict(names=[" a", "B"]), "a leading space, trimmed by the C3D reader: ' a' would read back as 'a'",
+     False),
     ("csv", dict(unlabeled=["", "*0"]), "unlabeled '' was written '*0', beside '*0'", False),
     ("trc", dict(unlabeled=["a", "*a"]), "unlabeled 'a' was written '*a', beside '*a'", False),
     ("c3d", dict(unlabeled=["*1", ""]), "unlabeled '' (column 1) was written '*1', beside '*1'", False),
-    ("csv", dict(frames=0), "a take without frames: written, but the CSV reader wants data rows", True),
-    ("trc", dict(frames=0), "a take without frames: written, but the TRC reader wants data rows", True),
-    ("c3d", dict(frames=0), "a take without frames: written with a header that says 1 frame, refused as truncated",
-     True),
+    ("csv", dict(frames=0), "a take without frames: the CSV reader wants data rows", False),
+    ("trc", dict(frames=0), "a take without frames: the TRC reader wants data rows", False),
+    ("c3d", dict(frames=0), "a take without frames: a C3D header says at least 1 frame", False),
 ]
 
 
@@ -260,7 +260,7 @@ def _temp_of(folder, name):
 @pytest.mark.parametrize("suffix", [".csv", ".trc", ".c3d"])
 def test_killed_writer_leaves_the_old_file_intact(tmp_path, suffix):
     """SIGKILL a writer putting a big take (20000 frames x 41 markers) over
-    an existing file at 5, 30, 60 and 90 % of the time a whole write takes,
+    an existing file at 2, 5, 10, 30, 60 and 90 % of the time a whole write takes,
     and just after it. A killed write leaves the old file byte for byte; the
     only trace is its temporary, hidden and named .<name>.tmp-<pid>-<n> (no
     take suffix, so no glob for takes picks it up)."""
@@ -277,7 +277,8 @@ def test_killed_writer_leaves_the_old_file_intact(tmp_path, suffix):
     fc.write(fc.Take(np.ones((3, 2, 3)), ["old", "take"], 60.0), target)
     old = target.read_bytes()
     killed = 0
-    for fraction in (0.05, 0.3, 0.6, 0.9, 1.5):
+    # Many kill points, so that enough land inside a write even on a loaded machine.
+    for fraction in (0.02, 0.05, 0.1, 0.3, 0.6, 0.9, 1.5):
         p = _start_writer(target, frames)
         p.stdin.write("go\n")
         p.stdin.flush()

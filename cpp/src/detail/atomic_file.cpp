@@ -2,6 +2,7 @@
 // facecap_pcl (private): atomic writes.
 #include "detail/atomic_file.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -15,6 +16,19 @@ namespace fs = std::filesystem;
 
 namespace facecap_pcl {
 namespace detail {
+namespace {
+
+// Flush a file (or folder) to the disk: after the rename, a power cut must
+// find the old file or the whole new one, never an empty name.
+bool sync_path(const std::string& path, bool folder) {
+    const int fd = ::open(path.c_str(), folder ? O_RDONLY | O_DIRECTORY : O_RDONLY);
+    if (fd < 0) return false;
+    const bool ok = ::fsync(fd) == 0;
+    ::close(fd);
+    return ok;
+}
+
+}  // namespace
 
 void refuse_overwriting_source(const std::string& path, const std::string& source_path) {
     if (source_path.empty()) return;
@@ -69,9 +83,12 @@ void AtomicFile::commit() {
     }
     std::error_code ec;
     if (!fs::exists(temp_, ec)) throw IoError("nothing was written to '" + path_ + "'");
+    if (!sync_path(temp_, false)) throw IoError("cannot flush '" + temp_ + "' to the disk while writing '" + path_ + "'");
     fs::rename(temp_, path_, ec);
     if (ec) throw IoError("cannot move the new file onto '" + path_ + "': " + ec.message());
     committed_ = true;
+    const fs::path dir = fs::path(path_).parent_path();
+    sync_path(dir.empty() ? std::string(".") : dir.string(), true);  // best effort: the file is in place
 }
 
 }  // namespace detail
