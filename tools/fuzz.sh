@@ -11,7 +11,7 @@
 # Exits non-zero when any target crashes, leaks, times out (-timeout) or runs
 # out of memory (-rss_limit_mb); the input that did it is kept under
 # build/fuzz/artifacts/<target>/. New inputs found go to build/fuzz/work/
-# (not to the committed seeds in fuzz/corpus/). See fuzz/REPORT.md.
+# (not to the committed seeds in fuzz/corpus/). See docs/reliability.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

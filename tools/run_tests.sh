@@ -22,6 +22,9 @@ cmake --build build/asan -j "${CMAKE_BUILD_PARALLEL_LEVEL:-2}"
 ASAN_OPTIONS=detect_leaks=1:halt_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
   ctest --test-dir build/asan --output-on-failure -j 2
 
+echo "== Fuzz smoke run of the four readers (libFuzzer, ASan+UBSan; the long runs: docs/reliability.md)"
+bash tools/fuzz.sh --seconds 10
+
 echo "== C++ package: install, then build and run examples/ against it"
 prefix="$(mktemp -d)"
 trap 'rm -rf "$prefix"' EXIT

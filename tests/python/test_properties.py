@@ -14,7 +14,7 @@ fragments, ghosts, 1 mm noise, 10 mm spikes):
 - bounded blow-up: a file that claims far more data than it holds is
   refused before the reader allocates for the claim.
 
-Tolerances are stated where they are used. docs/reliability_properties.md
+Tolerances are stated where they are used. docs/reliability.md
 lists the properties, the example counts and the findings.
 """
 
