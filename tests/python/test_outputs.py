@@ -263,7 +263,8 @@ def test_killed_writer_leaves_the_old_file_intact(tmp_path, suffix):
     an existing file at 2, 5, 10, 30, 60 and 90 % of the time a whole write takes,
     and just after it. A killed write leaves the old file byte for byte; the
     only trace is its temporary, hidden and named .<name>.tmp-<pid>-<n> (no
-    take suffix, so no glob for takes picks it up)."""
+    take suffix, so no glob for takes picks it up). A kill that lands after
+    the rename finds the new file whole (seen once in CI at 90 %)."""
     frames = 20000
     full = tmp_path / f"full{suffix}"
     p = _start_writer(full, frames)
@@ -287,7 +288,12 @@ def test_killed_writer_leaves_the_old_file_intact(tmp_path, suffix):
         p.wait()
         if p.returncode == -signal.SIGKILL:
             killed += 1
-            assert target.read_bytes() == old, f"old file changed by a writer killed at {fraction:.0%}"
+            now = target.read_bytes()
+            if now != old:
+                # Killed after the rename (while it synced the folder, or on its
+                # way out): then the new file must be whole.
+                assert fc.read(target).num_frames == frames, f"torn file from a writer killed at {fraction:.0%}"
+                old = now
         else:  # it finished before the kill: the new file is complete
             assert p.returncode == 0 and fc.read(target).num_frames == frames
             old = target.read_bytes()
