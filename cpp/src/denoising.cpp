@@ -243,15 +243,25 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     }
     std::vector<std::uint8_t> spike(nf * mm, 0);
     // Eq. 4 for every present sample of frame f: d = p - p^ (p^ from the neighbors only).
-    auto compute_frame = [&](std::size_t f) {
+    // in_frames: the neighbors' rotations fitted with the marker itself among
+    // their neighbors (DenoiseOptions::target_in_frames); spikes are always
+    // judged without it, where a spike cannot pull its own estimate.
+    auto compute_frame = [&](std::size_t f, bool in_frames) {
         const double* cf = &cur[f * mm * 3];
+        thread_local std::vector<double> est;
+        thread_local std::vector<int> count;
+        thread_local std::vector<std::uint8_t> want;
+        est.resize(mm * 3);
+        count.resize(mm);
+        want.resize(mm);
+        for (std::size_t i = 0; i < mm; ++i) want[i] = take.present(f, cols[i]);
+        pred.predict_all(cf, est.data(), count.data(), want.data(), in_frames);
         for (std::size_t i = 0; i < mm; ++i) {
             double* ph = &phat[(f * mm + i) * 3];
             double* di = &d[(f * mm + i) * 3];
             ph[0] = ph[1] = ph[2] = di[0] = di[1] = di[2] = kNaN;
-            if (!take.present(f, cols[i])) continue;
-            Eigen::Vector3d p;
-            if (pred.predict(static_cast<int>(i), cf, &p) < o.min_neighbors) continue;
+            if (!want[i] || count[i] < o.min_neighbors) continue;
+            const Eigen::Map<const Eigen::Vector3d> p(&est[3 * i]);
             const Eigen::Vector3d local =
                     head[f].transpose() * (Eigen::Map<const Eigen::Vector3d>(&cap[(f * mm + i) * 3]) - p);
             for (int c = 0; c < 3; ++c) {
@@ -260,12 +270,12 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             }
         }
     };
-    auto compute_all = [&](const std::vector<std::uint8_t>* only) {
+    auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t f = 0; f < nf; ++f)
-            if (!only || (*only)[f]) compute_frame(f);
+            if (!only || (*only)[f]) compute_frame(f, in_frames);
     };
-    compute_all(nullptr);
+    compute_all(nullptr, o.target_in_frames && !o.reject_spikes);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
         // d is judged in the reference pose's principal axes: a per-axis
@@ -358,7 +368,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 accepted[q].push_back(sp);
                 for (int c = 0; c < 3; ++c) cap[(f * mm + sp.i) * 3 + c] = cur[(f * mm + sp.i) * 3 + c] = kNaN;
                 if (left.empty()) break;
-                compute_frame(f);
+                compute_frame(f, false);
                 std::vector<Suspect> still;
                 for (Suspect s2 : left) {
                     if (!std::isfinite(d[(f * mm + s2.i) * 3])) continue;
@@ -379,8 +389,10 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         // Reported in marker order, then frame order.
         for (std::size_t i = 0; i < mm; ++i)
             for (const Spike& sp : found[i]) rep.spikes.push_back(sp);
-        // Without the spikes, the neighbors' estimates at those frames change.
-        compute_all(&dirty);
+        // Without the spikes, the neighbors' estimates at those frames change;
+        // the rounds' frames may hold the marker itself.
+        if (o.target_in_frames) compute_all(nullptr, true);
+        else compute_all(&dirty, false);
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     std::vector<double> dbar(nf * mm * 3, kNaN), prev_phat, prev_dbar;
@@ -388,7 +400,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         ticker.tick(static_cast<std::size_t>(round) * nf);
-        if (round > 0) compute_all(nullptr);
+        if (round > 0) compute_all(nullptr, o.target_in_frames);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i)
             for (int c = 0; c < 3; ++c) {

@@ -4,6 +4,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/SVD>
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -15,6 +16,68 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 inline Eigen::Map<const Eigen::Vector3d> row(const double* p, int i) {
     return Eigen::Map<const Eigen::Vector3d>(p + 3 * i);
+}
+
+// Kabsch without a general SVD (the hot spot of every stage): with
+// h = U S V^T, the eigenvectors of h^T h (closed form) are V, u_i =
+// h v_i / s_i, and R = v1 u1^T + v2 u2^T + det(V) v3 (u1 x u2)^T,
+// which also holds for a planar neighborhood (s3 = 0). h is the
+// cross-covariance sum (reference offset) (current offset)^T; R maps
+// reference offsets onto current ones. false: a collinear neighborhood.
+bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+    eig.computeDirect(h.transpose() * h);
+    const Eigen::Matrix3d& v = eig.eigenvectors();  // ascending eigenvalues: v.col(2) is the largest
+    const Eigen::Vector3d v1 = v.col(2), v2 = v.col(1), v3 = v1.cross(v2);
+    const Eigen::Vector3d a1 = h * v1, a2 = h * v2;
+    const double s1 = a1.norm(), s2 = a2.norm();
+    if (!(s1 > 0.0) || !(s2 > 1e-9 * s1)) return false;  // collinear neighborhood
+    const Eigen::Vector3d u1 = a1 / s1;
+    const Eigen::Vector3d u2 = (a2 - u1.dot(a2) * u1).normalized();
+    // v3 = v1 x v2, so det([v1 v2 v3]) = 1.
+    *rotation = v1 * u1.transpose() + v2 * u2.transpose() + v3 * u1.cross(u2).transpose();
+    return true;
+}
+
+// The rotation of k = h^T (current x reference) refined from a nearby
+// rotation r by Newton steps on the polar decomposition: with a = r^T k
+// and s its symmetric part, the step w solves (tr(s) I - s) w = vee(a -
+// a^T), and r <- r * cayley(w). Converges quadratically; false (the caller
+// then solves exactly) when the start is far, the system is singular or
+// the neighborhood is nearly collinear.
+bool refine_rotation(const Eigen::Matrix3d& k, Eigen::Matrix3d* r) {
+    // Nearly collinear (s2 / s1 below 1e-6): the exact fit decides.
+    const Eigen::Matrix3d b = k.transpose() * k;
+    const double e1 = b.trace();
+    const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
+                      b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1);
+    if (!(e1 > 0.0) || !(e2 > 1e-12 * e1 * e1)) return false;
+    for (int step = 0; step < 4; ++step) {
+        const Eigen::Matrix3d a = r->transpose() * k;
+        const Eigen::Vector3d g(a(2, 1) - a(1, 2), a(0, 2) - a(2, 0), a(1, 0) - a(0, 1));
+        // m = tr(s) I - s for the symmetric part s of a, solved by its adjugate;
+        // m is positive definite near the optimum (Sylvester), else the start
+        // was not near it.
+        const double t = a(0, 0) + a(1, 1) + a(2, 2);
+        const double m00 = t - a(0, 0), m11 = t - a(1, 1), m22 = t - a(2, 2);
+        const double m01 = -0.5 * (a(0, 1) + a(1, 0)), m02 = -0.5 * (a(0, 2) + a(2, 0)),
+                     m12 = -0.5 * (a(1, 2) + a(2, 1));
+        const double c00 = m11 * m22 - m12 * m12, c01 = m02 * m12 - m01 * m22, c02 = m01 * m12 - m02 * m11;
+        const double det = m00 * c00 + m01 * c01 + m02 * c02;
+        if (!(m00 > 0.0) || !(m00 * m11 - m01 * m01 > 0.0) || !(det > 0.0)) return false;
+        const double c11 = m00 * m22 - m02 * m02, c12 = m01 * m02 - m00 * m12, c22 = m00 * m11 - m01 * m01;
+        const Eigen::Vector3d w = Eigen::Vector3d(c00 * g(0) + c01 * g(1) + c02 * g(2),
+                                                  c01 * g(0) + c11 * g(1) + c12 * g(2),
+                                                  c02 * g(0) + c12 * g(1) + c22 * g(2)) / det;
+        const double w2 = w.squaredNorm();
+        if (!(w2 < 0.04)) return false;  // more than about 0.2 rad away
+        // Cayley: the rotation of the quaternion (1, w / 2), normalized.
+        const Eigen::Quaterniond dq(1.0, 0.5 * w(0), 0.5 * w(1), 0.5 * w(2));
+        *r = *r * dq.normalized().toRotationMatrix();
+        // Quadratic convergence: the error left is about |w|^2, below 1e-10 rad.
+        if (w2 < 1e-10) return true;
+    }
+    return false;
 }
 
 }  // namespace
@@ -102,10 +165,6 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
     const std::vector<int>& nbrs = mesh_->neighbors(j);
     const RowMatrixX3d& ref = mesh_->reference();
     if (method_ == FrameMethod::kFit) {
-        // Kabsch without a general SVD (the hot spot of every stage): with
-        // h = U S V^T, the eigenvectors of h^T h (closed form) are V, u_i =
-        // h v_i / s_i, and R = v1 u1^T + v2 u2^T + det(V) v3 (u1 x u2)^T,
-        // which also holds for a planar neighborhood (s3 = 0).
         const Eigen::Vector3d pj = row(positions, j);
         const Eigen::Vector3d qj = ref.row(j).transpose();
         Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
@@ -115,19 +174,7 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
             h.noalias() += (ref.row(k).transpose() - qj) * (row(positions, k) - pj).transpose();
             ++used;
         }
-        if (used < 2) return false;
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-        eig.computeDirect(h.transpose() * h);
-        const Eigen::Matrix3d& v = eig.eigenvectors();  // ascending eigenvalues: v.col(2) is the largest
-        const Eigen::Vector3d v1 = v.col(2), v2 = v.col(1), v3 = v1.cross(v2);
-        const Eigen::Vector3d a1 = h * v1, a2 = h * v2;
-        const double s1 = a1.norm(), s2 = a2.norm();
-        if (!(s1 > 0.0) || !(s2 > 1e-9 * s1)) return false;  // collinear neighborhood
-        const Eigen::Vector3d u1 = a1 / s1;
-        const Eigen::Vector3d u2 = (a2 - u1.dot(a2) * u1).normalized();
-        // v3 = v1 x v2, so det([v1 v2 v3]) = 1.
-        *rotation = v1 * u1.transpose() + v2 * u2.transpose() + v3 * u1.cross(u2).transpose();
-        return true;
+        return used >= 2 && kabsch(h, rotation);
     }
     std::vector<int> subset;
     subset.reserve(nbrs.size());
@@ -188,6 +235,100 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
     }
     if (n > 0) *out = sum / wsum;
     return n;
+}
+
+void LocalPredictor::predict_all(const double* positions, double* out, int* counts, const std::uint8_t* want,
+                                 bool target_in_frames) const {
+    const std::size_t m = mesh_->num_markers();
+    std::fill(out, out + 3 * m, kNaN);
+    std::fill(counts, counts + m, 0);
+    if (method_ != FrameMethod::kFit) {
+        // Lipman frames are cheap: marker by marker (the target never in them).
+        for (std::size_t i = 0; i < m; ++i) {
+            if (want && !want[i]) continue;
+            Eigen::Vector3d p;
+            counts[i] = predict(static_cast<int>(i), positions, &p);
+            if (counts[i] > 0) Eigen::Map<Eigen::Vector3d>(out + 3 * i) = p;
+        }
+        return;
+    }
+    const RowMatrixX3d& ref = mesh_->reference();
+    const bool weighted = weighting_ == NeighborWeighting::kResidual;
+    thread_local std::vector<double> wsum;
+    thread_local std::vector<Eigen::Vector3d> sum;
+    wsum.assign(m, 0.0);
+    sum.assign(m, Eigen::Vector3d::Zero());
+    // Per marker j: one exact fit of all its present neighbors, then for each
+    // neighbor i to predict, the fit without i by a rank-one downdate of the
+    // cross-covariance and a Newton refinement from the full fit (exactly
+    // predict_from(j, i), to the refinement's 1e-10 rad), or with
+    // `target_in_frames` the full fit itself. The centroids never hold i.
+    thread_local std::vector<Eigen::Vector3d> a, b;  // reference and current offsets from j
+    thread_local std::vector<std::uint8_t> present;
+    for (std::size_t j = 0; j < m; ++j) {
+        const double* pj = positions + 3 * j;
+        if (!finite3(pj)) continue;
+        const std::vector<int>& nbrs = mesh_->neighbors(j);
+        bool needed = false;
+        for (int i : nbrs) needed = needed || !want || want[i];
+        if (!needed) continue;
+        const Eigen::Vector3d qj = ref.row(static_cast<Eigen::Index>(j)).transpose();
+        a.assign(nbrs.size(), Eigen::Vector3d::Zero());
+        b.assign(nbrs.size(), Eigen::Vector3d::Zero());
+        Eigen::Matrix3d k = Eigen::Matrix3d::Zero();  // sum of b a^T
+        Eigen::Vector3d sa = Eigen::Vector3d::Zero(), sb = Eigen::Vector3d::Zero();
+        double aa = 0.0, bb = 0.0;
+        int used = 0;
+        present.assign(nbrs.size(), 0);
+        for (std::size_t t = 0; t < nbrs.size(); ++t) {
+            const int q = nbrs[t];
+            if (!finite3(positions + 3 * q)) continue;
+            present[t] = 1;
+            a[t] = ref.row(q).transpose() - qj;
+            b[t] = row(positions, q) - row(positions, static_cast<int>(j));
+            k.noalias() += b[t] * a[t].transpose();
+            sa += a[t], sb += b[t];
+            aa += a[t].squaredNorm(), bb += b[t].squaredNorm();
+            ++used;
+        }
+        Eigen::Matrix3d full;
+        const bool have_full = used >= 2 && kabsch(k.transpose(), &full);
+        for (std::size_t t = 0; t < nbrs.size(); ++t) {
+            const int i = nbrs[t];
+            if (want && !want[i]) continue;
+            // The fit of j's neighbors other than i.
+            Eigen::Matrix3d ki = k, r = full;
+            Eigen::Vector3d sai = sa, sbi = sb;
+            double aai = aa, bbi = bb;
+            int n = used;
+            if (present[t]) {
+                ki.noalias() -= b[t] * a[t].transpose();
+                sai -= a[t], sbi -= b[t];
+                aai -= a[t].squaredNorm(), bbi -= b[t].squaredNorm();
+                --n;
+            }
+            if (n < 2) continue;
+            bool ok = present[t] && !target_in_frames ? have_full && refine_rotation(ki, &r) : have_full;
+            if (!ok && present[t] && !target_in_frames) ok = kabsch(ki.transpose(), &r);
+            if (!ok) continue;
+            // Centroids of j and its usable neighbors (j's own offset is 0).
+            const double inv = 1.0 / (n + 1);
+            const Eigen::Vector3d ca = sai * inv, cb = sbi * inv;
+            const Eigen::Vector3d ai = ref.row(i).transpose() - qj;
+            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + r * (ai - ca);
+            double w = 1.0;
+            if (weighted) {
+                // Mean squared residual of the fit about the centroids, from the moments.
+                const double ss = bbi + aai - 2.0 * (r.transpose() * ki).trace() - (n + 1) * (cb - r * ca).squaredNorm();
+                w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
+            }
+            sum[i] += w * est;
+            wsum[i] += w;
+            ++counts[i];
+        }
+    }
+    for (std::size_t i = 0; i < m; ++i)
+        if (counts[i] > 0) Eigen::Map<Eigen::Vector3d>(out + 3 * i) = sum[i] / wsum[i];
 }
 
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, FrameMethod method) {

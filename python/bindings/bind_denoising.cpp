@@ -16,7 +16,7 @@ void bind_denoising(py::module_& m) {
     py::class_<DenoiseOptions> opts(m, "DenoiseOptions", "Options for denoise.");
     def_kwargs_init(opts);
     opts.def_readwrite("kernel", &DenoiseOptions::kernel,
-                       "'mean' (default), 'gaussian', 'savgol', 'butterworth', or 'butterworth_global'.")
+                       "'butterworth' (default), 'mean' (the paper's Eq. 5), 'gaussian', 'savgol', or 'butterworth_global'.")
             .def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
                            "Window half-width in seconds (paper: 5 frames at 120 Hz).")
             .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,
@@ -28,6 +28,10 @@ void bind_denoising(py::module_& m) {
             .def_readwrite("frame_method", &DenoiseOptions::frame_method, "'fit' or 'lipman'.")
             .def_readwrite("weighting", &DenoiseOptions::weighting, "'residual' or 'uniform'.")
             .def_readwrite("min_neighbors", &DenoiseOptions::min_neighbors)
+            .def_readwrite("target_in_frames", &DenoiseOptions::target_in_frames,
+                           "True (default): in the smoothing rounds, each neighbor's rotation is fitted with the "
+                           "marker among its neighbors (one fit per marker and frame); False: without it. "
+                           "Spikes are always judged without it.")
             .def_readwrite("reject_spikes", &DenoiseOptions::reject_spikes)
             .def_readwrite("spike_z", &DenoiseOptions::spike_z, "Robust z-score above which a sample is a spike.")
             .def_readwrite("spike_min", &DenoiseOptions::spike_min,

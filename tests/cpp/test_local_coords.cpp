@@ -4,6 +4,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <random>
 
 #include "facecap_pcl/local_coords.h"
 #include "test_util.h"
@@ -89,6 +90,58 @@ TEST(LocalPredictor, ResidualWeightingFavorsTheRigidNeighborhood) {
     ASSERT_GT(uniform.predict(i, pos.data(), &a), 0);
     ASSERT_GT(weighted.predict(i, pos.data(), &b), 0);
     EXPECT_LT((b - truth).norm(), (a - truth).norm());
+}
+
+TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
+    // A bent, noisy face with holes: the batch (one fit per neighborhood,
+    // downdated per marker) must give what predict gives marker by marker.
+    const Take t = testing::make_face_take(30, 0.6);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+    std::mt19937 rng(3);
+    std::normal_distribution<double> noise(0.0, 0.8);
+    std::size_t compared = 0, none = 0;
+    for (FrameMethod method : {FrameMethod::kFit, FrameMethod::kLipman})
+        for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+            const LocalPredictor pred(mesh, method, weighting);
+            std::vector<double> pos;
+            for (std::size_t f = 0; f < 30; f += 3) {
+                gather_frame(t, cols, f, pos);
+                for (double& v : pos) v += noise(rng);
+                // Holes: every 7th marker (shifted per frame), and a whole neighborhood.
+                for (std::size_t i = f % 7; i < mesh.num_markers(); i += 7)
+                    for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+                for (int k : mesh.neighbors(f % mesh.num_markers()))
+                    for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+                std::vector<double> all(pos.size());
+                std::vector<int> counts(mesh.num_markers());
+                std::vector<std::uint8_t> want(mesh.num_markers());
+                for (std::size_t i = 0; i < want.size(); ++i) want[i] = (i + f) % 5 != 0;
+                pred.predict_all(pos.data(), all.data(), counts.data(), want.data());
+                for (std::size_t i = 0; i < mesh.num_markers(); ++i) {
+                    if (!want[i]) {
+                        EXPECT_EQ(counts[i], 0);
+                        EXPECT_TRUE(std::isnan(all[3 * i]));
+                        continue;
+                    }
+                    Eigen::Vector3d one;
+                    const int n = pred.predict(static_cast<int>(i), pos.data(), &one);
+                    ASSERT_EQ(counts[i], n) << "marker " << i << " frame " << f;
+                    if (n == 0) {
+                        EXPECT_TRUE(std::isnan(all[3 * i]));
+                        ++none;
+                        continue;
+                    }
+                    // predict's closed-form eigenvectors of h^T h carry errors of
+                    // about 1e-8 mm on bent neighborhoods; both are exact far below the noise.
+                    EXPECT_LT((Eigen::Map<const Eigen::Vector3d>(&all[3 * i]) - one).norm(), 1e-6)
+                            << "marker " << i << " frame " << f;
+                    ++compared;
+                }
+            }
+        }
+    EXPECT_GT(compared, 800u);
+    EXPECT_GT(none, 0u);
 }
 
 TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {

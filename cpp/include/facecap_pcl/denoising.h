@@ -39,6 +39,13 @@ struct DenoiseOptions {
     /// residual weights that help gap filling concentrate it.
     std::string weighting = "uniform";
     int min_neighbors = 2;
+    /// In the smoothing rounds, fit each neighbor's rotation with the marker
+    /// being estimated among its neighbors (as the paper's frames do; the
+    /// centroids still leave it out): one rotation fit per marker and frame
+    /// instead of one per mesh edge, and measured more accurate on the
+    /// AnimFace takes (docs/cleaning.md). false: every fit leaves the marker
+    /// out. Spikes are always judged with fits that leave it out.
+    bool target_in_frames = true;
     /// Spike rejection: a sample whose d jumps from its temporal median by
     /// more than spike_z robust standard deviations (per coordinate, from the
     /// median of the 3-D jump, which is 1.54 sigma for Gaussian noise), and by more than

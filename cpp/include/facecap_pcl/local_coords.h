@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <cmath>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -76,6 +77,18 @@ public:
     /// present neighbors (i's own position is never used). `exclude` is one
     /// more marker to ignore. \return how many neighbors contributed (0: none).
     int predict(int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
+
+    /// predict(i, positions) for every marker i at once (those with want[i]
+    /// set; all when `want` is null): `out` (#M by 3) gets the estimates, NaN
+    /// where none, `counts` (#M) how many neighbors contributed. Each
+    /// neighborhood is fitted once, and the fits without one marker come
+    /// from it by a downdate and a Newton refinement: equal to predict to
+    /// about 1e-9, and faster. With `target_in_frames`, neighbor j's rotation
+    /// is fitted with the target i among j's neighbors (as in the paper's
+    /// frames; only the centroids leave i out): one fit per neighborhood and
+    /// frame. "fit" frames only; "lipman" always leaves the target out.
+    void predict_all(const double* positions, double* out, int* counts, const std::uint8_t* want = nullptr,
+                     bool target_in_frames = false) const;
 
     /// Number of i's neighbors present in `positions`.
     int present_neighbors(int i, const double* positions) const;
