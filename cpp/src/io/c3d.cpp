@@ -4,11 +4,26 @@
 // A sample is missing when its residual is negative (the C3D rule, which
 // ezc3d applies) or when it is exactly (0,0,0): many files store gaps that way
 // with a non-negative residual, and ezc3d alone reports no gap there.
+//
+// Long takes: ezc3d holds every sample as objects of its own (a Point in a
+// Points in a Frame), which made a 1-hour 56-marker take (432,000 frames)
+// take 14-25 s and several GB to write or read. So ezc3d reads and writes
+// the header and parameters only, and the 3-D point data section is decoded
+// and encoded here in blocks of about 8 MB, with ezc3d's own arithmetic and
+// frame counting (read_blocks, write_point_data): the same takes and the same
+// bytes as the path through ezc3d's objects, which stays as the reference
+// (c3d_private.h, tests/cpp/test_c3d_blocks.cpp) and still reads DEC and MIPS
+// files and files with rotation data.
+#include <ezc3d/Analogs.h>
+#include <ezc3d/AnalogsInfo.h>
+#include <ezc3d/AnalogsSubframe.h>
 #include <ezc3d/Data.h>
 #include <ezc3d/Frame.h>
 #include <ezc3d/Header.h>
 #include <ezc3d/Parameters.h>
 #include <ezc3d/Points.h>
+#include <ezc3d/PointsInfo.h>
+#include <ezc3d/RotationsInfo.h>
 #include <ezc3d/ezc3d.h>
 
 #include <algorithm>
@@ -18,15 +33,19 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <ios>
 #include <limits>
 #include <map>
+#include <memory>
 #include <set>
+#include <stdexcept>
 #include <utility>
 
 #include "detail/atomic_file.h"
 #include "detail/take_builder.h"
 #include "detail/text_table.h"
 #include "facecap_pcl/io/io.h"
+#include "c3d_private.h"
 #include "io_private.h"
 
 namespace facecap_pcl {
@@ -376,52 +395,153 @@ void fix_last_frame(const std::string& path, long first_frame, std::size_t frame
     if (!f) throw IoError("cannot finish the header of '" + path + "'");
 }
 
-}  // namespace
+// --- reading ------------------------------------------------------------------
 
-Take read_c3d(const std::string& path) {
-    check_c3d_file(path);
-    std::unique_ptr<ezc3d::c3d> c3d;
-    try {
-        c3d = std::make_unique<ezc3d::c3d>(path);
-    } catch (const std::exception& e) {
-        throw FormatError(path + ": cannot read C3D: " + e.what());
+// ezc3d's view of a file's header and parameters, read exactly as
+// ezc3d::c3d(path) reads them before the data section (ezc3d's own Header
+// and Parameters readers, then its updateHeader), but without reading the
+// data. finish() then does what ezc3d::c3d(path) does after the data.
+class C3dLayout : public ezc3d::c3d {
+public:
+    explicit C3dLayout(const std::string& path) {
+        _filePath = path;
+        std::fstream stream(path, std::ios::in | std::ios::binary);
+        if (!stream.is_open())
+            throw std::ios_base::failure("The c3d file could not be opened, please verify the path");
+        _header = std::make_shared<ezc3d::Header>(*this, stream);
+        _parameters = std::make_shared<ezc3d::ParametersNS::Parameters>(*this, stream);
+        updateHeader();
     }
-    std::vector<std::string> labels;
+
+    // ezc3d's updateParameters after reading `frames` frames. It looks at
+    // the data only for the number of frames (POINT:FRAMES, then the
+    // header's last frame, neither of which the reader uses) and for the
+    // shape of the first frame (points, analog subframes and channels), so
+    // one empty frame of that shape stands in for the frames.
+    void finish(std::size_t frames) {
+        if (frames > 0) {
+            ezc3d::DataNS::Points3dNS::Points points(header().nb3dPoints());
+            ezc3d::DataNS::AnalogsNS::Analogs analogs;
+            analogs.nbSubframes(header().nbAnalogByFrame());
+            for (std::size_t k = 0; k < header().nbAnalogByFrame(); ++k)
+                analogs.subframe(k).nbChannels(header().nbAnalogs());
+            ezc3d::DataNS::Frame frame;
+            frame.add(points, analogs);
+            _data = std::make_shared<ezc3d::DataNS::Data>();
+            _data->frame(frame);
+        }
+        updateParameters();
+    }
+};
+
+// How many frames ezc3d reads (ezc3d::DataNS::Data): the header's count
+// after updateHeader has taken POINT:FRAMES into it (int16, or byte; a
+// negative value is read as uint16, so -1 is 65535; ezc3d refuses a float
+// POINT:FRAMES), and without rotation data 65535 means "to the end of the
+// file". That is how files past 65535 frames say so: ezc3d writes them with
+// POINT:FRAMES -1 and a header last frame of 65535 (Vicon likewise), and
+// reads every whole frame up to the end of the file. A header last frame
+// before the first frame wraps around and also reads to the end; 0 frames
+// (last = first - 1) reads none. TRIAL:ACTUAL_END_FIELD plays no part.
+struct C3dFrameCount {
+    std::size_t frames = 0;  // the count, when !to_end
+    bool to_end = false;
+};
+
+C3dFrameCount c3d_frame_count(const ezc3d::Header& header) {
+    C3dFrameCount out;
+    out.frames = header.nbFrames();
+    // No header count (at most 65535 - 0 + 1) is larger unless it wrapped.
+    out.to_end = (out.frames == 0xFFFF && !header.hasRotationalData()) || out.frames > 0x10000;
+    return out;
+}
+
+// ezc3d reads what the file holds and stops at its end without a word;
+// where the header and POINT:FRAMES give a count, fewer frames is a
+// truncated file. (check_c3d_file refuses most of these up front, from the
+// fewest bytes a frame can take; this is exact.)
+void check_whole_frames(const std::string& path, const C3dFrameCount& count, std::size_t frames) {
+    if (!count.to_end && frames < count.frames)
+        throw FormatError(path + ": truncated C3D: the header and POINT:FRAMES give " +
+                          std::to_string(count.frames) + " frames but the data section holds " +
+                          std::to_string(frames) + " whole frames");
+}
+
+// The point labels both paths keep (trimmed, model outputs dropped) and
+// the metadata, from ezc3d's parameters.
+struct C3dLabels {
+    std::vector<std::string> labels;  // POINT:LABELS, LABELS2 ... as ezc3d gives them
+    std::vector<std::size_t> keep;    // the points kept, by index
+    std::vector<std::string> names;   // their names, trimmed
     std::string units;
     double rate = 0.0;
+};
+
+C3dLabels c3d_labels(const ezc3d::c3d& c3d, const std::string& path) {
+    C3dLabels out;
     try {
-        labels = c3d->pointNames();
-        units = point_units(*c3d);
-        rate = c3d->header().frameRate();
+        out.labels = c3d.pointNames();
+        out.units = point_units(c3d);
+        out.rate = c3d.header().frameRate();
     } catch (const std::exception& e) {
         throw FormatError(path + ": malformed C3D parameters: " + e.what());
     }
-    const std::set<std::string> skip = non_marker_labels(*c3d);
-    std::vector<std::size_t> keep;
-    std::vector<std::string> names;
-    for (std::size_t i = 0; i < labels.size(); ++i) {
+    const std::set<std::string> skip = non_marker_labels(c3d);
+    for (std::size_t i = 0; i < out.labels.size(); ++i) {
         // Trimmed at both ends, as the text readers trim their names.
-        const std::string s(detail::trim(labels[i]));
+        const std::string s(detail::trim(out.labels[i]));
         if (skip.count(s)) continue;
-        keep.push_back(i);
-        names.push_back(s);
+        out.keep.push_back(i);
+        out.names.push_back(s);
     }
-    if (names.empty())
+    if (out.names.empty())
         throw FormatError(path + ": C3D file has no point labels (POINT:LABELS is empty or "
                           "names only model outputs such as angles)");
-    const std::size_t frames = c3d->data().nbFrames();
+    return out;
+}
+
+// The checks between the labels and the data, in the order of both paths.
+void check_points(const C3dLabels& lab, std::size_t frames, std::size_t npts,
+                  const std::string& path) {
     // As the text readers refuse a file without data rows (a take without
     // frames cannot be written as CSV or TRC and read back).
     if (frames == 0) throw FormatError(path + ": C3D file has no frames of point data");
-    const std::size_t npts = c3d->header().nb3dPoints();
-    for (std::size_t i : keep)
+    for (std::size_t i : lab.keep)
         if (i >= npts)
-            throw FormatError(path + ": label " + std::to_string(i + 1) + " ('" + labels[i] +
+            throw FormatError(path + ": label " + std::to_string(i + 1) + " ('" + lab.labels[i] +
                               "') has no point data (" + std::to_string(npts) +
                               " points per frame)");
-    detail::TakeBuilder builder(names, path);
+}
+
+void check_rate_and_units(const C3dLabels& lab, const std::string& path) {
+    if (!(lab.rate > 0.0)) throw FormatError(path + ": C3D frame rate is not positive");
+    try {
+        normalize_units(lab.units);
+    } catch (const std::invalid_argument& e) {
+        throw FormatError(path + ": POINT:UNITS: " + e.what());
+    }
+}
+
+// The reference path: every frame through ezc3d::c3d's objects.
+Take read_objects(const std::string& path) {
+    std::unique_ptr<ezc3d::c3d> c3d;
+    C3dFrameCount count;
+    try {
+        c3d = std::make_unique<ezc3d::c3d>(path);
+        // The count ezc3d went by (its header now holds the frames it read).
+        count = c3d_frame_count(C3dLayout(path).header());
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
+    }
+    const std::size_t frames = c3d->data().nbFrames();
+    check_whole_frames(path, count, frames);
+    const C3dLabels lab = c3d_labels(*c3d, path);
+    const std::size_t npts = c3d->header().nb3dPoints();
+    check_points(lab, frames, npts, path);
+    detail::TakeBuilder builder(lab.names, path);
     builder.reserve(frames);
-    std::vector<double> row(names.size() * 3), res(names.size());
+    const std::vector<std::size_t>& keep = lab.keep;
+    std::vector<double> row(keep.size() * 3), res(keep.size());
     for (std::size_t f = 0; f < frames; ++f) {
         const auto& pts = c3d->data().frame(f).points();
         if (pts.nbPoints() < npts)
@@ -441,16 +561,251 @@ Take read_c3d(const std::string& path) {
         builder.add_frame(row.data());
         builder.add_residuals(res.data());
     }
-    if (!(rate > 0.0)) throw FormatError(path + ": C3D frame rate is not positive");
-    try {
-        normalize_units(units);
-    } catch (const std::invalid_argument& e) {
-        throw FormatError(path + ": POINT:UNITS: " + e.what());
-    }
-    return builder.build(rate, units, static_cast<long>(c3d->header().firstFrame()));
+    check_rate_and_units(lab, path);
+    return builder.build(lab.rate, lab.units, static_cast<long>(c3d->header().firstFrame()));
 }
 
-void write_c3d(const Take& take, const std::string& path) {
+// Where one kept point lies in a frame of the data section, how ezc3d
+// decodes it, and where it goes in the take.
+struct PointSlot {
+    std::size_t offset = 0;  // bytes from the start of the frame
+    double scale = 0.0;      // its POINT:SCALE value
+    bool is_float = false;   // scale < 0: four floats, else four int16 words
+    bool labeled = false;    // a marker, else an unlabeled fragment
+    std::size_t index = 0;   // its marker or fragment index
+};
+
+// ezc3d's int16 word and byte (c3d::readInt: two's complement, Intel order).
+inline double int_word(const unsigned char* b) {
+    const int w = b[0] | (b[1] << 8);
+    return static_cast<float>(w > 0x7FFF ? w - 0x10000 : w);
+}
+inline double int_byte(unsigned char b) { return static_cast<float>(b > 0x7F ? b - 0x100 : b); }
+
+// One point as ezc3d::DataNS::Points3dNS::Point's constructor decodes it
+// for an Intel file, with the reader's rule for a gap on top: position and
+// residual, or NaN and -1.
+inline void decode_point(const unsigned char* b, const PointSlot& s, double* xyz, double& res) {
+    double x, y, z, r;
+    if (s.is_float) {
+        // x, y, z, then a float residual*256 + camera mask; negative: invalid.
+        float v[4];
+        std::memcpy(v, b, sizeof v);
+        x = v[0];
+        y = v[1];
+        z = v[2];
+        if (v[3] < 0) {
+            r = v[3];
+        } else {
+            const auto packed = static_cast<std::uint32_t>(std::lround(v[3]));
+            r = static_cast<float>((packed >> 8) & 0xFFu) * -s.scale;
+        }
+    } else {
+        // int16 x, y, z times the scale, then a camera-mask byte and a
+        // signed residual byte (times the scale; negative: invalid).
+        x = int_word(b) * s.scale;
+        y = int_word(b + 2) * s.scale;
+        z = int_word(b + 4) * s.scale;
+        r = int_byte(b[7]) * s.scale;
+    }
+    // ezc3d makes a negative-residual point NaN; the rule below covers it.
+    const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) ||
+                     !std::isfinite(y) || !std::isfinite(z);
+    xyz[0] = gap ? kNaN : x;
+    xyz[1] = gap ? kNaN : y;
+    xyz[2] = gap ? kNaN : z;
+    res = gap ? -1.0 : r;
+}
+
+// The fast path for Intel files without rotation data: ezc3d reads the
+// header and parameters (C3dLayout), the data section is read here in
+// blocks of frames straight into the take. Gives what read_objects gives.
+Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount& count) {
+    const ezc3d::Header& header = layout.header();
+    const std::size_t npts = header.nb3dPoints();
+    std::vector<double> scales;
+    try {
+        // What ezc3d::DataNS::Data builds before it reads (and throws where it throws).
+        scales = ezc3d::DataNS::Points3dNS::Info(layout).scaleFactors();
+        const ezc3d::DataNS::AnalogsNS::Info analogs(layout);
+        const ezc3d::DataNS::RotationNS::Info rotations(layout);
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
+    }
+    if (scales.empty()) throw FormatError(path + ": C3D parameter POINT:SCALE has no value");
+    // A frame: each point (its own POINT:SCALE value if the list is long
+    // enough, else the first), then the analog subframes: channels of
+    // float or int16 samples as the header's scale factor is negative or not.
+    std::vector<std::size_t> offsets(npts);
+    std::size_t stride = 0;
+    for (std::size_t i = 0; i < npts; ++i) {
+        offsets[i] = stride;
+        stride += (scales.size() < i + 1 ? scales[0] : scales[i]) < 0 ? 16 : 8;
+    }
+    stride += header.nbAnalogByFrame() * header.nbAnalogs() * (header.scaleFactor() < 0 ? 4 : 2);
+    // ezc3d starts at the header's data-start block (POINT:DATA_START is
+    // only written, never read) and reads whole frames to its count or to
+    // the end of the file, whichever comes first.
+    const std::uintmax_t data_at = static_cast<std::uintmax_t>(header.dataStart() - 1) * 512;
+    std::ifstream in(path, std::ios::binary);
+    if (!in) throw IoError("cannot open '" + path + "' for reading");
+    std::error_code ec;
+    const std::uintmax_t size = std::filesystem::file_size(path, ec);
+    if (ec) throw IoError("cannot stat '" + path + "': " + ec.message());
+    const std::uintmax_t whole = size > data_at ? (size - data_at) / stride : 0;
+    const std::size_t frames = static_cast<std::size_t>(
+            count.to_end ? whole : std::min<std::uintmax_t>(whole, count.frames));
+    try {
+        layout.finish(frames);
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
+    }
+    check_whole_frames(path, count, frames);
+    const C3dLabels lab = c3d_labels(layout, path);
+    check_points(lab, frames, npts, path);
+    const detail::TakeBuilder name_check(lab.names, path);  // duplicate names, as read_objects
+    check_rate_and_units(lab, path);
+
+    // The take as TakeBuilder::build makes it: unlabeled points ("*12" or
+    // no name) become fragments; residuals for every marker.
+    std::vector<std::string> markers, fragments;
+    std::vector<PointSlot> slots;
+    for (std::size_t j = 0; j < lab.keep.size(); ++j) {
+        PointSlot s;
+        const std::size_t i = lab.keep[j];
+        s.offset = offsets[i];
+        s.scale = scales.size() < i + 1 ? scales[0] : scales[i];
+        s.is_float = s.scale < 0;
+        const std::string& n = lab.names[j];
+        s.labeled = !n.empty() && !detail::is_unlabeled_name(n);
+        s.index = s.labeled ? markers.size() : fragments.size();
+        (s.labeled ? markers : fragments).push_back(n);
+        slots.push_back(s);
+    }
+    Take take;
+    try {
+        take = Take(frames, markers, lab.rate, lab.units, static_cast<long>(header.firstFrame()));
+    } catch (const std::invalid_argument& e) {
+        throw FormatError(path + ": " + e.what());
+    }
+    const std::size_t m = markers.size(), u = fragments.size();
+    take.residuals().assign(frames * m, 0.0);
+    std::vector<double> frag(frames * u * 3);
+    double* pos = take.positions_data();
+    double* res = take.residuals().data();
+    std::uint8_t* flags = take.flags().data();
+
+    // Blocks of about 8 MB.
+    const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
+    std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
+    in.seekg(static_cast<std::streamoff>(data_at));
+    double unused = 0.0;
+    for (std::size_t f0 = 0; f0 < frames; f0 += block_frames) {
+        const std::size_t n = std::min(block_frames, frames - f0);
+        if (!in.read(reinterpret_cast<char*>(block.data()), static_cast<std::streamsize>(n * stride)))
+            throw FormatError(path + ": truncated C3D: the data section ends within frame " +
+                              std::to_string(f0 + static_cast<std::size_t>(in.gcount()) / stride) +
+                              " (the file changed while it was read?)");
+        for (std::size_t k = 0; k < n; ++k) {
+            const std::size_t f = f0 + k;
+            const unsigned char* frame = block.data() + k * stride;
+            for (const PointSlot& s : slots) {
+                if (s.labeled) {
+                    const std::size_t at = f * m + s.index;
+                    decode_point(frame + s.offset, s, pos + at * 3, res[at]);
+                    // Present samples are captured (TakeBuilder::build).
+                    flags[at] = std::isnan(pos[at * 3]) ? 0 : kCaptured;
+                } else {
+                    decode_point(frame + s.offset, s, &frag[(f * u + s.index) * 3], unused);
+                }
+            }
+        }
+    }
+    take.set_unlabeled(std::move(frag), std::move(fragments));
+    take.set_source_path(path);
+    return take;
+}
+
+Take read_c3d_impl(const std::string& path, bool blocks) {
+    check_c3d_file(path);
+    if (!blocks) return read_objects(path);
+    std::unique_ptr<C3dLayout> layout;
+    try {
+        layout = std::make_unique<C3dLayout>(path);
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
+    }
+    // DEC and MIPS files and rotation data stay with ezc3d's objects: rare,
+    // and not worth a second decoder for their float formats and layout.
+    if (layout->header().hasRotationalData() ||
+        layout->parameters().processorType() != ezc3d::PROCESSOR_TYPE::INTEL)
+        return read_objects(path);
+    return read_blocks(path, *layout, c3d_frame_count(layout->header()));
+}
+
+// --- writing ------------------------------------------------------------------
+
+// The low byte of ezc3d's residual word, static_cast<uint32_t>(r) & 0xFF
+// for r >= 0. That cast is undefined from 2^32 on; x86-64 compilers make it
+// a 64-bit conversion, whose low byte is trunc(r) mod 256 below 2^63 and 0
+// from there on (infinity too), which this gives without the undefined cast.
+std::uint32_t residual_byte(double r) {
+    if (r < 4294967296.0) return static_cast<std::uint32_t>(r) & 0xFFu;
+    if (!(r < 9223372036854775808.0)) return 0;
+    return static_cast<std::uint32_t>(std::fmod(r, 256.0));
+}
+
+// Appends the 3-D point data of `take` to the header and parameters that
+// ezc3d wrote to `temp`, in blocks of frames, byte for byte as
+// ezc3d::DataNS::Points3dNS::Point::write writes them for POINT:SCALE -1:
+// a present sample as float x, y, z and float (residual byte << 8) (no
+// camera bits), a missing one as 0, 0, 0, -1.
+void write_point_data(const Take& take, const std::string& temp) {
+    std::fstream f(temp, std::ios::binary | std::ios::in | std::ios::out);
+    if (!f) throw IoError("cannot reopen '" + temp + "' to write its data");
+    unsigned char h[18];
+    if (!f.read(reinterpret_cast<char*>(h), sizeof h))
+        throw IoError("cannot read back the header of '" + temp + "'");
+    const std::uintmax_t data_at = static_cast<std::uintmax_t>(word_le(h + 16) - 1) * 512;
+    f.seekg(0, std::ios::end);
+    const auto written = static_cast<std::uintmax_t>(f.tellg());
+    if (word_le(h + 16) == 0 || written != data_at)
+        throw IoError("ezc3d wrote " + std::to_string(written) + " bytes before the data of '" +
+                      temp + "', which should start at byte " + std::to_string(data_at));
+    const std::size_t frames = take.num_frames(), m = take.num_markers(), u = take.num_unlabeled();
+    const std::size_t stride = (m + u) * 16;
+    const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
+    std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
+    const double* pos = take.positions_data();
+    const double* unl = take.unlabeled().data();
+    const double* res = take.has_residuals() ? take.residuals().data() : nullptr;
+    auto put = [](unsigned char* out, const double* xyz, double r) {
+        float v[4] = {0.0f, 0.0f, 0.0f, -1.0f};  // a gap (residual -1)
+        if (std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2])) {
+            v[0] = static_cast<float>(xyz[0]);
+            v[1] = static_cast<float>(xyz[1]);
+            v[2] = static_cast<float>(xyz[2]);
+            v[3] = static_cast<float>(residual_byte(r) << 8);
+        }
+        std::memcpy(out, v, sizeof v);
+    };
+    f.seekp(static_cast<std::streamoff>(data_at));
+    for (std::size_t f0 = 0; f0 < frames; f0 += block_frames) {
+        const std::size_t n = std::min(block_frames, frames - f0);
+        unsigned char* out = block.data();
+        for (std::size_t fr = f0; fr < f0 + n; ++fr) {
+            for (std::size_t j = 0; j < m; ++j, out += 16)
+                put(out, pos + (fr * m + j) * 3, res ? std::max(0.0, res[fr * m + j]) : 0.0);
+            for (std::size_t j = 0; j < u; ++j, out += 16) put(out, unl + (fr * u + j) * 3, 0.0);
+        }
+        if (!f.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(n * stride)))
+            throw IoError("write error while writing '" + temp + "' (disk full?)");
+    }
+    f.close();
+    if (f.fail()) throw IoError("write error while writing '" + temp + "' (disk full?)");
+}
+
+void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
     const std::size_t m = take.num_markers();
     std::vector<std::string> names = take.names();
     for (auto& n : unlabeled_column_names(take)) names.push_back(std::move(n));
@@ -467,35 +822,52 @@ void write_c3d(const Take& take, const std::string& path) {
         rate.set(std::vector<double>{take.rate()}, {1});
         c3d.parameter("POINT", rate);
         c3d.point(names);
-        std::vector<ezc3d::DataNS::Frame> frames;
-        frames.reserve(take.num_frames());
-        for (std::size_t f = 0; f < take.num_frames(); ++f) {
-            ezc3d::DataNS::Points3dNS::Points pts(names.size());
-            for (std::size_t j = 0; j < names.size(); ++j) {
-                ezc3d::DataNS::Points3dNS::Point p;
-                const bool ok = j < m ? take.present(f, j) : take.unlabeled_present(f, j - m);
-                if (!ok) {
-                    p.set(0.0, 0.0, 0.0, -1.0);  // written as residual -1: a gap
-                } else {
-                    const auto v = j < m ? take.at(f, j) : take.unlabeled_at(f, j - m);
-                    double r = 0.0;
-                    if (j < m && take.has_residuals()) r = std::max(0.0, take.residuals()[f * m + j]);
-                    p.set(v.x(), v.y(), v.z(), r);
+        if (blocks) {
+            // What c3d.frames() below leaves in the header and parameters:
+            // POINT:FRAMES (locked, as the one it replaces; ezc3d writes -1
+            // past 65535) and, through updateHeader, the header's last frame.
+            ezc3d::ParametersNS::GroupNS::Parameter count("FRAMES");
+            count.set(take.num_frames());
+            count.lock();
+            c3d.parameter("POINT", count);
+        } else {
+            std::vector<ezc3d::DataNS::Frame> frames;
+            frames.reserve(take.num_frames());
+            for (std::size_t f = 0; f < take.num_frames(); ++f) {
+                ezc3d::DataNS::Points3dNS::Points pts(names.size());
+                for (std::size_t j = 0; j < names.size(); ++j) {
+                    ezc3d::DataNS::Points3dNS::Point p;
+                    const bool ok = j < m ? take.present(f, j) : take.unlabeled_present(f, j - m);
+                    if (!ok) {
+                        p.set(0.0, 0.0, 0.0, -1.0);  // written as residual -1: a gap
+                    } else {
+                        const auto v = j < m ? take.at(f, j) : take.unlabeled_at(f, j - m);
+                        double r = 0.0;
+                        if (j < m && take.has_residuals()) r = std::max(0.0, take.residuals()[f * m + j]);
+                        p.set(v.x(), v.y(), v.z(), r);
+                    }
+                    pts.point(p, j);
                 }
-                pts.point(p, j);
+                ezc3d::DataNS::Frame frame;
+                frame.add(pts);
+                frames.push_back(std::move(frame));
             }
-            ezc3d::DataNS::Frame frame;
-            frame.add(pts);
-            frames.push_back(std::move(frame));
+            c3d.frames(frames);
         }
-        c3d.frames(frames);
         // POINT:UNITS only now: set before the points, ezc3d writes files
         // with 255 or more points that no reader (ezc3d included) accepts.
         ezc3d::ParametersNS::GroupNS::Parameter units("UNITS");
         units.set(std::vector<std::string>{take.units()}, {1});
         c3d.parameter("POINT", units);
         c3d.setFirstFrame(static_cast<std::size_t>(take.first_frame()));
+        if (blocks) {
+            // The data are ours; ezc3d encodes them with POINT:SCALE -1.
+            const auto& scale = c3d.parameters().group("POINT").parameter("SCALE").valuesAsDouble();
+            if (scale.size() != 1 || scale[0] != -1.0)
+                throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
+        }
         c3d.write(file.temp_path());
+        if (blocks) write_point_data(take, file.temp_path());
         fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
     } catch (const std::invalid_argument&) {
         throw;
@@ -503,6 +875,16 @@ void write_c3d(const Take& take, const std::string& path) {
         throw IoError("cannot write C3D '" + path + "': " + e.what());
     }
     file.commit();
+}
+
+}  // namespace
+
+Take read_c3d(const std::string& path) { return read_c3d_impl(path, true); }
+Take read_c3d_objects(const std::string& path) { return read_c3d_impl(path, false); }
+
+void write_c3d(const Take& take, const std::string& path) { write_c3d_impl(take, path, true); }
+void write_c3d_objects(const Take& take, const std::string& path) {
+    write_c3d_impl(take, path, false);
 }
 
 }  // namespace io
