@@ -6,6 +6,7 @@ add_executable(facecap_tests
   test_take.cpp
   test_io.cpp
   test_io_fuzz_regressions.cpp
+  test_c3d_blocks.cpp
   test_marker_mesh.cpp
   test_local_coords.cpp
   test_gap_filling.cpp
@@ -16,6 +17,8 @@ add_executable(facecap_tests
   test_online.cpp
 )
 target_link_libraries(facecap_tests PRIVATE facecap_pcl::facecap_pcl ezc3d GTest::gtest_main)
+# The private headers the tests reach into (io/c3d_private.h).
+target_include_directories(facecap_tests PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src)
 target_compile_options(facecap_tests PRIVATE -Wall -Wextra
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
 target_compile_definitions(facecap_tests PRIVATE
