@@ -7,6 +7,7 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <optional>
@@ -165,8 +166,16 @@ std::vector<double> smooth_series(const std::vector<double>& x, const std::strin
     throw std::invalid_argument("unknown smoothing kernel '" + kernel + "'");
 }
 
-DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
-                      const ProgressFn& progress) {
+namespace {
+
+// The whole of denoise, in place: `take` is read as the captured data until
+// the last loop, which writes the result into it (the spikes are kept in a
+// mask until then). Working memory: two position arrays in mesh order (the
+// current positions and the estimates, which each round overwrites with the
+// next positions), the head's rotation per frame and byte masks; d is
+// computed from them per marker, where it is smoothed or judged.
+DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
+                               const ProgressFn& progress) {
     const std::string& kernel = o.kernel;
     if (kernel != "mean" && kernel != "gaussian" && kernel != "savgol" && kernel != "butterworth" &&
         kernel != "butterworth_global")
@@ -174,9 +183,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                                     "' (expected mean, gaussian, savgol, butterworth or butterworth_global)");
     if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
     check_coordinates(take, "denoise");
-    DenoiseResult result{take, {}};
-    Take& out = result.take;
-    DenoiseReport& rep = result.report;
+    DenoiseReport rep;
     rep.kernel = kernel;
     const std::size_t nf = take.num_frames(), nm = take.num_markers();
     rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
@@ -184,26 +191,28 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     rep.cutoff_hz = o.cutoff_hz > 0.0 ? o.cutoff_hz : 0.443 * take.rate() / (2.0 * k + 1.0);
     const bool butter = kernel == "butterworth" || kernel == "butterworth_global";
     if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
-    if (nf == 0 || (k == 0 && !butter)) return result;
+    if (nf == 0 || (k == 0 && !butter)) return rep;
     auto smooth = [&](const std::vector<double>& s) {
         return butter ? butterworth_filtfilt(s, take.rate(), rep.cutoff_hz, o.butterworth_order)
                       : smooth_series(s, kernel, k, o.savgol_order);
     };
     // Bad filter settings throw here, before any parallel region.
     if (butter) (void)butterworth_filtfilt({0.0, 0.0}, take.rate(), rep.cutoff_hz, o.butterworth_order);
-    std::vector<double> series(nf), smoothed;
     if (kernel == "butterworth_global") {
-        for (std::size_t m = 0; m < nm; ++m)
+        std::vector<double> series(nf);
+        for (std::size_t m = 0; m < nm; ++m) {
+            std::vector<std::uint8_t> here(nf);
+            for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m);
             for (int c = 0; c < 3; ++c) {
                 for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
-                smoothed = smooth(series);
+                const std::vector<double> smoothed = smooth(series);
                 for (std::size_t f = 0; f < nf; ++f)
-                    if (take.present(f, m)) out.at(f, m)(c) = smoothed[f];
+                    if (here[f]) take.at(f, m)(c) = smoothed[f];
             }
-        for (std::size_t f = 0; f < nf; ++f)
-            for (std::size_t m = 0; m < nm; ++m)
-                if (take.present(f, m)) out.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
-        return result;
+            for (std::size_t f = 0; f < nf; ++f)
+                if (here[f]) take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
+        }
+        return rep;
     }
     if (o.iterations < 1) throw std::invalid_argument("iterations must be at least 1");
     std::optional<MarkerMesh> own;
@@ -212,68 +221,75 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     const std::size_t mm = cols.size();
     const LocalPredictor pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting));
-    // cap: the captured positions in mesh order (spikes become NaN); cur: the
-    // positions the neighbors' estimates are taken from in this round.
-    std::vector<double> cap(nf * mm * 3), cur, phat(nf * mm * 3, kNaN), d(nf * mm * 3, kNaN);
-    std::vector<double> pos;
-    for (std::size_t f = 0; f < nf; ++f) {
-        gather_frame(take, cols, f, pos);
-        std::copy(pos.begin(), pos.end(), cap.begin() + static_cast<std::ptrdiff_t>(f * mm * 3));
-    }
-    cur = cap;
+    const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
+    // spike: samples judged spikes (the captured value then counts as
+    // missing); cap(f, i): the captured position in mesh order, or null.
+    std::vector<std::uint8_t> spike(nf * mm, 0);
+    auto cap = [&](std::size_t f, std::size_t i) -> const double* {
+        const double* p = take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
+        return spike[f * mm + i] || !finite3(p) ? nullptr : p;
+    };
+    // cur: the positions the neighbors' estimates are taken from in this
+    // round; est: the estimates p^, then the round's next positions.
+    std::vector<double> cur(nf * mm * 3), est(nf * mm * 3, kNaN);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const double* p = take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
+            std::copy_n(p, 3, &cur[(f * mm + i) * 3]);
+        }
     // The head's rotation per frame (all present markers onto the reference).
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
     // in global axes while the head turns would shrink it, and the clean
     // would depend on how the head moved.
-    const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
     std::vector<Eigen::Matrix3d> head(nf, Eigen::Matrix3d::Identity());
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
         std::vector<int> ids;
         for (std::size_t i = 0; i < mm; ++i)
-            if (finite3(&cap[(f * mm + i) * 3])) ids.push_back(static_cast<int>(i));
+            if (cap(f, i)) ids.push_back(static_cast<int>(i));
         if (ids.size() < 3) continue;
         Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
-        for (std::size_t k = 0; k < ids.size(); ++k) {
-            src.col(k) = mesh.reference().row(ids[k]).transpose();
-            dst.col(k) = Eigen::Map<const Eigen::Vector3d>(&cap[(f * mm + ids[k]) * 3]);
+        for (std::size_t q = 0; q < ids.size(); ++q) {
+            src.col(q) = mesh.reference().row(ids[q]).transpose();
+            dst.col(q) = Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q])));
         }
         const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
         if (t.allFinite()) head[f] = t.topLeftCorner<3, 3>();
     }
-    std::vector<std::uint8_t> spike(nf * mm, 0);
-    // Eq. 4 for every present sample of frame f: d = p - p^ (p^ from the neighbors only).
-    // in_frames: the neighbors' rotations fitted with the marker itself among
-    // their neighbors (DenoiseOptions::target_in_frames); spikes are always
-    // judged without it, where a spike cannot pull its own estimate.
+    // Eq. 4 for every present sample of frame f: p^ from the neighbors only
+    // (NaN where it has too few). in_frames: the neighbors' rotations fitted
+    // with the marker itself among their neighbors
+    // (DenoiseOptions::target_in_frames); spikes are always judged without
+    // it, where a spike cannot pull its own estimate.
     auto compute_frame = [&](std::size_t f, bool in_frames) {
-        const double* cf = &cur[f * mm * 3];
-        thread_local std::vector<double> est;
+        thread_local std::vector<double> one;
         thread_local std::vector<int> count;
         thread_local std::vector<std::uint8_t> want;
-        est.resize(mm * 3);
+        one.resize(mm * 3);
         count.resize(mm);
         want.resize(mm);
-        for (std::size_t i = 0; i < mm; ++i) want[i] = take.present(f, cols[i]);
-        pred.predict_all(cf, est.data(), count.data(), want.data(), in_frames);
+        for (std::size_t i = 0; i < mm; ++i) want[i] = take.present(f, static_cast<std::size_t>(cols[i]));
+        pred.predict_all(&cur[f * mm * 3], one.data(), count.data(), want.data(), in_frames);
         for (std::size_t i = 0; i < mm; ++i) {
-            double* ph = &phat[(f * mm + i) * 3];
-            double* di = &d[(f * mm + i) * 3];
-            ph[0] = ph[1] = ph[2] = di[0] = di[1] = di[2] = kNaN;
-            if (!want[i] || count[i] < o.min_neighbors) continue;
-            const Eigen::Map<const Eigen::Vector3d> p(&est[3 * i]);
-            const Eigen::Vector3d local =
-                    head[f].transpose() * (Eigen::Map<const Eigen::Vector3d>(&cap[(f * mm + i) * 3]) - p);
-            for (int c = 0; c < 3; ++c) {
-                ph[c] = p(c);
-                di[c] = local(c);  // in the head's axes; NaN for a spike
-            }
+            double* ph = &est[(f * mm + i) * 3];
+            const bool ok = want[i] && count[i] >= o.min_neighbors;
+            for (int c = 0; c < 3; ++c) ph[c] = ok ? one[3 * i + static_cast<std::size_t>(c)] : kNaN;
         }
     };
     auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t f = 0; f < nf; ++f)
             if (!only || (*only)[f]) compute_frame(f, in_frames);
+    };
+    // Eq. 4: d = p - p^, in the head's axes; false where either is missing.
+    auto local_d = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
+        const double* p = cap(f, i);
+        const double* ph = &est[(f * mm + i) * 3];
+        if (!p || !std::isfinite(ph[0])) return false;
+        *out = head[f].transpose() *
+               (Eigen::Map<const Eigen::Vector3d>(p) - Eigen::Map<const Eigen::Vector3d>(ph));
+        return true;
     };
     compute_all(nullptr, o.target_in_frames && !o.reject_spikes);
     if (o.reject_spikes) {
@@ -290,8 +306,10 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
             if (eig.info() == Eigen::Success) canon = eig.eigenvectors().transpose();
         }
-        auto canonical = [&](std::size_t f, std::size_t i) {
-            return Eigen::Vector3d(canon * Eigen::Map<const Eigen::Vector3d>(&d[(f * mm + i) * 3]));
+        auto canonical = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
+            if (!local_d(f, i, out)) return false;
+            *out = canon * *out;
+            return true;
         };
         // A suspect: |d - temporal median of d| (the sample itself left out)
         // beyond the marker's robust limit.
@@ -303,19 +321,22 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         std::vector<std::vector<Suspect>> suspects(mm);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i) {
+            // The marker's d in canonical axes, NaN where missing.
+            std::vector<Eigen::Vector3d> dc(nf);
+            for (std::size_t f = 0; f < nf; ++f)
+                if (!canonical(f, i, &dc[f])) dc[f].setConstant(kNaN);
             std::vector<double> r(nf, kNaN), window;
             std::vector<Eigen::Vector3d> median(nf, Eigen::Vector3d::Zero());
             for (std::size_t f = 0; f < nf; ++f) {
-                if (!std::isfinite(d[(f * mm + i) * 3])) continue;
-                const Eigen::Vector3d di = canonical(f, i);
+                if (!std::isfinite(dc[f](0))) continue;
                 double dev2 = 0.0;
                 for (int c = 0; c < 3 && std::isfinite(dev2); ++c) {
                     window.clear();
                     for (std::ptrdiff_t t = -w; t <= w; ++t) {
                         const std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) + t;
                         if (g < 0 || g >= static_cast<std::ptrdiff_t>(nf) || t == 0) continue;
-                        if (!std::isfinite(d[(g * mm + i) * 3])) continue;
-                        window.push_back(canonical(static_cast<std::size_t>(g), i)(c));
+                        if (!std::isfinite(dc[static_cast<std::size_t>(g)](0))) continue;
+                        window.push_back(dc[static_cast<std::size_t>(g)](c));
                     }
                     if (window.size() < 2) {
                         dev2 = kNaN;
@@ -329,7 +350,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                     if (window.size() % 2 == 0)
                         median[f](c) = 0.5 * (median[f](c) + *std::max_element(
                                 window.begin(), window.begin() + static_cast<std::ptrdiff_t>(half)));
-                    dev2 += (di(c) - median[f](c)) * (di(c) - median[f](c));
+                    dev2 += (dc[f](c) - median[f](c)) * (dc[f](c) - median[f](c));
                 }
                 r[f] = std::sqrt(dev2);
             }
@@ -337,7 +358,7 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
             for (double v : r)
                 if (std::isfinite(v)) valid.push_back(v);
             if (valid.size() < 10) continue;
-            std::nth_element(valid.begin(), valid.begin() + valid.size() / 2, valid.end());
+            std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(valid.size() / 2), valid.end());
             // The median of a 3-D Gaussian's norm (Maxwell) is 1.5382 sigma.
             const double sigma = valid[valid.size() / 2] / 1.5382;
             const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
@@ -366,13 +387,16 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
                 const Suspect sp = *worst;
                 left.erase(worst);
                 accepted[q].push_back(sp);
-                for (int c = 0; c < 3; ++c) cap[(f * mm + sp.i) * 3 + c] = cur[(f * mm + sp.i) * 3 + c] = kNaN;
+                // Only this thread touches frame f.
+                spike[f * mm + sp.i] = 1;
+                for (int c = 0; c < 3; ++c) cur[(f * mm + sp.i) * 3 + static_cast<std::size_t>(c)] = kNaN;
                 if (left.empty()) break;
                 compute_frame(f, false);
                 std::vector<Suspect> still;
+                Eigen::Vector3d dc;
                 for (Suspect s2 : left) {
-                    if (!std::isfinite(d[(f * mm + s2.i) * 3])) continue;
-                    s2.size = (canonical(f, s2.i) - s2.median).norm();
+                    if (!canonical(f, s2.i, &dc)) continue;
+                    s2.size = (dc - s2.median).norm();
                     if (s2.size > s2.limit) still.push_back(s2);
                 }
                 left.swap(still);
@@ -382,9 +406,8 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         std::vector<std::vector<Spike>> found(mm);
         for (std::size_t q = 0; q < frames.size(); ++q)
             for (const Suspect& sp : accepted[q]) {
-                spike[sp.f * mm + sp.i] = 1;
                 dirty[sp.f] = 1;
-                found[sp.i].push_back({take.names()[cols[sp.i]], sp.f, sp.size, false});
+                found[sp.i].push_back({take.names()[static_cast<std::size_t>(cols[sp.i])], sp.f, sp.size, false});
             }
         // Reported in marker order, then frame order.
         for (std::size_t i = 0; i < mm; ++i)
@@ -395,90 +418,106 @@ DenoiseResult denoise(const Take& take, const MarkerMesh* mesh_in, const Denoise
         else compute_all(&dirty, false);
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
-    std::vector<double> dbar(nf * mm * 3, kNaN), prev_phat, prev_dbar;
+    // Per marker (in parallel), the next positions p^ + S(d) overwrite the
+    // estimates; `updated` marks the samples a round changed, `kept` those of
+    // the last round accepted.
+    std::vector<std::uint8_t> updated(nf * mm, 0), kept;
+    std::vector<double> change_of(mm), changed_of(mm);
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         ticker.tick(static_cast<std::size_t>(round) * nf);
         if (round > 0) compute_all(nullptr, o.target_in_frames);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
-        for (std::size_t i = 0; i < mm; ++i)
+        for (std::size_t i = 0; i < mm; ++i) {
+            std::array<std::vector<double>, 3> series, smoothed;
+            for (int c = 0; c < 3; ++c) series[c].assign(nf, kNaN);
+            Eigen::Vector3d di;
+            for (std::size_t f = 0; f < nf; ++f)
+                if (local_d(f, i, &di))
+                    for (int c = 0; c < 3; ++c) series[c][f] = di(c);
             for (int c = 0; c < 3; ++c) {
-                std::vector<double> series(nf);
-                for (std::size_t f = 0; f < nf; ++f) series[f] = d[(f * mm + i) * 3 + c];
-                std::vector<double> smoothed = smooth(series);
+                smoothed[c] = smooth(series[c]);
                 if (kernel == "butterworth") {
                     // filtfilt leaves spike frames (NaN) empty: bridge them from the run ends.
-                    const std::vector<double> bridge = smooth_series(series, "mean", std::max(k, 2));
+                    const std::vector<double> bridge = smooth_series(series[c], "mean", std::max(k, 2));
                     for (std::size_t f = 0; f < nf; ++f)
-                        if (!std::isfinite(smoothed[f])) smoothed[f] = bridge[f];
+                        if (!std::isfinite(smoothed[c][f])) smoothed[c][f] = bridge[f];
                 }
-                for (std::size_t f = 0; f < nf; ++f) dbar[(f * mm + i) * 3 + c] = smoothed[f];
             }
-        std::vector<double> next = cur;
-        // Per-frame sums, added in frame order: the same for any thread count.
-        std::vector<double> change_of(nf, 0.0);
-        std::vector<std::size_t> changed_of(nf, 0);
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t f = 0; f < nf; ++f)
-            for (std::size_t i = 0; i < mm; ++i) {
-                if (!take.present(f, cols[i])) continue;
-                const double* ph = &phat[(f * mm + i) * 3];
-                const double* db = &dbar[(f * mm + i) * 3];
-                double* nx = &next[(f * mm + i) * 3];
+            double change = 0.0, changed = 0.0;
+            for (std::size_t f = 0; f < nf; ++f) {
+                double* nx = &est[(f * mm + i) * 3];
                 const double* cu = &cur[(f * mm + i) * 3];
-                if (!std::isfinite(ph[0]) || !std::isfinite(db[0])) continue;
-                const Eigen::Vector3d back = head[f] * Eigen::Map<const Eigen::Vector3d>(db);
-                for (int c = 0; c < 3; ++c) {
-                    nx[c] = ph[c] + back(c);
-                    if (std::isfinite(cu[c])) change_of[f] += (nx[c] - cu[c]) * (nx[c] - cu[c]);
+                const Eigen::Vector3d db(smoothed[0][f], smoothed[1][f], smoothed[2][f]);
+                const bool ok = take.present(f, static_cast<std::size_t>(cols[i])) && std::isfinite(nx[0]) &&
+                                std::isfinite(db(0));
+                updated[f * mm + i] = ok;
+                if (!ok) {
+                    std::copy_n(cu, 3, nx);
+                    continue;
                 }
-                ++changed_of[f];
+                const Eigen::Vector3d back = head[f] * db;
+                for (int c = 0; c < 3; ++c) {
+                    nx[c] += back(c);
+                    if (std::isfinite(cu[c])) change += (nx[c] - cu[c]) * (nx[c] - cu[c]);
+                }
+                changed += 1.0;
             }
-        double change = 0.0;
-        std::size_t changed = 0;
-        for (std::size_t f = 0; f < nf; ++f) change += change_of[f], changed += changed_of[f];
+            change_of[i] = change;
+            changed_of[i] = changed;
+        }
+        // Sums added in marker order: the same for any thread count.
+        double change = 0.0, changed = 0.0;
+        for (std::size_t i = 0; i < mm; ++i) change += change_of[i], changed += changed_of[i];
         // Each round's update must shrink: where the neighbor extrapolation of
         // a mesh amplifies some mode, the rounds would diverge. Stop there and
-        // keep the previous round (its estimates and smoothed d, too).
-        change = changed ? std::sqrt(change / static_cast<double>(changed)) : 0.0;
-        if (round >= 2 && change > last_change) {
-            phat.swap(prev_phat);
-            dbar.swap(prev_dbar);
-            break;
-        }
+        // keep the previous round.
+        change = changed > 0.0 ? std::sqrt(change / changed) : 0.0;
+        if (round >= 2 && change > last_change) break;
         last_change = change;
-        prev_phat = phat;
-        prev_dbar = dbar;
-        cur.swap(next);
+        cur.swap(est);
+        kept = updated;
         rep.iterations = round + 1;
     }
+    // The result, written over the captured data.
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
-            const std::size_t m = cols[i];
+            const std::size_t m = static_cast<std::size_t>(cols[i]);
             if (!take.present(f, m)) continue;
-            const double* ph = &phat[(f * mm + i) * 3];
-            const double* db = &dbar[(f * mm + i) * 3];
             const bool is_spike = spike[f * mm + i];
-            if (!std::isfinite(ph[0]) || !std::isfinite(db[0])) {
+            if (!kept[f * mm + i]) {
                 if (is_spike) {
-                    out.at(f, m).setConstant(kNaN);
-                    out.flags()[f * nm + m] = 0;
+                    take.at(f, m).setConstant(kNaN);
+                    take.flags()[f * nm + m] = 0;
                 } else {
                     ++rep.unfiltered;
                 }
                 continue;
             }
-            for (int c = 0; c < 3; ++c) out.at(f, m)(c) = cur[(f * mm + i) * 3 + c];
-            std::uint8_t& fl = out.flags()[f * nm + m];
+            for (int c = 0; c < 3; ++c) take.at(f, m)(c) = cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)];
+            std::uint8_t& fl = take.flags()[f * nm + m];
             fl = static_cast<std::uint8_t>(is_spike ? (kFilled | kFiltered) : (fl | kFiltered));
             ++rep.filtered;
         }
     for (Spike& s : rep.spikes) {
-        s.refilled = out.present(s.frame, take.marker_index(s.marker));
+        s.refilled = take.present(s.frame, take.marker_index(s.marker));
         ++rep.spikes_removed;
     }
+    return rep;
+}
+
+}  // namespace
+
+DenoiseResult denoise(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options, const ProgressFn& progress) {
+    DenoiseResult result{std::move(take), {}};
+    result.report = denoise_in_place(result.take, mesh, options, progress);
     return result;
+}
+
+DenoiseResult denoise(const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options,
+                      const ProgressFn& progress) {
+    return denoise(Take(take), mesh, options, progress);
 }
 
 }  // namespace facecap_pcl

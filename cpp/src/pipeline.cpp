@@ -2,6 +2,8 @@
 // facecap_pcl: the cleaning pipeline.
 #include "facecap_pcl/pipeline.h"
 
+#include <utility>
+
 namespace facecap_pcl {
 
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
@@ -29,7 +31,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.denoise) {
         DenoiseOptions dn = options.denoise_options;
         if (options.threads > 0) dn.threads = options.threads;
-        DenoiseResult r = denoise(result.take, &result.mesh, dn, progress);
+        DenoiseResult r = denoise(std::move(result.take), &result.mesh, dn, progress);
         result.take = std::move(r.take);
         rep.denoise = std::move(r.report);
         rep.denoised = true;

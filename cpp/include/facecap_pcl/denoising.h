@@ -89,6 +89,10 @@ struct DenoiseResult {
 /// \throws std::invalid_argument for an unknown kernel or bad parameters.
 DenoiseResult denoise(const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options = {},
                       const ProgressFn& progress = {});
+/// The same, working in the memory of `take` (moved in): for long takes, it
+/// saves a copy. Its working memory is about two more takes' positions.
+DenoiseResult denoise(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options = {},
+                      const ProgressFn& progress = {});
 
 /// Zero-phase Butterworth low-pass of one series (scipy's sosfiltfilt with
 /// odd padding); NaN splits the series into runs filtered separately.
