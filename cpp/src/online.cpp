@@ -139,18 +139,26 @@ std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const doub
         }
     }
 
-    // Local deformation d = R_head^T (p - p^) of each captured or labeled
-    // marker, kept as the marker's latest: a fill adds it to the prediction,
-    // so that the filled trajectory continues the captured one.
+    // Local deformation d = R_head^T (p - p^) of each marker at the last
+    // frame it was captured or labeled, held while it is missing: a fill adds
+    // it to the prediction, so that the filled trajectory continues the
+    // captured one. It is computed when the marker goes missing, from the
+    // previous frame as it was before its fill: the same value as computing
+    // it at every frame for every marker, at a few predictions per frame.
     if (held_.empty()) held_.assign(nm * 3, 0.0);
     if (options_.fill) {
-        for (std::size_t i = 0; i < nm; ++i) {
-            if (!(f.flags[i] & (kCaptured | kLabeled))) continue;
-            Eigen::Vector3d out;
-            if (predictor_.predict(static_cast<int>(i), f.p.data(), &out) == 0) continue;
-            const Eigen::Vector3d d = f.head.transpose() * (Eigen::Map<const Eigen::Vector3d>(&f.p[3 * i]) - out);
-            for (int c = 0; c < 3; ++c) held_[3 * i + static_cast<std::size_t>(c)] = d(c);
-        }
+        if (!prev_p_.empty())
+            for (std::size_t i = 0; i < nm; ++i) {
+                if (!prev_seen_[i] || (f.flags[i] & (kCaptured | kLabeled))) continue;
+                Eigen::Vector3d out;
+                if (predictor_.predict(static_cast<int>(i), prev_p_.data(), &out) == 0) continue;
+                const Eigen::Vector3d d = prev_head_.transpose() * (Eigen::Map<const Eigen::Vector3d>(&prev_p_[3 * i]) - out);
+                for (int c = 0; c < 3; ++c) held_[3 * i + static_cast<std::size_t>(c)] = d(c);
+            }
+        prev_p_ = f.p;
+        prev_head_ = f.head;
+        prev_seen_.resize(nm);
+        for (std::size_t i = 0; i < nm; ++i) prev_seen_[i] = (f.flags[i] & (kCaptured | kLabeled)) != 0;
         // 2. Fill: two passes, the second using the first one's fills.
         for (int pass = 0; pass < 2; ++pass) {
             std::vector<std::pair<int, Eigen::Vector3d>> filled;

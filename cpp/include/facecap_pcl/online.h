@@ -96,6 +96,11 @@ private:
     std::vector<double> weights_;  // filter weights over [-history, lookahead]
     OnlineFrame last_{-1, {}, {}};
     std::vector<double> held_;  // each marker's latest local deformation, head axes
+    // The previous frame before its fill: positions (mesh order), head
+    // rotation, and which markers were captured or labeled.
+    std::vector<double> prev_p_;
+    Eigen::Matrix3d prev_head_ = Eigen::Matrix3d::Identity();
+    std::vector<std::uint8_t> prev_seen_;
 };
 
 }  // namespace facecap_pcl
