@@ -24,7 +24,7 @@ inline Eigen::Map<const Eigen::Vector3d> row(const double* p, int i) {
 // which also holds for a planar neighborhood (s3 = 0). h is the
 // cross-covariance sum (reference offset) (current offset)^T; R maps
 // reference offsets onto current ones. false: a collinear neighborhood.
-bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
+bool kabsch_eigen(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
     eig.computeDirect(h.transpose() * h);
     const Eigen::Matrix3d& v = eig.eigenvectors();  // ascending eigenvalues: v.col(2) is the largest
@@ -39,48 +39,93 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
     return true;
 }
 
-// The rotation of k = h^T (current x reference) refined from a nearby
-// rotation r by Newton steps on the polar decomposition: with a = r^T k
-// and s its symmetric part, the step w solves (tr(s) I - s) w = vee(a -
-// a^T), and r <- r * cayley(w). Converges quadratically; false (the caller
-// then solves exactly) when the start is far, the system is singular or
-// the neighborhood is nearly collinear.
-bool refine_rotation(const Eigen::Matrix3d& k, Eigen::Matrix3d* r) {
-    // Nearly collinear (s2 / s1 below 1e-6): the exact fit decides.
-    const Eigen::Matrix3d b = k.transpose() * k;
+// The same rotation by Horn's quaternion method with the characteristic
+// polynomial of his 4 x 4 matrix N (Theobald 2005, "QCP"): the largest
+// eigenvalue by Newton's method on the quartic from an upper bound, and the
+// quaternion as a column of the adjugate of N - lambda I. No trigonometry and
+// no iteration on matrices: several times faster than the eigen solve above,
+// which still decides for nearly collinear neighborhoods (s2 / s1 below
+// 1e-4), where the eigenvalue gap that this method needs is small.
+bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
+    const Eigen::Matrix3d b = h.transpose() * h;
     const double e1 = b.trace();
     const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
                       b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1);
-    if (!(e1 > 0.0) || !(e2 > 1e-12 * e1 * e1)) return false;
-    for (int step = 0; step < 4; ++step) {
-        const Eigen::Matrix3d a = r->transpose() * k;
-        const Eigen::Vector3d g(a(2, 1) - a(1, 2), a(0, 2) - a(2, 0), a(1, 0) - a(0, 1));
-        // m = tr(s) I - s for the symmetric part s of a, solved by its adjugate;
-        // m is positive definite near the optimum (Sylvester), else the start
-        // was not near it.
-        const double t = a(0, 0) + a(1, 1) + a(2, 2);
-        const double m00 = t - a(0, 0), m11 = t - a(1, 1), m22 = t - a(2, 2);
-        const double m01 = -0.5 * (a(0, 1) + a(1, 0)), m02 = -0.5 * (a(0, 2) + a(2, 0)),
-                     m12 = -0.5 * (a(1, 2) + a(2, 1));
-        const double c00 = m11 * m22 - m12 * m12, c01 = m02 * m12 - m01 * m22, c02 = m01 * m12 - m02 * m11;
-        const double det = m00 * c00 + m01 * c01 + m02 * c02;
-        if (!(m00 > 0.0) || !(m00 * m11 - m01 * m01 > 0.0) || !(det > 0.0)) return false;
-        const double c11 = m00 * m22 - m02 * m02, c12 = m01 * m02 - m00 * m12, c22 = m00 * m11 - m01 * m01;
-        const Eigen::Vector3d w = Eigen::Vector3d(c00 * g(0) + c01 * g(1) + c02 * g(2),
-                                                  c01 * g(0) + c11 * g(1) + c12 * g(2),
-                                                  c02 * g(0) + c12 * g(1) + c22 * g(2)) / det;
-        const double w2 = w.squaredNorm();
-        if (!(w2 < 0.04)) return false;  // more than about 0.2 rad away
-        // Cayley: the rotation of the quaternion (1, w / 2), normalized.
-        const Eigen::Quaterniond dq(1.0, 0.5 * w(0), 0.5 * w(1), 0.5 * w(2));
-        *r = *r * dq.normalized().toRotationMatrix();
-        // Quadratic convergence: the error left is about |w|^2, below 1e-10 rad.
-        if (w2 < 1e-10) return true;
+    if (!(e1 > 0.0) || !(e2 > 1e-8 * e1 * e1)) return kabsch_eigen(h, rotation);
+    const double sxx = h(0, 0), sxy = h(0, 1), sxz = h(0, 2), syx = h(1, 0), syy = h(1, 1), syz = h(1, 2),
+                 szx = h(2, 0), szy = h(2, 1), szz = h(2, 2);
+    double n[4][4];
+    n[0][0] = sxx + syy + szz;
+    n[0][1] = n[1][0] = syz - szy;
+    n[0][2] = n[2][0] = szx - sxz;
+    n[0][3] = n[3][0] = sxy - syx;
+    n[1][1] = sxx - syy - szz;
+    n[1][2] = n[2][1] = sxy + syx;
+    n[1][3] = n[3][1] = szx + sxz;
+    n[2][2] = -sxx + syy - szz;
+    n[2][3] = n[3][2] = syz + szy;
+    n[3][3] = -sxx - syy + szz;
+    // det(N - x I) = x^4 + c2 x^2 + c1 x + c0 (N is traceless).
+    const double c2 = -2.0 * e1, c1 = -8.0 * h.determinant();
+    auto det4 = [](const double (&m)[4][4]) {
+        const double a0 = m[0][0] * m[1][1] - m[0][1] * m[1][0], a1 = m[0][0] * m[1][2] - m[0][2] * m[1][0],
+                     a2 = m[0][0] * m[1][3] - m[0][3] * m[1][0], a3 = m[0][1] * m[1][2] - m[0][2] * m[1][1],
+                     a4 = m[0][1] * m[1][3] - m[0][3] * m[1][1], a5 = m[0][2] * m[1][3] - m[0][3] * m[1][2];
+        const double b0 = m[2][0] * m[3][1] - m[2][1] * m[3][0], b1 = m[2][0] * m[3][2] - m[2][2] * m[3][0],
+                     b2 = m[2][0] * m[3][3] - m[2][3] * m[3][0], b3 = m[2][1] * m[3][2] - m[2][2] * m[3][1],
+                     b4 = m[2][1] * m[3][3] - m[2][3] * m[3][1], b5 = m[2][2] * m[3][3] - m[2][3] * m[3][2];
+        return a0 * b5 - a1 * b4 + a2 * b3 + a3 * b2 - a4 * b1 + a5 * b0;
+    };
+    const double c0 = det4(n);
+    // The largest eigenvalue s1 + s2 + sign(det h) s3 is at most
+    // sqrt(3 (s1^2 + s2^2 + s3^2)); from above, Newton's steps on the quartic
+    // (all of whose roots are real) descend monotonically onto it.
+    double x = std::sqrt(3.0 * e1);
+    for (int it = 0; it < 60; ++it) {
+        const double x2 = x * x;
+        const double p = (x2 + c2) * x2 + c1 * x + c0, dp = (4.0 * x2 + 2.0 * c2) * x + c1;
+        if (!(dp > 0.0)) break;
+        const double step = p / dp;
+        x -= step;
+        if (!(std::abs(step) > 1e-13 * x)) break;
     }
-    return false;
+    double m[4][4];
+    for (int r = 0; r < 4; ++r)
+        for (int c = 0; c < 4; ++c) m[r][c] = n[r][c] - (r == c ? x : 0.0);
+    // adj(N - x I) = c q q^T: its largest diagonal entry picks the column.
+    auto cofactor = [&](int r, int c) {
+        int rows[3], cols[3];
+        for (int k = 0, a = 0, d = 0; k < 4; ++k) {
+            if (k != r) rows[a++] = k;
+            if (k != c) cols[d++] = k;
+        }
+        const double det = m[rows[0]][cols[0]] * (m[rows[1]][cols[1]] * m[rows[2]][cols[2]] -
+                                                  m[rows[1]][cols[2]] * m[rows[2]][cols[1]]) -
+                           m[rows[0]][cols[1]] * (m[rows[1]][cols[0]] * m[rows[2]][cols[2]] -
+                                                  m[rows[1]][cols[2]] * m[rows[2]][cols[0]]) +
+                           m[rows[0]][cols[2]] * (m[rows[1]][cols[0]] * m[rows[2]][cols[1]] -
+                                                  m[rows[1]][cols[1]] * m[rows[2]][cols[0]]);
+        return (r + c) % 2 ? -det : det;
+    };
+    int best = 0;
+    double diag[4], top = -1.0;
+    for (int k = 0; k < 4; ++k) {
+        diag[k] = cofactor(k, k);
+        if (std::abs(diag[k]) > top) top = std::abs(diag[k]), best = k;
+    }
+    double q[4];
+    for (int k = 0; k < 4; ++k) q[k] = k == best ? diag[k] : cofactor(best, k);
+    const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
+    if (!(qn > 0.0) || !std::isfinite(qn)) return kabsch_eigen(h, rotation);
+    *rotation = Eigen::Quaterniond(q[0] / qn, q[1] / qn, q[2] / qn, q[3] / qn).toRotationMatrix();
+    return true;
 }
 
+bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch_qcp(h, rotation); }
+
 }  // namespace
+
+bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch_qcp(h, rotation); }
 
 FrameMethod parse_frame_method(const std::string& name) {
     if (name == "fit") return FrameMethod::kFit;
@@ -258,11 +303,10 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     thread_local std::vector<Eigen::Vector3d> sum;
     wsum.assign(m, 0.0);
     sum.assign(m, Eigen::Vector3d::Zero());
-    // Per marker j: one exact fit of all its present neighbors, then for each
-    // neighbor i to predict, the fit without i by a rank-one downdate of the
-    // cross-covariance and a Newton refinement from the full fit (exactly
-    // predict_from(j, i), to the refinement's 1e-10 rad), or with
-    // `target_in_frames` the full fit itself. The centroids never hold i.
+    // Per marker j: the sums of its present neighbors once, then for each
+    // neighbor i to predict, the fit without i from them by a rank-one
+    // downdate (exactly predict_from(j, i)), or with `target_in_frames` the
+    // fit of all of them. The centroids never hold i.
     thread_local std::vector<Eigen::Vector3d> a, b;  // reference and current offsets from j
     thread_local std::vector<std::uint8_t> present;
     for (std::size_t j = 0; j < m; ++j) {
@@ -291,13 +335,14 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             aa += a[t].squaredNorm(), bb += b[t].squaredNorm();
             ++used;
         }
+        // The fit of all of them, when some target needs it (computed once).
         Eigen::Matrix3d full;
-        const bool have_full = used >= 2 && kabsch(k.transpose(), &full);
+        int have_full = -1;
         for (std::size_t t = 0; t < nbrs.size(); ++t) {
             const int i = nbrs[t];
             if (want && !want[i]) continue;
             // The fit of j's neighbors other than i.
-            Eigen::Matrix3d ki = k, r = full;
+            Eigen::Matrix3d ki = k, r;
             Eigen::Vector3d sai = sa, sbi = sb;
             double aai = aa, bbi = bb;
             int n = used;
@@ -308,8 +353,14 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
                 --n;
             }
             if (n < 2) continue;
-            bool ok = present[t] && !target_in_frames ? have_full && refine_rotation(ki, &r) : have_full;
-            if (!ok && present[t] && !target_in_frames) ok = kabsch(ki.transpose(), &r);
+            bool ok;
+            if (present[t] && !target_in_frames) {
+                ok = kabsch(ki.transpose(), &r);
+            } else {
+                if (have_full < 0) have_full = used >= 2 && kabsch(k.transpose(), &full);
+                ok = have_full > 0;
+                r = full;
+            }
             if (!ok) continue;
             // Centroids of j and its usable neighbors (j's own offset is 0).
             const double inv = 1.0 / (n + 1);

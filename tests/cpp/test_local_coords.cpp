@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <cmath>
 #include <random>
 
@@ -90,6 +91,51 @@ TEST(LocalPredictor, ResidualWeightingFavorsTheRigidNeighborhood) {
     ASSERT_GT(uniform.predict(i, pos.data(), &a), 0);
     ASSERT_GT(weighted.predict(i, pos.data(), &b), 0);
     EXPECT_LT((b - truth).norm(), (a - truth).norm());
+}
+
+TEST(FitRotation, MatchesTheSvdSolution) {
+    // Against Kabsch by a full SVD, on general, planar, nearly collinear and
+    // noisy sets, with rotations up to 180 degrees.
+    std::mt19937 rng(11);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    std::normal_distribution<double> noise(0.0, 1.0);
+    int checked = 0;
+    for (int t = 0; t < 3000; ++t) {
+        const int kind = t % 4, n = 2 + t % 6;
+        Eigen::Matrix3Xd a(3, n);
+        for (int k = 0; k < n; ++k) {
+            a.col(k) = 30.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+            if (kind == 1) a(2, k) = 0.0;                                    // planar
+            if (kind == 2) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) +
+                                      1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));  // nearly collinear
+        }
+        const Eigen::Matrix3d truth =
+                Eigen::AngleAxisd(M_PI * (0.5 + 0.5 * u(rng)), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized())
+                        .toRotationMatrix();
+        Eigen::Matrix3Xd b = truth * a;
+        if (kind == 3) b += 3.0 * Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return noise(rng); });
+        const Eigen::Matrix3d h = a * b.transpose();
+        Eigen::JacobiSVD<Eigen::Matrix3d> svd(h, Eigen::ComputeFullU | Eigen::ComputeFullV);
+        Eigen::Matrix3d fix = Eigen::Matrix3d::Identity();
+        fix(2, 2) = (svd.matrixV() * svd.matrixU().transpose()).determinant() < 0 ? -1.0 : 1.0;
+        const Eigen::Matrix3d ref = svd.matrixV() * fix * svd.matrixU().transpose();
+        const Eigen::Vector3d sv = svd.singularValues();
+        Eigen::Matrix3d r;
+        const bool ok = fit_rotation(h, &r);
+        if (n == 2 || sv(1) <= 1e-6 * sv(0)) continue;  // unique only up to the collinear axis
+        // The closed form loses precision as the set becomes collinear.
+        const double tol = sv(1) > 1e-2 * sv(0) ? 1e-9 : 1e-5 * sv(0) / sv(1);
+        ASSERT_TRUE(ok) << "case " << t;
+        EXPECT_LT((r - ref).norm(), tol) << "case " << t << " kind " << kind;
+        EXPECT_NEAR(r.determinant(), 1.0, 1e-12);
+        ++checked;
+    }
+    EXPECT_GT(checked, 1500);
+    // A collinear set has no unique rotation.
+    Eigen::Matrix3Xd line(3, 3);
+    line << 1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.5, 1.0, 1.5;
+    Eigen::Matrix3d r;
+    EXPECT_FALSE(fit_rotation(line * line.transpose(), &r));
 }
 
 TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {

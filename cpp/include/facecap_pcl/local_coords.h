@@ -81,9 +81,9 @@ public:
     /// predict(i, positions) for every marker i at once (those with want[i]
     /// set; all when `want` is null): `out` (#M by 3) gets the estimates, NaN
     /// where none, `counts` (#M) how many neighbors contributed. Each
-    /// neighborhood is fitted once, and the fits without one marker come
-    /// from it by a downdate and a Newton refinement: equal to predict to
-    /// about 1e-9, and faster. With `target_in_frames`, neighbor j's rotation
+    /// neighborhood's sums are gathered once, and the fits without one marker
+    /// come from them by a downdate: equal to predict to about 1e-9, and
+    /// faster. With `target_in_frames`, neighbor j's rotation
     /// is fitted with the target i among j's neighbors (as in the paper's
     /// frames; only the centroids leave i out): one fit per neighborhood and
     /// frame. "fit" frames only; "lipman" always leaves the target out.
@@ -119,6 +119,12 @@ struct LocalCoordinates {
 /// \throws std::invalid_argument when the mesh names a marker the take lacks.
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
                                    FrameMethod method = FrameMethod::kFit);
+
+/// The rotation R minimizing sum |b_k - R a_k|^2, from h = sum a_k b_k^T
+/// (Kabsch / Horn; by the quaternion characteristic polynomial, Theobald
+/// 2005, with a closed-form eigen solve for nearly collinear sets).
+/// \return false for a collinear set (s2 <= 1e-9 s1), where R is not unique.
+bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation);
 
 /// True when all three coordinates are finite.
 inline bool finite3(const double* p) {
