@@ -2,6 +2,7 @@
 // facecap_pcl: greedy labeling with whole-span consistency.
 #include "facecap_pcl/labeling.h"
 
+#include <omp.h>
 #include <pcl/kdtree/kdtree_flann.h>
 
 #include <algorithm>
@@ -45,14 +46,16 @@ struct Proposal {
 // Undoes swaps: at a frame where markers i and k both sit far from their
 // neighbor estimates but each sits near the other's, exchange them.
 std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::vector<int>& cols,
-                               const LocalPredictor& pred, double thr, int min_neighbors) {
-    std::map<std::pair<int, int>, std::vector<std::size_t>> swapped;
-    std::vector<double> pos;
-    const std::size_t mm = cols.size();
-    std::vector<int> flagged;
-    for (std::size_t f = 0; f < take.num_frames(); ++f) {
+                               const LocalPredictor& pred, double thr, int min_neighbors, int threads) {
+    const std::size_t mm = cols.size(), nf = take.num_frames();
+    // Frames are independent (a swap is undone within its frame): in
+    // parallel, the swapped pairs gathered per frame and merged in order.
+    std::vector<std::vector<std::pair<int, int>>> per_frame(nf);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (std::size_t f = 0; f < nf; ++f) {
+        std::vector<double> pos;
+        std::vector<int> flagged;
         gather_frame(take, cols, f, pos);
-        flagged.clear();
         Eigen::Vector3d p;
         for (std::size_t i = 0; i < mm; ++i) {
             if (!finite3(&pos[3 * i])) continue;
@@ -79,10 +82,13 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
                     for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
                     done.insert(i);
                     done.insert(k);
-                    swapped[{std::min(i, k), std::max(i, k)}].push_back(f);
+                    per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
                 }
             }
     }
+    std::map<std::pair<int, int>, std::vector<std::size_t>> swapped;
+    for (std::size_t f = 0; f < nf; ++f)
+        for (const auto& pair : per_frame[f]) swapped[pair].push_back(f);
     std::vector<SwapFix> runs;
     for (const auto& [pair, frames] : swapped) {
         std::size_t s = 0;
@@ -115,7 +121,9 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     const double thr = o.threshold_ratio * mesh.mean_edge_length();
     const double accept = o.accept_ratio * mesh.mean_edge_length();
     rep.threshold = thr;
-    if (o.fix_swaps) rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors);
+    if (o.fix_swaps)
+        rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors,
+                              o.threads > 0 ? o.threads : omp_get_max_threads());
 
     std::vector<Fragment> frags;
     for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {

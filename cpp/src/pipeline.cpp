@@ -15,7 +15,9 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     rep.markers = take.num_markers();
     rep.missing_before = take.num_frames() * take.num_markers() - take.count_present();
     if (options.label) {
-        LabelResult r = label(result.take, &result.mesh, options.label_options, progress);
+        LabelOptions lo = options.label_options;
+        if (options.threads > 0) lo.threads = options.threads;
+        LabelResult r = label(result.take, &result.mesh, lo, progress);
         result.take = std::move(r.take);
         rep.label = std::move(r.report);
         rep.labeled = true;

@@ -29,6 +29,8 @@ void bind_labeling(py::module_& m) {
             .def_readwrite("continuity_s", &LabelOptions::continuity_s,
                            "Carry the local deformation d across gaps up to this many seconds (0: paper).")
             .def_readwrite("fix_swaps", &LabelOptions::fix_swaps)
+            .def_readwrite("threads", &LabelOptions::threads,
+                           "threads for the swap check, across frames (0: all cores); the result does not depend on it")
             .def_readwrite("frame_method", &LabelOptions::frame_method)
             .def_readwrite("weighting", &LabelOptions::weighting)
             .def_readwrite("max_rounds", &LabelOptions::max_rounds)

@@ -83,6 +83,34 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
 }
 
+TEST(Labeling, SwapsAreFoundTheSameWithAnyThreadCount) {
+    // Swaps in several runs, checked across frames in parallel: the runs are
+    // reported in the same order and the take undone identically.
+    const Take truth = testing::make_face_take(200);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    const std::size_t pairs[3][4] = {{14, 15, 30, 45}, {3, 4, 90, 91}, {20, 21, 150, 199}};
+    for (const auto& s : pairs)
+        for (std::size_t f = s[2]; f <= s[3]; ++f) {
+            const Eigen::Vector3d a = t.at(f, s[0]);
+            t.at(f, s[0]) = t.at(f, s[1]);
+            t.at(f, s[1]) = a;
+        }
+    LabelOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    const LabelResult a = label(t, &mesh, one), b = label(t, &mesh, four);
+    ASSERT_EQ(a.report.swaps.size(), 3u);
+    ASSERT_EQ(b.report.swaps.size(), a.report.swaps.size());
+    for (std::size_t k = 0; k < a.report.swaps.size(); ++k) {
+        EXPECT_EQ(a.report.swaps[k].first, b.report.swaps[k].first);
+        EXPECT_EQ(a.report.swaps[k].last, b.report.swaps[k].last);
+        EXPECT_EQ(a.report.swaps[k].marker_a, b.report.swaps[k].marker_a);
+    }
+    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+    EXPECT_LT(testing::max_abs_diff(a.take, truth), 1e-12);
+}
+
 TEST(Labeling, CleanTakeIsLeftAlone) {
     const Take truth = testing::make_face_take(60, 2.0);
     const LabelResult r = label(truth, nullptr, {});

@@ -43,6 +43,9 @@ struct LabelOptions {
     std::string frame_method = "fit";
     std::string weighting = "residual";
     int max_rounds = 100;
+    /// Threads (OpenMP, across frames) for the swap check; 0: as many as the
+    /// machine has. The result does not depend on it.
+    int threads = 0;
 };
 
 /// A fragment joined to a marker.
