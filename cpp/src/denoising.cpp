@@ -254,8 +254,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             src.col(q) = mesh.reference().row(ids[q]).transpose();
             dst.col(q) = Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q])));
         }
-        const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
-        if (t.allFinite()) head[f] = t.topLeftCorner<3, 3>();
+        Eigen::Matrix3d r;
+        Eigen::Vector3d t;
+        if (fit_rigid(src, dst, &r, &t)) head[f] = r;
     }
     // Eq. 4 for every present sample of frame f: p^ from the neighbors only
     // (NaN where it has too few). in_frames: the neighbors' rotations fitted

@@ -5,8 +5,11 @@
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
+#include <string>
+#include <unordered_map>
 
 namespace facecap_pcl {
 namespace detail {
@@ -41,14 +44,21 @@ bool present_over(const Take& t, std::size_t m, std::size_t a, std::size_t b) {
     return true;
 }
 
+std::uint64_t next_model_id() {
+    static std::atomic<std::uint64_t> next{1};
+    return next++;
+}
+
 }  // namespace
 
 LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPredictor& pred,
-                   double variance, std::size_t max_frames)
-    : pred_(&pred), models_(cols.size()) {
+                   double variance, std::size_t max_frames, int threads)
+    : pred_(&pred), models_(cols.size()), id_(next_model_id()) {
     const MarkerMesh& mesh = pred.mesh();
-    std::vector<double> pos;
+    // One model per marker, each from its own frames: in parallel.
+#pragma omp parallel for schedule(dynamic) num_threads(std::max(threads, 1))
     for (std::size_t j = 0; j < cols.size(); ++j) {
+        std::vector<double> pos;
         const std::vector<int>& nb = mesh.neighbors(j);
         const std::size_t dims = 3 * nb.size();
         std::vector<std::size_t> frames;
@@ -89,25 +99,57 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     Eigen::Matrix3d r;
     if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
     const std::vector<int>& nb = pred_->mesh().neighbors(j);
-    std::vector<Eigen::Index> obs;
+    thread_local std::vector<Eigen::Index> obs;
+    obs.clear();
     Eigen::Index target = -1;
+    std::uint64_t mask = 0;
     for (std::size_t k = 0; k < nb.size(); ++k) {
         if (nb[k] == i) target = static_cast<Eigen::Index>(k);
-        else if (nb[k] != exclude && finite3(positions + 3 * nb[k])) obs.push_back(static_cast<Eigen::Index>(k));
+        else if (nb[k] != exclude && finite3(positions + 3 * nb[k])) {
+            obs.push_back(static_cast<Eigen::Index>(k));
+            if (k < 32) mask |= std::uint64_t{1} << k;
+        }
     }
     if (target < 0 || obs.empty()) return false;
     const Eigen::Index n_obs = 3 * static_cast<Eigen::Index>(obs.size());
     const Eigen::Index kk = std::min<Eigen::Index>(md.basis.cols(), n_obs - 1);
     if (kk < 1) return false;
-    Eigen::MatrixXd u(n_obs, kk);
-    Eigen::VectorXd y(n_obs);
+    // The basis rows of the observed neighbors and the factorization of the
+    // ridge normal matrix depend only on which neighbors are observed: a
+    // gap fills frame after frame with the same ones, so they are kept per
+    // thread (keyed by model, marker and observed set), computed once.
+    struct Factor {
+        Eigen::MatrixXd u;                   // n_obs by kk
+        Eigen::LDLT<Eigen::MatrixXd> ldlt;  // of u^T u + lambda I
+    };
+    thread_local std::unordered_map<std::uint64_t, Factor> cache;
+    thread_local std::uint64_t cache_owner = 0;
+    if (cache_owner != id_ || cache.size() > 4096) {
+        cache.clear();
+        cache_owner = id_;
+    }
+    const bool cacheable = nb.size() <= 32 && j < (1 << 24);
+    const std::uint64_t key = (static_cast<std::uint64_t>(j) << 32) | mask;
+    Factor local;
+    Factor* fac = nullptr;
+    if (cacheable) {
+        const auto it = cache.find(key);
+        if (it != cache.end()) fac = &it->second;
+    }
+    if (!fac) {
+        fac = cacheable ? &cache[key] : &local;
+        fac->u.resize(n_obs, kk);
+        for (std::size_t t = 0; t < obs.size(); ++t)
+            fac->u.middleRows(3 * static_cast<Eigen::Index>(t), 3) = md.basis.block(3 * obs[t], 0, 3, kk);
+        fac->ldlt.compute(fac->u.transpose() * fac->u + md.lambda * Eigen::MatrixXd::Identity(kk, kk));
+    }
+    thread_local Eigen::VectorXd y, coef;
+    y.resize(n_obs);
     for (std::size_t t = 0; t < obs.size(); ++t) {
         const Eigen::Vector3d zk = r.transpose() * (at3(positions, nb[obs[t]]) - at3(positions, j));
-        u.middleRows(3 * t, 3) = md.basis.block(3 * obs[t], 0, 3, kk);
-        y.segment<3>(3 * t) = zk - md.mean.segment<3>(3 * obs[t]);
+        y.segment<3>(3 * static_cast<Eigen::Index>(t)) = zk - md.mean.segment<3>(3 * obs[t]);
     }
-    const Eigen::MatrixXd a = u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk);
-    const Eigen::VectorXd coef = a.ldlt().solve(u.transpose() * y);
+    coef = fac->ldlt.solve(fac->u.transpose() * y);
     const Eigen::Vector3d zi = md.mean.segment<3>(3 * target) + md.basis.block(3 * target, 0, 3, kk) * coef;
     *out = at3(positions, j) + r * zi;
     return true;
@@ -232,18 +274,14 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
         src.col(k) = at3(p, ids[k]);
         dst.col(k) = pose.col(ids[k]);
     }
-    const Eigen::Matrix4d m = Eigen::umeyama(src, dst, false);
-    if (!m.allFinite()) return false;
-    *r = m.topLeftCorner<3, 3>();
-    *t = m.topRightCorner<3, 1>();
-    return true;
+    return fit_rigid(src, dst, r, t);
 }
 
 }  // namespace
 
 GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
-                     double variance, std::size_t max_frames)
-    : stabilize_(stabilize) {
+                     double variance, std::size_t max_frames, int threads)
+    : stabilize_(stabilize), id_(next_model_id()) {
     const std::size_t nf = take.num_frames(), mm = cols.size();
     std::vector<std::size_t> complete;
     for (std::size_t f = 0; f < nf; ++f) {
@@ -284,6 +322,8 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     Eigen::MatrixXd gram = Eigen::MatrixXd::Zero(dims, dims);
     gram.selfadjointView<Eigen::Lower>().rankUpdate(norm.transpose());
     gram = gram.selfadjointView<Eigen::Lower>();
+    // One eigen-decomposition per marker: in parallel.
+#pragma omp parallel for schedule(dynamic) num_threads(std::max(threads, 1))
     for (std::size_t i = 0; i < mm; ++i) {
         Eigen::RowVectorXd w(dims);
         for (std::size_t k = 0; k < mm; ++k) {
@@ -316,7 +356,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
     thread_local Eigen::VectorXd y, rhs, coef;
-    thread_local Eigen::MatrixXd g, u;
+    thread_local Eigen::MatrixXd g;
     thread_local std::vector<Eigen::Index> miss;
     y.setZero(3 * mm);
     miss.clear();
@@ -344,14 +384,38 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     // rows decides.
     rhs.noalias() = vt.topRows(kk) * y;
     const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
-    u.resize(kk, nmiss);
-    for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
-    g.setIdentity(nmiss, nmiss);
-    g.selfadjointView<Eigen::Lower>().rankUpdate(u.transpose(), -1.0);
-    const Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt(g);
-    const Eigen::VectorXd dia = llt.matrixLLT().diagonal();
-    if (llt.info() == Eigen::Success && dia.minCoeff() > 1e-3) {
-        coef = rhs + u * llt.solve(u.transpose() * rhs);
+    // U and the factorization of I - U^T U depend only on the marker and
+    // which coordinates are unobserved: kept per thread, computed once for
+    // the frames of a gap that share them.
+    struct Factor {
+        Eigen::MatrixXd u;
+        Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+        bool woodbury = false;
+    };
+    thread_local std::unordered_map<std::string, Factor> cache;
+    thread_local std::uint64_t cache_owner = 0;
+    if (cache_owner != id_ || cache.size() > 512) {
+        cache.clear();
+        cache_owner = id_;
+    }
+    thread_local std::string key;
+    key.assign(reinterpret_cast<const char*>(&i), sizeof i);
+    key.append(reinterpret_cast<const char*>(&kk), sizeof kk);
+    key.append(reinterpret_cast<const char*>(miss.data()), miss.size() * sizeof(Eigen::Index));
+    auto found = cache.find(key);
+    if (found == cache.end()) {
+        Factor fac;
+        fac.u.resize(kk, nmiss);
+        for (Eigen::Index r = 0; r < nmiss; ++r) fac.u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
+        g.setIdentity(nmiss, nmiss);
+        g.selfadjointView<Eigen::Lower>().rankUpdate(fac.u.transpose(), -1.0);
+        fac.llt.compute(g);
+        fac.woodbury = fac.llt.info() == Eigen::Success && fac.llt.matrixLLT().diagonal().minCoeff() > 1e-3;
+        found = cache.emplace(key, std::move(fac)).first;
+    }
+    const Factor& fac = found->second;
+    if (fac.woodbury) {
+        coef = rhs + fac.u * fac.llt.solve(fac.u.transpose() * rhs);
     } else {
         std::vector<Eigen::Index> obs;
         for (Eigen::Index k = 0; k < mm; ++k)

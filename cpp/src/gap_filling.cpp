@@ -109,9 +109,10 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     const LocalPredictor pred(mesh, fm, wt);
     std::optional<detail::LocalPca> pca;
     std::optional<detail::GlobalPca> gpca, gpca_plain;
-    if (use_pca) pca.emplace(take, cols, pred);
-    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true);
-    if (method == "local") gpca_plain.emplace(take, cols, mesh, false);
+    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+    if (use_pca) pca.emplace(take, cols, pred, 0.95, 4000, threads);
+    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true, 0.99, 4000, threads);
+    if (method == "local") gpca_plain.emplace(take, cols, mesh, false, 0.99, 4000, threads);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
     using Mix = std::array<double, 6>;
@@ -134,9 +135,10 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
                 src.col(k) = take.at(static_cast<std::size_t>(e), cols[donors[k]]);
                 dst.col(k) = Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k]);
             }
-            const Eigen::Matrix4d t = Eigen::umeyama(src, dst, false);
-            const Eigen::Vector3d moved =
-                    t.topLeftCorner<3, 3>() * take.at(static_cast<std::size_t>(e), cols[i]) + t.topRightCorner<3, 1>();
+            Eigen::Matrix3d rot;
+            Eigen::Vector3d tr;
+            if (!fit_rigid(src, dst, &rot, &tr)) continue;
+            const Eigen::Vector3d moved = rot * take.at(static_cast<std::size_t>(e), cols[i]) + tr;
             // Linear blend across the gap: the nearer end counts more.
             const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);
             const double w = other < 0 ? 1.0 : std::abs(other - static_cast<double>(f));
@@ -277,7 +279,6 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     // Each gap's calibration is independent of the others': in parallel,
     // gathered in gap order.
     std::vector<std::optional<BlendGap>> per_gap(gaps.size());
-    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
     for (std::size_t gi = 0; gi < gaps.size(); ++gi) {
         const Gap& g = gaps[gi];

@@ -127,6 +127,18 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch_qcp(h, rotation); }
 
+bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::Matrix3d* rotation,
+               Eigen::Vector3d* translation) {
+    if (src.cols() < 3 || src.cols() != dst.cols() || !src.allFinite() || !dst.allFinite()) return false;
+    const Eigen::Vector3d cs = src.rowwise().mean(), cd = dst.rowwise().mean();
+    const Eigen::Matrix3d h = (src.colwise() - cs) * (dst.colwise() - cd).transpose();
+    Eigen::Matrix3d r;
+    if (!kabsch_qcp(h, &r)) return false;
+    *rotation = r;
+    *translation = cd - r * cs;
+    return true;
+}
+
 FrameMethod parse_frame_method(const std::string& name) {
     if (name == "fit") return FrameMethod::kFit;
     if (name == "lipman") return FrameMethod::kLipman;

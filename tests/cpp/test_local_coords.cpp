@@ -138,6 +138,30 @@ TEST(FitRotation, MatchesTheSvdSolution) {
     EXPECT_FALSE(fit_rotation(line * line.transpose(), &r));
 }
 
+TEST(FitRigid, MatchesUmeyama) {
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    for (int t = 0; t < 200; ++t) {
+        const int n = 3 + t % 40;
+        const Eigen::Matrix3Xd src = 50.0 * Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return u(rng); });
+        const Eigen::Matrix3d rot =
+                Eigen::AngleAxisd(M_PI * u(rng), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+        Eigen::Matrix3Xd dst = (rot * src).colwise() + Eigen::Vector3d(100.0 * u(rng), 20.0, -5.0);
+        dst += Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return u(rng); });
+        const Eigen::Matrix4d ref = Eigen::umeyama(src, dst, false);
+        Eigen::Matrix3d r;
+        Eigen::Vector3d tr;
+        ASSERT_TRUE(fit_rigid(src, dst, &r, &tr));
+        EXPECT_LT((r - ref.topLeftCorner<3, 3>()).norm(), 1e-9) << "case " << t;
+        EXPECT_LT((tr - ref.topRightCorner<3, 1>()).norm(), 1e-7) << "case " << t;
+    }
+    Eigen::Matrix3Xd two(3, 2);
+    two.setRandom();
+    Eigen::Matrix3d r;
+    Eigen::Vector3d tr;
+    EXPECT_FALSE(fit_rigid(two, two, &r, &tr));
+}
+
 TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
     // A bent, noisy face with holes: the batch (one fit per neighborhood,
     // downdated per marker) must give what predict gives marker by marker.

@@ -126,6 +126,13 @@ LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
 /// \return false for a collinear set (s2 <= 1e-9 s1), where R is not unique.
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation);
 
+/// The rigid motion (R, t) minimizing sum |dst_k - (R src_k + t)|^2 over
+/// the columns of two 3 x N sets (Horn / Umeyama without scaling, solved by
+/// fit_rotation about the centroids). \return false for fewer than 3
+/// points, a collinear set or non-finite input.
+bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::Matrix3d* rotation,
+               Eigen::Vector3d* translation);
+
 /// True when all three coordinates are finite.
 inline bool finite3(const double* p) {
     return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);

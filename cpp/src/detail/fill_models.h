@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <cstdint>
 #include <vector>
 
 #include "facecap_pcl/local_coords.h"
@@ -22,7 +23,7 @@ public:
     /// `columns` maps mesh markers to take columns. `variance` is the share
     /// of variance the kept components reach (0.95).
     LocalPca(const Take& take, const std::vector<int>& columns, const LocalPredictor& predictor,
-             double variance = 0.95, std::size_t max_training_frames = 4000);
+             double variance = 0.95, std::size_t max_training_frames = 4000, int threads = 1);
 
     /// Neighbor j's estimate of missing marker i: fit the components to the
     /// observed local coordinates of j's other present neighbors (ridge,
@@ -42,6 +43,9 @@ private:
     };
     const LocalPredictor* pred_;
     std::vector<Model> models_;
+    // Tells this model's factorizations apart in the per-thread cache of
+    // predict_from (a later model may live at the same address).
+    std::uint64_t id_;
 };
 
 /// PCA over the whole marker set, learned from the take's complete frames
@@ -54,7 +58,7 @@ private:
 class GlobalPca {
 public:
     GlobalPca(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh, bool stabilize,
-              double variance = 0.99, std::size_t max_training_frames = 4000);
+              double variance = 0.99, std::size_t max_training_frames = 4000, int threads = 1);
     bool ok() const { return ok_; }
     /// Marker i from the present markers of `positions` (#M by 3, mesh order).
     bool predict(int i, const double* positions, Eigen::Vector3d* out) const;
@@ -66,6 +70,7 @@ private:
     Eigen::Matrix3Xd mean_pose_;
     std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
     std::vector<Eigen::RowVectorXd> weight_;
+    std::uint64_t id_;  // for the per-thread cache of predict (see LocalPca::id_)
 };
 
 /// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear
