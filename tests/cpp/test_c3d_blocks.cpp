@@ -279,6 +279,19 @@ std::string make_c3d(const Spec& s) {
     return out;
 }
 
+// Writes the file `s` describes as `name` in `dir` and reads it both ways.
+Outcome read_spec(const TempDir& dir, const std::string& name, const Spec& s) {
+    testing::write_text(dir.file(name), make_c3d(s));
+    return expect_same_reading(dir.file(name));
+}
+
+// The frame count both readers find in that file (0, and a failure, if they refuse it).
+std::size_t frames_read(const TempDir& dir, const std::string& name, const Spec& s) {
+    const Outcome o = read_spec(dir, name, s);
+    EXPECT_TRUE(o.take) << name << ": " << o.error;
+    return o.take ? o.take->num_frames() : 0;
+}
+
 // --- reading: files of every kind, both ways -------------------------------------
 
 TEST(C3dBlocks, ReadsShippedAndCorpusFilesAsEzc3dObjectsDo) {
@@ -413,32 +426,22 @@ TEST(C3dBlocks, ReadsPast65535FramesToTheEndOfTheFile) {
     s.labels = {"A", "B"};
     s.frames = 70000;
     s.vicon = true;
-    testing::write_text(dir.file("long.c3d"), make_c3d(s));
-    Outcome o = expect_same_reading(dir.file("long.c3d"));
+    Outcome o = read_spec(dir, "long.c3d", s);
     ASSERT_TRUE(o.take) << o.error;
     EXPECT_EQ(o.take->num_frames(), 70000u);
     EXPECT_DOUBLE_EQ(o.take->at(69999, 1).x(), 10.0 + 0.25 * 69999);
-    // A last partial frame (padding) is not a frame.
-    s.trailing = 20;
     s.vicon = false;
-    testing::write_text(dir.file("padded.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("padded.c3d"));
-    ASSERT_TRUE(o.take) << o.error;
-    EXPECT_EQ(o.take->num_frames(), 70000u);
-    // 40000 frames: POINT:FRAMES is stored as int16 -25536 and read as uint16.
-    s.frames = 40000;
-    s.trailing = 0;
-    testing::write_text(dir.file("40k.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("40k.c3d"));
-    ASSERT_TRUE(o.take) << o.error;
-    EXPECT_EQ(o.take->num_frames(), 40000u);
-    // A header that counts 65535 and POINT:FRAMES 0: also to the end.
-    s.frames = 66000;
-    s.frames_param = 0;
-    testing::write_text(dir.file("h.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("h.c3d"));
-    ASSERT_TRUE(o.take) << o.error;
-    EXPECT_EQ(o.take->num_frames(), 66000u);
+    // {frames, trailing bytes, POINT:FRAMES (-1: as written)}:
+    //  - a last partial frame (padding) is not a frame;
+    //  - 40000 frames: POINT:FRAMES is stored as int16 -25536 and read as uint16;
+    //  - a header that counts 65535 and POINT:FRAMES 0: also to the end.
+    const int cases[3][3] = {{70000, 20, -1}, {40000, 0, -1}, {66000, 0, 0}};
+    for (const auto& c : cases) {
+        s.frames = static_cast<std::size_t>(c[0]);
+        s.trailing = static_cast<std::size_t>(c[1]);
+        if (c[2] >= 0) s.frames_param = c[2];
+        EXPECT_EQ(frames_read(dir, "f" + std::to_string(c[0]) + ".c3d", s), static_cast<std::size_t>(c[0]));
+    }
 }
 
 TEST(C3dBlocks, FrameCountsFromHeaderAndParameters) {
@@ -446,31 +449,23 @@ TEST(C3dBlocks, FrameCountsFromHeaderAndParameters) {
     Spec s;
     s.frames = 30;
     s.header_first = 101;  // first frame 100
-    testing::write_text(dir.file("a.c3d"), make_c3d(s));
-    Outcome o = expect_same_reading(dir.file("a.c3d"));
+    Outcome o = read_spec(dir, "a.c3d", s);
     ASSERT_TRUE(o.take) << o.error;
     EXPECT_EQ(o.take->first_frame(), 100);
     EXPECT_EQ(o.take->num_frames(), 30u);
     // More data than counted: the count wins.
     s.frames_param = 20;
     s.header_last = 120;
-    testing::write_text(dir.file("b.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("b.c3d"));
-    ASSERT_TRUE(o.take) << o.error;
-    EXPECT_EQ(o.take->num_frames(), 20u);
+    EXPECT_EQ(frames_read(dir, "b.c3d", s), 20u);
     // No POINT:FRAMES count, and the header's last frame before its first:
     // ezc3d reads to the end of the file.
     s.frames_param = 0;
     s.header_last = 50;
-    testing::write_text(dir.file("c.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("c.c3d"));
-    ASSERT_TRUE(o.take) << o.error;
-    EXPECT_EQ(o.take->num_frames(), 30u);
+    EXPECT_EQ(frames_read(dir, "c.c3d", s), 30u);
     // ezc3d refuses a float POINT:FRAMES.
     s = Spec();
     s.frames_param_float = true;
-    testing::write_text(dir.file("d.c3d"), make_c3d(s));
-    o = expect_same_reading(dir.file("d.c3d"));
+    o = read_spec(dir, "d.c3d", s);
     EXPECT_FALSE(o.take);
     EXPECT_NE(o.error.find("d.c3d"), std::string::npos) << o.error;
 }
@@ -483,16 +478,14 @@ TEST(C3dBlocks, RefusesDataSectionsShorterThanTheirCount) {
     s.analogs = 4;
     s.analog_sub = 10;
     s.cut = 10 * (2 * 16 + 40 * 4);
-    testing::write_text(dir.file("cut.c3d"), make_c3d(s));
-    Outcome o = expect_same_reading(dir.file("cut.c3d"));
+    Outcome o = read_spec(dir, "cut.c3d", s);
     EXPECT_FALSE(o.take);
     EXPECT_NE(o.error.find("cut.c3d: truncated C3D"), std::string::npos) << o.error;
     for (std::size_t cut : {std::size_t{1}, std::size_t{17}, std::size_t{3000}}) {
         s = Spec();
         s.frames = 100;
         s.cut = cut;
-        testing::write_text(dir.file("cut2.c3d"), make_c3d(s));
-        o = expect_same_reading(dir.file("cut2.c3d"));
+        o = read_spec(dir, "cut2.c3d", s);
         EXPECT_FALSE(o.take);
         EXPECT_NE(o.error.find("cut2.c3d"), std::string::npos) << o.error;
         EXPECT_NE(o.error.find("truncated C3D"), std::string::npos) << o.error;
