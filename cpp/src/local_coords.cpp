@@ -46,7 +46,7 @@ bool kabsch_eigen(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
 // no iteration on matrices: several times faster than the eigen solve above,
 // which still decides for nearly collinear neighborhoods (s2 / s1 below
 // 1e-4), where the eigenvalue gap that this method needs is small.
-bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
+bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
     const Eigen::Matrix3d b = h.transpose() * h;
     const double e1 = b.trace();
     const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
@@ -78,9 +78,12 @@ bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
     };
     const double c0 = det4(n);
     // The largest eigenvalue s1 + s2 + sign(det h) s3 is at most
-    // sqrt(3 (s1^2 + s2^2 + s3^2)); from above, Newton's steps on the quartic
-    // (all of whose roots are real) descend monotonically onto it.
+    // sqrt(3 (s1^2 + s2^2 + s3^2)), and at most `bound` when the caller
+    // gives (sum |a|^2 + sum |b|^2) / 2, which is tight for a nearly rigid
+    // set; from above, Newton's steps on the quartic (all of whose roots
+    // are real) descend monotonically onto it.
     double x = std::sqrt(3.0 * e1);
+    if (bound > 0.0 && bound < x) x = bound;
     for (int it = 0; it < 60; ++it) {
         const double x2 = x * x;
         const double p = (x2 + c2) * x2 + c1 * x + c0, dp = (4.0 * x2 + 2.0 * c2) * x + c1;
@@ -121,7 +124,9 @@ bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
     return true;
 }
 
-bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch_qcp(h, rotation); }
+bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
+    return kabsch_qcp(h, rotation, bound);
+}
 
 }  // namespace
 
@@ -131,9 +136,9 @@ bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::
                Eigen::Vector3d* translation) {
     if (src.cols() < 3 || src.cols() != dst.cols() || !src.allFinite() || !dst.allFinite()) return false;
     const Eigen::Vector3d cs = src.rowwise().mean(), cd = dst.rowwise().mean();
-    const Eigen::Matrix3d h = (src.colwise() - cs) * (dst.colwise() - cd).transpose();
+    const Eigen::Matrix3Xd a = src.colwise() - cs, b = dst.colwise() - cd;
     Eigen::Matrix3d r;
-    if (!kabsch_qcp(h, &r)) return false;
+    if (!kabsch_qcp(a * b.transpose(), &r, 0.5 * (a.squaredNorm() + b.squaredNorm()))) return false;
     *rotation = r;
     *translation = cd - r * cs;
     return true;
@@ -225,13 +230,16 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
         const Eigen::Vector3d pj = row(positions, j);
         const Eigen::Vector3d qj = ref.row(j).transpose();
         Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+        double g = 0.0;
         int used = 0;
         for (int k : nbrs) {
             if (k == exclude_a || k == exclude_b || !finite3(positions + 3 * k)) continue;
-            h.noalias() += (ref.row(k).transpose() - qj) * (row(positions, k) - pj).transpose();
+            const Eigen::Vector3d a = ref.row(k).transpose() - qj, b = row(positions, k) - pj;
+            h.noalias() += a * b.transpose();
+            g += a.squaredNorm() + b.squaredNorm();
             ++used;
         }
-        return used >= 2 && kabsch(h, rotation);
+        return used >= 2 && kabsch(h, rotation, 0.5 * g);
     }
     std::vector<int> subset;
     subset.reserve(nbrs.size());
@@ -367,9 +375,9 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             if (n < 2) continue;
             bool ok;
             if (present[t] && !target_in_frames) {
-                ok = kabsch(ki.transpose(), &r);
+                ok = kabsch(ki.transpose(), &r, 0.5 * (aai + bbi));
             } else {
-                if (have_full < 0) have_full = used >= 2 && kabsch(k.transpose(), &full);
+                if (have_full < 0) have_full = used >= 2 && kabsch(k.transpose(), &full, 0.5 * (aa + bb));
                 ok = have_full > 0;
                 r = full;
             }
