@@ -154,6 +154,29 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
     return {"take": info, "stages": [w, r]}
 
 
+def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0) -> Dict[str, Any]:
+    """The full clean (label, fill, denoise) of a long take (the clean
+    target): wall and CPU seconds, its own peak memory, and the RMS error
+    against the undamaged take."""
+    from . import longtake
+    from .pipeline import clean as clean_fn
+
+    clean_take, damaged = longtake.long_take(minutes, markers, seed)
+    mf = damaged.num_frames * damaged.num_markers
+    mesh = _core.MarkerMesh.from_take(clean_take)
+    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
+            "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count()}
+    cpu0 = time.process_time()
+    c = measure(f"clean (label, fill, denoise; {info['threads']} threads)",
+                lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
+    c["cpu_seconds"] = time.process_time() - cpu0
+    out = c.pop("_out").take.positions
+    err = np.linalg.norm(out - clean_take.positions, axis=2)
+    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
+    info["left_missing"] = int(np.isnan(err).sum())
+    return {"take": info, "stages": [c]}
+
+
 def table(result: Dict[str, Any]) -> str:
     t = result["take"]
     lines = [f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "

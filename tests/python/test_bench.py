@@ -47,3 +47,14 @@ def test_bench_runs_every_stage_and_compares_fills():
     assert result["take"]["clean_rms_mm"] < 2.0
     text = bench.table(result)
     assert "| fill method |" in text and "park2010" in text
+
+
+def test_clean_only_reports_the_whole_clean():
+    r = bench.clean_only(0.05, 41, threads=2)
+    (c,) = r["stages"]
+    assert c["stage"] == "clean (label, fill, denoise; 2 threads)"
+    assert c["seconds"] > 0 and c["cpu_seconds"] > 0 and c["peak_mb"] >= 0
+    # The clean is scored against the undamaged take: below the 1 mm noise, nothing left missing.
+    assert 0 < r["take"]["clean_rms_mm"] < 1.5
+    assert r["take"]["left_missing"] == 0
+    assert r["take"]["frames"] == 360 and r["take"]["markers"] == 41
