@@ -384,7 +384,7 @@ def denoise_variants(cutoff_hz: float) -> List[Tuple[str, Optional["fc.DenoiseOp
     return [
         ("noisy input", None),
         ("ours (butterworth on d, 5 it.)", fc.DenoiseOptions()),
-        ("ours, frames without the marker", fc.DenoiseOptions(target_in_frames=False)),
+        ("frames that leave the marker out", fc.DenoiseOptions(target_in_frames=False)),
         ("paper-exact (mean, 1 it., uniform)", fc.DenoiseOptions(kernel="mean", iterations=1, weighting="uniform")),
         ("mean, 5 it.", fc.DenoiseOptions(kernel="mean", iterations=5)),
         ("gaussian", fc.DenoiseOptions(kernel="gaussian")),
