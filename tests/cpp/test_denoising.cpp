@@ -81,6 +81,33 @@ TEST(Denoising, RemovesNoiseAndSpikes) {
     EXPECT_EQ(r.take.flag(10, 3), kCaptured | kFiltered);
 }
 
+TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
+    // target_in_frames changes only the smoothing rounds' fits: spikes are
+    // judged with fits that leave the marker out either way, and both
+    // remove the noise.
+    const Take truth = testing::make_face_take(400, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = truth;
+    std::mt19937 gen(9);
+    std::normal_distribution<double> n(0.0, 1.0);
+    for (double& v : noisy.positions()) v += n(gen);
+    for (std::size_t f = 50; f < 400; f += 70) noisy.at(f, f % 30) += Eigen::Vector3d(0.0, 11.0, 4.0);
+    DenoiseOptions with, without;
+    without.target_in_frames = false;
+    const DenoiseResult a = denoise(noisy, &mesh, with), b = denoise(noisy, &mesh, without);
+    ASSERT_EQ(a.report.spikes.size(), b.report.spikes.size());
+    EXPECT_GE(a.report.spikes.size(), 5u);
+    for (std::size_t k = 0; k < a.report.spikes.size(); ++k) {
+        EXPECT_EQ(a.report.spikes[k].marker, b.report.spikes[k].marker);
+        EXPECT_EQ(a.report.spikes[k].frame, b.report.spikes[k].frame);
+        EXPECT_DOUBLE_EQ(a.report.spikes[k].size, b.report.spikes[k].size);
+    }
+    EXPECT_LT(rms(a.take, truth), 0.7 * rms(noisy, truth));
+    EXPECT_LT(rms(b.take, truth), 0.7 * rms(noisy, truth));
+    // The rounds differ: the two results are not the same take.
+    EXPECT_GT(testing::max_abs_diff(a.take, b.take), 1e-6);
+}
+
 TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
     const Take truth = testing::make_face_take(600, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
