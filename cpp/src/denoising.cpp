@@ -74,6 +74,18 @@ void filtfilt_run(const std::vector<Biquad>& sos, const double* x, std::size_t n
     std::copy_n(e.begin() + static_cast<std::ptrdiff_t>(pad), n, y);
 }
 
+// The mean of the present values of x in [f - k, f + k] (NaN with none):
+// smooth_series(x, "mean", k)[f], for a few f.
+double window_mean(const std::vector<double>& x, std::size_t f, int k) {
+    const std::size_t a = f >= static_cast<std::size_t>(k) ? f - static_cast<std::size_t>(k) : 0;
+    const std::size_t b = std::min(x.size(), f + static_cast<std::size_t>(k) + 1);
+    double sum = 0.0;
+    std::size_t n = 0;
+    for (std::size_t g = a; g < b; ++g)
+        if (std::isfinite(x[g])) sum += x[g], ++n;
+    return n ? sum / static_cast<double>(n) : kNaN;
+}
+
 }  // namespace
 
 std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
@@ -222,12 +234,15 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     const std::size_t mm = cols.size();
     const LocalPredictor pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting));
     const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
-    // spike: samples judged spikes (the captured value then counts as
-    // missing); cap(f, i): the captured position in mesh order, or null.
-    std::vector<std::uint8_t> spike(nf * mm, 0);
+    // Per sample (mesh order), bits: kSpike, judged a spike (the captured
+    // value then counts as missing); kUpdated, changed by this round; kKept,
+    // changed by the last round accepted. cap(f, i): the captured position
+    // in mesh order, or null.
+    constexpr std::uint8_t kSpike = 1, kUpdated = 2, kKept = 4;
+    std::vector<std::uint8_t> state(nf * mm, 0);
     auto cap = [&](std::size_t f, std::size_t i) -> const double* {
         const double* p = take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
-        return spike[f * mm + i] || !finite3(p) ? nullptr : p;
+        return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
     };
     // cur: the positions the neighbors' estimates are taken from in this
     // round; est: the estimates p^, then the round's next positions.
@@ -389,7 +404,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 left.erase(worst);
                 accepted[q].push_back(sp);
                 // Only this thread touches frame f.
-                spike[f * mm + sp.i] = 1;
+                state[f * mm + sp.i] |= kSpike;
                 for (int c = 0; c < 3; ++c) cur[(f * mm + sp.i) * 3 + static_cast<std::size_t>(c)] = kNaN;
                 if (left.empty()) break;
                 compute_frame(f, false);
@@ -420,9 +435,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     // Per marker (in parallel), the next positions p^ + S(d) overwrite the
-    // estimates; `updated` marks the samples a round changed, `kept` those of
-    // the last round accepted.
-    std::vector<std::uint8_t> updated(nf * mm, 0), kept;
+    // estimates.
     std::vector<double> change_of(mm), changed_of(mm);
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
@@ -431,20 +444,21 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         if (round > 0) compute_all(nullptr, o.target_in_frames);
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t i = 0; i < mm; ++i) {
-            std::array<std::vector<double>, 3> series, smoothed;
-            for (int c = 0; c < 3; ++c) series[c].assign(nf, kNaN);
+            // d per coordinate, then smoothed in its place (the smoothed d).
+            std::array<std::vector<double>, 3> smoothed;
+            for (int c = 0; c < 3; ++c) smoothed[c].assign(nf, kNaN);
             Eigen::Vector3d di;
             for (std::size_t f = 0; f < nf; ++f)
                 if (local_d(f, i, &di))
-                    for (int c = 0; c < 3; ++c) series[c][f] = di(c);
+                    for (int c = 0; c < 3; ++c) smoothed[c][f] = di(c);
             for (int c = 0; c < 3; ++c) {
-                smoothed[c] = smooth(series[c]);
+                std::vector<double> sm = smooth(smoothed[c]);
                 if (kernel == "butterworth") {
                     // filtfilt leaves spike frames (NaN) empty: bridge them from the run ends.
-                    const std::vector<double> bridge = smooth_series(series[c], "mean", std::max(k, 2));
                     for (std::size_t f = 0; f < nf; ++f)
-                        if (!std::isfinite(smoothed[c][f])) smoothed[c][f] = bridge[f];
+                        if (!std::isfinite(sm[f])) sm[f] = window_mean(smoothed[c], f, std::max(k, 2));
                 }
+                smoothed[c].swap(sm);
             }
             double change = 0.0, changed = 0.0;
             for (std::size_t f = 0; f < nf; ++f) {
@@ -453,7 +467,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 const Eigen::Vector3d db(smoothed[0][f], smoothed[1][f], smoothed[2][f]);
                 const bool ok = take.present(f, static_cast<std::size_t>(cols[i])) && std::isfinite(nx[0]) &&
                                 std::isfinite(db(0));
-                updated[f * mm + i] = ok;
+                std::uint8_t& st = state[f * mm + i];
+                st = static_cast<std::uint8_t>(ok ? (st | kUpdated) : (st & ~kUpdated));
                 if (!ok) {
                     std::copy_n(cu, 3, nx);
                     continue;
@@ -478,7 +493,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         if (round >= 2 && change > last_change) break;
         last_change = change;
         cur.swap(est);
-        kept = updated;
+        for (std::uint8_t& st : state)
+            st = static_cast<std::uint8_t>((st & kUpdated) ? (st | kKept) : (st & ~kKept));
         rep.iterations = round + 1;
     }
     // The result, written over the captured data.
@@ -486,8 +502,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         for (std::size_t i = 0; i < mm; ++i) {
             const std::size_t m = static_cast<std::size_t>(cols[i]);
             if (!take.present(f, m)) continue;
-            const bool is_spike = spike[f * mm + i];
-            if (!kept[f * mm + i]) {
+            const bool is_spike = state[f * mm + i] & kSpike;
+            if (!(state[f * mm + i] & kKept)) {
                 if (is_spike) {
                     take.at(f, m).setConstant(kNaN);
                     take.flags()[f * nm + m] = 0;
