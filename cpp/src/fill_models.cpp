@@ -124,7 +124,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     };
     thread_local std::unordered_map<std::uint64_t, Factor> cache;
     thread_local std::uint64_t cache_owner = 0;
-    if (cache_owner != id_ || cache.size() > 4096) {
+    if (cache_owner != id_ || cache.size() > 1024) {
         cache.clear();
         cache_owner = id_;
     }

@@ -116,6 +116,10 @@ bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double boun
         diag[k] = cofactor(k, k);
         if (std::abs(diag[k]) > top) top = std::abs(diag[k]), best = k;
     }
+    // adj = prod (x_k - x) q q^T over the other three eigenvalues: next to
+    // nothing when the largest is (nearly) double, where the rotation is
+    // not well defined and the eigen solve decides.
+    if (!(top > 1e-12 * x * x * x)) return kabsch_eigen(h, rotation);
     double q[4];
     for (int k = 0; k < 4; ++k) q[k] = k == best ? diag[k] : cofactor(best, k);
     const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
