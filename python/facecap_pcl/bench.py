@@ -167,7 +167,8 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
             "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count()}
     cpu0 = time.process_time()
-    c = measure(f"clean (label, fill, denoise; {info['threads']} threads)",
+    n = info["threads"]
+    c = measure(f"clean (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
                 lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
     c["cpu_seconds"] = time.process_time() - cpu0
     out = c.pop("_out").take.positions
@@ -175,6 +176,18 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
     info["left_missing"] = int(np.isnan(err).sum())
     return {"take": info, "stages": [c]}
+
+
+def clean_table(result: Dict[str, Any]) -> str:
+    """Markdown for a clean_only result."""
+    t, c = result["take"], result["stages"][0]
+    return "\n".join([
+        f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB; "
+        f"`pipeline.clean` with the default options on {t['threads']} threads.", "",
+        "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
+        f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | {t['left_missing']} |", ""])
 
 
 def table(result: Dict[str, Any]) -> str:

@@ -237,9 +237,13 @@ def cmd_animate(args) -> int:
 def cmd_bench(args) -> int:
     from . import bench
 
-    result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
-                       threads=args.threads)
-    print(bench.table(result), end="")
+    if args.clean_only:
+        result = bench.clean_only(args.minutes, args.markers, threads=args.threads)
+        print(bench.clean_table(result), end="")
+    else:
+        result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
+                           threads=args.threads)
+        print(bench.table(result), end="")
     if args.json:
         write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
     return 0
@@ -403,6 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=int, default=56, help="41, 56 or up to 200 (default 56)")
     p.add_argument("--fill-methods", nargs="+", metavar="M", help="fill methods and peers to compare")
     p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores)")
+    p.add_argument("--clean-only", action="store_true",
+                   help="time only the full clean, with its CPU time, memory and error (for long takes)")
     p.add_argument("--json", help="also write the results here")
     p.set_defaults(func=cmd_bench)
 

@@ -58,3 +58,17 @@ def test_clean_only_reports_the_whole_clean():
     assert 0 < r["take"]["clean_rms_mm"] < 1.5
     assert r["take"]["left_missing"] == 0
     assert r["take"]["frames"] == 360 and r["take"]["markers"] == 41
+
+
+def test_cli_bench_clean_only(tmp_path, capsys):
+    from facecap_pcl.cli import main
+
+    out = tmp_path / "clean.json"
+    assert main(["bench", "--minutes", "0.05", "--markers", "41", "--clean-only", "--threads", "1",
+                 "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| clean (label, fill, denoise; 1 thread) |" in text and "RMS error, mm" in text
+    import json
+
+    saved = json.loads(out.read_text())
+    assert saved["take"]["left_missing"] == 0 and saved["stages"][0]["cpu_seconds"] > 0
