@@ -60,13 +60,19 @@ TEST(Denoising, GlobalButterworthBreaksTheShapeUnderRotationButLocalDoesNot) {
     EXPECT_GT(e_global, 1e-3);
 }
 
+// `truth` with 1 mm Gaussian noise on every coordinate.
+Take with_noise(const Take& truth, unsigned seed) {
+    Take noisy = truth;
+    std::mt19937 gen(seed);
+    std::normal_distribution<double> n(0.0, 1.0);
+    for (double& v : noisy.positions()) v += n(gen);
+    return noisy;
+}
+
 TEST(Denoising, RemovesNoiseAndSpikes) {
     const Take truth = testing::make_face_take(600, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = truth;
-    std::mt19937 gen(5);
-    std::normal_distribution<double> n(0.0, 1.0);
-    for (double& v : noisy.positions()) v += n(gen);
+    Take noisy = with_noise(truth, 5);
     const std::size_t spike_f = 300, spike_m = 14;
     noisy.at(spike_f, spike_m) += Eigen::Vector3d(12.0, 0.0, 0.0);
     const DenoiseResult r = denoise(noisy, &mesh, {});
@@ -87,10 +93,7 @@ TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
     // remove the noise.
     const Take truth = testing::make_face_take(400, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = truth;
-    std::mt19937 gen(9);
-    std::normal_distribution<double> n(0.0, 1.0);
-    for (double& v : noisy.positions()) v += n(gen);
+    Take noisy = with_noise(truth, 9);
     for (std::size_t f = 50; f < 400; f += 70) noisy.at(f, f % 30) += Eigen::Vector3d(0.0, 11.0, 4.0);
     DenoiseOptions with, without;
     without.target_in_frames = false;
@@ -111,10 +114,7 @@ TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
 TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
     const Take truth = testing::make_face_take(600, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = truth;
-    std::mt19937 gen(11);
-    std::normal_distribution<double> n(0.0, 1.0);
-    for (double& v : noisy.positions()) v += n(gen);
+    Take noisy = with_noise(truth, 11);
     for (std::size_t f = 100; f < 600; f += 37) noisy.at(f, f % noisy.num_markers()) += Eigen::Vector3d(0.0, 15.0, 0.0);
     for (std::size_t f = 200; f < 260; ++f) noisy.at(f, 5).setConstant(std::nan(""));
     DenoiseOptions one, four;
