@@ -154,18 +154,21 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
     return {"take": info, "stages": [w, r]}
 
 
-def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0) -> Dict[str, Any]:
+def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0,
+               fragments: bool = False) -> Dict[str, Any]:
     """The full clean (label, fill, denoise) of a long take (the clean
     target): wall and CPU seconds, its own peak memory, and the RMS error
-    against the undamaged take."""
+    against the undamaged take. With `fragments`, the occluded samples also
+    come back as unlabeled fragments for the labeling to re-attach."""
     from . import longtake
     from .pipeline import clean as clean_fn
 
-    clean_take, damaged = longtake.long_take(minutes, markers, seed)
+    clean_take, damaged = longtake.long_take(minutes, markers, seed, fragments=fragments)
     mf = damaged.num_frames * damaged.num_markers
     mesh = _core.MarkerMesh.from_take(clean_take)
     info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
-            "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count()}
+            "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count(),
+            "fragments": damaged.num_unlabeled}
     cpu0 = time.process_time()
     n = info["threads"]
     c = measure(f"clean (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
@@ -182,7 +185,8 @@ def clean_table(result: Dict[str, Any]) -> str:
     """Markdown for a clean_only result."""
     t, c = result["take"], result["stages"][0]
     return "\n".join([
-        f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB; "
+        f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB, "
+        f"{t.get('fragments', 0)} unlabeled fragments; "
         f"`pipeline.clean` with the default options on {t['threads']} threads.", "",
         "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing |",
         "| --- | --- | --- | --- | --- | --- | --- |",

@@ -238,7 +238,7 @@ def cmd_bench(args) -> int:
     from . import bench
 
     if args.clean_only:
-        result = bench.clean_only(args.minutes, args.markers, threads=args.threads)
+        result = bench.clean_only(args.minutes, args.markers, threads=args.threads, fragments=args.fragments)
         print(bench.clean_table(result), end="")
     else:
         result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
@@ -409,6 +409,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores)")
     p.add_argument("--clean-only", action="store_true",
                    help="time only the full clean, with its CPU time, memory and error (for long takes)")
+    p.add_argument("--fragments", action="store_true",
+                   help="with --clean-only: the occluded samples also come back as unlabeled fragments")
     p.add_argument("--json", help="also write the results here")
     p.set_defaults(func=cmd_bench)
 

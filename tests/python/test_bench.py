@@ -65,10 +65,12 @@ def test_cli_bench_clean_only(tmp_path, capsys):
 
     out = tmp_path / "clean.json"
     assert main(["bench", "--minutes", "0.05", "--markers", "41", "--clean-only", "--threads", "1",
-                 "--json", str(out)]) == 0
+                 "--fragments", "--json", str(out)]) == 0
     text = capsys.readouterr().out
     assert "| clean (label, fill, denoise; 1 thread) |" in text and "RMS error, mm" in text
     import json
 
     saved = json.loads(out.read_text())
     assert saved["take"]["left_missing"] == 0 and saved["stages"][0]["cpu_seconds"] > 0
+    # The fragments were re-attached: the clean is as good as without them.
+    assert saved["take"]["fragments"] > 0 and saved["take"]["clean_rms_mm"] < 1.5
