@@ -248,11 +248,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // round; est: the estimates p^, then the round's next positions.
     std::vector<double> cur(nf * mm * 3), est(nf * mm * 3, kNaN);
 #pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t f = 0; f < nf; ++f)
-        for (std::size_t i = 0; i < mm; ++i) {
-            const double* p = take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
-            std::copy_n(p, 3, &cur[(f * mm + i) * 3]);
-        }
+    for (std::size_t f = 0; f < nf; ++f) gather_frame(take, cols, f, &cur[f * mm * 3]);
     // The head's rotation per frame (all present markers onto the reference).
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
     // in global axes while the head turns would shrink it, and the clean

@@ -46,7 +46,7 @@ bool kabsch_eigen(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
 // no iteration on matrices: several times faster than the eigen solve above,
 // which still decides for nearly collinear neighborhoods (s2 / s1 below
 // 1e-4), where the eigenvalue gap that this method needs is small.
-bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
+bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
     const Eigen::Matrix3d b = h.transpose() * h;
     const double e1 = b.trace();
     const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
@@ -128,13 +128,9 @@ bool kabsch_qcp(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double boun
     return true;
 }
 
-bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
-    return kabsch_qcp(h, rotation, bound);
-}
-
 }  // namespace
 
-bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch_qcp(h, rotation); }
+bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
 
 bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::Matrix3d* rotation,
                Eigen::Vector3d* translation) {
@@ -142,7 +138,7 @@ bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::
     const Eigen::Vector3d cs = src.rowwise().mean(), cd = dst.rowwise().mean();
     const Eigen::Matrix3Xd a = src.colwise() - cs, b = dst.colwise() - cd;
     Eigen::Matrix3d r;
-    if (!kabsch_qcp(a * b.transpose(), &r, 0.5 * (a.squaredNorm() + b.squaredNorm()))) return false;
+    if (!kabsch(a * b.transpose(), &r, 0.5 * (a.squaredNorm() + b.squaredNorm()))) return false;
     *rotation = r;
     *translation = cd - r * cs;
     return true;
@@ -167,12 +163,16 @@ std::string to_string(NeighborWeighting weighting) {
     return weighting == NeighborWeighting::kUniform ? "uniform" : "residual";
 }
 
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
-                  std::vector<double>& out) {
-    out.resize(columns.size() * 3);
+void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out) {
     const double* src = take.positions_data() + f * take.num_markers() * 3;
     for (std::size_t i = 0; i < columns.size(); ++i)
         for (int c = 0; c < 3; ++c) out[i * 3 + c] = src[columns[i] * 3 + c];
+}
+
+void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
+                  std::vector<double>& out) {
+    out.resize(columns.size() * 3);
+    gather_frame(take, columns, f, out.data());
 }
 
 LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
@@ -343,7 +343,7 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         const Eigen::Vector3d qj = ref.row(static_cast<Eigen::Index>(j)).transpose();
         a.assign(nbrs.size(), Eigen::Vector3d::Zero());
         b.assign(nbrs.size(), Eigen::Vector3d::Zero());
-        Eigen::Matrix3d k = Eigen::Matrix3d::Zero();  // sum of b a^T
+        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();  // sum of a b^T, as in relative_rotation
         Eigen::Vector3d sa = Eigen::Vector3d::Zero(), sb = Eigen::Vector3d::Zero();
         double aa = 0.0, bb = 0.0;
         int used = 0;
@@ -354,7 +354,7 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             present[t] = 1;
             a[t] = ref.row(q).transpose() - qj;
             b[t] = row(positions, q) - row(positions, static_cast<int>(j));
-            k.noalias() += b[t] * a[t].transpose();
+            h.noalias() += a[t] * b[t].transpose();
             sa += a[t], sb += b[t];
             aa += a[t].squaredNorm(), bb += b[t].squaredNorm();
             ++used;
@@ -366,12 +366,12 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             const int i = nbrs[t];
             if (want && !want[i]) continue;
             // The fit of j's neighbors other than i.
-            Eigen::Matrix3d ki = k, r;
+            Eigen::Matrix3d hi = h, r;
             Eigen::Vector3d sai = sa, sbi = sb;
             double aai = aa, bbi = bb;
             int n = used;
             if (present[t]) {
-                ki.noalias() -= b[t] * a[t].transpose();
+                hi.noalias() -= a[t] * b[t].transpose();
                 sai -= a[t], sbi -= b[t];
                 aai -= a[t].squaredNorm(), bbi -= b[t].squaredNorm();
                 --n;
@@ -379,9 +379,9 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             if (n < 2) continue;
             bool ok;
             if (present[t] && !target_in_frames) {
-                ok = kabsch(ki.transpose(), &r, 0.5 * (aai + bbi));
+                ok = kabsch(hi, &r, 0.5 * (aai + bbi));
             } else {
-                if (have_full < 0) have_full = used >= 2 && kabsch(k.transpose(), &full, 0.5 * (aa + bb));
+                if (have_full < 0) have_full = used >= 2 && kabsch(h, &full, 0.5 * (aa + bb));
                 ok = have_full > 0;
                 r = full;
             }
@@ -394,7 +394,7 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             double w = 1.0;
             if (weighted) {
                 // Mean squared residual of the fit about the centroids, from the moments.
-                const double ss = bbi + aai - 2.0 * (r.transpose() * ki).trace() - (n + 1) * (cb - r * ca).squaredNorm();
+                const double ss = bbi + aai - 2.0 * (hi * r).trace() - (n + 1) * (cb - r * ca).squaredNorm();
                 w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
             }
             sum[i] += w * est;

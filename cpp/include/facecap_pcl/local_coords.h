@@ -141,5 +141,7 @@ inline bool finite3(const double* p) {
 /// Copies frame f of `take` into #M by 3 mesh order (`out` is resized).
 void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
                   std::vector<double>& out);
+/// The same into `out`, which holds #M x 3 values.
+void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out);
 
 }  // namespace facecap_pcl
