@@ -49,10 +49,24 @@ std::uint64_t next_model_id() {
     return next++;
 }
 
+// The calling thread's cache of one model's factorizations (`owner`, its
+// id): emptied when another model asks for it, or when it holds more than
+// `capacity` entries.
+template <typename Key, typename Factor>
+std::unordered_map<Key, Factor>& factor_cache(std::uint64_t owner, std::size_t capacity) {
+    thread_local std::unordered_map<Key, Factor> cache;
+    thread_local std::uint64_t cache_owner = 0;
+    if (cache_owner != owner || cache.size() > capacity) {
+        cache.clear();
+        cache_owner = owner;
+    }
+    return cache;
+}
+
 }  // namespace
 
-LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPredictor& pred,
-                   double variance, std::size_t max_frames, int threads)
+LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPredictor& pred, int threads,
+                   double variance, std::size_t max_frames)
     : pred_(&pred), models_(cols.size()), id_(next_model_id()) {
     const MarkerMesh& mesh = pred.mesh();
     // One model per marker, each from its own frames: in parallel.
@@ -122,12 +136,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
         Eigen::MatrixXd u;                   // n_obs by kk
         Eigen::LDLT<Eigen::MatrixXd> ldlt;  // of u^T u + lambda I
     };
-    thread_local std::unordered_map<std::uint64_t, Factor> cache;
-    thread_local std::uint64_t cache_owner = 0;
-    if (cache_owner != id_ || cache.size() > 1024) {
-        cache.clear();
-        cache_owner = id_;
-    }
+    auto& cache = factor_cache<std::uint64_t, Factor>(id_, 1024);
     const bool cacheable = nb.size() <= 32 && j < (1 << 24);
     const std::uint64_t key = (static_cast<std::uint64_t>(j) << 32) | mask;
     Factor local;
@@ -280,7 +289,7 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
 }  // namespace
 
 GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
-                     double variance, std::size_t max_frames, int threads)
+                     int threads, double variance, std::size_t max_frames)
     : stabilize_(stabilize), id_(next_model_id()) {
     const std::size_t nf = take.num_frames(), mm = cols.size();
     std::vector<std::size_t> complete;
@@ -356,7 +365,6 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
     thread_local Eigen::VectorXd y, rhs, coef;
-    thread_local Eigen::MatrixXd g;
     thread_local std::vector<Eigen::Index> miss;
     y.setZero(3 * mm);
     miss.clear();
@@ -392,12 +400,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
         bool woodbury = false;
     };
-    thread_local std::unordered_map<std::string, Factor> cache;
-    thread_local std::uint64_t cache_owner = 0;
-    if (cache_owner != id_ || cache.size() > 512) {
-        cache.clear();
-        cache_owner = id_;
-    }
+    auto& cache = factor_cache<std::string, Factor>(id_, 512);
     thread_local std::string key;
     key.assign(reinterpret_cast<const char*>(&i), sizeof i);
     key.append(reinterpret_cast<const char*>(&kk), sizeof kk);
@@ -407,7 +410,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         Factor fac;
         fac.u.resize(kk, nmiss);
         for (Eigen::Index r = 0; r < nmiss; ++r) fac.u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
-        g.setIdentity(nmiss, nmiss);
+        Eigen::MatrixXd g = Eigen::MatrixXd::Identity(nmiss, nmiss);
         g.selfadjointView<Eigen::Lower>().rankUpdate(fac.u.transpose(), -1.0);
         fac.llt.compute(g);
         fac.woodbury = fac.llt.info() == Eigen::Success && fac.llt.matrixLLT().diagonal().minCoeff() > 1e-3;

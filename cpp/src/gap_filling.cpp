@@ -110,9 +110,9 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     std::optional<detail::LocalPca> pca;
     std::optional<detail::GlobalPca> gpca, gpca_plain;
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
-    if (use_pca) pca.emplace(take, cols, pred, 0.95, 4000, threads);
-    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true, 0.99, 4000, threads);
-    if (method == "local") gpca_plain.emplace(take, cols, mesh, false, 0.99, 4000, threads);
+    if (use_pca) pca.emplace(take, cols, pred, threads);
+    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true, threads);
+    if (method == "local") gpca_plain.emplace(take, cols, mesh, false, threads);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
     using Mix = std::array<double, 6>;

@@ -20,10 +20,11 @@ namespace detail {
 /// where j and all its neighbors are present (METHOD-PH2006 §1.2).
 class LocalPca {
 public:
-    /// `columns` maps mesh markers to take columns. `variance` is the share
-    /// of variance the kept components reach (0.95).
-    LocalPca(const Take& take, const std::vector<int>& columns, const LocalPredictor& predictor,
-             double variance = 0.95, std::size_t max_training_frames = 4000, int threads = 1);
+    /// `columns` maps mesh markers to take columns; the per-marker models are
+    /// built on `threads` threads. `variance` is the share of variance the
+    /// kept components reach (0.95).
+    LocalPca(const Take& take, const std::vector<int>& columns, const LocalPredictor& predictor, int threads = 1,
+             double variance = 0.95, std::size_t max_training_frames = 4000);
 
     /// Neighbor j's estimate of missing marker i: fit the components to the
     /// observed local coordinates of j's other present neighbors (ridge,
@@ -57,8 +58,9 @@ private:
 /// markers, so that the components model expression, not head motion.
 class GlobalPca {
 public:
+    /// The per-marker bases are built on `threads` threads.
     GlobalPca(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh, bool stabilize,
-              double variance = 0.99, std::size_t max_training_frames = 4000, int threads = 1);
+              int threads = 1, double variance = 0.99, std::size_t max_training_frames = 4000);
     bool ok() const { return ok_; }
     /// Marker i from the present markers of `positions` (#M by 3, mesh order).
     bool predict(int i, const double* positions, Eigen::Vector3d* out) const;
