@@ -25,7 +25,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=1.0)
     ap.add_argument("--markers", type=int, default=41, help="41, 56 or up to 200")
-    ap.add_argument("--fragments", action="store_true", help="unlabeled fragments too (<= 10 minutes)")
+    ap.add_argument("--fragments", action="store_true", help="unlabeled fragments too")
     ap.add_argument("--clean", action="store_true", help="write the undamaged take instead")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("-o", "--output", required=True, help=".c3d, .trc or .csv")

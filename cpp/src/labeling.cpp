@@ -6,6 +6,7 @@
 #include <pcl/kdtree/kdtree_flann.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <map>
@@ -109,7 +110,8 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
     if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
     check_coordinates(take, "label");
-    LabelResult result{take, {}};
+    // The fragments are read from `take`; `out` gets back the ones nobody took.
+    LabelResult result{take.without_unlabeled(), {}};
     Take& out = result.take;
     LabelReport& rep = result.report;
     std::optional<MarkerMesh> own;
@@ -121,21 +123,20 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     const double thr = o.threshold_ratio * mesh.mean_edge_length();
     const double accept = o.accept_ratio * mesh.mean_edge_length();
     rep.threshold = thr;
-    if (o.fix_swaps)
-        rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors,
-                              o.threads > 0 ? o.threads : omp_get_max_threads());
+    const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
+    if (o.fix_swaps) rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors, threads);
 
     std::vector<Fragment> frags;
     for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {
         Fragment fr;
         fr.column = u;
-        for (std::size_t f = 0; f < nf; ++f)
-            if (take.unlabeled_present(f, u)) fr.frames.push_back(f);
+        const Take::Span sp = take.unlabeled_span(u);
+        for (std::size_t f = sp.first; f < sp.end(); ++f)
+            if (finite3(sp.xyz + 3 * (f - sp.first))) fr.frames.push_back(f);
         if (!fr.frames.empty()) frags.push_back(std::move(fr));
     }
     const std::size_t stride =
             std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(o.probe_interval_s * take.rate())));
-    std::vector<double> pos;
     const long horizon = std::lround(o.continuity_s * take.rate());
     // Present frames of each mesh marker in `out`, refreshed every round.
     std::vector<std::vector<std::size_t>> present(mm);
@@ -204,6 +205,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         std::size_t n_eval = 0, n_out[2] = {0, 0};
         double sum[2] = {0.0, 0.0};
         Eigen::Vector3d p;
+        std::vector<double> pos;
         for (std::size_t g : fr.frames) {
             gather_frame(out, cols, g, pos);
             if (pred.predict(i, pos.data(), &p) < o.min_neighbors) continue;
@@ -248,51 +250,87 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             for (std::size_t k = 0; k < fr.frames.size(); k += stride) probes.insert(fr.frames[k]);
             probes.insert(fr.frames.back());
         }
-        std::set<std::pair<std::size_t, int>> tried;
-        std::vector<Proposal> proposals;
-        std::vector<int> frag_of_column(take.num_unlabeled(), -1);
-        for (std::size_t k = 0; k < frags.size(); ++k)
-            if (!frags[k].assigned) frag_of_column[frags[k].column] = static_cast<int>(k);
-        pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-        std::vector<int> hits;
-        std::vector<float> sqd;
         ProgressTicker ticker(progress, "label (round " + std::to_string(round + 1) + ")", probes.size());
-        std::size_t probe_no = 0;
-        for (std::size_t f : probes) {
-            ticker.tick(probe_no++);
-            FrameCloud cloud{pcl::PointCloud<pcl::PointXYZ>::Ptr(new pcl::PointCloud<pcl::PointXYZ>), {}};
-            for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {
-                if (frag_of_column[u] < 0 || !take.unlabeled_present(f, u)) continue;
-                const auto v = take.unlabeled_at(f, u);
-                cloud.cloud->push_back(pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()),
-                                                     static_cast<float>(v.z())));
-                cloud.ids.push_back(frag_of_column[u]);
+        // The unassigned fragments present at each probe frame, by column (a
+        // sweep over the probes in time order).
+        const std::vector<std::size_t> probe_frames(probes.begin(), probes.end());
+        std::vector<std::vector<std::size_t>> at_probe(probe_frames.size());
+        {
+            std::vector<std::size_t> order;
+            for (std::size_t k = 0; k < frags.size(); ++k)
+                if (!frags[k].assigned) order.push_back(k);
+            std::sort(order.begin(), order.end(),
+                      [&](std::size_t a, std::size_t b) { return frags[a].frames.front() < frags[b].frames.front(); });
+            std::vector<std::size_t> active;
+            std::size_t next = 0;
+            for (std::size_t q = 0; q < probe_frames.size(); ++q) {
+                const std::size_t f = probe_frames[q];
+                while (next < order.size() && frags[order[next]].frames.front() <= f) active.push_back(order[next++]);
+                active.erase(std::remove_if(active.begin(), active.end(),
+                                            [&](std::size_t k) { return frags[k].frames.back() < f; }),
+                             active.end());
+                for (std::size_t k : active)
+                    if (take.unlabeled_present(f, frags[k].column)) at_probe[q].push_back(k);
+                std::sort(at_probe[q].begin(), at_probe[q].end(),
+                          [&](std::size_t a, std::size_t b) { return frags[a].column < frags[b].column; });
             }
-            if (cloud.cloud->empty()) continue;
-            tree.setInputCloud(cloud.cloud);
-            gather_frame(out, cols, f, pos);
-            const std::vector<double> frame_pos = pos;
-            for (std::size_t i = 0; i < mm; ++i) {
-                if (finite3(&frame_pos[3 * i])) continue;
-                if (pred.present_neighbors(static_cast<int>(i), frame_pos.data()) < o.min_neighbors) continue;
-                Eigen::Vector3d p;
-                if (pred.predict(static_cast<int>(i), frame_pos.data(), &p) < o.min_neighbors) continue;
-                const Offset off = offset_for(static_cast<int>(i), f, f);
-                std::vector<int> found;
-                for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
-                    const pcl::PointXYZ q(static_cast<float>(e.x()), static_cast<float>(e.y()),
-                                          static_cast<float>(e.z()));
-                    if (tree.radiusSearch(q, thr, hits, sqd) > 0) found.insert(found.end(), hits.begin(), hits.end());
-                    if (off.f0 < 0 && off.f1 < 0) break;
+        }
+        // Per probe frame, in parallel: the (fragment, marker) pairs whose
+        // marker estimate has the fragment within the threshold, in the order
+        // the search finds them.
+        std::vector<std::vector<std::pair<std::size_t, int>>> found_at(probe_frames.size());
+        std::atomic<std::size_t> probes_done{0};
+#pragma omp parallel num_threads(threads)
+        {
+            pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+            std::vector<int> hits;
+            std::vector<float> sqd;
+            std::vector<double> frame_pos;
+#pragma omp for schedule(dynamic, 16)
+            for (std::size_t q = 0; q < probe_frames.size(); ++q) {
+                if (omp_get_thread_num() == 0) ticker.tick(probes_done.load());
+                ++probes_done;
+                if (at_probe[q].empty()) continue;
+                const std::size_t f = probe_frames[q];
+                pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+                for (std::size_t k : at_probe[q]) {
+                    const Eigen::Vector3d v = take.unlabeled_at(f, frags[k].column);
+                    cloud->push_back(pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()),
+                                                   static_cast<float>(v.z())));
                 }
-                for (int h : found) {
-                    const std::size_t fk = static_cast<std::size_t>(cloud.ids[h]);
-                    if (!tried.insert({fk, static_cast<int>(i)}).second) continue;
-                    const Evaluation ev = evaluate(frags[fk], static_cast<int>(i));
-                    note(frags[fk], static_cast<int>(i), ev);
-                    if (ev.ok) proposals.push_back({ev.mean, fk, static_cast<int>(i)});
+                tree.setInputCloud(cloud);
+                gather_frame(out, cols, f, frame_pos);
+                for (std::size_t i = 0; i < mm; ++i) {
+                    const int mi = static_cast<int>(i);
+                    if (finite3(&frame_pos[3 * i])) continue;
+                    if (pred.present_neighbors(mi, frame_pos.data()) < o.min_neighbors) continue;
+                    Eigen::Vector3d p;
+                    if (pred.predict(mi, frame_pos.data(), &p) < o.min_neighbors) continue;
+                    const Offset off = offset_for(mi, f, f);
+                    for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
+                        const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()),
+                                               static_cast<float>(e.z()));
+                        if (tree.radiusSearch(pt, thr, hits, sqd) > 0)
+                            for (int h : hits) found_at[q].emplace_back(at_probe[q][static_cast<std::size_t>(h)], mi);
+                        if (off.f0 < 0 && off.f1 < 0) break;
+                    }
                 }
             }
+        }
+        // Each pair once, in probe order; judged over the fragment's whole
+        // span in parallel, then noted and proposed in that order.
+        std::set<std::pair<std::size_t, int>> tried;
+        std::vector<std::pair<std::size_t, int>> pairs;
+        for (const auto& found : found_at)
+            for (const auto& pair : found)
+                if (tried.insert(pair).second) pairs.push_back(pair);
+        std::vector<Evaluation> evals(pairs.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+        for (std::size_t k = 0; k < pairs.size(); ++k) evals[k] = evaluate(frags[pairs[k].first], pairs[k].second);
+        std::vector<Proposal> proposals;
+        for (std::size_t k = 0; k < pairs.size(); ++k) {
+            note(frags[pairs[k].first], pairs[k].second, evals[k]);
+            if (evals[k].ok) proposals.push_back({evals[k].mean, pairs[k].first, pairs[k].second});
         }
         // The best total fit wins a contested fragment or marker.
         std::sort(proposals.begin(), proposals.end(), [](const Proposal& a, const Proposal& b) {
@@ -309,7 +347,6 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             for (std::size_t g : fr.frames) {
                 out.at(g, m) = take.unlabeled_at(g, fr.column);
                 out.flags()[g * nm + m] = kLabeled;
-                out.unlabeled_at(g, fr.column).setConstant(kNaN);
             }
             fr.assigned = true;
             ++applied;
@@ -320,12 +357,10 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         if (applied == 0) break;
     }
     // Keep only the fragments nobody took.
-    std::vector<std::string> keep_names;
     std::vector<std::size_t> keep;
     for (const Fragment& fr : frags)
         if (!fr.assigned) {
             keep.push_back(fr.column);
-            keep_names.push_back(take.unlabeled_names()[fr.column]);
             LabelRejection rj;
             rj.fragment = take.unlabeled_names()[fr.column];
             rj.first = fr.frames.front();
@@ -336,11 +371,10 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             rj.nearest_mean_distance = fr.nearest_mean;
             rep.rejections.push_back(rj);
         }
-    std::vector<double> rest(nf * keep.size() * 3);
-    for (std::size_t f = 0; f < nf; ++f)
-        for (std::size_t k = 0; k < keep.size(); ++k)
-            for (int c = 0; c < 3; ++c) rest[(f * keep.size() + k) * 3 + c] = take.unlabeled_at(f, keep[k])(c);
-    out.set_unlabeled(std::move(rest), std::move(keep_names));
+    for (std::size_t u : keep) {
+        const Take::Span sp = take.unlabeled_span(u);
+        out.add_unlabeled(take.unlabeled_names()[u], sp.first, std::vector<double>(sp.xyz, sp.xyz + 3 * sp.length));
+    }
     return result;
 }
 

@@ -15,7 +15,7 @@ void check_frame(const Take& take, std::size_t f) {
                                 std::to_string(take.num_frames()) + " frames)");
 }
 
-void push(FrameCloud& out, const Eigen::Map<const Eigen::Vector3d>& p, int id) {
+void push(FrameCloud& out, const Eigen::Vector3d& p, int id) {
     out.cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()),
                                        static_cast<float>(p.y()),
                                        static_cast<float>(p.z())));

@@ -140,33 +140,138 @@ void Take::mark_present_as_captured() {
         }
 }
 
-std::size_t Take::add_unlabeled(const std::string& name) {
-    const std::size_t u_old = num_unlabeled();
-    std::vector<double> grown(frames_ * (u_old + 1) * 3, kNaN);
-    for (std::size_t f = 0; f < frames_; ++f)
-        std::copy_n(unlabeled_.data() + f * u_old * 3, u_old * 3, grown.data() + f * (u_old + 1) * 3);
-    std::vector<std::string> names = unlabeled_names_;
-    names.push_back(name);
-    check_names(names, "unlabeled");
-    unlabeled_ = std::move(grown);
-    unlabeled_names_ = std::move(names);
-    return u_old;
+namespace {
+
+bool finite_xyz(const double* p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
+
+}  // namespace
+
+std::size_t Take::add_unlabeled(const std::string& name) { return add_unlabeled(name, 0, {}); }
+
+std::size_t Take::add_unlabeled(const std::string& name, std::size_t first, std::vector<double> xyz) {
+    if (xyz.size() % 3 != 0)
+        throw std::invalid_argument("unlabeled fragment '" + name + "' has " + std::to_string(xyz.size()) +
+                                    " values, not a multiple of 3 (length x 3)");
+    const std::size_t length = xyz.size() / 3;
+    if (length > 0 && (first >= frames_ || length > frames_ - first))
+        throw std::invalid_argument("unlabeled fragment '" + name + "' spans frames " + std::to_string(first) +
+                                    " to " + std::to_string(first + length - 1) + ", past the take's " +
+                                    std::to_string(frames_) + " frames");
+    // One name against the others: a reader adds thousands of fragments.
+    if (!name.empty() && std::find(unlabeled_names_.begin(), unlabeled_names_.end(), name) != unlabeled_names_.end())
+        throw std::invalid_argument("duplicate unlabeled name '" + name + "'");
+    // Trim the span to its present samples.
+    std::size_t lo = 0, hi = length;
+    while (lo < hi && !finite_xyz(&xyz[3 * lo])) ++lo;
+    while (hi > lo && !finite_xyz(&xyz[3 * (hi - 1)])) --hi;
+    Fragment fr;
+    if (hi > lo) {
+        fr.first = first + lo;
+        if (lo > 0 || hi < length) xyz = std::vector<double>(xyz.begin() + 3 * lo, xyz.begin() + 3 * hi);
+        fr.xyz = std::move(xyz);
+        fr.xyz.shrink_to_fit();
+    }
+    unlabeled_.push_back(std::move(fr));
+    unlabeled_names_.push_back(name);
+    return unlabeled_names_.size() - 1;
 }
 
-void Take::set_unlabeled(std::vector<double> data, std::vector<std::string> names) {
-    if (data.size() != frames_ * names.size() * 3)
+void Take::set_unlabeled(const std::vector<double>& data, std::vector<std::string> names) {
+    const std::size_t nu = names.size();
+    if (data.size() != frames_ * nu * 3)
         throw std::invalid_argument(
                 "unlabeled data has " + std::to_string(data.size()) +
                 " values, expected frames x fragments x 3 = " +
-                std::to_string(frames_ * names.size() * 3));
+                std::to_string(frames_ * nu * 3));
     check_names(names, "unlabeled");
-    unlabeled_ = std::move(data);
+    std::vector<Fragment> frags(nu);
+    for (std::size_t u = 0; u < nu; ++u) {
+        std::size_t lo = 0, hi = frames_;
+        while (lo < hi && !finite_xyz(&data[(lo * nu + u) * 3])) ++lo;
+        while (hi > lo && !finite_xyz(&data[((hi - 1) * nu + u) * 3])) --hi;
+        frags[u].first = lo;
+        frags[u].xyz.resize((hi - lo) * 3);
+        for (std::size_t f = lo; f < hi; ++f) std::copy_n(&data[(f * nu + u) * 3], 3, &frags[u].xyz[(f - lo) * 3]);
+    }
+    unlabeled_ = std::move(frags);
     unlabeled_names_ = std::move(names);
 }
 
+void Take::keep_unlabeled(const std::vector<std::size_t>& columns) {
+    std::vector<Fragment> frags;
+    std::vector<std::string> names;
+    frags.reserve(columns.size());
+    for (std::size_t u : columns) {
+        if (u >= num_unlabeled()) throw std::out_of_range("no unlabeled fragment " + std::to_string(u));
+        names.push_back(unlabeled_names_[u]);
+        frags.push_back(unlabeled_[u]);
+    }
+    check_names(names, "unlabeled");
+    unlabeled_ = std::move(frags);
+    unlabeled_names_ = std::move(names);
+}
+
+std::vector<double> Take::unlabeled_dense() const {
+    const std::size_t nu = num_unlabeled();
+    std::vector<double> out(frames_ * nu * 3, kNaN);
+    for (std::size_t u = 0; u < nu; ++u) {
+        const Fragment& fr = unlabeled_[u];
+        for (std::size_t k = 0; k < fr.xyz.size() / 3; ++k)
+            std::copy_n(&fr.xyz[3 * k], 3, &out[((fr.first + k) * nu + u) * 3]);
+    }
+    return out;
+}
+
+Take::Span Take::unlabeled_span(std::size_t u) const {
+    const Fragment& fr = unlabeled_.at(u);
+    return Span{fr.first, fr.xyz.size() / 3, fr.xyz.data()};
+}
+
+Eigen::Vector3d Take::unlabeled_at(std::size_t f, std::size_t u) const {
+    const Fragment& fr = unlabeled_[u];
+    if (f < fr.first || f >= fr.first + fr.xyz.size() / 3) return Eigen::Vector3d::Constant(kNaN);
+    return Eigen::Map<const Eigen::Vector3d>(&fr.xyz[3 * (f - fr.first)]);
+}
+
 bool Take::unlabeled_present(std::size_t f, std::size_t u) const {
-    const double* p = &unlabeled_[(f * num_unlabeled() + u) * 3];
-    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+    const Fragment& fr = unlabeled_[u];
+    return f >= fr.first && f < fr.first + fr.xyz.size() / 3 && finite_xyz(&fr.xyz[3 * (f - fr.first)]);
+}
+
+void Take::set_unlabeled_at(std::size_t f, std::size_t u, const Eigen::Vector3d& xyz) {
+    if (f >= frames_) throw std::out_of_range("no frame " + std::to_string(f));
+    Fragment& fr = unlabeled_.at(u);
+    const std::size_t length = fr.xyz.size() / 3;
+    if (length == 0) {
+        fr.first = f;
+        fr.xyz.assign(3, kNaN);
+    } else if (f < fr.first) {
+        fr.xyz.insert(fr.xyz.begin(), 3 * (fr.first - f), kNaN);
+        fr.first = f;
+    } else if (f >= fr.first + length) {
+        fr.xyz.resize(3 * (f - fr.first + 1), kNaN);
+    }
+    Eigen::Map<Eigen::Vector3d>(&fr.xyz[3 * (f - fr.first)]) = xyz;
+}
+
+std::size_t Take::unlabeled_samples() const {
+    std::size_t n = 0;
+    for (const Fragment& fr : unlabeled_) n += fr.xyz.size() / 3;
+    return n;
+}
+
+Take Take::without_unlabeled() const {
+    Take out;
+    out.frames_ = frames_;
+    out.names_ = names_;
+    out.rate_ = rate_;
+    out.units_ = units_;
+    out.first_frame_ = first_frame_;
+    out.positions_ = positions_;
+    out.flags_ = flags_;
+    out.residuals_ = residuals_;
+    out.source_path_ = source_path_;
+    return out;
 }
 
 Take Take::to_units(const std::string& units) const {
@@ -175,7 +280,8 @@ Take Take::to_units(const std::string& units) const {
     const double s = millimetres_per_unit(units_) / millimetres_per_unit(target);
     if (s != 1.0) {
         for (double& v : out.positions_) v *= s;
-        for (double& v : out.unlabeled_) v *= s;
+        for (Fragment& fr : out.unlabeled_)
+            for (double& v : fr.xyz) v *= s;
     }
     out.units_ = target;
     return out;
@@ -218,16 +324,23 @@ void check_coordinates(const Take& take, const std::string& what) {
     const double limit = kMaxCoordinateMm / millimetres_per_unit(take.units());
     const std::size_t nm = take.num_markers(), nu = take.num_unlabeled();
     double v = 0.0;
-    for (std::size_t f = 0; f < take.num_frames(); ++f) {
-        std::size_t i = first_out_of_range(take.positions_data() + f * nm * 3, nm, limit, &v);
+    // The first frame with a fragment sample out of range; at that frame and
+    // before, markers are checked first, as a frame-by-frame scan would.
+    std::size_t bad_u = nu, bad_f = take.num_frames();
+    double bad_v = 0.0;
+    for (std::size_t u = 0; u < nu; ++u) {
+        const Take::Span sp = take.unlabeled_span(u);
+        const std::size_t k = first_out_of_range(sp.xyz, sp.length, limit, &v);
+        if (k < sp.length && sp.first + k < bad_f) bad_u = u, bad_f = sp.first + k, bad_v = v;
+    }
+    for (std::size_t f = 0; f < take.num_frames() && f <= bad_f; ++f) {
+        const std::size_t i = first_out_of_range(take.positions_data() + f * nm * 3, nm, limit, &v);
         if (i < nm)
             out_of_range(what, "marker '" + take.names()[i] + "'", " at frame " + std::to_string(f), v, take.units());
-        if (nu == 0) continue;
-        i = first_out_of_range(take.unlabeled().data() + f * nu * 3, nu, limit, &v);
-        if (i < nu)
-            out_of_range(what, "unlabeled fragment '" + take.unlabeled_names()[i] + "'",
-                         " at frame " + std::to_string(f), v, take.units());
     }
+    if (bad_u < nu)
+        out_of_range(what, "unlabeled fragment '" + take.unlabeled_names()[bad_u] + "'",
+                     " at frame " + std::to_string(bad_f), bad_v, take.units());
 }
 
 void check_coordinates(const double* xyz, std::size_t count, const std::string& units,

@@ -54,7 +54,7 @@ Take make_take(const py::object& positions, std::vector<std::string> names, doub
         std::vector<double> data(un.data(), un.data() + un.size());
         for (double& v : data)
             if (!std::isfinite(v)) v = std::nan("");
-        take.set_unlabeled(std::move(data), std::move(un_names));
+        take.set_unlabeled(data, std::move(un_names));
     } else if (!unlabeled_names.is_none() && py::len(unlabeled_names) > 0) {
         throw py::value_error("unlabeled_names given without unlabeled positions");
     }
@@ -141,14 +141,43 @@ ValueError
                     "frames x markers uint8 provenance bits (CAPTURED, LABELED, FILLED, FILTERED).")
             .def_property_readonly(
                     "unlabeled",
-                    [](py::object self) {
-                        Take& t = self.cast<Take&>();
-                        return view(t.unlabeled().data(),
-                                    {static_cast<py::ssize_t>(t.num_frames()),
-                                     static_cast<py::ssize_t>(t.num_unlabeled()), 3},
-                                    self);
+                    [](const Take& t) {
+                        py::array_t<double> a({static_cast<py::ssize_t>(t.num_frames()),
+                                               static_cast<py::ssize_t>(t.num_unlabeled()), py::ssize_t{3}});
+                        const std::vector<double> dense = t.unlabeled_dense();
+                        std::copy(dense.begin(), dense.end(), a.mutable_data());
+                        return a;
                     },
-                    "frames x fragments x 3 view of the unlabeled fragments.")
+                    "frames x fragments x 3 copy of the unlabeled fragments (NaN outside each fragment's "
+                    "span). Each fragment is stored as its own span: for a long take with many fragments, "
+                    "read them one at a time with fragment().")
+            .def(
+                    "fragment",
+                    [](const Take& t, std::size_t u) {
+                        if (u >= t.num_unlabeled())
+                            throw py::index_error("no unlabeled fragment " + std::to_string(u) + " (the take has " +
+                                                  std::to_string(t.num_unlabeled()) + ")");
+                        const Take::Span sp = t.unlabeled_span(u);
+                        py::array_t<double> a({static_cast<py::ssize_t>(sp.length), py::ssize_t{3}});
+                        std::copy_n(sp.xyz, 3 * sp.length, a.mutable_data());
+                        return py::make_tuple(sp.first, a);
+                    },
+                    py::arg("index"),
+                    R"doc(Unlabeled fragment `index` as (first_frame, positions): its samples from its first
+to its last present frame, shape (length, 3), NaN where missing inside the span.)doc")
+            .def(
+                    "add_fragment",
+                    [](Take& t, const std::string& name, std::size_t first, const py::object& positions) {
+                        auto a = as_points(positions, 2, 3, "positions", "(length, 3)");
+                        std::vector<double> xyz(a.data(), a.data() + a.size());
+                        for (double& v : xyz)
+                            if (!std::isfinite(v)) v = std::nan("");
+                        return t.add_unlabeled(name, first, std::move(xyz));
+                    },
+                    py::arg("name"), py::arg("first_frame"), py::arg("positions"),
+                    R"doc(Appends an unlabeled fragment: `positions` (length, 3) are its samples at frames
+first_frame, first_frame + 1, ... (NaN where missing). Returns its index. Raises ValueError
+for a duplicate name or a span past the take's last frame.)doc")
             .def_property_readonly(
                     "residuals",
                     [](py::object self) -> py::object {

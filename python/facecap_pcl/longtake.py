@@ -11,8 +11,8 @@
   the markers it comes from in every frame, so it moves with the face.
 - Damage, as in the evaluation's simulators: random occlusions (4 per marker
   per minute, 0.1-3 s), 1 mm noise and 0.5% spikes. With --fragments each
-  occlusion's reappearance becomes an unlabeled fragment (the take keeps
-  fragments dense, #F x #U x 3, so this is refused past 10 minutes).
+  occlusion's reappearance becomes an unlabeled fragment (each stored as
+  its own span).
 
 """
 
@@ -85,8 +85,6 @@ def densify(pos: np.ndarray, names: list, markers: int) -> tuple:
 def damage(pos: np.ndarray, names: list, rng: np.random.Generator, fragments: bool) -> "_core.Take":
     take = _core.Take(pos, names, RATE, "mm")
     if fragments:
-        if pos.shape[0] > 10 * 60 * RATE:
-            raise ValueError("--fragments is limited to 10 minutes: fragments are stored densely (#F x #U x 3)")
         take = simulate.fragment(take, rng).take
     else:
         p = take.positions

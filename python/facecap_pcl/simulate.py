@@ -50,7 +50,7 @@ def fragment(
     mesh = mesh or _core.MarkerMesh.from_take(take)
     edge = mesh.mean_edge_length
     labeled = pos.copy()
-    columns: List[np.ndarray] = []
+    columns: List[Tuple[int, np.ndarray]] = []  # (first frame, samples)
     names: List[str] = []
     truth: Dict[str, Optional[str]] = {}
     samples: Dict[str, int] = {}
@@ -64,16 +64,15 @@ def fragment(
                 continue  # overlaps the previous gap
             cuts.append((int(s), min(frames, int(s) + max(length, 1))))
         # segments after each gap become fragments
+        if cuts:
+            labeled[cuts[0][0]:, m] = np.nan
         for k, (a, b) in enumerate(cuts):
-            labeled[a:, m] = np.nan
             seg_end = cuts[k + 1][0] if k + 1 < len(cuts) else frames
             if b >= seg_end:
                 continue
-            col = np.full((frames, 3), np.nan)
-            col[b:seg_end] = pos[b:seg_end, m]
             name = f"*{len(names) + 1}"
             names.append(name)
-            columns.append(col)
+            columns.append((b, pos[b:seg_end, m].copy()))
             truth[name] = take.names[m]
             samples[name] = seg_end - b
     n_ghosts = rng.poisson(ghosts_per_minute * minutes)
@@ -90,15 +89,15 @@ def fragment(
             nearest = np.linalg.norm(pos[a:b, :, :] - track[:, None, :], axis=2).min()
             if nearest >= ghost_distance[0] * edge:
                 break
-        col = np.full((frames, 3), np.nan)
-        col[a:b] = track
         name = f"*{len(names) + 1}"
         names.append(name)
-        columns.append(col)
+        columns.append((a, track))
         truth[name] = None
         samples[name] = b - a
-    unl = np.stack(columns, axis=1) if columns else np.full((frames, 0, 3), np.nan)
-    out = _core.Take(labeled, take.names, take.rate, take.units, unl, names, take.first_frame)
+    # Each fragment is stored as its own span (a long take has thousands).
+    out = _core.Take(labeled, take.names, take.rate, take.units, first_frame=take.first_frame)
+    for name, (first, track) in zip(names, columns):
+        out.add_fragment(name, first, track)
     return Fragmented(out, truth, samples)
 
 
@@ -129,7 +128,6 @@ def add_noise(
     """
     scale = 1.0 / _core_mm_per_unit(take.units)
     p = take.positions.copy()
-    u = take.unlabeled.copy()
 
     def damage(a: np.ndarray) -> np.ndarray:
         a += rng.normal(0.0, sigma_mm * scale, a.shape)
@@ -140,8 +138,13 @@ def add_noise(
         return spikes
 
     spikes = damage(p)
-    damage(u)
-    out = _core.Take(p, take.names, take.rate, take.units, u, take.unlabeled_names, take.first_frame)
+    out = _core.Take(p, take.names, take.rate, take.units, first_frame=take.first_frame)
+    # Fragment by fragment: a long take's fragments are never made dense.
+    for k, name in enumerate(take.unlabeled_names):
+        first, xyz = take.fragment(k)
+        xyz = xyz[:, None, :].copy()
+        damage(xyz)
+        out.add_fragment(name, first, xyz[:, 0])
     return out, spikes & np.isfinite(take.positions).all(axis=2)
 
 

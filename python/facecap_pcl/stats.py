@@ -37,11 +37,11 @@ def take_stats(take) -> Dict[str, Any]:
                 "longest_gap": int(lengths.max()) if len(lengths) else 0,
             }
         )
-    un = take.unlabeled
+    # Fragment by fragment: a long take's fragments are never made dense.
     fragments = 0
-    if un.shape[1]:
-        up = np.isfinite(un).all(axis=2)
-        fragments = int(sum(len(_runs(up[:, u])) for u in range(up.shape[1])))
+    for u in range(take.num_unlabeled):
+        _first, xyz = take.fragment(u)
+        fragments += len(_runs(np.isfinite(xyz).all(axis=1)))
     return {
         "markers": int(take.num_markers),
         "frames": int(take.num_frames),
@@ -50,7 +50,7 @@ def take_stats(take) -> Dict[str, Any]:
         "duration_s": float(take.duration),
         "first_frame": int(take.first_frame),
         "missing_samples": int((~present).sum()),
-        "unlabeled_columns": int(un.shape[1]),
+        "unlabeled_columns": int(take.num_unlabeled),
         "unlabeled_fragments": fragments,
         "per_marker": per_marker,
     }

@@ -50,7 +50,7 @@ void expect_same_take(const Take& a, const Take& b) {
     EXPECT_TRUE(same_bits(a.positions(), b.positions())) << "positions differ";
     EXPECT_TRUE(same_bits(a.flags(), b.flags())) << "flags differ";
     EXPECT_TRUE(same_bits(a.residuals(), b.residuals())) << "residuals differ";
-    EXPECT_TRUE(same_bits(a.unlabeled(), b.unlabeled())) << "unlabeled points differ";
+    EXPECT_TRUE(same_bits(a.unlabeled_dense(), b.unlabeled_dense())) << "unlabeled points differ";
 }
 
 // What a reader made of a file: a take, or an exception's type and message.
@@ -568,7 +568,7 @@ TEST(C3dBlocks, WritesTheBytesEzc3dWrites) {
             if ((f + m) % 7) many.at(f, m) = Eigen::Vector3d(1.0 + m, 2.0 + f, 3.0 * m);
     for (int u = 0; u < 40; ++u) {
         const std::size_t k = many.add_unlabeled(u % 3 ? "*" + std::to_string(u) : "");
-        many.unlabeled_at(u % 6, k) = Eigen::Vector3d(u, 1.0, -1.0);
+        many.set_unlabeled_at(u % 6, k, Eigen::Vector3d(u, 1.0, -1.0));
     }
     expect_same_file(many, "300 markers, 40 fragments");
     // ... and past 65535 frames POINT:FRAMES is -1 and the header says 65535.
@@ -600,7 +600,7 @@ TEST(C3dBlocks, WriterKeepsItsRefusals) {
 TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
     Take t = long_take(70000, 4, 3);
     const std::size_t k = t.add_unlabeled("*9");
-    for (std::size_t f = 500; f < 900; ++f) t.unlabeled_at(f, k) = Eigen::Vector3d(0.3 * f, -1.0 / 3.0, 7.0);
+    for (std::size_t f = 500; f < 900; ++f) t.set_unlabeled_at(f, k, Eigen::Vector3d(0.3 * f, -1.0 / 3.0, 7.0));
     t.residuals().assign(t.num_frames() * t.num_markers(), 0.0);
     for (std::size_t i = 0; i < t.residuals().size(); ++i) t.residuals()[i] = static_cast<double>(i % 256);
     TempDir dir;
@@ -618,8 +618,9 @@ TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
         const double want = as_float(t.positions()[i]), got = b.positions()[i];
         bad += !((std::isnan(want) && std::isnan(got)) || want == got);
     }
-    for (std::size_t i = 0; i < t.unlabeled().size(); ++i) {
-        const double want = as_float(t.unlabeled()[i]), got = b.unlabeled()[i];
+    const std::vector<double> tu = t.unlabeled_dense(), bu = b.unlabeled_dense();
+    for (std::size_t i = 0; i < tu.size(); ++i) {
+        const double want = as_float(tu[i]), got = bu[i];
         bad += !((std::isnan(want) && std::isnan(got)) || want == got);
     }
     for (std::size_t f = 0; f < t.num_frames(); ++f)

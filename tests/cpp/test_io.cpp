@@ -158,7 +158,7 @@ TEST(C3d, RoundTripsManyPoints) {
         for (std::size_t m = 0; m < 260; ++m) t.at(f, m) = Eigen::Vector3d(1.0 + m, 2.0 + f, 3.0);
     for (int u = 0; u < 50; ++u) {
         const std::size_t k = t.add_unlabeled("*" + std::to_string(u));
-        t.unlabeled_at(1, k) = Eigen::Vector3d(u, 1.0, 1.0);
+        t.set_unlabeled_at(1, k, Eigen::Vector3d(u, 1.0, 1.0));
     }
     io::write(t, dir.file("many.c3d"));
     const Take b = io::read(dir.file("many.c3d"));

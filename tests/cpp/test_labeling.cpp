@@ -17,7 +17,7 @@ void fragment_after_gap(Take& t, std::size_t m, std::size_t first, std::size_t l
                         const std::string& name) {
     const std::size_t u = t.add_unlabeled(name);
     for (std::size_t f = first; f <= until; ++f) {
-        if (f > last) t.unlabeled_at(f, u) = t.at(f, m);
+        if (f > last) t.set_unlabeled_at(f, u, t.at(f, m));
         t.at(f, m).setConstant(std::nan(""));
         t.flags()[f * t.num_markers() + m] = 0;
     }
@@ -33,7 +33,7 @@ TEST(Labeling, RecoversGroundTruthOnSyntheticFragments) {
     // a ghost: a reflection that follows marker 20 at 1.2 mean edge lengths
     const std::size_t g = t.add_unlabeled("*4");
     for (std::size_t f = 80; f < 120; ++f)
-        t.unlabeled_at(f, g) = truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length());
+        t.set_unlabeled_at(f, g, truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length()));
     const LabelResult r = label(t, &mesh, {});
     std::map<std::string, std::string> got;
     for (const auto& a : r.report.assignments) got[a.fragment] = a.marker;
@@ -109,6 +109,45 @@ TEST(Labeling, SwapsAreFoundTheSameWithAnyThreadCount) {
     }
     EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
     EXPECT_LT(testing::max_abs_diff(a.take, truth), 1e-12);
+}
+
+TEST(Labeling, FragmentsAreAssignedTheSameWithAnyThreadCount) {
+    // The probe frames and the whole-span checks run in parallel; the
+    // assignments, their order and the rejections do not depend on it.
+    const Take truth = testing::make_face_take(400, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    fragment_after_gap(t, 14, 50, 60, 399, "*1");
+    fragment_after_gap(t, 15, 55, 70, 200, "*2");
+    fragment_after_gap(t, 0, 100, 130, 399, "*3");
+    fragment_after_gap(t, 7, 150, 152, 300, "*4");
+    fragment_after_gap(t, 22, 10, 30, 399, "*5");
+    const std::size_t g = t.add_unlabeled("*6");
+    for (std::size_t f = 80; f < 120; ++f)
+        t.set_unlabeled_at(f, g, truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length()));
+    LabelOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    const LabelResult a = label(t, &mesh, one), b = label(t, &mesh, four);
+    ASSERT_EQ(a.report.assignments.size(), 5u);
+    ASSERT_EQ(b.report.assignments.size(), a.report.assignments.size());
+    for (std::size_t k = 0; k < a.report.assignments.size(); ++k) {
+        EXPECT_EQ(a.report.assignments[k].fragment, b.report.assignments[k].fragment);
+        EXPECT_EQ(a.report.assignments[k].marker, b.report.assignments[k].marker);
+        EXPECT_EQ(a.report.assignments[k].mean_distance, b.report.assignments[k].mean_distance);
+    }
+    ASSERT_EQ(a.report.rejections.size(), 1u);
+    ASSERT_EQ(b.report.rejections.size(), 1u);
+    EXPECT_EQ(a.report.rejections[0].fragment, "*6");
+    EXPECT_EQ(a.report.rejections[0].reason, b.report.rejections[0].reason);
+    EXPECT_EQ(a.report.rejections[0].nearest_marker, b.report.rejections[0].nearest_marker);
+    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+    EXPECT_LT(testing::max_abs_diff(a.take, truth), 1e-12);
+    // The fragment nobody took comes back as it was, span and all.
+    ASSERT_EQ(a.take.num_unlabeled(), 1u);
+    EXPECT_EQ(a.take.unlabeled_names()[0], "*6");
+    EXPECT_EQ(a.take.unlabeled_span(0).first, 80u);
+    EXPECT_EQ(a.take.unlabeled_span(0).length, 40u);
 }
 
 TEST(Labeling, CleanTakeIsLeftAlone) {

@@ -65,6 +65,86 @@ TEST(Take, CheckCoordinatesNamesMarkerFrameAndValue) {
     EXPECT_THROW(check_coordinates(frame, 2, "mm", {"A", "B"}, "push"), std::invalid_argument);
 }
 
+TEST(Take, FragmentsKeepOnlyTheirSpans) {
+    const double nan = std::nan("");
+    Take t(1000, {"A"}, 120.0);
+    // Samples at frames 400..405, NaN at both ends and one hole inside.
+    std::vector<double> xyz = {nan, nan, nan, 1, 2, 3, 4, 5, 6, nan, nan, nan, 7, 8, 9, nan, nan, nan};
+    const std::size_t u = t.add_unlabeled("*1", 399, xyz);
+    const Take::Span sp = t.unlabeled_span(u);
+    EXPECT_EQ(sp.first, 400u);
+    EXPECT_EQ(sp.length, 4u);  // trimmed to its present samples, the hole kept
+    EXPECT_EQ(t.unlabeled_samples(), 4u);
+    EXPECT_TRUE(t.unlabeled_present(400, u));
+    EXPECT_FALSE(t.unlabeled_present(402, u));
+    EXPECT_FALSE(t.unlabeled_present(399, u));
+    EXPECT_FALSE(t.unlabeled_present(999, u));
+    EXPECT_EQ(t.unlabeled_at(403, u), Eigen::Vector3d(7, 8, 9));
+    EXPECT_TRUE(t.unlabeled_at(10, u).array().isNaN().all());
+    // Writing outside the span grows it, on either side.
+    t.set_unlabeled_at(396, u, Eigen::Vector3d(0, 0, 1));
+    t.set_unlabeled_at(410, u, Eigen::Vector3d(0, 0, 2));
+    EXPECT_EQ(t.unlabeled_span(u).first, 396u);
+    EXPECT_EQ(t.unlabeled_span(u).length, 15u);
+    EXPECT_EQ(t.unlabeled_at(401, u), Eigen::Vector3d(4, 5, 6));
+    EXPECT_EQ(t.unlabeled_at(410, u), Eigen::Vector3d(0, 0, 2));
+    EXPECT_FALSE(t.unlabeled_present(405, u));
+    // Dense and back: the same samples.
+    const std::vector<double> dense = t.unlabeled_dense();
+    ASSERT_EQ(dense.size(), 1000u * 3);
+    Take d(1000, {"A"}, 120.0);
+    d.set_unlabeled(dense, {"*1"});
+    EXPECT_EQ(d.unlabeled_span(0).first, 396u);
+    EXPECT_EQ(d.unlabeled_span(0).length, 15u);
+    for (std::size_t f = 0; f < 1000; ++f) EXPECT_EQ(d.unlabeled_present(f, 0), t.unlabeled_present(f, u)) << f;
+    // An empty fragment holds nothing; the take still names it.
+    const std::size_t e = t.add_unlabeled("");
+    EXPECT_EQ(t.unlabeled_span(e).length, 0u);
+    EXPECT_FALSE(t.unlabeled_present(0, e));
+    EXPECT_EQ(t.num_unlabeled(), 2u);
+}
+
+TEST(Take, FragmentErrorsNameTheFragment) {
+    Take t(10, {"A"}, 120.0);
+    for (double& v : t.positions()) v = 1.0;
+    t.add_unlabeled("*1", 0, {1, 2, 3});
+    auto message = [&](const std::string& name, std::size_t first, std::vector<double> xyz) {
+        try {
+            t.add_unlabeled(name, first, std::move(xyz));
+        } catch (const std::invalid_argument& e) {
+            return std::string(e.what());
+        }
+        return std::string();
+    };
+    EXPECT_EQ(message("*1", 2, {1, 2, 3}), "duplicate unlabeled name '*1'");
+    EXPECT_EQ(message("*2", 8, std::vector<double>(9, 1.0)),
+              "unlabeled fragment '*2' spans frames 8 to 10, past the take's 10 frames");
+    EXPECT_EQ(message("*3", 0, {1, 2}), "unlabeled fragment '*3' has 2 values, not a multiple of 3 (length x 3)");
+    EXPECT_EQ(t.num_unlabeled(), 1u);  // nothing was added by the refusals
+    // Empty names may repeat (C3D points with no label).
+    t.add_unlabeled("", 1, {1, 1, 1});
+    t.add_unlabeled("", 2, {1, 1, 1});
+    EXPECT_EQ(t.num_unlabeled(), 3u);
+    t.keep_unlabeled({2, 0});
+    EXPECT_EQ(t.unlabeled_names(), (std::vector<std::string>{"", "*1"}));
+    EXPECT_EQ(t.unlabeled_span(0).first, 2u);
+    EXPECT_THROW(t.keep_unlabeled({5}), std::out_of_range);
+    EXPECT_EQ(t.without_unlabeled().num_unlabeled(), 0u);
+    EXPECT_EQ(t.without_unlabeled().positions(), t.positions());
+}
+
+TEST(Take, ThousandsOfFragmentsCostTheirSamples) {
+    // 20000 fragments of 10 frames over 100000 frames: 200000 samples, not
+    // the 2e9 a frames x fragments array would hold.
+    Take t(100005, {"A"}, 120.0);
+    for (std::size_t u = 0; u < 20000; ++u)
+        t.add_unlabeled("*" + std::to_string(u), 5 * u, std::vector<double>(30, 1.0));
+    EXPECT_EQ(t.num_unlabeled(), 20000u);
+    EXPECT_EQ(t.unlabeled_samples(), 200000u);
+    EXPECT_TRUE(t.unlabeled_present(5 * 19999 + 9, 19999));
+    EXPECT_FALSE(t.unlabeled_present(5 * 19999 + 10, 19999));
+}
+
 TEST(Take, RejectsBadRateAndUnits) {
     EXPECT_THROW(Take(1, {"A"}, 0.0), std::invalid_argument);
     EXPECT_THROW(Take(1, {"A"}, std::nan("")), std::invalid_argument);

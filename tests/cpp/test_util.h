@@ -53,7 +53,7 @@ inline Take make_gappy_take(std::size_t frames = 50) {
     t.mark_present_as_captured();
     const std::size_t u = t.add_unlabeled("*1");
     for (std::size_t f = 10; f < 15; ++f)
-        t.unlabeled_at(f, u) = Eigen::Vector3d(10.5, 3.0 - 0.5 * f, 100.0);
+        t.set_unlabeled_at(f, u, Eigen::Vector3d(10.5, 3.0 - 0.5 * f, 100.0));
     return t;
 }
 

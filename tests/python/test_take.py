@@ -81,6 +81,42 @@ def test_unlabeled_fragments_and_names():
         fc.Take(np.ones((5, 1, 3)), ["a"], 60.0, unlabeled=un[:4])
 
 
+def test_fragments_one_span_at_a_time():
+    t = fc.Take(np.ones((1000, 1, 3)), ["a"], 120.0)
+    track = np.arange(30, dtype=float).reshape(10, 3)
+    track[0] = np.nan  # trimmed off: the span starts at its first present sample
+    track[4] = np.inf  # inside the span: missing
+    assert t.add_fragment("*1", 500, track) == 0
+    first, xyz = t.fragment(0)
+    assert first == 501 and xyz.shape == (9, 3)
+    np.testing.assert_array_equal(xyz[0], [3.0, 4.0, 5.0])
+    assert np.isnan(xyz[3]).all()
+    dense = t.unlabeled
+    assert dense.shape == (1000, 1, 3)
+    assert np.isfinite(dense).all(axis=2)[:, 0].sum() == 8
+    np.testing.assert_array_equal(dense[501:510, 0], xyz)
+    with pytest.raises(ValueError, match="duplicate unlabeled name"):
+        t.add_fragment("*1", 0, track)
+    with pytest.raises(ValueError, match=r"spans frames 995 to 1004, past the take's 1000 frames"):
+        t.add_fragment("*2", 995, track)
+    with pytest.raises(ValueError, match=r"shape \(length, 3\)"):
+        t.add_fragment("*2", 0, np.ones((4, 2)))
+    with pytest.raises(IndexError, match="no unlabeled fragment 1"):
+        t.fragment(1)
+
+
+def test_fragments_are_stored_as_spans_on_a_long_take():
+    # 10 minutes at 120 Hz with 4000 fragments of 1 s: 480000 samples; dense
+    # they would be 72000 x 4000 x 3 doubles (6.9 GB).
+    frames = 72000
+    t = fc.Take(np.ones((frames, 2, 3)), ["a", "b"], 120.0)
+    for u in range(4000):
+        t.add_fragment(f"*{u}", 17 * u, np.full((120, 3), float(u)))
+    assert t.num_unlabeled == 4000
+    first, xyz = t.fragment(3999)
+    assert first == 17 * 3999 and xyz.shape == (120, 3) and (xyz == 3999.0).all()
+
+
 def test_to_units_scales_and_returns_a_copy():
     t = make()
     m = t.to_units("m")

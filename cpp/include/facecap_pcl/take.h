@@ -30,8 +30,8 @@ std::string normalize_units(const std::string& units);
 double millimetres_per_unit(const std::string& units);
 
 /// A capture: #F by #M by 3 positions in one contiguous C-order buffer, a
-/// missing sample is NaN (never 0). Unlabeled fragments live beside it as
-/// #F by #U by 3, NaN outside each fragment's span.
+/// missing sample is NaN (never 0). Unlabeled fragments live beside it, each
+/// as its own span of frames.
 class Take {
 public:
     Take() = default;
@@ -99,25 +99,49 @@ public:
     const std::vector<double>& residuals() const { return residuals_; }
     bool has_residuals() const { return !residuals_.empty(); }
 
-    // --- unlabeled fragments, #F by #U by 3 -----------------------------------
+    // --- unlabeled fragments ---------------------------------------------------
+    // Each fragment (unlabeled column) keeps only its span: the frames from its
+    // first to its last present sample, #length by 3 (NaN allowed inside).
+    // A take with thousands of short fragments costs what they hold, not
+    // #F by #U by 3.
     const std::vector<std::string>& unlabeled_names() const {
         return unlabeled_names_;
     }
-    std::vector<double>& unlabeled() { return unlabeled_; }
-    const std::vector<double>& unlabeled() const { return unlabeled_; }
-    /// Appends one fragment column (all NaN) and returns its index.
+    /// Appends one empty fragment and returns its index.
     std::size_t add_unlabeled(const std::string& name);
-    /// Replaces all fragments: `data` is #F by #U by 3.
-    void set_unlabeled(std::vector<double> data, std::vector<std::string> names);
-    Eigen::Map<const Eigen::Vector3d> unlabeled_at(std::size_t f,
-                                                   std::size_t u) const {
-        return Eigen::Map<const Eigen::Vector3d>(
-                &unlabeled_[(f * num_unlabeled() + u) * 3]);
-    }
-    Eigen::Map<Eigen::Vector3d> unlabeled_at(std::size_t f, std::size_t u) {
-        return Eigen::Map<Eigen::Vector3d>(&unlabeled_[(f * num_unlabeled() + u) * 3]);
-    }
+    /// Appends fragment `name` with the samples of frames [first, first +
+    /// xyz.size() / 3) and returns its index; the span is trimmed to its
+    /// present samples.
+    /// \throws std::invalid_argument when xyz is not #length by 3 or the span
+    ///         passes the last frame, or for a duplicate name.
+    std::size_t add_unlabeled(const std::string& name, std::size_t first, std::vector<double> xyz);
+    /// Replaces all fragments from a dense #F by #U by 3 array (NaN missing).
+    void set_unlabeled(const std::vector<double>& data, std::vector<std::string> names);
+    /// Keeps only fragments `columns`, in that order (the others are dropped).
+    void keep_unlabeled(const std::vector<std::size_t>& columns);
+    /// The fragments as one dense #F by #U by 3 array (NaN outside each span).
+    std::vector<double> unlabeled_dense() const;
+
+    /// Fragment u's span: its first frame, its length and its #length by 3
+    /// samples (length 0 for an empty fragment).
+    struct Span {
+        std::size_t first = 0;
+        std::size_t length = 0;
+        const double* xyz = nullptr;
+        std::size_t end() const { return first + length; }
+        bool contains(std::size_t f) const { return f >= first && f < first + length; }
+    };
+    Span unlabeled_span(std::size_t u) const;
+    /// Fragment u at frame f (NaN outside its span).
+    Eigen::Vector3d unlabeled_at(std::size_t f, std::size_t u) const;
     bool unlabeled_present(std::size_t f, std::size_t u) const;
+    /// Sets fragment u at frame f, growing its span to hold f.
+    void set_unlabeled_at(std::size_t f, std::size_t u, const Eigen::Vector3d& xyz);
+    /// How many fragment samples the take holds (over all spans).
+    std::size_t unlabeled_samples() const;
+
+    /// A copy without the unlabeled fragments.
+    Take without_unlabeled() const;
 
     /// A copy with positions (and unlabeled points) scaled to `units`.
     Take to_units(const std::string& units) const;
@@ -136,8 +160,12 @@ private:
     std::vector<double> positions_;
     std::vector<std::uint8_t> flags_;
     std::vector<double> residuals_;
+    struct Fragment {
+        std::size_t first = 0;
+        std::vector<double> xyz;  // #length by 3
+    };
     std::vector<std::string> unlabeled_names_;
-    std::vector<double> unlabeled_;
+    std::vector<Fragment> unlabeled_;
     std::string source_path_;
 };
 

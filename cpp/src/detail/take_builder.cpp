@@ -2,6 +2,8 @@
 // facecap_pcl (private): TakeBuilder.
 #include "detail/take_builder.h"
 
+#include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <unordered_map>
 
@@ -42,6 +44,26 @@ std::size_t TakeBuilder::num_frames() const {
     return names_.empty() ? 0 : data_.size() / (names_.size() * 3);
 }
 
+void FragmentCollector::add(std::size_t f, std::size_t j, const double* xyz) {
+    if (!(std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2]))) return;
+    Column& c = cols_[j];
+    if (!c.any) {
+        c.any = true;
+        c.first = f;
+    } else {
+        c.xyz.resize(3 * (f - c.first), std::numeric_limits<double>::quiet_NaN());  // the missing frames between
+    }
+    c.xyz.insert(c.xyz.end(), xyz, xyz + 3);
+    c.last = f;
+}
+
+void FragmentCollector::finish(Take& take, const std::vector<std::string>& names) {
+    for (std::size_t j = 0; j < cols_.size(); ++j) {
+        take.add_unlabeled(names[j], cols_[j].first, std::move(cols_[j].xyz));
+        cols_[j] = Column{};
+    }
+}
+
 Take TakeBuilder::build(double rate, const std::string& units, long first_frame) {
     const std::size_t frames = num_frames();
     std::vector<std::size_t> labeled, unlabeled;
@@ -65,7 +87,7 @@ Take TakeBuilder::build(double rate, const std::string& units, long first_frame)
     const bool has_flags = flags_.size() == frames * p && frames > 0;
     const bool has_res = residuals_.size() == frames * p && frames > 0;
     if (has_res) take.residuals().assign(frames * m, 0.0);
-    std::vector<double> frag(frames * u * 3);
+    FragmentCollector frag(u);
     for (std::size_t f = 0; f < frames; ++f) {
         const double* row = &data_[f * p * 3];
         for (std::size_t j = 0; j < m; ++j) {
@@ -73,15 +95,18 @@ Take TakeBuilder::build(double rate, const std::string& units, long first_frame)
             if (has_flags) take.flags()[f * m + j] = flags_[f * p + labeled[j]];
             if (has_res) take.residuals()[f * m + j] = residuals_[f * p + labeled[j]];
         }
-        for (std::size_t j = 0; j < u; ++j)
-            for (int c = 0; c < 3; ++c) frag[(f * u + j) * 3 + c] = row[unlabeled[j] * 3 + c];
+        for (std::size_t j = 0; j < u; ++j) frag.add(f, j, row + unlabeled[j] * 3);
     }
     if (!has_flags) take.mark_present_as_captured();
     // Flags must agree with presence: a missing sample carries no flag.
     for (std::size_t f = 0; f < frames; ++f)
         for (std::size_t j = 0; j < m; ++j)
             if (!take.present(f, j)) take.flags()[f * m + j] = 0;
-    take.set_unlabeled(std::move(frag), std::move(unlabeled_names));
+    try {
+        frag.finish(take, unlabeled_names);
+    } catch (const std::invalid_argument& e) {
+        throw FormatError(path_ + ": " + e.what());
+    }
     take.set_source_path(path_);
     data_.clear();
     data_.shrink_to_fit();

@@ -11,6 +11,26 @@
 namespace facecap_pcl {
 namespace detail {
 
+/// Gathers unlabeled columns frame by frame (frames in increasing order) into
+/// their spans, so that a reader never holds #F by #U by 3: a column keeps
+/// the samples from its first to its last present one.
+class FragmentCollector {
+public:
+    explicit FragmentCollector(std::size_t columns) : cols_(columns) {}
+    /// Column j at frame f (NaN where missing).
+    void add(std::size_t f, std::size_t j, const double* xyz);
+    /// Appends the columns to `take` as its fragments, named `names`.
+    void finish(Take& take, const std::vector<std::string>& names);
+
+private:
+    struct Column {
+        std::size_t first = 0, last = 0;  // the present samples span [first, last]
+        bool any = false;
+        std::vector<double> xyz;          // [first, last] by 3
+    };
+    std::vector<Column> cols_;
+};
+
 class TakeBuilder {
 public:
     /// \throws FormatError naming `path` when two labeled points share a name.

@@ -693,7 +693,7 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
     }
     const std::size_t m = markers.size(), u = fragments.size();
     take.residuals().assign(frames * m, 0.0);
-    std::vector<double> frag(frames * u * 3);
+    detail::FragmentCollector frag(u);
     double* pos = take.positions_data();
     double* res = take.residuals().data();
     std::uint8_t* flags = take.flags().data();
@@ -719,12 +719,18 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
                     // Present samples are captured (TakeBuilder::build).
                     flags[at] = std::isnan(pos[at * 3]) ? 0 : kCaptured;
                 } else {
-                    decode_point(frame + s.offset, s, &frag[(f * u + s.index) * 3], unused);
+                    double xyz[3];
+                    decode_point(frame + s.offset, s, xyz, unused);
+                    frag.add(f, s.index, xyz);
                 }
             }
         }
     }
-    take.set_unlabeled(std::move(frag), std::move(fragments));
+    try {
+        frag.finish(take, fragments);
+    } catch (const std::invalid_argument& e) {
+        throw FormatError(path + ": " + e.what());
+    }
     take.set_source_path(path);
     return take;
 }
@@ -780,7 +786,6 @@ void write_point_data(const Take& take, const std::string& temp) {
     const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
     std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
     const double* pos = take.positions_data();
-    const double* unl = take.unlabeled().data();
     const double* res = take.has_residuals() ? take.residuals().data() : nullptr;
     auto put = [](unsigned char* out, const double* xyz, double r) {
         float v[4] = {0.0f, 0.0f, 0.0f, -1.0f};  // a gap (residual -1)
@@ -799,7 +804,7 @@ void write_point_data(const Take& take, const std::string& temp) {
         for (std::size_t fr = f0; fr < f0 + n; ++fr) {
             for (std::size_t j = 0; j < m; ++j, out += 16)
                 put(out, pos + (fr * m + j) * 3, res ? std::max(0.0, res[fr * m + j]) : 0.0);
-            for (std::size_t j = 0; j < u; ++j, out += 16) put(out, unl + (fr * u + j) * 3, 0.0);
+            for (std::size_t j = 0; j < u; ++j, out += 16) put(out, take.unlabeled_at(fr, j).data(), 0.0);
         }
         if (!f.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(n * stride)))
             throw IoError("write error while writing '" + temp + "' (disk full?)");
@@ -844,7 +849,7 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
                     if (!ok) {
                         p.set(0.0, 0.0, 0.0, -1.0);  // written as residual -1: a gap
                     } else {
-                        const auto v = j < m ? take.at(f, j) : take.unlabeled_at(f, j - m);
+                        const Eigen::Vector3d v = j < m ? Eigen::Vector3d(take.at(f, j)) : take.unlabeled_at(f, j - m);
                         double r = 0.0;
                         if (j < m && take.has_residuals()) r = std::max(0.0, take.residuals()[f * m + j]);
                         p.set(v.x(), v.y(), v.z(), r);
