@@ -9,7 +9,10 @@ namespace facecap_pcl {
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
                   const ProgressFn& progress) {
     check_coordinates(take, "clean");
-    CleanResult result{take, mesh ? *mesh : MarkerMesh::from_take(take, std::nullopt, options.mesh_options), {}};
+    // With labeling on, the labeling's output is the first copy of the take
+    // (the fragments it takes are not copied twice).
+    CleanResult result{options.label ? Take() : take,
+                       mesh ? *mesh : MarkerMesh::from_take(take, std::nullopt, options.mesh_options), {}};
     CleanReport& rep = result.report;
     rep.frames = take.num_frames();
     rep.markers = take.num_markers();
@@ -17,7 +20,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.label) {
         LabelOptions lo = options.label_options;
         if (options.threads > 0) lo.threads = options.threads;
-        LabelResult r = label(result.take, &result.mesh, lo, progress);
+        LabelResult r = label(take, &result.mesh, lo, progress);
         result.take = std::move(r.take);
         rep.label = std::move(r.report);
         rep.labeled = true;
