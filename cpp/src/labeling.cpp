@@ -13,6 +13,7 @@
 #include <optional>
 #include <set>
 #include <stdexcept>
+#include <unordered_map>
 
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/point_cloud.h"
@@ -138,13 +139,32 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     const std::size_t stride =
             std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(o.probe_interval_s * take.rate())));
     const long horizon = std::lround(o.continuity_s * take.rate());
-    // Present frames of each mesh marker in `out`, refreshed every round.
-    std::vector<std::vector<std::size_t>> present(mm);
-    auto refresh_present = [&]() {
-        for (std::size_t i = 0; i < mm; ++i) {
-            present[i].clear();
-            for (std::size_t f = 0; f < nf; ++f)
-                if (out.present(f, cols[i])) present[i].push_back(f);
+    // The present samples of each mesh marker in `out` as runs of frames
+    // [first, last], kept up to date as fragments are joined.
+    using Run = std::pair<std::size_t, std::size_t>;
+    std::vector<std::vector<Run>> runs(mm);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (std::size_t i = 0; i < mm; ++i)
+        for (std::size_t f = 0; f < nf; ++f)
+            if (out.present(f, cols[i])) {
+                if (!runs[i].empty() && runs[i].back().second + 1 == f) runs[i].back().second = f;
+                else runs[i].emplace_back(f, f);
+            }
+    auto add_runs = [&](std::size_t i, const std::vector<std::size_t>& frames) {
+        std::vector<Run>& r = runs[i];
+        for (std::size_t g : frames) {
+            auto it = std::lower_bound(r.begin(), r.end(), Run{g, g});
+            if (it != r.begin() && std::prev(it)->second + 1 >= g) {
+                it = std::prev(it);
+                it->second = std::max(it->second, g);
+            } else {
+                it = r.insert(it, Run{g, g});
+            }
+            const auto next = std::next(it);
+            if (next != r.end() && next->first <= it->second + 1) {
+                it->second = std::max(it->second, next->second);
+                r.erase(next);
+            }
         }
     };
     // d = p - p^ of marker i at frame f (a labeled sample), or false.
@@ -174,16 +194,17 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     auto offset_for = [&](int i, std::size_t first, std::size_t last) {
         Offset off;
         if (horizon <= 0) return off;
-        const auto& pf = present[i];
-        auto it = std::lower_bound(pf.begin(), pf.end(), first);
-        if (it != pf.begin()) {
-            const std::size_t f = *std::prev(it);
+        const std::vector<Run>& r = runs[static_cast<std::size_t>(i)];
+        // The last present frame before `first`, and the first after `last`.
+        auto it = std::lower_bound(r.begin(), r.end(), first, [](const Run& a, std::size_t f) { return a.first < f; });
+        if (it != r.begin()) {
+            const std::size_t f = std::min(std::prev(it)->second, first - 1);
             if (static_cast<long>(first) - static_cast<long>(f) <= horizon && deformation_at(i, f, &off.d0))
                 off.f0 = static_cast<long>(f);
         }
-        auto jt = std::upper_bound(pf.begin(), pf.end(), last);
-        if (jt != pf.end()) {
-            const std::size_t f = *jt;
+        auto jt = std::upper_bound(r.begin(), r.end(), last, [](std::size_t f, const Run& a) { return f < a.second; });
+        if (jt != r.end()) {
+            const std::size_t f = std::max(jt->first, last + 1);
             if (static_cast<long>(f) - static_cast<long>(last) <= horizon && deformation_at(i, f, &off.d1))
                 off.f1 = static_cast<long>(f);
         }
@@ -240,45 +261,74 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             fr.reason = ev.ok ? "another fragment fits its marker better" : ev.reason;
         }
     };
+    // The rounds, done incrementally. A probe at frame f reads `out` only
+    // within `horizon` frames of f, and a whole-span check only within
+    // `horizon` frames of its fragment's span: what a round found there holds
+    // until a round joins a fragment whose span meets that window. Each round
+    // searches again only the probes, and judges again only the pairs, whose
+    // window changed; the rest would find and judge the same (a pair judged
+    // fit that was not joined either lost its fragment or now overlaps), so
+    // the outcome is that of searching and judging everything every round.
+    const std::size_t reach = static_cast<std::size_t>(std::max(horizon, 0L));
+    // Probe frames: each fragment's every `stride`-th frame and its last.
+    struct Probe {
+        std::size_t frame = 0;
+        std::vector<std::size_t> present;  // fragments present at the frame, by column
+        int owners = 0;                    // unassigned fragments whose frame it is
+        int searched = -1;                 // the round of `found`, -1: never
+        int changed = -1;                  // the last round that changed its window
+        std::vector<std::pair<std::size_t, int>> found;
+    };
+    std::vector<Probe> probes;
+    std::vector<std::vector<std::size_t>> probes_of(frags.size());
+    {
+        std::vector<std::pair<std::size_t, std::size_t>> at;  // (frame, fragment)
+        for (std::size_t k = 0; k < frags.size(); ++k) {
+            const auto& fr = frags[k].frames;
+            for (std::size_t q = 0; q < fr.size(); q += stride) at.emplace_back(fr[q], k);
+            if ((fr.size() - 1) % stride != 0) at.emplace_back(fr.back(), k);
+        }
+        std::sort(at.begin(), at.end());
+        for (const auto& [f, k] : at) {
+            if (probes.empty() || probes.back().frame != f) probes.emplace_back().frame = f;
+            ++probes.back().owners;
+            probes_of[k].push_back(probes.size() - 1);
+        }
+        // The fragments present at each probe frame: a sweep in time order.
+        std::vector<std::size_t> order(frags.size()), active;
+        for (std::size_t k = 0; k < frags.size(); ++k) order[k] = k;
+        std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
+            return frags[a].frames.front() < frags[b].frames.front();
+        });
+        std::size_t next = 0;
+        for (Probe& pr : probes) {
+            while (next < order.size() && frags[order[next]].frames.front() <= pr.frame) active.push_back(order[next++]);
+            active.erase(std::remove_if(active.begin(), active.end(),
+                                        [&](std::size_t k) { return frags[k].frames.back() < pr.frame; }),
+                         active.end());
+            for (std::size_t k : active)
+                if (take.unlabeled_present(pr.frame, frags[k].column)) pr.present.push_back(k);
+            std::sort(pr.present.begin(), pr.present.end(),
+                      [&](std::size_t a, std::size_t b) { return frags[a].column < frags[b].column; });
+        }
+    }
+    // Per (fragment, marker): the round it was last met while listing a
+    // round's pairs, and its last judgement (round, evaluation).
+    std::vector<int> met(frags.size() * mm, -1);
+    std::vector<int> changed_near(frags.size(), -1);  // the last round that changed a fragment's window
+    std::unordered_map<std::size_t, std::pair<int, Evaluation>> judged;
+    auto pair_key = [&](const std::pair<std::size_t, int>& p) {
+        return p.first * mm + static_cast<std::size_t>(p.second);
+    };
     for (int round = 0; round < o.max_rounds; ++round) {
         ++rep.rounds;
-        refresh_present();
-        // Probe frames: each unassigned fragment every `stride` frames and at its end.
-        std::set<std::size_t> probes;
-        for (const Fragment& fr : frags) {
-            if (fr.assigned) continue;
-            for (std::size_t k = 0; k < fr.frames.size(); k += stride) probes.insert(fr.frames[k]);
-            probes.insert(fr.frames.back());
-        }
-        ProgressTicker ticker(progress, "label (round " + std::to_string(round + 1) + ")", probes.size());
-        // The unassigned fragments present at each probe frame, by column (a
-        // sweep over the probes in time order).
-        const std::vector<std::size_t> probe_frames(probes.begin(), probes.end());
-        std::vector<std::vector<std::size_t>> at_probe(probe_frames.size());
-        {
-            std::vector<std::size_t> order;
-            for (std::size_t k = 0; k < frags.size(); ++k)
-                if (!frags[k].assigned) order.push_back(k);
-            std::sort(order.begin(), order.end(),
-                      [&](std::size_t a, std::size_t b) { return frags[a].frames.front() < frags[b].frames.front(); });
-            std::vector<std::size_t> active;
-            std::size_t next = 0;
-            for (std::size_t q = 0; q < probe_frames.size(); ++q) {
-                const std::size_t f = probe_frames[q];
-                while (next < order.size() && frags[order[next]].frames.front() <= f) active.push_back(order[next++]);
-                active.erase(std::remove_if(active.begin(), active.end(),
-                                            [&](std::size_t k) { return frags[k].frames.back() < f; }),
-                             active.end());
-                for (std::size_t k : active)
-                    if (take.unlabeled_present(f, frags[k].column)) at_probe[q].push_back(k);
-                std::sort(at_probe[q].begin(), at_probe[q].end(),
-                          [&](std::size_t a, std::size_t b) { return frags[a].column < frags[b].column; });
-            }
-        }
-        // Per probe frame, in parallel: the (fragment, marker) pairs whose
-        // marker estimate has the fragment within the threshold, in the order
-        // the search finds them.
-        std::vector<std::vector<std::pair<std::size_t, int>>> found_at(probe_frames.size());
+        // Probe frames still owned by an unassigned fragment and not searched
+        // since their window changed: searched again, in parallel.
+        std::vector<std::size_t> to_search;
+        for (std::size_t q = 0; q < probes.size(); ++q)
+            if (probes[q].owners > 0 && probes[q].searched <= probes[q].changed) to_search.push_back(q);
+        ProgressTicker ticker(progress, "label (round " + std::to_string(round + 1) + ")", to_search.size());
+        std::vector<std::vector<std::pair<std::size_t, int>>> found_at(to_search.size());
         std::atomic<std::size_t> probes_done{0};
 #pragma omp parallel num_threads(threads)
         {
@@ -287,17 +337,21 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             std::vector<float> sqd;
             std::vector<double> frame_pos;
 #pragma omp for schedule(dynamic, 16)
-            for (std::size_t q = 0; q < probe_frames.size(); ++q) {
+            for (std::size_t s = 0; s < to_search.size(); ++s) {
                 if (omp_get_thread_num() == 0) ticker.tick(probes_done.load());
                 ++probes_done;
-                if (at_probe[q].empty()) continue;
-                const std::size_t f = probe_frames[q];
+                const Probe& pr = probes[to_search[s]];
+                const std::size_t f = pr.frame;
                 pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-                for (std::size_t k : at_probe[q]) {
+                std::vector<std::size_t> ids;
+                for (std::size_t k : pr.present) {
+                    if (frags[k].assigned) continue;
                     const Eigen::Vector3d v = take.unlabeled_at(f, frags[k].column);
                     cloud->push_back(pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()),
                                                    static_cast<float>(v.z())));
+                    ids.push_back(k);
                 }
+                if (ids.empty()) continue;
                 tree.setInputCloud(cloud);
                 gather_frame(out, cols, f, frame_pos);
                 for (std::size_t i = 0; i < mm; ++i) {
@@ -311,24 +365,37 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                         const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()),
                                                static_cast<float>(e.z()));
                         if (tree.radiusSearch(pt, thr, hits, sqd) > 0)
-                            for (int h : hits) found_at[q].emplace_back(at_probe[q][static_cast<std::size_t>(h)], mi);
+                            for (int h : hits) found_at[s].emplace_back(ids[static_cast<std::size_t>(h)], mi);
                         if (off.f0 < 0 && off.f1 < 0) break;
                     }
                 }
             }
         }
-        // Each pair once, in probe order; judged over the fragment's whole
-        // span in parallel, then noted and proposed in that order.
-        std::set<std::pair<std::size_t, int>> tried;
+        for (std::size_t s = 0; s < to_search.size(); ++s) {
+            probes[to_search[s]].found = std::move(found_at[s]);
+            probes[to_search[s]].searched = round;
+        }
+        // The pairs found now, each once, in probe order (as a full search
+        // would list them); judged again where their fragment's window
+        // changed since their last judgement, in parallel; then noted and
+        // proposed in that order.
         std::vector<std::pair<std::size_t, int>> pairs;
-        for (const auto& found : found_at)
-            for (const auto& pair : found)
-                if (tried.insert(pair).second) pairs.push_back(pair);
+        for (const Probe& pr : probes) {
+            if (pr.owners == 0) continue;
+            for (const auto& pair : pr.found) {
+                const std::size_t key = pair_key(pair);
+                if (frags[pair.first].assigned || met[key] == round) continue;
+                met[key] = round;
+                const auto it = judged.find(key);
+                if (it == judged.end() || it->second.first <= changed_near[pair.first]) pairs.push_back(pair);
+            }
+        }
         std::vector<Evaluation> evals(pairs.size());
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
         for (std::size_t k = 0; k < pairs.size(); ++k) evals[k] = evaluate(frags[pairs[k].first], pairs[k].second);
         std::vector<Proposal> proposals;
         for (std::size_t k = 0; k < pairs.size(); ++k) {
+            judged[pair_key(pairs[k])] = {round, evals[k]};
             note(frags[pairs[k].first], pairs[k].second, evals[k]);
             if (evals[k].ok) proposals.push_back({evals[k].mean, pairs[k].first, pairs[k].second});
         }
@@ -336,7 +403,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         std::sort(proposals.begin(), proposals.end(), [](const Proposal& a, const Proposal& b) {
             return a.mean < b.mean || (a.mean == b.mean && a.fragment < b.fragment);
         });
-        std::size_t applied = 0;
+        std::vector<Run> joined;  // the spans joined this round
         for (const Proposal& pr : proposals) {
             Fragment& fr = frags[pr.fragment];
             if (fr.assigned) continue;
@@ -348,13 +415,34 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                 out.at(g, m) = take.unlabeled_at(g, fr.column);
                 out.flags()[g * nm + m] = kLabeled;
             }
+            add_runs(static_cast<std::size_t>(pr.marker), fr.frames);
             fr.assigned = true;
-            ++applied;
+            for (std::size_t q : probes_of[pr.fragment]) --probes[q].owners;
+            joined.emplace_back(fr.frames.front(), fr.frames.back());
             rep.labeled_samples += fr.frames.size();
             rep.assignments.push_back({take.unlabeled_names()[fr.column], take.names()[m], fr.frames.front(),
                                        fr.frames.back(), fr.frames.size(), pr.mean});
         }
-        if (applied == 0) break;
+        if (joined.empty()) break;
+        // Mark the windows the joined spans reach: the probes within `reach`
+        // frames of a span, the fragments whose span comes within `reach`.
+        std::sort(joined.begin(), joined.end());
+        for (const Run& j : joined) {
+            const std::size_t lo = j.first > reach ? j.first - reach : 0, hi = j.second + reach;
+            auto it = std::lower_bound(probes.begin(), probes.end(), lo,
+                                       [](const Probe& p, std::size_t f) { return p.frame < f; });
+            for (; it != probes.end() && it->frame <= hi; ++it) it->changed = round;
+        }
+        for (std::size_t k = 0; k < frags.size(); ++k) {
+            if (frags[k].assigned) continue;
+            const std::size_t lo = frags[k].frames.front() > reach ? frags[k].frames.front() - reach : 0;
+            const std::size_t hi = frags[k].frames.back() + reach;
+            for (const Run& j : joined)
+                if (j.first <= hi && j.second >= lo) {
+                    changed_near[k] = round;
+                    break;
+                }
+        }
     }
     // Keep only the fragments nobody took.
     std::vector<std::size_t> keep;

@@ -150,6 +150,45 @@ TEST(Labeling, FragmentsAreAssignedTheSameWithAnyThreadCount) {
     EXPECT_EQ(a.take.unlabeled_span(0).length, 40u);
 }
 
+TEST(Labeling, JoinsAChainOfFragmentsRoundAfterRound) {
+    // After its first gap every marker comes back only as fragments, one per
+    // stretch between gaps (the benchmark's long takes): a fragment can be
+    // judged only once its neighbours' fragments around it are joined, so
+    // the labeling walks forward in time, round after round.
+    const Take truth = testing::make_face_take(1500, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    std::map<std::string, std::string> expect;
+    int n = 0;
+    for (std::size_t m = 0; m < t.num_markers(); ++m) {
+        // Gaps of 4 frames every 150 frames, staggered by marker.
+        const std::size_t start = 40 + 7 * m;
+        for (std::size_t a = start; a < 1500; a += 150) {
+            const std::size_t until = std::min<std::size_t>(a + 149, 1499);
+            const std::string name = "*" + std::to_string(++n);
+            fragment_after_gap(t, m, a, a + 3, until, name);
+            expect[name] = t.names()[m];
+        }
+    }
+    const LabelResult r = label(t, &mesh, {});
+    std::map<std::string, std::string> got;
+    for (const auto& a : r.report.assignments) got[a.fragment] = a.marker;
+    EXPECT_EQ(got, expect);
+    EXPECT_GT(r.report.rounds, 3);
+    EXPECT_EQ(r.take.num_unlabeled(), 0u);
+    // Everything but the gaps themselves is back, exactly.
+    std::size_t missing = 0;
+    for (std::size_t f = 0; f < 1500; ++f)
+        for (std::size_t m = 0; m < t.num_markers(); ++m) {
+            if (!r.take.present(f, m)) {
+                ++missing;
+                continue;
+            }
+            EXPECT_EQ(r.take.at(f, m), truth.at(f, m));
+        }
+    EXPECT_EQ(missing, 4u * static_cast<std::size_t>(n));
+}
+
 TEST(Labeling, CleanTakeIsLeftAlone) {
     const Take truth = testing::make_face_take(60, 2.0);
     const LabelResult r = label(truth, nullptr, {});

@@ -42,9 +42,13 @@ struct LabelOptions {
     bool fix_swaps = true;
     std::string frame_method = "fit";
     std::string weighting = "residual";
-    int max_rounds = 100;
-    /// Threads (OpenMP, across frames) for the swap check; 0: as many as the
-    /// machine has. The result does not depend on it.
+    /// Each round joins the fragments it can; the next searches and judges
+    /// again only where those changed the take (within continuity_s). A long
+    /// take where fragments are joined one after another in time needs a
+    /// round per step: about 8 a minute on the benchmark takes.
+    int max_rounds = 100000;
+    /// Threads (OpenMP) for the swap check, the probes and the whole-span
+    /// checks; 0: as many as the machine has. The result does not depend on it.
     int threads = 0;
 };
 
