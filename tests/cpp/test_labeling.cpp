@@ -2,6 +2,7 @@
 // facecap_pcl tests: labeling.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <map>
 
 #include "facecap_pcl/labeling.h"
@@ -83,6 +84,36 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
 }
 
+// Labels `t` on 1 and on 4 threads, expects the same swaps, assignments,
+// rejections and take from both, and returns the first.
+LabelResult label_with_1_and_4_threads(const Take& t, const MarkerMesh& mesh) {
+    LabelOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    LabelResult a = label(t, &mesh, one);
+    const LabelResult b = label(t, &mesh, four);
+    EXPECT_EQ(b.report.swaps.size(), a.report.swaps.size());
+    for (std::size_t k = 0; k < std::min(a.report.swaps.size(), b.report.swaps.size()); ++k) {
+        EXPECT_EQ(a.report.swaps[k].first, b.report.swaps[k].first);
+        EXPECT_EQ(a.report.swaps[k].last, b.report.swaps[k].last);
+        EXPECT_EQ(a.report.swaps[k].marker_a, b.report.swaps[k].marker_a);
+    }
+    EXPECT_EQ(b.report.assignments.size(), a.report.assignments.size());
+    for (std::size_t k = 0; k < std::min(a.report.assignments.size(), b.report.assignments.size()); ++k) {
+        EXPECT_EQ(a.report.assignments[k].fragment, b.report.assignments[k].fragment);
+        EXPECT_EQ(a.report.assignments[k].marker, b.report.assignments[k].marker);
+        EXPECT_EQ(a.report.assignments[k].mean_distance, b.report.assignments[k].mean_distance);
+    }
+    EXPECT_EQ(b.report.rejections.size(), a.report.rejections.size());
+    for (std::size_t k = 0; k < std::min(a.report.rejections.size(), b.report.rejections.size()); ++k) {
+        EXPECT_EQ(a.report.rejections[k].fragment, b.report.rejections[k].fragment);
+        EXPECT_EQ(a.report.rejections[k].reason, b.report.rejections[k].reason);
+        EXPECT_EQ(a.report.rejections[k].nearest_marker, b.report.rejections[k].nearest_marker);
+    }
+    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+    return a;
+}
+
 TEST(Labeling, SwapsAreFoundTheSameWithAnyThreadCount) {
     // Swaps in several runs, checked across frames in parallel: the runs are
     // reported in the same order and the take undone identically.
@@ -96,18 +127,8 @@ TEST(Labeling, SwapsAreFoundTheSameWithAnyThreadCount) {
             t.at(f, s[0]) = t.at(f, s[1]);
             t.at(f, s[1]) = a;
         }
-    LabelOptions one, four;
-    one.threads = 1;
-    four.threads = 4;
-    const LabelResult a = label(t, &mesh, one), b = label(t, &mesh, four);
-    ASSERT_EQ(a.report.swaps.size(), 3u);
-    ASSERT_EQ(b.report.swaps.size(), a.report.swaps.size());
-    for (std::size_t k = 0; k < a.report.swaps.size(); ++k) {
-        EXPECT_EQ(a.report.swaps[k].first, b.report.swaps[k].first);
-        EXPECT_EQ(a.report.swaps[k].last, b.report.swaps[k].last);
-        EXPECT_EQ(a.report.swaps[k].marker_a, b.report.swaps[k].marker_a);
-    }
-    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+    const LabelResult a = label_with_1_and_4_threads(t, mesh);
+    EXPECT_EQ(a.report.swaps.size(), 3u);
     EXPECT_LT(testing::max_abs_diff(a.take, truth), 1e-12);
 }
 
@@ -125,23 +146,10 @@ TEST(Labeling, FragmentsAreAssignedTheSameWithAnyThreadCount) {
     const std::size_t g = t.add_unlabeled("*6");
     for (std::size_t f = 80; f < 120; ++f)
         t.set_unlabeled_at(f, g, truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length()));
-    LabelOptions one, four;
-    one.threads = 1;
-    four.threads = 4;
-    const LabelResult a = label(t, &mesh, one), b = label(t, &mesh, four);
-    ASSERT_EQ(a.report.assignments.size(), 5u);
-    ASSERT_EQ(b.report.assignments.size(), a.report.assignments.size());
-    for (std::size_t k = 0; k < a.report.assignments.size(); ++k) {
-        EXPECT_EQ(a.report.assignments[k].fragment, b.report.assignments[k].fragment);
-        EXPECT_EQ(a.report.assignments[k].marker, b.report.assignments[k].marker);
-        EXPECT_EQ(a.report.assignments[k].mean_distance, b.report.assignments[k].mean_distance);
-    }
+    const LabelResult a = label_with_1_and_4_threads(t, mesh);
+    EXPECT_EQ(a.report.assignments.size(), 5u);
     ASSERT_EQ(a.report.rejections.size(), 1u);
-    ASSERT_EQ(b.report.rejections.size(), 1u);
     EXPECT_EQ(a.report.rejections[0].fragment, "*6");
-    EXPECT_EQ(a.report.rejections[0].reason, b.report.rejections[0].reason);
-    EXPECT_EQ(a.report.rejections[0].nearest_marker, b.report.rejections[0].nearest_marker);
-    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
     EXPECT_LT(testing::max_abs_diff(a.take, truth), 1e-12);
     // The fragment nobody took comes back as it was, span and all.
     ASSERT_EQ(a.take.num_unlabeled(), 1u);
