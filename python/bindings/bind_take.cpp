@@ -4,6 +4,7 @@
 #include <pybind11/stl.h>
 
 #include <cmath>
+#include <iomanip>
 #include <sstream>
 
 #include "bindings.h"
@@ -142,6 +143,17 @@ ValueError
             .def_property_readonly(
                     "unlabeled",
                     [](const Take& t) {
+                        // A long take with thousands of fragments would need more than
+                        // the machine has: say so instead of letting the OS kill us.
+                        const double gb = 24.0 * static_cast<double>(t.num_frames()) *
+                                          static_cast<double>(t.num_unlabeled()) / 1e9;
+                        if (gb > 4.0) {
+                            std::ostringstream msg;
+                            msg << "take.unlabeled would be a dense (" << t.num_frames() << ", " << t.num_unlabeled()
+                                << ", 3) array of " << std::fixed << std::setprecision(1) << gb
+                                << " GB; read the fragments one at a time with take.fragment(i)";
+                            throw py::value_error(msg.str());
+                        }
                         py::array_t<double> a({static_cast<py::ssize_t>(t.num_frames()),
                                                static_cast<py::ssize_t>(t.num_unlabeled()), py::ssize_t{3}});
                         const std::vector<double> dense = t.unlabeled_dense();
@@ -150,7 +162,7 @@ ValueError
                     },
                     "frames x fragments x 3 copy of the unlabeled fragments (NaN outside each fragment's "
                     "span). Each fragment is stored as its own span: for a long take with many fragments, "
-                    "read them one at a time with fragment().")
+                    "read them one at a time with fragment(); past 4 GB this raises ValueError.")
             .def(
                     "fragment",
                     [](const Take& t, std::size_t u) {

@@ -115,6 +115,8 @@ def test_fragments_are_stored_as_spans_on_a_long_take():
     assert t.num_unlabeled == 4000
     first, xyz = t.fragment(3999)
     assert first == 17 * 3999 and xyz.shape == (120, 3) and (xyz == 3999.0).all()
+    with pytest.raises(ValueError, match=r"dense \(72000, 4000, 3\) array of 6.9 GB; read the fragments one"):
+        t.unlabeled
 
 
 def test_to_units_scales_and_returns_a_copy():
