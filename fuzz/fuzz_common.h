@@ -73,7 +73,7 @@ inline void check_take(const Take& t, bool need_frames) {
     FUZZ_CHECK(t.flags().size() == f * m, "flags size != frames*markers");
     FUZZ_CHECK(!t.has_residuals() || t.residuals().size() == f * m,
                "residuals size != frames*markers");
-    FUZZ_CHECK(t.unlabeled().size() == f * u * 3, "unlabeled size != frames*fragments*3");
+    FUZZ_CHECK(t.unlabeled_samples() <= f * u, "more fragment samples than frames*fragments");
     FUZZ_CHECK(t.unlabeled_names().size() == u, "unlabeled names size");
     FUZZ_CHECK(m + u > 0, "a take without any point");
     std::set<std::string> seen;
@@ -100,12 +100,19 @@ inline void check_take(const Take& t, bool need_frames) {
             FUZZ_CHECK(std::isfinite(t.residuals()[i]) && t.residuals()[i] >= 0.0,
                        "a present sample with a negative or non-finite residual");
     }
-    for (std::size_t i = 0; i < f * u; ++i) {
-        const double* p = &t.unlabeled()[i * 3];
-        const int finite = std::isfinite(p[0]) + std::isfinite(p[1]) + std::isfinite(p[2]);
-        const int nan = std::isnan(p[0]) + std::isnan(p[1]) + std::isnan(p[2]);
-        FUZZ_CHECK(finite + nan == 3, "an infinite unlabeled coordinate");
-        FUZZ_CHECK(finite == 0 || finite == 3, "an unlabeled sample with some coordinates missing");
+    // Each fragment's span lies in the take and starts and ends with a
+    // present sample (the readers trim it).
+    for (std::size_t k = 0; k < u; ++k) {
+        const Take::Span sp = t.unlabeled_span(k);
+        FUZZ_CHECK(sp.end() <= f, "a fragment's span passes the last frame");
+        for (std::size_t i = 0; i < sp.length; ++i) {
+            const double* p = sp.xyz + 3 * i;
+            const int finite = std::isfinite(p[0]) + std::isfinite(p[1]) + std::isfinite(p[2]);
+            const int nan = std::isnan(p[0]) + std::isnan(p[1]) + std::isnan(p[2]);
+            FUZZ_CHECK(finite + nan == 3, "an infinite unlabeled coordinate");
+            FUZZ_CHECK(finite == 0 || finite == 3, "an unlabeled sample with some coordinates missing");
+            if (i == 0 || i + 1 == sp.length) FUZZ_CHECK(finite == 3, "a fragment's span is not trimmed");
+        }
     }
 }
 
@@ -144,8 +151,9 @@ inline void check_round_trip(const Take& t, const std::string& format) {
     FUZZ_CHECK(back.num_unlabeled() == t.num_unlabeled(), what + "fragment count");
     for (std::size_t i = 0; i < t.positions().size(); ++i)
         FUZZ_CHECK(same_double(back.positions()[i], t.positions()[i]), what + "positions");
-    for (std::size_t i = 0; i < t.unlabeled().size(); ++i)
-        FUZZ_CHECK(same_double(back.unlabeled()[i], t.unlabeled()[i]), what + "fragments");
+    const std::vector<double> tu = t.unlabeled_dense(), bu = back.unlabeled_dense();
+    for (std::size_t i = 0; i < tu.size() && i < bu.size(); ++i)
+        FUZZ_CHECK(same_double(bu[i], tu[i]), what + "fragments");
     bool rich_flags = false;
     for (auto fl : t.flags()) rich_flags |= (fl & ~facecap_pcl::kCaptured) != 0;
     if (format == "csv" && rich_flags) FUZZ_CHECK(back.flags() == t.flags(), what + "flags");
