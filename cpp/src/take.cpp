@@ -9,7 +9,9 @@
 #include <limits>
 #include <sstream>
 #include <stdexcept>
+#include <tuple>
 #include <unordered_set>
+#include <utility>
 
 namespace facecap_pcl {
 namespace {
@@ -144,6 +146,19 @@ namespace {
 
 bool finite_xyz(const double* p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
 
+// `xyz` (#length by 3, from frame `first`) trimmed to its present samples:
+// its first frame and samples (none when nothing is present).
+std::pair<std::size_t, std::vector<double>> trimmed(std::size_t first, std::vector<double> xyz) {
+    const std::size_t length = xyz.size() / 3;
+    std::size_t lo = 0, hi = length;
+    while (lo < hi && !finite_xyz(&xyz[3 * lo])) ++lo;
+    while (hi > lo && !finite_xyz(&xyz[3 * (hi - 1)])) --hi;
+    if (hi == lo) return {0, {}};
+    if (lo > 0 || hi < length) xyz = std::vector<double>(xyz.begin() + 3 * lo, xyz.begin() + 3 * hi);
+    xyz.shrink_to_fit();
+    return {first + lo, std::move(xyz)};
+}
+
 }  // namespace
 
 std::size_t Take::add_unlabeled(const std::string& name) { return add_unlabeled(name, 0, {}); }
@@ -160,17 +175,8 @@ std::size_t Take::add_unlabeled(const std::string& name, std::size_t first, std:
     // One name against the others: a reader adds thousands of fragments.
     if (!name.empty() && std::find(unlabeled_names_.begin(), unlabeled_names_.end(), name) != unlabeled_names_.end())
         throw std::invalid_argument("duplicate unlabeled name '" + name + "'");
-    // Trim the span to its present samples.
-    std::size_t lo = 0, hi = length;
-    while (lo < hi && !finite_xyz(&xyz[3 * lo])) ++lo;
-    while (hi > lo && !finite_xyz(&xyz[3 * (hi - 1)])) --hi;
     Fragment fr;
-    if (hi > lo) {
-        fr.first = first + lo;
-        if (lo > 0 || hi < length) xyz = std::vector<double>(xyz.begin() + 3 * lo, xyz.begin() + 3 * hi);
-        fr.xyz = std::move(xyz);
-        fr.xyz.shrink_to_fit();
-    }
+    std::tie(fr.first, fr.xyz) = trimmed(first, std::move(xyz));
     unlabeled_.push_back(std::move(fr));
     unlabeled_names_.push_back(name);
     return unlabeled_names_.size() - 1;
@@ -185,28 +191,11 @@ void Take::set_unlabeled(const std::vector<double>& data, std::vector<std::strin
                 std::to_string(frames_ * nu * 3));
     check_names(names, "unlabeled");
     std::vector<Fragment> frags(nu);
+    std::vector<double> column(frames_ * 3);
     for (std::size_t u = 0; u < nu; ++u) {
-        std::size_t lo = 0, hi = frames_;
-        while (lo < hi && !finite_xyz(&data[(lo * nu + u) * 3])) ++lo;
-        while (hi > lo && !finite_xyz(&data[((hi - 1) * nu + u) * 3])) --hi;
-        frags[u].first = lo;
-        frags[u].xyz.resize((hi - lo) * 3);
-        for (std::size_t f = lo; f < hi; ++f) std::copy_n(&data[(f * nu + u) * 3], 3, &frags[u].xyz[(f - lo) * 3]);
+        for (std::size_t f = 0; f < frames_; ++f) std::copy_n(&data[(f * nu + u) * 3], 3, &column[3 * f]);
+        std::tie(frags[u].first, frags[u].xyz) = trimmed(0, column);
     }
-    unlabeled_ = std::move(frags);
-    unlabeled_names_ = std::move(names);
-}
-
-void Take::keep_unlabeled(const std::vector<std::size_t>& columns) {
-    std::vector<Fragment> frags;
-    std::vector<std::string> names;
-    frags.reserve(columns.size());
-    for (std::size_t u : columns) {
-        if (u >= num_unlabeled()) throw std::out_of_range("no unlabeled fragment " + std::to_string(u));
-        names.push_back(unlabeled_names_[u]);
-        frags.push_back(unlabeled_[u]);
-    }
-    check_names(names, "unlabeled");
     unlabeled_ = std::move(frags);
     unlabeled_names_ = std::move(names);
 }

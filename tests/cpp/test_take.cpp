@@ -125,10 +125,6 @@ TEST(Take, FragmentErrorsNameTheFragment) {
     t.add_unlabeled("", 1, {1, 1, 1});
     t.add_unlabeled("", 2, {1, 1, 1});
     EXPECT_EQ(t.num_unlabeled(), 3u);
-    t.keep_unlabeled({2, 0});
-    EXPECT_EQ(t.unlabeled_names(), (std::vector<std::string>{"", "*1"}));
-    EXPECT_EQ(t.unlabeled_span(0).first, 2u);
-    EXPECT_THROW(t.keep_unlabeled({5}), std::out_of_range);
     EXPECT_EQ(t.without_unlabeled().num_unlabeled(), 0u);
     EXPECT_EQ(t.without_unlabeled().positions(), t.positions());
 }

@@ -117,8 +117,6 @@ public:
     std::size_t add_unlabeled(const std::string& name, std::size_t first, std::vector<double> xyz);
     /// Replaces all fragments from a dense #F by #U by 3 array (NaN missing).
     void set_unlabeled(const std::vector<double>& data, std::vector<std::string> names);
-    /// Keeps only fragments `columns`, in that order (the others are dropped).
-    void keep_unlabeled(const std::vector<std::size_t>& columns);
     /// The fragments as one dense #F by #U by 3 array (NaN outside each span).
     std::vector<double> unlabeled_dense() const;
 

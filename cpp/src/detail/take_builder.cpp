@@ -47,14 +47,9 @@ std::size_t TakeBuilder::num_frames() const {
 void FragmentCollector::add(std::size_t f, std::size_t j, const double* xyz) {
     if (!(std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2]))) return;
     Column& c = cols_[j];
-    if (!c.any) {
-        c.any = true;
-        c.first = f;
-    } else {
-        c.xyz.resize(3 * (f - c.first), std::numeric_limits<double>::quiet_NaN());  // the missing frames between
-    }
+    if (c.xyz.empty()) c.first = f;
+    else c.xyz.resize(3 * (f - c.first), std::numeric_limits<double>::quiet_NaN());  // the missing frames between
     c.xyz.insert(c.xyz.end(), xyz, xyz + 3);
-    c.last = f;
 }
 
 void FragmentCollector::finish(Take& take, const std::vector<std::string>& names) {

@@ -24,9 +24,8 @@ public:
 
 private:
     struct Column {
-        std::size_t first = 0, last = 0;  // the present samples span [first, last]
-        bool any = false;
-        std::vector<double> xyz;          // [first, last] by 3
+        std::size_t first = 0;    // its first present sample (when xyz is not empty)
+        std::vector<double> xyz;  // from there to its last present sample, by 3
     };
     std::vector<Column> cols_;
 };
