@@ -426,7 +426,6 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         if (joined.empty()) break;
         // Mark the windows the joined spans reach: the probes within `reach`
         // frames of a span, the fragments whose span comes within `reach`.
-        std::sort(joined.begin(), joined.end());
         for (const Run& j : joined) {
             const std::size_t lo = j.first > reach ? j.first - reach : 0, hi = j.second + reach;
             auto it = std::lower_bound(probes.begin(), probes.end(), lo,
@@ -445,10 +444,11 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         }
     }
     // Keep only the fragments nobody took.
-    std::vector<std::size_t> keep;
     for (const Fragment& fr : frags)
         if (!fr.assigned) {
-            keep.push_back(fr.column);
+            const Take::Span sp = take.unlabeled_span(fr.column);
+            out.add_unlabeled(take.unlabeled_names()[fr.column], sp.first,
+                              std::vector<double>(sp.xyz, sp.xyz + 3 * sp.length));
             LabelRejection rj;
             rj.fragment = take.unlabeled_names()[fr.column];
             rj.first = fr.frames.front();
@@ -459,10 +459,6 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             rj.nearest_mean_distance = fr.nearest_mean;
             rep.rejections.push_back(rj);
         }
-    for (std::size_t u : keep) {
-        const Take::Span sp = take.unlabeled_span(u);
-        out.add_unlabeled(take.unlabeled_names()[u], sp.first, std::vector<double>(sp.xyz, sp.xyz + 3 * sp.length));
-    }
     return result;
 }
 
