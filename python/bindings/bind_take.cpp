@@ -18,6 +18,12 @@ namespace facecap_pcl {
 namespace bindings {
 namespace {
 
+// Inf is not a position: treat it as missing, as NaN is.
+void infinite_as_missing(std::vector<double>& xyz) {
+    for (double& v : xyz)
+        if (!std::isfinite(v)) v = std::nan("");
+}
+
 Take make_take(const py::object& positions, std::vector<std::string> names, double rate,
                const std::string& units, const py::object& unlabeled,
                py::object unlabeled_names, long first_frame) {
@@ -29,9 +35,7 @@ Take make_take(const py::object& positions, std::vector<std::string> names, doub
     const std::size_t frames = static_cast<std::size_t>(pos.shape(0));
     Take take(frames, std::move(names), rate, units, first_frame);
     std::copy_n(pos.data(), pos.size(), take.positions_data());
-    // Inf is not a position: treat it as missing, as NaN is.
-    for (double& v : take.positions())
-        if (!std::isfinite(v)) v = std::nan("");
+    infinite_as_missing(take.positions());
     for (std::size_t f = 0; f < frames; ++f)
         for (std::size_t mk = 0; mk < take.num_markers(); ++mk)
             if (!take.present(f, mk))
@@ -53,8 +57,7 @@ Take make_take(const py::object& positions, std::vector<std::string> names, doub
                                   " fragment columns but " + std::to_string(un_names.size()) +
                                   " unlabeled_names were given");
         std::vector<double> data(un.data(), un.data() + un.size());
-        for (double& v : data)
-            if (!std::isfinite(v)) v = std::nan("");
+        infinite_as_missing(data);
         take.set_unlabeled(data, std::move(un_names));
     } else if (!unlabeled_names.is_none() && py::len(unlabeled_names) > 0) {
         throw py::value_error("unlabeled_names given without unlabeled positions");
@@ -182,8 +185,7 @@ to its last present frame, shape (length, 3), NaN where missing inside the span.
                     [](Take& t, const std::string& name, std::size_t first, const py::object& positions) {
                         auto a = as_points(positions, 2, 3, "positions", "(length, 3)");
                         std::vector<double> xyz(a.data(), a.data() + a.size());
-                        for (double& v : xyz)
-                            if (!std::isfinite(v)) v = std::nan("");
+                        infinite_as_missing(xyz);
                         return t.add_unlabeled(name, first, std::move(xyz));
                     },
                     py::arg("name"), py::arg("first_frame"), py::arg("positions"),
