@@ -236,19 +236,32 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
     // Per sample (mesh order), bits: kSpike, judged a spike (the captured
     // value then counts as missing); kUpdated, changed by this round; kKept,
-    // changed by the last round accepted. cap(f, i): the captured position
-    // in mesh order, or null.
+    // changed by the last round accepted. raw(f, i): the take's sample in
+    // mesh order (it is not written until the end); cap(f, i): the captured
+    // position, or null where missing or a spike.
     constexpr std::uint8_t kSpike = 1, kUpdated = 2, kKept = 4;
     std::vector<std::uint8_t> state(nf * mm, 0);
+    auto raw = [&](std::size_t f, std::size_t i) -> const double* {
+        return take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
+    };
     auto cap = [&](std::size_t f, std::size_t i) -> const double* {
-        const double* p = take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
+        const double* p = raw(f, i);
         return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
     };
     // cur: the positions the neighbors' estimates are taken from in this
-    // round; est: the estimates p^, then the round's next positions.
-    std::vector<double> cur(nf * mm * 3), est(nf * mm * 3, kNaN);
+    // round; est: the estimates p^, then the round's next positions. Both
+    // are kept as float offsets from the take's sample (NaN: none), which
+    // is finite wherever they are: the offsets are local deformations of a
+    // few millimetres, kept to about 1e-7 of that, and the two arrays cost
+    // one position array between them instead of two.
+    constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
+    std::vector<float> cur(nf * mm * 3), est(nf * mm * 3, kNaNf);
 #pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t f = 0; f < nf; ++f) gather_frame(take, cols, f, &cur[f * mm * 3]);
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const bool here = finite3(raw(f, i));
+            for (int c = 0; c < 3; ++c) cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)] = here ? 0.0f : kNaNf;
+        }
     // The head's rotation per frame (all present markers onto the reference).
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
     // in global axes while the head turns would shrink it, and the clean
@@ -275,18 +288,25 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // (DenoiseOptions::target_in_frames); spikes are always judged without
     // it, where a spike cannot pull its own estimate.
     auto compute_frame = [&](std::size_t f, bool in_frames) {
-        thread_local std::vector<double> one;
+        thread_local std::vector<double> pos, one;
         thread_local std::vector<int> count;
         thread_local std::vector<std::uint8_t> want;
+        pos.resize(mm * 3);
         one.resize(mm * 3);
         count.resize(mm);
         want.resize(mm);
-        for (std::size_t i = 0; i < mm; ++i) want[i] = take.present(f, static_cast<std::size_t>(cols[i]));
-        pred.predict_all(&cur[f * mm * 3], one.data(), count.data(), want.data(), in_frames);
         for (std::size_t i = 0; i < mm; ++i) {
-            double* ph = &est[(f * mm + i) * 3];
+            const double* r = raw(f, i);
+            want[i] = finite3(r);
+            for (std::size_t c = 0; c < 3; ++c)
+                pos[3 * i + c] = want[i] ? r[c] + static_cast<double>(cur[(f * mm + i) * 3 + c]) : kNaN;
+        }
+        pred.predict_all(pos.data(), one.data(), count.data(), want.data(), in_frames);
+        for (std::size_t i = 0; i < mm; ++i) {
+            float* ph = &est[(f * mm + i) * 3];
             const bool ok = want[i] && count[i] >= o.min_neighbors;
-            for (int c = 0; c < 3; ++c) ph[c] = ok ? one[3 * i + static_cast<std::size_t>(c)] : kNaN;
+            const double* r = raw(f, i);
+            for (std::size_t c = 0; c < 3; ++c) ph[c] = ok ? static_cast<float>(one[3 * i + c] - r[c]) : kNaNf;
         }
     };
     auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
@@ -294,13 +314,12 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         for (std::size_t f = 0; f < nf; ++f)
             if (!only || (*only)[f]) compute_frame(f, in_frames);
     };
-    // Eq. 4: d = p - p^, in the head's axes; false where either is missing.
+    // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
+    // sample), in the head's axes; false where either is missing.
     auto local_d = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
-        const double* p = cap(f, i);
-        const double* ph = &est[(f * mm + i) * 3];
-        if (!p || !std::isfinite(ph[0])) return false;
-        *out = head[f].transpose() *
-               (Eigen::Map<const Eigen::Vector3d>(p) - Eigen::Map<const Eigen::Vector3d>(ph));
+        const float* ph = &est[(f * mm + i) * 3];
+        if (!cap(f, i) || !std::isfinite(ph[0])) return false;
+        *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
         return true;
     };
     compute_all(nullptr, o.target_in_frames && !o.reject_spikes);
@@ -401,7 +420,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 accepted[q].push_back(sp);
                 // Only this thread touches frame f.
                 state[f * mm + sp.i] |= kSpike;
-                for (int c = 0; c < 3; ++c) cur[(f * mm + sp.i) * 3 + static_cast<std::size_t>(c)] = kNaN;
+                for (int c = 0; c < 3; ++c) cur[(f * mm + sp.i) * 3 + static_cast<std::size_t>(c)] = kNaNf;
                 if (left.empty()) break;
                 compute_frame(f, false);
                 std::vector<Suspect> still;
@@ -458,8 +477,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             }
             double change = 0.0, changed = 0.0;
             for (std::size_t f = 0; f < nf; ++f) {
-                double* nx = &est[(f * mm + i) * 3];
-                const double* cu = &cur[(f * mm + i) * 3];
+                float* nx = &est[(f * mm + i) * 3];
+                const float* cu = &cur[(f * mm + i) * 3];
                 const Eigen::Vector3d db(smoothed[0][f], smoothed[1][f], smoothed[2][f]);
                 const bool ok = take.present(f, static_cast<std::size_t>(cols[i])) && std::isfinite(nx[0]) &&
                                 std::isfinite(db(0));
@@ -471,8 +490,11 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 }
                 const Eigen::Vector3d back = head[f] * db;
                 for (int c = 0; c < 3; ++c) {
-                    nx[c] += back(c);
-                    if (std::isfinite(cu[c])) change += (nx[c] - cu[c]) * (nx[c] - cu[c]);
+                    nx[c] = static_cast<float>(static_cast<double>(nx[c]) + back(c));
+                    if (std::isfinite(cu[c])) {
+                        const double dc = static_cast<double>(nx[c]) - static_cast<double>(cu[c]);
+                        change += dc * dc;
+                    }
                 }
                 changed += 1.0;
             }
@@ -508,7 +530,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 }
                 continue;
             }
-            for (int c = 0; c < 3; ++c) take.at(f, m)(c) = cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)];
+            for (int c = 0; c < 3; ++c)
+                take.at(f, m)(c) += static_cast<double>(cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)]);
             std::uint8_t& fl = take.flags()[f * nm + m];
             fl = static_cast<std::uint8_t>(is_spike ? (kFilled | kFiltered) : (fl | kFiltered));
             ++rep.filtered;
