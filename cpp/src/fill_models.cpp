@@ -290,7 +290,7 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
 
 GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
                      int threads, double variance, std::size_t max_frames)
-    : stabilize_(stabilize), id_(next_model_id()) {
+    : stabilize_(stabilize) {
     const std::size_t nf = take.num_frames(), mm = cols.size();
     std::vector<std::size_t> complete;
     for (std::size_t f = 0; f < nf; ++f) {
@@ -324,6 +324,7 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     const Eigen::MatrixXd norm = (x.rowwise() - mean_).array().rowwise() / sd_.array();
     const double s = 2.0 * mesh.mean_edge_length();
     basis_.resize(mm);
+    proj_.resize(mm);
     weight_.resize(mm);
     // Marker i's PCA is that of the data with column weights w: the right
     // singular vectors of X W are the eigenvectors of W (X^T X) W, so one
@@ -346,6 +347,7 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
         const Eigen::Index k = components_for(sv, variance);
         // Stored transposed: row r of the basis is a contiguous column here.
         basis_[i] = eig.eigenvectors().rightCols(k).rowwise().reverse().transpose();
+        proj_[i].noalias() = basis_[i].transpose() * basis_[i];
         weight_[i] = w;
     }
     ok_ = true;
@@ -364,13 +366,15 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     }
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
-    thread_local Eigen::VectorXd y, rhs, coef;
+    thread_local Eigen::VectorXd y, z, sol;
+    thread_local Eigen::MatrixXd g, u;
     thread_local std::vector<Eigen::Index> miss;
     y.setZero(3 * mm);
     miss.clear();
-    Eigen::Index observed = 0;
+    Eigen::Index observed = 0, at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
         if (k == i || !finite3(p + 3 * k)) {
+            if (k == i) at_target = static_cast<Eigen::Index>(miss.size());
             for (int c = 0; c < 3; ++c) miss.push_back(3 * k + c);
             continue;
         }
@@ -383,42 +387,39 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     }
     const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), 3 * observed - 1);
     if (kk < 1) return false;
-    // Least squares for the coefficients on the observed rows of the basis.
-    // Its columns are orthonormal over all rows, so the normal matrix is
-    // I - U U^T, U the few unobserved rows (as columns): by Woodbury, its
-    // inverse costs an m by m solve (m unobserved rows, K components, m << K
-    // for noisy data that keeps many). Unless those rows carry a component it
-    // is well conditioned; where they do, the pivoted QR of the observed
-    // rows decides.
-    rhs.noalias() = vt.topRows(kk) * y;
+    // Least squares for the coefficients c on the observed rows of the
+    // basis V (kk by 3M), then x = V^T c at the target's rows. V's rows are
+    // orthonormal, so the normal matrix is I - U U^T, U = V at the m
+    // unobserved coordinates (the target's among them), and by Woodbury
+    // x = s at the target, where (I - U^T U) s = U^T V y. With the
+    // projection P = V^T V (kept per marker), U^T U = P[miss, miss] and
+    // U^T V y = P[miss, :] y: an m by m solve from m rows of P, whatever
+    // the rest of the frame holds. Unless the unobserved rows carry a
+    // component that system is well conditioned; where they do, the
+    // pivoted QR of the observed rows decides.
     const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
-    // U and the factorization of I - U^T U depend only on the marker and
-    // which coordinates are unobserved: kept per thread, computed once for
-    // the frames of a gap that share them.
-    struct Factor {
-        Eigen::MatrixXd u;
-        Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
-        bool woodbury = false;
-    };
-    auto& cache = factor_cache<std::string, Factor>(id_, 512);
-    thread_local std::string key;
-    key.assign(reinterpret_cast<const char*>(&i), sizeof i);
-    key.append(reinterpret_cast<const char*>(&kk), sizeof kk);
-    key.append(reinterpret_cast<const char*>(miss.data()), miss.size() * sizeof(Eigen::Index));
-    auto found = cache.find(key);
-    if (found == cache.end()) {
-        Factor fac;
-        fac.u.resize(kk, nmiss);
-        for (Eigen::Index r = 0; r < nmiss; ++r) fac.u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
-        Eigen::MatrixXd g = Eigen::MatrixXd::Identity(nmiss, nmiss);
-        g.selfadjointView<Eigen::Lower>().rankUpdate(fac.u.transpose(), -1.0);
-        fac.llt.compute(g);
-        fac.woodbury = fac.llt.info() == Eigen::Success && fac.llt.matrixLLT().diagonal().minCoeff() > 1e-3;
-        found = cache.emplace(key, std::move(fac)).first;
+    z.resize(nmiss);
+    g.resize(nmiss, nmiss);
+    if (kk == vt.rows()) {
+        const Eigen::MatrixXd& proj = proj_[i];  // symmetric: column r is row r
+        for (Eigen::Index r = 0; r < nmiss; ++r) {
+            const auto col = proj.col(miss[static_cast<std::size_t>(r)]);
+            z(r) = col.dot(y);
+            for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -col(miss[static_cast<std::size_t>(q)]);
+        }
+    } else {
+        u.resize(kk, nmiss);
+        for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
+        z.noalias() = u.transpose() * (vt.topRows(kk) * y);
+        g.noalias() = -u.transpose() * u;
     }
-    const Factor& fac = found->second;
-    if (fac.woodbury) {
-        coef = rhs + fac.u * fac.llt.solve(fac.u.transpose() * rhs);
+    g.diagonal().array() += 1.0;
+    thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+    llt.compute(g);
+    Eigen::Vector3d xi;
+    if (llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3) {
+        sol = llt.solve(z);
+        xi = sol.segment<3>(at_target);
     } else {
         std::vector<Eigen::Index> obs;
         for (Eigen::Index k = 0; k < mm; ++k)
@@ -430,12 +431,12 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             vo.row(static_cast<Eigen::Index>(r)) = vt.col(obs[r]).head(kk).transpose();
             yo(static_cast<Eigen::Index>(r)) = y(obs[r]);
         }
-        coef = vo.colPivHouseholderQr().solve(yo);
+        const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
+        for (int c = 0; c < 3; ++c) xi(c) = vt.col(3 * i + c).head(kk).dot(coef);
     }
-    Eigen::Vector3d xi;
     for (int c = 0; c < 3; ++c) {
         const Eigen::Index col = 3 * i + c;
-        xi(c) = vt.col(col).head(kk).dot(coef) / w(col) * sd_(col) + mean_(col);
+        xi(c) = xi(c) / w(col) * sd_(col) + mean_(col);
     }
     *out = rot.transpose() * (xi - tr);
     return true;

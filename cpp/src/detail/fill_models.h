@@ -71,8 +71,8 @@ private:
     Eigen::RowVectorXd mean_, sd_;
     Eigen::Matrix3Xd mean_pose_;
     std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
+    std::vector<Eigen::MatrixXd> proj_;   // per marker: 3M by 3M, basis_^T basis_
     std::vector<Eigen::RowVectorXd> weight_;
-    std::uint64_t id_;  // for the per-thread cache of predict (see LocalPca::id_)
 };
 
 /// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear
