@@ -356,32 +356,46 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             std::vector<Eigen::Vector3d> dc(nf);
             for (std::size_t f = 0; f < nf; ++f)
                 if (!canonical(f, i, &dc[f])) dc[f].setConstant(kNaN);
-            std::vector<double> r(nf, kNaN), window;
+            std::vector<double> r(nf, kNaN);
             std::vector<Eigen::Vector3d> median(nf, Eigen::Vector3d::Zero());
+            // Per axis, the sorted present values of [f - w, f + w], slid
+            // along f; the median leaves out one copy of the sample itself.
+            std::array<std::vector<double>, 3> sorted;
+            auto here = [&](std::ptrdiff_t g) {
+                return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && std::isfinite(dc[static_cast<std::size_t>(g)](0));
+            };
+            auto slide = [&](std::ptrdiff_t g, bool in) {
+                if (!here(g)) return;
+                for (int c = 0; c < 3; ++c) {
+                    std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
+                    const double x = dc[static_cast<std::size_t>(g)](c);
+                    const auto at = std::lower_bound(v.begin(), v.end(), x);
+                    if (in) v.insert(at, x);
+                    else v.erase(at);
+                }
+            };
+            for (std::ptrdiff_t g = 0; g < w; ++g) slide(g, true);
             for (std::size_t f = 0; f < nf; ++f) {
+                const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
+                slide(sf - w - 1, false);
+                slide(sf + w, true);
                 if (!std::isfinite(dc[f](0))) continue;
+                // The window without the sample: fewer than two values leave it unjudged.
+                const std::size_t n = sorted[0].size() - 1;
+                if (n < 2) continue;
                 double dev2 = 0.0;
-                for (int c = 0; c < 3 && std::isfinite(dev2); ++c) {
-                    window.clear();
-                    for (std::ptrdiff_t t = -w; t <= w; ++t) {
-                        const std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) + t;
-                        if (g < 0 || g >= static_cast<std::ptrdiff_t>(nf) || t == 0) continue;
-                        if (!std::isfinite(dc[static_cast<std::size_t>(g)](0))) continue;
-                        window.push_back(dc[static_cast<std::size_t>(g)](c));
-                    }
-                    if (window.size() < 2) {
-                        dev2 = kNaN;
-                        break;
-                    }
+                for (int c = 0; c < 3; ++c) {
+                    const std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
+                    const std::size_t self = static_cast<std::size_t>(
+                            std::lower_bound(v.begin(), v.end(), dc[f](c)) - v.begin());
+                    auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
                     // The true median (the mean of the middle two for an even count):
                     // it changes sign with the axis, which a plain pick would not.
-                    const std::size_t half = window.size() / 2;
-                    std::nth_element(window.begin(), window.begin() + static_cast<std::ptrdiff_t>(half), window.end());
-                    median[f](c) = window[half];
-                    if (window.size() % 2 == 0)
-                        median[f](c) = 0.5 * (median[f](c) + *std::max_element(
-                                window.begin(), window.begin() + static_cast<std::ptrdiff_t>(half)));
-                    dev2 += (dc[f](c) - median[f](c)) * (dc[f](c) - median[f](c));
+                    const std::size_t half = n / 2;
+                    double med = pick(half);
+                    if (n % 2 == 0) med = 0.5 * (med + pick(half - 1));
+                    median[f](c) = med;
+                    dev2 += (dc[f](c) - med) * (dc[f](c) - med);
                 }
                 r[f] = std::sqrt(dev2);
             }
