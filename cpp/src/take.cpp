@@ -122,11 +122,6 @@ Eigen::Map<const RowMatrixX3d> Take::frame(std::size_t f) const {
                                           3);
 }
 
-bool Take::present(std::size_t f, std::size_t m) const {
-    const double* p = &positions_[(f * num_markers() + m) * 3];
-    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
-}
-
 std::size_t Take::count_present() const {
     std::size_t n = 0;
     for (std::size_t f = 0; f < frames_; ++f)

@@ -4,6 +4,7 @@
 
 #include <Eigen/Core>
 #include <cstddef>
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -82,7 +83,10 @@ public:
                 &positions_[(f * num_markers() + m) * 3]);
     }
     /// True when the sample has three finite coordinates.
-    bool present(std::size_t f, std::size_t m) const;
+    bool present(std::size_t f, std::size_t m) const {
+        const double* p = &positions_[(f * num_markers() + m) * 3];
+        return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
+    }
     std::size_t count_present() const;
 
     // --- per-sample provenance, #F by #M SampleFlag bits ----------------------
