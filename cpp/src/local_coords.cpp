@@ -359,42 +359,53 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             aa += a[t].squaredNorm(), bb += b[t].squaredNorm();
             ++used;
         }
-        // The fit of all of them, when some target needs it (computed once).
-        Eigen::Matrix3d full;
+        // The fit of all of them, when some target needs it (computed once),
+        // and trace(h r) for the residuals of the targets' fits with it.
+        Eigen::Matrix3d full, own;
+        double full_trace = 0.0;
         int have_full = -1;
         for (std::size_t t = 0; t < nbrs.size(); ++t) {
             const int i = nbrs[t];
             if (want && !want[i]) continue;
-            // The fit of j's neighbors other than i.
-            Eigen::Matrix3d hi = h, r;
+            // The fit of j's neighbors other than i: the sums without i.
             Eigen::Vector3d sai = sa, sbi = sb;
             double aai = aa, bbi = bb;
             int n = used;
             if (present[t]) {
-                hi.noalias() -= a[t] * b[t].transpose();
                 sai -= a[t], sbi -= b[t];
                 aai -= a[t].squaredNorm(), bbi -= b[t].squaredNorm();
                 --n;
             }
             if (n < 2) continue;
-            bool ok;
+            // r, and trace(hi r) with hi the cross-covariance without i. (A
+            // pointer, not a copy: copying 3 x 3 matrices here stalled the
+            // loads that followed them.)
+            const Eigen::Matrix3d* r;
+            double trace_hr;
             if (present[t] && !target_in_frames) {
-                ok = kabsch(hi, &r, 0.5 * (aai + bbi));
+                const Eigen::Matrix3d hi = h - a[t] * b[t].transpose();
+                if (!kabsch(hi, &own, 0.5 * (aai + bbi))) continue;
+                r = &own;
+                trace_hr = hi.cwiseProduct(own.transpose()).sum();
             } else {
-                if (have_full < 0) have_full = used >= 2 && kabsch(h, &full, 0.5 * (aa + bb));
-                ok = have_full > 0;
-                r = full;
+                if (have_full < 0) {
+                    have_full = used >= 2 && kabsch(h, &full, 0.5 * (aa + bb));
+                    if (have_full) full_trace = h.cwiseProduct(full.transpose()).sum();
+                }
+                if (!have_full) continue;
+                r = &full;
+                // trace((h - a b^T) r) = trace(h r) - b^T r a.
+                trace_hr = present[t] ? full_trace - b[t].dot(full * a[t]) : full_trace;
             }
-            if (!ok) continue;
             // Centroids of j and its usable neighbors (j's own offset is 0).
             const double inv = 1.0 / (n + 1);
             const Eigen::Vector3d ca = sai * inv, cb = sbi * inv;
             const Eigen::Vector3d ai = ref.row(i).transpose() - qj;
-            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + r * (ai - ca);
+            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + *r * (ai - ca);
             double w = 1.0;
             if (weighted) {
                 // Mean squared residual of the fit about the centroids, from the moments.
-                const double ss = bbi + aai - 2.0 * (hi * r).trace() - (n + 1) * (cb - r * ca).squaredNorm();
+                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * (cb - *r * ca).squaredNorm();
                 w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
             }
             sum[i] += w * est;
