@@ -341,8 +341,8 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         for (int i : nbrs) needed = needed || !want || want[i];
         if (!needed) continue;
         const Eigen::Vector3d qj = ref.row(static_cast<Eigen::Index>(j)).transpose();
-        a.assign(nbrs.size(), Eigen::Vector3d::Zero());
-        b.assign(nbrs.size(), Eigen::Vector3d::Zero());
+        a.resize(nbrs.size());  // read only where present
+        b.resize(nbrs.size());
         Eigen::Matrix3d h = Eigen::Matrix3d::Zero();  // sum of a b^T, as in relative_rotation
         Eigen::Vector3d sa = Eigen::Vector3d::Zero(), sb = Eigen::Vector3d::Zero();
         double aa = 0.0, bb = 0.0;
