@@ -94,7 +94,8 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //    real one, then the same end blending.
 void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
                          const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
-                         const GapFillOptions& options, const std::string& method, ProgressTicker& ticker) {
+                         const GapFillOptions& options, const std::string& method, ProgressTicker& ticker,
+                         std::vector<std::size_t>& from_fills) {
     const std::size_t nm = take.num_markers(), nf = take.num_frames(), mm = cols.size();
     const bool blend = method == "local" || method == "local_neutral";
     const bool use_pca = method == "local" || method == "pca_ph2006";
@@ -317,9 +318,16 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     }
     for (std::size_t gi = 0; gi < gaps.size(); ++gi)
         if (per_gap[gi]) blend_of[static_cast<std::size_t>(mesh_of[gaps[gi].marker])].push_back(*per_gap[gi]);
-    // Frames are filled independently of each other: in parallel.
+    // Frames are filled independently of each other: in parallel. Per
+    // take column, the samples filled with fewer than min_neighbors
+    // captured neighbors (from neighbors that were filled themselves),
+    // counted per thread and summed.
     std::atomic<std::size_t> done{0};
-#pragma omp parallel for schedule(static) num_threads(threads)
+    from_fills.assign(nm, 0);
+#pragma omp parallel num_threads(threads)
+    {
+    std::vector<std::size_t> chained(nm, 0);
+#pragma omp for schedule(static)
     for (std::size_t f = 0; f < nf; ++f) {
         if (omp_get_thread_num() == 0) ticker.tick(done.load());
         ++done;
@@ -352,7 +360,13 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;
             out.flags()[f * nm + cols[i]] = kFilled;
+            int captured = 0;
+            for (int k : mesh.neighbors(static_cast<std::size_t>(i))) captured += take.present(f, cols[k]);
+            if (captured < options.min_neighbors) ++chained[cols[i]];
         }
+    }
+#pragma omp critical
+    for (std::size_t m = 0; m < nm; ++m) from_fills[m] += chained[m];
     }
 }
 
@@ -398,10 +412,14 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
         if (method == "pattern") detail::fill_pattern(take, out, cols, gaps, blocked_gap);
         else if (method == "rigid") detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
         else if (method == "gloersen2016") detail::fill_gloersen(take, out, mesh, cols, blocked);
-        else fill_from_neighbors(take, out, mesh, cols, gaps, blocked, options, method, ticker);
+        else
+            fill_from_neighbors(take, out, mesh, cols, gaps, blocked, options, method, ticker,
+                                report.from_fills_per_marker);
     }
     // Report what was filled and what is left, with reasons.
     report.filled_per_marker.assign(nm, 0);
+    report.from_fills_per_marker.resize(nm, 0);
+    for (std::size_t n : report.from_fills_per_marker) report.from_fills += n;
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t m = 0; m < nm; ++m)
             if (!take.present(f, m) && out.present(f, m)) ++report.filled_per_marker[m], ++report.filled;

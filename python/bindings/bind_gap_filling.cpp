@@ -50,8 +50,11 @@ void bind_gap_filling(py::module_& m) {
             .def_readonly("still_missing", &GapFillReport::still_missing)
             .def_readonly("unfilled", &GapFillReport::unfilled)
             .def_readonly("filled_per_marker", &GapFillReport::filled_per_marker)
+            .def_readonly("from_fills", &GapFillReport::from_fills,
+                          "samples filled with fewer than min_neighbors captured neighbors (from filled ones)")
+            .def_readonly("from_fills_per_marker", &GapFillReport::from_fills_per_marker)
             .def("__repr__", [](py::object self) {
-                return repr_fields(self, "GapFillReport", {"method", "filled", "still_missing"});
+                return repr_fields(self, "GapFillReport", {"method", "filled", "still_missing", "from_fills"});
             });
 
     py::class_<GapFillResult>(m, "GapFillResult")

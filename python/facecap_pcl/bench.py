@@ -174,10 +174,12 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     c = measure(f"clean (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
                 lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
     c["cpu_seconds"] = time.process_time() - cpu0
-    out = c.pop("_out").take.positions
-    err = np.linalg.norm(out - clean_take.positions, axis=2)
+    res = c.pop("_out")
+    err = np.linalg.norm(res.take.positions - clean_take.positions, axis=2)
     info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
     info["left_missing"] = int(np.isnan(err).sum())
+    # Samples the fill built mostly from filled neighbors (GapFillReport.from_fills).
+    info["from_fills"] = int(res.report.fill.from_fills)
     return {"take": info, "stages": [c]}
 
 
@@ -188,10 +190,12 @@ def clean_table(result: Dict[str, Any]) -> str:
         f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB, "
         f"{t.get('fragments', 0)} unlabeled fragments; "
         f"`pipeline.clean` with the default options on {t['threads']} threads.", "",
-        "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing | "
+        "filled from fills |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
         f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
-        f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | {t['left_missing']} |", ""])
+        f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | {t['left_missing']} | "
+        f"{t['from_fills']} |", ""])
 
 
 def table(result: Dict[str, Any]) -> str:

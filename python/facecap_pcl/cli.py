@@ -131,6 +131,11 @@ def print_clean_summary(take, result, out=None) -> None:
         worst = sorted(fill.unfilled, key=lambda g: -g.length)[:3]
         for g in worst:
             p(f"           left: {g.marker} frames {g.first}..{g.first + g.length - 1} ({g.reason})")
+        if fill.from_fills:
+            per = np.array(fill.from_fills_per_marker)
+            top = ", ".join(f"{take.names[i]} ({per[i]})" for i in np.argsort(-per)[:3] if per[i] > 0)
+            p(f"  warning: {fill.from_fills} samples were filled mostly from neighbors that were filled "
+              f"themselves, where their error is not bounded: {top}; --max-gap limits the gaps filled")
     if rep.denoised:
         dn = rep.denoise
         p(f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, cutoff {dn.cutoff_hz:.2f} Hz), "

@@ -207,6 +207,32 @@ TEST(GapFilling, NeverInventsAMarkerWithoutNeighbors) {
     for (std::size_t m = 0; m < 30; ++m) EXPECT_FALSE(b.take.present(7, m));
 }
 
+TEST(GapFilling, ReportsSamplesFilledFromFilledNeighbors) {
+    const Take truth = testing::make_face_take(30);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    // A gap among captured neighbors rests on captured data: nothing to report.
+    Take lone = truth;
+    cut(lone, 14, 10, 12);
+    const GapFillResult a = fill_gaps(lone, &mesh);
+    EXPECT_EQ(a.report.filled, 3u);
+    EXPECT_EQ(a.report.from_fills, 0u);
+    ASSERT_EQ(a.report.from_fills_per_marker.size(), truth.num_markers());
+    // With its whole ring missing too, 14 is filled from filled neighbors.
+    Take ring = lone;
+    for (int k : mesh.neighbors(14)) cut(ring, static_cast<std::size_t>(k), 10, 12);
+    const GapFillResult b = fill_gaps(ring, &mesh);
+    EXPECT_EQ(b.report.still_missing, 0u);
+    EXPECT_EQ(b.report.from_fills_per_marker[14], 3u);
+    std::size_t sum = 0;
+    for (std::size_t n : b.report.from_fills_per_marker) sum += n;
+    EXPECT_EQ(b.report.from_fills, sum);
+    EXPECT_LE(b.report.from_fills, b.report.filled);
+    // The same count on any number of threads.
+    GapFillOptions four;
+    four.threads = 4;
+    EXPECT_EQ(fill_gaps(ring, &mesh, four).report.from_fills_per_marker, b.report.from_fills_per_marker);
+}
+
 TEST(GapFilling, TemporalMethodsInterpolateAndSkipEdges) {
     Take t(10, {"A"}, 10.0);
     for (std::size_t f = 0; f < 10; ++f) t.at(f, 0) = Eigen::Vector3d(f, 2.0 * f, 3.0);

@@ -57,6 +57,7 @@ def test_clean_only_reports_the_whole_clean():
     # The clean is scored against the undamaged take: below the 1 mm noise, nothing left missing.
     assert 0 < r["take"]["clean_rms_mm"] < 1.5
     assert r["take"]["left_missing"] == 0
+    assert r["take"]["from_fills"] >= 0 and "| filled from fills |" in bench.clean_table(r)
     assert r["take"]["frames"] == 360 and r["take"]["markers"] == 41
 
 

@@ -93,6 +93,34 @@ def test_fill_gaps_paper_protocol_beats_prototype_and_linear(nose, nose_mesh):
     assert err["local"] < err["park2010"] < err["linear"]
 
 
+def test_fill_reports_samples_filled_from_filled_neighbors(nose, nose_mesh):
+    chin = nose.marker_index("Chin")
+    ring = [nose.names[k] for k in nose_mesh.neighbors(chin)]
+    lone = fc.simulate.cut_gaps(nose, ["Chin"], 300, 359)
+    r = fc.fill_gaps(lone, nose_mesh)
+    assert r.report.filled == 60 and r.report.from_fills == 0
+    # The whole ring gone as well: Chin rests on filled neighbors.
+    chained = fc.simulate.cut_gaps(nose, ["Chin", *ring], 300, 359)
+    r = fc.fill_gaps(chained, nose_mesh)
+    assert r.report.still_missing == 0
+    assert r.report.from_fills_per_marker[chin] == 60
+    assert r.report.from_fills == sum(r.report.from_fills_per_marker) >= 60
+    assert json.loads(r.report.to_json())["from_fills"] == r.report.from_fills
+    # The clean's summary says so, naming the marker.
+    from io import StringIO
+
+    from facecap_pcl.cli import print_clean_summary
+
+    out = StringIO()
+    res = fc.clean(chained, nose_mesh, fc.CleanOptions(label=False, denoise=False))
+    print_clean_summary(chained, res, out)
+    warning = [line for line in out.getvalue().splitlines() if "warning" in line]
+    assert len(warning) == 1 and "Chin (60)" in warning[0] and "--max-gap" in warning[0]
+    out = StringIO()
+    print_clean_summary(lone, fc.clean(lone, nose_mesh, fc.CleanOptions(label=False, denoise=False)), out)
+    assert "warning" not in out.getvalue()
+
+
 def test_fill_options_and_report(nose, nose_mesh):
     o = fc.GapFillOptions(method="spline", max_gap_s=0.5)
     assert "spline" in repr(o) and o.max_gap_s == 0.5

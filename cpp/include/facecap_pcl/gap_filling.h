@@ -66,6 +66,12 @@ struct GapFillReport {
     std::size_t still_missing = 0;  ///< samples still missing
     std::vector<UnfilledGap> unfilled;
     std::vector<std::size_t> filled_per_marker;  ///< in take order
+    /// Samples filled (by the neighbor-based methods) with fewer than
+    /// min_neighbors of the marker's neighbors captured at that frame: they
+    /// rest on neighbors that were filled themselves, and their error can
+    /// grow along such chains without bound. Bound them with max_gap_s.
+    std::size_t from_fills = 0;
+    std::vector<std::size_t> from_fills_per_marker;  ///< in take order
 };
 
 struct GapFillResult {
