@@ -20,6 +20,7 @@ add_library(facecap_pcl STATIC
   src/detail/text_table.cpp
   src/detail/atomic_file.cpp
   src/detail/take_builder.cpp
+  src/detail/kdtree.cpp
 )
 add_library(facecap_pcl::facecap_pcl ALIAS facecap_pcl)
 target_include_directories(facecap_pcl
@@ -36,6 +37,9 @@ target_compile_features(facecap_pcl PUBLIC cxx_std_17)
 target_compile_definitions(facecap_pcl PRIVATE EIGEN_DONT_PARALLELIZE)
 target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
+# FLANN opens an OpenMP parallel region for every query; its k-d tree is
+# built without OpenMP (src/detail/kdtree.h), where those pragmas mean nothing.
+set_source_files_properties(src/detail/kdtree.cpp PROPERTIES COMPILE_OPTIONS "-fno-openmp;-Wno-unknown-pragmas")
 # The wheel's libezc3d.so is found next to the Python package at run time.
 set(FACECAP_EZC3D_PKG_DIR "${FACECAP_EZC3D_PKG_DIR}" PARENT_SCOPE)
 

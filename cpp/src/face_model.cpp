@@ -3,7 +3,6 @@
 // deformation (Park 2010 §5, Park & Hodgins 2006 §3).
 #include "facecap_pcl/face_model.h"
 
-#include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
 
 #include <Eigen/Dense>
@@ -19,6 +18,7 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include "detail/kdtree.h"
 
 namespace facecap_pcl {
 namespace {
@@ -289,8 +289,8 @@ FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
             (*cloud)[static_cast<std::size_t>(v)] = pcl::PointXYZ(static_cast<float>(vertices_(v, 0)),
                                                                   static_cast<float>(vertices_(v, 1)),
                                                                   static_cast<float>(vertices_(v, 2)));
-        pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-        tree.setInputCloud(cloud);
+        detail::KdTree tree;
+        tree.set_points(cloud);
 
         // 2. Snap: a corresponded marker binds to its vertex, the others to the
         // closest point of the triangles around their nearest vertices.
@@ -312,7 +312,7 @@ FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
                 for (int i = 0; i < 3; ++i) s.barycentric(i) = faces_(s.triangle, i) == bv->second ? 1.0 : 0.0;
             } else {
                 const pcl::PointXYZ query(static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z()));
-                const int found = tree.nearestKSearch(query, candidates, idx, d2);
+                const int found = tree.nearest_k_search(query, candidates, idx, d2);
                 for (int c = 0; c < found; ++c)
                     for (int t : vertex_faces[static_cast<std::size_t>(idx[static_cast<std::size_t>(c)])]) {
                         const Eigen::Vector3d a = vertices_.row(faces_(t, 0)).transpose(),

@@ -3,7 +3,6 @@
 #include "facecap_pcl/labeling.h"
 
 #include <omp.h>
-#include <pcl/kdtree/kdtree_flann.h>
 
 #include <algorithm>
 #include <atomic>
@@ -15,6 +14,7 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include "detail/kdtree.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/point_cloud.h"
 
@@ -167,10 +167,29 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             }
         }
     };
+    // predict(i, ...) reads only i's neighbors and theirs (i among them): a
+    // frame in mesh order needs only those gathered, into #M x 3 entries.
+    std::vector<std::vector<int>> ring2(mm);
+    for (std::size_t i = 0; i < mm; ++i) {
+        std::vector<int>& r = ring2[i];
+        for (int j : mesh.neighbors(i)) {
+            r.push_back(j);
+            for (int k : mesh.neighbors(static_cast<std::size_t>(j))) r.push_back(k);
+        }
+        std::sort(r.begin(), r.end());
+        r.erase(std::unique(r.begin(), r.end()), r.end());
+    }
+    auto gather_ring = [&](int i, std::size_t f, std::vector<double>& q) {
+        q.resize(3 * mm);
+        for (int k : ring2[static_cast<std::size_t>(i)]) {
+            const auto x = out.at(f, static_cast<std::size_t>(cols[static_cast<std::size_t>(k)]));
+            for (int c = 0; c < 3; ++c) q[3 * static_cast<std::size_t>(k) + static_cast<std::size_t>(c)] = x(c);
+        }
+    };
     // d = p - p^ of marker i at frame f (a labeled sample), or false.
     auto deformation_at = [&](int i, std::size_t f, Eigen::Vector3d* d) {
-        std::vector<double> q;
-        gather_frame(out, cols, f, q);
+        thread_local std::vector<double> q;
+        gather_ring(i, f, q);  // i is among its neighbors' neighbors
         Eigen::Vector3d p;
         if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;
         *d = Eigen::Map<const Eigen::Vector3d>(&q[3 * i]) - p;
@@ -228,7 +247,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         Eigen::Vector3d p;
         std::vector<double> pos;
         for (std::size_t g : fr.frames) {
-            gather_frame(out, cols, g, pos);
+            gather_ring(i, g, pos);
             if (pred.predict(i, pos.data(), &p) < o.min_neighbors) continue;
             const Eigen::Vector3d x = take.unlabeled_at(g, fr.column);
             const double d0 = (x - p).norm();
@@ -332,7 +351,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
         std::atomic<std::size_t> probes_done{0};
 #pragma omp parallel num_threads(threads)
         {
-            pcl::KdTreeFLANN<pcl::PointXYZ> tree;
+            detail::KdTree tree;
             std::vector<int> hits;
             std::vector<float> sqd;
             std::vector<double> frame_pos;
@@ -352,7 +371,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                     ids.push_back(k);
                 }
                 if (ids.empty()) continue;
-                tree.setInputCloud(cloud);
+                tree.set_points(cloud);
                 gather_frame(out, cols, f, frame_pos);
                 for (std::size_t i = 0; i < mm; ++i) {
                     const int mi = static_cast<int>(i);
@@ -364,7 +383,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
                     for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
                         const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()),
                                                static_cast<float>(e.z()));
-                        if (tree.radiusSearch(pt, thr, hits, sqd) > 0)
+                        if (tree.radius_search(pt, thr, hits, sqd) > 0)
                             for (int h : hits) found_at[s].emplace_back(ids[static_cast<std::size_t>(h)], mi);
                         if (off.f0 < 0 && off.f1 < 0) break;
                     }

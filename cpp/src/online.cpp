@@ -2,7 +2,6 @@
 // facecap_pcl: frame-by-frame cleaning with a fixed look-ahead.
 #include "facecap_pcl/online.h"
 
-#include <pcl/kdtree/kdtree_flann.h>
 #include <pcl/point_types.h>
 
 #include <algorithm>
@@ -11,6 +10,7 @@
 #include <stdexcept>
 #include <tuple>
 
+#include "detail/kdtree.h"
 #include "facecap_pcl/deformation.h"
 
 namespace facecap_pcl {
@@ -93,8 +93,8 @@ std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const doub
             cloud_index.push_back(static_cast<int>(u));
         }
         if (!cloud->empty()) {
-            pcl::KdTreeFLANN<pcl::PointXYZ> tree;
-            tree.setInputCloud(cloud);
+            detail::KdTree tree;
+            tree.set_points(cloud);
             const double radius = options_.label_radius * mesh_.mean_edge_length();
             std::vector<std::tuple<double, int, int>> pairs;  // distance, marker, point
             std::vector<int> idx;
@@ -103,7 +103,7 @@ std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const doub
                 if (!predict(i)) continue;
                 const double* p = &pred[3 * static_cast<std::size_t>(i)];
                 const pcl::PointXYZ query(static_cast<float>(p[0]), static_cast<float>(p[1]), static_cast<float>(p[2]));
-                if (tree.radiusSearch(query, radius, idx, d2) > 0)
+                if (tree.radius_search(query, radius, idx, d2) > 0)
                     for (std::size_t c = 0; c < idx.size(); ++c)
                         pairs.emplace_back(std::sqrt(d2[c]), i, cloud_index[static_cast<std::size_t>(idx[c])]);
             }
