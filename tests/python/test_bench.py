@@ -75,3 +75,25 @@ def test_cli_bench_clean_only(tmp_path, capsys):
     assert saved["take"]["left_missing"] == 0 and saved["stages"][0]["cpu_seconds"] > 0
     # The fragments were re-attached: the clean is as good as without them.
     assert saved["take"]["fragments"] > 0 and saved["take"]["clean_rms_mm"] < 1.5
+
+
+def test_bench_tool_writes_the_page_and_keeps_its_notes(tmp_path):
+    """tools/bench.py, as docs/performance.md is made: tables from this run,
+    the hand-written notes kept from the page it replaces, and the JSON."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[2] / "tools" / "bench.py"
+    out = tmp_path / "perf.md"
+    out.write_text("# old page\n\n## Where the time goes, and what is missing\n\nkept note\n")
+    r = subprocess.run([sys.executable, str(tool), "--minutes", "0.05", "--markers", "56",
+                        "--fragment-minutes", "0.05", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    page = out.read_text()
+    assert page.startswith("# Performance") and "# old page" not in page
+    assert "## 0.05 min, 56 markers" in page and "| filled from fills |" in page
+    assert page.rstrip().endswith("kept note")
+    results = json.loads((tmp_path / "perf.json").read_text())
+    assert results[-1]["take"]["fragments"] > 0 and results[-1]["take"]["left_missing"] == 0
