@@ -447,7 +447,12 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
                      f3(np.mean([summary[n][lab]["edge"] for n in summary])),
                      pct(100 * np.mean([summary[n][lab]["hf"] for n in summary]), 0), "", "", "", "", ""])
 
-    ours_l, glob_l, noisy_l = labels[1], labels[5], labels[0]
+    # By name: a variant added to the list must not shift what the bars compare.
+    def label_of(prefix: str) -> str:
+        (found,) = [lab for lab in labels if lab.startswith(prefix)]
+        return found
+
+    ours_l, glob_l, noisy_l = label_of("ours"), label_of("butterworth_global"), label_of("noisy input")
     bar_rows = []
     for name, res in summary.items():
         rn, ro = res[noisy_l]["rms"], res[ours_l]["rms"]
