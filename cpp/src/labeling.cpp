@@ -167,11 +167,12 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             }
         }
     };
-    // predict(i, ...) reads only i's neighbors and theirs (i among them): a
-    // frame in mesh order needs only those gathered, into #M x 3 entries.
+    // predict(i, ...) reads only i's neighbors and theirs: a frame in mesh
+    // order needs only those (and i) gathered, into #M x 3 entries.
     std::vector<std::vector<int>> ring2(mm);
     for (std::size_t i = 0; i < mm; ++i) {
         std::vector<int>& r = ring2[i];
+        r.push_back(static_cast<int>(i));
         for (int j : mesh.neighbors(i)) {
             r.push_back(j);
             for (int k : mesh.neighbors(static_cast<std::size_t>(j))) r.push_back(k);
@@ -189,7 +190,7 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
     // d = p - p^ of marker i at frame f (a labeled sample), or false.
     auto deformation_at = [&](int i, std::size_t f, Eigen::Vector3d* d) {
         thread_local std::vector<double> q;
-        gather_ring(i, f, q);  // i is among its neighbors' neighbors
+        gather_ring(i, f, q);
         Eigen::Vector3d p;
         if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;
         *d = Eigen::Map<const Eigen::Vector3d>(&q[3 * i]) - p;
