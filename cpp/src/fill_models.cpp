@@ -8,7 +8,6 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
-#include <string>
 #include <unordered_map>
 
 namespace facecap_pcl {
@@ -50,11 +49,11 @@ std::uint64_t next_model_id() {
 }
 
 // The calling thread's cache of one model's factorizations (`owner`, its
-// id): emptied when another model asks for it, or when it holds more than
-// `capacity` entries.
-template <typename Key, typename Factor>
-std::unordered_map<Key, Factor>& factor_cache(std::uint64_t owner, std::size_t capacity) {
-    thread_local std::unordered_map<Key, Factor> cache;
+// id), by key: emptied when another model asks for it, or when it holds
+// more than `capacity` entries.
+template <typename Factor>
+std::unordered_map<std::uint64_t, Factor>& factor_cache(std::uint64_t owner, std::size_t capacity) {
+    thread_local std::unordered_map<std::uint64_t, Factor> cache;
     thread_local std::uint64_t cache_owner = 0;
     if (cache_owner != owner || cache.size() > capacity) {
         cache.clear();
@@ -136,7 +135,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
         Eigen::MatrixXd u;                   // n_obs by kk
         Eigen::LDLT<Eigen::MatrixXd> ldlt;  // of u^T u + lambda I
     };
-    auto& cache = factor_cache<std::uint64_t, Factor>(id_, 1024);
+    auto& cache = factor_cache<Factor>(id_, 1024);
     const bool cacheable = nb.size() <= 32 && j < (1 << 24);
     const std::uint64_t key = (static_cast<std::uint64_t>(j) << 32) | mask;
     Factor local;
