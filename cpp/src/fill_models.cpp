@@ -98,10 +98,17 @@ LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPr
         Model& md = models_[j];
         md.mean = z.colwise().mean().transpose();
         const Eigen::MatrixXd c = z.rowwise() - md.mean.transpose();
-        Eigen::BDCSVD<Eigen::MatrixXd> svd(c, Eigen::ComputeThinV);
-        const Eigen::Index k = components_for(svd.singularValues(), variance);
-        md.basis = svd.matrixV().leftCols(k);
-        md.lambda = 1e-3 * svd.singularValues()(0) * svd.singularValues()(0) / static_cast<double>(rows - 1);
+        // The principal axes from the eigen-decomposition of c^T c (dims x
+        // dims): its eigenvalues are c's squared singular values. Only the
+        // leading axes are kept, where squaring costs no accuracy; a
+        // bidiagonal SVD of c gave the same model and cost a minute to compile.
+        const Eigen::MatrixXd gram = c.transpose() * c;
+        const Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(gram);
+        if (eig.info() != Eigen::Success) continue;
+        const Eigen::VectorXd s = eig.eigenvalues().reverse().cwiseMax(0.0).cwiseSqrt();
+        const Eigen::Index k = components_for(s, variance);
+        md.basis = eig.eigenvectors().rightCols(k).rowwise().reverse();
+        md.lambda = 1e-3 * s(0) * s(0) / static_cast<double>(rows - 1);
         md.ok = true;
     }
 }
