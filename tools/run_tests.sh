@@ -4,14 +4,12 @@
 # and the Python suite (pytest).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash tools/setup.sh
+# The package's Release build (build/release, warnings are errors) builds the
+# GoogleTest suite too: the library is compiled once for both.
+FACECAP_BUILD_TESTS=ON bash tools/setup.sh
 
 echo "== C++ tests (ctest)"
-cmake -S . -B build/cpp-tests -G Ninja -DCMAKE_BUILD_TYPE=Release \
-  -DFACECAP_BUILD_TESTS=ON -DFACECAP_WARNINGS_AS_ERRORS=ON \
-  -DPython_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
-cmake --build build/cpp-tests -j "${CMAKE_BUILD_PARALLEL_LEVEL:-2}"
-ctest --test-dir build/cpp-tests --output-on-failure
+ctest --test-dir build/release --output-on-failure
 
 echo "== C++ tests under AddressSanitizer and UndefinedBehaviorSanitizer"
 # -O1 with line tables and Eigen's assertions on (no NDEBUG); any report fails.
@@ -28,12 +26,12 @@ bash tools/fuzz.sh --seconds 10
 echo "== C++ package: install, then build and run examples/ against it"
 prefix="$(mktemp -d)"
 trap 'rm -rf "$prefix"' EXIT
-cmake --install build/cpp-tests --prefix "$prefix/usr" --component devel >/dev/null
+cmake --install build/release --prefix "$prefix/usr" --component devel >/dev/null
 cmake -S examples -B "$prefix/build" -G Ninja -DCMAKE_PREFIX_PATH="$prefix/usr" \
   -DPython_EXECUTABLE="$PWD/.venv/bin/python" >/dev/null
 cmake --build "$prefix/build"
 "$prefix/build/offline_clean" data/animface/JawMoCap.c3d "$prefix/JawMoCap_cleaned.c3d"
 "$prefix/build/streaming" data/animface/JawMoCap.c3d 6
 
-echo "== Python tests (pytest)"
-.venv/bin/python -m pytest -q
+echo "== Python tests (pytest, on 2 workers: pytest-xdist)"
+.venv/bin/python -m pytest -q -n "${PYTEST_WORKERS:-2}"

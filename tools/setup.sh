@@ -31,7 +31,11 @@ fi
 .venv/bin/python -m pip install -q --upgrade pip
 # Build requirements go into the venv so that rebuilds reuse build/ (no isolation).
 .venv/bin/python -m pip install -q "scikit-build-core>=0.10" "pybind11>=2.12" "ezc3d==1.7.2"
+# The build directory is build/release (pyproject.toml). FACECAP_BUILD_TESTS=ON
+# builds the GoogleTest suite in it too (tools/run_tests.sh), so that the
+# library is compiled once for the Python package and the C++ tests.
 echo "setup: building and installing facecap_pcl"
 CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
-  .venv/bin/python -m pip install -q --no-build-isolation ".[test,eval]"
+  .venv/bin/python -m pip install -q --no-build-isolation \
+  --config-settings=cmake.define.FACECAP_BUILD_TESTS="${FACECAP_BUILD_TESTS:-OFF}" ".[test,eval]"
 echo "setup: done ($(.venv/bin/python -c 'import facecap_pcl; print("facecap_pcl", facecap_pcl.__version__)'))"
