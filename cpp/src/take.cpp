@@ -361,11 +361,36 @@ std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
 }
 
 std::vector<Gap> find_gaps(const Take& take) {
-    std::vector<Gap> all;
-    for (std::size_t m = 0; m < take.num_markers(); ++m) {
-        std::vector<Gap> g = find_gaps(take, m);
-        all.insert(all.end(), g.begin(), g.end());
+    // Frame by frame, in memory order (a scan per marker would stride across
+    // every frame once per marker), each marker's open gap closed where it
+    // comes back; returned by marker, then frame, as find_gaps(take, m) does.
+    const std::size_t nm = take.num_markers(), n = take.num_frames();
+    constexpr std::size_t kNone = static_cast<std::size_t>(-1);
+    std::vector<std::vector<Gap>> per(nm);
+    std::vector<std::size_t> open(nm, kNone);
+    auto close = [&](std::size_t m, std::size_t end) {
+        Gap gap;
+        gap.marker = m;
+        gap.first = open[m];
+        gap.length = end - open[m];
+        gap.interior = open[m] > 0 && end < n;
+        per[m].push_back(gap);
+        open[m] = kNone;
+    };
+    for (std::size_t f = 0; f < n; ++f)
+        for (std::size_t m = 0; m < nm; ++m) {
+            const bool here = take.present(f, m);
+            if (!here && open[m] == kNone) open[m] = f;
+            else if (here && open[m] != kNone) close(m, f);
+        }
+    std::size_t total = 0;
+    for (std::size_t m = 0; m < nm; ++m) {
+        if (open[m] != kNone) close(m, n);
+        total += per[m].size();
     }
+    std::vector<Gap> all;
+    all.reserve(total);
+    for (const std::vector<Gap>& g : per) all.insert(all.end(), g.begin(), g.end());
     return all;
 }
 

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "facecap_pcl/point_cloud.h"
 #include "facecap_pcl/take.h"
@@ -185,6 +186,34 @@ TEST(Take, FindsGapsWithInteriorAndEdgeKinds) {
     EXPECT_EQ(gaps[1].first, 0u);
     EXPECT_EQ(gaps[1].length, 3u);
     EXPECT_FALSE(gaps[1].interior);
+}
+
+// The whole-take scan (frame by frame) agrees with the per-marker one, gap
+// for gap and in order, with gaps at both ends and whole missing markers.
+TEST(Take, FindsTheSameGapsWholeTakeAsMarkerByMarker) {
+    Take t = testing::make_face_take(300);
+    std::mt19937 rng(7);
+    std::uniform_int_distribution<std::size_t> frame(0, 299), marker(0, t.num_markers() - 1), len(1, 40);
+    for (int k = 0; k < 80; ++k) {
+        const std::size_t m = marker(rng), f = frame(rng), l = len(rng);
+        for (std::size_t g = f; g < std::min<std::size_t>(300, f + l); ++g) t.at(g, m).setConstant(std::nan(""));
+    }
+    for (std::size_t g = 0; g < 300; ++g) t.at(g, 2).setConstant(std::nan(""));
+    for (std::size_t g = 290; g < 300; ++g) t.at(g, 5).setConstant(std::nan(""));
+    std::vector<Gap> each;
+    for (std::size_t m = 0; m < t.num_markers(); ++m) {
+        const std::vector<Gap> g = find_gaps(t, m);
+        each.insert(each.end(), g.begin(), g.end());
+    }
+    const std::vector<Gap> all = find_gaps(t);
+    ASSERT_EQ(all.size(), each.size());
+    ASSERT_GT(all.size(), 40u);
+    for (std::size_t k = 0; k < all.size(); ++k) {
+        EXPECT_EQ(all[k].marker, each[k].marker) << k;
+        EXPECT_EQ(all[k].first, each[k].first) << k;
+        EXPECT_EQ(all[k].length, each[k].length) << k;
+        EXPECT_EQ(all[k].interior, each[k].interior) << k;
+    }
 }
 
 TEST(Take, FlagsFollowPresence) {
