@@ -56,14 +56,17 @@ std::size_t gap_limit(const Take& take, const GapFillOptions& o) {
 // Marker m at frame f, interpolated in time between the captured samples at
 // frames a < f < b: linear, or cubic Hermite with tangents from the samples
 // beyond a and b (the chord where those are missing).
+// `here` (#F x #M, optional): which samples were captured, where `take` is
+// being filled in place.
 Eigen::Vector3d interpolate(const Take& take, std::size_t m, std::size_t a, std::size_t b, std::size_t f,
-                            bool spline) {
+                            bool spline, const std::uint8_t* here = nullptr) {
     const Eigen::Vector3d p0 = take.at(a, m), p1 = take.at(b, m);
     const double h = static_cast<double>(b - a), t = (static_cast<double>(f) - static_cast<double>(a)) / h;
     if (!spline) return (1.0 - t) * p0 + t * p1;
+    auto captured = [&](std::size_t g) { return here ? here[g * take.num_markers() + m] != 0 : take.present(g, m); };
     Eigen::Vector3d m0 = p1 - p0, m1 = p1 - p0;
-    if (a >= 1 && take.present(a - 1, m)) m0 = (p0 - take.at(a - 1, m)) * h;
-    if (b + 1 < take.num_frames() && take.present(b + 1, m)) m1 = (take.at(b + 1, m) - p1) * h;
+    if (a >= 1 && captured(a - 1)) m0 = (p0 - take.at(a - 1, m)) * h;
+    if (b + 1 < take.num_frames() && captured(b + 1)) m1 = (take.at(b + 1, m) - p1) * h;
     const double t2 = t * t, t3 = t2 * t;
     return (2 * t3 - 3 * t2 + 1) * p0 + (t3 - 2 * t2 + t) * m0 + (-2 * t3 + 3 * t2) * p1 + (t3 - t2) * m1;
 }
@@ -92,7 +95,11 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //    gap ends, the temporal interpolation between them) weighted by the inverse of the mean squared error each makes
 //    on a gap of the same length simulated in the captured data next to the
 //    real one, then the same end blending.
-void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
+// `take` and `out` may be the same take, filled in place: `here` (#F x #M)
+// says which samples were captured, and the fill reads `take` only there, or
+// at the frame it fills.
+void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here,
+                         const MarkerMesh& mesh, const std::vector<int>& cols,
                          const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
                          const GapFillOptions& options, const std::string& method, ProgressTicker& ticker,
                          std::vector<std::size_t>& from_fills) {
@@ -129,7 +136,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             if (e < 0) continue;
             std::vector<int> donors;
             for (int k : mesh.neighbors(i))
-                if (finite3(p + 3 * k) && take.present(static_cast<std::size_t>(e), cols[k])) donors.push_back(k);
+                if (finite3(p + 3 * k) && here[static_cast<std::size_t>(e) * nm + cols[k]]) donors.push_back(k);
             if (donors.size() < 3) continue;
             Eigen::Matrix3Xd src(3, donors.size()), dst(3, donors.size());
             for (std::size_t k = 0; k < donors.size(); ++k) {
@@ -154,7 +161,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
     auto temporal = [&](int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
         if (ends.e0 < 0 || ends.e1 < 0) return false;
         *out_p = interpolate(take, static_cast<std::size_t>(cols[i]), static_cast<std::size_t>(ends.e0),
-                             static_cast<std::size_t>(ends.e1), f, true);
+                             static_cast<std::size_t>(ends.e1), f, true, here.data());
         return true;
     };
     // The estimate of marker i from positions p: the weighted mean of the
@@ -202,7 +209,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
         std::vector<std::size_t> fr;
         for (std::size_t k = 0; k < count; ++k) {
             const long f = static_cast<long>(start) + step * static_cast<long>(k);
-            if (f < 0 || f >= static_cast<long>(nf) || !take.present(f, cols[i])) break;
+            if (f < 0 || f >= static_cast<long>(nf) || !here[static_cast<std::size_t>(f) * nm + cols[i]]) break;
             fr.push_back(static_cast<std::size_t>(f));
         }
         return fr;
@@ -361,7 +368,7 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
             out.at(f, cols[i]) = p;
             out.flags()[f * nm + cols[i]] = kFilled;
             int captured = 0;
-            for (int k : mesh.neighbors(static_cast<std::size_t>(i))) captured += take.present(f, cols[k]);
+            for (int k : mesh.neighbors(static_cast<std::size_t>(i))) captured += here[f * nm + cols[k]];
             if (captured < options.min_neighbors) ++chained[cols[i]];
         }
     }
@@ -372,9 +379,9 @@ void fill_from_neighbors(const Take& take, Take& out, const MarkerMesh& mesh, co
 
 }  // namespace
 
-GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFillOptions& options,
-                        const ProgressFn& progress) {
-    ProgressTicker ticker(progress, "fill", take.num_frames());
+namespace {
+
+void check_fill(const Take& take, const GapFillOptions& options) {
     const std::string& method = options.method;
     static const char* const kMethods[] = {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern",
                                            "rigid", "gloersen2016", "linear", "spline"};
@@ -385,11 +392,27 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
     check_coordinates(take, "fill_gaps");
-    GapFillResult result{take, {}};
-    Take& out = result.take;
-    GapFillReport& report = result.report;
+}
+
+// The neighbor-based methods fill a frame from that frame alone and from
+// captured samples: they can fill a take in place.
+bool fills_in_place(const std::string& method) {
+    return method == "local" || method == "local_neutral" || method == "park2010" || method == "pca_ph2006" ||
+           method == "pca_global";
+}
+
+// Fills `take` into `out`, a copy of it, or `take` itself when `out` is
+// `take` (fills_in_place methods only).
+void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options,
+               const ProgressFn& progress, GapFillReport& report) {
+    ProgressTicker ticker(progress, "fill", take.num_frames());
+    const std::string& method = options.method;
     report.method = method;
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
+    // Which samples were captured: `take` may be `out`, filled as it goes.
+    std::vector<std::uint8_t> here(nf * nm);
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t m = 0; m < nm; ++m) here[f * nm + m] = take.present(f, m);
     const std::vector<Gap> gaps = find_gaps(take);
     const std::size_t limit = gap_limit(take, options);
     std::vector<bool> blocked_gap(gaps.size(), false);
@@ -413,7 +436,7 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
         else if (method == "rigid") detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
         else if (method == "gloersen2016") detail::fill_gloersen(take, out, mesh, cols, blocked);
         else
-            fill_from_neighbors(take, out, mesh, cols, gaps, blocked, options, method, ticker,
+            fill_from_neighbors(take, out, here, mesh, cols, gaps, blocked, options, method, ticker,
                                 report.from_fills_per_marker);
     }
     // Report what was filled and what is left, with reasons.
@@ -422,10 +445,11 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
     for (std::size_t n : report.from_fills_per_marker) report.from_fills += n;
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t m = 0; m < nm; ++m)
-            if (!take.present(f, m) && out.present(f, m)) ++report.filled_per_marker[m], ++report.filled;
+            if (!here[f * nm + m] && out.present(f, m)) ++report.filled_per_marker[m], ++report.filled;
     const bool temporal = method == "linear" || method == "spline";
-    for (std::size_t m = 0; m < nm; ++m) {
-        for (const Gap& g : find_gaps(out, m)) {
+    for (const Gap& g : find_gaps(out)) {
+        const std::size_t m = g.marker;
+        {
             UnfilledGap u;
             u.marker = take.names()[m];
             u.first = g.first;
@@ -443,6 +467,24 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh_in, const GapFi
             report.unfilled.push_back(u);
         }
     }
+}
+
+}  // namespace
+
+GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                        const ProgressFn& progress) {
+    check_fill(take, options);
+    GapFillResult result{take, {}};
+    fill_into(take, result.take, mesh, options, progress, result.report);
+    return result;
+}
+
+GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                        const ProgressFn& progress) {
+    check_fill(take, options);
+    if (!fills_in_place(options.method)) return fill_gaps(static_cast<const Take&>(take), mesh, options, progress);
+    GapFillResult result{std::move(take), {}};
+    fill_into(result.take, result.take, mesh, options, progress, result.report);
     return result;
 }
 

@@ -46,6 +46,46 @@ TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
 INSTANTIATE_TEST_SUITE_P(Methods, MeshMethods,
                          ::testing::Values("local", "local_neutral", "park2010", "pca_ph2006", "pca_global"));
 
+// Filling in place (the rvalue overload, which clean uses) gives the copy's
+// result bit for bit, for every method: neighbor-based ones fill in place,
+// the others fall back on a copy. Gaps overlap in time, run to both ends of
+// the take, and sit next to each other, so a fill that read a sample it had
+// just written, or an end it should not see, would differ.
+TEST(GapFilling, InPlaceFillEqualsTheCopyForEveryMethod) {
+    const Take truth = testing::make_face_take(240, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    auto cut = [&](std::size_t m, std::size_t a, std::size_t b) {
+        for (std::size_t f = a; f < b; ++f) t.at(f, m).setConstant(std::nan(""));
+    };
+    cut(3, 20, 60), cut(4, 40, 90), cut(14, 0, 30), cut(15, 200, 240), cut(20, 100, 104), cut(20, 106, 140);
+    cut(21, 61, 62), cut(0, 120, 180);
+    // Gaps one captured frame apart (the cubic's tangents read beyond the
+    // ends), and many at once (fills built from fills).
+    for (std::size_t m = 5; m < 12; ++m) cut(m, 150 + 2 * m, 170 + 3 * m), cut(m, 171 + 3 * m, 190 + 3 * m);
+    for (std::size_t m = 22; m < 30; ++m) cut(m, 10, 25);
+    for (const char* method : {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern", "rigid",
+                               "gloersen2016", "linear", "spline"}) {
+        GapFillOptions o;
+        o.method = method;
+        o.threads = 2;
+        const GapFillResult copy = fill_gaps(t, &mesh, o);
+        const GapFillResult moved = fill_gaps(Take(t), &mesh, o);
+        EXPECT_GT(copy.report.filled, 0u) << method;
+        EXPECT_EQ(copy.report.filled, moved.report.filled) << method;
+        EXPECT_EQ(copy.report.still_missing, moved.report.still_missing) << method;
+        EXPECT_EQ(copy.report.from_fills, moved.report.from_fills) << method;
+        EXPECT_EQ(copy.take.flags(), moved.take.flags()) << method;
+        ASSERT_EQ(copy.take.positions().size(), moved.take.positions().size());
+        std::size_t differ = 0;
+        for (std::size_t k = 0; k < copy.take.positions().size(); ++k) {
+            const double a = copy.take.positions()[k], b = moved.take.positions()[k];
+            differ += !(a == b || (std::isnan(a) && std::isnan(b)));
+        }
+        EXPECT_EQ(differ, 0u) << method;
+    }
+}
+
 TEST(GapFilling, RigidBodyFillRecoversARigidGapExactly) {
     const Take truth = testing::make_face_take(120);
     Take t = truth;
