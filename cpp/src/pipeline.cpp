@@ -6,6 +6,15 @@
 
 namespace facecap_pcl {
 
+CleanOptions CleanOptions::fast() {
+    CleanOptions o;
+    o.label_options.fix_swaps = false;
+    o.fill_options.method = "local_neutral";
+    o.denoise_options.iterations = 1;
+    o.denoise_options.reject_spikes = false;
+    return o;
+}
+
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
                   const ProgressFn& progress) {
     check_coordinates(take, "clean");
@@ -28,7 +37,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.fill) {
         GapFillOptions fo = options.fill_options;
         if (options.threads > 0) fo.threads = options.threads;
-        GapFillResult r = fill_gaps(result.take, &result.mesh, fo, progress);
+        GapFillResult r = fill_gaps(std::move(result.take), &result.mesh, fo, progress);
         result.take = std::move(r.take);
         rep.fill = std::move(r.report);
         rep.filled = true;

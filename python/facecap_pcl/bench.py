@@ -155,11 +155,12 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
 
 
 def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0,
-               fragments: bool = False) -> Dict[str, Any]:
+               fragments: bool = False, fast: bool = False) -> Dict[str, Any]:
     """The full clean (label, fill, denoise) of a long take (the clean
     target): wall and CPU seconds, its own peak memory, and the RMS error
     against the undamaged take. With `fragments`, the occluded samples also
-    come back as unlabeled fragments for the labeling to re-attach."""
+    come back as unlabeled fragments for the labeling to re-attach. With
+    `fast`, the clean uses the preview preset `CleanOptions.fast()`."""
     from . import longtake
     from .pipeline import clean as clean_fn
 
@@ -168,11 +169,13 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     mesh = _core.MarkerMesh.from_take(clean_take)
     info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
             "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count(),
-            "fragments": damaged.num_unlabeled}
+            "fragments": damaged.num_unlabeled, "preset": "fast" if fast else "default"}
+    options = _core.CleanOptions.fast() if fast else _core.CleanOptions()
+    options.threads = threads
     cpu0 = time.process_time()
     n = info["threads"]
-    c = measure(f"clean (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
-                lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
+    c = measure(f"clean{', fast preset' if fast else ''} (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
+                lambda: clean_fn(damaged, mesh, options), mf)
     c["cpu_seconds"] = time.process_time() - cpu0
     res = c.pop("_out")
     err = np.linalg.norm(res.take.positions - clean_take.positions, axis=2)
@@ -183,19 +186,24 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     return {"take": info, "stages": [c]}
 
 
-def clean_table(result: Dict[str, Any]) -> str:
-    """Markdown for a clean_only result."""
-    t, c = result["take"], result["stages"][0]
-    return "\n".join([
+def clean_table(results) -> str:
+    """Markdown for one clean_only result, or a list of them on the same take
+    (the defaults and the fast preset, say)."""
+    results = [results] if isinstance(results, dict) else list(results)
+    t = results[0]["take"]
+    lines = [
         f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB, "
-        f"{t.get('fragments', 0)} unlabeled fragments; "
-        f"`pipeline.clean` with the default options on {t['threads']} threads.", "",
+        f"{t.get('fragments', 0)} unlabeled fragments; `pipeline.clean` on {t['threads']} threads with the default "
+        "options, or with `CleanOptions.fast()` where the row says fast preset.", "",
         "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing | "
         "filled from fills |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
-        f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
-        f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | {t['left_missing']} | "
-        f"{t['from_fills']} |", ""])
+        "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in results:
+        t, c = r["take"], r["stages"][0]
+        lines.append(f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
+                     f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | "
+                     f"{t['left_missing']} | {t['from_fills']} |")
+    return "\n".join(lines + [""])
 
 
 def table(result: Dict[str, Any]) -> str:

@@ -66,8 +66,8 @@ def cmd_convert(args) -> int:
 
 
 def _clean_options(args) -> "_core.CleanOptions":
-    o = _core.CleanOptions(label=not args.no_label, fill=not args.no_fill, denoise=not args.no_denoise,
-                           threads=args.threads)
+    o = _core.CleanOptions.fast() if args.fast else _core.CleanOptions()
+    o.label, o.fill, o.denoise, o.threads = not args.no_label, not args.no_fill, not args.no_denoise, args.threads
     lo, fo, do = o.label_options, o.fill_options, o.denoise_options
     if args.threshold is not None:
         lo.threshold_ratio = args.threshold
@@ -243,7 +243,8 @@ def cmd_bench(args) -> int:
     from . import bench
 
     if args.clean_only:
-        result = bench.clean_only(args.minutes, args.markers, threads=args.threads, fragments=args.fragments)
+        result = bench.clean_only(args.minutes, args.markers, threads=args.threads, fragments=args.fragments,
+                                  fast=args.fast)
         print(bench.clean_table(result), end="")
     else:
         result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
@@ -374,6 +375,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mesh", help="marker mesh topology file (default: triangulate the first complete frame)")
     p.add_argument("--save-mesh", help="write the marker mesh used to this file")
     p.add_argument("--report", help="write the JSON report here")
+    p.add_argument("--fast", action="store_true",
+                   help="the preview preset (CleanOptions.fast): about 15x less work, less accurate; "
+                        "the options below still apply on top")
     p.add_argument("--no-label", action="store_true", help="skip labeling")
     p.add_argument("--no-fill", action="store_true", help="skip gap filling")
     p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
@@ -414,6 +418,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=int, default=0, help="threads (default 0: all cores)")
     p.add_argument("--clean-only", action="store_true",
                    help="time only the full clean, with its CPU time, memory and error (for long takes)")
+    p.add_argument("--fast", action="store_true", help="with --clean-only: the preview preset (CleanOptions.fast)")
     p.add_argument("--fragments", action="store_true",
                    help="with --clean-only: the occluded samples also come back as unlabeled fragments")
     p.add_argument("--json", help="also write the results here")

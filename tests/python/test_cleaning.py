@@ -248,3 +248,35 @@ def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path):
     )
     assert r2.returncode == 0, r2.stderr
     assert fc.read(tmp_path / "o2.c3d").num_unlabeled == sim.take.num_unlabeled
+
+
+def test_fast_preset_and_cli_flag(data_dir, tmp_path):
+    # The preview preset: one round, the neutral-reference fill, no swap
+    # check and no spike test; fragments are still re-attached.
+    o = fc.CleanOptions.fast()
+    assert o.fill_options.method == "local_neutral" and o.denoise_options.iterations == 1
+    assert not o.label_options.fix_swaps and not o.denoise_options.reject_spikes
+    take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
+    rng = np.random.default_rng(5)
+    sim = fc.simulate.fragment(take, rng)
+    noisy, _ = fc.simulate.add_noise(sim.take, rng, sigma_mm=1.0)
+    mesh = fc.MarkerMesh.from_take(take)
+    full, fast = fc.clean(noisy, mesh), fc.clean(noisy, mesh, fc.CleanOptions.fast())
+    assert fast.report.denoise.iterations == 1 and fast.report.denoise.spikes_removed == 0
+    assert full.report.denoise.spikes_removed > 0
+    assert len(fast.report.label.assignments) == len(full.report.label.assignments) > 0
+
+    def rms(r):
+        e = np.linalg.norm(r.take.positions - take.positions, axis=2)
+        return float(np.sqrt(np.nanmean(e ** 2)))
+
+    noisy_rms = float(np.sqrt(np.nanmean(np.linalg.norm(noisy.positions - take.positions, axis=2) ** 2)))
+    # Less accurate than the defaults, but a clean all the same.
+    assert rms(full) < rms(fast) < noisy_rms
+    fc.write(noisy, tmp_path / "in.c3d")
+    r = subprocess.run([sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o",
+                        str(tmp_path / "out.c3d"), "--fast", "--report", str(tmp_path / "rep.json"), "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads((tmp_path / "rep.json").read_text())
+    assert rep["denoise"]["iterations"] == 1 and rep["fill"]["method"] == "local_neutral"

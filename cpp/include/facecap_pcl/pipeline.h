@@ -24,6 +24,14 @@ struct CleanOptions {
     /// denoising); > 0 overrides fill_options.threads and
     /// denoise_options.threads. The result does not depend on it.
     int threads = 0;
+
+    /// A preset for previews of long takes, about 15 times less work than
+    /// the defaults and measurably less accurate (docs/performance.md has
+    /// both on the same takes): the fill's one neutral-reference estimate
+    /// ("local_neutral") instead of the six-estimator hybrid, one smoothing
+    /// round instead of five, and neither the labeling's swap check nor the
+    /// denoiser's spike test. Unlabeled fragments are still re-attached.
+    static CleanOptions fast();
 };
 
 struct CleanReport {
