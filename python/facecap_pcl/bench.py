@@ -186,6 +186,52 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     return {"take": info, "stages": [c]}
 
 
+def presets_on_real_takes(data_dir=None, seed: int = 2010, threads: int = 0) -> List[Dict[str, Any]]:
+    """The defaults against `CleanOptions.fast()` on the four AnimFace
+    captures (real data, 41 markers, 60 Hz), each damaged the way the demo
+    damages its sample: occlusions that come back as unlabeled fragments,
+    ghosts, 1 mm noise and 0.5% spikes of 10 mm. Per take and preset: CPU
+    seconds, and the RMS error against the capture as recorded, overall and
+    at the samples the damage removed."""
+    from . import simulate
+    from .face import find_data_dir
+    from .io import read
+    from .pipeline import clean as clean_fn
+
+    rows = []
+    for name in ("Jaw", "Cheeks", "Eyebrows", "Nose"):
+        take = read(find_data_dir(data_dir) / "animface" / f"{name}MoCap.csv").to_units("mm")
+        rng = np.random.default_rng(seed)
+        mesh = _core.MarkerMesh.from_take(take)
+        frag = simulate.fragment(take, rng, mesh=mesh)
+        damaged, _ = simulate.add_noise(frag.take, rng, sigma_mm=1.0)
+        cut = np.isnan(frag.take.positions[..., 0]) & ~np.isnan(take.positions[..., 0])
+        for fast in (False, True):
+            options = _core.CleanOptions.fast() if fast else _core.CleanOptions()
+            options.threads = threads
+            cpu0 = time.process_time()
+            res = clean_fn(damaged, mesh, options)
+            cpu = time.process_time() - cpu0
+            err = np.linalg.norm(res.take.positions - take.positions, axis=2)
+            rows.append({"take": name, "preset": "fast" if fast else "default", "frames": take.num_frames,
+                         "fragments": damaged.num_unlabeled, "cpu_seconds": cpu,
+                         "rms_mm": float(np.sqrt(np.nanmean(err ** 2))),
+                         "rms_removed_mm": float(np.sqrt(np.nanmean(err[cut] ** 2))),
+                         "left_missing": int(np.isnan(err).sum() - np.isnan(take.positions[..., 0]).sum())})
+    return rows
+
+
+def presets_table(rows: List[Dict[str, Any]]) -> str:
+    """Markdown for presets_on_real_takes."""
+    lines = ["| take | options | frames | fragments | CPU seconds | RMS error, mm | at the removed samples, mm | "
+             "left missing |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['take']} | {'fast preset' if r['preset'] == 'fast' else 'defaults'} | {r['frames']} | "
+                     f"{r['fragments']} | {r['cpu_seconds']:.2f} | {r['rms_mm']:.3f} | {r['rms_removed_mm']:.3f} | "
+                     f"{r['left_missing']} |")
+    return "\n".join(lines + [""])
+
+
 def clean_table(results) -> str:
     """Markdown for one clean_only result, or a list of them on the same take
     (the defaults and the fast preset, say)."""

@@ -97,3 +97,16 @@ def test_bench_tool_writes_the_page_and_keeps_its_notes(tmp_path):
     assert page.rstrip().endswith("kept note")
     results = json.loads((tmp_path / "perf.json").read_text())
     assert results[-1]["take"]["fragments"] > 0 and results[-1]["take"]["left_missing"] == 0
+
+
+def test_presets_on_the_real_takes_trade_accuracy_for_time(data_dir):
+    rows = bench.presets_on_real_takes(data_dir)
+    assert [(r["take"], r["preset"]) for r in rows][:2] == [("Jaw", "default"), ("Jaw", "fast")]
+    assert len(rows) == 8
+    for default, fast in zip(rows[::2], rows[1::2]):
+        assert default["take"] == fast["take"] and default["fragments"] == fast["fragments"] > 0
+        assert default["left_missing"] == fast["left_missing"] == 0
+        # Both clean (the damage has 1 mm of noise per axis and spikes); the preset less well.
+        assert default["rms_mm"] < fast["rms_mm"] < 1.6
+        assert default["rms_removed_mm"] < fast["rms_removed_mm"]
+    assert "| Jaw | fast preset |" in bench.presets_table(rows)
