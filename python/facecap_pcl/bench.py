@@ -19,7 +19,7 @@ import numpy as np
 from . import _core
 from .io import read, write
 
-FILL_COMPARE = ["local", "park2010", "pca_ph2006", "gloersen2016", "pattern", "rigid", "linear",
+FILL_COMPARE = ["local", "local_neutral", "park2010", "pca_ph2006", "gloersen2016", "pattern", "rigid", "linear",
                 "gapfill.pattern", "gapfill.rigid", "ktk.cluster"]
 
 
