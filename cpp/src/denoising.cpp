@@ -10,6 +10,7 @@
 #include <array>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <optional>
 #include <stdexcept>
 
@@ -254,13 +255,19 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // is finite wherever they are: the offsets are local deformations of a
     // few millimetres, kept to about 1e-7 of that, and the two arrays cost
     // one position array between them instead of two.
+    // Allocated uninitialized and first written in parallel: the kernel
+    // clears a fresh page where it is first touched, and for a long take
+    // that clearing (hundreds of MB) would otherwise run on one core.
     constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
-    std::vector<float> cur(nf * mm * 3), est(nf * mm * 3, kNaNf);
+    std::unique_ptr<float[]> cur(new float[nf * mm * 3]), est(new float[nf * mm * 3]);
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
             const bool here = finite3(raw(f, i));
-            for (int c = 0; c < 3; ++c) cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)] = here ? 0.0f : kNaNf;
+            for (std::size_t c = 0; c < 3; ++c) {
+                cur[(f * mm + i) * 3 + c] = here ? 0.0f : kNaNf;
+                est[(f * mm + i) * 3 + c] = kNaNf;
+            }
         }
     // The head's rotation per frame (all present markers onto the reference).
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
