@@ -377,10 +377,6 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     }
 }
 
-}  // namespace
-
-namespace {
-
 void check_fill(const Take& take, const GapFillOptions& options) {
     const std::string& method = options.method;
     static const char* const kMethods[] = {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern",
@@ -449,24 +445,30 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
     const bool temporal = method == "linear" || method == "spline";
     for (const Gap& g : find_gaps(out)) {
         const std::size_t m = g.marker;
-        {
-            UnfilledGap u;
-            u.marker = take.names()[m];
-            u.first = g.first;
-            u.length = g.length;
-            if (blocked[g.first * nm + m])
-                u.reason = "longer than max_gap (" + std::to_string(limit) + " frames)";
-            else if (temporal)
-                u.reason = "touches the start or end of the take (no sample on one side)";
-            else if (!in_mesh[m])
-                u.reason = "marker is not in the marker mesh";
-            else
-                u.reason = "no usable neighbors (fewer than " + std::to_string(options.min_neighbors) +
-                           " present)";
-            report.still_missing += g.length;
-            report.unfilled.push_back(u);
-        }
+        UnfilledGap u;
+        u.marker = take.names()[m];
+        u.first = g.first;
+        u.length = g.length;
+        if (blocked[g.first * nm + m])
+            u.reason = "longer than max_gap (" + std::to_string(limit) + " frames)";
+        else if (temporal)
+            u.reason = "touches the start or end of the take (no sample on one side)";
+        else if (!in_mesh[m])
+            u.reason = "marker is not in the marker mesh";
+        else
+            u.reason = "no usable neighbors (fewer than " + std::to_string(options.min_neighbors) +
+                       " present)";
+        report.still_missing += g.length;
+        report.unfilled.push_back(u);
     }
+}
+
+// The fill into a copy of `take` (checked by the caller).
+GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                        const ProgressFn& progress) {
+    GapFillResult result{take, {}};
+    fill_into(take, result.take, mesh, options, progress, result.report);
+    return result;
 }
 
 }  // namespace
@@ -474,15 +476,13 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {
     check_fill(take, options);
-    GapFillResult result{take, {}};
-    fill_into(take, result.take, mesh, options, progress, result.report);
-    return result;
+    return fill_copy(take, mesh, options, progress);
 }
 
 GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {
     check_fill(take, options);
-    if (!fills_in_place(options.method)) return fill_gaps(static_cast<const Take&>(take), mesh, options, progress);
+    if (!fills_in_place(options.method)) return fill_copy(take, mesh, options, progress);
     GapFillResult result{std::move(take), {}};
     fill_into(result.take, result.take, mesh, options, progress, result.report);
     return result;
