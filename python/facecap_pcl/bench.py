@@ -154,6 +154,13 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
     return {"take": info, "stages": [w, r]}
 
 
+def _clean_options(fast: bool, threads: int) -> "_core.CleanOptions":
+    """The default options, or the fast preset, on `threads` threads."""
+    options = _core.CleanOptions.fast() if fast else _core.CleanOptions()
+    options.threads = threads
+    return options
+
+
 def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0,
                fragments: bool = False, fast: bool = False) -> Dict[str, Any]:
     """The full clean (label, fill, denoise) of a long take (the clean
@@ -170,8 +177,7 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
             "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count(),
             "fragments": damaged.num_unlabeled, "preset": "fast" if fast else "default"}
-    options = _core.CleanOptions.fast() if fast else _core.CleanOptions()
-    options.threads = threads
+    options = _clean_options(fast, threads)
     cpu0 = time.process_time()
     n = info["threads"]
     c = measure(f"clean{', fast preset' if fast else ''} (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
@@ -207,10 +213,8 @@ def presets_on_real_takes(data_dir=None, seed: int = 2010, threads: int = 0) -> 
         damaged, _ = simulate.add_noise(frag.take, rng, sigma_mm=1.0)
         cut = np.isnan(frag.take.positions[..., 0]) & ~np.isnan(take.positions[..., 0])
         for fast in (False, True):
-            options = _core.CleanOptions.fast() if fast else _core.CleanOptions()
-            options.threads = threads
             cpu0 = time.process_time()
-            res = clean_fn(damaged, mesh, options)
+            res = clean_fn(damaged, mesh, _clean_options(fast, threads))
             cpu = time.process_time() - cpu0
             err = np.linalg.norm(res.take.positions - take.positions, axis=2)
             rows.append({"take": name, "preset": "fast" if fast else "default", "frames": take.num_frames,

@@ -205,12 +205,19 @@ TEST(Labeling, CleanTakeIsLeftAlone) {
     EXPECT_EQ(testing::max_abs_diff(r.take, truth), 0.0);
 }
 
-TEST(Pipeline, CleansAFragmentedNoisyTake) {
-    const Take truth = testing::make_face_take(240, 3.0);
-    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+// `truth` with marker 14 back as a fragment after an 11-frame gap, and a
+// 10-frame gap in marker 3 (the pipeline tests' damaged take).
+Take fragmented_take(const Take& truth) {
     Take t = truth;
     fragment_after_gap(t, 14, 50, 60, 239, "*1");
     for (std::size_t f = 100; f < 110; ++f) t.at(f, 3).setConstant(std::nan(""));
+    return t;
+}
+
+TEST(Pipeline, CleansAFragmentedNoisyTake) {
+    const Take truth = testing::make_face_take(240, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    const Take t = fragmented_take(truth);
     const CleanResult r = clean(t, &mesh, {});
     EXPECT_TRUE(r.report.labeled && r.report.filled && r.report.denoised);
     EXPECT_EQ(r.report.missing_after, 0u);
@@ -231,9 +238,7 @@ TEST(Pipeline, CleansAFragmentedNoisyTake) {
 TEST(Pipeline, FastPresetSkipsTheSwapAndSpikePassesAndStillCleans) {
     const Take truth = testing::make_face_take(240, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take t = truth;
-    fragment_after_gap(t, 14, 50, 60, 239, "*1");
-    for (std::size_t f = 100; f < 110; ++f) t.at(f, 3).setConstant(std::nan(""));
+    Take t = fragmented_take(truth);
     for (std::size_t f = 30; f <= 45; ++f) {
         const Eigen::Vector3d a = t.at(f, 20);
         t.at(f, 20) = t.at(f, 21);
