@@ -82,6 +82,10 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 
     // gives (sum |a|^2 + sum |b|^2) / 2, which is tight for a nearly rigid
     // set; from above, Newton's steps on the quartic (all of whose roots
     // are real) descend monotonically onto it.
+    // Newton converges quadratically: after a step below 1e-8 x, the error
+    // left is of the order of that step squared over the eigenvalue gap,
+    // far below what the rotation can resolve, so no step is spent only to
+    // confirm it.
     double x = std::sqrt(3.0 * e1);
     if (bound > 0.0 && bound < x) x = bound;
     for (int it = 0; it < 60; ++it) {
@@ -90,7 +94,7 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 
         if (!(dp > 0.0)) break;
         const double step = p / dp;
         x -= step;
-        if (!(std::abs(step) > 1e-13 * x)) break;
+        if (!(std::abs(step) > 1e-8 * x)) break;
     }
     double m[4][4];
     for (int r = 0; r < 4; ++r)
@@ -110,21 +114,40 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 
                                                   m[rows[1]][cols[1]] * m[rows[2]][cols[0]]);
         return (r + c) % 2 ? -det : det;
     };
-    int best = 0;
-    double diag[4], top = -1.0;
-    for (int k = 0; k < 4; ++k) {
-        diag[k] = cofactor(k, k);
-        if (std::abs(diag[k]) > top) top = std::abs(diag[k]), best = k;
-    }
     // adj = prod (x_k - x) q q^T over the other three eigenvalues: next to
     // nothing when the largest is (nearly) double, where the rotation is
-    // not well defined and the eigen solve decides.
-    if (!(top > 1e-12 * x * x * x)) return kabsch_eigen(h, rotation);
+    // not well defined and the eigen solve decides. Its trace is -p'(x), so
+    // its first diagonal entry tells q_0^2 without the other three: for a
+    // rotation of up to 120 degrees (q_0^2 >= 1/4), the first column is the
+    // quaternion, well conditioned; otherwise the column with the largest
+    // diagonal entry is.
     double q[4];
-    for (int k = 0; k < 4; ++k) q[k] = k == best ? diag[k] : cofactor(best, k);
-    const double qn = std::sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]);
-    if (!(qn > 0.0) || !std::isfinite(qn)) return kabsch_eigen(h, rotation);
-    *rotation = Eigen::Quaterniond(q[0] / qn, q[1] / qn, q[2] / qn, q[3] / qn).toRotationMatrix();
+    const double tiny = 1e-12 * x * x * x;
+    const double d0 = cofactor(0, 0), trace_adj = -((4.0 * x * x + 2.0 * c2) * x + c1);
+    if (std::abs(d0) > tiny && std::abs(d0) >= 0.25 * std::abs(trace_adj)) {
+        q[0] = d0;
+        for (int k = 1; k < 4; ++k) q[k] = cofactor(0, k);
+    } else {
+        int best = 0;
+        double diag[4], top = -1.0;
+        for (int k = 0; k < 4; ++k) {
+            diag[k] = k == 0 ? d0 : cofactor(k, k);
+            if (std::abs(diag[k]) > top) top = std::abs(diag[k]), best = k;
+        }
+        if (!(top > tiny)) return kabsch_eigen(h, rotation);
+        for (int k = 0; k < 4; ++k) q[k] = k == best ? diag[k] : cofactor(best, k);
+    }
+    // The rotation of the unit quaternion q / |q|, with one division.
+    const double qq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
+    if (!(qq > 0.0) || !std::isfinite(qq)) return kabsch_eigen(h, rotation);
+    const double s = 2.0 / qq;
+    const double w = q[0], xq = q[1], yq = q[2], zq = q[3];
+    const double xx = s * xq * xq, yy = s * yq * yq, zz = s * zq * zq, xy = s * xq * yq, xz = s * xq * zq,
+                 yz = s * yq * zq, wx = s * w * xq, wy = s * w * yq, wz = s * w * zq;
+    Eigen::Matrix3d& r = *rotation;
+    r(0, 0) = 1.0 - (yy + zz), r(0, 1) = xy - wz, r(0, 2) = xz + wy;
+    r(1, 0) = xy + wz, r(1, 1) = 1.0 - (xx + zz), r(1, 2) = yz - wx;
+    r(2, 0) = xz - wy, r(2, 1) = yz + wx, r(2, 2) = 1.0 - (xx + yy);
     return true;
 }
 
@@ -180,7 +203,18 @@ LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
     : mesh_(&mesh),
       method_(method),
       weighting_(method == FrameMethod::kFit ? weighting : NeighborWeighting::kUniform),
-      floor2_(std::pow(residual_floor * mesh.mean_edge_length(), 2)) {}
+      floor2_(std::pow(residual_floor * mesh.mean_edge_length(), 2)) {
+    const RowMatrixX3d& ref = mesh.reference();
+    first_.assign(1, 0);
+    for (std::size_t j = 0; j < mesh.num_markers(); ++j) {
+        for (int k : mesh.neighbors(j)) {
+            flat_.push_back(k);
+            for (int c = 0; c < 3; ++c)
+                offsets_.push_back(ref(k, c) - ref(static_cast<Eigen::Index>(j), c));
+        }
+        first_.push_back(static_cast<int>(flat_.size()));
+    }
+}
 
 int LocalPredictor::present_neighbors(int i, const double* positions) const {
     int n = 0;
@@ -321,6 +355,10 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         }
         return;
     }
+    if (target_in_frames) {
+        predict_all_in_frames(positions, out, counts, want);
+        return;
+    }
     const RowMatrixX3d& ref = mesh_->reference();
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     thread_local std::vector<double> wsum;
@@ -415,6 +453,93 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     }
     for (std::size_t i = 0; i < m; ++i)
         if (counts[i] > 0) Eigen::Map<Eigen::Vector3d>(out + 3 * i) = sum[i] / wsum[i];
+}
+
+// The loop of predict_all for one fit per neighborhood (the target among
+// j's neighbors, only the centroids without it), on plain arrays: the same
+// arithmetic in the same order as the general loop, bit for bit, at about
+// half its cost outside the fits. Called from predict_all (outputs cleared).
+void LocalPredictor::predict_all_in_frames(const double* positions, double* out, int* counts,
+                                           const std::uint8_t* want) const {
+    const std::size_t m = mesh_->num_markers();
+    const bool weighted = weighting_ == NeighborWeighting::kResidual;
+    thread_local std::vector<double> sum, wsum, cur;  // cur: current offsets from j
+    thread_local std::vector<std::uint8_t> present;
+    sum.assign(3 * m, 0.0);
+    wsum.assign(m, 0.0);
+    for (std::size_t j = 0; j < m; ++j) {
+        const double* pj = positions + 3 * j;
+        if (!finite3(pj)) continue;
+        const int* nb = flat_.data() + first_[j];
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const int deg = first_[j + 1] - first_[j];
+        bool needed = false;
+        for (int t = 0; t < deg && !needed; ++t) needed = !want || want[nb[t]];
+        if (!needed) continue;
+        if (cur.size() < 3 * static_cast<std::size_t>(deg)) cur.resize(3 * static_cast<std::size_t>(deg));
+        if (present.size() < static_cast<std::size_t>(deg)) present.resize(static_cast<std::size_t>(deg));
+        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+        double sa[3] = {0.0, 0.0, 0.0}, sb[3] = {0.0, 0.0, 0.0}, aa = 0.0, bb = 0.0;
+        int used = 0;
+        for (int t = 0; t < deg; ++t) {
+            const double* pq = positions + 3 * nb[t];
+            present[static_cast<std::size_t>(t)] = finite3(pq);
+            if (!present[static_cast<std::size_t>(t)]) continue;
+            const double* a = ref + 3 * t;
+            double* b = cur.data() + 3 * t;
+            for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
+            for (int c = 0; c < 3; ++c)
+                for (int r = 0; r < 3; ++r) h(r, c) += a[r] * b[c];
+            for (int c = 0; c < 3; ++c) sa[c] += a[c], sb[c] += b[c];
+            aa += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+            bb += b[0] * b[0] + b[1] * b[1] + b[2] * b[2];
+            ++used;
+        }
+        Eigen::Matrix3d r;
+        if (used < 2 || !kabsch(h, &r, 0.5 * (aa + bb))) continue;
+        const double full_trace = weighted ? h.cwiseProduct(r.transpose()).sum() : 0.0;
+        for (int t = 0; t < deg; ++t) {
+            const int i = nb[t];
+            if (want && !want[i]) continue;
+            const bool here = present[static_cast<std::size_t>(t)];
+            const double* a = ref + 3 * t;
+            const double* b = cur.data() + 3 * t;
+            const int n = used - here;
+            if (n < 2) continue;
+            double ca[3], cb[3], v[3];
+            const double inv = 1.0 / (n + 1);
+            for (int c = 0; c < 3; ++c) {
+                ca[c] = (here ? sa[c] - a[c] : sa[c]) * inv;
+                cb[c] = (here ? sb[c] - b[c] : sb[c]) * inv;
+                v[c] = a[c] - ca[c];
+            }
+            double w = 1.0;
+            if (weighted) {
+                const double ra[3] = {r(0, 0) * a[0] + r(0, 1) * a[1] + r(0, 2) * a[2],
+                                      r(1, 0) * a[0] + r(1, 1) * a[1] + r(1, 2) * a[2],
+                                      r(2, 0) * a[0] + r(2, 1) * a[1] + r(2, 2) * a[2]};
+                const double trace_hr = here ? full_trace - (b[0] * ra[0] + b[1] * ra[1] + b[2] * ra[2]) : full_trace;
+                const double aai = here ? aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) : aa;
+                const double bbi = here ? bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) : bb;
+                double e2 = 0.0;
+                for (int c = 0; c < 3; ++c) {
+                    const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
+                    e2 += e * e;
+                }
+                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * e2;
+                w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
+            }
+            for (int c = 0; c < 3; ++c) {
+                const double est = pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]);
+                sum[3 * static_cast<std::size_t>(i) + static_cast<std::size_t>(c)] += w * est;
+            }
+            wsum[static_cast<std::size_t>(i)] += w;
+            ++counts[i];
+        }
+    }
+    for (std::size_t i = 0; i < m; ++i)
+        if (counts[i] > 0)
+            for (std::size_t c = 0; c < 3; ++c) out[3 * i + c] = sum[3 * i + c] / wsum[i];
 }
 
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, FrameMethod method) {

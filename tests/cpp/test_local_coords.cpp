@@ -214,6 +214,82 @@ TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
     EXPECT_GT(none, 0u);
 }
 
+TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
+    // One fit per neighborhood j, with all of j's present neighbors (the
+    // target among them), and centroids of j and its present neighbors other
+    // than the target; uniform or residual weights. Written out here from
+    // relative_rotation, marker by marker.
+    const Take t = testing::make_face_take(30, 0.6);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+    const RowMatrixX3d& ref = mesh.reference();
+    const double floor = 0.05, floor2 = std::pow(floor * mesh.mean_edge_length(), 2);
+    std::mt19937 rng(8);
+    std::normal_distribution<double> noise(0.0, 0.8);
+    std::size_t compared = 0, none = 0;
+    for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, floor);
+        std::vector<double> pos;
+        for (std::size_t f = 0; f < 30; f += 3) {
+            gather_frame(t, cols, f, pos);
+            for (double& v : pos) v += noise(rng);
+            for (std::size_t i = f % 5; i < mesh.num_markers(); i += 5)
+                for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+            for (int k : mesh.neighbors(f % mesh.num_markers()))
+                for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+            auto at = [&](int k) { return Eigen::Vector3d(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2]); };
+            auto here = [&](int k) { return finite3(&pos[3 * static_cast<std::size_t>(k)]); };
+            std::vector<double> all(pos.size());
+            std::vector<int> counts(mesh.num_markers());
+            std::vector<std::uint8_t> want(mesh.num_markers());
+            for (std::size_t i = 0; i < want.size(); ++i) want[i] = (i + f) % 4 != 0;
+            pred.predict_all(pos.data(), all.data(), counts.data(), want.data(), true);
+            for (std::size_t i = 0; i < mesh.num_markers(); ++i) {
+                if (!want[i]) {
+                    EXPECT_EQ(counts[i], 0);
+                    continue;
+                }
+                Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+                double wsum = 0.0;
+                int n = 0;
+                for (int j : mesh.neighbors(i)) {
+                    Eigen::Matrix3d r;
+                    if (!here(j) || !pred.relative_rotation(j, pos.data(), &r)) continue;
+                    Eigen::Vector3d cp = at(j), cq = ref.row(j).transpose();
+                    int used = 1;
+                    for (int k : mesh.neighbors(j))
+                        if (k != static_cast<int>(i) && here(k)) cp += at(k), cq += ref.row(k).transpose(), ++used;
+                    if (used < 3) continue;  // j and at least two neighbors other than i
+                    cp /= used;
+                    cq /= used;
+                    double w = 1.0;
+                    if (weighting == NeighborWeighting::kResidual) {
+                        double res = (at(j) - cp - r * (ref.row(j).transpose() - cq)).squaredNorm();
+                        for (int k : mesh.neighbors(j))
+                            if (k != static_cast<int>(i) && here(k))
+                                res += (at(k) - cp - r * (ref.row(k).transpose() - cq)).squaredNorm();
+                        w = 1.0 / (floor2 + res / used);
+                    }
+                    sum += w * (cp + r * (ref.row(static_cast<Eigen::Index>(i)).transpose() - cq));
+                    wsum += w;
+                    ++n;
+                }
+                ASSERT_EQ(counts[i], n) << "marker " << i << " frame " << f;
+                if (n == 0) {
+                    EXPECT_TRUE(std::isnan(all[3 * i]));
+                    ++none;
+                    continue;
+                }
+                EXPECT_LT((Eigen::Map<const Eigen::Vector3d>(&all[3 * i]) - sum / wsum).norm(), 1e-6)
+                        << "marker " << i << " frame " << f;
+                ++compared;
+            }
+        }
+    }
+    EXPECT_GT(compared, 400u);
+    EXPECT_GT(none, 0u);
+}
+
 TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {
     const Take t = testing::make_face_take(2);
     const MarkerMesh mesh = MarkerMesh::from_take(t);

@@ -97,10 +97,17 @@ private:
     bool lipman_frame(int j, const std::vector<int>& subset, const double* positions,
                       bool reference, Eigen::Matrix3d* frame) const;
 
+    // predict_all with the target in the frames, from the flat arrays below.
+    void predict_all_in_frames(const double* positions, double* out, int* counts, const std::uint8_t* want) const;
+
     const MarkerMesh* mesh_;
     FrameMethod method_;
     NeighborWeighting weighting_;
     double floor2_;  // squared residual floor, in squared take units
+    // The neighbor lists in one array (marker j's are first_[j] to
+    // first_[j + 1]), with the reference offsets q_k - q_j beside them.
+    std::vector<int> first_, flat_;
+    std::vector<double> offsets_;
 };
 
 /// Local coordinates of every mesh edge at every frame (Eq. 1):
