@@ -276,11 +276,15 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     std::vector<Eigen::Matrix3d> head(nf, Eigen::Matrix3d::Identity());
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
-        std::vector<int> ids;
+        // Kept per thread: a frame usually has as many markers as the last.
+        thread_local std::vector<int> ids;
+        thread_local Eigen::Matrix3Xd src, dst;
+        ids.clear();
         for (std::size_t i = 0; i < mm; ++i)
             if (cap(f, i)) ids.push_back(static_cast<int>(i));
         if (ids.size() < 3) continue;
-        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+        src.resize(3, static_cast<Eigen::Index>(ids.size()));
+        dst.resize(3, static_cast<Eigen::Index>(ids.size()));
         for (std::size_t q = 0; q < ids.size(); ++q) {
             src.col(q) = mesh.reference().row(ids[q]).transpose();
             dst.col(q) = Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q])));
