@@ -55,14 +55,21 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     std::vector<std::vector<std::pair<int, int>>> per_frame(nf);
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
-        std::vector<double> pos;
+        thread_local std::vector<double> pos, est;
+        thread_local std::vector<int> count;
+        thread_local std::vector<std::uint8_t> want;
         std::vector<int> flagged;
         gather_frame(take, cols, f, pos);
-        Eigen::Vector3d p;
+        est.resize(3 * mm);
+        count.resize(mm);
+        want.resize(mm);
+        for (std::size_t i = 0; i < mm; ++i) want[i] = finite3(&pos[3 * i]);
+        // predict(i) for every present marker at once (the neighborhoods'
+        // sums gathered once, downdated per marker: equal to about 1e-9).
+        pred.predict_all(pos.data(), est.data(), count.data(), want.data());
         for (std::size_t i = 0; i < mm; ++i) {
-            if (!finite3(&pos[3 * i])) continue;
-            if (pred.predict(static_cast<int>(i), pos.data(), &p) < min_neighbors) continue;
-            if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - p).norm() > thr)
+            if (!want[i] || count[i] < min_neighbors) continue;
+            if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
                 flagged.push_back(static_cast<int>(i));
         }
         std::set<int> done;
