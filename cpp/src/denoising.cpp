@@ -372,6 +372,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             // Per axis, the sorted present values of [f - w, f + w], slid
             // along f; the median leaves out one copy of the sample itself.
             std::array<std::vector<double>, 3> sorted;
+            // lower_bound's index in a short sorted window, without its
+            // unpredictable branches (the values are noise).
+            auto rank = [](const std::vector<double>& v, double x) {
+                std::size_t below = 0;
+                for (const double y : v) below += y < x;
+                return below;
+            };
             auto here = [&](std::ptrdiff_t g) {
                 return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && std::isfinite(dc[static_cast<std::size_t>(g)](0));
             };
@@ -380,7 +387,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (int c = 0; c < 3; ++c) {
                     std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
                     const double x = dc[static_cast<std::size_t>(g)](c);
-                    const auto at = std::lower_bound(v.begin(), v.end(), x);
+                    const auto at = v.begin() + static_cast<std::ptrdiff_t>(rank(v, x));
                     if (in) v.insert(at, x);
                     else v.erase(at);
                 }
@@ -397,8 +404,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 double dev2 = 0.0;
                 for (int c = 0; c < 3; ++c) {
                     const std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
-                    const std::size_t self = static_cast<std::size_t>(
-                            std::lower_bound(v.begin(), v.end(), dc[f](c)) - v.begin());
+                    const std::size_t self = rank(v, dc[f](c));
                     auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
                     // The true median (the mean of the middle two for an even count):
                     // it changes sign with the axis, which a plain pick would not.
