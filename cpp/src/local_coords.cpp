@@ -323,6 +323,7 @@ bool LocalPredictor::predict_from(int j, int i, const double* positions, Eigen::
 }
 
 int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out, int exclude) const {
+    if (method_ == FrameMethod::kFit) return predict_fit(i, positions, out, exclude);
     Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
     double wsum = 0.0, res = 0.0;
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
@@ -337,6 +338,66 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
         }
     }
     if (n > 0) *out = sum / wsum;
+    return n;
+}
+
+// predict for "fit" frames on the flat neighbor arrays: per neighbor j,
+// predict_from(j, i) with the fit's sums gathered in one pass, and the
+// residual of the weights from its moments (as predict_all computes it).
+int LocalPredictor::predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const {
+    const bool weighted = weighting_ == NeighborWeighting::kResidual;
+    const RowMatrixX3d& mesh_ref = mesh_->reference();
+    double sum[3] = {0.0, 0.0, 0.0}, wsum = 0.0;
+    int n = 0;
+    for (int j : mesh_->neighbors(static_cast<std::size_t>(i))) {
+        const double* pj = positions + 3 * j;
+        if (j == exclude || !finite3(pj)) continue;
+        const int* nb = flat_.data() + first_[j];
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const int deg = first_[j + 1] - first_[j];
+        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+        double sa[3] = {0.0, 0.0, 0.0}, sb[3] = {0.0, 0.0, 0.0}, aa = 0.0, bb = 0.0;
+        int used = 0;
+        for (int t = 0; t < deg; ++t) {
+            const int k = nb[t];
+            const double* pk = positions + 3 * k;
+            if (k == i || k == exclude || !finite3(pk)) continue;
+            const double* a = ref + 3 * t;
+            const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
+            for (int c = 0; c < 3; ++c)
+                for (int r = 0; r < 3; ++r) h(r, c) += a[r] * b[c];
+            for (int c = 0; c < 3; ++c) sa[c] += a[c], sb[c] += b[c];
+            aa += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+            bb += b[0] * b[0] + b[1] * b[1] + b[2] * b[2];
+            ++used;
+        }
+        Eigen::Matrix3d r;
+        if (used < 2 || !kabsch(h, &r, 0.5 * (aa + bb))) continue;
+        // Centroids of j and its usable neighbors (j's own offset is 0).
+        const double inv = 1.0 / (used + 1);
+        double ca[3], cb[3], v[3];
+        for (int c = 0; c < 3; ++c) {
+            ca[c] = sa[c] * inv;
+            cb[c] = sb[c] * inv;
+            v[c] = mesh_ref(i, c) - mesh_ref(j, c) - ca[c];
+        }
+        double w = 1.0;
+        if (weighted) {
+            // Mean squared residual of the fit about the centroids.
+            double e2 = 0.0;
+            for (int c = 0; c < 3; ++c) {
+                const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
+                e2 += e * e;
+            }
+            const double ss = bb + aa - 2.0 * h.cwiseProduct(r.transpose()).sum() - (used + 1) * e2;
+            w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
+        }
+        for (int c = 0; c < 3; ++c)
+            sum[c] += w * (pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]));
+        wsum += w;
+        ++n;
+    }
+    if (n > 0) *out = Eigen::Vector3d(sum[0], sum[1], sum[2]) / wsum;
     return n;
 }
 

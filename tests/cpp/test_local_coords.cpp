@@ -214,6 +214,58 @@ TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
     EXPECT_GT(none, 0u);
 }
 
+TEST(LocalPredictor, PredictIsTheWeightedMeanOfPredictFrom) {
+    // Eq. 3 written out from Eq. 2: predict(i) is the mean of the neighbors'
+    // predict_from(j, i), weighted by 1 / (floor^2 + residual) or uniformly,
+    // with one more marker excluded or none.
+    const Take t = testing::make_face_take(30, 0.6);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+    const double floor = 0.05, floor2 = std::pow(floor * mesh.mean_edge_length(), 2);
+    std::mt19937 rng(9);
+    std::normal_distribution<double> noise(0.0, 0.8);
+    std::size_t compared = 0, none = 0;
+    for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, floor);
+        std::vector<double> pos;
+        for (std::size_t f = 0; f < 30; f += 3) {
+            gather_frame(t, cols, f, pos);
+            for (double& v : pos) v += noise(rng);
+            for (std::size_t i = f % 6; i < mesh.num_markers(); i += 6)
+                for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+            for (int k : mesh.neighbors(f % mesh.num_markers()))
+                for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+            for (std::size_t i = 0; i < mesh.num_markers(); ++i) {
+                const std::vector<int>& nb = mesh.neighbors(i);
+                for (int exclude : {-1, nb[f % nb.size()]}) {
+                    Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
+                    double wsum = 0.0, res = 0.0;
+                    int n = 0;
+                    for (int j : nb) {
+                        if (j == exclude || !finite3(&pos[3 * static_cast<std::size_t>(j)])) continue;
+                        if (!pred.predict_from(j, static_cast<int>(i), pos.data(), &one, exclude, &res)) continue;
+                        const double w = weighting == NeighborWeighting::kResidual ? 1.0 / (floor2 + res) : 1.0;
+                        sum += w * one;
+                        wsum += w;
+                        ++n;
+                    }
+                    Eigen::Vector3d got;
+                    ASSERT_EQ(pred.predict(static_cast<int>(i), pos.data(), &got, exclude), n)
+                            << "marker " << i << " frame " << f;
+                    if (n == 0) {
+                        ++none;
+                        continue;
+                    }
+                    EXPECT_LT((got - sum / wsum).norm(), 1e-6) << "marker " << i << " frame " << f;
+                    ++compared;
+                }
+            }
+        }
+    }
+    EXPECT_GT(compared, 800u);
+    EXPECT_GT(none, 0u);
+}
+
 TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
     // One fit per neighborhood j, with all of j's present neighbors (the
     // target among them), and centroids of j and its present neighbors other

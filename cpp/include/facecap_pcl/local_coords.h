@@ -97,6 +97,8 @@ private:
     bool lipman_frame(int j, const std::vector<int>& subset, const double* positions,
                       bool reference, Eigen::Matrix3d* frame) const;
 
+    // predict for "fit" frames, from the flat arrays below.
+    int predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const;
     // predict_all with the target in the frames, from the flat arrays below.
     void predict_all_in_frames(const double* positions, double* out, int* counts, const std::uint8_t* want) const;
 
