@@ -151,6 +151,26 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 
     return true;
 }
 
+// The sums of one neighborhood's fit, neighbor by neighbor: the
+// cross-covariance h = sum a b^T of the reference offsets a and current
+// offsets b from the centre, their sums, and their squared norms.
+struct FitSums {
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    double sa[3] = {0.0, 0.0, 0.0}, sb[3] = {0.0, 0.0, 0.0}, aa = 0.0, bb = 0.0;
+    int used = 0;
+
+    void add(const double* a, const double* b) {
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < 3; ++r) h(r, c) += a[r] * b[c];
+        for (int c = 0; c < 3; ++c) sa[c] += a[c], sb[c] += b[c];
+        aa += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+        bb += b[0] * b[0] + b[1] * b[1] + b[2] * b[2];
+        ++used;
+    }
+    // The fit of at least two neighbors, from the bound that suits QCP.
+    bool fit(Eigen::Matrix3d* r) const { return used >= 2 && kabsch(h, r, 0.5 * (aa + bb)); }
+};
+
 }  // namespace
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
@@ -355,30 +375,22 @@ int LocalPredictor::predict_fit(int i, const double* positions, Eigen::Vector3d*
         const int* nb = flat_.data() + first_[j];
         const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
         const int deg = first_[j + 1] - first_[j];
-        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-        double sa[3] = {0.0, 0.0, 0.0}, sb[3] = {0.0, 0.0, 0.0}, aa = 0.0, bb = 0.0;
-        int used = 0;
+        FitSums fs;
         for (int t = 0; t < deg; ++t) {
             const int k = nb[t];
             const double* pk = positions + 3 * k;
             if (k == i || k == exclude || !finite3(pk)) continue;
-            const double* a = ref + 3 * t;
             const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
-            for (int c = 0; c < 3; ++c)
-                for (int r = 0; r < 3; ++r) h(r, c) += a[r] * b[c];
-            for (int c = 0; c < 3; ++c) sa[c] += a[c], sb[c] += b[c];
-            aa += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-            bb += b[0] * b[0] + b[1] * b[1] + b[2] * b[2];
-            ++used;
+            fs.add(ref + 3 * t, b);
         }
         Eigen::Matrix3d r;
-        if (used < 2 || !kabsch(h, &r, 0.5 * (aa + bb))) continue;
+        if (!fs.fit(&r)) continue;
         // Centroids of j and its usable neighbors (j's own offset is 0).
-        const double inv = 1.0 / (used + 1);
+        const double inv = 1.0 / (fs.used + 1);
         double ca[3], cb[3], v[3];
         for (int c = 0; c < 3; ++c) {
-            ca[c] = sa[c] * inv;
-            cb[c] = sb[c] * inv;
+            ca[c] = fs.sa[c] * inv;
+            cb[c] = fs.sb[c] * inv;
             v[c] = mesh_ref(i, c) - mesh_ref(j, c) - ca[c];
         }
         double w = 1.0;
@@ -389,7 +401,7 @@ int LocalPredictor::predict_fit(int i, const double* positions, Eigen::Vector3d*
                 const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
                 e2 += e * e;
             }
-            const double ss = bb + aa - 2.0 * h.cwiseProduct(r.transpose()).sum() - (used + 1) * e2;
+            const double ss = fs.bb + fs.aa - 2.0 * fs.h.cwiseProduct(r.transpose()).sum() - (fs.used + 1) * e2;
             w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
         }
         for (int c = 0; c < 3; ++c)
@@ -539,39 +551,31 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
         if (!needed) continue;
         if (cur.size() < 3 * static_cast<std::size_t>(deg)) cur.resize(3 * static_cast<std::size_t>(deg));
         if (present.size() < static_cast<std::size_t>(deg)) present.resize(static_cast<std::size_t>(deg));
-        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-        double sa[3] = {0.0, 0.0, 0.0}, sb[3] = {0.0, 0.0, 0.0}, aa = 0.0, bb = 0.0;
-        int used = 0;
+        FitSums fs;
         for (int t = 0; t < deg; ++t) {
             const double* pq = positions + 3 * nb[t];
             present[static_cast<std::size_t>(t)] = finite3(pq);
             if (!present[static_cast<std::size_t>(t)]) continue;
-            const double* a = ref + 3 * t;
             double* b = cur.data() + 3 * t;
             for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
-            for (int c = 0; c < 3; ++c)
-                for (int r = 0; r < 3; ++r) h(r, c) += a[r] * b[c];
-            for (int c = 0; c < 3; ++c) sa[c] += a[c], sb[c] += b[c];
-            aa += a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-            bb += b[0] * b[0] + b[1] * b[1] + b[2] * b[2];
-            ++used;
+            fs.add(ref + 3 * t, b);
         }
         Eigen::Matrix3d r;
-        if (used < 2 || !kabsch(h, &r, 0.5 * (aa + bb))) continue;
-        const double full_trace = weighted ? h.cwiseProduct(r.transpose()).sum() : 0.0;
+        if (!fs.fit(&r)) continue;
+        const double full_trace = weighted ? fs.h.cwiseProduct(r.transpose()).sum() : 0.0;
         for (int t = 0; t < deg; ++t) {
             const int i = nb[t];
             if (want && !want[i]) continue;
             const bool here = present[static_cast<std::size_t>(t)];
             const double* a = ref + 3 * t;
             const double* b = cur.data() + 3 * t;
-            const int n = used - here;
+            const int n = fs.used - here;
             if (n < 2) continue;
             double ca[3], cb[3], v[3];
             const double inv = 1.0 / (n + 1);
             for (int c = 0; c < 3; ++c) {
-                ca[c] = (here ? sa[c] - a[c] : sa[c]) * inv;
-                cb[c] = (here ? sb[c] - b[c] : sb[c]) * inv;
+                ca[c] = (here ? fs.sa[c] - a[c] : fs.sa[c]) * inv;
+                cb[c] = (here ? fs.sb[c] - b[c] : fs.sb[c]) * inv;
                 v[c] = a[c] - ca[c];
             }
             double w = 1.0;
@@ -580,8 +584,8 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
                                       r(1, 0) * a[0] + r(1, 1) * a[1] + r(1, 2) * a[2],
                                       r(2, 0) * a[0] + r(2, 1) * a[1] + r(2, 2) * a[2]};
                 const double trace_hr = here ? full_trace - (b[0] * ra[0] + b[1] * ra[1] + b[2] * ra[2]) : full_trace;
-                const double aai = here ? aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) : aa;
-                const double bbi = here ? bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) : bb;
+                const double aai = here ? fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) : fs.aa;
+                const double bbi = here ? fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) : fs.bb;
                 double e2 = 0.0;
                 for (int c = 0; c < 3; ++c) {
                     const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);

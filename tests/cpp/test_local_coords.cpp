@@ -162,27 +162,51 @@ TEST(FitRigid, MatchesUmeyama) {
     EXPECT_FALSE(fit_rigid(two, two, &r, &tr));
 }
 
+// A bent face (make_face_take(30, 0.6)) and its mesh, with a tally of the
+// markers compared; each_frame gives
+// frames 0, 3, ..., 27 with noise of 0.8 mm and holes (every `stride`-th
+// marker, shifted per frame, and the whole neighborhood of one marker) to
+// fn(f, positions), in mesh order.
+struct NoisyFace {
+    const Take t = testing::make_face_take(30, 0.6);
+    const MarkerMesh mesh = MarkerMesh::from_take(t);
+    const double floor = 0.05, floor2 = std::pow(floor * mesh.mean_edge_length(), 2);
+    // Markers compared, and markers that no neighbor could predict.
+    std::size_t compared = 0, none = 0;
+
+    // Enough comparisons, and some markers left without an estimate.
+    void expect_counts(std::size_t at_least) const {
+        EXPECT_GT(compared, at_least);
+        EXPECT_GT(none, 0u);
+    }
+
+    template <class Fn>
+    void each_frame(std::mt19937& rng, std::size_t stride, Fn fn) const {
+        const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+        std::normal_distribution<double> noise(0.0, 0.8);
+        std::vector<double> pos;
+        for (std::size_t f = 0; f < 30; f += 3) {
+            gather_frame(t, cols, f, pos);
+            for (double& v : pos) v += noise(rng);
+            for (std::size_t i = f % stride; i < mesh.num_markers(); i += stride)
+                for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+            for (int k : mesh.neighbors(f % mesh.num_markers()))
+                for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+            fn(f, pos);
+        }
+    }
+};
+
 TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
     // A bent, noisy face with holes: the batch (one fit per neighborhood,
     // downdated per marker) must give what predict gives marker by marker.
-    const Take t = testing::make_face_take(30, 0.6);
-    const MarkerMesh mesh = MarkerMesh::from_take(t);
-    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+    NoisyFace face;
+    const MarkerMesh& mesh = face.mesh;
     std::mt19937 rng(3);
-    std::normal_distribution<double> noise(0.0, 0.8);
-    std::size_t compared = 0, none = 0;
     for (FrameMethod method : {FrameMethod::kFit, FrameMethod::kLipman})
         for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
             const LocalPredictor pred(mesh, method, weighting);
-            std::vector<double> pos;
-            for (std::size_t f = 0; f < 30; f += 3) {
-                gather_frame(t, cols, f, pos);
-                for (double& v : pos) v += noise(rng);
-                // Holes: every 7th marker (shifted per frame), and a whole neighborhood.
-                for (std::size_t i = f % 7; i < mesh.num_markers(); i += 7)
-                    for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
-                for (int k : mesh.neighbors(f % mesh.num_markers()))
-                    for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+            face.each_frame(rng, 7, [&](std::size_t f, std::vector<double>& pos) {
                 std::vector<double> all(pos.size());
                 std::vector<int> counts(mesh.num_markers());
                 std::vector<std::uint8_t> want(mesh.num_markers());
@@ -199,42 +223,30 @@ TEST(LocalPredictor, PredictAllEqualsPredictPerMarker) {
                     ASSERT_EQ(counts[i], n) << "marker " << i << " frame " << f;
                     if (n == 0) {
                         EXPECT_TRUE(std::isnan(all[3 * i]));
-                        ++none;
+                        ++face.none;
                         continue;
                     }
                     // predict's closed-form eigenvectors of h^T h carry errors of
                     // about 1e-8 mm on bent neighborhoods; both are exact far below the noise.
                     EXPECT_LT((Eigen::Map<const Eigen::Vector3d>(&all[3 * i]) - one).norm(), 1e-6)
                             << "marker " << i << " frame " << f;
-                    ++compared;
+                    ++face.compared;
                 }
-            }
+            });
         }
-    EXPECT_GT(compared, 800u);
-    EXPECT_GT(none, 0u);
+    face.expect_counts(800);
 }
 
 TEST(LocalPredictor, PredictIsTheWeightedMeanOfPredictFrom) {
     // Eq. 3 written out from Eq. 2: predict(i) is the mean of the neighbors'
     // predict_from(j, i), weighted by 1 / (floor^2 + residual) or uniformly,
     // with one more marker excluded or none.
-    const Take t = testing::make_face_take(30, 0.6);
-    const MarkerMesh mesh = MarkerMesh::from_take(t);
-    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
-    const double floor = 0.05, floor2 = std::pow(floor * mesh.mean_edge_length(), 2);
+    NoisyFace face;
+    const MarkerMesh& mesh = face.mesh;
     std::mt19937 rng(9);
-    std::normal_distribution<double> noise(0.0, 0.8);
-    std::size_t compared = 0, none = 0;
     for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
-        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, floor);
-        std::vector<double> pos;
-        for (std::size_t f = 0; f < 30; f += 3) {
-            gather_frame(t, cols, f, pos);
-            for (double& v : pos) v += noise(rng);
-            for (std::size_t i = f % 6; i < mesh.num_markers(); i += 6)
-                for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
-            for (int k : mesh.neighbors(f % mesh.num_markers()))
-                for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, face.floor);
+        face.each_frame(rng, 6, [&](std::size_t f, std::vector<double>& pos) {
             for (std::size_t i = 0; i < mesh.num_markers(); ++i) {
                 const std::vector<int>& nb = mesh.neighbors(i);
                 for (int exclude : {-1, nb[f % nb.size()]}) {
@@ -244,7 +256,7 @@ TEST(LocalPredictor, PredictIsTheWeightedMeanOfPredictFrom) {
                     for (int j : nb) {
                         if (j == exclude || !finite3(&pos[3 * static_cast<std::size_t>(j)])) continue;
                         if (!pred.predict_from(j, static_cast<int>(i), pos.data(), &one, exclude, &res)) continue;
-                        const double w = weighting == NeighborWeighting::kResidual ? 1.0 / (floor2 + res) : 1.0;
+                        const double w = weighting == NeighborWeighting::kResidual ? 1.0 / (face.floor2 + res) : 1.0;
                         sum += w * one;
                         wsum += w;
                         ++n;
@@ -253,17 +265,16 @@ TEST(LocalPredictor, PredictIsTheWeightedMeanOfPredictFrom) {
                     ASSERT_EQ(pred.predict(static_cast<int>(i), pos.data(), &got, exclude), n)
                             << "marker " << i << " frame " << f;
                     if (n == 0) {
-                        ++none;
+                        ++face.none;
                         continue;
                     }
                     EXPECT_LT((got - sum / wsum).norm(), 1e-6) << "marker " << i << " frame " << f;
-                    ++compared;
+                    ++face.compared;
                 }
             }
-        }
+        });
     }
-    EXPECT_GT(compared, 800u);
-    EXPECT_GT(none, 0u);
+    face.expect_counts(800);
 }
 
 TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
@@ -271,24 +282,13 @@ TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
     // target among them), and centroids of j and its present neighbors other
     // than the target; uniform or residual weights. Written out here from
     // relative_rotation, marker by marker.
-    const Take t = testing::make_face_take(30, 0.6);
-    const MarkerMesh mesh = MarkerMesh::from_take(t);
-    const std::vector<int> cols = mesh_to_take_columns(mesh, t);
+    NoisyFace face;
+    const MarkerMesh& mesh = face.mesh;
     const RowMatrixX3d& ref = mesh.reference();
-    const double floor = 0.05, floor2 = std::pow(floor * mesh.mean_edge_length(), 2);
     std::mt19937 rng(8);
-    std::normal_distribution<double> noise(0.0, 0.8);
-    std::size_t compared = 0, none = 0;
     for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
-        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, floor);
-        std::vector<double> pos;
-        for (std::size_t f = 0; f < 30; f += 3) {
-            gather_frame(t, cols, f, pos);
-            for (double& v : pos) v += noise(rng);
-            for (std::size_t i = f % 5; i < mesh.num_markers(); i += 5)
-                for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
-            for (int k : mesh.neighbors(f % mesh.num_markers()))
-                for (int c = 0; c < 3; ++c) pos[3 * k + c] = std::nan("");
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, face.floor);
+        face.each_frame(rng, 5, [&](std::size_t f, std::vector<double>& pos) {
             auto at = [&](int k) { return Eigen::Vector3d(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2]); };
             auto here = [&](int k) { return finite3(&pos[3 * static_cast<std::size_t>(k)]); };
             std::vector<double> all(pos.size());
@@ -320,7 +320,7 @@ TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
                         for (int k : mesh.neighbors(j))
                             if (k != static_cast<int>(i) && here(k))
                                 res += (at(k) - cp - r * (ref.row(k).transpose() - cq)).squaredNorm();
-                        w = 1.0 / (floor2 + res / used);
+                        w = 1.0 / (face.floor2 + res / used);
                     }
                     sum += w * (cp + r * (ref.row(static_cast<Eigen::Index>(i)).transpose() - cq));
                     wsum += w;
@@ -329,17 +329,16 @@ TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
                 ASSERT_EQ(counts[i], n) << "marker " << i << " frame " << f;
                 if (n == 0) {
                     EXPECT_TRUE(std::isnan(all[3 * i]));
-                    ++none;
+                    ++face.none;
                     continue;
                 }
                 EXPECT_LT((Eigen::Map<const Eigen::Vector3d>(&all[3 * i]) - sum / wsum).norm(), 1e-6)
                         << "marker " << i << " frame " << f;
-                ++compared;
+                ++face.compared;
             }
-        }
+        });
     }
-    EXPECT_GT(compared, 400u);
-    EXPECT_GT(none, 0u);
+    face.expect_counts(400);
 }
 
 TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {
