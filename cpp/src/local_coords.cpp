@@ -432,7 +432,6 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         predict_all_in_frames(positions, out, counts, want);
         return;
     }
-    const RowMatrixX3d& ref = mesh_->reference();
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     thread_local std::vector<double> wsum;
     thread_local std::vector<Eigen::Vector3d> sum;
@@ -440,9 +439,9 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     sum.assign(m, Eigen::Vector3d::Zero());
     // Per marker j: the sums of its present neighbors once, then for each
     // neighbor i to predict, the fit without i from them by a rank-one
-    // downdate (exactly predict_from(j, i)), or with `target_in_frames` the
-    // fit of all of them. The centroids never hold i.
-    thread_local std::vector<Eigen::Vector3d> a, b;  // reference and current offsets from j
+    // downdate (exactly predict_from(j, i)); where i is missing, the fit of
+    // all of them. The centroids never hold i.
+    thread_local std::vector<Eigen::Vector3d> b;  // current offsets from j
     thread_local std::vector<std::uint8_t> present;
     for (std::size_t j = 0; j < m; ++j) {
         const double* pj = positions + 3 * j;
@@ -451,9 +450,10 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         bool needed = false;
         for (int i : nbrs) needed = needed || !want || want[i];
         if (!needed) continue;
-        const Eigen::Vector3d qj = ref.row(static_cast<Eigen::Index>(j)).transpose();
-        a.resize(nbrs.size());  // read only where present
-        b.resize(nbrs.size());
+        // The reference offsets from j, in the order of nbrs.
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        auto a = [&](std::size_t t) { return Eigen::Map<const Eigen::Vector3d>(ref + 3 * t); };
+        b.resize(nbrs.size());  // read only where present
         Eigen::Matrix3d h = Eigen::Matrix3d::Zero();  // sum of a b^T, as in relative_rotation
         Eigen::Vector3d sa = Eigen::Vector3d::Zero(), sb = Eigen::Vector3d::Zero();
         double aa = 0.0, bb = 0.0;
@@ -463,11 +463,10 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             const int q = nbrs[t];
             if (!finite3(positions + 3 * q)) continue;
             present[t] = 1;
-            a[t] = ref.row(q).transpose() - qj;
             b[t] = row(positions, q) - row(positions, static_cast<int>(j));
-            h.noalias() += a[t] * b[t].transpose();
-            sa += a[t], sb += b[t];
-            aa += a[t].squaredNorm(), bb += b[t].squaredNorm();
+            h.noalias() += a(t) * b[t].transpose();
+            sa += a(t), sb += b[t];
+            aa += a(t).squaredNorm(), bb += b[t].squaredNorm();
             ++used;
         }
         // The fit of all of them, when some target needs it (computed once),
@@ -483,8 +482,8 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             double aai = aa, bbi = bb;
             int n = used;
             if (present[t]) {
-                sai -= a[t], sbi -= b[t];
-                aai -= a[t].squaredNorm(), bbi -= b[t].squaredNorm();
+                sai -= a(t), sbi -= b[t];
+                aai -= a(t).squaredNorm(), bbi -= b[t].squaredNorm();
                 --n;
             }
             if (n < 2) continue;
@@ -493,8 +492,8 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
             // loads that followed them.)
             const Eigen::Matrix3d* r;
             double trace_hr;
-            if (present[t] && !target_in_frames) {
-                const Eigen::Matrix3d hi = h - a[t] * b[t].transpose();
+            if (present[t]) {
+                const Eigen::Matrix3d hi = h - a(t) * b[t].transpose();
                 if (!kabsch(hi, &own, 0.5 * (aai + bbi))) continue;
                 r = &own;
                 trace_hr = hi.cwiseProduct(own.transpose()).sum();
@@ -505,14 +504,12 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
                 }
                 if (!have_full) continue;
                 r = &full;
-                // trace((h - a b^T) r) = trace(h r) - b^T r a.
-                trace_hr = present[t] ? full_trace - b[t].dot(full * a[t]) : full_trace;
+                trace_hr = full_trace;
             }
             // Centroids of j and its usable neighbors (j's own offset is 0).
             const double inv = 1.0 / (n + 1);
             const Eigen::Vector3d ca = sai * inv, cb = sbi * inv;
-            const Eigen::Vector3d ai = ref.row(i).transpose() - qj;
-            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + *r * (ai - ca);
+            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + *r * (a(t) - ca);
             double w = 1.0;
             if (weighted) {
                 // Mean squared residual of the fit about the centroids, from the moments.
@@ -529,9 +526,10 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
 }
 
 // The loop of predict_all for one fit per neighborhood (the target among
-// j's neighbors, only the centroids without it), on plain arrays: the same
-// arithmetic in the same order as the general loop, bit for bit, at about
-// half its cost outside the fits. Called from predict_all (outputs cleared).
+// j's neighbors, only the centroids without it), on plain arrays: the
+// arithmetic of the Eigen loop it replaced, in the same order and bit for
+// bit, at about half its cost outside the fits. Called from predict_all
+// (outputs cleared).
 void LocalPredictor::predict_all_in_frames(const double* positions, double* out, int* counts,
                                            const std::uint8_t* want) const {
     const std::size_t m = mesh_->num_markers();

@@ -336,6 +336,20 @@ void check_coordinates(const double* xyz, std::size_t count, const std::string& 
                      units);
 }
 
+namespace {
+
+// The gap of `marker` over frames [first, end) of a take of `frames` frames.
+Gap make_gap(std::size_t marker, std::size_t first, std::size_t end, std::size_t frames) {
+    Gap gap;
+    gap.marker = marker;
+    gap.first = first;
+    gap.length = end - first;
+    gap.interior = first > 0 && end < frames;
+    return gap;
+}
+
+}  // namespace
+
 std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
     if (marker >= take.num_markers())
         throw std::out_of_range("no marker " + std::to_string(marker));
@@ -349,12 +363,7 @@ std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
         }
         std::size_t g = f;
         while (g < n && !take.present(g, marker)) ++g;
-        Gap gap;
-        gap.marker = marker;
-        gap.first = f;
-        gap.length = g - f;
-        gap.interior = f > 0 && g < n;
-        gaps.push_back(gap);
+        gaps.push_back(make_gap(marker, f, g, n));
         f = g;
     }
     return gaps;
@@ -369,12 +378,7 @@ std::vector<Gap> find_gaps(const Take& take) {
     std::vector<std::vector<Gap>> per(nm);
     std::vector<std::size_t> open(nm, kNone);
     auto close = [&](std::size_t m, std::size_t end) {
-        Gap gap;
-        gap.marker = m;
-        gap.first = open[m];
-        gap.length = end - open[m];
-        gap.interior = open[m] > 0 && end < n;
-        per[m].push_back(gap);
+        per[m].push_back(make_gap(m, open[m], end, n));
         open[m] = kNone;
     };
     for (std::size_t f = 0; f < n; ++f)
