@@ -195,8 +195,7 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
 def presets_on_real_takes(data_dir=None, seed: int = 2010, threads: int = 0) -> List[Dict[str, Any]]:
     """The defaults against `CleanOptions.fast()` on the four AnimFace
     captures (real data, 41 markers, 60 Hz), each damaged the way the demo
-    damages its sample: occlusions that come back as unlabeled fragments,
-    ghosts, 1 mm noise and 0.5% spikes of 10 mm. Per take and preset: CPU
+    damages its sample (``simulate.damage_like_demo``). Per take and preset: CPU
     seconds, and the RMS error against the capture as recorded, overall and
     at the samples the damage removed."""
     from . import simulate
@@ -209,8 +208,7 @@ def presets_on_real_takes(data_dir=None, seed: int = 2010, threads: int = 0) -> 
         take = read(find_data_dir(data_dir) / "animface" / f"{name}MoCap.csv").to_units("mm")
         rng = np.random.default_rng(seed)
         mesh = _core.MarkerMesh.from_take(take)
-        frag = simulate.fragment(take, rng, mesh=mesh)
-        damaged, _ = simulate.add_noise(frag.take, rng, sigma_mm=1.0)
+        frag, damaged = simulate.damage_like_demo(take, rng, mesh=mesh)
         cut = np.isnan(frag.take.positions[..., 0]) & ~np.isnan(take.positions[..., 0])
         for fast in (False, True):
             cpu0 = time.process_time()

@@ -279,8 +279,7 @@ def cmd_demo(args) -> int:
         # noise and spikes), clean it, and score it against the original.
         rng = np.random.default_rng(2010)
         mesh = _core.MarkerMesh.from_take(mm)
-        frag = simulate.fragment(mm, rng, mesh=mesh)
-        damaged, _ = simulate.add_noise(frag.take, rng, sigma_mm=1.0)
+        frag, damaged = simulate.damage_like_demo(mm, rng, mesh=mesh)
         write(damaged, tmp / "JawMoCap_damaged.c3d")
         result = clean(damaged, mesh)
         write(result.take, tmp / "JawMoCap_cleaned.c3d")

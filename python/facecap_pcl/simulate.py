@@ -148,6 +148,18 @@ def add_noise(
     return out, spikes & np.isfinite(take.positions).all(axis=2)
 
 
+def damage_like_demo(
+    take: "_core.Take", rng: np.random.Generator, mesh: Optional["_core.MarkerMesh"] = None
+) -> Tuple[Fragmented, "_core.Take"]:
+    """What ``facecap demo`` does to its sample, as a far-away body setup
+    would: ``fragment`` (occlusions that come back as unlabeled fragments,
+    ghosts), then ``add_noise`` (1 mm, 0.5 % spikes of 10 mm). Returns the
+    fragmentation (with its truth) and the damaged take."""
+    frag = fragment(take, rng, mesh=mesh)
+    damaged, _ = add_noise(frag.take, rng, sigma_mm=1.0)
+    return frag, damaged
+
+
 def _core_mm_per_unit(units: str) -> float:
     return {"mm": 1.0, "cm": 10.0, "m": 1000.0}[units]
 

@@ -257,9 +257,7 @@ def test_fast_preset_and_cli_flag(data_dir, tmp_path):
     assert o.fill_options.method == "local_neutral" and o.denoise_options.iterations == 1
     assert not o.label_options.fix_swaps and not o.denoise_options.reject_spikes
     take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
-    rng = np.random.default_rng(5)
-    sim = fc.simulate.fragment(take, rng)
-    noisy, _ = fc.simulate.add_noise(sim.take, rng, sigma_mm=1.0)
+    _, noisy = fc.simulate.damage_like_demo(take, np.random.default_rng(5))
     mesh = fc.MarkerMesh.from_take(take)
     full, fast = fc.clean(noisy, mesh), fc.clean(noisy, mesh, fc.CleanOptions.fast())
     assert fast.report.denoise.iterations == 1 and fast.report.denoise.spikes_removed == 0
