@@ -40,76 +40,154 @@ std::vector<Biquad> butterworth_sections(double rate, double cutoff, int order) 
     return sos;
 }
 
-// One pass of the cascade over `x` in place, each section started in its
-// steady state for a constant input x[0] (scipy's sosfilt_zi * x[0]).
-void sos_pass(const std::vector<Biquad>& sos, std::vector<double>& x) {
-    if (x.empty()) return;
-    double in0 = x[0];
+// One pass of the cascade over x[0, n) in place, forward or backward (the
+// backward pass is the forward pass of the reversed series), each section
+// started in its steady state for a constant input at the pass's first
+// sample (scipy's sosfilt_zi times that sample).
+void sos_pass(const std::vector<Biquad>& sos, double* x, std::size_t n, bool backward) {
+    if (n == 0) return;
+    const std::ptrdiff_t step = backward ? -1 : 1;
+    double* const first = backward ? x + n - 1 : x;
     for (const Biquad& s : sos) {
         // Transposed direct form II; low-pass DC gain is 1, so y = x0 at rest.
+        const double in0 = *first;
         double z2 = (s.b2 - s.a2) * in0;
         double z1 = (s.b1 - s.a1) * in0 + z2;
-        for (double& v : x) {
-            const double in = v, y = s.b0 * in + z1;
+        double* v = first;
+        for (std::size_t q = 0; q < n; ++q, v += step) {
+            const double in = *v, y = s.b0 * in + z1;
             z1 = s.b1 * in - s.a1 * y + z2;
             z2 = s.b2 * in - s.a2 * y;
-            v = y;
+            *v = y;
         }
-        in0 = x[0];
     }
 }
 
-void filtfilt_run(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y) {
-    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1).
+// Zero-phase filtering of one run of finite values x[0, n), n >= 2, into y
+// (which may be x). work: scratch, resized as needed.
+void filtfilt_run(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y,
+                  std::vector<double>& work) {
+    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1), with
+    // odd extension at both ends.
     const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1);
-    std::vector<double> e(n + 2 * pad);
+    work.resize(n + 2 * pad);
+    double* e = work.data();
     for (std::size_t i = 0; i < pad; ++i) {
         e[i] = 2.0 * x[0] - x[pad - i];
         e[pad + n + i] = 2.0 * x[n - 1] - x[n - 2 - i];
     }
-    std::copy(x, x + n, e.begin() + static_cast<std::ptrdiff_t>(pad));
-    sos_pass(sos, e);
-    std::reverse(e.begin(), e.end());
-    sos_pass(sos, e);
-    std::reverse(e.begin(), e.end());
-    std::copy_n(e.begin() + static_cast<std::ptrdiff_t>(pad), n, y);
+    std::copy(x, x + n, e + pad);
+    sos_pass(sos, e, n + 2 * pad, false);
+    sos_pass(sos, e, n + 2 * pad, true);
+    std::copy_n(e + pad, n, y);
+}
+
+// filtfilt over each run of finite values of x[0, n) into y (which may be
+// x); a run of one value is kept, and NaN stays NaN.
+void filtfilt_runs(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y,
+                   std::vector<double>& work) {
+    std::size_t i = 0;
+    while (i < n) {
+        if (!std::isfinite(x[i])) {
+            y[i++] = kNaN;
+            continue;
+        }
+        std::size_t j = i;
+        while (j < n && std::isfinite(x[j])) ++j;
+        if (j - i >= 2) filtfilt_run(sos, x + i, j - i, y + i, work);
+        else y[i] = x[i];
+        i = j;
+    }
+}
+
+// sos_pass over three series interleaved in x (x[3 t + c]: series c at t):
+// the same arithmetic per series, with three independent recurrences in
+// flight instead of one.
+void sos_pass3(const std::vector<Biquad>& sos, double* x, std::size_t n, bool backward) {
+    if (n == 0) return;
+    const std::ptrdiff_t step = backward ? -3 : 3;
+    double* const first = backward ? x + 3 * (n - 1) : x;
+    for (const Biquad& s : sos) {
+        double z1[3], z2[3];
+        for (int c = 0; c < 3; ++c) {
+            z2[c] = (s.b2 - s.a2) * first[c];
+            z1[c] = (s.b1 - s.a1) * first[c] + z2[c];
+        }
+        double* v = first;
+        for (std::size_t q = 0; q < n; ++q, v += step)
+            for (int c = 0; c < 3; ++c) {
+                const double in = v[c], y = s.b0 * in + z1[c];
+                z1[c] = s.b1 * in - s.a1 * y + z2[c];
+                z2[c] = s.b2 * in - s.a2 * y;
+                v[c] = y;
+            }
+    }
+}
+
+// filtfilt_runs of three series x[0], x[1], x[2] of length n, in place,
+// filtered together (sos_pass3): the same result bit for bit. The three
+// must be finite at the same samples (the axes of one marker's d); the runs
+// are x[0]'s.
+void filtfilt_runs3(const std::vector<Biquad>& sos, double* const x[3], std::size_t n, std::vector<double>& work) {
+    const std::size_t pad_max = 3 * (2 * sos.size() + 1);
+    std::size_t i = 0;
+    while (i < n) {
+        if (!std::isfinite(x[0][i])) {
+            ++i;
+            continue;
+        }
+        std::size_t j = i;
+        while (j < n && std::isfinite(x[0][j])) ++j;
+        const std::size_t len = j - i;
+        if (len >= 2) {
+            // As filtfilt_run, per series.
+            const std::size_t pad = std::min(pad_max, len - 1), total = len + 2 * pad;
+            work.resize(3 * total);
+            double* e = work.data();
+            for (int c = 0; c < 3; ++c) {
+                const double* r = x[c] + i;
+                for (std::size_t t = 0; t < pad; ++t) {
+                    e[3 * t + c] = 2.0 * r[0] - r[pad - t];
+                    e[3 * (pad + len + t) + c] = 2.0 * r[len - 1] - r[len - 2 - t];
+                }
+                for (std::size_t t = 0; t < len; ++t) e[3 * (pad + t) + c] = r[t];
+            }
+            sos_pass3(sos, e, total, false);
+            sos_pass3(sos, e, total, true);
+            for (int c = 0; c < 3; ++c)
+                for (std::size_t t = 0; t < len; ++t) x[c][i + t] = e[3 * (pad + t) + c];
+        }
+        i = j;
+    }
 }
 
 // The mean of the present values of x in [f - k, f + k] (NaN with none):
 // smooth_series(x, "mean", k)[f], for a few f.
-double window_mean(const std::vector<double>& x, std::size_t f, int k) {
+double window_mean(const double* x, std::size_t n, std::size_t f, int k) {
     const std::size_t a = f >= static_cast<std::size_t>(k) ? f - static_cast<std::size_t>(k) : 0;
-    const std::size_t b = std::min(x.size(), f + static_cast<std::size_t>(k) + 1);
+    const std::size_t b = std::min(n, f + static_cast<std::size_t>(k) + 1);
     double sum = 0.0;
-    std::size_t n = 0;
+    std::size_t c = 0;
     for (std::size_t g = a; g < b; ++g)
-        if (std::isfinite(x[g])) sum += x[g], ++n;
-    return n ? sum / static_cast<double>(n) : kNaN;
+        if (std::isfinite(x[g])) sum += x[g], ++c;
+    return c ? sum / static_cast<double>(c) : kNaN;
+}
+
+void check_butterworth(double rate, double cutoff_hz, int order) {
+    if (!(cutoff_hz > 0.0) || !(cutoff_hz < rate / 2.0))
+        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " +
+                                    std::to_string(rate / 2.0) + ") Hz, got " + std::to_string(cutoff_hz));
+    if (order < 2 || order > 8 || order % 2 != 0)
+        throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
 }
 
 }  // namespace
 
 std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
                                          int order) {
-    if (!(cutoff_hz > 0.0) || !(cutoff_hz < rate / 2.0))
-        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " +
-                                    std::to_string(rate / 2.0) + ") Hz, got " + std::to_string(cutoff_hz));
-    if (order < 2 || order > 8 || order % 2 != 0)
-        throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
-    const std::vector<Biquad> sos = butterworth_sections(rate, cutoff_hz, order);
-    std::vector<double> y(x.size(), kNaN);
-    std::size_t i = 0;
-    while (i < x.size()) {
-        if (!std::isfinite(x[i])) {
-            ++i;
-            continue;
-        }
-        std::size_t j = i;
-        while (j < x.size() && std::isfinite(x[j])) ++j;
-        if (j - i >= 2) filtfilt_run(sos, &x[i], j - i, &y[i]);
-        else y[i] = x[i];
-        i = j;
-    }
+    check_butterworth(rate, cutoff_hz, order);
+    std::vector<double> y(x.size()), work;
+    filtfilt_runs(butterworth_sections(rate, cutoff_hz, order), x.data(), x.size(), y.data(), work);
     return y;
 }
 
@@ -205,22 +283,27 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     const bool butter = kernel == "butterworth" || kernel == "butterworth_global";
     if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
     if (nf == 0 || (k == 0 && !butter)) return rep;
-    auto smooth = [&](const std::vector<double>& s) {
-        return butter ? butterworth_filtfilt(s, take.rate(), rep.cutoff_hz, o.butterworth_order)
-                      : smooth_series(s, kernel, k, o.savgol_order);
-    };
     // Bad filter settings throw here, before any parallel region.
-    if (butter) (void)butterworth_filtfilt({0.0, 0.0}, take.rate(), rep.cutoff_hz, o.butterworth_order);
+    if (butter) check_butterworth(take.rate(), rep.cutoff_hz, o.butterworth_order);
+    const std::vector<Biquad> sos =
+            butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order) : std::vector<Biquad>{};
+    // x[0, nf) smoothed in place; work: scratch.
+    auto smooth = [&](double* x, std::vector<double>& work) {
+        if (butter) return filtfilt_runs(sos, x, nf, x, work);
+        work.assign(x, x + nf);
+        const std::vector<double> y = smooth_series(work, kernel, k, o.savgol_order);
+        std::copy(y.begin(), y.end(), x);
+    };
     if (kernel == "butterworth_global") {
-        std::vector<double> series(nf);
+        std::vector<double> series(nf), work;
         for (std::size_t m = 0; m < nm; ++m) {
             std::vector<std::uint8_t> here(nf);
             for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m);
             for (int c = 0; c < 3; ++c) {
                 for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
-                const std::vector<double> smoothed = smooth(series);
+                smooth(series.data(), work);
                 for (std::size_t f = 0; f < nf; ++f)
-                    if (here[f]) take.at(f, m)(c) = smoothed[f];
+                    if (here[f]) take.at(f, m)(c) = series[f];
             }
             for (std::size_t f = 0; f < nf; ++f)
                 if (here[f]) take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
@@ -326,10 +409,12 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             if (!only || (*only)[f]) compute_frame(f, in_frames);
     };
     // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
-    // sample), in the head's axes; false where either is missing.
+    // sample), in the head's axes; false where either is missing. An
+    // estimate is finite only where the take's sample is (compute_frame),
+    // so cap(f, i) is the spike bit here.
     auto local_d = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
         const float* ph = &est[(f * mm + i) * 3];
-        if (!cap(f, i) || !std::isfinite(ph[0])) return false;
+        if ((state[f * mm + i] & kSpike) || !std::isfinite(ph[0])) return false;
         *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
         return true;
     };
@@ -482,55 +567,92 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     // Per marker (in parallel), the next positions p^ + S(d) overwrite the
     // estimates.
+    // Per marker, sum over its frames (in frame order) of the squared change,
+    // and the count of changed samples.
     std::vector<double> change_of(mm), changed_of(mm);
+    // The rounds smooth markers in blocks of at most kMaxBlock, so that the
+    // block's samples of a frame, which lie side by side, are read and
+    // written together (one pass over the arrays per block, not per
+    // marker); as many blocks for each thread, and of equal size where
+    // possible. The result does not depend on the blocks.
+    constexpr std::size_t kMaxBlock = 8;
+    const std::size_t nth = static_cast<std::size_t>(threads);
+    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
+    const std::size_t block = (mm + blocks - 1) / blocks;
+    struct RoundBuffers {
+        std::vector<double> d, work;
+        std::vector<std::pair<double*, double>> bridge;
+    };
+    std::vector<RoundBuffers> round_buffers(static_cast<std::size_t>(threads));
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         ticker.tick(static_cast<std::size_t>(round) * nf);
         if (round > 0) compute_all(nullptr, o.target_in_frames);
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-        for (std::size_t i = 0; i < mm; ++i) {
-            // d per coordinate, then smoothed in its place (the smoothed d).
-            std::array<std::vector<double>, 3> smoothed;
-            for (int c = 0; c < 3; ++c) smoothed[c].assign(nf, kNaN);
-            Eigen::Vector3d di;
-            for (std::size_t f = 0; f < nf; ++f)
-                if (local_d(f, i, &di))
-                    for (int c = 0; c < 3; ++c) smoothed[c][f] = di(c);
-            for (int c = 0; c < 3; ++c) {
-                std::vector<double> sm = smooth(smoothed[c]);
-                if (kernel == "butterworth") {
-                    // filtfilt leaves spike frames (NaN) empty: bridge them from the run ends.
-                    for (std::size_t f = 0; f < nf; ++f)
-                        if (!std::isfinite(sm[f])) sm[f] = window_mean(smoothed[c], f, std::max(k, 2));
-                }
-                smoothed[c].swap(sm);
-            }
-            double change = 0.0, changed = 0.0;
-            for (std::size_t f = 0; f < nf; ++f) {
-                float* nx = &est[(f * mm + i) * 3];
-                const float* cu = &cur[(f * mm + i) * 3];
-                const Eigen::Vector3d db(smoothed[0][f], smoothed[1][f], smoothed[2][f]);
-                const bool ok = take.present(f, static_cast<std::size_t>(cols[i])) && std::isfinite(nx[0]) &&
-                                std::isfinite(db(0));
-                std::uint8_t& st = state[f * mm + i];
-                st = static_cast<std::uint8_t>(ok ? (st | kUpdated) : (st & ~kUpdated));
-                if (!ok) {
-                    std::copy_n(cu, 3, nx);
-                    continue;
-                }
-                const Eigen::Vector3d back = head[f] * db;
-                for (int c = 0; c < 3; ++c) {
-                    nx[c] = static_cast<float>(static_cast<double>(nx[c]) + back(c));
-                    if (std::isfinite(cu[c])) {
-                        const double dc = static_cast<double>(nx[c]) - static_cast<double>(cu[c]);
-                        change += dc * dc;
+#pragma omp parallel num_threads(threads)
+        {
+            // This thread's buffers, first touched here and kept across rounds.
+            RoundBuffers& buf = round_buffers[static_cast<std::size_t>(omp_get_thread_num())];
+            buf.d.resize(block * 3 * nf);
+#pragma omp for schedule(dynamic)
+            for (std::size_t blk = 0; blk < blocks; ++blk) {
+                const std::size_t i0 = std::min(mm, blk * block), i1 = std::min(mm, i0 + block);
+                // d of marker i0 + q, axis c: buf.d[(3 q + c) nf, + nf), NaN where
+                // missing; then smoothed in its place.
+                double* const d = buf.d.data();
+                Eigen::Vector3d di;
+                for (std::size_t f = 0; f < nf; ++f)
+                    for (std::size_t i = i0; i < i1; ++i) {
+                        double* const di_f = d + 3 * (i - i0) * nf + f;
+                        if (local_d(f, i, &di))
+                            for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = di(static_cast<Eigen::Index>(c));
+                        else
+                            for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = kNaN;
                     }
+                for (std::size_t q = 0; q < i1 - i0; ++q) {
+                    double* const x[3] = {d + 3 * q * nf, d + (3 * q + 1) * nf, d + (3 * q + 2) * nf};
+                    if (!butter) {
+                        for (double* xc : x) smooth(xc, buf.work);
+                        continue;
+                    }
+                    // filtfilt leaves the frames without d (spikes) empty:
+                    // they are bridged from the unsmoothed d around them.
+                    buf.bridge.clear();
+                    for (int c = 0; c < 3; ++c)
+                        for (std::size_t f = 0; f < nf; ++f)
+                            if (!std::isfinite(x[c][f]))
+                                buf.bridge.push_back({x[c] + f, window_mean(x[c], nf, f, std::max(k, 2))});
+                    filtfilt_runs3(sos, x, nf, buf.work);
+                    for (const auto& [at, v] : buf.bridge) *at = v;
                 }
-                changed += 1.0;
+                // Summed here, not in change_of, which the other threads' blocks share cache lines with.
+                std::array<double, kMaxBlock> change{}, changed{};
+                for (std::size_t f = 0; f < nf; ++f)
+                    for (std::size_t i = i0; i < i1; ++i) {
+                        const double* const db_f = d + 3 * (i - i0) * nf + f;
+                        float* nx = &est[(f * mm + i) * 3];
+                        const float* cu = &cur[(f * mm + i) * 3];
+                        const Eigen::Vector3d db(db_f[0], db_f[nf], db_f[2 * nf]);
+                        // The estimate is finite only where the take's sample is present.
+                        const bool ok = std::isfinite(nx[0]) && std::isfinite(db(0));
+                        std::uint8_t& st = state[f * mm + i];
+                        st = static_cast<std::uint8_t>(ok ? (st | kUpdated) : (st & ~kUpdated));
+                        if (!ok) {
+                            std::copy_n(cu, 3, nx);
+                            continue;
+                        }
+                        const Eigen::Vector3d back = head[f] * db;
+                        for (int c = 0; c < 3; ++c) {
+                            nx[c] = static_cast<float>(static_cast<double>(nx[c]) + back(c));
+                            if (std::isfinite(cu[c])) {
+                                const double dc = static_cast<double>(nx[c]) - static_cast<double>(cu[c]);
+                                change[i - i0] += dc * dc;
+                            }
+                        }
+                        changed[i - i0] += 1.0;
+                    }
+                for (std::size_t i = i0; i < i1; ++i) change_of[i] = change[i - i0], changed_of[i] = changed[i - i0];
             }
-            change_of[i] = change;
-            changed_of[i] = changed;
         }
         // Sums added in marker order: the same for any thread count.
         double change = 0.0, changed = 0.0;

@@ -6,6 +6,7 @@
 #include <random>
 
 #include "facecap_pcl/denoising.h"
+#include "facecap_pcl/local_coords.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -135,6 +136,71 @@ TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
         EXPECT_EQ(a.report.spikes[k].marker, b.report.spikes[k].marker);
         EXPECT_EQ(a.report.spikes[k].frame, b.report.spikes[k].frame);
     }
+}
+
+TEST(Denoising, OneRoundFollowsItsDefinition) {
+    // One round without the spike test, written out from the public pieces:
+    // the head's rotation per frame, p^ from the neighbors (the target in
+    // their frames), d = p - p^ in the head's axes, filtfilt per axis and
+    // run, and p^ + S(d) back in global axes. Gaps of 20 frames and runs of
+    // one and two samples break the series into runs.
+    const Take truth = testing::make_face_take(500, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = with_noise(truth, 21);
+    for (std::size_t f = 100; f < 130; ++f)
+        if (f != 110 && f != 120 && f != 121) noisy.at(f, 7).setConstant(std::nan(""));
+    for (std::size_t f = 0; f < 20; ++f) noisy.at(f, 3).setConstant(std::nan(""));
+    for (std::size_t f = 480; f < 500; ++f) noisy.at(f, 22).setConstant(std::nan(""));
+    DenoiseOptions o;
+    o.iterations = 1;
+    o.reject_spikes = false;
+    const DenoiseResult r = denoise(noisy, &mesh, o);
+    ASSERT_EQ(r.report.iterations, 1);
+    const std::size_t nf = noisy.num_frames(), nm = noisy.num_markers();
+    ASSERT_EQ(mesh.names(), noisy.names());
+    const LocalPredictor pred(mesh, FrameMethod::kFit, NeighborWeighting::kUniform);
+    std::vector<Eigen::Matrix3d> head(nf);
+    std::vector<double> ph(nf * nm * 3);
+    for (std::size_t f = 0; f < nf; ++f) {
+        std::vector<int> ids;
+        for (std::size_t m = 0; m < nm; ++m)
+            if (noisy.present(f, m)) ids.push_back(static_cast<int>(m));
+        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+        for (std::size_t q = 0; q < ids.size(); ++q) {
+            src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
+            dst.col(static_cast<Eigen::Index>(q)) = noisy.at(f, static_cast<std::size_t>(ids[q]));
+        }
+        Eigen::Vector3d t;
+        ASSERT_TRUE(fit_rigid(src, dst, &head[f], &t));
+        std::vector<int> counts(nm);
+        pred.predict_all(noisy.positions_data() + f * nm * 3, ph.data() + f * nm * 3, counts.data(), nullptr, true);
+        for (std::size_t m = 0; m < nm; ++m)
+            if (counts[m] < o.min_neighbors) ph[(f * nm + m) * 3] = std::nan("");
+    }
+    std::size_t compared = 0;
+    for (std::size_t m = 0; m < nm; ++m) {
+        std::vector<std::vector<double>> d(3, std::vector<double>(nf, std::nan("")));
+        for (std::size_t f = 0; f < nf; ++f) {
+            if (!noisy.present(f, m) || !std::isfinite(ph[(f * nm + m) * 3])) continue;
+            const Eigen::Vector3d dl = head[f].transpose() * (noisy.at(f, m) - Eigen::Map<const Eigen::Vector3d>(&ph[(f * nm + m) * 3]));
+            for (int c = 0; c < 3; ++c) d[c][f] = dl(c);
+        }
+        std::vector<std::vector<double>> s(3);
+        for (int c = 0; c < 3; ++c) s[c] = butterworth_filtfilt(d[c], noisy.rate(), r.report.cutoff_hz, o.butterworth_order);
+        for (std::size_t f = 0; f < nf; ++f) {
+            if (!std::isfinite(d[0][f])) {
+                EXPECT_EQ(r.take.present(f, m), noisy.present(f, m)) << m << " " << f;
+                continue;
+            }
+            const Eigen::Vector3d want = Eigen::Map<const Eigen::Vector3d>(&ph[(f * nm + m) * 3]) +
+                                         head[f] * Eigen::Vector3d(s[0][f], s[1][f], s[2][f]);
+            EXPECT_LT((r.take.at(f, m) - want).norm(), 1e-4) << "marker " << m << " frame " << f;
+            ++compared;
+        }
+    }
+    EXPECT_GT(compared, nf * nm - 100);
+    // The round did something: the noise went down.
+    EXPECT_LT(rms(r.take, truth), 0.8 * rms(noisy, truth));
 }
 
 TEST(Denoising, WindowsDoNotSpreadGaps) {
