@@ -418,6 +418,21 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
         return true;
     };
+    // The spike test and the rounds work on markers in blocks of at most
+    // kMaxBlock, so that the block's samples of a frame, which lie side by
+    // side, are read and written together (one pass over the arrays per
+    // block, not per marker); as many blocks for each thread, and of equal
+    // size where possible. The result does not depend on the blocks. Each
+    // thread keeps its buffers from one pass to the next.
+    constexpr std::size_t kMaxBlock = 8;
+    const std::size_t nth = static_cast<std::size_t>(threads);
+    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
+    const std::size_t block = (mm + blocks - 1) / blocks;
+    struct BlockBuffers {
+        std::vector<double> d, work;
+        std::vector<std::pair<double*, double>> bridge;
+    };
+    std::vector<BlockBuffers> block_buffers(static_cast<std::size_t>(threads));
     compute_all(nullptr, o.target_in_frames && !o.reject_spikes);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
@@ -446,50 +461,60 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             Eigen::Vector3d median = Eigen::Vector3d::Zero();
         };
         std::vector<std::vector<Suspect>> suspects(mm);
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-        for (std::size_t i = 0; i < mm; ++i) {
-            // The marker's d in canonical axes, NaN where missing.
-            std::vector<Eigen::Vector3d> dc(nf);
-            for (std::size_t f = 0; f < nf; ++f)
-                if (!canonical(f, i, &dc[f])) dc[f].setConstant(kNaN);
-            std::vector<double> r(nf, kNaN);
-            std::vector<Eigen::Vector3d> median(nf, Eigen::Vector3d::Zero());
+        // Marker i's suspects from its d in canonical axes, dc[3 f + c]
+        // (NaN where missing); r, median, valid: scratch.
+        auto find_suspects = [&](std::size_t i, const double* dc, std::vector<double>& r,
+                                 std::vector<Eigen::Vector3d>& median, std::vector<double>& valid) {
+            r.assign(nf, kNaN);
+            median.assign(nf, Eigen::Vector3d::Zero());
             // Per axis, the sorted present values of [f - w, f + w], slid
-            // along f; the median leaves out one copy of the sample itself.
+            // along f (the first `held` entries of sorted[c]; the three axes
+            // are present together); the median leaves out one copy of the
+            // sample itself. The windows are short: values are moved by
+            // hand, not by vector::insert and erase.
             std::array<std::vector<double>, 3> sorted;
+            for (std::vector<double>& v : sorted) v.resize(2 * static_cast<std::size_t>(w) + 2);
+            std::size_t held = 0;
             // lower_bound's index in a short sorted window, without its
             // unpredictable branches (the values are noise).
-            auto rank = [](const std::vector<double>& v, double x) {
+            auto rank = [&](const double* v, double x) {
                 std::size_t below = 0;
-                for (const double y : v) below += y < x;
+                for (std::size_t q = 0; q < held; ++q) below += v[q] < x;
                 return below;
             };
             auto here = [&](std::ptrdiff_t g) {
-                return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && std::isfinite(dc[static_cast<std::size_t>(g)](0));
+                return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) &&
+                       std::isfinite(dc[3 * static_cast<std::size_t>(g)]);
             };
             auto slide = [&](std::ptrdiff_t g, bool in) {
                 if (!here(g)) return;
-                for (int c = 0; c < 3; ++c) {
-                    std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
-                    const double x = dc[static_cast<std::size_t>(g)](c);
-                    const auto at = v.begin() + static_cast<std::ptrdiff_t>(rank(v, x));
-                    if (in) v.insert(at, x);
-                    else v.erase(at);
+                for (std::size_t c = 0; c < 3; ++c) {
+                    double* const v = sorted[c].data();
+                    const double x = dc[3 * static_cast<std::size_t>(g) + c];
+                    const std::size_t at = rank(v, x);
+                    if (in) {
+                        for (std::size_t q = held; q > at; --q) v[q] = v[q - 1];
+                        v[at] = x;
+                    } else {
+                        for (std::size_t q = at; q + 1 < held; ++q) v[q] = v[q + 1];
+                    }
                 }
+                held = in ? held + 1 : held - 1;
             };
             for (std::ptrdiff_t g = 0; g < w; ++g) slide(g, true);
             for (std::size_t f = 0; f < nf; ++f) {
                 const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
                 slide(sf - w - 1, false);
                 slide(sf + w, true);
-                if (!std::isfinite(dc[f](0))) continue;
+                if (!std::isfinite(dc[3 * f])) continue;
                 // The window without the sample: fewer than two values leave it unjudged.
-                const std::size_t n = sorted[0].size() - 1;
+                const std::size_t n = held - 1;
                 if (n < 2) continue;
                 double dev2 = 0.0;
                 for (int c = 0; c < 3; ++c) {
-                    const std::vector<double>& v = sorted[static_cast<std::size_t>(c)];
-                    const std::size_t self = rank(v, dc[f](c));
+                    const double* const v = sorted[static_cast<std::size_t>(c)].data();
+                    const double x = dc[3 * f + static_cast<std::size_t>(c)];
+                    const std::size_t self = rank(v, x);
                     auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
                     // The true median (the mean of the middle two for an even count):
                     // it changes sign with the axis, which a plain pick would not.
@@ -497,20 +522,42 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                     double med = pick(half);
                     if (n % 2 == 0) med = 0.5 * (med + pick(half - 1));
                     median[f](c) = med;
-                    dev2 += (dc[f](c) - med) * (dc[f](c) - med);
+                    dev2 += (x - med) * (x - med);
                 }
                 r[f] = std::sqrt(dev2);
             }
-            std::vector<double> valid;
-            for (double v : r)
-                if (std::isfinite(v)) valid.push_back(v);
-            if (valid.size() < 10) continue;
+            valid.clear();
+            for (const double x : r)
+                if (std::isfinite(x)) valid.push_back(x);
+            if (valid.size() < 10) return;
             std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(valid.size() / 2), valid.end());
             // The median of a 3-D Gaussian's norm (Maxwell) is 1.5382 sigma.
             const double sigma = valid[valid.size() / 2] / 1.5382;
             const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
             for (std::size_t f = 0; f < nf; ++f)
                 if (std::isfinite(r[f]) && r[f] > limit) suspects[i].push_back({i, f, r[f], limit, median[f]});
+        };
+#pragma omp parallel num_threads(threads)
+        {
+            BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
+            buf.d.resize(block * 3 * nf);
+            std::vector<double> r, valid;
+            std::vector<Eigen::Vector3d> median;
+#pragma omp for schedule(dynamic)
+            for (std::size_t blk = 0; blk < blocks; ++blk) {
+                const std::size_t i0 = std::min(mm, blk * block), i1 = std::min(mm, i0 + block);
+                // The block's d in canonical axes, NaN where missing: marker
+                // i0 + q's at frame f is buf.d[3 (q nf + f), + 3).
+                Eigen::Vector3d v;
+                for (std::size_t f = 0; f < nf; ++f)
+                    for (std::size_t i = i0; i < i1; ++i) {
+                        double* const at = buf.d.data() + 3 * ((i - i0) * nf + f);
+                        if (!canonical(f, i, &v)) v.setConstant(kNaN);
+                        for (int c = 0; c < 3; ++c) at[c] = v(c);
+                    }
+                for (std::size_t i = i0; i < i1; ++i)
+                    find_suspects(i, buf.d.data() + 3 * (i - i0) * nf, r, median, valid);
+            }
         }
         // A spike also throws off its neighbors' estimates, and so their d:
         // per frame, the worst suspect (relative to its limit) is a spike; it
@@ -570,20 +617,6 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // Per marker, sum over its frames (in frame order) of the squared change,
     // and the count of changed samples.
     std::vector<double> change_of(mm), changed_of(mm);
-    // The rounds smooth markers in blocks of at most kMaxBlock, so that the
-    // block's samples of a frame, which lie side by side, are read and
-    // written together (one pass over the arrays per block, not per
-    // marker); as many blocks for each thread, and of equal size where
-    // possible. The result does not depend on the blocks.
-    constexpr std::size_t kMaxBlock = 8;
-    const std::size_t nth = static_cast<std::size_t>(threads);
-    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
-    const std::size_t block = (mm + blocks - 1) / blocks;
-    struct RoundBuffers {
-        std::vector<double> d, work;
-        std::vector<std::pair<double*, double>> bridge;
-    };
-    std::vector<RoundBuffers> round_buffers(static_cast<std::size_t>(threads));
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
@@ -591,8 +624,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         if (round > 0) compute_all(nullptr, o.target_in_frames);
 #pragma omp parallel num_threads(threads)
         {
-            // This thread's buffers, first touched here and kept across rounds.
-            RoundBuffers& buf = round_buffers[static_cast<std::size_t>(omp_get_thread_num())];
+            BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
             buf.d.resize(block * 3 * nf);
 #pragma omp for schedule(dynamic)
             for (std::size_t blk = 0; blk < blocks; ++blk) {
