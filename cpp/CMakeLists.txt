@@ -40,6 +40,12 @@ target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
 # FLANN opens an OpenMP parallel region for every query; its k-d tree is
 # built without OpenMP (src/detail/kdtree.h), where those pragmas mean nothing.
 set_source_files_properties(src/detail/kdtree.cpp PROPERTIES COMPILE_OPTIONS "-fno-openmp;-Wno-unknown-pragmas")
+# The batched rotation fits (detail::fit_rotations) run four fits side by
+# side; sqrt without errno lets the compiler keep them in SIMD registers.
+# errno is all it changes: the results are the same IEEE operations. Those
+# vectors never cross a call (qcp_fast is inlined), so GCC's note on the
+# ABI of 32-byte vector arguments does not apply.
+set_source_files_properties(src/local_coords.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-Wno-psabi")
 # The wheel's libezc3d.so is found next to the Python package at run time.
 set(FACECAP_EZC3D_PKG_DIR "${FACECAP_EZC3D_PKG_DIR}" PARENT_SCOPE)
 

@@ -9,6 +9,8 @@
 #include <limits>
 #include <stdexcept>
 
+#include "detail/rotations.h"
+
 namespace facecap_pcl {
 namespace {
 
@@ -46,7 +48,7 @@ bool kabsch_eigen(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
 // no iteration on matrices: several times faster than the eigen solve above,
 // which still decides for nearly collinear neighborhoods (s2 / s1 below
 // 1e-4), where the eigenvalue gap that this method needs is small.
-bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
+bool kabsch_general(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound) {
     const Eigen::Matrix3d b = h.transpose() * h;
     const double e1 = b.trace();
     const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
@@ -151,6 +153,108 @@ bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 
     return true;
 }
 
+// Four doubles in one SIMD register (GCC's vector extension: AVX2 where the
+// code is built for it, two SSE2 registers otherwise), and their masks.
+typedef double V4 __attribute__((vector_size(32)));
+using M4 = decltype(V4{} < V4{});
+// The operations qcp_fast needs, for one double and for four.
+inline double select(bool m, double a, double b) { return m ? a : b; }
+inline bool finite(double x) { return std::isfinite(x); }
+inline bool any(bool m) { return m; }
+inline double sqrt_lanes(double x) { return std::sqrt(x); }
+inline double abs_lanes(double x) { return std::abs(x); }
+[[gnu::always_inline]] inline V4 select(M4 m, V4 a, V4 b) { return m ? a : b; }
+[[gnu::always_inline]] inline M4 finite(V4 x) { return (x - x) == 0.0; }
+[[gnu::always_inline]] inline bool any(M4 m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+[[gnu::always_inline]] inline V4 sqrt_lanes(V4 x) {
+    return V4{std::sqrt(x[0]), std::sqrt(x[1]), std::sqrt(x[2]), std::sqrt(x[3])};
+}
+[[gnu::always_inline]] inline V4 abs_lanes(V4 x) { return x < 0.0 ? -x : x; }
+
+// kabsch_general's common case, for one cross-covariance (T = double) or
+// four side by side (T = V4): h[k] is entry k (row-major) of h, bound its
+// bound (0: none). Where the returned mask is set, r[k] is the rotation, the
+// same bit for bit as kabsch_general's; elsewhere (a degenerate set, a
+// rotation beyond 120 degrees, or no usable column) kabsch_general decides.
+// The same expressions as kabsch_general's, in the same order; no FMA
+// contraction, since the build targets no FMA instructions.
+template <class T>
+[[gnu::always_inline]] inline auto qcp_fast(const T (&h)[9], T bound, T (&r)[9]) {
+    const T sxx = h[0], sxy = h[1], sxz = h[2], syx = h[3], syy = h[4], syz = h[5], szx = h[6], szy = h[7], szz = h[8];
+    // b = h^T h; e1 in the order of Eigen's trace in kabsch_general.
+    const T b00 = sxx * sxx + syx * syx + szx * szx, b11 = sxy * sxy + syy * syy + szy * szy,
+            b22 = sxz * sxz + syz * syz + szz * szz, b01 = sxx * sxy + syx * syy + szx * szy,
+            b02 = sxx * sxz + syx * syz + szx * szz, b12 = sxy * sxz + syy * syz + szy * szz;
+    const T e1 = b00 + (b11 + b22);
+    const T e2 = b00 * b11 - b01 * b01 + b00 * b22 - b02 * b02 + b11 * b22 - b12 * b12;
+    T n[4][4];
+    n[0][0] = sxx + syy + szz;
+    n[0][1] = n[1][0] = syz - szy;
+    n[0][2] = n[2][0] = szx - sxz;
+    n[0][3] = n[3][0] = sxy - syx;
+    n[1][1] = sxx - syy - szz;
+    n[1][2] = n[2][1] = sxy + syx;
+    n[1][3] = n[3][1] = szx + sxz;
+    n[2][2] = -sxx + syy - szz;
+    n[2][3] = n[3][2] = syz + szy;
+    n[3][3] = -sxx - syy + szz;
+    const T c2 = -2.0 * e1;
+    const T c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx));
+    const T a0 = n[0][0] * n[1][1] - n[0][1] * n[1][0], a1 = n[0][0] * n[1][2] - n[0][2] * n[1][0],
+            a2 = n[0][0] * n[1][3] - n[0][3] * n[1][0], a3 = n[0][1] * n[1][2] - n[0][2] * n[1][1],
+            a4 = n[0][1] * n[1][3] - n[0][3] * n[1][1], a5 = n[0][2] * n[1][3] - n[0][3] * n[1][2];
+    const T g0 = n[2][0] * n[3][1] - n[2][1] * n[3][0], g1 = n[2][0] * n[3][2] - n[2][2] * n[3][0],
+            g2 = n[2][0] * n[3][3] - n[2][3] * n[3][0], g3 = n[2][1] * n[3][2] - n[2][2] * n[3][1],
+            g4 = n[2][1] * n[3][3] - n[2][3] * n[3][1], g5 = n[2][2] * n[3][3] - n[2][3] * n[3][2];
+    const T c0 = a0 * g5 - a1 * g4 + a2 * g3 + a3 * g2 - a4 * g1 + a5 * g0;
+    auto fast = (e1 > 0.0) & (e2 > 1e-8 * e1 * e1);
+    const T top = sqrt_lanes(3.0 * e1);
+    T x = select((bound > 0.0) & (bound < top), bound, top);
+    // Newton's steps, each lane until its own step is small.
+    auto active = fast;
+    for (int it = 0; it < 60 && any(active); ++it) {
+        const T x2 = x * x;
+        const T p = (x2 + c2) * x2 + c1 * x + c0, dp = (4.0 * x2 + 2.0 * c2) * x + c1;
+        const auto go = active & (dp > 0.0);
+        const T step = p / dp;
+        x = select(go, x - step, x);
+        active = go & (abs_lanes(step) > 1e-8 * x);
+    }
+    T m[4][4];
+    for (int i = 0; i < 4; ++i)
+        for (int j = 0; j < 4; ++j) m[i][j] = i == j ? n[i][j] - x : n[i][j] - 0.0;
+    // Row 0 of the adjugate, by kabsch_general's cofactor formula (columns
+    // u < v < w: those other than the entry's).
+    auto cofactor0 = [&](int u, int v, int w, bool odd) {
+        const T det = m[1][u] * (m[2][v] * m[3][w] - m[2][w] * m[3][v]) -
+                      m[1][v] * (m[2][u] * m[3][w] - m[2][w] * m[3][u]) +
+                      m[1][w] * (m[2][u] * m[3][v] - m[2][v] * m[3][u]);
+        return odd ? -det : det;
+    };
+    const T tiny = 1e-12 * x * x * x;
+    const T d0 = cofactor0(1, 2, 3, false), trace_adj = -((4.0 * x * x + 2.0 * c2) * x + c1);
+    const T q0 = d0, q1 = cofactor0(0, 2, 3, true), q2 = cofactor0(0, 1, 3, false), q3 = cofactor0(0, 1, 2, true);
+    const T qq = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3;
+    fast = fast & (abs_lanes(d0) > tiny) & (abs_lanes(d0) >= 0.25 * abs_lanes(trace_adj)) & (qq > 0.0) & finite(qq);
+    const T s = 2.0 / qq;
+    const T xx = s * q1 * q1, yy = s * q2 * q2, zz = s * q3 * q3, xy = s * q1 * q2, xz = s * q1 * q3, yz = s * q2 * q3,
+            wx = s * q0 * q1, wy = s * q0 * q2, wz = s * q0 * q3;
+    r[0] = 1.0 - (yy + zz), r[1] = xy - wz, r[2] = xz + wy;
+    r[3] = xy + wz, r[4] = 1.0 - (xx + zz), r[5] = yz - wx;
+    r[6] = xz - wy, r[7] = yz + wx, r[8] = 1.0 - (xx + yy);
+    return fast;
+}
+
+// The rotation that best maps reference offsets onto current ones, from
+// their cross-covariance h (see kabsch_general), from `bound` when given.
+bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
+    double hl[9], rl[9];
+    for (int k = 0; k < 9; ++k) hl[k] = h(k / 3, k % 3);
+    if (!qcp_fast<double>(hl, bound, rl)) return kabsch_general(h, rotation, bound);
+    for (int k = 0; k < 9; ++k) (*rotation)(k / 3, k % 3) = rl[k];
+    return true;
+}
+
 // The sums of one neighborhood's fit, neighbor by neighbor: the
 // cross-covariance h = sum a b^T of the reference offsets a and current
 // offsets b from the centre, their sums, and their squared norms.
@@ -172,6 +276,36 @@ struct FitSums {
 };
 
 }  // namespace
+
+namespace detail {
+
+__attribute__((target_clones("avx2", "default"))) void fit_rotations(std::size_t n, const Eigen::Matrix3d* h,
+                                                                      const double* bound, Eigen::Matrix3d* r,
+                                                                      std::uint8_t* ok) {
+    constexpr int kLanes = 4;
+    for (std::size_t k0 = 0; k0 < n; k0 += kLanes) {
+        const int lanes = static_cast<int>(std::min<std::size_t>(kLanes, n - k0));
+        V4 hl[9], bl, rl[9];
+        for (int l = 0; l < kLanes; ++l) {
+            // A short last batch repeats its last fit in the lanes left over.
+            const std::size_t k = k0 + static_cast<std::size_t>(std::min(l, lanes - 1));
+            for (int e = 0; e < 9; ++e) hl[e][l] = h[k](e / 3, e % 3);
+            bl[l] = bound[k];
+        }
+        const M4 fast = qcp_fast<V4>(hl, bl, rl);
+        for (int l = 0; l < lanes; ++l) {
+            const std::size_t k = k0 + static_cast<std::size_t>(l);
+            if (fast[l]) {
+                for (int e = 0; e < 9; ++e) r[k](e / 3, e % 3) = rl[e][l];
+                ok[k] = 1;
+            } else {
+                ok[k] = kabsch_general(h[k], &r[k], bound[k]);
+            }
+        }
+    }
+}
+
+}  // namespace detail
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
 
@@ -433,87 +567,127 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         return;
     }
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
-    thread_local std::vector<double> wsum;
+    thread_local std::vector<double> wsum, bound;
     thread_local std::vector<Eigen::Vector3d> sum;
     wsum.assign(m, 0.0);
     sum.assign(m, Eigen::Vector3d::Zero());
     // Per marker j: the sums of its present neighbors once, then for each
     // neighbor i to predict, the fit without i from them by a rank-one
     // downdate (exactly predict_from(j, i)); where i is missing, the fit of
-    // all of them. The centroids never hold i.
-    thread_local std::vector<Eigen::Vector3d> b;  // current offsets from j
-    thread_local std::vector<std::uint8_t> present;
+    // all of them. The centroids never hold i. First every neighborhood's
+    // sums and the cross-covariances of the fits it needs, then the fits
+    // four at a time (detail::fit_rotations, the same rotations bit for
+    // bit), then the predictions from them, in the same order as before.
+    struct Sums {
+        Eigen::Matrix3d h;
+        Eigen::Vector3d sa, sb;
+        double aa, bb;
+        int used, full;  // full: the index of the fit of all of them, or -1
+    };
+    thread_local std::vector<Sums> sums;
+    thread_local std::vector<Eigen::Vector3d> b;  // current offsets from j, at first_[j] + t
+    thread_local std::vector<std::uint8_t> present, ok, needed;
+    thread_local std::vector<int> fit_of;  // per (j, t) at first_[j] + t: the index of the fit without t, or -1
+    thread_local std::vector<Eigen::Matrix3d> hs, rs;
+    sums.resize(m);
+    b.resize(flat_.size());
+    present.resize(flat_.size());
+    fit_of.assign(flat_.size(), -1);
+    needed.assign(m, 0);
+    hs.clear();
+    bound.clear();
     for (std::size_t j = 0; j < m; ++j) {
         const double* pj = positions + 3 * j;
         if (!finite3(pj)) continue;
         const std::vector<int>& nbrs = mesh_->neighbors(j);
-        bool needed = false;
-        for (int i : nbrs) needed = needed || !want || want[i];
-        if (!needed) continue;
+        bool need = false;
+        for (int i : nbrs) need = need || !want || want[i];
+        if (!need) continue;
+        needed[j] = 1;
+        const std::size_t f0 = static_cast<std::size_t>(first_[j]);
         // The reference offsets from j, in the order of nbrs.
-        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const double* ref = offsets_.data() + 3 * f0;
         auto a = [&](std::size_t t) { return Eigen::Map<const Eigen::Vector3d>(ref + 3 * t); };
-        b.resize(nbrs.size());  // read only where present
-        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();  // sum of a b^T, as in relative_rotation
-        Eigen::Vector3d sa = Eigen::Vector3d::Zero(), sb = Eigen::Vector3d::Zero();
-        double aa = 0.0, bb = 0.0;
-        int used = 0;
-        present.assign(nbrs.size(), 0);
+        Sums& sj = sums[j];
+        sj.h.setZero();  // sum of a b^T, as in relative_rotation
+        sj.sa.setZero(), sj.sb.setZero();
+        sj.aa = sj.bb = 0.0;
+        sj.used = 0;
+        sj.full = -1;
         for (std::size_t t = 0; t < nbrs.size(); ++t) {
             const int q = nbrs[t];
-            if (!finite3(positions + 3 * q)) continue;
-            present[t] = 1;
-            b[t] = row(positions, q) - row(positions, static_cast<int>(j));
-            h.noalias() += a(t) * b[t].transpose();
-            sa += a(t), sb += b[t];
-            aa += a(t).squaredNorm(), bb += b[t].squaredNorm();
-            ++used;
+            present[f0 + t] = finite3(positions + 3 * q);
+            if (!present[f0 + t]) continue;
+            b[f0 + t] = row(positions, q) - row(positions, static_cast<int>(j));
+            sj.h.noalias() += a(t) * b[f0 + t].transpose();
+            sj.sa += a(t), sj.sb += b[f0 + t];
+            sj.aa += a(t).squaredNorm(), sj.bb += b[f0 + t].squaredNorm();
+            ++sj.used;
         }
-        // The fit of all of them, when some target needs it (computed once),
-        // and trace(h r) for the residuals of the targets' fits with it.
-        Eigen::Matrix3d full, own;
-        double full_trace = 0.0;
-        int have_full = -1;
         for (std::size_t t = 0; t < nbrs.size(); ++t) {
             const int i = nbrs[t];
             if (want && !want[i]) continue;
+            if (present[f0 + t]) {
+                if (sj.used - 1 < 2) continue;
+                fit_of[f0 + t] = static_cast<int>(hs.size());
+                hs.push_back(sj.h - a(t) * b[f0 + t].transpose());
+                bound.push_back(0.5 * ((sj.aa - a(t).squaredNorm()) + (sj.bb - b[f0 + t].squaredNorm())));
+            } else {
+                if (sj.used < 2) continue;
+                if (sj.full < 0) {
+                    sj.full = static_cast<int>(hs.size());
+                    hs.push_back(sj.h);
+                    bound.push_back(0.5 * (sj.aa + sj.bb));
+                }
+                fit_of[f0 + t] = sj.full;
+            }
+        }
+    }
+    rs.resize(hs.size());
+    ok.resize(hs.size());
+    detail::fit_rotations(hs.size(), hs.data(), bound.data(), rs.data(), ok.data());
+    for (std::size_t j = 0; j < m; ++j) {
+        if (!needed[j]) continue;
+        const std::vector<int>& nbrs = mesh_->neighbors(j);
+        const std::size_t f0 = static_cast<std::size_t>(first_[j]);
+        const double* ref = offsets_.data() + 3 * f0;
+        auto a = [&](std::size_t t) { return Eigen::Map<const Eigen::Vector3d>(ref + 3 * t); };
+        const Sums& sj = sums[j];
+        // trace(h r) of the fit of all of them, once.
+        double full_trace = 0.0;
+        bool have_trace = false;
+        for (std::size_t t = 0; t < nbrs.size(); ++t) {
+            const int i = nbrs[t];
+            const int k = fit_of[f0 + t];
+            if (k < 0 || !ok[static_cast<std::size_t>(k)]) continue;
             // The fit of j's neighbors other than i: the sums without i.
-            Eigen::Vector3d sai = sa, sbi = sb;
-            double aai = aa, bbi = bb;
-            int n = used;
-            if (present[t]) {
-                sai -= a(t), sbi -= b[t];
-                aai -= a(t).squaredNorm(), bbi -= b[t].squaredNorm();
+            Eigen::Vector3d sai = sj.sa, sbi = sj.sb;
+            double aai = sj.aa, bbi = sj.bb;
+            int n = sj.used;
+            if (present[f0 + t]) {
+                sai -= a(t), sbi -= b[f0 + t];
+                aai -= a(t).squaredNorm(), bbi -= b[f0 + t].squaredNorm();
                 --n;
             }
-            if (n < 2) continue;
             // r, and trace(hi r) with hi the cross-covariance without i. (A
-            // pointer, not a copy: copying 3 x 3 matrices here stalled the
+            // reference, not a copy: copying 3 x 3 matrices here stalled the
             // loads that followed them.)
-            const Eigen::Matrix3d* r;
+            const Eigen::Matrix3d& r = rs[static_cast<std::size_t>(k)];
             double trace_hr;
-            if (present[t]) {
-                const Eigen::Matrix3d hi = h - a(t) * b[t].transpose();
-                if (!kabsch(hi, &own, 0.5 * (aai + bbi))) continue;
-                r = &own;
-                trace_hr = hi.cwiseProduct(own.transpose()).sum();
+            if (present[f0 + t]) {
+                trace_hr = hs[static_cast<std::size_t>(k)].cwiseProduct(r.transpose()).sum();
             } else {
-                if (have_full < 0) {
-                    have_full = used >= 2 && kabsch(h, &full, 0.5 * (aa + bb));
-                    if (have_full) full_trace = h.cwiseProduct(full.transpose()).sum();
-                }
-                if (!have_full) continue;
-                r = &full;
+                if (!have_trace) full_trace = sj.h.cwiseProduct(r.transpose()).sum(), have_trace = true;
                 trace_hr = full_trace;
             }
             // Centroids of j and its usable neighbors (j's own offset is 0).
             const double inv = 1.0 / (n + 1);
             const Eigen::Vector3d ca = sai * inv, cb = sbi * inv;
-            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + *r * (a(t) - ca);
+            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + r * (a(t) - ca);
             double w = 1.0;
             if (weighted) {
                 // Mean squared residual of the fit about the centroids, from the moments.
-                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * (cb - *r * ca).squaredNorm();
+                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * (cb - r * ca).squaredNorm();
                 w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
             }
             sum[i] += w * est;
@@ -534,10 +708,24 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
                                            const std::uint8_t* want) const {
     const std::size_t m = mesh_->num_markers();
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
-    thread_local std::vector<double> sum, wsum, cur;  // cur: current offsets from j
-    thread_local std::vector<std::uint8_t> present;
+    // cur and present: the current offsets from j and whether they are
+    // there, beside the reference offsets (at first_[j] + t).
+    thread_local std::vector<double> sum, wsum, cur, bound;
+    thread_local std::vector<std::uint8_t> present, ok;
+    thread_local std::vector<FitSums> sums;
+    thread_local std::vector<Eigen::Matrix3d> hs, rs;
+    thread_local std::vector<int> fit_of;  // per j: its fit's index in hs, or -1
     sum.assign(3 * m, 0.0);
     wsum.assign(m, 0.0);
+    cur.resize(offsets_.size());
+    present.resize(flat_.size());
+    sums.resize(m);
+    fit_of.assign(m, -1);
+    hs.clear();
+    bound.clear();
+    // First the sums of every neighborhood, then its fits four at a time
+    // (detail::fit_rotations, the same rotations bit for bit), then the
+    // predictions from them.
     for (std::size_t j = 0; j < m; ++j) {
         const double* pj = positions + 3 * j;
         if (!finite3(pj)) continue;
@@ -547,26 +735,40 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
         bool needed = false;
         for (int t = 0; t < deg && !needed; ++t) needed = !want || want[nb[t]];
         if (!needed) continue;
-        if (cur.size() < 3 * static_cast<std::size_t>(deg)) cur.resize(3 * static_cast<std::size_t>(deg));
-        if (present.size() < static_cast<std::size_t>(deg)) present.resize(static_cast<std::size_t>(deg));
-        FitSums fs;
+        FitSums& fs = sums[j];
+        fs = FitSums();
         for (int t = 0; t < deg; ++t) {
             const double* pq = positions + 3 * nb[t];
-            present[static_cast<std::size_t>(t)] = finite3(pq);
-            if (!present[static_cast<std::size_t>(t)]) continue;
-            double* b = cur.data() + 3 * t;
+            std::uint8_t& here = present[static_cast<std::size_t>(first_[j] + t)];
+            here = finite3(pq);
+            if (!here) continue;
+            double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
             for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
             fs.add(ref + 3 * t, b);
         }
-        Eigen::Matrix3d r;
-        if (!fs.fit(&r)) continue;
+        if (fs.used < 2) continue;
+        fit_of[j] = static_cast<int>(hs.size());
+        hs.push_back(fs.h);
+        bound.push_back(0.5 * (fs.aa + fs.bb));
+    }
+    rs.resize(hs.size());
+    ok.resize(hs.size());
+    detail::fit_rotations(hs.size(), hs.data(), bound.data(), rs.data(), ok.data());
+    for (std::size_t j = 0; j < m; ++j) {
+        if (fit_of[j] < 0 || !ok[static_cast<std::size_t>(fit_of[j])]) continue;
+        const double* pj = positions + 3 * j;
+        const int* nb = flat_.data() + first_[j];
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const int deg = first_[j + 1] - first_[j];
+        const FitSums& fs = sums[j];
+        const Eigen::Matrix3d& r = rs[static_cast<std::size_t>(fit_of[j])];
         const double full_trace = weighted ? fs.h.cwiseProduct(r.transpose()).sum() : 0.0;
         for (int t = 0; t < deg; ++t) {
             const int i = nb[t];
             if (want && !want[i]) continue;
-            const bool here = present[static_cast<std::size_t>(t)];
+            const bool here = present[static_cast<std::size_t>(first_[j] + t)];
             const double* a = ref + 3 * t;
-            const double* b = cur.data() + 3 * t;
+            const double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
             const int n = fs.used - here;
             if (n < 2) continue;
             double ca[3], cb[3], v[3];

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <random>
 
+#include "detail/rotations.h"
 #include "facecap_pcl/local_coords.h"
 #include "test_util.h"
 
@@ -136,6 +137,64 @@ TEST(FitRotation, MatchesTheSvdSolution) {
     line << 1.0, 2.0, 3.0, 2.0, 4.0, 6.0, 0.5, 1.0, 1.5;
     Eigen::Matrix3d r;
     EXPECT_FALSE(fit_rotation(line * line.transpose(), &r));
+}
+
+TEST(FitRotation, BatchedFitsAreTheSingleFitsBitForBit) {
+    // detail::fit_rotations runs four fits side by side; each must be
+    // fit_rotation's, bit for bit, whichever path a lane takes: general,
+    // planar, nearly collinear, collinear and noisy sets, rotations up to
+    // 180 degrees (beyond 120 the quaternion takes another column), a zero
+    // and a non-finite cross-covariance, and a count that is not a
+    // multiple of four.
+    std::mt19937 rng(5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    std::normal_distribution<double> noise(0.0, 1.0);
+    const std::size_t count = 2003;
+    std::vector<Eigen::Matrix3d> h(count), r(count);
+    std::vector<double> none(count, 0.0), bound(count);
+    for (std::size_t t = 0; t < count; ++t) {
+        const int kind = static_cast<int>(t % 6), n = 3 + static_cast<int>(t % 5);
+        Eigen::Matrix3Xd a(3, n);
+        for (int k = 0; k < n; ++k) {
+            a.col(k) = 30.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+            if (kind == 1) a(2, k) = 0.0;
+            if (kind == 2) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) + 1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+            if (kind == 3) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25);
+        }
+        const Eigen::Matrix3d truth =
+                Eigen::AngleAxisd(M_PI * (0.5 + 0.5 * u(rng)), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized())
+                        .toRotationMatrix();
+        Eigen::Matrix3Xd b = truth * a;
+        if (kind == 4) b += 2.0 * Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return noise(rng); });
+        h[t] = a * b.transpose();
+        if (t == 7) h[t].setZero();
+        if (t == 8) h[t](1, 2) = std::nan("");
+        bound[t] = 0.5 * (a.squaredNorm() + b.squaredNorm());
+    }
+    std::vector<std::uint8_t> ok(count, 2), ok_bound(count, 2);
+    detail::fit_rotations(count, h.data(), none.data(), r.data(), ok.data());
+    std::size_t failed = 0, beyond = 0;
+    for (std::size_t t = 0; t < count; ++t) {
+        Eigen::Matrix3d one = Eigen::Matrix3d::Constant(-7.0);
+        const bool one_ok = fit_rotation(h[t], &one);
+        ASSERT_EQ(ok[t], one_ok ? 1 : 0) << "case " << t;
+        failed += !one_ok;
+        if (!one_ok) continue;
+        beyond += one.trace() < 0.0;  // beyond 120 degrees
+        for (int e = 0; e < 9; ++e)
+            ASSERT_EQ(r[t](e / 3, e % 3), one(e / 3, e % 3)) << "case " << t << " entry " << e;
+    }
+    EXPECT_GE(failed, 3u);   // the zero, the non-finite and the collinear sets
+    EXPECT_GE(beyond, 100u);
+    // With the bound, Newton's method starts lower and ends on the same root.
+    std::vector<Eigen::Matrix3d> rb(count);
+    detail::fit_rotations(count, h.data(), bound.data(), rb.data(), ok_bound.data());
+    for (std::size_t t = 0; t < count; ++t) {
+        ASSERT_EQ(ok_bound[t], ok[t]) << "case " << t;
+        if (ok[t] && t % 6 != 2) {
+            EXPECT_LT((rb[t] - r[t]).norm(), 1e-9) << "case " << t;
+        }
+    }
 }
 
 TEST(FitRigid, MatchesUmeyama) {
