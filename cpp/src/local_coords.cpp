@@ -41,6 +41,35 @@ bool kabsch_eigen(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) {
     return true;
 }
 
+// Horn's symmetric 4 x 4 matrix N of the cross-covariance h (row-major
+// entries h[0..8]), for one fit (T = double) or several side by side.
+template <class T>
+[[gnu::always_inline]] inline void horn_matrix(const T (&h)[9], T (&n)[4][4]) {
+    const T sxx = h[0], sxy = h[1], sxz = h[2], syx = h[3], syy = h[4], syz = h[5], szx = h[6], szy = h[7], szz = h[8];
+    n[0][0] = sxx + syy + szz;
+    n[0][1] = n[1][0] = syz - szy;
+    n[0][2] = n[2][0] = szx - sxz;
+    n[0][3] = n[3][0] = sxy - syx;
+    n[1][1] = sxx - syy - szz;
+    n[1][2] = n[2][1] = sxy + syx;
+    n[1][3] = n[3][1] = szx + sxz;
+    n[2][2] = -sxx + syy - szz;
+    n[2][3] = n[3][2] = syz + szy;
+    n[3][3] = -sxx - syy + szz;
+}
+
+// The determinant of a 4 x 4 matrix, by 2 x 2 minors of its two row pairs.
+template <class T>
+[[gnu::always_inline]] inline T det4(const T (&m)[4][4]) {
+    const T a0 = m[0][0] * m[1][1] - m[0][1] * m[1][0], a1 = m[0][0] * m[1][2] - m[0][2] * m[1][0],
+            a2 = m[0][0] * m[1][3] - m[0][3] * m[1][0], a3 = m[0][1] * m[1][2] - m[0][2] * m[1][1],
+            a4 = m[0][1] * m[1][3] - m[0][3] * m[1][1], a5 = m[0][2] * m[1][3] - m[0][3] * m[1][2];
+    const T b0 = m[2][0] * m[3][1] - m[2][1] * m[3][0], b1 = m[2][0] * m[3][2] - m[2][2] * m[3][0],
+            b2 = m[2][0] * m[3][3] - m[2][3] * m[3][0], b3 = m[2][1] * m[3][2] - m[2][2] * m[3][1],
+            b4 = m[2][1] * m[3][3] - m[2][3] * m[3][1], b5 = m[2][2] * m[3][3] - m[2][3] * m[3][2];
+    return a0 * b5 - a1 * b4 + a2 * b3 + a3 * b2 - a4 * b1 + a5 * b0;
+}
+
 // The same rotation by Horn's quaternion method with the characteristic
 // polynomial of his 4 x 4 matrix N (Theobald 2005, "QCP"): the largest
 // eigenvalue by Newton's method on the quartic from an upper bound, and the
@@ -54,30 +83,11 @@ bool kabsch_general(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double 
     const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
                       b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1);
     if (!(e1 > 0.0) || !(e2 > 1e-8 * e1 * e1)) return kabsch_eigen(h, rotation);
-    const double sxx = h(0, 0), sxy = h(0, 1), sxz = h(0, 2), syx = h(1, 0), syy = h(1, 1), syz = h(1, 2),
-                 szx = h(2, 0), szy = h(2, 1), szz = h(2, 2);
-    double n[4][4];
-    n[0][0] = sxx + syy + szz;
-    n[0][1] = n[1][0] = syz - szy;
-    n[0][2] = n[2][0] = szx - sxz;
-    n[0][3] = n[3][0] = sxy - syx;
-    n[1][1] = sxx - syy - szz;
-    n[1][2] = n[2][1] = sxy + syx;
-    n[1][3] = n[3][1] = szx + sxz;
-    n[2][2] = -sxx + syy - szz;
-    n[2][3] = n[3][2] = syz + szy;
-    n[3][3] = -sxx - syy + szz;
+    double hr[9], n[4][4];
+    for (int k = 0; k < 9; ++k) hr[k] = h(k / 3, k % 3);
+    horn_matrix(hr, n);
     // det(N - x I) = x^4 + c2 x^2 + c1 x + c0 (N is traceless).
     const double c2 = -2.0 * e1, c1 = -8.0 * h.determinant();
-    auto det4 = [](const double (&m)[4][4]) {
-        const double a0 = m[0][0] * m[1][1] - m[0][1] * m[1][0], a1 = m[0][0] * m[1][2] - m[0][2] * m[1][0],
-                     a2 = m[0][0] * m[1][3] - m[0][3] * m[1][0], a3 = m[0][1] * m[1][2] - m[0][2] * m[1][1],
-                     a4 = m[0][1] * m[1][3] - m[0][3] * m[1][1], a5 = m[0][2] * m[1][3] - m[0][3] * m[1][2];
-        const double b0 = m[2][0] * m[3][1] - m[2][1] * m[3][0], b1 = m[2][0] * m[3][2] - m[2][2] * m[3][0],
-                     b2 = m[2][0] * m[3][3] - m[2][3] * m[3][0], b3 = m[2][1] * m[3][2] - m[2][2] * m[3][1],
-                     b4 = m[2][1] * m[3][3] - m[2][3] * m[3][1], b5 = m[2][2] * m[3][3] - m[2][3] * m[3][2];
-        return a0 * b5 - a1 * b4 + a2 * b3 + a3 * b2 - a4 * b1 + a5 * b0;
-    };
     const double c0 = det4(n);
     // The largest eigenvalue s1 + s2 + sign(det h) s3 is at most
     // sqrt(3 (s1^2 + s2^2 + s3^2)), and at most `bound` when the caller
@@ -188,25 +198,10 @@ template <class T>
     const T e1 = b00 + (b11 + b22);
     const T e2 = b00 * b11 - b01 * b01 + b00 * b22 - b02 * b02 + b11 * b22 - b12 * b12;
     T n[4][4];
-    n[0][0] = sxx + syy + szz;
-    n[0][1] = n[1][0] = syz - szy;
-    n[0][2] = n[2][0] = szx - sxz;
-    n[0][3] = n[3][0] = sxy - syx;
-    n[1][1] = sxx - syy - szz;
-    n[1][2] = n[2][1] = sxy + syx;
-    n[1][3] = n[3][1] = szx + sxz;
-    n[2][2] = -sxx + syy - szz;
-    n[2][3] = n[3][2] = syz + szy;
-    n[3][3] = -sxx - syy + szz;
+    horn_matrix(h, n);
     const T c2 = -2.0 * e1;
     const T c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx));
-    const T a0 = n[0][0] * n[1][1] - n[0][1] * n[1][0], a1 = n[0][0] * n[1][2] - n[0][2] * n[1][0],
-            a2 = n[0][0] * n[1][3] - n[0][3] * n[1][0], a3 = n[0][1] * n[1][2] - n[0][2] * n[1][1],
-            a4 = n[0][1] * n[1][3] - n[0][3] * n[1][1], a5 = n[0][2] * n[1][3] - n[0][3] * n[1][2];
-    const T g0 = n[2][0] * n[3][1] - n[2][1] * n[3][0], g1 = n[2][0] * n[3][2] - n[2][2] * n[3][0],
-            g2 = n[2][0] * n[3][3] - n[2][3] * n[3][0], g3 = n[2][1] * n[3][2] - n[2][2] * n[3][1],
-            g4 = n[2][1] * n[3][3] - n[2][3] * n[3][1], g5 = n[2][2] * n[3][3] - n[2][3] * n[3][2];
-    const T c0 = a0 * g5 - a1 * g4 + a2 * g3 + a3 * g2 - a4 * g1 + a5 * g0;
+    const T c0 = det4(n);
     auto fast = (e1 > 0.0) & (e2 > 1e-8 * e1 * e1);
     const T top = sqrt_lanes(3.0 * e1);
     T x = select((bound > 0.0) & (bound < top), bound, top);
