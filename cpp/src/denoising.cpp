@@ -504,9 +504,36 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             for (std::ptrdiff_t g = 0; g < w; ++g) slide(g, true);
             for (std::size_t f = 0; f < nf; ++f) {
                 const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
-                slide(sf - w - 1, false);
-                slide(sf + w, true);
-                if (!std::isfinite(dc[3 * f])) continue;
+                // The window moves on by one frame: the value of frame
+                // f - w - 1 leaves it, that of f + w enters, and the sample's
+                // own rank is wanted in the new window. One count over the
+                // old window gives all three ranks (a count of values below
+                // is additive), the same as slide() out, slide() in and
+                // rank() after them.
+                const bool out = here(sf - w - 1), in = here(sf + w), judged = std::isfinite(dc[3 * f]);
+                const std::size_t go = 3 * static_cast<std::size_t>(sf - w - 1), gi = 3 * static_cast<std::size_t>(sf + w);
+                std::size_t self_rank[3] = {0, 0, 0};
+                for (std::size_t c = 0; c < 3; ++c) {
+                    double* const v = sorted[c].data();
+                    const double xo = out ? dc[go + c] : 0.0, xi = in ? dc[gi + c] : 0.0, xs = judged ? dc[3 * f + c] : 0.0;
+                    std::size_t bo = 0, bi = 0, bs = 0;
+                    for (std::size_t q = 0; q < held; ++q) bo += v[q] < xo, bi += v[q] < xi, bs += v[q] < xs;
+                    std::size_t size = held;
+                    if (out) {
+                        for (std::size_t q = bo; q + 1 < size; ++q) v[q] = v[q + 1];
+                        --size;
+                        bi -= xo < xi;
+                        bs -= xo < xs;
+                    }
+                    if (in) {
+                        for (std::size_t q = size; q > bi; --q) v[q] = v[q - 1];
+                        v[bi] = xi;
+                        bs += xi < xs;
+                    }
+                    self_rank[c] = bs;
+                }
+                held = held - out + in;
+                if (!judged) continue;
                 // The window without the sample: fewer than two values leave it unjudged.
                 const std::size_t n = held - 1;
                 if (n < 2) continue;
@@ -514,7 +541,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (int c = 0; c < 3; ++c) {
                     const double* const v = sorted[static_cast<std::size_t>(c)].data();
                     const double x = dc[3 * f + static_cast<std::size_t>(c)];
-                    const std::size_t self = rank(v, x);
+                    const std::size_t self = self_rank[c];
                     auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
                     // The true median (the mean of the middle two for an even count):
                     // it changes sign with the axis, which a plain pick would not.

@@ -2,7 +2,10 @@
 // facecap_pcl tests: denoising.
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "facecap_pcl/denoising.h"
@@ -201,6 +204,110 @@ TEST(Denoising, OneRoundFollowsItsDefinition) {
     EXPECT_GT(compared, nf * nm - 100);
     // The round did something: the noise went down.
     EXPECT_LT(rms(r.take, truth), 0.8 * rms(noisy, truth));
+}
+
+TEST(Denoising, SpikeSizesFollowTheirDefinition) {
+    // The spike test written out: d from fits that leave the marker out, in
+    // the reference pose's principal axes; r = |d - median d|, the median
+    // per axis over the present samples of [f - w, f + w] other than f (the
+    // mean of the middle two for an even count); the marker's limit from
+    // the median of its r; per frame, the suspect furthest beyond its limit
+    // is a spike of size r (the frame's other suspects are judged again
+    // after it is taken out). With a low limit, samples that are outliers on
+    // some axes only are judged too, where the sample's own rank in the
+    // window falls among the middle ones.
+    const Take truth = testing::make_face_take(400, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = with_noise(truth, 31);
+    for (std::size_t f = 30; f < 380; f += 25) noisy.at(f, (f * 7) % 30) += Eigen::Vector3d(9.0, -6.0, 4.0);
+    for (std::size_t f = 150; f < 157; ++f) noisy.at(f, 11).setConstant(std::nan(""));
+    const std::size_t nf = noisy.num_frames(), nm = noisy.num_markers();
+    ASSERT_EQ(mesh.names(), noisy.names());
+    const LocalPredictor pred(mesh, FrameMethod::kFit, NeighborWeighting::kUniform);
+    Eigen::Matrix3d canon = Eigen::Matrix3d::Identity();
+    {
+        const RowMatrixX3d& ref = mesh.reference();
+        const Eigen::RowVector3d mean = ref.colwise().mean();
+        const Eigen::Matrix3d cov = (ref.rowwise() - mean).transpose() * (ref.rowwise() - mean);
+        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+        ASSERT_EQ(eig.info(), Eigen::Success);
+        canon = eig.eigenvectors().transpose();
+    }
+    // d in canonical axes for every sample (NaN where missing).
+    std::vector<Eigen::Vector3d> dc(nf * nm, Eigen::Vector3d::Constant(std::nan("")));
+    for (std::size_t f = 0; f < nf; ++f) {
+        std::vector<int> ids;
+        for (std::size_t m = 0; m < nm; ++m)
+            if (noisy.present(f, m)) ids.push_back(static_cast<int>(m));
+        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+        for (std::size_t q = 0; q < ids.size(); ++q) {
+            src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
+            dst.col(static_cast<Eigen::Index>(q)) = noisy.at(f, static_cast<std::size_t>(ids[q]));
+        }
+        Eigen::Matrix3d head;
+        Eigen::Vector3d t;
+        ASSERT_TRUE(fit_rigid(src, dst, &head, &t));
+        std::vector<double> ph(nm * 3);
+        std::vector<int> counts(nm);
+        pred.predict_all(noisy.positions_data() + f * nm * 3, ph.data(), counts.data(), nullptr, false);
+        for (std::size_t m = 0; m < nm; ++m)
+            if (noisy.present(f, m) && counts[m] >= 2)
+                dc[f * nm + m] =
+                        canon * (head.transpose() * (noisy.at(f, m) - Eigen::Map<const Eigen::Vector3d>(&ph[3 * m])));
+    }
+    DenoiseOptions low;
+    low.spike_z = 0.5;
+    low.spike_min = 0.0;
+    for (const DenoiseOptions& o : {DenoiseOptions(), low}) {
+        const DenoiseResult res = denoise(noisy, &mesh, o);
+        const int w = std::max(res.report.half_width_frames, 2);
+        // r for every sample, the limit per marker, and per frame the worst suspect.
+        std::vector<double> r(nf * nm, std::nan("")), limit(nm, std::numeric_limits<double>::infinity());
+        for (std::size_t m = 0; m < nm; ++m) {
+            std::vector<double> valid;
+            for (std::size_t f = 0; f < nf; ++f) {
+                if (!std::isfinite(dc[f * nm + m](0))) continue;
+                Eigen::Vector3d med;
+                std::size_t n = 0;
+                for (int c = 0; c < 3; ++c) {
+                    std::vector<double> win;
+                    for (std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) - w; g <= static_cast<std::ptrdiff_t>(f) + w; ++g)
+                        if (g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && g != static_cast<std::ptrdiff_t>(f) &&
+                            std::isfinite(dc[static_cast<std::size_t>(g) * nm + m](0)))
+                            win.push_back(dc[static_cast<std::size_t>(g) * nm + m](c));
+                    std::sort(win.begin(), win.end());
+                    n = win.size();
+                    if (n >= 2) med(c) = n % 2 ? win[n / 2] : 0.5 * (win[n / 2 - 1] + win[n / 2]);
+                }
+                if (n < 2) continue;
+                r[f * nm + m] = (dc[f * nm + m] - med).norm();
+                valid.push_back(r[f * nm + m]);
+            }
+            if (valid.size() < 10) continue;
+            std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(valid.size() / 2), valid.end());
+            limit[m] = std::max(o.spike_z * valid[valid.size() / 2] / 1.5382, o.spike_min * mesh.mean_edge_length());
+        }
+        std::vector<std::vector<const Spike*>> reported(nf);
+        for (const Spike& sp : res.report.spikes) reported[sp.frame].push_back(&sp);
+        std::size_t checked = 0;
+        for (std::size_t f = 0; f < nf; ++f) {
+            int worst = -1;
+            for (std::size_t m = 0; m < nm; ++m)
+                if (std::isfinite(r[f * nm + m]) && r[f * nm + m] > limit[m] &&
+                    (worst < 0 || r[f * nm + m] / limit[m] > r[f * nm + worst] / limit[worst]))
+                    worst = static_cast<int>(m);
+            ASSERT_EQ(worst >= 0, !reported[f].empty()) << "frame " << f;
+            if (worst < 0) continue;
+            const Spike* found = nullptr;
+            for (const Spike* sp : reported[f])
+                if (sp->marker == noisy.names()[static_cast<std::size_t>(worst)]) found = sp;
+            ASSERT_NE(found, nullptr) << "frame " << f << " marker " << worst;
+            EXPECT_NEAR(found->size, r[f * nm + static_cast<std::size_t>(worst)], 1e-5) << "frame " << f;
+            ++checked;
+        }
+        // The planted spikes were found; with the low limit, most frames have one.
+        EXPECT_GE(checked, o.spike_z == low.spike_z ? 300u : 14u);
+    }
 }
 
 TEST(Denoising, WindowsDoNotSpreadGaps) {
