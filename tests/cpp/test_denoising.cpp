@@ -141,6 +141,21 @@ TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
     }
 }
 
+// The head's rotation at frame f, as the denoiser fits it: every present
+// marker onto the mesh's reference.
+bool head_rotation(const Take& take, const MarkerMesh& mesh, std::size_t f, Eigen::Matrix3d* rotation) {
+    std::vector<int> ids;
+    for (std::size_t m = 0; m < take.num_markers(); ++m)
+        if (take.present(f, m)) ids.push_back(static_cast<int>(m));
+    Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+    for (std::size_t q = 0; q < ids.size(); ++q) {
+        src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
+        dst.col(static_cast<Eigen::Index>(q)) = take.at(f, static_cast<std::size_t>(ids[q]));
+    }
+    Eigen::Vector3d t;
+    return fit_rigid(src, dst, rotation, &t);
+}
+
 TEST(Denoising, OneRoundFollowsItsDefinition) {
     // One round without the spike test, written out from the public pieces:
     // the head's rotation per frame, p^ from the neighbors (the target in
@@ -165,16 +180,7 @@ TEST(Denoising, OneRoundFollowsItsDefinition) {
     std::vector<Eigen::Matrix3d> head(nf);
     std::vector<double> ph(nf * nm * 3);
     for (std::size_t f = 0; f < nf; ++f) {
-        std::vector<int> ids;
-        for (std::size_t m = 0; m < nm; ++m)
-            if (noisy.present(f, m)) ids.push_back(static_cast<int>(m));
-        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
-        for (std::size_t q = 0; q < ids.size(); ++q) {
-            src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
-            dst.col(static_cast<Eigen::Index>(q)) = noisy.at(f, static_cast<std::size_t>(ids[q]));
-        }
-        Eigen::Vector3d t;
-        ASSERT_TRUE(fit_rigid(src, dst, &head[f], &t));
+        ASSERT_TRUE(head_rotation(noisy, mesh, f, &head[f]));
         std::vector<int> counts(nm);
         pred.predict_all(noisy.positions_data() + f * nm * 3, ph.data() + f * nm * 3, counts.data(), nullptr, true);
         for (std::size_t m = 0; m < nm; ++m)
@@ -236,17 +242,8 @@ TEST(Denoising, SpikeSizesFollowTheirDefinition) {
     // d in canonical axes for every sample (NaN where missing).
     std::vector<Eigen::Vector3d> dc(nf * nm, Eigen::Vector3d::Constant(std::nan("")));
     for (std::size_t f = 0; f < nf; ++f) {
-        std::vector<int> ids;
-        for (std::size_t m = 0; m < nm; ++m)
-            if (noisy.present(f, m)) ids.push_back(static_cast<int>(m));
-        Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
-        for (std::size_t q = 0; q < ids.size(); ++q) {
-            src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
-            dst.col(static_cast<Eigen::Index>(q)) = noisy.at(f, static_cast<std::size_t>(ids[q]));
-        }
         Eigen::Matrix3d head;
-        Eigen::Vector3d t;
-        ASSERT_TRUE(fit_rigid(src, dst, &head, &t));
+        ASSERT_TRUE(head_rotation(noisy, mesh, f, &head));
         std::vector<double> ph(nm * 3);
         std::vector<int> counts(nm);
         pred.predict_all(noisy.positions_data() + f * nm * 3, ph.data(), counts.data(), nullptr, false);
