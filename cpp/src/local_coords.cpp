@@ -70,6 +70,88 @@ template <class T>
     return a0 * b5 - a1 * b4 + a2 * b3 + a3 * b2 - a4 * b1 + a5 * b0;
 }
 
+// Four doubles in one SIMD register (GCC's vector extension: AVX2 where the
+// code is built for it, two SSE2 registers otherwise), and their masks.
+typedef double V4 __attribute__((vector_size(32)));
+using M4 = decltype(V4{} < V4{});
+// The operations qcp_fast needs, for one double and for four.
+inline double select(bool m, double a, double b) { return m ? a : b; }
+inline bool finite(double x) { return std::isfinite(x); }
+inline bool any(bool m) { return m; }
+inline double sqrt_lanes(double x) { return std::sqrt(x); }
+inline double abs_lanes(double x) { return std::abs(x); }
+[[gnu::always_inline]] inline V4 select(M4 m, V4 a, V4 b) { return m ? a : b; }
+[[gnu::always_inline]] inline M4 finite(V4 x) { return (x - x) == 0.0; }
+[[gnu::always_inline]] inline bool any(M4 m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+[[gnu::always_inline]] inline V4 sqrt_lanes(V4 x) {
+    return V4{std::sqrt(x[0]), std::sqrt(x[1]), std::sqrt(x[2]), std::sqrt(x[3])};
+}
+[[gnu::always_inline]] inline V4 abs_lanes(V4 x) { return x < 0.0 ? -x : x; }
+
+// QCP's pieces, for one fit (T = double) or several side by side (T = V4),
+// shared by kabsch_general and qcp_fast below so that both do the same
+// arithmetic. The characteristic polynomial of Horn's N for the
+// cross-covariance h (row-major): det(N - x I) = x^4 + c2 x^2 + c1 x + c0
+// (N is traceless), with e1 = |h|^2 and e2 the sum of the principal 2 x 2
+// minors of h^T h, which tell a degenerate set.
+template <class T>
+struct QcpPolynomial {
+    T e1, e2, c0, c1, c2, n[4][4];
+};
+template <class T>
+[[gnu::always_inline]] inline QcpPolynomial<T> qcp_polynomial(const T (&h)[9]) {
+    QcpPolynomial<T> q;
+    const T sxx = h[0], sxy = h[1], sxz = h[2], syx = h[3], syy = h[4], syz = h[5], szx = h[6], szy = h[7], szz = h[8];
+    // b = h^T h; e1 in the order of Eigen's trace, which computed it first.
+    const T b00 = sxx * sxx + syx * syx + szx * szx, b11 = sxy * sxy + syy * syy + szy * szy,
+            b22 = sxz * sxz + syz * syz + szz * szz, b01 = sxx * sxy + syx * syy + szx * szy,
+            b02 = sxx * sxz + syx * syz + szx * szz, b12 = sxy * sxz + syy * syz + szy * szz;
+    q.e1 = b00 + (b11 + b22);
+    q.e2 = b00 * b11 - b01 * b01 + b00 * b22 - b02 * b02 + b11 * b22 - b12 * b12;
+    horn_matrix(h, q.n);
+    q.c2 = -2.0 * q.e1;
+    q.c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx));
+    q.c0 = det4(q.n);
+    return q;
+}
+
+// The largest root of the quartic by Newton's method, from
+// min(sqrt(3 e1), bound) (bound 0: none), each lane of `active` until its
+// own step is small. The largest eigenvalue s1 + s2 + sign(det h) s3 is at
+// most sqrt(3 (s1^2 + s2^2 + s3^2)), and at most `bound` when the caller
+// gives (sum |a|^2 + sum |b|^2) / 2, which is tight for a nearly rigid set;
+// from above, Newton's steps on the quartic (all of whose roots are real)
+// descend monotonically onto it. Newton converges quadratically: after a
+// step below 1e-8 x, the error left is of the order of that step squared
+// over the eigenvalue gap, far below what the rotation can resolve, so no
+// step is spent only to confirm it.
+template <class T, class M>
+[[gnu::always_inline]] inline T qcp_root(const QcpPolynomial<T>& q, T bound, M active) {
+    const T top = sqrt_lanes(3.0 * q.e1);
+    T x = select((bound > 0.0) & (bound < top), bound, top);
+    for (int it = 0; it < 60 && any(active); ++it) {
+        const T x2 = x * x;
+        const T p = (x2 + q.c2) * x2 + q.c1 * x + q.c0, dp = (4.0 * x2 + 2.0 * q.c2) * x + q.c1;
+        const auto go = active & (dp > 0.0);
+        const T step = p / dp;
+        x = select(go, x - step, x);
+        active = go & (abs_lanes(step) > 1e-8 * x);
+    }
+    return x;
+}
+
+// The rotation (row-major) of the unit quaternion (w, x, y, z) / sqrt(qq),
+// with one division.
+template <class T>
+[[gnu::always_inline]] inline void quaternion_rotation(T w, T xq, T yq, T zq, T qq, T (&r)[9]) {
+    const T s = 2.0 / qq;
+    const T xx = s * xq * xq, yy = s * yq * yq, zz = s * zq * zq, xy = s * xq * yq, xz = s * xq * zq,
+            yz = s * yq * zq, wx = s * w * xq, wy = s * w * yq, wz = s * w * zq;
+    r[0] = 1.0 - (yy + zz), r[1] = xy - wz, r[2] = xz + wy;
+    r[3] = xy + wz, r[4] = 1.0 - (xx + zz), r[5] = yz - wx;
+    r[6] = xz - wy, r[7] = yz + wx, r[8] = 1.0 - (xx + yy);
+}
+
 // The same rotation by Horn's quaternion method with the characteristic
 // polynomial of his 4 x 4 matrix N (Theobald 2005, "QCP"): the largest
 // eigenvalue by Newton's method on the quartic from an upper bound, and the
@@ -78,36 +160,13 @@ template <class T>
 // which still decides for nearly collinear neighborhoods (s2 / s1 below
 // 1e-4), where the eigenvalue gap that this method needs is small.
 bool kabsch_general(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound) {
-    const Eigen::Matrix3d b = h.transpose() * h;
-    const double e1 = b.trace();
-    const double e2 = b(0, 0) * b(1, 1) - b(0, 1) * b(1, 0) + b(0, 0) * b(2, 2) - b(0, 2) * b(2, 0) +
-                      b(1, 1) * b(2, 2) - b(1, 2) * b(2, 1);
-    if (!(e1 > 0.0) || !(e2 > 1e-8 * e1 * e1)) return kabsch_eigen(h, rotation);
-    double hr[9], n[4][4];
+    double hr[9];
     for (int k = 0; k < 9; ++k) hr[k] = h(k / 3, k % 3);
-    horn_matrix(hr, n);
-    // det(N - x I) = x^4 + c2 x^2 + c1 x + c0 (N is traceless).
-    const double c2 = -2.0 * e1, c1 = -8.0 * h.determinant();
-    const double c0 = det4(n);
-    // The largest eigenvalue s1 + s2 + sign(det h) s3 is at most
-    // sqrt(3 (s1^2 + s2^2 + s3^2)), and at most `bound` when the caller
-    // gives (sum |a|^2 + sum |b|^2) / 2, which is tight for a nearly rigid
-    // set; from above, Newton's steps on the quartic (all of whose roots
-    // are real) descend monotonically onto it.
-    // Newton converges quadratically: after a step below 1e-8 x, the error
-    // left is of the order of that step squared over the eigenvalue gap,
-    // far below what the rotation can resolve, so no step is spent only to
-    // confirm it.
-    double x = std::sqrt(3.0 * e1);
-    if (bound > 0.0 && bound < x) x = bound;
-    for (int it = 0; it < 60; ++it) {
-        const double x2 = x * x;
-        const double p = (x2 + c2) * x2 + c1 * x + c0, dp = (4.0 * x2 + 2.0 * c2) * x + c1;
-        if (!(dp > 0.0)) break;
-        const double step = p / dp;
-        x -= step;
-        if (!(std::abs(step) > 1e-8 * x)) break;
-    }
+    const QcpPolynomial<double> poly = qcp_polynomial(hr);
+    const double e1 = poly.e1, e2 = poly.e2, c1 = poly.c1, c2 = poly.c2;
+    const auto& n = poly.n;
+    if (!(e1 > 0.0) || !(e2 > 1e-8 * e1 * e1)) return kabsch_eigen(h, rotation);
+    const double x = qcp_root(poly, bound, true);
     double m[4][4];
     for (int r = 0; r < 4; ++r)
         for (int c = 0; c < 4; ++c) m[r][c] = n[r][c] - (r == c ? x : 0.0);
@@ -149,75 +208,30 @@ bool kabsch_general(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double 
         if (!(top > tiny)) return kabsch_eigen(h, rotation);
         for (int k = 0; k < 4; ++k) q[k] = k == best ? diag[k] : cofactor(best, k);
     }
-    // The rotation of the unit quaternion q / |q|, with one division.
     const double qq = q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3];
     if (!(qq > 0.0) || !std::isfinite(qq)) return kabsch_eigen(h, rotation);
-    const double s = 2.0 / qq;
-    const double w = q[0], xq = q[1], yq = q[2], zq = q[3];
-    const double xx = s * xq * xq, yy = s * yq * yq, zz = s * zq * zq, xy = s * xq * yq, xz = s * xq * zq,
-                 yz = s * yq * zq, wx = s * w * xq, wy = s * w * yq, wz = s * w * zq;
-    Eigen::Matrix3d& r = *rotation;
-    r(0, 0) = 1.0 - (yy + zz), r(0, 1) = xy - wz, r(0, 2) = xz + wy;
-    r(1, 0) = xy + wz, r(1, 1) = 1.0 - (xx + zz), r(1, 2) = yz - wx;
-    r(2, 0) = xz - wy, r(2, 1) = yz + wx, r(2, 2) = 1.0 - (xx + yy);
+    double r[9];
+    quaternion_rotation(q[0], q[1], q[2], q[3], qq, r);
+    for (int k = 0; k < 9; ++k) (*rotation)(k / 3, k % 3) = r[k];
     return true;
 }
-
-// Four doubles in one SIMD register (GCC's vector extension: AVX2 where the
-// code is built for it, two SSE2 registers otherwise), and their masks.
-typedef double V4 __attribute__((vector_size(32)));
-using M4 = decltype(V4{} < V4{});
-// The operations qcp_fast needs, for one double and for four.
-inline double select(bool m, double a, double b) { return m ? a : b; }
-inline bool finite(double x) { return std::isfinite(x); }
-inline bool any(bool m) { return m; }
-inline double sqrt_lanes(double x) { return std::sqrt(x); }
-inline double abs_lanes(double x) { return std::abs(x); }
-[[gnu::always_inline]] inline V4 select(M4 m, V4 a, V4 b) { return m ? a : b; }
-[[gnu::always_inline]] inline M4 finite(V4 x) { return (x - x) == 0.0; }
-[[gnu::always_inline]] inline bool any(M4 m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
-[[gnu::always_inline]] inline V4 sqrt_lanes(V4 x) {
-    return V4{std::sqrt(x[0]), std::sqrt(x[1]), std::sqrt(x[2]), std::sqrt(x[3])};
-}
-[[gnu::always_inline]] inline V4 abs_lanes(V4 x) { return x < 0.0 ? -x : x; }
 
 // kabsch_general's common case, for one cross-covariance (T = double) or
 // four side by side (T = V4): h[k] is entry k (row-major) of h, bound its
 // bound (0: none). Where the returned mask is set, r[k] is the rotation, the
 // same bit for bit as kabsch_general's; elsewhere (a degenerate set, a
 // rotation beyond 120 degrees, or no usable column) kabsch_general decides.
-// The same expressions as kabsch_general's, in the same order; no FMA
-// contraction, since the build targets no FMA instructions.
+// The polynomial, its root and the rotation are kabsch_general's own pieces,
+// and row 0 of the adjugate is its cofactor formula: the same operations in
+// the same order, with no FMA contraction (the build targets no FMA).
 template <class T>
 [[gnu::always_inline]] inline auto qcp_fast(const T (&h)[9], T bound, T (&r)[9]) {
-    const T sxx = h[0], sxy = h[1], sxz = h[2], syx = h[3], syy = h[4], syz = h[5], szx = h[6], szy = h[7], szz = h[8];
-    // b = h^T h; e1 in the order of Eigen's trace in kabsch_general.
-    const T b00 = sxx * sxx + syx * syx + szx * szx, b11 = sxy * sxy + syy * syy + szy * szy,
-            b22 = sxz * sxz + syz * syz + szz * szz, b01 = sxx * sxy + syx * syy + szx * szy,
-            b02 = sxx * sxz + syx * syz + szx * szz, b12 = sxy * sxz + syy * syz + szy * szz;
-    const T e1 = b00 + (b11 + b22);
-    const T e2 = b00 * b11 - b01 * b01 + b00 * b22 - b02 * b02 + b11 * b22 - b12 * b12;
-    T n[4][4];
-    horn_matrix(h, n);
-    const T c2 = -2.0 * e1;
-    const T c1 = -8.0 * (sxx * (syy * szz - syz * szy) - sxy * (syx * szz - syz * szx) + sxz * (syx * szy - syy * szx));
-    const T c0 = det4(n);
-    auto fast = (e1 > 0.0) & (e2 > 1e-8 * e1 * e1);
-    const T top = sqrt_lanes(3.0 * e1);
-    T x = select((bound > 0.0) & (bound < top), bound, top);
-    // Newton's steps, each lane until its own step is small.
-    auto active = fast;
-    for (int it = 0; it < 60 && any(active); ++it) {
-        const T x2 = x * x;
-        const T p = (x2 + c2) * x2 + c1 * x + c0, dp = (4.0 * x2 + 2.0 * c2) * x + c1;
-        const auto go = active & (dp > 0.0);
-        const T step = p / dp;
-        x = select(go, x - step, x);
-        active = go & (abs_lanes(step) > 1e-8 * x);
-    }
+    const QcpPolynomial<T> poly = qcp_polynomial(h);
+    auto fast = (poly.e1 > 0.0) & (poly.e2 > 1e-8 * poly.e1 * poly.e1);
+    const T x = qcp_root(poly, bound, fast);
     T m[4][4];
     for (int i = 0; i < 4; ++i)
-        for (int j = 0; j < 4; ++j) m[i][j] = i == j ? n[i][j] - x : n[i][j] - 0.0;
+        for (int j = 0; j < 4; ++j) m[i][j] = i == j ? poly.n[i][j] - x : poly.n[i][j] - 0.0;
     // Row 0 of the adjugate, by kabsch_general's cofactor formula (columns
     // u < v < w: those other than the entry's).
     auto cofactor0 = [&](int u, int v, int w, bool odd) {
@@ -227,16 +241,11 @@ template <class T>
         return odd ? -det : det;
     };
     const T tiny = 1e-12 * x * x * x;
-    const T d0 = cofactor0(1, 2, 3, false), trace_adj = -((4.0 * x * x + 2.0 * c2) * x + c1);
+    const T d0 = cofactor0(1, 2, 3, false), trace_adj = -((4.0 * x * x + 2.0 * poly.c2) * x + poly.c1);
     const T q0 = d0, q1 = cofactor0(0, 2, 3, true), q2 = cofactor0(0, 1, 3, false), q3 = cofactor0(0, 1, 2, true);
     const T qq = q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3;
     fast = fast & (abs_lanes(d0) > tiny) & (abs_lanes(d0) >= 0.25 * abs_lanes(trace_adj)) & (qq > 0.0) & finite(qq);
-    const T s = 2.0 / qq;
-    const T xx = s * q1 * q1, yy = s * q2 * q2, zz = s * q3 * q3, xy = s * q1 * q2, xz = s * q1 * q3, yz = s * q2 * q3,
-            wx = s * q0 * q1, wy = s * q0 * q2, wz = s * q0 * q3;
-    r[0] = 1.0 - (yy + zz), r[1] = xy - wz, r[2] = xz + wy;
-    r[3] = xy + wz, r[4] = 1.0 - (xx + zz), r[5] = yz - wx;
-    r[6] = xz - wy, r[7] = yz + wx, r[8] = 1.0 - (xx + yy);
+    quaternion_rotation(q0, q1, q2, q3, qq, r);
     return fast;
 }
 
