@@ -475,47 +475,23 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             std::array<std::vector<double>, 3> sorted;
             for (std::vector<double>& v : sorted) v.resize(2 * static_cast<std::size_t>(w) + 2);
             std::size_t held = 0;
-            // lower_bound's index in a short sorted window, without its
-            // unpredictable branches (the values are noise).
-            auto rank = [&](const double* v, double x) {
-                std::size_t below = 0;
-                for (std::size_t q = 0; q < held; ++q) below += v[q] < x;
-                return below;
-            };
             auto here = [&](std::ptrdiff_t g) {
                 return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) &&
                        std::isfinite(dc[3 * static_cast<std::size_t>(g)]);
             };
-            auto slide = [&](std::ptrdiff_t g, bool in) {
-                if (!here(g)) return;
+            // The window moves on: the value of frame g_out leaves it, that
+            // of g_in enters (each where present), and the rank of frame
+            // g_self's value in the new window is wanted. One count over the
+            // old window gives all three (a count of the values below is
+            // additive), with no branches on the values, which are noise.
+            auto advance = [&](std::ptrdiff_t g_out, std::ptrdiff_t g_in, std::ptrdiff_t g_self,
+                               std::size_t (&self_rank)[3]) {
+                const bool out = here(g_out), in = here(g_in), judged = here(g_self);
                 for (std::size_t c = 0; c < 3; ++c) {
                     double* const v = sorted[c].data();
-                    const double x = dc[3 * static_cast<std::size_t>(g) + c];
-                    const std::size_t at = rank(v, x);
-                    if (in) {
-                        for (std::size_t q = held; q > at; --q) v[q] = v[q - 1];
-                        v[at] = x;
-                    } else {
-                        for (std::size_t q = at; q + 1 < held; ++q) v[q] = v[q + 1];
-                    }
-                }
-                held = in ? held + 1 : held - 1;
-            };
-            for (std::ptrdiff_t g = 0; g < w; ++g) slide(g, true);
-            for (std::size_t f = 0; f < nf; ++f) {
-                const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
-                // The window moves on by one frame: the value of frame
-                // f - w - 1 leaves it, that of f + w enters, and the sample's
-                // own rank is wanted in the new window. One count over the
-                // old window gives all three ranks (a count of values below
-                // is additive), the same as slide() out, slide() in and
-                // rank() after them.
-                const bool out = here(sf - w - 1), in = here(sf + w), judged = std::isfinite(dc[3 * f]);
-                const std::size_t go = 3 * static_cast<std::size_t>(sf - w - 1), gi = 3 * static_cast<std::size_t>(sf + w);
-                std::size_t self_rank[3] = {0, 0, 0};
-                for (std::size_t c = 0; c < 3; ++c) {
-                    double* const v = sorted[c].data();
-                    const double xo = out ? dc[go + c] : 0.0, xi = in ? dc[gi + c] : 0.0, xs = judged ? dc[3 * f + c] : 0.0;
+                    const double xo = out ? dc[3 * static_cast<std::size_t>(g_out) + c] : 0.0;
+                    const double xi = in ? dc[3 * static_cast<std::size_t>(g_in) + c] : 0.0;
+                    const double xs = judged ? dc[3 * static_cast<std::size_t>(g_self) + c] : 0.0;
                     std::size_t bo = 0, bi = 0, bs = 0;
                     for (std::size_t q = 0; q < held; ++q) bo += v[q] < xo, bi += v[q] < xi, bs += v[q] < xs;
                     std::size_t size = held;
@@ -533,6 +509,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                     self_rank[c] = bs;
                 }
                 held = held - out + in;
+            };
+            std::size_t self_rank[3];
+            for (std::ptrdiff_t g = 0; g < w; ++g) advance(-1, g, -1, self_rank);
+            for (std::size_t f = 0; f < nf; ++f) {
+                const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
+                advance(sf - w - 1, sf + w, sf, self_rank);
+                const bool judged = here(sf);
                 if (!judged) continue;
                 // The window without the sample: fewer than two values leave it unjudged.
                 const std::size_t n = held - 1;
