@@ -40,82 +40,27 @@ std::vector<Biquad> butterworth_sections(double rate, double cutoff, int order) 
     return sos;
 }
 
-// One pass of the cascade over x[0, n) in place, forward or backward (the
-// backward pass is the forward pass of the reversed series), each section
-// started in its steady state for a constant input at the pass's first
-// sample (scipy's sosfilt_zi times that sample).
+// One pass of the cascade over L series interleaved in x (x[L t + c]:
+// series c at t, t < n), in place, forward or backward (the backward pass
+// is the forward pass of the reversed series), each section started in its
+// steady state for a constant input at the pass's first sample (scipy's
+// sosfilt_zi times that sample). The series are independent: with L > 1,
+// L recurrences are in flight instead of one, each with the same arithmetic.
+template <int L>
 void sos_pass(const std::vector<Biquad>& sos, double* x, std::size_t n, bool backward) {
     if (n == 0) return;
-    const std::ptrdiff_t step = backward ? -1 : 1;
-    double* const first = backward ? x + n - 1 : x;
+    const std::ptrdiff_t step = backward ? -L : L;
+    double* const first = backward ? x + L * (n - 1) : x;
     for (const Biquad& s : sos) {
         // Transposed direct form II; low-pass DC gain is 1, so y = x0 at rest.
-        const double in0 = *first;
-        double z2 = (s.b2 - s.a2) * in0;
-        double z1 = (s.b1 - s.a1) * in0 + z2;
-        double* v = first;
-        for (std::size_t q = 0; q < n; ++q, v += step) {
-            const double in = *v, y = s.b0 * in + z1;
-            z1 = s.b1 * in - s.a1 * y + z2;
-            z2 = s.b2 * in - s.a2 * y;
-            *v = y;
-        }
-    }
-}
-
-// Zero-phase filtering of one run of finite values x[0, n), n >= 2, into y
-// (which may be x). work: scratch, resized as needed.
-void filtfilt_run(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y,
-                  std::vector<double>& work) {
-    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1), with
-    // odd extension at both ends.
-    const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1);
-    work.resize(n + 2 * pad);
-    double* e = work.data();
-    for (std::size_t i = 0; i < pad; ++i) {
-        e[i] = 2.0 * x[0] - x[pad - i];
-        e[pad + n + i] = 2.0 * x[n - 1] - x[n - 2 - i];
-    }
-    std::copy(x, x + n, e + pad);
-    sos_pass(sos, e, n + 2 * pad, false);
-    sos_pass(sos, e, n + 2 * pad, true);
-    std::copy_n(e + pad, n, y);
-}
-
-// filtfilt over each run of finite values of x[0, n) into y (which may be
-// x); a run of one value is kept, and NaN stays NaN.
-void filtfilt_runs(const std::vector<Biquad>& sos, const double* x, std::size_t n, double* y,
-                   std::vector<double>& work) {
-    std::size_t i = 0;
-    while (i < n) {
-        if (!std::isfinite(x[i])) {
-            y[i++] = kNaN;
-            continue;
-        }
-        std::size_t j = i;
-        while (j < n && std::isfinite(x[j])) ++j;
-        if (j - i >= 2) filtfilt_run(sos, x + i, j - i, y + i, work);
-        else y[i] = x[i];
-        i = j;
-    }
-}
-
-// sos_pass over three series interleaved in x (x[3 t + c]: series c at t):
-// the same arithmetic per series, with three independent recurrences in
-// flight instead of one.
-void sos_pass3(const std::vector<Biquad>& sos, double* x, std::size_t n, bool backward) {
-    if (n == 0) return;
-    const std::ptrdiff_t step = backward ? -3 : 3;
-    double* const first = backward ? x + 3 * (n - 1) : x;
-    for (const Biquad& s : sos) {
-        double z1[3], z2[3];
-        for (int c = 0; c < 3; ++c) {
+        double z1[L], z2[L];
+        for (int c = 0; c < L; ++c) {
             z2[c] = (s.b2 - s.a2) * first[c];
             z1[c] = (s.b1 - s.a1) * first[c] + z2[c];
         }
         double* v = first;
         for (std::size_t q = 0; q < n; ++q, v += step)
-            for (int c = 0; c < 3; ++c) {
+            for (int c = 0; c < L; ++c) {
                 const double in = v[c], y = s.b0 * in + z1[c];
                 z1[c] = s.b1 * in - s.a1 * y + z2[c];
                 z2[c] = s.b2 * in - s.a2 * y;
@@ -124,38 +69,55 @@ void sos_pass3(const std::vector<Biquad>& sos, double* x, std::size_t n, bool ba
     }
 }
 
-// filtfilt_runs of three series x[0], x[1], x[2] of length n, in place,
-// filtered together (sos_pass3): the same result bit for bit. The three
-// must be finite at the same samples (the axes of one marker's d); the runs
-// are x[0]'s.
-void filtfilt_runs3(const std::vector<Biquad>& sos, double* const x[3], std::size_t n, std::vector<double>& work) {
-    const std::size_t pad_max = 3 * (2 * sos.size() + 1);
+// Zero-phase filtering of L runs of finite values x[c][0, n), n >= 2, into
+// y[c] (which may be x[c]), filtered side by side. work: scratch, resized
+// as needed.
+template <int L>
+void filtfilt_run(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
+                  double* const (&y)[L], std::vector<double>& work) {
+    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1), with
+    // odd extension at both ends.
+    const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1), total = n + 2 * pad;
+    work.resize(L * total);
+    double* e = work.data();
+    for (int c = 0; c < L; ++c) {
+        const double* r = x[c];
+        for (std::size_t t = 0; t < pad; ++t) {
+            e[L * t + c] = 2.0 * r[0] - r[pad - t];
+            e[L * (pad + n + t) + c] = 2.0 * r[n - 1] - r[n - 2 - t];
+        }
+        for (std::size_t t = 0; t < n; ++t) e[L * (pad + t) + c] = r[t];
+    }
+    sos_pass<L>(sos, e, total, false);
+    sos_pass<L>(sos, e, total, true);
+    for (int c = 0; c < L; ++c)
+        for (std::size_t t = 0; t < n; ++t) y[c][t] = e[L * (pad + t) + c];
+}
+
+// filtfilt over each run of finite values of L series x[c][0, n), into y[c]
+// (which may be x[c]); a run of one value is kept, and NaN stays NaN. The
+// series must be finite at the same samples (the axes of one marker's d):
+// the runs are x[0]'s. Filtered together, they come out the same bit for
+// bit as one by one.
+template <int L>
+void filtfilt_runs(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
+                   double* const (&y)[L], std::vector<double>& work) {
     std::size_t i = 0;
     while (i < n) {
         if (!std::isfinite(x[0][i])) {
+            for (int c = 0; c < L; ++c) y[c][i] = kNaN;
             ++i;
             continue;
         }
         std::size_t j = i;
         while (j < n && std::isfinite(x[0][j])) ++j;
-        const std::size_t len = j - i;
-        if (len >= 2) {
-            // As filtfilt_run, per series.
-            const std::size_t pad = std::min(pad_max, len - 1), total = len + 2 * pad;
-            work.resize(3 * total);
-            double* e = work.data();
-            for (int c = 0; c < 3; ++c) {
-                const double* r = x[c] + i;
-                for (std::size_t t = 0; t < pad; ++t) {
-                    e[3 * t + c] = 2.0 * r[0] - r[pad - t];
-                    e[3 * (pad + len + t) + c] = 2.0 * r[len - 1] - r[len - 2 - t];
-                }
-                for (std::size_t t = 0; t < len; ++t) e[3 * (pad + t) + c] = r[t];
-            }
-            sos_pass3(sos, e, total, false);
-            sos_pass3(sos, e, total, true);
-            for (int c = 0; c < 3; ++c)
-                for (std::size_t t = 0; t < len; ++t) x[c][i + t] = e[3 * (pad + t) + c];
+        if (j - i >= 2) {
+            const double* xr[L];
+            double* yr[L];
+            for (int c = 0; c < L; ++c) xr[c] = x[c] + i, yr[c] = y[c] + i;
+            filtfilt_run<L>(sos, xr, j - i, yr, work);
+        } else {
+            for (int c = 0; c < L; ++c) y[c][i] = x[c][i];
         }
         i = j;
     }
@@ -187,7 +149,9 @@ std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double ra
                                          int order) {
     check_butterworth(rate, cutoff_hz, order);
     std::vector<double> y(x.size()), work;
-    filtfilt_runs(butterworth_sections(rate, cutoff_hz, order), x.data(), x.size(), y.data(), work);
+    const double* const in[1] = {x.data()};
+    double* const out[1] = {y.data()};
+    filtfilt_runs<1>(butterworth_sections(rate, cutoff_hz, order), in, x.size(), out, work);
     return y;
 }
 
@@ -289,7 +253,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order) : std::vector<Biquad>{};
     // x[0, nf) smoothed in place; work: scratch.
     auto smooth = [&](double* x, std::vector<double>& work) {
-        if (butter) return filtfilt_runs(sos, x, nf, x, work);
+        if (butter) {
+            double* const series[1] = {x};
+            return filtfilt_runs<1>(sos, series, nf, series, work);
+        }
         work.assign(x, x + nf);
         const std::vector<double> y = smooth_series(work, kernel, k, o.savgol_order);
         std::copy(y.begin(), y.end(), x);
@@ -664,7 +631,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                         for (std::size_t f = 0; f < nf; ++f)
                             if (!std::isfinite(x[c][f]))
                                 buf.bridge.push_back({x[c] + f, window_mean(x[c], nf, f, std::max(k, 2))});
-                    filtfilt_runs3(sos, x, nf, buf.work);
+                    filtfilt_runs<3>(sos, x, nf, x, buf.work);
                     for (const auto& [at, v] : buf.bridge) *at = v;
                 }
                 // Summed here, not in change_of, which the other threads' blocks share cache lines with.
