@@ -134,17 +134,19 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     const Eigen::Index n_obs = 3 * static_cast<Eigen::Index>(obs.size());
     const Eigen::Index kk = std::min<Eigen::Index>(md.basis.cols(), n_obs - 1);
     if (kk < 1) return false;
-    // The basis rows of the observed neighbors and the factorization of the
-    // ridge normal matrix depend only on which neighbors are observed: a
-    // gap fills frame after frame with the same ones, so they are kept per
-    // thread (keyed by model, marker and observed set), computed once.
+    // The ridge fit is linear in the observed local coordinates y:
+    // z_i = mean_i + M y, M = B_i (U^T U + lambda I)^-1 U^T (3 by n_obs; U
+    // the basis rows of the observed neighbors, B_i the target's). M depends
+    // only on the target and on which neighbors are observed: a gap fills
+    // frame after frame with the same ones, so it is kept per thread (keyed
+    // by model, marker, target and observed set), computed once.
     struct Factor {
-        Eigen::MatrixXd u;                   // n_obs by kk
-        Eigen::LDLT<Eigen::MatrixXd> ldlt;  // of u^T u + lambda I
+        Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> m;
     };
     auto& cache = factor_cache<Factor>(id_, 1024);
     const bool cacheable = nb.size() <= 32 && j < (1 << 24);
-    const std::uint64_t key = (static_cast<std::uint64_t>(j) << 32) | mask;
+    const std::uint64_t key =
+            (static_cast<std::uint64_t>(target) << 56) | (static_cast<std::uint64_t>(j) << 32) | mask;
     Factor local;
     Factor* fac = nullptr;
     if (cacheable) {
@@ -153,19 +155,20 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     }
     if (!fac) {
         fac = cacheable ? &cache[key] : &local;
-        fac->u.resize(n_obs, kk);
+        Eigen::MatrixXd u(n_obs, kk);
         for (std::size_t t = 0; t < obs.size(); ++t)
-            fac->u.middleRows(3 * static_cast<Eigen::Index>(t), 3) = md.basis.block(3 * obs[t], 0, 3, kk);
-        fac->ldlt.compute(fac->u.transpose() * fac->u + md.lambda * Eigen::MatrixXd::Identity(kk, kk));
+            u.middleRows(3 * static_cast<Eigen::Index>(t), 3) = md.basis.block(3 * obs[t], 0, 3, kk);
+        const Eigen::LDLT<Eigen::MatrixXd> ldlt(u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk));
+        fac->m.noalias() = md.basis.block(3 * target, 0, 3, kk) * ldlt.solve(u.transpose());
     }
-    thread_local Eigen::VectorXd y, coef;
+    thread_local Eigen::VectorXd y;
     y.resize(n_obs);
     for (std::size_t t = 0; t < obs.size(); ++t) {
         const Eigen::Vector3d zk = r.transpose() * (at3(positions, nb[obs[t]]) - at3(positions, j));
         y.segment<3>(3 * static_cast<Eigen::Index>(t)) = zk - md.mean.segment<3>(3 * obs[t]);
     }
-    coef = fac->ldlt.solve(fac->u.transpose() * y);
-    const Eigen::Vector3d zi = md.mean.segment<3>(3 * target) + md.basis.block(3 * target, 0, 3, kk) * coef;
+    Eigen::Vector3d zi = md.mean.segment<3>(3 * target);
+    for (int c = 0; c < 3; ++c) zi(c) += fac->m.row(c).dot(y);
     *out = at3(positions, j) + r * zi;
     return true;
 }
@@ -296,7 +299,7 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
 
 GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
                      int threads, double variance, std::size_t max_frames)
-    : stabilize_(stabilize) {
+    : stabilize_(stabilize), id_(next_model_id()) {
     const std::size_t nf = take.num_frames(), mm = cols.size();
     std::vector<std::size_t> complete;
     for (std::size_t f = 0; f < nf; ++f) {
@@ -372,10 +375,12 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     }
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
-    thread_local Eigen::VectorXd y, z, sol;
+    // x: the observed markers in the mean pose's frame (0 where unobserved);
+    // miss: the unobserved coordinates, the target's among them.
+    thread_local Eigen::VectorXd x, y, z, sol;
     thread_local Eigen::MatrixXd g, u;
     thread_local std::vector<Eigen::Index> miss;
-    y.setZero(3 * mm);
+    x.setZero(3 * mm);
     miss.clear();
     Eigen::Index observed = 0, at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
@@ -385,48 +390,30 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             continue;
         }
         ++observed;
-        const Eigen::Vector3d xk = rot * at3(p, static_cast<int>(k)) + tr;
-        for (int c = 0; c < 3; ++c) {
-            const Eigen::Index r = 3 * k + c;
-            y(r) = (xk(c) - mean_(r)) / sd_(r) * w(r);
-        }
+        x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
     }
     const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), 3 * observed - 1);
     if (kk < 1) return false;
+    // The standardized, weighted coordinates y (0 where unobserved).
+    auto standardized = [&] {
+        y.setZero(3 * mm);
+        for (Eigen::Index k = 0; k < mm; ++k)
+            if (k != i && finite3(p + 3 * k))
+                for (Eigen::Index r = 3 * k; r < 3 * k + 3; ++r) y(r) = (x(r) - mean_(r)) / sd_(r) * w(r);
+    };
     // Least squares for the coefficients c on the observed rows of the
-    // basis V (kk by 3M), then x = V^T c at the target's rows. V's rows are
+    // basis V (kk by 3M), then y = V^T c at the target's rows. V's rows are
     // orthonormal, so the normal matrix is I - U U^T, U = V at the m
     // unobserved coordinates (the target's among them), and by Woodbury
-    // x = s at the target, where (I - U^T U) s = U^T V y. With the
+    // y = s at the target, where (I - U^T U) s = U^T V y. With the
     // projection P = V^T V (kept per marker), U^T U = P[miss, miss] and
     // U^T V y = P[miss, :] y: an m by m solve from m rows of P, whatever
     // the rest of the frame holds. Unless the unobserved rows carry a
     // component that system is well conditioned; where they do, the
     // pivoted QR of the observed rows decides.
     const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
-    z.resize(nmiss);
-    g.resize(nmiss, nmiss);
-    if (kk == vt.rows()) {
-        const Eigen::MatrixXd& proj = proj_[i];  // symmetric: column r is row r
-        for (Eigen::Index r = 0; r < nmiss; ++r) {
-            const auto col = proj.col(miss[static_cast<std::size_t>(r)]);
-            z(r) = col.dot(y);
-            for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -col(miss[static_cast<std::size_t>(q)]);
-        }
-    } else {
-        u.resize(kk, nmiss);
-        for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
-        z.noalias() = u.transpose() * (vt.topRows(kk) * y);
-        g.noalias() = -u.transpose() * u;
-    }
-    g.diagonal().array() += 1.0;
-    thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
-    llt.compute(g);
-    Eigen::Vector3d xi;
-    if (llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3) {
-        sol = llt.solve(z);
-        xi = sol.segment<3>(at_target);
-    } else {
+    Eigen::Vector3d yi;  // the target's standardized, weighted coordinates
+    auto by_qr = [&] {
         std::vector<Eigen::Index> obs;
         for (Eigen::Index k = 0; k < mm; ++k)
             if (k != i && finite3(p + 3 * k))
@@ -438,11 +425,87 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             yo(static_cast<Eigen::Index>(r)) = y(obs[r]);
         }
         const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
-        for (int c = 0; c < 3; ++c) xi(c) = vt.col(3 * i + c).head(kk).dot(coef);
-    }
-    for (int c = 0; c < 3; ++c) {
-        const Eigen::Index col = 3 * i + c;
-        xi(c) = xi(c) / w(col) * sd_(col) + mean_(col);
+        for (int c = 0; c < 3; ++c) yi(c) = vt.col(3 * i + c).head(kk).dot(coef);
+    };
+    // Back from standardized, weighted coordinates to the mean pose's frame.
+    auto unscaled = [&](const Eigen::Vector3d& v) {
+        Eigen::Vector3d xi;
+        for (int c = 0; c < 3; ++c) {
+            const Eigen::Index col = 3 * i + c;
+            xi(c) = v(c) / w(col) * sd_(col) + mean_(col);
+        }
+        return xi;
+    };
+    Eigen::Vector3d xi;
+    if (kk == vt.rows()) {
+        // That solution is linear in x: xi = A x + b, where
+        // A = D_i [(I - P[miss, miss])^-1]_target P[miss, obs] D_obs^-1
+        // (3 by 3M, 0 at the unobserved columns; D the standardization and
+        // weighting) depends only on which markers are unobserved. A gap
+        // fills frame after frame with the same ones, so A and b are kept
+        // per thread (keyed by model, marker and unobserved set), and each
+        // estimate is three dot products.
+        struct Affine {
+            std::vector<Eigen::Index> miss;
+            bool ok = false;  // false: the QR path
+            Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> a;  // rows contiguous: three dot products
+            Eigen::Vector3d b;
+        };
+        std::uint64_t key = id_ * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(i);
+        for (const Eigen::Index r : miss) key = (key ^ static_cast<std::uint64_t>(r)) * 0x100000001B3ull;
+        auto& cache = factor_cache<Affine>(0, std::clamp<std::size_t>((8u << 20) / (72 * static_cast<std::size_t>(mm)),
+                                                                       64, 4096));
+        Affine* fit = nullptr;
+        if (const auto it = cache.find(key); it != cache.end() && it->second.miss == miss) fit = &it->second;
+        if (!fit) {
+            fit = &cache[key];
+            fit->miss = miss;
+            const Eigen::MatrixXd& proj = proj_[i];  // symmetric: column r is row r
+            g.resize(nmiss, nmiss);
+            for (Eigen::Index r = 0; r < nmiss; ++r)
+                for (Eigen::Index q = 0; q < nmiss; ++q)
+                    g(q, r) = -proj(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
+            g.diagonal().array() += 1.0;
+            thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+            llt.compute(g);
+            fit->ok = llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3;
+            if (fit->ok) {
+                // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.
+                Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
+                for (int c = 0; c < 3; ++c) e(at_target + c, c) = 1.0;
+                const Eigen::MatrixXd rows = llt.solve(e);  // nmiss by 3
+                fit->a.setZero(3, 3 * mm);
+                for (Eigen::Index r = 0; r < nmiss; ++r)
+                    fit->a.noalias() += rows.row(r).transpose() * proj.col(miss[static_cast<std::size_t>(r)]).transpose();
+                for (const Eigen::Index r : miss) fit->a.col(r).setZero();
+                for (Eigen::Index r = 0; r < 3 * mm; ++r) fit->a.col(r) *= w(r) / sd_(r);
+                for (int c = 0; c < 3; ++c) fit->a.row(c) *= sd_(3 * i + c) / w(3 * i + c);
+                fit->b = mean_.segment<3>(3 * i).transpose() - fit->a * mean_.transpose();
+            }
+        }
+        if (fit->ok) {
+            for (int c = 0; c < 3; ++c) xi(c) = fit->a.row(c).dot(x) + fit->b(c);
+        } else {
+            standardized();
+            by_qr();
+            xi = unscaled(yi);
+        }
+    } else {
+        standardized();
+        u.resize(kk, nmiss);
+        for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
+        z.noalias() = u.transpose() * (vt.topRows(kk) * y);
+        g.noalias() = -u.transpose() * u;
+        g.diagonal().array() += 1.0;
+        thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+        llt.compute(g);
+        if (llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3) {
+            sol = llt.solve(z);
+            yi = sol.segment<3>(at_target);
+        } else {
+            by_qr();
+        }
+        xi = unscaled(yi);
     }
     *out = rot.transpose() * (xi - tr);
     return true;

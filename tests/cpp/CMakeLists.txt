@@ -10,6 +10,7 @@ add_executable(facecap_tests
   test_marker_mesh.cpp
   test_local_coords.cpp
   test_gap_filling.cpp
+  test_fill_models.cpp
   test_denoising.cpp
   test_labeling.cpp
   test_deformation.cpp

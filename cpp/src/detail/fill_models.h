@@ -35,13 +35,16 @@ public:
     /// The mean of predict_from over i's present neighbors (Eq. 3 with PCA).
     int predict(int i, const double* positions, Eigen::Vector3d* out) const;
 
-private:
     struct Model {
         bool ok = false;
         Eigen::VectorXd mean;  // 3 |N_j|
         Eigen::MatrixXd basis; // 3 |N_j| by K
         double lambda = 0.0;
     };
+    /// Marker j's model (for tests).
+    const Model& model(int j) const { return models_[static_cast<std::size_t>(j)]; }
+
+private:
     const LocalPredictor* pred_;
     std::vector<Model> models_;
     // Tells this model's factorizations apart in the per-thread cache of
@@ -65,6 +68,15 @@ public:
     /// Marker i from the present markers of `positions` (#M by 3, mesh order).
     bool predict(int i, const double* positions, Eigen::Vector3d* out) const;
 
+    /// The model (for tests): marker i's basis (K by 3M, transposed) and
+    /// column weights, the coordinates' means and standard deviations, the
+    /// pose every frame is brought to with `stabilize`.
+    const Eigen::MatrixXd& basis(int i) const { return basis_[static_cast<std::size_t>(i)]; }
+    const Eigen::RowVectorXd& weight(int i) const { return weight_[static_cast<std::size_t>(i)]; }
+    const Eigen::RowVectorXd& mean() const { return mean_; }
+    const Eigen::RowVectorXd& scale() const { return sd_; }
+    const Eigen::Matrix3Xd& mean_pose() const { return mean_pose_; }
+
 private:
     bool ok_ = false;
     bool stabilize_;
@@ -73,6 +85,8 @@ private:
     std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
     std::vector<Eigen::MatrixXd> proj_;   // per marker: 3M by 3M, basis_^T basis_
     std::vector<Eigen::RowVectorXd> weight_;
+    // Tells this model's solutions apart in the per-thread cache of predict.
+    std::uint64_t id_;
 };
 
 /// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear

@@ -1,0 +1,170 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl tests: the fill's PCA models (detail/fill_models.h) against
+// their definitions, the least-squares fits written out, on real data.
+#include <gtest/gtest.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <vector>
+
+#include "detail/fill_models.h"
+#include "facecap_pcl/io/io.h"
+#include "facecap_pcl/local_coords.h"
+
+namespace facecap_pcl {
+namespace {
+
+Take jaw() { return io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm"); }
+
+// Frame f of `take` in mesh order, with the markers of `missing` set to NaN.
+std::vector<double> frame_without(const Take& take, const std::vector<int>& cols, std::size_t f,
+                                  const std::vector<int>& missing) {
+    std::vector<double> pos;
+    gather_frame(take, cols, f, pos);
+    for (const int k : missing)
+        for (int c = 0; c < 3; ++c) pos[3 * static_cast<std::size_t>(k) + c] = std::nan("");
+    return pos;
+}
+
+// GlobalPca::predict written out: bring the present markers (the target
+// left out) onto the mean pose, standardize and weight them, fit the
+// components to them by least squares (pivoted QR), rebuild the target.
+Eigen::Vector3d global_pca_definition(const detail::GlobalPca& model, bool stabilize, int i, const double* p) {
+    const Eigen::Index mm = model.mean_pose().cols();
+    Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+    std::vector<Eigen::Index> obs;
+    for (Eigen::Index k = 0; k < mm; ++k)
+        if (k != i && std::isfinite(p[3 * k])) obs.push_back(k);
+    if (stabilize) {
+        Eigen::Matrix3Xd src(3, obs.size()), dst(3, obs.size());
+        for (std::size_t q = 0; q < obs.size(); ++q) {
+            src.col(q) = Eigen::Map<const Eigen::Vector3d>(p + 3 * obs[q]);
+            dst.col(q) = model.mean_pose().col(obs[q]);
+        }
+        EXPECT_TRUE(fit_rigid(src, dst, &rot, &tr));
+    }
+    const Eigen::MatrixXd& vt = model.basis(i);
+    const Eigen::RowVectorXd& w = model.weight(i);
+    const Eigen::Index rows = 3 * static_cast<Eigen::Index>(obs.size());
+    Eigen::MatrixXd v(rows, vt.rows());
+    Eigen::VectorXd y(rows);
+    for (std::size_t q = 0; q < obs.size(); ++q) {
+        const Eigen::Vector3d x = rot * Eigen::Map<const Eigen::Vector3d>(p + 3 * obs[q]) + tr;
+        for (int c = 0; c < 3; ++c) {
+            const Eigen::Index r = 3 * obs[q] + c, at = 3 * static_cast<Eigen::Index>(q) + c;
+            v.row(at) = vt.col(r).transpose();
+            y(at) = (x(c) - model.mean()(r)) / model.scale()(r) * w(r);
+        }
+    }
+    const Eigen::VectorXd coef = v.colPivHouseholderQr().solve(y);
+    Eigen::Vector3d xi;
+    for (int c = 0; c < 3; ++c) {
+        const Eigen::Index r = 3 * i + c;
+        xi(c) = vt.col(r).dot(coef) / w(r) * model.scale()(r) + model.mean()(r);
+    }
+    return rot.transpose() * (xi - tr);
+}
+
+// The estimates are kept per unobserved set: the same sets come back at
+// other frames and for other targets, so that the kept solutions are used,
+// and each must still be the fit to that frame, of that target.
+TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
+    const Take take = jaw();
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const int mm = static_cast<int>(cols.size());
+    std::mt19937 rng(7);
+    for (const bool stabilize : {false, true}) {
+        const detail::GlobalPca model(take, cols, mesh, stabilize, 2);
+        ASSERT_TRUE(model.ok());
+        // A few unobserved sets, each used for several targets and frames.
+        std::vector<std::vector<int>> sets;
+        for (int s = 0; s < 6; ++s) {
+            std::vector<int> all(static_cast<std::size_t>(mm));
+            for (int k = 0; k < mm; ++k) all[static_cast<std::size_t>(k)] = k;
+            std::shuffle(all.begin(), all.end(), rng);
+            sets.emplace_back(all.begin(), all.begin() + s);  // 0 to 5 other markers missing
+        }
+        std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1);
+        std::uniform_int_distribution<int> marker(0, mm - 1);
+        int checked = 0;
+        double worst = 0.0;
+        for (int rep = 0; rep < 3; ++rep)
+            for (const std::vector<int>& missing : sets)
+                for (int t = 0; t < 4; ++t) {
+                    const int i = t < 2 || missing.empty() ? marker(rng) : missing[static_cast<std::size_t>(t) % missing.size()];
+                    const std::size_t f = frame(rng);
+                    const std::vector<double> pos = frame_without(take, cols, f, missing);
+                    Eigen::Vector3d got;
+                    ASSERT_TRUE(model.predict(i, pos.data(), &got));
+                    const Eigen::Vector3d want = global_pca_definition(model, stabilize, i, pos.data());
+                    worst = std::max(worst, (got - want).norm());
+                    ++checked;
+                }
+        EXPECT_EQ(checked, 72);
+        EXPECT_LT(worst, 1e-6) << "stabilize " << stabilize;
+    }
+}
+
+// LocalPca::predict_from written out: the ridge fit of j's components to
+// the observed local coordinates of its other neighbors, in j's frame.
+TEST(FillModels, LocalPcaIsTheRidgeFitOfItsComponents) {
+    const Take take = jaw();
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const LocalPredictor pred(mesh, FrameMethod::kFit, NeighborWeighting::kResidual);
+    const detail::LocalPca pca(take, cols, pred, 2);
+    std::mt19937 rng(11);
+    std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1);
+    int checked = 0;
+    double worst = 0.0;
+    for (int j = 0; j < static_cast<int>(cols.size()); ++j) {
+        const detail::LocalPca::Model& md = pca.model(j);
+        if (!md.ok) continue;
+        const std::vector<int>& nb = mesh.neighbors(static_cast<std::size_t>(j));
+        if (nb.size() < 4) continue;
+        // Two neighbors missing, a and b: a as the target with b missing,
+        // then b with a missing (one observed set, two targets), each twice,
+        // at two frames.
+        for (std::size_t t = 0; t < nb.size(); ++t)
+            for (int rep = 0; rep < 4; ++rep) {
+                const int a = nb[t], b = nb[(t + 1) % nb.size()];
+                const int i = rep % 2 ? b : a, gone = rep % 2 ? a : b;
+                const std::vector<double> pos = frame_without(take, cols, frame(rng), {i, gone});
+                Eigen::Vector3d got;
+                ASSERT_TRUE(pca.predict_from(j, i, pos.data(), &got));
+                Eigen::Matrix3d r;
+                ASSERT_TRUE(pred.relative_rotation(j, pos.data(), &r, i));
+                std::vector<std::size_t> obs;
+                std::size_t target = 0;
+                for (std::size_t k = 0; k < nb.size(); ++k) {
+                    if (nb[k] == i) target = k;
+                    else if (std::isfinite(pos[3 * static_cast<std::size_t>(nb[k])])) obs.push_back(k);
+                }
+                const Eigen::Index kk = std::min<Eigen::Index>(md.basis.cols(), 3 * static_cast<Eigen::Index>(obs.size()) - 1);
+                Eigen::MatrixXd u(3 * obs.size(), kk);
+                Eigen::VectorXd y(3 * obs.size());
+                const Eigen::Map<const Eigen::Vector3d> pj(pos.data() + 3 * j);
+                for (std::size_t q = 0; q < obs.size(); ++q) {
+                    const Eigen::Index at = 3 * static_cast<Eigen::Index>(q), k = 3 * static_cast<Eigen::Index>(obs[q]);
+                    u.middleRows(at, 3) = md.basis.block(k, 0, 3, kk);
+                    y.segment<3>(at) = r.transpose() * (Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * nb[obs[q]]) - pj) -
+                                       md.mean.segment<3>(k);
+                }
+                const Eigen::MatrixXd normal = u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk);
+                const Eigen::VectorXd coef = normal.llt().solve(u.transpose() * y);
+                const Eigen::Index ti = 3 * static_cast<Eigen::Index>(target);
+                const Eigen::Vector3d want = pj + r * (md.mean.segment<3>(ti) + md.basis.block(ti, 0, 3, kk) * coef);
+                worst = std::max(worst, (got - want).norm());
+                ++checked;
+            }
+    }
+    EXPECT_GT(checked, 100);
+    EXPECT_LT(worst, 1e-6);
+}
+
+}  // namespace
+}  // namespace facecap_pcl
