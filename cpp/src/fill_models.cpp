@@ -460,11 +460,13 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         if (!fit) {
             fit = &cache[key];
             fit->miss = miss;
-            const Eigen::MatrixXd& proj = proj_[i];  // symmetric: column r is row r
+            // P's unobserved rows (P is symmetric: its columns, contiguous).
+            thread_local Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> pm;
+            pm.resize(nmiss, 3 * mm);
+            for (Eigen::Index r = 0; r < nmiss; ++r) pm.row(r) = proj_[i].col(miss[static_cast<std::size_t>(r)]).transpose();
             g.resize(nmiss, nmiss);
             for (Eigen::Index r = 0; r < nmiss; ++r)
-                for (Eigen::Index q = 0; q < nmiss; ++q)
-                    g(q, r) = -proj(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
+                for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -pm(r, miss[static_cast<std::size_t>(q)]);
             g.diagonal().array() += 1.0;
             thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
             llt.compute(g);
@@ -474,9 +476,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
                 Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
                 for (int c = 0; c < 3; ++c) e(at_target + c, c) = 1.0;
                 const Eigen::MatrixXd rows = llt.solve(e);  // nmiss by 3
-                fit->a.setZero(3, 3 * mm);
-                for (Eigen::Index r = 0; r < nmiss; ++r)
-                    fit->a.noalias() += rows.row(r).transpose() * proj.col(miss[static_cast<std::size_t>(r)]).transpose();
+                fit->a.noalias() = rows.transpose() * pm;
                 for (const Eigen::Index r : miss) fit->a.col(r).setZero();
                 for (Eigen::Index r = 0; r < 3 * mm; ++r) fit->a.col(r) *= w(r) / sd_(r);
                 for (int c = 0; c < 3; ++c) fit->a.row(c) *= sd_(3 * i + c) / w(3 * i + c);
