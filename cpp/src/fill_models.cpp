@@ -2,6 +2,8 @@
 // facecap_pcl: gap-fill models beside the local estimate.
 #include "detail/fill_models.h"
 
+#include "detail/rotations.h"
+
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -281,18 +283,17 @@ void fill_rigid(const Take& in, Take& out, const MarkerMesh& mesh, const std::ve
 
 namespace {
 
-// The rigid transform taking the present markers of `p` onto `pose`.
-bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d* r, Eigen::Vector3d* t) {
-    std::vector<int> ids;
-    for (Eigen::Index i = 0; i < pose.cols(); ++i)
-        if (finite3(p + 3 * i)) ids.push_back(static_cast<int>(i));
-    if (ids.size() < 3) return false;
-    Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
-    for (std::size_t k = 0; k < ids.size(); ++k) {
-        src.col(k) = at3(p, ids[k]);
-        dst.col(k) = pose.col(ids[k]);
-    }
-    return fit_rigid(src, dst, r, t);
+// The rigid transform taking the present markers of `p` other than `skip`
+// onto `pose`.
+bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d* r, Eigen::Vector3d* t,
+                 Eigen::Index skip = -1) {
+    thread_local std::vector<Eigen::Index> ids;
+    ids.clear();
+    for (Eigen::Index k = 0; k < pose.cols(); ++k)
+        if (k != skip && finite3(p + 3 * k)) ids.push_back(k);
+    return fit_rigid_pairs(
+            ids.size(), [&](std::size_t k) { return Eigen::Vector3d(at3(p, static_cast<int>(ids[k]))); },
+            [&](std::size_t k) { return Eigen::Vector3d(pose.col(ids[k])); }, r, t);
 }
 
 }  // namespace
@@ -367,12 +368,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     const Eigen::Index mm = mean_pose_.cols();
     Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
     Eigen::Vector3d tr = Eigen::Vector3d::Zero();
-    if (stabilize_) {
-        thread_local std::vector<double> q;
-        q.assign(p, p + 3 * mm);
-        for (int c = 0; c < 3; ++c) q[3 * i + c] = std::nan("");
-        if (!fit_to_pose(q.data(), mean_pose_, &rot, &tr)) return false;
-    }
+    if (stabilize_ && !fit_to_pose(p, mean_pose_, &rot, &tr, i)) return false;
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
     // x: the observed markers in the mean pose's frame (0 where unobserved);

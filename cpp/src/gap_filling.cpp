@@ -15,6 +15,7 @@
 #include <stdexcept>
 
 #include "detail/fill_models.h"
+#include "detail/rotations.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {
@@ -134,18 +135,18 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         double wsum = 0.0;
         for (const long e : {ends.e0, ends.e1}) {
             if (e < 0) continue;
-            std::vector<int> donors;
+            thread_local std::vector<int> donors;
+            donors.clear();
             for (int k : mesh.neighbors(i))
                 if (finite3(p + 3 * k) && here[static_cast<std::size_t>(e) * nm + cols[k]]) donors.push_back(k);
-            if (donors.size() < 3) continue;
-            Eigen::Matrix3Xd src(3, donors.size()), dst(3, donors.size());
-            for (std::size_t k = 0; k < donors.size(); ++k) {
-                src.col(k) = take.at(static_cast<std::size_t>(e), cols[donors[k]]);
-                dst.col(k) = Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k]);
-            }
             Eigen::Matrix3d rot;
             Eigen::Vector3d tr;
-            if (!fit_rigid(src, dst, &rot, &tr)) continue;
+            if (!detail::fit_rigid_pairs(
+                        donors.size(),
+                        [&](std::size_t k) { return Eigen::Vector3d(take.at(static_cast<std::size_t>(e), cols[donors[k]])); },
+                        [&](std::size_t k) { return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k])); },
+                        &rot, &tr))
+                continue;
             const Eigen::Vector3d moved = rot * take.at(static_cast<std::size_t>(e), cols[i]) + tr;
             // Linear blend across the gap: the nearer end counts more.
             const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);

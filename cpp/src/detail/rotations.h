@@ -18,5 +18,30 @@ namespace detail {
 void fit_rotations(std::size_t n, const Eigen::Matrix3d* h, const double* bound, Eigen::Matrix3d* r,
                    std::uint8_t* ok);
 
+/// fit_rigid for the n point pairs src(k) -> dst(k) (k < n; finite), without
+/// copying them into matrices: the rotation and translation taking the
+/// src points onto the dst points in the least-squares sense.
+template <class Src, class Dst>
+bool fit_rigid_pairs(std::size_t n, const Src& src, const Dst& dst, Eigen::Matrix3d* r, Eigen::Vector3d* t) {
+    if (n < 3) return false;
+    Eigen::Vector3d cs = Eigen::Vector3d::Zero(), cd = Eigen::Vector3d::Zero();
+    for (std::size_t k = 0; k < n; ++k) cs += src(k), cd += dst(k);
+    cs /= static_cast<double>(n);
+    cd /= static_cast<double>(n);
+    Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
+    double g = 0.0;
+    for (std::size_t k = 0; k < n; ++k) {
+        const Eigen::Vector3d a = src(k) - cs, b = dst(k) - cd;
+        h.noalias() += a * b.transpose();
+        g += a.squaredNorm() + b.squaredNorm();
+    }
+    const double bound = 0.5 * g;
+    std::uint8_t ok = 0;
+    fit_rotations(1, &h, &bound, r, &ok);
+    if (!ok) return false;
+    *t = cd - *r * cs;
+    return true;
+}
+
 }  // namespace detail
 }  // namespace facecap_pcl
