@@ -372,6 +372,20 @@ LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
         }
         first_.push_back(static_cast<int>(flat_.size()));
     }
+    // The same entries by the marker they name (a counting sort: j stays ascending).
+    const std::size_t m = mesh.num_markers();
+    into_first_.assign(m + 1, 0);
+    for (const int k : flat_) ++into_first_[static_cast<std::size_t>(k) + 1];
+    for (std::size_t i = 0; i < m; ++i) into_first_[i + 1] += into_first_[i];
+    into_flat_.resize(flat_.size());
+    into_j_.resize(flat_.size());
+    std::vector<int> next(into_first_.begin(), into_first_.end() - 1);
+    for (std::size_t j = 0; j < m; ++j)
+        for (int at = first_[j]; at < first_[j + 1]; ++at) {
+            const int slot = next[static_cast<std::size_t>(flat_[static_cast<std::size_t>(at)])]++;
+            into_flat_[static_cast<std::size_t>(slot)] = at;
+            into_j_[static_cast<std::size_t>(slot)] = static_cast<int>(j);
+        }
 }
 
 int LocalPredictor::present_neighbors(int i, const double* positions) const {
@@ -714,13 +728,11 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     // cur and present: the current offsets from j and whether they are
     // there, beside the reference offsets (at first_[j] + t).
-    thread_local std::vector<double> sum, wsum, cur, bound;
+    thread_local std::vector<double> cur, bound;
     thread_local std::vector<std::uint8_t> present, ok;
     thread_local std::vector<FitSums> sums;
     thread_local std::vector<Eigen::Matrix3d> hs, rs;
     thread_local std::vector<int> fit_of;  // per j: its fit's index in hs, or -1
-    sum.assign(3 * m, 0.0);
-    wsum.assign(m, 0.0);
     cur.resize(offsets_.size());
     present.resize(flat_.size());
     sums.resize(m);
@@ -739,8 +751,9 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
         bool needed = false;
         for (int t = 0; t < deg && !needed; ++t) needed = !want || want[nb[t]];
         if (!needed) continue;
-        FitSums& fs = sums[j];
-        fs = FitSums();
+        // Summed in a local, kept in registers (the sums in `sums` could
+        // alias cur, and each += would go through memory), then stored.
+        FitSums fs;
         for (int t = 0; t < deg; ++t) {
             const double* pq = positions + 3 * nb[t];
             std::uint8_t& here = present[static_cast<std::size_t>(first_[j] + t)];
@@ -750,6 +763,7 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
             for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
             fs.add(ref + 3 * t, b);
         }
+        sums[j] = fs;
         if (fs.used < 2) continue;
         fit_of[j] = static_cast<int>(hs.size());
         hs.push_back(fs.h);
@@ -758,21 +772,30 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
     rs.resize(hs.size());
     ok.resize(hs.size());
     detail::fit_rotations(hs.size(), hs.data(), bound.data(), rs.data(), ok.data());
-    for (std::size_t j = 0; j < m; ++j) {
-        if (fit_of[j] < 0 || !ok[static_cast<std::size_t>(fit_of[j])]) continue;
-        const double* pj = positions + 3 * j;
-        const int* nb = flat_.data() + first_[j];
-        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
-        const int deg = first_[j + 1] - first_[j];
-        const FitSums& fs = sums[j];
-        const Eigen::Matrix3d& r = rs[static_cast<std::size_t>(fit_of[j])];
-        const double full_trace = weighted ? fs.h.cwiseProduct(r.transpose()).sum() : 0.0;
-        for (int t = 0; t < deg; ++t) {
-            const int i = nb[t];
-            if (want && !want[i]) continue;
-            const bool here = present[static_cast<std::size_t>(first_[j] + t)];
-            const double* a = ref + 3 * t;
-            const double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
+    // trace(h r) of each neighborhood's fit, for the residual weights.
+    thread_local std::vector<double> full_trace;
+    full_trace.assign(m, 0.0);
+    if (weighted)
+        for (std::size_t j = 0; j < m; ++j)
+            if (fit_of[j] >= 0 && ok[static_cast<std::size_t>(fit_of[j])])
+                full_trace[j] = sums[j].h.cwiseProduct(rs[static_cast<std::size_t>(fit_of[j])].transpose()).sum();
+    // Per target i, the estimates of the neighborhoods it belongs to, summed
+    // in ascending j (the order in which they were added to i's sums when
+    // the loop ran over j), in registers rather than in memory.
+    for (std::size_t i = 0; i < m; ++i) {
+        if (want && !want[i]) continue;
+        double sum[3] = {0.0, 0.0, 0.0}, wsum = 0.0;
+        int count = 0;
+        for (int q = into_first_[i]; q < into_first_[i + 1]; ++q) {
+            const std::size_t j = static_cast<std::size_t>(into_j_[static_cast<std::size_t>(q)]);
+            if (fit_of[j] < 0 || !ok[static_cast<std::size_t>(fit_of[j])]) continue;
+            const std::size_t at = static_cast<std::size_t>(into_flat_[static_cast<std::size_t>(q)]);
+            const double* pj = positions + 3 * j;
+            const FitSums& fs = sums[j];
+            const Eigen::Matrix3d& r = rs[static_cast<std::size_t>(fit_of[j])];
+            const bool here = present[at];
+            const double* a = offsets_.data() + 3 * at;
+            const double* b = cur.data() + 3 * at;
             const int n = fs.used - here;
             if (n < 2) continue;
             double ca[3], cb[3], v[3];
@@ -787,7 +810,8 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
                 const double ra[3] = {r(0, 0) * a[0] + r(0, 1) * a[1] + r(0, 2) * a[2],
                                       r(1, 0) * a[0] + r(1, 1) * a[1] + r(1, 2) * a[2],
                                       r(2, 0) * a[0] + r(2, 1) * a[1] + r(2, 2) * a[2]};
-                const double trace_hr = here ? full_trace - (b[0] * ra[0] + b[1] * ra[1] + b[2] * ra[2]) : full_trace;
+                const double trace_hr =
+                        here ? full_trace[j] - (b[0] * ra[0] + b[1] * ra[1] + b[2] * ra[2]) : full_trace[j];
                 const double aai = here ? fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) : fs.aa;
                 const double bbi = here ? fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) : fs.bb;
                 double e2 = 0.0;
@@ -798,17 +822,15 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
                 const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * e2;
                 w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
             }
-            for (int c = 0; c < 3; ++c) {
-                const double est = pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]);
-                sum[3 * static_cast<std::size_t>(i) + static_cast<std::size_t>(c)] += w * est;
-            }
-            wsum[static_cast<std::size_t>(i)] += w;
-            ++counts[i];
+            for (int c = 0; c < 3; ++c)
+                sum[c] += w * (pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]));
+            wsum += w;
+            ++count;
         }
-    }
-    for (std::size_t i = 0; i < m; ++i)
+        counts[i] += count;
         if (counts[i] > 0)
-            for (std::size_t c = 0; c < 3; ++c) out[3 * i + c] = sum[3 * i + c] / wsum[i];
+            for (std::size_t c = 0; c < 3; ++c) out[3 * i + c] = sum[c] / wsum;
+    }
 }
 
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, FrameMethod method) {

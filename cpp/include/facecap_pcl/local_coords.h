@@ -110,6 +110,10 @@ private:
     // first_[j + 1]), with the reference offsets q_k - q_j beside them.
     std::vector<int> first_, flat_;
     std::vector<double> offsets_;
+    // Where each marker is a neighbor: marker i's entries are
+    // into_first_[i] to into_first_[i + 1], each the index into flat_ of an
+    // entry i (at first_[j] + t), in ascending j, and that j.
+    std::vector<int> into_first_, into_flat_, into_j_;
 };
 
 /// Local coordinates of every mesh edge at every frame (Eq. 1):
