@@ -46,6 +46,9 @@ set_source_files_properties(src/detail/kdtree.cpp PROPERTIES COMPILE_OPTIONS "-f
 # vectors never cross a call (qcp_fast is inlined), so GCC's note on the
 # ABI of 32-byte vector arguments does not apply.
 set_source_files_properties(src/local_coords.cpp PROPERTIES COMPILE_OPTIONS "-fno-math-errno;-Wno-psabi")
+# The spike test's sliding windows (window_medians) move values four at a
+# time in the same 32-byte vectors, which never cross a call either.
+set_source_files_properties(src/denoising.cpp PROPERTIES COMPILE_OPTIONS "-Wno-psabi")
 # The wheel's libezc3d.so is found next to the Python package at run time.
 set(FACECAP_EZC3D_PKG_DIR "${FACECAP_EZC3D_PKG_DIR}" PARENT_SCOPE)
 

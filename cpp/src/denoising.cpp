@@ -21,6 +21,116 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
+// Four doubles side by side (GCC's vector extension: AVX2 where the clone
+// for it runs, two SSE2 registers otherwise), their masks and lane indices.
+typedef double D4 __attribute__((vector_size(32)));
+typedef long long I4 __attribute__((vector_size(32)));
+
+[[gnu::always_inline]] inline D4 load4(const double* p) {
+    D4 v;
+    __builtin_memcpy(&v, p, sizeof v);
+    return v;
+}
+[[gnu::always_inline]] inline void store4(double* p, D4 v) { __builtin_memcpy(p, &v, sizeof v); }
+
+// The spike test's windowed medians of one marker's d: per frame f where
+// dc[3 f] is finite (dc: 3 axes per frame, NaN where missing), per axis the
+// median of the present values of frames [f - w, f + w] other than f's own
+// (the mean of the middle two for an even count), into med[3 f, + 3), and
+// the 3-D distance of the sample from it into r[f]; r[f] stays NaN where
+// the sample is missing or fewer than two values are left beside it.
+// Per axis, the window's present values are kept sorted and slid along f,
+// padded with +inf to whole vectors: the counts that find where a value
+// leaves or enters, and the moves that make room or close the gap, take
+// the same vector operations whatever the values are (they are noise, and
+// branches on them would be mispredicted).
+__attribute__((target_clones("avx2", "default"))) void window_medians(const double* dc, std::size_t nf, int w,
+                                                                       double* r, double* med) {
+    constexpr double kInf = std::numeric_limits<double>::infinity();
+    // Room for the 2w + 1 values of a window and one +inf at least, in whole
+    // vectors; one vector of padding before (read, never chosen, by the
+    // insertion) and after (read by the removal).
+    const std::size_t vecs = (2 * static_cast<std::size_t>(w) + 2 + 3) / 4, cap = 4 * vecs;
+    std::array<std::vector<double>, 3> buf;
+    for (std::vector<double>& b : buf) b.assign(cap + 8, kInf);
+    std::size_t held = 0;
+    auto here = [&](std::ptrdiff_t g) {
+        return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && std::isfinite(dc[3 * static_cast<std::size_t>(g)]);
+    };
+    const I4 lane{0, 1, 2, 3};
+    // The count of the window's values below x (the +inf padding never is).
+    auto below = [&](const double* v, double x) {
+        I4 n{0, 0, 0, 0};
+        for (std::size_t k = 0; k < vecs; ++k) n -= (load4(v + 4 * k) < x);
+        return static_cast<std::size_t>(n[0] + n[1] + n[2] + n[3]);
+    };
+    // The window moves on: the value of frame g_out leaves it, that of g_in
+    // enters (each where present); returns, per axis, the rank of frame
+    // g_self's value in the new window.
+    auto advance = [&](std::ptrdiff_t g_out, std::ptrdiff_t g_in, std::ptrdiff_t g_self,
+                       std::size_t (&self_rank)[3]) {
+        const bool out = here(g_out), in = here(g_in), judged = here(g_self);
+        for (std::size_t c = 0; c < 3; ++c) {
+            double* const v = buf[c].data() + 4;
+            const double xo = out ? dc[3 * static_cast<std::size_t>(g_out) + c] : 0.0;
+            const double xi = in ? dc[3 * static_cast<std::size_t>(g_in) + c] : 0.0;
+            const double xs = judged ? dc[3 * static_cast<std::size_t>(g_self) + c] : 0.0;
+            // A count of the values below is additive: one count over the
+            // old window gives all three ranks.
+            std::size_t bi = below(v, xi), bs = below(v, xs);
+            if (out) {
+                const long long bo = static_cast<long long>(below(v, xo));
+                // Close the gap at bo: every entry from it on takes its successor's value.
+                for (std::size_t k = 0; k < vecs; ++k) {
+                    const D4 now = load4(v + 4 * k), next = load4(v + 4 * k + 1);
+                    store4(v + 4 * k, (lane + static_cast<long long>(4 * k)) >= bo ? next : now);
+                }
+                bi -= xo < xi;
+                bs -= xo < xs;
+            }
+            if (in) {
+                // Make room at bi, from the last vector down.
+                const long long at = static_cast<long long>(bi);
+                for (std::size_t k = vecs; k-- > 0;) {
+                    const D4 now = load4(v + 4 * k), prev = load4(v + 4 * k - 1);
+                    const I4 idx = lane + static_cast<long long>(4 * k);
+                    const D4 xv{xi, xi, xi, xi};
+                    store4(v + 4 * k, idx < at ? now : (idx == at ? xv : prev));
+                }
+                bs += xi < xs;
+            }
+            self_rank[c] = bs;
+        }
+        held = held - out + in;
+    };
+    std::size_t self_rank[3];
+    for (std::ptrdiff_t g = 0; g < w; ++g) advance(-1, g, -1, self_rank);
+    for (std::size_t f = 0; f < nf; ++f) {
+        const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
+        advance(sf - w - 1, sf + w, sf, self_rank);
+        r[f] = kNaN;
+        if (!here(sf)) continue;
+        // The window without the sample: fewer than two values leave it unjudged.
+        const std::size_t n = held - 1;
+        if (n < 2) continue;
+        double dev2 = 0.0;
+        for (std::size_t c = 0; c < 3; ++c) {
+            const double* const v = buf[c].data() + 4;
+            const double x = dc[3 * f + c];
+            const std::size_t self = self_rank[c];
+            auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
+            // The true median (the mean of the middle two for an even count):
+            // it changes sign with the axis, which a plain pick would not.
+            const std::size_t half = n / 2;
+            double m = pick(half);
+            if (n % 2 == 0) m = 0.5 * (m + pick(half - 1));
+            med[3 * f + c] = m;
+            dev2 += (x - m) * (x - m);
+        }
+        r[f] = std::sqrt(dev2);
+    }
+}
+
 struct Biquad {
     double b0, b1, b2, a1, a2;
 };
@@ -431,78 +541,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         // Marker i's suspects from its d in canonical axes, dc[3 f + c]
         // (NaN where missing); r, median, valid: scratch.
         auto find_suspects = [&](std::size_t i, const double* dc, std::vector<double>& r,
-                                 std::vector<Eigen::Vector3d>& median, std::vector<double>& valid) {
-            r.assign(nf, kNaN);
-            median.assign(nf, Eigen::Vector3d::Zero());
-            // Per axis, the sorted present values of [f - w, f + w], slid
-            // along f (the first `held` entries of sorted[c]; the three axes
-            // are present together); the median leaves out one copy of the
-            // sample itself. The windows are short: values are moved by
-            // hand, not by vector::insert and erase.
-            std::array<std::vector<double>, 3> sorted;
-            for (std::vector<double>& v : sorted) v.resize(2 * static_cast<std::size_t>(w) + 2);
-            std::size_t held = 0;
-            auto here = [&](std::ptrdiff_t g) {
-                return g >= 0 && g < static_cast<std::ptrdiff_t>(nf) &&
-                       std::isfinite(dc[3 * static_cast<std::size_t>(g)]);
-            };
-            // The window moves on: the value of frame g_out leaves it, that
-            // of g_in enters (each where present), and the rank of frame
-            // g_self's value in the new window is wanted. One count over the
-            // old window gives all three (a count of the values below is
-            // additive), with no branches on the values, which are noise.
-            auto advance = [&](std::ptrdiff_t g_out, std::ptrdiff_t g_in, std::ptrdiff_t g_self,
-                               std::size_t (&self_rank)[3]) {
-                const bool out = here(g_out), in = here(g_in), judged = here(g_self);
-                for (std::size_t c = 0; c < 3; ++c) {
-                    double* const v = sorted[c].data();
-                    const double xo = out ? dc[3 * static_cast<std::size_t>(g_out) + c] : 0.0;
-                    const double xi = in ? dc[3 * static_cast<std::size_t>(g_in) + c] : 0.0;
-                    const double xs = judged ? dc[3 * static_cast<std::size_t>(g_self) + c] : 0.0;
-                    std::size_t bo = 0, bi = 0, bs = 0;
-                    for (std::size_t q = 0; q < held; ++q) bo += v[q] < xo, bi += v[q] < xi, bs += v[q] < xs;
-                    std::size_t size = held;
-                    if (out) {
-                        for (std::size_t q = bo; q + 1 < size; ++q) v[q] = v[q + 1];
-                        --size;
-                        bi -= xo < xi;
-                        bs -= xo < xs;
-                    }
-                    if (in) {
-                        for (std::size_t q = size; q > bi; --q) v[q] = v[q - 1];
-                        v[bi] = xi;
-                        bs += xi < xs;
-                    }
-                    self_rank[c] = bs;
-                }
-                held = held - out + in;
-            };
-            std::size_t self_rank[3];
-            for (std::ptrdiff_t g = 0; g < w; ++g) advance(-1, g, -1, self_rank);
-            for (std::size_t f = 0; f < nf; ++f) {
-                const std::ptrdiff_t sf = static_cast<std::ptrdiff_t>(f);
-                advance(sf - w - 1, sf + w, sf, self_rank);
-                const bool judged = here(sf);
-                if (!judged) continue;
-                // The window without the sample: fewer than two values leave it unjudged.
-                const std::size_t n = held - 1;
-                if (n < 2) continue;
-                double dev2 = 0.0;
-                for (int c = 0; c < 3; ++c) {
-                    const double* const v = sorted[static_cast<std::size_t>(c)].data();
-                    const double x = dc[3 * f + static_cast<std::size_t>(c)];
-                    const std::size_t self = self_rank[c];
-                    auto pick = [&](std::size_t q) { return v[q < self ? q : q + 1]; };
-                    // The true median (the mean of the middle two for an even count):
-                    // it changes sign with the axis, which a plain pick would not.
-                    const std::size_t half = n / 2;
-                    double med = pick(half);
-                    if (n % 2 == 0) med = 0.5 * (med + pick(half - 1));
-                    median[f](c) = med;
-                    dev2 += (x - med) * (x - med);
-                }
-                r[f] = std::sqrt(dev2);
-            }
+                                 std::vector<double>& median, std::vector<double>& valid) {
+            r.resize(nf);
+            median.resize(3 * nf);
+            window_medians(dc, nf, w, r.data(), median.data());
             valid.clear();
             for (const double x : r)
                 if (std::isfinite(x)) valid.push_back(x);
@@ -512,14 +554,14 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             const double sigma = valid[valid.size() / 2] / 1.5382;
             const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
             for (std::size_t f = 0; f < nf; ++f)
-                if (std::isfinite(r[f]) && r[f] > limit) suspects[i].push_back({i, f, r[f], limit, median[f]});
+                if (std::isfinite(r[f]) && r[f] > limit)
+                    suspects[i].push_back({i, f, r[f], limit, Eigen::Map<const Eigen::Vector3d>(&median[3 * f])});
         };
 #pragma omp parallel num_threads(threads)
         {
             BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
             buf.d.resize(block * 3 * nf);
-            std::vector<double> r, valid;
-            std::vector<Eigen::Vector3d> median;
+            std::vector<double> r, median, valid;
 #pragma omp for schedule(dynamic)
             for (std::size_t blk = 0; blk < blocks; ++blk) {
                 const std::size_t i0 = std::min(mm, blk * block), i1 = std::min(mm, i0 + block);
