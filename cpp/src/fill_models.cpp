@@ -70,16 +70,27 @@ LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPr
                    double variance, std::size_t max_frames)
     : pred_(&pred), models_(cols.size()), id_(next_model_id()) {
     const MarkerMesh& mesh = pred.mesh();
+    const std::size_t nf = take.num_frames(), words = (cols.size() + 63) / 64;
+    // Which markers each frame holds, as bits (mesh order), so that each
+    // neighborhood finds its complete frames with a few word operations.
+    std::vector<std::uint64_t> held(nf * words, 0);
+#pragma omp parallel for schedule(static) num_threads(std::max(threads, 1))
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = 0; i < cols.size(); ++i)
+            if (take.present(f, cols[i])) held[f * words + i / 64] |= std::uint64_t{1} << (i % 64);
     // One model per marker, each from its own frames: in parallel.
 #pragma omp parallel for schedule(dynamic) num_threads(std::max(threads, 1))
     for (std::size_t j = 0; j < cols.size(); ++j) {
         std::vector<double> pos;
         const std::vector<int>& nb = mesh.neighbors(j);
         const std::size_t dims = 3 * nb.size();
+        std::vector<std::uint64_t> need(words, 0);
+        need[j / 64] |= std::uint64_t{1} << (j % 64);
+        for (const int k : nb) need[static_cast<std::size_t>(k) / 64] |= std::uint64_t{1} << (k % 64);
         std::vector<std::size_t> frames;
-        for (std::size_t f = 0; f < take.num_frames(); ++f) {
-            bool all = take.present(f, cols[j]);
-            for (std::size_t k = 0; k < nb.size() && all; ++k) all = take.present(f, cols[nb[k]]);
+        for (std::size_t f = 0; f < nf; ++f) {
+            bool all = true;
+            for (std::size_t q = 0; q < words && all; ++q) all = (held[f * words + q] & need[q]) == need[q];
             if (all) frames.push_back(f);
         }
         frames = thin(frames, max_frames);
