@@ -14,6 +14,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/rotations.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {
@@ -438,20 +439,18 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     for (std::size_t f = 0; f < nf; ++f) {
         // Kept per thread: a frame usually has as many markers as the last.
         thread_local std::vector<int> ids;
-        thread_local Eigen::Matrix3Xd src, dst;
         ids.clear();
         for (std::size_t i = 0; i < mm; ++i)
             if (cap(f, i)) ids.push_back(static_cast<int>(i));
-        if (ids.size() < 3) continue;
-        src.resize(3, static_cast<Eigen::Index>(ids.size()));
-        dst.resize(3, static_cast<Eigen::Index>(ids.size()));
-        for (std::size_t q = 0; q < ids.size(); ++q) {
-            src.col(q) = mesh.reference().row(ids[q]).transpose();
-            dst.col(q) = Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q])));
-        }
         Eigen::Matrix3d r;
         Eigen::Vector3d t;
-        if (fit_rigid(src, dst, &r, &t)) head[f] = r;
+        if (detail::fit_rigid_pairs(
+                    ids.size(), [&](std::size_t q) { return Eigen::Vector3d(mesh.reference().row(ids[q]).transpose()); },
+                    [&](std::size_t q) {
+                        return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q]))));
+                    },
+                    &r, &t))
+            head[f] = r;
     }
     // Eq. 4 for every present sample of frame f: p^ from the neighbors only
     // (NaN where it has too few). in_frames: the neighbors' rotations fitted
