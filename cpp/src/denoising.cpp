@@ -452,34 +452,60 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                     &r, &t))
             head[f] = r;
     }
-    // Eq. 4 for every present sample of frame f: p^ from the neighbors only
-    // (NaN where it has too few). in_frames: the neighbors' rotations fitted
+    // Eq. 4 for every present sample of frames [f0, f0 + n) (n <= 4): p^
+    // from the neighbors only (NaN where it has too few). in_frames: the neighbors' rotations fitted
     // with the marker itself among their neighbors
     // (DenoiseOptions::target_in_frames); spikes are always judged without
     // it, where a spike cannot pull its own estimate.
-    auto compute_frame = [&](std::size_t f, bool in_frames) {
+    auto compute_frames = [&](std::size_t f0, std::size_t n, bool in_frames) {
         thread_local std::vector<double> pos, one;
         thread_local std::vector<int> count;
         thread_local std::vector<std::uint8_t> want;
-        pos.resize(mm * 3);
-        one.resize(mm * 3);
-        count.resize(mm);
-        want.resize(mm);
-        for (std::size_t i = 0; i < mm; ++i) {
-            const double* r = raw(f, i);
-            want[i] = finite3(r);
-            for (std::size_t c = 0; c < 3; ++c)
-                pos[3 * i + c] = want[i] ? r[c] + static_cast<double>(cur[(f * mm + i) * 3 + c]) : kNaN;
+        pos.resize(4 * mm * 3);
+        one.resize(4 * mm * 3);
+        count.resize(4 * mm);
+        want.resize(4 * mm);
+        const double* p[4];
+        double* e[4];
+        int* c[4];
+        const std::uint8_t* w[4];
+        for (std::size_t k = 0; k < n; ++k) {
+            const std::size_t f = f0 + k;
+            double* const pk = pos.data() + k * mm * 3;
+            std::uint8_t* const wk = want.data() + k * mm;
+            for (std::size_t i = 0; i < mm; ++i) {
+                const double* r = raw(f, i);
+                wk[i] = finite3(r);
+                for (std::size_t q = 0; q < 3; ++q)
+                    pk[3 * i + q] = wk[i] ? r[q] + static_cast<double>(cur[(f * mm + i) * 3 + q]) : kNaN;
+            }
+            p[k] = pk, e[k] = one.data() + k * mm * 3, c[k] = count.data() + k * mm, w[k] = wk;
         }
-        pred.predict_all(pos.data(), one.data(), count.data(), want.data(), in_frames);
-        for (std::size_t i = 0; i < mm; ++i) {
-            float* ph = &est[(f * mm + i) * 3];
-            const bool ok = want[i] && count[i] >= o.min_neighbors;
-            const double* r = raw(f, i);
-            for (std::size_t c = 0; c < 3; ++c) ph[c] = ok ? static_cast<float>(one[3 * i + c] - r[c]) : kNaNf;
+        if (in_frames) {
+            pred.predict_all_in_frames(n, p, e, c, w);
+        } else {
+            for (std::size_t k = 0; k < n; ++k) pred.predict_all(p[k], e[k], c[k], w[k], false);
+        }
+        for (std::size_t k = 0; k < n; ++k) {
+            const std::size_t f = f0 + k;
+            for (std::size_t i = 0; i < mm; ++i) {
+                float* ph = &est[(f * mm + i) * 3];
+                const bool ok = w[k][i] && c[k][i] >= o.min_neighbors;
+                const double* r = raw(f, i);
+                for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(e[k][3 * i + q] - r[q]) : kNaNf;
+            }
         }
     };
+    auto compute_frame = [&](std::size_t f, bool in_frames) { compute_frames(f, 1, in_frames); };
+    // Every frame (or those of `only`); the rounds' in_frames estimates four
+    // frames at a time (predict_all_in_frames's SIMD lanes).
     auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
+        if (in_frames && !only) {
+            const std::size_t groups = (nf + 3) / 4;
+#pragma omp parallel for schedule(static) num_threads(threads)
+            for (std::size_t q = 0; q < groups; ++q) compute_frames(4 * q, std::min<std::size_t>(4, nf - 4 * q), true);
+            return;
+        }
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t f = 0; f < nf; ++f)
             if (!only || (*only)[f]) compute_frame(f, in_frames);

@@ -5,6 +5,7 @@
 #include <Eigen/Dense>
 #include <Eigen/SVD>
 #include <algorithm>
+#include <memory>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -310,6 +311,179 @@ __attribute__((target_clones("avx2", "default"))) void fit_rotations(std::size_t
 }
 
 }  // namespace detail
+
+namespace {
+
+// A buffer of at least n Ts, kept from call to call.
+template <class T>
+struct Scratch {
+    std::unique_ptr<T[]> p;
+    std::size_t size = 0;
+    T* get(std::size_t n) {
+        if (n > size) p.reset(new T[n]), size = n;
+        return p.get();
+    }
+};
+
+// The neighborhoods' flat arrays of a LocalPredictor (see its members).
+struct FlatMesh {
+    std::size_t m;
+    const int *first, *flat, *into_first, *into_flat, *into_j;
+    const double* offsets;
+};
+
+// predict_all with the target in the frames and uniform weights, for four
+// frames side by side: lane l of every vector is frame l. Each lane does
+// the scalar loop's IEEE operations in its order (a sample a lane lacks
+// leaves the sums as they were, by selection rather than by adding zero),
+// so the results are the scalar loop's bit for bit.
+__attribute__((target_clones("avx2", "default"))) void predict_frames4(const FlatMesh& g,
+                                                                        const double* const (&positions)[4],
+                                                                        double* const (&out)[4],
+                                                                        int* const (&counts)[4],
+                                                                        const std::uint8_t* const (&want)[4]) {
+    const std::size_t m = g.m;
+    struct Sums4 {
+        V4 h[9], sa[3], sb[3], aa, bb, used, pj[3];
+        M4 valid;
+        V4 r[9];
+    };
+    // Kept per thread. new[] (unlike std::vector here) honours the 32-byte
+    // alignment of the vector types.
+    thread_local Scratch<Sums4> sums_buf;
+    thread_local Scratch<V4> cur_buf;  // per flat entry: the current offset from j, 3 vectors
+    thread_local Scratch<M4> present_buf;
+    const std::size_t entries = static_cast<std::size_t>(g.first[m]);
+    Sums4* const sums = sums_buf.get(m);
+    V4* const cur = cur_buf.get(3 * entries);
+    M4* const present = present_buf.get(entries);
+    auto lanes_of = [&](std::size_t at) {
+        V4 v;
+        for (int l = 0; l < 4; ++l) v[l] = positions[l][at];
+        return v;
+    };
+    auto wanted = [&](int i) {
+        M4 w;
+        for (int l = 0; l < 4; ++l) w[l] = !want[l] || want[l][i] ? -1 : 0;
+        return w;
+    };
+    const M4 none{0, 0, 0, 0};
+    for (std::size_t j = 0; j < m; ++j) {
+        Sums4& fs = sums[j];
+        fs.valid = none;
+        for (int c = 0; c < 3; ++c) fs.pj[c] = lanes_of(3 * j + static_cast<std::size_t>(c));
+        const M4 pj_here = finite(fs.pj[0]) & finite(fs.pj[1]) & finite(fs.pj[2]);
+        const int f0 = g.first[j], deg = g.first[j + 1] - f0;
+        M4 needed = none;
+        for (int t = 0; t < deg; ++t) needed |= wanted(g.flat[f0 + t]);
+        const M4 active = pj_here & needed;
+        if (!any(active)) continue;
+        V4 h[9] = {}, sa[3] = {}, sb[3] = {}, aa = {}, bb = {}, used = {};
+        for (int t = 0; t < deg; ++t) {
+            const std::size_t at = static_cast<std::size_t>(f0 + t);
+            const std::size_t q = 3 * static_cast<std::size_t>(g.flat[at]);
+            V4 b[3];
+            for (int c = 0; c < 3; ++c) b[c] = lanes_of(q + static_cast<std::size_t>(c)) - fs.pj[c];
+            const M4 here = finite(lanes_of(q)) & finite(lanes_of(q + 1)) & finite(lanes_of(q + 2));
+            present[at] = here;
+            for (int c = 0; c < 3; ++c) cur[3 * at + static_cast<std::size_t>(c)] = b[c];
+            const double* a = g.offsets + 3 * at;
+            for (int c = 0; c < 3; ++c)
+                for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, h[3 * r + c] + a[r] * b[c], h[3 * r + c]);
+            for (int c = 0; c < 3; ++c) sa[c] = select(here, sa[c] + a[c], sa[c]), sb[c] = select(here, sb[c] + b[c], sb[c]);
+            aa = select(here, aa + (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), aa);
+            bb = select(here, bb + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), bb);
+            used = select(here, used + 1.0, used);
+        }
+        for (int e = 0; e < 9; ++e) fs.h[e] = h[e];
+        for (int c = 0; c < 3; ++c) fs.sa[c] = sa[c], fs.sb[c] = sb[c];
+        fs.aa = aa, fs.bb = bb, fs.used = used;
+        M4 valid = active & (used >= 2.0);
+        if (!any(valid)) continue;
+        // The fit, as detail::fit_rotations makes it lane by lane.
+        const V4 bound = 0.5 * (aa + bb);
+        const M4 fast = qcp_fast<V4>(fs.h, bound, fs.r);
+        for (int l = 0; l < 4; ++l) {
+            if (!valid[l] || fast[l]) continue;
+            Eigen::Matrix3d hl, rl;
+            for (int e = 0; e < 9; ++e) hl(e / 3, e % 3) = fs.h[e][l];
+            if (kabsch_general(hl, &rl, bound[l]))
+                for (int e = 0; e < 9; ++e) fs.r[e][l] = rl(e / 3, e % 3);
+            else
+                valid[l] = 0;
+        }
+        fs.valid = valid;
+    }
+    for (std::size_t i = 0; i < m; ++i) {
+        const M4 wi = wanted(static_cast<int>(i));
+        if (!any(wi)) continue;
+        V4 sum[3] = {}, wsum = {}, count = {};
+        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q) {
+            const Sums4& fs = sums[static_cast<std::size_t>(g.into_j[q])];
+            const std::size_t at = static_cast<std::size_t>(g.into_flat[q]);
+            const M4 here = present[at];
+            const V4 n = select(here, fs.used - 1.0, fs.used);
+            const M4 use = fs.valid & wi & (n >= 2.0);
+            if (!any(use)) continue;
+            const double* a = g.offsets + 3 * at;
+            const V4* b = cur + 3 * at;
+            const V4 inv = 1.0 / (n + 1.0);
+            V4 cb[3], v[3];
+            for (int c = 0; c < 3; ++c) {
+                const V4 ca = select(here, fs.sa[c] - a[c], fs.sa[c]) * inv;
+                cb[c] = select(here, fs.sb[c] - b[c], fs.sb[c]) * inv;
+                v[c] = a[c] - ca;
+            }
+            for (int c = 0; c < 3; ++c) {
+                const V4 est = fs.pj[c] + cb[c] + (fs.r[3 * c] * v[0] + fs.r[3 * c + 1] * v[1] + fs.r[3 * c + 2] * v[2]);
+                sum[c] = select(use, sum[c] + 1.0 * est, sum[c]);
+            }
+            wsum = select(use, wsum + 1.0, wsum);
+            count = select(use, count + 1.0, count);
+        }
+        for (int l = 0; l < 4; ++l) {
+            if (!wi[l]) continue;
+            counts[l][i] += static_cast<int>(count[l]);
+            if (counts[l][i] > 0)
+                for (std::size_t c = 0; c < 3; ++c) out[l][3 * i + c] = sum[c][l] / wsum[l];
+        }
+    }
+}
+
+}  // namespace
+
+void LocalPredictor::predict_all_in_frames(std::size_t n, const double* const* positions, double* const* out,
+                                           int* const* counts, const std::uint8_t* const* want) const {
+    if (n > 4) throw std::invalid_argument("predict_all_in_frames: at most 4 frames at once");
+    if (method_ != FrameMethod::kFit || weighting_ != NeighborWeighting::kUniform || n < 2) {
+        for (std::size_t k = 0; k < n; ++k) predict_all(positions[k], out[k], counts[k], want[k], true);
+        return;
+    }
+    const std::size_t m = mesh_->num_markers();
+    for (std::size_t k = 0; k < n; ++k) {
+        std::fill(out[k], out[k] + 3 * m, kNaN);
+        std::fill(counts[k], counts[k] + m, 0);
+    }
+    // Lanes without a frame repeat the first one, into scratch outputs.
+    thread_local std::vector<double> spare_out;
+    thread_local std::vector<int> spare_counts;
+    spare_out.resize(3 * m * 4);
+    spare_counts.assign(m * 4, 0);
+    const double* p4[4];
+    double* o4[4];
+    int* c4[4];
+    const std::uint8_t* w4[4];
+    for (std::size_t l = 0; l < 4; ++l) {
+        const bool real = l < n;
+        p4[l] = positions[real ? l : 0];
+        o4[l] = real ? out[l] : spare_out.data() + 3 * m * l;
+        c4[l] = real ? counts[l] : spare_counts.data() + m * l;
+        w4[l] = want[real ? l : 0];
+    }
+    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
+                     offsets_.data()};
+    predict_frames4(g, p4, o4, c4, w4);
+}
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
 

@@ -8,6 +8,7 @@
 #include <random>
 
 #include "detail/rotations.h"
+#include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
 #include "test_util.h"
 
@@ -411,6 +412,73 @@ TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {
         EXPECT_NE(std::string(e.what()).find("'M00'"), std::string::npos);
     }
     EXPECT_THROW(parse_frame_method("polar"), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace facecap_pcl
+
+namespace facecap_pcl {
+namespace {
+
+// Frames side by side in SIMD lanes must give each frame's own predict_all,
+// bit for bit: real data, a different pattern of holes in each frame
+// (single markers, a whole neighborhood, a marker with one coordinate
+// missing), with and without a mask of the markers wanted, 1 to 4 frames.
+TEST(LocalPredictor, PredictAllInFramesForSeveralFramesIsEachFramesOwn) {
+    const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const std::size_t m = mesh.num_markers();
+    std::mt19937 rng(21);
+    std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1), marker(0, m - 1);
+    std::bernoulli_distribution hole(0.15), wanted(0.7);
+    std::size_t compared = 0, lanes_differ = 0;
+    for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting);
+        for (int rep = 0; rep < 40; ++rep) {
+            const std::size_t n = 1 + static_cast<std::size_t>(rep % 4);
+            const bool masked = rep % 3 == 0;
+            std::vector<std::vector<double>> pos(n), one(n), many(n);
+            std::vector<std::vector<int>> c_one(n), c_many(n);
+            std::vector<std::vector<std::uint8_t>> want(n);
+            const double* p[4];
+            double* o[4];
+            int* c[4];
+            const std::uint8_t* w[4];
+            for (std::size_t k = 0; k < n; ++k) {
+                gather_frame(take, cols, frame(rng), pos[k]);
+                for (std::size_t i = 0; i < m; ++i)
+                    if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
+                if (k == 1)
+                    for (int q : mesh.neighbors(marker(rng))) pos[k][3 * static_cast<std::size_t>(q)] = std::nan("");
+                if (k == 2) pos[k][3 * marker(rng) + 2] = std::nan("");
+                want[k].resize(m);
+                for (std::size_t i = 0; i < m; ++i) want[k][i] = wanted(rng);
+                one[k].assign(3 * m, -1.0);
+                many[k].assign(3 * m, -1.0);
+                c_one[k].assign(m, 0);
+                c_many[k].assign(m, 0);
+                pred.predict_all(pos[k].data(), one[k].data(), c_one[k].data(), masked ? want[k].data() : nullptr, true);
+                p[k] = pos[k].data();
+                o[k] = many[k].data();
+                c[k] = c_many[k].data();
+                w[k] = masked ? want[k].data() : nullptr;
+            }
+            pred.predict_all_in_frames(n, p, o, c, w);
+            for (std::size_t k = 0; k < n; ++k) {
+                EXPECT_EQ(c_one[k], c_many[k]) << "rep " << rep << " frame " << k;
+                for (std::size_t e = 0; e < 3 * m; ++e) {
+                    // Bit for bit, or both NaN.
+                    if (std::isnan(one[k][e]) && std::isnan(many[k][e])) continue;
+                    EXPECT_EQ(one[k][e], many[k][e]) << "rep " << rep << " frame " << k << " entry " << e;
+                }
+                compared += m;
+                if (k > 0 && one[k] != one[0]) ++lanes_differ;
+            }
+        }
+    }
+    EXPECT_GT(compared, 4000u);
+    EXPECT_GT(lanes_differ, 40u);
 }
 
 }  // namespace
