@@ -481,11 +481,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             }
             p[k] = pk, e[k] = one.data() + k * mm * 3, c[k] = count.data() + k * mm, w[k] = wk;
         }
-        if (in_frames) {
-            pred.predict_all_in_frames(n, p, e, c, w);
-        } else {
-            for (std::size_t k = 0; k < n; ++k) pred.predict_all(p[k], e[k], c[k], w[k], false);
-        }
+        pred.predict_all(n, p, e, c, w, in_frames);
         for (std::size_t k = 0; k < n; ++k) {
             const std::size_t f = f0 + k;
             for (std::size_t i = 0; i < mm; ++i) {
@@ -497,13 +493,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         }
     };
     auto compute_frame = [&](std::size_t f, bool in_frames) { compute_frames(f, 1, in_frames); };
-    // Every frame (or those of `only`); the rounds' in_frames estimates four
-    // frames at a time (predict_all_in_frames's SIMD lanes).
+    // Every frame (or those of `only`), four frames at a time (the SIMD
+    // lanes of predict_all for several frames).
     auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
-        if (in_frames && !only) {
+        if (!only) {
             const std::size_t groups = (nf + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
-            for (std::size_t q = 0; q < groups; ++q) compute_frames(4 * q, std::min<std::size_t>(4, nf - 4 * q), true);
+            for (std::size_t q = 0; q < groups; ++q) compute_frames(4 * q, std::min<std::size_t>(4, nf - 4 * q), in_frames);
             return;
         }
 #pragma omp parallel for schedule(static) num_threads(threads)

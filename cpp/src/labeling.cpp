@@ -53,47 +53,65 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     // Frames are independent (a swap is undone within its frame): in
     // parallel, the swapped pairs gathered per frame and merged in order.
     std::vector<std::vector<std::pair<int, int>>> per_frame(nf);
+    // Four frames at a time: predict(i) for every present marker of each
+    // (the neighborhoods' sums gathered once, downdated per marker: equal
+    // to about 1e-9), the frames side by side in SIMD lanes.
+    const std::size_t groups = (nf + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t f = 0; f < nf; ++f) {
-        thread_local std::vector<double> pos, est;
-        thread_local std::vector<int> count;
-        thread_local std::vector<std::uint8_t> want;
-        std::vector<int> flagged;
-        gather_frame(take, cols, f, pos);
-        est.resize(3 * mm);
-        count.resize(mm);
-        want.resize(mm);
-        for (std::size_t i = 0; i < mm; ++i) want[i] = finite3(&pos[3 * i]);
-        // predict(i) for every present marker at once (the neighborhoods'
-        // sums gathered once, downdated per marker: equal to about 1e-9).
-        pred.predict_all(pos.data(), est.data(), count.data(), want.data());
-        for (std::size_t i = 0; i < mm; ++i) {
-            if (!want[i] || count[i] < min_neighbors) continue;
-            if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
-                flagged.push_back(static_cast<int>(i));
+    for (std::size_t g = 0; g < groups; ++g) {
+        thread_local std::vector<double> pos4, est4;
+        thread_local std::vector<int> count4;
+        thread_local std::vector<std::uint8_t> want4;
+        const std::size_t f0 = 4 * g, n = std::min<std::size_t>(4, nf - f0);
+        pos4.resize(4 * 3 * mm);
+        est4.resize(4 * 3 * mm);
+        count4.resize(4 * mm);
+        want4.resize(4 * mm);
+        const double* lp[4];
+        double* le[4];
+        int* lc[4];
+        const std::uint8_t* lw[4];
+        for (std::size_t l = 0; l < n; ++l) {
+            gather_frame(take, cols, f0 + l, pos4.data() + 3 * mm * l);
+            for (std::size_t i = 0; i < mm; ++i) want4[mm * l + i] = finite3(&pos4[3 * (mm * l + i)]);
+            lp[l] = pos4.data() + 3 * mm * l, le[l] = est4.data() + 3 * mm * l, lc[l] = count4.data() + mm * l;
+            lw[l] = want4.data() + mm * l;
         }
-        std::set<int> done;
-        for (std::size_t a = 0; a < flagged.size(); ++a)
-            for (std::size_t b = a + 1; b < flagged.size(); ++b) {
-                const int i = flagged[a], k = flagged[b];
-                if (done.count(i) || done.count(k)) continue;
-                Eigen::Vector3d pi, pk;
-                if (pred.predict(i, pos.data(), &pi, k) < min_neighbors ||
-                    pred.predict(k, pos.data(), &pk, i) < min_neighbors)
-                    continue;
-                const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
-                const double kept = (xi - pi).norm() + (xk - pk).norm();
-                const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
-                if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
-                    const Eigen::Vector3d tmp = take.at(f, cols[i]);
-                    take.at(f, cols[i]) = take.at(f, cols[k]);
-                    take.at(f, cols[k]) = tmp;
-                    for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
-                    done.insert(i);
-                    done.insert(k);
-                    per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
-                }
+        pred.predict_all(n, lp, le, lc, lw, false);
+        for (std::size_t l = 0; l < n; ++l) {
+            const std::size_t f = f0 + l;
+            double* const pos = pos4.data() + 3 * mm * l;
+            const double* const est = le[l];
+            const int* const count = lc[l];
+            const std::uint8_t* const want = lw[l];
+            std::vector<int> flagged;
+            for (std::size_t i = 0; i < mm; ++i) {
+                if (!want[i] || count[i] < min_neighbors) continue;
+                if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
+                    flagged.push_back(static_cast<int>(i));
             }
+            std::set<int> done;
+            for (std::size_t a = 0; a < flagged.size(); ++a)
+                for (std::size_t b = a + 1; b < flagged.size(); ++b) {
+                    const int i = flagged[a], k = flagged[b];
+                    if (done.count(i) || done.count(k)) continue;
+                    Eigen::Vector3d pi, pk;
+                    if (pred.predict(i, pos, &pi, k) < min_neighbors || pred.predict(k, pos, &pk, i) < min_neighbors)
+                        continue;
+                    const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
+                    const double kept = (xi - pi).norm() + (xk - pk).norm();
+                    const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
+                    if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
+                        const Eigen::Vector3d tmp = take.at(f, cols[i]);
+                        take.at(f, cols[i]) = take.at(f, cols[k]);
+                        take.at(f, cols[k]) = tmp;
+                        for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
+                        done.insert(i);
+                        done.insert(k);
+                        per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
+                    }
+                }
+        }
     }
     std::map<std::pair<int, int>, std::vector<std::size_t>> swapped;
     for (std::size_t f = 0; f < nf; ++f)

@@ -332,131 +332,246 @@ struct FlatMesh {
     const double* offsets;
 };
 
+// A neighborhood's sums for four frames side by side (lane l: frame l), as
+// FitSums gathers them, with j's position and, per neighbor entry (at
+// first[j] + t), the current offset from j and whether it is there.
+struct Sums4 {
+    V4 h[9], sa[3], sb[3], aa, bb, used, pj[3];
+    M4 active;  // j present, and some neighbor wanted
+};
+
+// The lanes of entry `at` of the four frames.
+[[gnu::always_inline]] inline V4 lanes_of(const double* const (&positions)[4], std::size_t at) {
+    V4 v;
+    for (int l = 0; l < 4; ++l) v[l] = positions[l][at];
+    return v;
+}
+[[gnu::always_inline]] inline M4 wanted4(const std::uint8_t* const (&want)[4], int i) {
+    M4 w;
+    for (int l = 0; l < 4; ++l) w[l] = !want[l] || want[l][i] ? -1 : 0;
+    return w;
+}
+
+// Each lane does the scalar loop's IEEE operations in its order (a sample a
+// lane lacks leaves the sums as they were, by selection rather than by
+// adding zero), so the results are the scalar loop's bit for bit.
+[[gnu::always_inline]] inline void gather_sums4(const FlatMesh& g, std::size_t j, const double* const (&positions)[4],
+                                                const std::uint8_t* const (&want)[4], Sums4& fs, V4* cur,
+                                                M4* present) {
+    const M4 none{0, 0, 0, 0};
+    for (int c = 0; c < 3; ++c) fs.pj[c] = lanes_of(positions, 3 * j + static_cast<std::size_t>(c));
+    const M4 pj_here = finite(fs.pj[0]) & finite(fs.pj[1]) & finite(fs.pj[2]);
+    const int f0 = g.first[j], deg = g.first[j + 1] - f0;
+    M4 needed = none;
+    for (int t = 0; t < deg; ++t) needed |= wanted4(want, g.flat[f0 + t]);
+    fs.active = pj_here & needed;
+    if (!any(fs.active)) return;
+    V4 h[9] = {}, sa[3] = {}, sb[3] = {}, aa = {}, bb = {}, used = {};
+    for (int t = 0; t < deg; ++t) {
+        const std::size_t at = static_cast<std::size_t>(f0 + t);
+        const std::size_t q = 3 * static_cast<std::size_t>(g.flat[at]);
+        V4 b[3];
+        for (int c = 0; c < 3; ++c) b[c] = lanes_of(positions, q + static_cast<std::size_t>(c)) - fs.pj[c];
+        const M4 here = finite(lanes_of(positions, q)) & finite(lanes_of(positions, q + 1)) &
+                        finite(lanes_of(positions, q + 2));
+        present[at] = here;
+        for (int c = 0; c < 3; ++c) cur[3 * at + static_cast<std::size_t>(c)] = b[c];
+        const double* a = g.offsets + 3 * at;
+        for (int c = 0; c < 3; ++c)
+            for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, h[3 * r + c] + a[r] * b[c], h[3 * r + c]);
+        for (int c = 0; c < 3; ++c) sa[c] = select(here, sa[c] + a[c], sa[c]), sb[c] = select(here, sb[c] + b[c], sb[c]);
+        aa = select(here, aa + (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), aa);
+        bb = select(here, bb + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), bb);
+        used = select(here, used + 1.0, used);
+    }
+    for (int e = 0; e < 9; ++e) fs.h[e] = h[e];
+    for (int c = 0; c < 3; ++c) fs.sa[c] = sa[c], fs.sb[c] = sb[c];
+    fs.aa = aa, fs.bb = bb, fs.used = used;
+}
+
+// The rotation fits of the lanes of `valid`, as detail::fit_rotations makes
+// them lane by lane; lanes whose fit fails leave `valid`.
+[[gnu::always_inline]] inline void fit4(const V4 (&h)[9], V4 bound, V4 (&r)[9], M4& valid) {
+    const M4 fast = qcp_fast<V4>(h, bound, r);
+    for (int l = 0; l < 4; ++l) {
+        if (!valid[l] || fast[l]) continue;
+        Eigen::Matrix3d hl, rl;
+        for (int e = 0; e < 9; ++e) hl(e / 3, e % 3) = h[e][l];
+        if (kabsch_general(hl, &rl, bound[l]))
+            for (int e = 0; e < 9; ++e) r[e][l] = rl(e / 3, e % 3);
+        else
+            valid[l] = 0;
+    }
+}
+
+// The estimate of the target at entry `at` of j's neighborhood from the fit
+// r: the centroids of j and its neighbors other than the target
+// (n of them besides j), each lane as the scalar loops compute it.
+struct Estimate4 {
+    V4 est[3], ca[3], cb[3], n, inv;
+};
+[[gnu::always_inline]] inline Estimate4 estimate4(const Sums4& fs, const double* a, const V4* b, M4 here,
+                                                  const V4 (&r)[9]) {
+    Estimate4 e;
+    e.n = select(here, fs.used - 1.0, fs.used);
+    e.inv = 1.0 / (e.n + 1.0);
+    V4 v[3];
+    for (int c = 0; c < 3; ++c) {
+        e.ca[c] = select(here, fs.sa[c] - a[c], fs.sa[c]) * e.inv;
+        e.cb[c] = select(here, fs.sb[c] - b[c], fs.sb[c]) * e.inv;
+        v[c] = a[c] - e.ca[c];
+    }
+    for (int c = 0; c < 3; ++c) e.est[c] = fs.pj[c] + e.cb[c] + (r[3 * c] * v[0] + r[3 * c + 1] * v[1] + r[3 * c + 2] * v[2]);
+    return e;
+}
+
+// The outputs of the lanes that want marker i, from its sums.
+[[gnu::always_inline]] inline void put4(std::size_t i, M4 wi, const V4 (&sum)[3], V4 wsum, V4 count,
+                                        double* const (&out)[4], int* const (&counts)[4]) {
+    for (int l = 0; l < 4; ++l) {
+        if (!wi[l]) continue;
+        counts[l][i] += static_cast<int>(count[l]);
+        if (counts[l][i] > 0)
+            for (std::size_t c = 0; c < 3; ++c) out[l][3 * i + c] = sum[c][l] / wsum[l];
+    }
+}
+
+// Buffers per thread for the four-frame loops below.
+struct Frames4 {
+    Scratch<Sums4> sums;
+    Scratch<V4> cur, r;  // per flat entry: 3 vectors, 9 vectors
+    Scratch<M4> present, valid;
+};
+
 // predict_all with the target in the frames and uniform weights, for four
-// frames side by side: lane l of every vector is frame l. Each lane does
-// the scalar loop's IEEE operations in its order (a sample a lane lacks
-// leaves the sums as they were, by selection rather than by adding zero),
-// so the results are the scalar loop's bit for bit.
+// frames side by side: lane l of every vector is frame l.
 __attribute__((target_clones("avx2", "default"))) void predict_frames4(const FlatMesh& g,
                                                                         const double* const (&positions)[4],
                                                                         double* const (&out)[4],
                                                                         int* const (&counts)[4],
                                                                         const std::uint8_t* const (&want)[4]) {
-    const std::size_t m = g.m;
-    struct Sums4 {
-        V4 h[9], sa[3], sb[3], aa, bb, used, pj[3];
-        M4 valid;
-        V4 r[9];
-    };
-    // Kept per thread. new[] (unlike std::vector here) honours the 32-byte
-    // alignment of the vector types.
-    thread_local Scratch<Sums4> sums_buf;
-    thread_local Scratch<V4> cur_buf;  // per flat entry: the current offset from j, 3 vectors
-    thread_local Scratch<M4> present_buf;
-    const std::size_t entries = static_cast<std::size_t>(g.first[m]);
-    Sums4* const sums = sums_buf.get(m);
-    V4* const cur = cur_buf.get(3 * entries);
-    M4* const present = present_buf.get(entries);
-    auto lanes_of = [&](std::size_t at) {
-        V4 v;
-        for (int l = 0; l < 4; ++l) v[l] = positions[l][at];
-        return v;
-    };
-    auto wanted = [&](int i) {
-        M4 w;
-        for (int l = 0; l < 4; ++l) w[l] = !want[l] || want[l][i] ? -1 : 0;
-        return w;
-    };
-    const M4 none{0, 0, 0, 0};
+    const std::size_t m = g.m, entries = static_cast<std::size_t>(g.first[m]);
+    thread_local Frames4 buf;
+    Sums4* const sums = buf.sums.get(m);
+    V4* const cur = buf.cur.get(3 * entries);
+    V4* const rs = buf.r.get(9 * m);  // one fit per neighborhood
+    M4* const present = buf.present.get(entries);
+    M4* const valid = buf.valid.get(m);
     for (std::size_t j = 0; j < m; ++j) {
         Sums4& fs = sums[j];
-        fs.valid = none;
-        for (int c = 0; c < 3; ++c) fs.pj[c] = lanes_of(3 * j + static_cast<std::size_t>(c));
-        const M4 pj_here = finite(fs.pj[0]) & finite(fs.pj[1]) & finite(fs.pj[2]);
-        const int f0 = g.first[j], deg = g.first[j + 1] - f0;
-        M4 needed = none;
-        for (int t = 0; t < deg; ++t) needed |= wanted(g.flat[f0 + t]);
-        const M4 active = pj_here & needed;
-        if (!any(active)) continue;
-        V4 h[9] = {}, sa[3] = {}, sb[3] = {}, aa = {}, bb = {}, used = {};
-        for (int t = 0; t < deg; ++t) {
-            const std::size_t at = static_cast<std::size_t>(f0 + t);
-            const std::size_t q = 3 * static_cast<std::size_t>(g.flat[at]);
-            V4 b[3];
-            for (int c = 0; c < 3; ++c) b[c] = lanes_of(q + static_cast<std::size_t>(c)) - fs.pj[c];
-            const M4 here = finite(lanes_of(q)) & finite(lanes_of(q + 1)) & finite(lanes_of(q + 2));
-            present[at] = here;
-            for (int c = 0; c < 3; ++c) cur[3 * at + static_cast<std::size_t>(c)] = b[c];
-            const double* a = g.offsets + 3 * at;
-            for (int c = 0; c < 3; ++c)
-                for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, h[3 * r + c] + a[r] * b[c], h[3 * r + c]);
-            for (int c = 0; c < 3; ++c) sa[c] = select(here, sa[c] + a[c], sa[c]), sb[c] = select(here, sb[c] + b[c], sb[c]);
-            aa = select(here, aa + (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), aa);
-            bb = select(here, bb + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), bb);
-            used = select(here, used + 1.0, used);
-        }
-        for (int e = 0; e < 9; ++e) fs.h[e] = h[e];
-        for (int c = 0; c < 3; ++c) fs.sa[c] = sa[c], fs.sb[c] = sb[c];
-        fs.aa = aa, fs.bb = bb, fs.used = used;
-        M4 valid = active & (used >= 2.0);
-        if (!any(valid)) continue;
-        // The fit, as detail::fit_rotations makes it lane by lane.
-        const V4 bound = 0.5 * (aa + bb);
-        const M4 fast = qcp_fast<V4>(fs.h, bound, fs.r);
-        for (int l = 0; l < 4; ++l) {
-            if (!valid[l] || fast[l]) continue;
-            Eigen::Matrix3d hl, rl;
-            for (int e = 0; e < 9; ++e) hl(e / 3, e % 3) = fs.h[e][l];
-            if (kabsch_general(hl, &rl, bound[l]))
-                for (int e = 0; e < 9; ++e) fs.r[e][l] = rl(e / 3, e % 3);
-            else
-                valid[l] = 0;
-        }
-        fs.valid = valid;
+        gather_sums4(g, j, positions, want, fs, cur, present);
+        valid[j] = fs.active & (fs.used >= 2.0);
+        if (!any(valid[j])) continue;
+        V4(&r)[9] = *reinterpret_cast<V4(*)[9]>(rs + 9 * j);
+        fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid[j]);
     }
     for (std::size_t i = 0; i < m; ++i) {
-        const M4 wi = wanted(static_cast<int>(i));
+        const M4 wi = wanted4(want, static_cast<int>(i));
         if (!any(wi)) continue;
         V4 sum[3] = {}, wsum = {}, count = {};
         for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q) {
-            const Sums4& fs = sums[static_cast<std::size_t>(g.into_j[q])];
-            const std::size_t at = static_cast<std::size_t>(g.into_flat[q]);
+            const std::size_t j = static_cast<std::size_t>(g.into_j[q]), at = static_cast<std::size_t>(g.into_flat[q]);
+            const Sums4& fs = sums[j];
             const M4 here = present[at];
-            const V4 n = select(here, fs.used - 1.0, fs.used);
-            const M4 use = fs.valid & wi & (n >= 2.0);
+            const M4 use = valid[j] & wi & (select(here, fs.used - 1.0, fs.used) >= 2.0);
             if (!any(use)) continue;
-            const double* a = g.offsets + 3 * at;
-            const V4* b = cur + 3 * at;
-            const V4 inv = 1.0 / (n + 1.0);
-            V4 cb[3], v[3];
-            for (int c = 0; c < 3; ++c) {
-                const V4 ca = select(here, fs.sa[c] - a[c], fs.sa[c]) * inv;
-                cb[c] = select(here, fs.sb[c] - b[c], fs.sb[c]) * inv;
-                v[c] = a[c] - ca;
-            }
-            for (int c = 0; c < 3; ++c) {
-                const V4 est = fs.pj[c] + cb[c] + (fs.r[3 * c] * v[0] + fs.r[3 * c + 1] * v[1] + fs.r[3 * c + 2] * v[2]);
-                sum[c] = select(use, sum[c] + 1.0 * est, sum[c]);
-            }
+            const Estimate4 e = estimate4(fs, g.offsets + 3 * at, cur + 3 * at, here, *reinterpret_cast<const V4(*)[9]>(rs + 9 * j));
+            for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + 1.0 * e.est[c], sum[c]);
             wsum = select(use, wsum + 1.0, wsum);
             count = select(use, count + 1.0, count);
         }
-        for (int l = 0; l < 4; ++l) {
-            if (!wi[l]) continue;
-            counts[l][i] += static_cast<int>(count[l]);
-            if (counts[l][i] > 0)
-                for (std::size_t c = 0; c < 3; ++c) out[l][3 * i + c] = sum[c][l] / wsum[l];
+        put4(i, wi, sum, wsum, count, out, counts);
+    }
+}
+
+// predict_all leaving the target out of the fits, for four frames side by
+// side: per entry (j, t), the fit of j's neighbors other than t (all of
+// them in the lanes that lack t), with uniform or residual weights.
+__attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out(
+        const FlatMesh& g, const double* const (&positions)[4], double* const (&out)[4], int* const (&counts)[4],
+        const std::uint8_t* const (&want)[4], bool weighted, double floor2) {
+    const std::size_t m = g.m, entries = static_cast<std::size_t>(g.first[m]);
+    thread_local Frames4 buf;
+    thread_local Scratch<V4> hs_buf;
+    Sums4* const sums = buf.sums.get(m);
+    V4* const cur = buf.cur.get(3 * entries);
+    V4* const rs = buf.r.get(9 * entries);  // one fit per entry
+    V4* const hs = hs_buf.get(9 * entries);
+    M4* const present = buf.present.get(entries);
+    M4* const valid = buf.valid.get(entries);
+    for (std::size_t j = 0; j < m; ++j) {
+        Sums4& fs = sums[j];
+        gather_sums4(g, j, positions, want, fs, cur, present);
+        for (int at = g.first[j]; at < g.first[j + 1]; ++at) {
+            const std::size_t e = static_cast<std::size_t>(at);
+            const M4 here = present[e];
+            valid[e] = fs.active & wanted4(want, g.flat[e]) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
+            if (!any(valid[e])) continue;
+            const double* a = g.offsets + 3 * e;
+            const V4* b = cur + 3 * e;
+            V4(&h)[9] = *reinterpret_cast<V4(*)[9]>(hs + 9 * e);
+            for (int c = 0; c < 3; ++c)
+                for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, fs.h[3 * r + c] - a[r] * b[c], fs.h[3 * r + c]);
+            const V4 bound = select(here,
+                                    0.5 * ((fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2])) +
+                                           (fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]))),
+                                    0.5 * (fs.aa + fs.bb));
+            fit4(h, bound, *reinterpret_cast<V4(*)[9]>(rs + 9 * e), valid[e]);
         }
+    }
+    for (std::size_t i = 0; i < m; ++i) {
+        const M4 wi = wanted4(want, static_cast<int>(i));
+        if (!any(wi)) continue;
+        V4 sum[3] = {}, wsum = {}, count = {};
+        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q) {
+            const std::size_t j = static_cast<std::size_t>(g.into_j[q]), at = static_cast<std::size_t>(g.into_flat[q]);
+            const M4 use = valid[at];
+            if (!any(use)) continue;
+            const Sums4& fs = sums[j];
+            const M4 here = present[at];
+            const double* a = g.offsets + 3 * at;
+            const V4* b = cur + 3 * at;
+            const V4(&r)[9] = *reinterpret_cast<const V4(*)[9]>(rs + 9 * at);
+            const Estimate4 e = estimate4(fs, a, b, here, r);
+            V4 w = {1.0, 1.0, 1.0, 1.0};
+            if (weighted) {
+                // Mean squared residual of the fit about the centroids, from
+                // the moments, as the scalar loop computes it (trace(hi r) in
+                // Eigen's order, lane by lane).
+                const V4(&h)[9] = *reinterpret_cast<const V4(*)[9]>(hs + 9 * at);
+                V4 trace_hr;
+                for (int l = 0; l < 4; ++l) {
+                    Eigen::Matrix3d hl, rl;
+                    for (int k = 0; k < 9; ++k) hl(k / 3, k % 3) = h[k][l], rl(k / 3, k % 3) = r[k][l];
+                    trace_hr[l] = hl.cwiseProduct(rl.transpose()).sum();
+                }
+                const V4 aai = select(here, fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), fs.aa);
+                const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
+                V4 e2 = {};
+                for (int c = 0; c < 3; ++c) {
+                    const V4 d = e.cb[c] - (r[3 * c] * e.ca[0] + r[3 * c + 1] * e.ca[1] + r[3 * c + 2] * e.ca[2]);
+                    e2 = c == 0 ? d * d : e2 + d * d;
+                }
+                const V4 ss = bbi + aai - 2.0 * trace_hr - (e.n + 1.0) * e2;
+                // std::max(ss, 0.0), NaN included.
+                w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * e.inv);
+            }
+            for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + w * e.est[c], sum[c]);
+            wsum = select(use, wsum + w, wsum);
+            count = select(use, count + 1.0, count);
+        }
+        put4(i, wi, sum, wsum, count, out, counts);
     }
 }
 
 }  // namespace
 
-void LocalPredictor::predict_all_in_frames(std::size_t n, const double* const* positions, double* const* out,
-                                           int* const* counts, const std::uint8_t* const* want) const {
-    if (n > 4) throw std::invalid_argument("predict_all_in_frames: at most 4 frames at once");
-    if (method_ != FrameMethod::kFit || weighting_ != NeighborWeighting::kUniform || n < 2) {
-        for (std::size_t k = 0; k < n; ++k) predict_all(positions[k], out[k], counts[k], want[k], true);
+void LocalPredictor::predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                                 const std::uint8_t* const* want, bool target_in_frames) const {
+    if (n > 4) throw std::invalid_argument("predict_all: at most 4 frames at once");
+    const bool weighted = weighting_ == NeighborWeighting::kResidual;
+    if (method_ != FrameMethod::kFit || (target_in_frames && weighted) || n < 2) {
+        for (std::size_t k = 0; k < n; ++k) predict_all(positions[k], out[k], counts[k], want[k], target_in_frames);
         return;
     }
     const std::size_t m = mesh_->num_markers();
@@ -482,7 +597,8 @@ void LocalPredictor::predict_all_in_frames(std::size_t n, const double* const* p
     }
     const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
                      offsets_.data()};
-    predict_frames4(g, p4, o4, c4, w4);
+    if (target_in_frames) predict_frames4(g, p4, o4, c4, w4);
+    else predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_);
 }
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
@@ -759,31 +875,28 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
         return;
     }
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
-    thread_local std::vector<double> wsum, bound;
-    thread_local std::vector<Eigen::Vector3d> sum;
-    wsum.assign(m, 0.0);
-    sum.assign(m, Eigen::Vector3d::Zero());
     // Per marker j: the sums of its present neighbors once, then for each
     // neighbor i to predict, the fit without i from them by a rank-one
     // downdate (exactly predict_from(j, i)); where i is missing, the fit of
     // all of them. The centroids never hold i. First every neighborhood's
     // sums and the cross-covariances of the fits it needs, then the fits
     // four at a time (detail::fit_rotations, the same rotations bit for
-    // bit), then the predictions from them, in the same order as before.
-    struct Sums {
-        Eigen::Matrix3d h;
-        Eigen::Vector3d sa, sb;
-        double aa, bb;
-        int used, full;  // full: the index of the fit of all of them, or -1
-    };
-    thread_local std::vector<Sums> sums;
-    thread_local std::vector<Eigen::Vector3d> b;  // current offsets from j, at first_[j] + t
-    thread_local std::vector<std::uint8_t> present, ok, needed;
+    // bit), then the predictions from them, on plain arrays in a fixed
+    // order of operations (that of predict_frames4_leave_out's lanes).
+    // cur and present: the current offsets from j and whether they are
+    // there, beside the reference offsets (at first_[j] + t).
+    thread_local std::vector<double> sum, wsum, cur, bound;
+    thread_local std::vector<FitSums> sums;
+    thread_local std::vector<int> full;    // per j: the index of the fit of all its neighbors, or -1
     thread_local std::vector<int> fit_of;  // per (j, t) at first_[j] + t: the index of the fit without t, or -1
+    thread_local std::vector<std::uint8_t> present, ok, needed;
     thread_local std::vector<Eigen::Matrix3d> hs, rs;
-    sums.resize(m);
-    b.resize(flat_.size());
+    sum.assign(3 * m, 0.0);
+    wsum.assign(m, 0.0);
+    cur.resize(offsets_.size());
     present.resize(flat_.size());
+    sums.resize(m);
+    full.assign(m, -1);
     fit_of.assign(flat_.size(), -1);
     needed.assign(m, 0);
     hs.clear();
@@ -791,47 +904,45 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     for (std::size_t j = 0; j < m; ++j) {
         const double* pj = positions + 3 * j;
         if (!finite3(pj)) continue;
-        const std::vector<int>& nbrs = mesh_->neighbors(j);
+        const int* nb = flat_.data() + first_[j];
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const int deg = first_[j + 1] - first_[j];
         bool need = false;
-        for (int i : nbrs) need = need || !want || want[i];
+        for (int t = 0; t < deg && !need; ++t) need = !want || want[nb[t]];
         if (!need) continue;
         needed[j] = 1;
-        const std::size_t f0 = static_cast<std::size_t>(first_[j]);
-        // The reference offsets from j, in the order of nbrs.
-        const double* ref = offsets_.data() + 3 * f0;
-        auto a = [&](std::size_t t) { return Eigen::Map<const Eigen::Vector3d>(ref + 3 * t); };
-        Sums& sj = sums[j];
-        sj.h.setZero();  // sum of a b^T, as in relative_rotation
-        sj.sa.setZero(), sj.sb.setZero();
-        sj.aa = sj.bb = 0.0;
-        sj.used = 0;
-        sj.full = -1;
-        for (std::size_t t = 0; t < nbrs.size(); ++t) {
-            const int q = nbrs[t];
-            present[f0 + t] = finite3(positions + 3 * q);
-            if (!present[f0 + t]) continue;
-            b[f0 + t] = row(positions, q) - row(positions, static_cast<int>(j));
-            sj.h.noalias() += a(t) * b[f0 + t].transpose();
-            sj.sa += a(t), sj.sb += b[f0 + t];
-            sj.aa += a(t).squaredNorm(), sj.bb += b[f0 + t].squaredNorm();
-            ++sj.used;
+        FitSums fs;
+        for (int t = 0; t < deg; ++t) {
+            const double* pq = positions + 3 * nb[t];
+            std::uint8_t& here = present[static_cast<std::size_t>(first_[j] + t)];
+            here = finite3(pq);
+            if (!here) continue;
+            double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
+            for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
+            fs.add(ref + 3 * t, b);
         }
-        for (std::size_t t = 0; t < nbrs.size(); ++t) {
-            const int i = nbrs[t];
-            if (want && !want[i]) continue;
-            if (present[f0 + t]) {
-                if (sj.used - 1 < 2) continue;
-                fit_of[f0 + t] = static_cast<int>(hs.size());
-                hs.push_back(sj.h - a(t) * b[f0 + t].transpose());
-                bound.push_back(0.5 * ((sj.aa - a(t).squaredNorm()) + (sj.bb - b[f0 + t].squaredNorm())));
+        sums[j] = fs;
+        for (int t = 0; t < deg; ++t) {
+            if (want && !want[nb[t]]) continue;
+            const std::size_t at = static_cast<std::size_t>(first_[j] + t);
+            if (present[at]) {
+                if (fs.used - 1 < 2) continue;
+                const double* a = ref + 3 * t;
+                const double* b = cur.data() + 3 * at;
+                fit_of[at] = static_cast<int>(hs.size());
+                Eigen::Matrix3d& h = hs.emplace_back();
+                for (int c = 0; c < 3; ++c)
+                    for (int r = 0; r < 3; ++r) h(r, c) = fs.h(r, c) - a[r] * b[c];
+                bound.push_back(0.5 * ((fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2])) +
+                                       (fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]))));
             } else {
-                if (sj.used < 2) continue;
-                if (sj.full < 0) {
-                    sj.full = static_cast<int>(hs.size());
-                    hs.push_back(sj.h);
-                    bound.push_back(0.5 * (sj.aa + sj.bb));
+                if (fs.used < 2) continue;
+                if (full[j] < 0) {
+                    full[j] = static_cast<int>(hs.size());
+                    hs.push_back(fs.h);
+                    bound.push_back(0.5 * (fs.aa + fs.bb));
                 }
-                fit_of[f0 + t] = sj.full;
+                fit_of[at] = full[j];
             }
         }
     }
@@ -840,55 +951,58 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     detail::fit_rotations(hs.size(), hs.data(), bound.data(), rs.data(), ok.data());
     for (std::size_t j = 0; j < m; ++j) {
         if (!needed[j]) continue;
-        const std::vector<int>& nbrs = mesh_->neighbors(j);
-        const std::size_t f0 = static_cast<std::size_t>(first_[j]);
-        const double* ref = offsets_.data() + 3 * f0;
-        auto a = [&](std::size_t t) { return Eigen::Map<const Eigen::Vector3d>(ref + 3 * t); };
-        const Sums& sj = sums[j];
-        // trace(h r) of the fit of all of them, once.
-        double full_trace = 0.0;
-        bool have_trace = false;
-        for (std::size_t t = 0; t < nbrs.size(); ++t) {
-            const int i = nbrs[t];
-            const int k = fit_of[f0 + t];
+        const double* pj = positions + 3 * j;
+        const int* nb = flat_.data() + first_[j];
+        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        const int deg = first_[j + 1] - first_[j];
+        const FitSums& fs = sums[j];
+        for (int t = 0; t < deg; ++t) {
+            const std::size_t at = static_cast<std::size_t>(first_[j] + t);
+            const int k = fit_of[at];
             if (k < 0 || !ok[static_cast<std::size_t>(k)]) continue;
+            const int i = nb[t];
+            const bool here = present[at];
+            const double* a = ref + 3 * t;
+            const double* b = cur.data() + 3 * at;
             // The fit of j's neighbors other than i: the sums without i.
-            Eigen::Vector3d sai = sj.sa, sbi = sj.sb;
-            double aai = sj.aa, bbi = sj.bb;
-            int n = sj.used;
-            if (present[f0 + t]) {
-                sai -= a(t), sbi -= b[f0 + t];
-                aai -= a(t).squaredNorm(), bbi -= b[f0 + t].squaredNorm();
-                --n;
-            }
-            // r, and trace(hi r) with hi the cross-covariance without i. (A
-            // reference, not a copy: copying 3 x 3 matrices here stalled the
-            // loads that followed them.)
+            const int n = fs.used - here;
+            // (A reference, not a copy: copying 3 x 3 matrices here stalled
+            // the loads that followed them.)
             const Eigen::Matrix3d& r = rs[static_cast<std::size_t>(k)];
-            double trace_hr;
-            if (present[f0 + t]) {
-                trace_hr = hs[static_cast<std::size_t>(k)].cwiseProduct(r.transpose()).sum();
-            } else {
-                if (!have_trace) full_trace = sj.h.cwiseProduct(r.transpose()).sum(), have_trace = true;
-                trace_hr = full_trace;
-            }
             // Centroids of j and its usable neighbors (j's own offset is 0).
+            double ca[3], cb[3], v[3];
             const double inv = 1.0 / (n + 1);
-            const Eigen::Vector3d ca = sai * inv, cb = sbi * inv;
-            const Eigen::Vector3d est = row(positions, static_cast<int>(j)) + cb + r * (a(t) - ca);
+            for (int c = 0; c < 3; ++c) {
+                ca[c] = (here ? fs.sa[c] - a[c] : fs.sa[c]) * inv;
+                cb[c] = (here ? fs.sb[c] - b[c] : fs.sb[c]) * inv;
+                v[c] = a[c] - ca[c];
+            }
             double w = 1.0;
             if (weighted) {
-                // Mean squared residual of the fit about the centroids, from the moments.
-                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * (cb - r * ca).squaredNorm();
+                // Mean squared residual of the fit about the centroids, from
+                // the moments: trace(hi r) with hi the fit's cross-covariance.
+                const double trace_hr = hs[static_cast<std::size_t>(k)].cwiseProduct(r.transpose()).sum();
+                const double aai = here ? fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]) : fs.aa;
+                const double bbi = here ? fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]) : fs.bb;
+                double e2 = 0.0;
+                for (int c = 0; c < 3; ++c) {
+                    const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
+                    e2 = c == 0 ? e * e : e2 + e * e;
+                }
+                const double ss = bbi + aai - 2.0 * trace_hr - (n + 1) * e2;
                 w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
             }
-            sum[i] += w * est;
-            wsum[i] += w;
+            for (int c = 0; c < 3; ++c) {
+                const double est = pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]);
+                sum[3 * static_cast<std::size_t>(i) + static_cast<std::size_t>(c)] += w * est;
+            }
+            wsum[static_cast<std::size_t>(i)] += w;
             ++counts[i];
         }
     }
     for (std::size_t i = 0; i < m; ++i)
-        if (counts[i] > 0) Eigen::Map<Eigen::Vector3d>(out + 3 * i) = sum[i] / wsum[i];
+        if (counts[i] > 0)
+            for (std::size_t c = 0; c < 3; ++c) out[3 * i + c] = sum[3 * i + c] / wsum[i];
 }
 
 // The loop of predict_all for one fit per neighborhood (the target among

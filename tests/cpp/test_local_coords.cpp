@@ -421,10 +421,11 @@ namespace facecap_pcl {
 namespace {
 
 // Frames side by side in SIMD lanes must give each frame's own predict_all,
-// bit for bit: real data, a different pattern of holes in each frame
+// bit for bit, with the target in the frames or left out, uniform or
+// residual weights: real data, a different pattern of holes in each frame
 // (single markers, a whole neighborhood, a marker with one coordinate
 // missing), with and without a mask of the markers wanted, 1 to 4 frames.
-TEST(LocalPredictor, PredictAllInFramesForSeveralFramesIsEachFramesOwn) {
+TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
     const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
     const MarkerMesh mesh = MarkerMesh::from_take(take);
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
@@ -433,7 +434,8 @@ TEST(LocalPredictor, PredictAllInFramesForSeveralFramesIsEachFramesOwn) {
     std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1), marker(0, m - 1);
     std::bernoulli_distribution hole(0.15), wanted(0.7);
     std::size_t compared = 0, lanes_differ = 0;
-    for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+    for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual})
+    for (const bool in_frames : {true, false}) {
         const LocalPredictor pred(mesh, FrameMethod::kFit, weighting);
         for (int rep = 0; rep < 40; ++rep) {
             const std::size_t n = 1 + static_cast<std::size_t>(rep % 4);
@@ -458,27 +460,29 @@ TEST(LocalPredictor, PredictAllInFramesForSeveralFramesIsEachFramesOwn) {
                 many[k].assign(3 * m, -1.0);
                 c_one[k].assign(m, 0);
                 c_many[k].assign(m, 0);
-                pred.predict_all(pos[k].data(), one[k].data(), c_one[k].data(), masked ? want[k].data() : nullptr, true);
+                pred.predict_all(pos[k].data(), one[k].data(), c_one[k].data(), masked ? want[k].data() : nullptr,
+                                 in_frames);
                 p[k] = pos[k].data();
                 o[k] = many[k].data();
                 c[k] = c_many[k].data();
                 w[k] = masked ? want[k].data() : nullptr;
             }
-            pred.predict_all_in_frames(n, p, o, c, w);
+            pred.predict_all(n, p, o, c, w, in_frames);
             for (std::size_t k = 0; k < n; ++k) {
-                EXPECT_EQ(c_one[k], c_many[k]) << "rep " << rep << " frame " << k;
+                EXPECT_EQ(c_one[k], c_many[k]) << "rep " << rep << " frame " << k << " in_frames " << in_frames;
                 for (std::size_t e = 0; e < 3 * m; ++e) {
                     // Bit for bit, or both NaN.
                     if (std::isnan(one[k][e]) && std::isnan(many[k][e])) continue;
-                    EXPECT_EQ(one[k][e], many[k][e]) << "rep " << rep << " frame " << k << " entry " << e;
+                    EXPECT_EQ(one[k][e], many[k][e])
+                            << "rep " << rep << " frame " << k << " entry " << e << " in_frames " << in_frames << " residual " << (weighting == NeighborWeighting::kResidual);
                 }
                 compared += m;
                 if (k > 0 && one[k] != one[0]) ++lanes_differ;
             }
         }
     }
-    EXPECT_GT(compared, 4000u);
-    EXPECT_GT(lanes_differ, 40u);
+    EXPECT_GT(compared, 8000u);
+    EXPECT_GT(lanes_differ, 80u);
 }
 
 }  // namespace

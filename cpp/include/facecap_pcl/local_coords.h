@@ -90,12 +90,13 @@ public:
     void predict_all(const double* positions, double* out, int* counts, const std::uint8_t* want = nullptr,
                      bool target_in_frames = false) const;
 
-    /// predict_all(positions[k], out[k], counts[k], want[k], true) for the
-    /// n frames k < n (n <= 4; want[k] may be null): the same results bit
-    /// for bit, faster. With uniform weights ("fit" frames) the n frames run
-    /// side by side in SIMD lanes; otherwise one after the other.
-    void predict_all_in_frames(std::size_t n, const double* const* positions, double* const* out,
-                               int* const* counts, const std::uint8_t* const* want) const;
+    /// predict_all(positions[k], out[k], counts[k], want[k],
+    /// target_in_frames) for the n frames k < n (n <= 4; want[k] may be
+    /// null): the same results bit for bit, faster. With "fit" frames the n
+    /// frames run side by side in SIMD lanes (with the target in the frames,
+    /// for uniform weights only); otherwise one after the other.
+    void predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                     const std::uint8_t* const* want, bool target_in_frames) const;
 
     /// Number of i's neighbors present in `positions`.
     int present_neighbors(int i, const double* positions) const;
