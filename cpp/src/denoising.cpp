@@ -410,6 +410,23 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         const double* p = raw(f, i);
         return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
     };
+    // The spike test and the rounds work on markers in blocks of at most
+    // kMaxBlock (markers [b block, min(mm, (b + 1) block))), so that a
+    // block's samples, which are stored together (below), are read and
+    // written in one pass over the take; as many blocks for each thread, and of equal
+    // size where possible. The result does not depend on the blocks. Each
+    // thread keeps its buffers from one pass to the next.
+    constexpr std::size_t kMaxBlock = 8;
+    const std::size_t nth = static_cast<std::size_t>(threads);
+    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
+    const std::size_t block = (mm + blocks - 1) / blocks;
+    // cur and est (below) hold block b's samples together, frame after
+    // frame and marker after marker: sample (f, i) of a block of `width`
+    // markers from i0 at (i0 nf + f width + i - i0) 3.
+    auto slot = [&](std::size_t f, std::size_t i) {
+        const std::size_t i0 = i / block * block, width = std::min(mm, i0 + block) - i0;
+        return (i0 * nf + f * width + (i - i0)) * 3;
+    };
     // cur: the positions the neighbors' estimates are taken from in this
     // round; est: the estimates p^, then the round's next positions. Both
     // are kept as float offsets from the take's sample (NaN: none), which
@@ -425,9 +442,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
             const bool here = finite3(raw(f, i));
+            const std::size_t at = slot(f, i);
             for (std::size_t c = 0; c < 3; ++c) {
-                cur[(f * mm + i) * 3 + c] = here ? 0.0f : kNaNf;
-                est[(f * mm + i) * 3 + c] = kNaNf;
+                cur[at + c] = here ? 0.0f : kNaNf;
+                est[at + c] = kNaNf;
             }
         }
     // The head's rotation per frame (all present markers onto the reference).
@@ -477,7 +495,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 const double* r = raw(f, i);
                 wk[i] = finite3(r);
                 for (std::size_t q = 0; q < 3; ++q)
-                    pk[3 * i + q] = wk[i] ? r[q] + static_cast<double>(cur[(f * mm + i) * 3 + q]) : kNaN;
+                    pk[3 * i + q] = wk[i] ? r[q] + static_cast<double>(cur[slot(f, i) + q]) : kNaN;
             }
             p[k] = pk, e[k] = one.data() + k * mm * 3, c[k] = count.data() + k * mm, w[k] = wk;
         }
@@ -485,7 +503,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         for (std::size_t k = 0; k < n; ++k) {
             const std::size_t f = f0 + k;
             for (std::size_t i = 0; i < mm; ++i) {
-                float* ph = &est[(f * mm + i) * 3];
+                float* ph = &est[slot(f, i)];
                 const bool ok = w[k][i] && c[k][i] >= o.min_neighbors;
                 const double* r = raw(f, i);
                 for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(e[k][3 * i + q] - r[q]) : kNaNf;
@@ -509,23 +527,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
     // sample), in the head's axes; false where either is missing. An
     // estimate is finite only where the take's sample is (compute_frame),
-    // so cap(f, i) is the spike bit here.
-    auto local_d = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
-        const float* ph = &est[(f * mm + i) * 3];
+    // so cap(f, i) is the spike bit here. `at`: the sample's slot(f, i).
+    auto local_d = [&](std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) {
+        const float* ph = &est[at];
         if ((state[f * mm + i] & kSpike) || !std::isfinite(ph[0])) return false;
         *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
         return true;
     };
-    // The spike test and the rounds work on markers in blocks of at most
-    // kMaxBlock, so that the block's samples of a frame, which lie side by
-    // side, are read and written together (one pass over the arrays per
-    // block, not per marker); as many blocks for each thread, and of equal
-    // size where possible. The result does not depend on the blocks. Each
-    // thread keeps its buffers from one pass to the next.
-    constexpr std::size_t kMaxBlock = 8;
-    const std::size_t nth = static_cast<std::size_t>(threads);
-    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
-    const std::size_t block = (mm + blocks - 1) / blocks;
     struct BlockBuffers {
         std::vector<double> d, work;
         std::vector<std::pair<double*, double>> bridge;
@@ -546,10 +554,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
             if (eig.info() == Eigen::Success) canon = eig.eigenvectors().transpose();
         }
-        auto canonical = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
-            if (!local_d(f, i, out)) return false;
+        auto canonical_at = [&](std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) {
+            if (!local_d(f, i, at, out)) return false;
             *out = canon * *out;
             return true;
+        };
+        auto canonical = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
+            return canonical_at(f, i, slot(f, i), out);
         };
         // A suspect: |d - temporal median of d| (the sample itself left out)
         // beyond the marker's robust limit.
@@ -592,7 +603,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         double* const at = buf.d.data() + 3 * ((i - i0) * nf + f);
-                        if (!canonical(f, i, &v)) v.setConstant(kNaN);
+                        if (!canonical_at(f, i, (i0 * nf + f * (i1 - i0) + (i - i0)) * 3, &v)) v.setConstant(kNaN);
                         for (int c = 0; c < 3; ++c) at[c] = v(c);
                     }
                 for (std::size_t i = i0; i < i1; ++i)
@@ -623,7 +634,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 accepted[q].push_back(sp);
                 // Only this thread touches frame f.
                 state[f * mm + sp.i] |= kSpike;
-                for (int c = 0; c < 3; ++c) cur[(f * mm + sp.i) * 3 + static_cast<std::size_t>(c)] = kNaNf;
+                for (int c = 0; c < 3; ++c) cur[slot(f, sp.i) + static_cast<std::size_t>(c)] = kNaNf;
                 if (left.empty()) break;
                 compute_frame(f, false);
                 std::vector<Suspect> still;
@@ -676,7 +687,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         double* const di_f = d + 3 * (i - i0) * nf + f;
-                        if (local_d(f, i, &di))
+                        if (local_d(f, i, (i0 * nf + f * (i1 - i0) + (i - i0)) * 3, &di))
                             for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = di(static_cast<Eigen::Index>(c));
                         else
                             for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = kNaN;
@@ -702,8 +713,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         const double* const db_f = d + 3 * (i - i0) * nf + f;
-                        float* nx = &est[(f * mm + i) * 3];
-                        const float* cu = &cur[(f * mm + i) * 3];
+                        const std::size_t at = (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
+                        float* nx = &est[at];
+                        const float* cu = &cur[at];
                         const Eigen::Vector3d db(db_f[0], db_f[nf], db_f[2 * nf]);
                         // The estimate is finite only where the take's sample is present.
                         const bool ok = std::isfinite(nx[0]) && std::isfinite(db(0));
@@ -756,7 +768,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 continue;
             }
             for (int c = 0; c < 3; ++c)
-                take.at(f, m)(c) += static_cast<double>(cur[(f * mm + i) * 3 + static_cast<std::size_t>(c)]);
+                take.at(f, m)(c) += static_cast<double>(cur[slot(f, i) + static_cast<std::size_t>(c)]);
             std::uint8_t& fl = take.flags()[f * nm + m];
             fl = static_cast<std::uint8_t>(is_spike ? (kFilled | kFiltered) : (fl | kFiltered));
             ++rep.filtered;
