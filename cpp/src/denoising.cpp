@@ -14,6 +14,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/frame_batch.h"
 #include "detail/rotations.h"
 #include "facecap_pcl/local_coords.h"
 
@@ -471,42 +472,35 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             head[f] = r;
     }
     // Eq. 4 for every present sample of frames [f0, f0 + n) (n <= 4): p^
-    // from the neighbors only (NaN where it has too few). in_frames: the neighbors' rotations fitted
-    // with the marker itself among their neighbors
+    // from the neighbors only (NaN where it has too few). in_frames: the
+    // neighbors' rotations fitted with the marker itself among their neighbors
     // (DenoiseOptions::target_in_frames); spikes are always judged without
     // it, where a spike cannot pull its own estimate.
     auto compute_frames = [&](std::size_t f0, std::size_t n, bool in_frames) {
-        thread_local std::vector<double> pos, one;
-        thread_local std::vector<int> count;
-        thread_local std::vector<std::uint8_t> want;
-        pos.resize(4 * mm * 3);
-        one.resize(4 * mm * 3);
-        count.resize(4 * mm);
-        want.resize(4 * mm);
-        const double* p[4];
-        double* e[4];
-        int* c[4];
-        const std::uint8_t* w[4];
+        thread_local detail::FrameBatch batch;
+        batch.resize(mm);
         for (std::size_t k = 0; k < n; ++k) {
             const std::size_t f = f0 + k;
-            double* const pk = pos.data() + k * mm * 3;
-            std::uint8_t* const wk = want.data() + k * mm;
+            double* const pk = batch.positions(k);
+            std::uint8_t* const wk = batch.want(k);
             for (std::size_t i = 0; i < mm; ++i) {
                 const double* r = raw(f, i);
                 wk[i] = finite3(r);
                 for (std::size_t q = 0; q < 3; ++q)
                     pk[3 * i + q] = wk[i] ? r[q] + static_cast<double>(cur[slot(f, i) + q]) : kNaN;
             }
-            p[k] = pk, e[k] = one.data() + k * mm * 3, c[k] = count.data() + k * mm, w[k] = wk;
         }
-        pred.predict_all(n, p, e, c, w, in_frames);
+        batch.predict(pred, n, in_frames);
         for (std::size_t k = 0; k < n; ++k) {
             const std::size_t f = f0 + k;
+            const double* const ek = batch.estimates(k);
+            const int* const ck = batch.counts(k);
+            const std::uint8_t* const wk = batch.want(k);
             for (std::size_t i = 0; i < mm; ++i) {
                 float* ph = &est[slot(f, i)];
-                const bool ok = w[k][i] && c[k][i] >= o.min_neighbors;
+                const bool ok = wk[i] && ck[i] >= o.min_neighbors;
                 const double* r = raw(f, i);
-                for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(e[k][3 * i + q] - r[q]) : kNaNf;
+                for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(ek[3 * i + q] - r[q]) : kNaNf;
             }
         }
     };

@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include "detail/frame_batch.h"
 #include "detail/kdtree.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/point_cloud.h"
@@ -59,31 +60,21 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     const std::size_t groups = (nf + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t g = 0; g < groups; ++g) {
-        thread_local std::vector<double> pos4, est4;
-        thread_local std::vector<int> count4;
-        thread_local std::vector<std::uint8_t> want4;
+        thread_local detail::FrameBatch batch;
         const std::size_t f0 = 4 * g, n = std::min<std::size_t>(4, nf - f0);
-        pos4.resize(4 * 3 * mm);
-        est4.resize(4 * 3 * mm);
-        count4.resize(4 * mm);
-        want4.resize(4 * mm);
-        const double* lp[4];
-        double* le[4];
-        int* lc[4];
-        const std::uint8_t* lw[4];
+        batch.resize(mm);
         for (std::size_t l = 0; l < n; ++l) {
-            gather_frame(take, cols, f0 + l, pos4.data() + 3 * mm * l);
-            for (std::size_t i = 0; i < mm; ++i) want4[mm * l + i] = finite3(&pos4[3 * (mm * l + i)]);
-            lp[l] = pos4.data() + 3 * mm * l, le[l] = est4.data() + 3 * mm * l, lc[l] = count4.data() + mm * l;
-            lw[l] = want4.data() + mm * l;
+            double* const pos = batch.positions(l);
+            gather_frame(take, cols, f0 + l, pos);
+            for (std::size_t i = 0; i < mm; ++i) batch.want(l)[i] = finite3(&pos[3 * i]);
         }
-        pred.predict_all(n, lp, le, lc, lw, false);
+        batch.predict(pred, n, false);
         for (std::size_t l = 0; l < n; ++l) {
             const std::size_t f = f0 + l;
-            double* const pos = pos4.data() + 3 * mm * l;
-            const double* const est = le[l];
-            const int* const count = lc[l];
-            const std::uint8_t* const want = lw[l];
+            double* const pos = batch.positions(l);
+            const double* const est = batch.estimates(l);
+            const int* const count = batch.counts(l);
+            const std::uint8_t* const want = batch.want(l);
             std::vector<int> flagged;
             for (std::size_t i = 0; i < mm; ++i) {
                 if (!want[i] || count[i] < min_neighbors) continue;

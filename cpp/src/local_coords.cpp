@@ -332,6 +332,36 @@ struct FlatMesh {
     const double* offsets;
 };
 
+// Neighborhood j's sums of `positions` (one frame), with each neighbor's
+// current offset from j into cur and whether it is there into present (at
+// first[j] + t). False, and nothing gathered, when j is missing or none of
+// its neighbors is wanted.
+bool gather_sums(const FlatMesh& g, std::size_t j, const double* positions, const std::uint8_t* want, double* cur,
+                 std::uint8_t* present, FitSums* out) {
+    const double* pj = positions + 3 * j;
+    if (!finite3(pj)) return false;
+    const int* nb = g.flat + g.first[j];
+    const double* ref = g.offsets + 3 * static_cast<std::size_t>(g.first[j]);
+    const int deg = g.first[j + 1] - g.first[j];
+    bool needed = false;
+    for (int t = 0; t < deg && !needed; ++t) needed = !want || want[nb[t]];
+    if (!needed) return false;
+    // Summed in a local, kept in registers (sums in memory could alias cur,
+    // and each += would go through memory), then stored.
+    FitSums fs;
+    for (int t = 0; t < deg; ++t) {
+        const double* pq = positions + 3 * nb[t];
+        std::uint8_t& here = present[static_cast<std::size_t>(g.first[j] + t)];
+        here = finite3(pq);
+        if (!here) continue;
+        double* b = cur + 3 * static_cast<std::size_t>(g.first[j] + t);
+        for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
+        fs.add(ref + 3 * t, b);
+    }
+    *out = fs;
+    return true;
+}
+
 // A neighborhood's sums for four frames side by side (lane l: frame l), as
 // FitSums gathers them, with j's position and, per neighbor entry (at
 // first[j] + t), the current offset from j and whether it is there.
@@ -436,6 +466,23 @@ struct Estimate4 {
     }
 }
 
+// Per marker i that some lane wants, the sums of the estimates of i by the
+// neighborhoods it belongs to, in ascending j (the order of the scalar
+// loops): term(j, at, wi, sum, wsum, count) adds entry at = first[j] + t's
+// (for the lanes wi that want i); then the outputs.
+template <class Term>
+[[gnu::always_inline]] inline void sum_per_target4(const FlatMesh& g, const std::uint8_t* const (&want)[4],
+                                                   double* const (&out)[4], int* const (&counts)[4], Term term) {
+    for (std::size_t i = 0; i < g.m; ++i) {
+        const M4 wi = wanted4(want, static_cast<int>(i));
+        if (!any(wi)) continue;
+        V4 sum[3] = {}, wsum = {}, count = {};
+        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q)
+            term(static_cast<std::size_t>(g.into_j[q]), static_cast<std::size_t>(g.into_flat[q]), wi, sum, wsum, count);
+        put4(i, wi, sum, wsum, count, out, counts);
+    }
+}
+
 // Buffers per thread for the four-frame loops below.
 struct Frames4 {
     Scratch<Sums4> sums;
@@ -465,23 +512,17 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
         V4(&r)[9] = *reinterpret_cast<V4(*)[9]>(rs + 9 * j);
         fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid[j]);
     }
-    for (std::size_t i = 0; i < m; ++i) {
-        const M4 wi = wanted4(want, static_cast<int>(i));
-        if (!any(wi)) continue;
-        V4 sum[3] = {}, wsum = {}, count = {};
-        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q) {
-            const std::size_t j = static_cast<std::size_t>(g.into_j[q]), at = static_cast<std::size_t>(g.into_flat[q]);
-            const Sums4& fs = sums[j];
-            const M4 here = present[at];
-            const M4 use = valid[j] & wi & (select(here, fs.used - 1.0, fs.used) >= 2.0);
-            if (!any(use)) continue;
-            const Estimate4 e = estimate4(fs, g.offsets + 3 * at, cur + 3 * at, here, *reinterpret_cast<const V4(*)[9]>(rs + 9 * j));
-            for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + 1.0 * e.est[c], sum[c]);
-            wsum = select(use, wsum + 1.0, wsum);
-            count = select(use, count + 1.0, count);
-        }
-        put4(i, wi, sum, wsum, count, out, counts);
-    }
+    sum_per_target4(g, want, out, counts, [&](std::size_t j, std::size_t at, M4 wi, V4(&sum)[3], V4& wsum, V4& count) {
+        const Sums4& fs = sums[j];
+        const M4 here = present[at];
+        const M4 use = valid[j] & wi & (select(here, fs.used - 1.0, fs.used) >= 2.0);
+        if (!any(use)) return;
+        const Estimate4 e =
+                estimate4(fs, g.offsets + 3 * at, cur + 3 * at, here, *reinterpret_cast<const V4(*)[9]>(rs + 9 * j));
+        for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + 1.0 * e.est[c], sum[c]);
+        wsum = select(use, wsum + 1.0, wsum);
+        count = select(use, count + 1.0, count);
+    });
 }
 
 // predict_all leaving the target out of the fits, for four frames side by
@@ -519,49 +560,42 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
             fit4(h, bound, *reinterpret_cast<V4(*)[9]>(rs + 9 * e), valid[e]);
         }
     }
-    for (std::size_t i = 0; i < m; ++i) {
-        const M4 wi = wanted4(want, static_cast<int>(i));
-        if (!any(wi)) continue;
-        V4 sum[3] = {}, wsum = {}, count = {};
-        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q) {
-            const std::size_t j = static_cast<std::size_t>(g.into_j[q]), at = static_cast<std::size_t>(g.into_flat[q]);
-            const M4 use = valid[at];
-            if (!any(use)) continue;
-            const Sums4& fs = sums[j];
-            const M4 here = present[at];
-            const double* a = g.offsets + 3 * at;
-            const V4* b = cur + 3 * at;
-            const V4(&r)[9] = *reinterpret_cast<const V4(*)[9]>(rs + 9 * at);
-            const Estimate4 e = estimate4(fs, a, b, here, r);
-            V4 w = {1.0, 1.0, 1.0, 1.0};
-            if (weighted) {
-                // Mean squared residual of the fit about the centroids, from
-                // the moments, as the scalar loop computes it (trace(hi r) in
-                // Eigen's order, lane by lane).
-                const V4(&h)[9] = *reinterpret_cast<const V4(*)[9]>(hs + 9 * at);
-                V4 trace_hr;
-                for (int l = 0; l < 4; ++l) {
-                    Eigen::Matrix3d hl, rl;
-                    for (int k = 0; k < 9; ++k) hl(k / 3, k % 3) = h[k][l], rl(k / 3, k % 3) = r[k][l];
-                    trace_hr[l] = hl.cwiseProduct(rl.transpose()).sum();
-                }
-                const V4 aai = select(here, fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), fs.aa);
-                const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
-                V4 e2 = {};
-                for (int c = 0; c < 3; ++c) {
-                    const V4 d = e.cb[c] - (r[3 * c] * e.ca[0] + r[3 * c + 1] * e.ca[1] + r[3 * c + 2] * e.ca[2]);
-                    e2 = c == 0 ? d * d : e2 + d * d;
-                }
-                const V4 ss = bbi + aai - 2.0 * trace_hr - (e.n + 1.0) * e2;
-                // std::max(ss, 0.0), NaN included.
-                w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * e.inv);
+    sum_per_target4(g, want, out, counts, [&](std::size_t j, std::size_t at, M4, V4(&sum)[3], V4& wsum, V4& count) {
+        const M4 use = valid[at];
+        if (!any(use)) return;
+        const Sums4& fs = sums[j];
+        const M4 here = present[at];
+        const double* a = g.offsets + 3 * at;
+        const V4* b = cur + 3 * at;
+        const V4(&r)[9] = *reinterpret_cast<const V4(*)[9]>(rs + 9 * at);
+        const Estimate4 e = estimate4(fs, a, b, here, r);
+        V4 w = {1.0, 1.0, 1.0, 1.0};
+        if (weighted) {
+            // Mean squared residual of the fit about the centroids, from
+            // the moments, as the scalar loop computes it (trace(hi r) in
+            // Eigen's order, lane by lane).
+            const V4(&h)[9] = *reinterpret_cast<const V4(*)[9]>(hs + 9 * at);
+            V4 trace_hr;
+            for (int l = 0; l < 4; ++l) {
+                Eigen::Matrix3d hl, rl;
+                for (int k = 0; k < 9; ++k) hl(k / 3, k % 3) = h[k][l], rl(k / 3, k % 3) = r[k][l];
+                trace_hr[l] = hl.cwiseProduct(rl.transpose()).sum();
             }
-            for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + w * e.est[c], sum[c]);
-            wsum = select(use, wsum + w, wsum);
-            count = select(use, count + 1.0, count);
+            const V4 aai = select(here, fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), fs.aa);
+            const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
+            V4 e2 = {};
+            for (int c = 0; c < 3; ++c) {
+                const V4 d = e.cb[c] - (r[3 * c] * e.ca[0] + r[3 * c + 1] * e.ca[1] + r[3 * c + 2] * e.ca[2]);
+                e2 = c == 0 ? d * d : e2 + d * d;
+            }
+            const V4 ss = bbi + aai - 2.0 * trace_hr - (e.n + 1.0) * e2;
+            // std::max(ss, 0.0), NaN included.
+            w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * e.inv);
         }
-        put4(i, wi, sum, wsum, count, out, counts);
-    }
+        for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + w * e.est[c], sum[c]);
+        wsum = select(use, wsum + w, wsum);
+        count = select(use, count + 1.0, count);
+    });
 }
 
 }  // namespace
@@ -901,27 +935,15 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     needed.assign(m, 0);
     hs.clear();
     bound.clear();
+    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
+                     offsets_.data()};
     for (std::size_t j = 0; j < m; ++j) {
-        const double* pj = positions + 3 * j;
-        if (!finite3(pj)) continue;
+        if (!gather_sums(g, j, positions, want, cur.data(), present.data(), &sums[j])) continue;
+        needed[j] = 1;
+        const FitSums& fs = sums[j];
         const int* nb = flat_.data() + first_[j];
         const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
         const int deg = first_[j + 1] - first_[j];
-        bool need = false;
-        for (int t = 0; t < deg && !need; ++t) need = !want || want[nb[t]];
-        if (!need) continue;
-        needed[j] = 1;
-        FitSums fs;
-        for (int t = 0; t < deg; ++t) {
-            const double* pq = positions + 3 * nb[t];
-            std::uint8_t& here = present[static_cast<std::size_t>(first_[j] + t)];
-            here = finite3(pq);
-            if (!here) continue;
-            double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
-            for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
-            fs.add(ref + 3 * t, b);
-        }
-        sums[j] = fs;
         for (int t = 0; t < deg; ++t) {
             if (want && !want[nb[t]]) continue;
             const std::size_t at = static_cast<std::size_t>(first_[j] + t);
@@ -1030,28 +1052,11 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
     // First the sums of every neighborhood, then its fits four at a time
     // (detail::fit_rotations, the same rotations bit for bit), then the
     // predictions from them.
+    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
+                     offsets_.data()};
     for (std::size_t j = 0; j < m; ++j) {
-        const double* pj = positions + 3 * j;
-        if (!finite3(pj)) continue;
-        const int* nb = flat_.data() + first_[j];
-        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
-        const int deg = first_[j + 1] - first_[j];
-        bool needed = false;
-        for (int t = 0; t < deg && !needed; ++t) needed = !want || want[nb[t]];
-        if (!needed) continue;
-        // Summed in a local, kept in registers (the sums in `sums` could
-        // alias cur, and each += would go through memory), then stored.
-        FitSums fs;
-        for (int t = 0; t < deg; ++t) {
-            const double* pq = positions + 3 * nb[t];
-            std::uint8_t& here = present[static_cast<std::size_t>(first_[j] + t)];
-            here = finite3(pq);
-            if (!here) continue;
-            double* b = cur.data() + 3 * static_cast<std::size_t>(first_[j] + t);
-            for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
-            fs.add(ref + 3 * t, b);
-        }
-        sums[j] = fs;
+        if (!gather_sums(g, j, positions, want, cur.data(), present.data(), &sums[j])) continue;
+        const FitSums& fs = sums[j];
         if (fs.used < 2) continue;
         fit_of[j] = static_cast<int>(hs.size());
         hs.push_back(fs.h);

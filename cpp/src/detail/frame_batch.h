@@ -1,0 +1,51 @@
+// SPDX-License-Identifier: MIT
+// facecap_pcl (private): buffers for LocalPredictor::predict_all on several
+// frames at once.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "facecap_pcl/local_coords.h"
+
+namespace facecap_pcl {
+namespace detail {
+
+/// Up to four frames of m markers side by side: frame k's positions and
+/// estimates (m x 3, mesh order), its neighbor counts and the markers
+/// wanted (m each), for predict_all on all of them at once.
+class FrameBatch {
+public:
+    void resize(std::size_t markers) {
+        m_ = markers;
+        pos_.resize(4 * 3 * m_);
+        est_.resize(4 * 3 * m_);
+        count_.resize(4 * m_);
+        want_.resize(4 * m_);
+    }
+    double* positions(std::size_t k) { return pos_.data() + 3 * m_ * k; }
+    std::uint8_t* want(std::size_t k) { return want_.data() + m_ * k; }
+    const double* estimates(std::size_t k) const { return est_.data() + 3 * m_ * k; }
+    const int* counts(std::size_t k) const { return count_.data() + m_ * k; }
+
+    /// predict_all of frames [0, n) (n <= 4) of the batch.
+    void predict(const LocalPredictor& pred, std::size_t n, bool target_in_frames) {
+        const double* p[4];
+        double* e[4];
+        int* c[4];
+        const std::uint8_t* w[4];
+        for (std::size_t k = 0; k < n; ++k)
+            p[k] = positions(k), e[k] = est_.data() + 3 * m_ * k, c[k] = count_.data() + m_ * k, w[k] = want(k);
+        pred.predict_all(n, p, e, c, w, target_in_frames);
+    }
+
+private:
+    std::size_t m_ = 0;
+    std::vector<double> pos_, est_;
+    std::vector<int> count_;
+    std::vector<std::uint8_t> want_;
+};
+
+}  // namespace detail
+}  // namespace facecap_pcl
