@@ -507,7 +507,9 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
     for (std::size_t j = 0; j < m; ++j) {
         Sums4& fs = sums[j];
         gather_sums4(g, j, positions, want, fs, cur, present);
-        valid[j] = fs.active & (fs.used >= 2.0);
+        valid[j] = fs.active;  // the sums of a neighborhood no lane needs are not gathered
+        if (!any(valid[j])) continue;
+        valid[j] &= fs.used >= 2.0;
         if (!any(valid[j])) continue;
         V4(&r)[9] = *reinterpret_cast<V4(*)[9]>(rs + 9 * j);
         fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid[j]);
@@ -545,6 +547,9 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
         gather_sums4(g, j, positions, want, fs, cur, present);
         for (int at = g.first[j]; at < g.first[j + 1]; ++at) {
             const std::size_t e = static_cast<std::size_t>(at);
+            // (The sums and presence of a neighborhood no lane needs are not gathered.)
+            valid[e] = M4{0, 0, 0, 0};
+            if (!any(fs.active)) continue;
             const M4 here = present[e];
             valid[e] = fs.active & wanted4(want, g.flat[e]) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
             if (!any(valid[e])) continue;
