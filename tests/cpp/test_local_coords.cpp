@@ -483,6 +483,15 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
     }
     EXPECT_GT(compared, 8000u);
     EXPECT_GT(lanes_differ, 80u);
+    // At most four frames at once.
+    const LocalPredictor pred(mesh);
+    std::vector<double> pos(3 * m, 0.0), est(3 * m);
+    std::vector<int> count(m);
+    const double* p[5] = {pos.data(), pos.data(), pos.data(), pos.data(), pos.data()};
+    double* o[5] = {est.data(), est.data(), est.data(), est.data(), est.data()};
+    int* c[5] = {count.data(), count.data(), count.data(), count.data(), count.data()};
+    const std::uint8_t* w[5] = {nullptr, nullptr, nullptr, nullptr, nullptr};
+    EXPECT_THROW(pred.predict_all(5, p, o, c, w, true), std::invalid_argument);
 }
 
 }  // namespace

@@ -95,6 +95,7 @@ public:
     /// null): the same results bit for bit, faster. With "fit" frames the n
     /// frames run side by side in SIMD lanes (with the target in the frames,
     /// for uniform weights only); otherwise one after the other.
+    /// \throws std::invalid_argument when n > 4.
     void predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
                      const std::uint8_t* const* want, bool target_in_frames) const;
 
