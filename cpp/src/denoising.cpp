@@ -414,19 +414,22 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // The spike test and the rounds work on markers in blocks of at most
     // kMaxBlock (markers [b block, min(mm, (b + 1) block))), so that a
     // block's samples, which are stored together (below), are read and
-    // written in one pass over the take; as many blocks for each thread, and of equal
-    // size where possible. The result does not depend on the blocks. Each
-    // thread keeps its buffers from one pass to the next.
+    // written in one pass over the take; as many blocks for each thread,
+    // and of equal size where possible. The result does not depend on the
+    // blocks. Each thread keeps its buffers from one pass to the next.
     constexpr std::size_t kMaxBlock = 8;
     const std::size_t nth = static_cast<std::size_t>(threads);
     const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
     const std::size_t block = (mm + blocks - 1) / blocks;
     // cur and est (below) hold block b's samples together, frame after
-    // frame and marker after marker: sample (f, i) of a block of `width`
-    // markers from i0 at (i0 nf + f width + i - i0) 3.
+    // frame and marker after marker: sample (f, i) of the block of markers
+    // [i0, i1) at (i0 nf + f (i1 - i0) + i - i0) 3.
+    auto block_slot = [&](std::size_t i0, std::size_t i1, std::size_t f, std::size_t i) {
+        return (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
+    };
     auto slot = [&](std::size_t f, std::size_t i) {
-        const std::size_t i0 = i / block * block, width = std::min(mm, i0 + block) - i0;
-        return (i0 * nf + f * width + (i - i0)) * 3;
+        const std::size_t i0 = i / block * block;
+        return block_slot(i0, std::min(mm, i0 + block), f, i);
     };
     // cur: the positions the neighbors' estimates are taken from in this
     // round; est: the estimates p^, then the round's next positions. Both
@@ -516,7 +519,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         }
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t f = 0; f < nf; ++f)
-            if (!only || (*only)[f]) compute_frame(f, in_frames);
+            if ((*only)[f]) compute_frame(f, in_frames);
     };
     // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
     // sample), in the head's axes; false where either is missing. An
@@ -597,7 +600,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         double* const at = buf.d.data() + 3 * ((i - i0) * nf + f);
-                        if (!canonical_at(f, i, (i0 * nf + f * (i1 - i0) + (i - i0)) * 3, &v)) v.setConstant(kNaN);
+                        if (!canonical_at(f, i, block_slot(i0, i1, f, i), &v)) v.setConstant(kNaN);
                         for (int c = 0; c < 3; ++c) at[c] = v(c);
                     }
                 for (std::size_t i = i0; i < i1; ++i)
@@ -681,7 +684,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         double* const di_f = d + 3 * (i - i0) * nf + f;
-                        if (local_d(f, i, (i0 * nf + f * (i1 - i0) + (i - i0)) * 3, &di))
+                        if (local_d(f, i, block_slot(i0, i1, f, i), &di))
                             for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = di(static_cast<Eigen::Index>(c));
                         else
                             for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = kNaN;
@@ -707,7 +710,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 for (std::size_t f = 0; f < nf; ++f)
                     for (std::size_t i = i0; i < i1; ++i) {
                         const double* const db_f = d + 3 * (i - i0) * nf + f;
-                        const std::size_t at = (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
+                        const std::size_t at = block_slot(i0, i1, f, i);
                         float* nx = &est[at];
                         const float* cu = &cur[at];
                         const Eigen::Vector3d db(db_f[0], db_f[nf], db_f[2 * nf]);
