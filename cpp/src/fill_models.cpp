@@ -386,27 +386,24 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     // miss: the unobserved coordinates, the target's among them.
     thread_local Eigen::VectorXd x, y, z, sol;
     thread_local Eigen::MatrixXd g, u;
-    thread_local std::vector<Eigen::Index> miss;
+    // obs: the observed coordinates.
+    thread_local std::vector<Eigen::Index> miss, obs;
     x.setZero(3 * mm);
     miss.clear();
-    Eigen::Index observed = 0, at_target = 0;
+    obs.clear();
+    Eigen::Index at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
-        if (k == i || !finite3(p + 3 * k)) {
-            if (k == i) at_target = static_cast<Eigen::Index>(miss.size());
-            for (int c = 0; c < 3; ++c) miss.push_back(3 * k + c);
-            continue;
-        }
-        ++observed;
-        x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
+        const bool observed = k != i && finite3(p + 3 * k);
+        if (k == i) at_target = static_cast<Eigen::Index>(miss.size());
+        for (int c = 0; c < 3; ++c) (observed ? obs : miss).push_back(3 * k + c);
+        if (observed) x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
     }
-    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), 3 * observed - 1);
+    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), static_cast<Eigen::Index>(obs.size()) - 1);
     if (kk < 1) return false;
     // The standardized, weighted coordinates y (0 where unobserved).
     auto standardized = [&] {
         y.setZero(3 * mm);
-        for (Eigen::Index k = 0; k < mm; ++k)
-            if (k != i && finite3(p + 3 * k))
-                for (Eigen::Index r = 3 * k; r < 3 * k + 3; ++r) y(r) = (x(r) - mean_(r)) / sd_(r) * w(r);
+        for (const Eigen::Index r : obs) y(r) = (x(r) - mean_(r)) / sd_(r) * w(r);
     };
     // Least squares for the coefficients c on the observed rows of the
     // basis V (kk by 3M), then y = V^T c at the target's rows. V's rows are
@@ -421,10 +418,6 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
     Eigen::Vector3d yi;  // the target's standardized, weighted coordinates
     auto by_qr = [&] {
-        std::vector<Eigen::Index> obs;
-        for (Eigen::Index k = 0; k < mm; ++k)
-            if (k != i && finite3(p + 3 * k))
-                for (int c = 0; c < 3; ++c) obs.push_back(3 * k + c);
         Eigen::MatrixXd vo(obs.size(), kk);
         Eigen::VectorXd yo(obs.size());
         for (std::size_t r = 0; r < obs.size(); ++r) {
@@ -443,6 +436,13 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         }
         return xi;
     };
+    // g <- I + g, factorized; false where that system is ill-conditioned.
+    thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+    auto factorized = [&] {
+        g.diagonal().array() += 1.0;
+        llt.compute(g);
+        return llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3;
+    };
     Eigen::Vector3d xi;
     if (kk == vt.rows()) {
         // That solution is linear in x: xi = A x + b, where
@@ -453,6 +453,8 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         // per thread (keyed by model, marker and unobserved set), and each
         // estimate is three dot products.
         struct Affine {
+            std::uint64_t model = 0;  // with target and miss: what the entry is of, checked on a hit
+            int target = -1;
             std::vector<Eigen::Index> miss;
             bool ok = false;  // false: the QR path
             Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> a;  // rows contiguous: three dot products
@@ -460,12 +462,19 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         };
         std::uint64_t key = id_ * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(i);
         for (const Eigen::Index r : miss) key = (key ^ static_cast<std::uint64_t>(r)) * 0x100000001B3ull;
+        // One cache for every model (owner 0: the stabilized and the plain
+        // model are asked in turn, and an owner's cache is emptied when
+        // another asks); the model is in the key instead.
         auto& cache = factor_cache<Affine>(0, std::clamp<std::size_t>((8u << 20) / (72 * static_cast<std::size_t>(mm)),
                                                                        64, 4096));
         Affine* fit = nullptr;
-        if (const auto it = cache.find(key); it != cache.end() && it->second.miss == miss) fit = &it->second;
+        if (const auto it = cache.find(key);
+            it != cache.end() && it->second.model == id_ && it->second.target == i && it->second.miss == miss)
+            fit = &it->second;
         if (!fit) {
             fit = &cache[key];
+            fit->model = id_;
+            fit->target = i;
             fit->miss = miss;
             // P's unobserved rows (P is symmetric: its columns, contiguous).
             thread_local Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> pm;
@@ -474,10 +483,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             g.resize(nmiss, nmiss);
             for (Eigen::Index r = 0; r < nmiss; ++r)
                 for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -pm(r, miss[static_cast<std::size_t>(q)]);
-            g.diagonal().array() += 1.0;
-            thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
-            llt.compute(g);
-            fit->ok = llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3;
+            fit->ok = factorized();
             if (fit->ok) {
                 // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.
                 Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
@@ -503,10 +509,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
         z.noalias() = u.transpose() * (vt.topRows(kk) * y);
         g.noalias() = -u.transpose() * u;
-        g.diagonal().array() += 1.0;
-        thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
-        llt.compute(g);
-        if (llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3) {
+        if (factorized()) {
             sol = llt.solve(z);
             yi = sol.segment<3>(at_target);
         } else {
