@@ -280,6 +280,23 @@ struct FitSums {
     bool fit(Eigen::Matrix3d* r) const { return used >= 2 && kabsch(h, r, 0.5 * (aa + bb)); }
 };
 
+// The rotation fits of four cross-covariances side by side (h row-major,
+// lane l: fit l) for the lanes of `valid`, the same bit for bit as
+// kabsch's: QCP's common case in the lanes, kabsch_general lane by lane
+// elsewhere; lanes whose fit fails leave `valid`.
+[[gnu::always_inline]] inline void fit4(const V4 (&h)[9], V4 bound, V4 (&r)[9], M4& valid) {
+    const M4 fast = qcp_fast<V4>(h, bound, r);
+    for (int l = 0; l < 4; ++l) {
+        if (!valid[l] || fast[l]) continue;
+        Eigen::Matrix3d hl, rl;
+        for (int e = 0; e < 9; ++e) hl(e / 3, e % 3) = h[e][l];
+        if (kabsch_general(hl, &rl, bound[l]))
+            for (int e = 0; e < 9; ++e) r[e][l] = rl(e / 3, e % 3);
+        else
+            valid[l] = 0;
+    }
+}
+
 }  // namespace
 
 namespace detail {
@@ -291,21 +308,19 @@ __attribute__((target_clones("avx2", "default"))) void fit_rotations(std::size_t
     for (std::size_t k0 = 0; k0 < n; k0 += kLanes) {
         const int lanes = static_cast<int>(std::min<std::size_t>(kLanes, n - k0));
         V4 hl[9], bl, rl[9];
+        M4 valid;
         for (int l = 0; l < kLanes; ++l) {
             // A short last batch repeats its last fit in the lanes left over.
             const std::size_t k = k0 + static_cast<std::size_t>(std::min(l, lanes - 1));
             for (int e = 0; e < 9; ++e) hl[e][l] = h[k](e / 3, e % 3);
             bl[l] = bound[k];
+            valid[l] = l < lanes ? -1 : 0;
         }
-        const M4 fast = qcp_fast<V4>(hl, bl, rl);
+        fit4(hl, bl, rl, valid);
         for (int l = 0; l < lanes; ++l) {
             const std::size_t k = k0 + static_cast<std::size_t>(l);
-            if (fast[l]) {
-                for (int e = 0; e < 9; ++e) r[k](e / 3, e % 3) = rl[e][l];
-                ok[k] = 1;
-            } else {
-                ok[k] = kabsch_general(h[k], &r[k], bound[k]);
-            }
+            for (int e = 0; e < 9; ++e) r[k](e / 3, e % 3) = rl[e][l];
+            ok[k] = valid[l] != 0;
         }
     }
 }
@@ -417,21 +432,6 @@ struct Sums4 {
     for (int e = 0; e < 9; ++e) fs.h[e] = h[e];
     for (int c = 0; c < 3; ++c) fs.sa[c] = sa[c], fs.sb[c] = sb[c];
     fs.aa = aa, fs.bb = bb, fs.used = used;
-}
-
-// The rotation fits of the lanes of `valid`, as detail::fit_rotations makes
-// them lane by lane; lanes whose fit fails leave `valid`.
-[[gnu::always_inline]] inline void fit4(const V4 (&h)[9], V4 bound, V4 (&r)[9], M4& valid) {
-    const M4 fast = qcp_fast<V4>(h, bound, r);
-    for (int l = 0; l < 4; ++l) {
-        if (!valid[l] || fast[l]) continue;
-        Eigen::Matrix3d hl, rl;
-        for (int e = 0; e < 9; ++e) hl(e / 3, e % 3) = h[e][l];
-        if (kabsch_general(hl, &rl, bound[l]))
-            for (int e = 0; e < 9; ++e) r[e][l] = rl(e / 3, e % 3);
-        else
-            valid[l] = 0;
-    }
 }
 
 // The estimate of the target at entry `at` of j's neighborhood from the fit
