@@ -427,10 +427,15 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     auto block_slot = [&](std::size_t i0, std::size_t i1, std::size_t f, std::size_t i) {
         return (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
     };
-    auto slot = [&](std::size_t f, std::size_t i) {
-        const std::size_t i0 = i / block * block;
-        return block_slot(i0, std::min(mm, i0 + block), f, i);
-    };
+    // slot(f, i) = block_slot(i's block, f, i) = slot_base[i] + f slot_step[i],
+    // without a division per sample.
+    std::vector<std::size_t> slot_base(mm), slot_step(mm);
+    for (std::size_t i = 0; i < mm; ++i) {
+        const std::size_t i0 = i / block * block, i1 = std::min(mm, i0 + block);
+        slot_base[i] = block_slot(i0, i1, 0, i);
+        slot_step[i] = block_slot(i0, i1, 1, i) - slot_base[i];
+    }
+    auto slot = [&](std::size_t f, std::size_t i) { return slot_base[i] + f * slot_step[i]; };
     // cur: the positions the neighbors' estimates are taken from in this
     // round; est: the estimates p^, then the round's next positions. Both
     // are kept as float offsets from the take's sample (NaN: none), which
@@ -749,7 +754,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             st = static_cast<std::uint8_t>((st & kUpdated) ? (st | kKept) : (st & ~kKept));
         rep.iterations = round + 1;
     }
-    // The result, written over the captured data.
+    // The result, written over the captured data; frames are independent.
+    std::size_t filtered = 0, unfiltered = 0;
+#pragma omp parallel for schedule(static) num_threads(threads) reduction(+ : filtered, unfiltered)
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
             const std::size_t m = static_cast<std::size_t>(cols[i]);
@@ -760,7 +767,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                     take.at(f, m).setConstant(kNaN);
                     take.flags()[f * nm + m] = 0;
                 } else {
-                    ++rep.unfiltered;
+                    ++unfiltered;
                 }
                 continue;
             }
@@ -768,8 +775,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 take.at(f, m)(c) += static_cast<double>(cur[slot(f, i) + static_cast<std::size_t>(c)]);
             std::uint8_t& fl = take.flags()[f * nm + m];
             fl = static_cast<std::uint8_t>(is_spike ? (kFilled | kFiltered) : (fl | kFiltered));
-            ++rep.filtered;
+            ++filtered;
         }
+    rep.filtered += filtered;
+    rep.unfiltered += unfiltered;
     for (Spike& s : rep.spikes) {
         s.refilled = take.present(s.frame, take.marker_index(s.marker));
         ++rep.spikes_removed;

@@ -280,16 +280,27 @@ std::string number(double v) {
 }
 
 // The first present point of `xyz` (#count by 3) with a coordinate beyond
-// `limit`, or count.
+// `limit`, or count. Blocks of points are screened first with no branch on
+// the values (NaN is never beyond the limit, so a block of missing and
+// in-range samples passes in vector operations); only a block with a value
+// beyond it (or an infinity, which marks its point missing) is looked at
+// point by point.
 std::size_t first_out_of_range(const double* xyz, std::size_t count, double limit, double* value) {
-    for (std::size_t i = 0; i < count; ++i) {
-        const double* p = xyz + 3 * i;
-        if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
-        for (int c = 0; c < 3; ++c)
-            if (std::abs(p[c]) > limit) {
-                *value = p[c];
-                return i;
-            }
+    constexpr std::size_t kBlock = 256;
+    for (std::size_t start = 0; start < count; start += kBlock) {
+        const std::size_t end = std::min(count, start + kBlock);
+        bool beyond = false;
+        for (std::size_t k = 3 * start; k < 3 * end; ++k) beyond |= std::abs(xyz[k]) > limit;
+        if (!beyond) continue;
+        for (std::size_t i = start; i < end; ++i) {
+            const double* p = xyz + 3 * i;
+            if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]))) continue;
+            for (int c = 0; c < 3; ++c)
+                if (std::abs(p[c]) > limit) {
+                    *value = p[c];
+                    return i;
+                }
+        }
     }
     return count;
 }
@@ -317,11 +328,12 @@ void check_coordinates(const Take& take, const std::string& what) {
         const std::size_t k = first_out_of_range(sp.xyz, sp.length, limit, &v);
         if (k < sp.length && sp.first + k < bad_f) bad_u = u, bad_f = sp.first + k, bad_v = v;
     }
-    for (std::size_t f = 0; f < take.num_frames() && f <= bad_f; ++f) {
-        const std::size_t i = first_out_of_range(take.positions_data() + f * nm * 3, nm, limit, &v);
-        if (i < nm)
-            out_of_range(what, "marker '" + take.names()[i] + "'", " at frame " + std::to_string(f), v, take.units());
-    }
+    // The labeled samples of frames [0, bad_f] in one scan, frame after frame.
+    const std::size_t frames = std::min(take.num_frames(), bad_f + 1), points = frames * nm;
+    const std::size_t k = first_out_of_range(take.positions_data(), points, limit, &v);
+    if (k < points)
+        out_of_range(what, "marker '" + take.names()[k % nm] + "'", " at frame " + std::to_string(k / nm), v,
+                     take.units());
     if (bad_u < nu)
         out_of_range(what, "unlabeled fragment '" + take.unlabeled_names()[bad_u] + "'",
                      " at frame " + std::to_string(bad_f), bad_v, take.units());
