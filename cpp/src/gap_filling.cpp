@@ -192,16 +192,41 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         if (w[0] > 0.0 || method != "local") return false;
         return pred.predict(i, p, out_p) >= options.min_neighbors;
     };
-    // truth - estimate at a captured frame f, with marker i taken out.
-    auto error_at = [&](std::size_t f, int i, const Ends& ends, const Mix& w, Eigen::Vector3d* d) {
+    // truth - estimate at a captured frame f, with marker i taken out, for
+    // each estimator k of `want` alone (unit weight), from one gather of the
+    // frame: what estimate() gives with that estimator only, falling back on
+    // the neutral-reference estimate (computed once) as it does.
+    using Errors = std::array<Eigen::Vector3d, 6>;
+    using Flags = std::array<bool, 6>;
+    auto errors_at = [&](std::size_t f, int i, const Ends& ends, const Flags& want, Errors* d, Flags* ok) {
         thread_local std::vector<double> pos;
         gather_frame(take, cols, f, pos);
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
-        Eigen::Vector3d p;
-        if (!estimate(i, pos.data(), f, ends, w, &p)) return false;
-        *d = truth - p;
-        return true;
+        // The neutral-reference estimate: estimator 0, and the fallback of the others.
+        int neutral_state = -1;  // -1: not computed; 0: failed; 1: in neutral
+        Eigen::Vector3d neutral;
+        auto fallback = [&](Eigen::Vector3d* p) {
+            if (neutral_state < 0) neutral_state = pred.predict(i, pos.data(), &neutral) >= options.min_neighbors;
+            if (neutral_state) *p = neutral;
+            return neutral_state == 1;
+        };
+        for (int k = 0; k < 6; ++k) {
+            (*ok)[k] = false;
+            if (!want[k]) continue;
+            Eigen::Vector3d p;
+            bool got = false;
+            switch (k) {
+                case 0: got = fallback(&p); break;
+                case 1: got = pca && pca->predict(i, pos.data(), &p) >= options.min_neighbors; break;
+                case 2: got = gpca && gpca->predict(i, pos.data(), &p); break;
+                case 3: got = gpca_plain && gpca_plain->predict(i, pos.data(), &p); break;
+                case 4: got = rigid_carry(i, pos.data(), f, ends, &p); break;
+                default: got = temporal(i, f, ends, &p); break;
+            }
+            if (!got && k != 0 && method == "local") got = fallback(&p);
+            if (got) (*d)[k] = truth - p, (*ok)[k] = true;
+        }
     };
     const std::size_t window = std::max<std::size_t>(
             1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
@@ -215,6 +240,20 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         }
         return fr;
     };
+    // Per estimator k of `want` (k < 4), the sum and count of its errors
+    // over the first `window` frames of `run`, in run order.
+    auto window_errors = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
+                             Errors* sum, std::array<std::size_t, 6>* count) {
+        for (Eigen::Vector3d& v : *sum) v.setZero();
+        count->fill(0);
+        Errors one;
+        Flags ok;
+        for (std::size_t q = 0; q < run.size() && q < window; ++q) {
+            errors_at(run[q], i, ends, want, &one, &ok);
+            for (int k = 0; k < 4; ++k)
+                if (ok[k]) (*sum)[k] += one[k], ++(*count)[k];
+        }
+    };
     // The local deformation at a gap end: per estimator, the mean of
     // truth - estimate over the first `window` frames of the run next to the
     // end, combined with the weights. The rigid carry and the temporal
@@ -222,6 +261,11 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // beyond it they would only show their extrapolation error.
     auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
                                Eigen::Vector3d* d) {
+        Flags want;
+        for (int k = 0; k < 6; ++k) want[k] = k < 4 && w[k] > 0.0;
+        Errors sum;
+        std::array<std::size_t, 6> n;
+        window_errors(run, i, ends, want, &sum, &n);
         Eigen::Vector3d total = Eigen::Vector3d::Zero();
         double wsum = 0.0;
         for (int k = 0; k < 6; ++k) {
@@ -230,14 +274,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
                 wsum += w[k];
                 continue;
             }
-            Mix unit{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            unit[k] = 1.0;
-            Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
-            std::size_t n = 0;
-            for (std::size_t q = 0; q < run.size() && q < window; ++q)
-                if (error_at(run[q], i, ends, unit, &one)) sum += one, ++n;
-            if (n == 0) continue;
-            total += w[k] * sum / static_cast<double>(n);
+            if (n[k] == 0) continue;
+            total += w[k] * sum[k] / static_cast<double>(n[k]);
             wsum += w[k];
         }
         if (!(wsum > 0.0)) return false;
@@ -246,11 +284,14 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     };
     // Calibration: a gap of the real one's length (at most 2 s) simulated in
     // the captured run just before it, or just after, filled the way the real
-    // one will be (estimate + blended end deformation); its mean squared error.
+    // one will be (estimate + blended end deformation); its mean squared
+    // error, per estimator k of `want` alone (NaN where it cannot be
+    // checked). The estimators are judged on the same frames, each frame
+    // gathered once for all of them.
     const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
-    auto simulated_error = [&](int i, std::size_t first, std::size_t end, const Mix& w) {
-        double ss = 0.0;
-        std::size_t n = 0;
+    auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want) {
+        std::array<double, 6> ss{}, mse;
+        std::array<std::size_t, 6> n{};
         const std::size_t len = std::min(end - first, max_sim);
         for (int side = 0; side < 2; ++side) {
             // The captured run next to the real gap: [lo, hi] inclusive.
@@ -268,23 +309,49 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             std::vector<std::size_t> before, after;
             for (long f = ends.e0; f >= static_cast<long>(run[0]); --f) before.push_back(static_cast<std::size_t>(f));
             for (std::size_t f = s1; f <= run.back(); ++f) after.push_back(f);
-            Eigen::Vector3d d0, d1, one;
-            if (!end_deformation(before, i, ends, w, &d0) || !end_deformation(after, i, ends, w, &d1)) continue;
+            // end_deformation with estimator k alone: the mean error over the
+            // first `window` frames of the run (k < 4), or 0 for the
+            // estimators anchored at the end sample; use[k] false where none
+            // of those frames gives one, which skips this side for k.
+            Errors d0, d1, one;
+            for (Errors* e : {&d0, &d1, &one})
+                for (Eigen::Vector3d& v : *e) v.setZero();
+            Flags use = want, ok;
+            auto end_of = [&](const std::vector<std::size_t>& frames, Errors* d) {
+                Errors sum;
+                std::array<std::size_t, 6> cnt;
+                Flags need;
+                for (int k = 0; k < 6; ++k) need[k] = use[k] && k < 4;
+                window_errors(frames, i, ends, need, &sum, &cnt);
+                for (int k = 0; k < 6; ++k) {
+                    if (!use[k]) continue;
+                    if (k >= 4) (*d)[k].setZero();
+                    else if (cnt[k] == 0) use[k] = false;
+                    else (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
+                }
+            };
+            end_of(before, &d0);
+            end_of(after, &d1);
             const std::size_t step = std::max<std::size_t>(1, sim_len / 30);
             for (std::size_t f = s0; f < s1; f += step) {
-                if (!error_at(f, i, ends, w, &one)) continue;
+                errors_at(f, i, ends, use, &one, &ok);
                 const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
-                ss += (one - ((1.0 - t) * d0 + t * d1)).squaredNorm();
-                ++n;
+                for (int k = 0; k < 6; ++k) {
+                    if (!ok[k]) continue;
+                    ss[k] += (one[k] - ((1.0 - t) * d0[k] + t * d1[k])).squaredNorm();
+                    ++n[k];
+                }
             }
         }
-        return n ? ss / static_cast<double>(n) : std::numeric_limits<double>::quiet_NaN();
+        for (int k = 0; k < 6; ++k)
+            mse[k] = n[k] ? ss[k] / static_cast<double>(n[k]) : std::numeric_limits<double>::quiet_NaN();
+        return mse;
     };
     std::vector<std::vector<BlendGap>> blend_of(mm);
     // Only guards a zero variance (an estimator exact on the calibration frames).
     const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
-    const bool have[6] = {true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(),
-                          method == "local", method == "local"};
+    const Flags have{true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(),
+                     method == "local", method == "local"};
     // Each gap's calibration is independent of the others': in parallel,
     // gathered in gap order.
     std::vector<std::optional<BlendGap>> per_gap(gaps.size());
@@ -306,12 +373,10 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             // that cannot be checked there gets no weight.
             Mix w{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
             double total = 0.0;
+            const std::array<double, 6> mse = simulated_errors(i, b.first, b.end, have);
             for (int k = 0; k < 6; ++k) {
-                if (!have[k]) continue;
-                Mix unit{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-                unit[k] = 1.0;
-                const double v = simulated_error(i, b.first, b.end, unit);
-                if (std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
+                const double v = mse[k];
+                if (have[k] && std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
             }
             if (total > 0.0) b.weight = w;
         }
