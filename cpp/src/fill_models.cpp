@@ -386,22 +386,33 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     // miss: the unobserved coordinates, the target's among them.
     thread_local Eigen::VectorXd x, y, z, sol;
     thread_local Eigen::MatrixXd g, u;
-    // obs: the observed coordinates.
     thread_local std::vector<Eigen::Index> miss, obs;
-    x.setZero(3 * mm);
+    x.resize(3 * mm);
     miss.clear();
-    obs.clear();
     Eigen::Index at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
-        const bool observed = k != i && finite3(p + 3 * k);
+        if (k != i && finite3(p + 3 * k)) {
+            x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
+            continue;
+        }
         if (k == i) at_target = static_cast<Eigen::Index>(miss.size());
-        for (int c = 0; c < 3; ++c) (observed ? obs : miss).push_back(3 * k + c);
-        if (observed) x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
+        x.segment<3>(3 * k).setZero();
+        for (int c = 0; c < 3; ++c) miss.push_back(3 * k + c);
     }
-    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), static_cast<Eigen::Index>(obs.size()) - 1);
+    // obs: the observed coordinates, listed where a path needs them.
+    const Eigen::Index n_obs = 3 * mm - static_cast<Eigen::Index>(miss.size());
+    auto list_observed = [&] {
+        obs.clear();
+        for (Eigen::Index k = 0, q = 0; k < 3 * mm; ++k) {
+            if (q < static_cast<Eigen::Index>(miss.size()) && miss[static_cast<std::size_t>(q)] == k) ++q;
+            else obs.push_back(k);
+        }
+    };
+    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), n_obs - 1);
     if (kk < 1) return false;
     // The standardized, weighted coordinates y (0 where unobserved).
     auto standardized = [&] {
+        list_observed();
         y.setZero(3 * mm);
         for (const Eigen::Index r : obs) y(r) = (x(r) - mean_(r)) / sd_(r) * w(r);
     };
