@@ -16,6 +16,7 @@
 
 #include "detail/frame_batch.h"
 #include "detail/rotations.h"
+#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {
@@ -342,14 +343,14 @@ namespace {
 // next positions), the head's rotation per frame and byte masks; d is
 // computed from them per marker, where it is smoothed or judged.
 DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
-                               const ProgressFn& progress) {
+                               const ProgressFn& progress, bool check) {
     const std::string& kernel = o.kernel;
     if (kernel != "mean" && kernel != "gaussian" && kernel != "savgol" && kernel != "butterworth" &&
         kernel != "butterworth_global")
         throw std::invalid_argument("unknown denoise kernel '" + kernel +
                                     "' (expected mean, gaussian, savgol, butterworth or butterworth_global)");
     if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
-    check_coordinates(take, "denoise");
+    if (check) check_coordinates(take, "denoise");
     DenoiseReport rep;
     rep.kernel = kernel;
     const std::size_t nf = take.num_frames(), nm = take.num_markers();
@@ -790,7 +791,14 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
 
 DenoiseResult denoise(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options, const ProgressFn& progress) {
     DenoiseResult result{std::move(take), {}};
-    result.report = denoise_in_place(result.take, mesh, options, progress);
+    result.report = denoise_in_place(result.take, mesh, options, progress, true);
+    return result;
+}
+
+DenoiseResult detail::denoise_unchecked(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options,
+                                        const ProgressFn& progress) {
+    DenoiseResult result{std::move(take), {}};
+    result.report = denoise_in_place(result.take, mesh, options, progress, false);
     return result;
 }
 

@@ -16,6 +16,7 @@
 
 #include "detail/fill_models.h"
 #include "detail/rotations.h"
+#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {
@@ -443,7 +444,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     }
 }
 
-void check_fill(const Take& take, const GapFillOptions& options) {
+void check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
     const std::string& method = options.method;
     static const char* const kMethods[] = {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern",
                                            "rigid", "gloersen2016", "linear", "spline"};
@@ -453,7 +454,7 @@ void check_fill(const Take& take, const GapFillOptions& options) {
                                     "gloersen2016, linear or spline)");
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
-    check_coordinates(take, "fill_gaps");
+    if (coordinates) check_coordinates(take, "fill_gaps");
 }
 
 // The neighbor-based methods fill a frame from that frame alone and from
@@ -545,13 +546,28 @@ GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillO
     return fill_copy(take, mesh, options, progress);
 }
 
-GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
-                        const ProgressFn& progress) {
-    check_fill(take, options);
+namespace {
+
+GapFillResult fill_moved(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                         const ProgressFn& progress) {
     if (!fills_in_place(options.method)) return fill_copy(take, mesh, options, progress);
     GapFillResult result{std::move(take), {}};
     fill_into(result.take, result.take, mesh, options, progress, result.report);
     return result;
+}
+
+}  // namespace
+
+GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                        const ProgressFn& progress) {
+    check_fill(take, options);
+    return fill_moved(std::move(take), mesh, options, progress);
+}
+
+GapFillResult detail::fill_gaps_unchecked(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
+                                          const ProgressFn& progress) {
+    check_fill(take, options, false);
+    return fill_moved(std::move(take), mesh, options, progress);
 }
 
 }  // namespace facecap_pcl

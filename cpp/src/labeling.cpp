@@ -16,6 +16,7 @@
 
 #include "detail/frame_batch.h"
 #include "detail/kdtree.h"
+#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/point_cloud.h"
 
@@ -120,13 +121,12 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     return runs;
 }
 
-}  // namespace
-
-LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o,
-                  const ProgressFn& progress) {
+// label, with the scan of the coordinates where `check`.
+LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o,
+                       const ProgressFn& progress, bool check) {
     if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
     if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
-    check_coordinates(take, "label");
+    if (check) check_coordinates(take, "label");
     // The fragments are read from `take`; `out` gets back the ones nobody took.
     LabelResult result{take.without_unlabeled(), {}};
     Take& out = result.take;
@@ -496,6 +496,18 @@ LabelResult label(const Take& take, const MarkerMesh* mesh_in, const LabelOption
             rep.rejections.push_back(rj);
         }
     return result;
+}
+
+}  // namespace
+
+LabelResult label(const Take& take, const MarkerMesh* mesh, const LabelOptions& options,
+                  const ProgressFn& progress) {
+    return label_impl(take, mesh, options, progress, true);
+}
+
+LabelResult detail::label_unchecked(const Take& take, const MarkerMesh* mesh, const LabelOptions& options,
+                                    const ProgressFn& progress) {
+    return label_impl(take, mesh, options, progress, false);
 }
 
 }  // namespace facecap_pcl

@@ -4,6 +4,8 @@
 
 #include <utility>
 
+#include "detail/stages.h"
+
 namespace facecap_pcl {
 
 CleanOptions CleanOptions::fast() {
@@ -17,6 +19,7 @@ CleanOptions CleanOptions::fast() {
 
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
                   const ProgressFn& progress) {
+    // Once, for every stage (detail/stages.h).
     check_coordinates(take, "clean");
     // With labeling on, the labeling's output is the first copy of the take
     // (the fragments it takes are not copied twice).
@@ -29,7 +32,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.label) {
         LabelOptions lo = options.label_options;
         if (options.threads > 0) lo.threads = options.threads;
-        LabelResult r = label(take, &result.mesh, lo, progress);
+        LabelResult r = detail::label_unchecked(take, &result.mesh, lo, progress);
         result.take = std::move(r.take);
         rep.label = std::move(r.report);
         rep.labeled = true;
@@ -37,7 +40,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.fill) {
         GapFillOptions fo = options.fill_options;
         if (options.threads > 0) fo.threads = options.threads;
-        GapFillResult r = fill_gaps(std::move(result.take), &result.mesh, fo, progress);
+        GapFillResult r = detail::fill_gaps_unchecked(std::move(result.take), &result.mesh, fo, progress);
         result.take = std::move(r.take);
         rep.fill = std::move(r.report);
         rep.filled = true;
@@ -45,7 +48,7 @@ CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& 
     if (options.denoise) {
         DenoiseOptions dn = options.denoise_options;
         if (options.threads > 0) dn.threads = options.threads;
-        DenoiseResult r = denoise(std::move(result.take), &result.mesh, dn, progress);
+        DenoiseResult r = detail::denoise_unchecked(std::move(result.take), &result.mesh, dn, progress);
         result.take = std::move(r.take);
         rep.denoise = std::move(r.report);
         rep.denoised = true;
