@@ -15,6 +15,7 @@
 #include <stdexcept>
 
 #include "detail/fill_models.h"
+#include "detail/gaps.h"
 #include "detail/rotations.h"
 #include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
@@ -464,6 +465,16 @@ bool fills_in_place(const std::string& method) {
            method == "pca_global";
 }
 
+// take.present(f, m) at [f * #M + m], frames in parallel.
+std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
+    const std::size_t nm = take.num_markers(), nf = take.num_frames();
+    std::vector<std::uint8_t> mask(nf * nm);
+#pragma omp parallel for schedule(static) num_threads(threads)
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t m = 0; m < nm; ++m) mask[f * nm + m] = take.present(f, m);
+    return mask;
+}
+
 // Fills `take` into `out`, a copy of it, or `take` itself when `out` is
 // `take` (fills_in_place methods only).
 void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options,
@@ -472,11 +483,10 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
     const std::string& method = options.method;
     report.method = method;
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
+    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     // Which samples were captured: `take` may be `out`, filled as it goes.
-    std::vector<std::uint8_t> here(nf * nm);
-    for (std::size_t f = 0; f < nf; ++f)
-        for (std::size_t m = 0; m < nm; ++m) here[f * nm + m] = take.present(f, m);
-    const std::vector<Gap> gaps = find_gaps(take);
+    const std::vector<std::uint8_t> here = present_mask(take, threads);
+    const std::vector<Gap> gaps = detail::find_gaps(here.data(), nf, nm);
     const std::size_t limit = gap_limit(take, options);
     std::vector<bool> blocked_gap(gaps.size(), false);
     std::vector<std::uint8_t> blocked(nf * nm, 0);
@@ -506,11 +516,12 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
     report.filled_per_marker.assign(nm, 0);
     report.from_fills_per_marker.resize(nm, 0);
     for (std::size_t n : report.from_fills_per_marker) report.from_fills += n;
+    const std::vector<std::uint8_t> after = present_mask(out, threads);
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t m = 0; m < nm; ++m)
-            if (!here[f * nm + m] && out.present(f, m)) ++report.filled_per_marker[m], ++report.filled;
+            if (!here[f * nm + m] && after[f * nm + m]) ++report.filled_per_marker[m], ++report.filled;
     const bool temporal = method == "linear" || method == "spline";
-    for (const Gap& g : find_gaps(out)) {
+    for (const Gap& g : detail::find_gaps(after.data(), nf, nm)) {
         const std::size_t m = g.marker;
         UnfilledGap u;
         u.marker = take.names()[m];

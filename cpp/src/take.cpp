@@ -2,6 +2,8 @@
 // facecap_pcl: Take storage, validation and unit conversion.
 #include "facecap_pcl/take.h"
 
+#include "detail/gaps.h"
+
 #include <algorithm>
 #include <cctype>
 #include <cmath>
@@ -381,11 +383,14 @@ std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
     return gaps;
 }
 
-std::vector<Gap> find_gaps(const Take& take) {
-    // Frame by frame, in memory order (a scan per marker would stride across
-    // every frame once per marker), each marker's open gap closed where it
-    // comes back; returned by marker, then frame, as find_gaps(take, m) does.
-    const std::size_t nm = take.num_markers(), n = take.num_frames();
+namespace {
+
+// The gaps of a take of n frames and nm markers where present(f, m) is
+// false. Frame by frame, in memory order (a scan per marker would stride
+// across every frame once per marker), each marker's open gap closed where
+// it comes back; returned by marker, then frame, as find_gaps(take, m) does.
+template <class Present>
+std::vector<Gap> find_gaps_where(std::size_t n, std::size_t nm, Present present) {
     constexpr std::size_t kNone = static_cast<std::size_t>(-1);
     std::vector<std::vector<Gap>> per(nm);
     std::vector<std::size_t> open(nm, kNone);
@@ -395,7 +400,7 @@ std::vector<Gap> find_gaps(const Take& take) {
     };
     for (std::size_t f = 0; f < n; ++f)
         for (std::size_t m = 0; m < nm; ++m) {
-            const bool here = take.present(f, m);
+            const bool here = present(f, m);
             if (!here && open[m] == kNone) open[m] = f;
             else if (here && open[m] != kNone) close(m, f);
         }
@@ -408,6 +413,18 @@ std::vector<Gap> find_gaps(const Take& take) {
     all.reserve(total);
     for (const std::vector<Gap>& g : per) all.insert(all.end(), g.begin(), g.end());
     return all;
+}
+
+}  // namespace
+
+std::vector<Gap> find_gaps(const Take& take) {
+    return find_gaps_where(take.num_frames(), take.num_markers(),
+                           [&](std::size_t f, std::size_t m) { return take.present(f, m); });
+}
+
+std::vector<Gap> detail::find_gaps(const std::uint8_t* present, std::size_t frames, std::size_t markers) {
+    return find_gaps_where(frames, markers,
+                           [&](std::size_t f, std::size_t m) { return present[f * markers + m] != 0; });
 }
 
 }  // namespace facecap_pcl
