@@ -378,8 +378,9 @@ bool gather_sums(const FlatMesh& g, std::size_t j, const double* positions, cons
 }
 
 // A neighborhood's sums for four frames side by side (lane l: frame l), as
-// FitSums gathers them, with j's position and, per neighbor entry (at
-// first[j] + t), the current offset from j and whether it is there.
+// FitSums gathers them, with j's position and, per neighbor t (entry
+// first[j] + t), the current offset from j and whether it is there (at t of
+// the caller's arrays).
 struct Sums4 {
     V4 h[9], sa[3], sb[3], aa, bb, used, pj[3];
     M4 active;  // j present, and some neighbor wanted
@@ -413,14 +414,14 @@ struct Sums4 {
     if (!any(fs.active)) return;
     V4 h[9] = {}, sa[3] = {}, sb[3] = {}, aa = {}, bb = {}, used = {};
     for (int t = 0; t < deg; ++t) {
-        const std::size_t at = static_cast<std::size_t>(f0 + t);
+        const std::size_t at = static_cast<std::size_t>(f0 + t), ut = static_cast<std::size_t>(t);
         const std::size_t q = 3 * static_cast<std::size_t>(g.flat[at]);
         V4 b[3];
         for (int c = 0; c < 3; ++c) b[c] = lanes_of(positions, q + static_cast<std::size_t>(c)) - fs.pj[c];
         const M4 here = finite(lanes_of(positions, q)) & finite(lanes_of(positions, q + 1)) &
                         finite(lanes_of(positions, q + 2));
-        present[at] = here;
-        for (int c = 0; c < 3; ++c) cur[3 * at + static_cast<std::size_t>(c)] = b[c];
+        present[ut] = here;
+        for (int c = 0; c < 3; ++c) cur[3 * ut + static_cast<std::size_t>(c)] = b[c];
         const double* a = g.offsets + 3 * at;
         for (int c = 0; c < 3; ++c)
             for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, h[3 * r + c] + a[r] * b[c], h[3 * r + c]);
@@ -466,28 +467,31 @@ struct Estimate4 {
     }
 }
 
-// Per marker i that some lane wants, the sums of the estimates of i by the
-// neighborhoods it belongs to, in ascending j (the order of the scalar
-// loops): term(j, at, wi, sum, wsum, count) adds entry at = first[j] + t's
-// (for the lanes wi that want i); then the outputs.
-template <class Term>
-[[gnu::always_inline]] inline void sum_per_target4(const FlatMesh& g, const std::uint8_t* const (&want)[4],
-                                                   double* const (&out)[4], int* const (&counts)[4], Term term) {
+// Per marker i, the sums of the estimates of i by the neighborhoods it
+// belongs to (lane l: frame l). The four-frame loops below visit the
+// neighborhoods in ascending j, and add each estimate of a neighborhood's
+// markers as they go: for each i, in ascending j, the order of the scalar
+// loops (the reverse index of the entries, LocalPredictor's into_*).
+struct Acc4 {
+    V4 sum[3], wsum, count;
+};
+
+// The outputs of the lanes that want each marker, from its sums.
+[[gnu::always_inline]] inline void put_all4(const FlatMesh& g, const Acc4* acc, const std::uint8_t* const (&want)[4],
+                                            double* const (&out)[4], int* const (&counts)[4]) {
     for (std::size_t i = 0; i < g.m; ++i) {
         const M4 wi = wanted4(want, static_cast<int>(i));
-        if (!any(wi)) continue;
-        V4 sum[3] = {}, wsum = {}, count = {};
-        for (int q = g.into_first[i]; q < g.into_first[i + 1]; ++q)
-            term(static_cast<std::size_t>(g.into_j[q]), static_cast<std::size_t>(g.into_flat[q]), wi, sum, wsum, count);
-        put4(i, wi, sum, wsum, count, out, counts);
+        if (any(wi)) put4(i, wi, acc[i].sum, acc[i].wsum, acc[i].count, out, counts);
     }
 }
 
-// Buffers per thread for the four-frame loops below.
+// Buffers per thread for the four-frame loops below: per neighbor entry of
+// one neighborhood at a time, the current offsets and their presence; per
+// marker, the sums of its estimates.
 struct Frames4 {
-    Scratch<Sums4> sums;
-    Scratch<V4> cur, r;  // per flat entry: 3 vectors, 9 vectors
-    Scratch<M4> present, valid;
+    Scratch<V4> cur;  // 3 vectors per entry
+    Scratch<M4> present;
+    Scratch<Acc4> acc;
 };
 
 // predict_all with the target in the frames and uniform weights, for four
@@ -497,34 +501,36 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
                                                                         double* const (&out)[4],
                                                                         int* const (&counts)[4],
                                                                         const std::uint8_t* const (&want)[4]) {
-    const std::size_t m = g.m, entries = static_cast<std::size_t>(g.first[m]);
+    const std::size_t m = g.m;
     thread_local Frames4 buf;
-    Sums4* const sums = buf.sums.get(m);
-    V4* const cur = buf.cur.get(3 * entries);
-    V4* const rs = buf.r.get(9 * m);  // one fit per neighborhood
-    M4* const present = buf.present.get(entries);
-    M4* const valid = buf.valid.get(m);
+    std::size_t most = 0;
+    for (std::size_t j = 0; j < m; ++j) most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
+    V4* const cur = buf.cur.get(3 * most);  // neighbor t of the neighborhood at hand: [3 t, + 3)
+    M4* const present = buf.present.get(most);
+    Acc4* const acc = buf.acc.get(m);
+    for (std::size_t i = 0; i < m; ++i) acc[i] = Acc4{};
     for (std::size_t j = 0; j < m; ++j) {
-        Sums4& fs = sums[j];
+        Sums4 fs;
         gather_sums4(g, j, positions, want, fs, cur, present);
-        valid[j] = fs.active;  // the sums of a neighborhood no lane needs are not gathered
-        if (!any(valid[j])) continue;
-        valid[j] &= fs.used >= 2.0;
-        if (!any(valid[j])) continue;
-        V4(&r)[9] = *reinterpret_cast<V4(*)[9]>(rs + 9 * j);
-        fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid[j]);
+        M4 valid = fs.active;  // the sums of a neighborhood no lane needs are not gathered
+        if (!any(valid)) continue;
+        valid &= fs.used >= 2.0;
+        if (!any(valid)) continue;
+        V4 r[9];
+        fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid);
+        for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
+            const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
+            const M4 here = present[t];
+            const M4 use = valid & wanted4(want, static_cast<int>(i)) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
+            if (!any(use)) continue;
+            const Estimate4 est = estimate4(fs, g.offsets + 3 * e, cur + 3 * t, here, r);
+            Acc4& a = acc[i];
+            for (int c = 0; c < 3; ++c) a.sum[c] = select(use, a.sum[c] + 1.0 * est.est[c], a.sum[c]);
+            a.wsum = select(use, a.wsum + 1.0, a.wsum);
+            a.count = select(use, a.count + 1.0, a.count);
+        }
     }
-    sum_per_target4(g, want, out, counts, [&](std::size_t j, std::size_t at, M4 wi, V4(&sum)[3], V4& wsum, V4& count) {
-        const Sums4& fs = sums[j];
-        const M4 here = present[at];
-        const M4 use = valid[j] & wi & (select(here, fs.used - 1.0, fs.used) >= 2.0);
-        if (!any(use)) return;
-        const Estimate4 e =
-                estimate4(fs, g.offsets + 3 * at, cur + 3 * at, here, *reinterpret_cast<const V4(*)[9]>(rs + 9 * j));
-        for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + 1.0 * e.est[c], sum[c]);
-        wsum = select(use, wsum + 1.0, wsum);
-        count = select(use, count + 1.0, count);
-    });
+    put_all4(g, acc, want, out, counts);
 }
 
 // predict_all leaving the target out of the fits, for four frames side by
@@ -533,74 +539,66 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
 __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out(
         const FlatMesh& g, const double* const (&positions)[4], double* const (&out)[4], int* const (&counts)[4],
         const std::uint8_t* const (&want)[4], bool weighted, double floor2) {
-    const std::size_t m = g.m, entries = static_cast<std::size_t>(g.first[m]);
+    const std::size_t m = g.m;
     thread_local Frames4 buf;
-    thread_local Scratch<V4> hs_buf;
-    Sums4* const sums = buf.sums.get(m);
-    V4* const cur = buf.cur.get(3 * entries);
-    V4* const rs = buf.r.get(9 * entries);  // one fit per entry
-    V4* const hs = hs_buf.get(9 * entries);
-    M4* const present = buf.present.get(entries);
-    M4* const valid = buf.valid.get(entries);
+    std::size_t most = 0;
+    for (std::size_t j = 0; j < m; ++j) most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
+    V4* const cur = buf.cur.get(3 * most);  // neighbor t of the neighborhood at hand: [3 t, + 3)
+    M4* const present = buf.present.get(most);
+    Acc4* const acc = buf.acc.get(m);
+    for (std::size_t i = 0; i < m; ++i) acc[i] = Acc4{};
     for (std::size_t j = 0; j < m; ++j) {
-        Sums4& fs = sums[j];
+        Sums4 fs;
         gather_sums4(g, j, positions, want, fs, cur, present);
-        for (int at = g.first[j]; at < g.first[j + 1]; ++at) {
-            const std::size_t e = static_cast<std::size_t>(at);
-            // (The sums and presence of a neighborhood no lane needs are not gathered.)
-            valid[e] = M4{0, 0, 0, 0};
-            if (!any(fs.active)) continue;
-            const M4 here = present[e];
-            valid[e] = fs.active & wanted4(want, g.flat[e]) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
-            if (!any(valid[e])) continue;
+        // (The sums and presence of a neighborhood no lane needs are not gathered.)
+        if (!any(fs.active)) continue;
+        for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
+            const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
+            const M4 here = present[t];
+            M4 use = fs.active & wanted4(want, g.flat[e]) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
+            if (!any(use)) continue;
             const double* a = g.offsets + 3 * e;
-            const V4* b = cur + 3 * e;
-            V4(&h)[9] = *reinterpret_cast<V4(*)[9]>(hs + 9 * e);
+            const V4* b = cur + 3 * t;
+            V4 h[9];
             for (int c = 0; c < 3; ++c)
-                for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, fs.h[3 * r + c] - a[r] * b[c], fs.h[3 * r + c]);
+                for (int q = 0; q < 3; ++q) h[3 * q + c] = select(here, fs.h[3 * q + c] - a[q] * b[c], fs.h[3 * q + c]);
             const V4 bound = select(here,
                                     0.5 * ((fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2])) +
                                            (fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]))),
                                     0.5 * (fs.aa + fs.bb));
-            fit4(h, bound, *reinterpret_cast<V4(*)[9]>(rs + 9 * e), valid[e]);
+            V4 r[9];
+            fit4(h, bound, r, use);
+            if (!any(use)) continue;
+            const Estimate4 est = estimate4(fs, a, b, here, r);
+            V4 w = {1.0, 1.0, 1.0, 1.0};
+            if (weighted) {
+                // Mean squared residual of the fit about the centroids, from
+                // the moments, as the scalar loop computes it (trace(hi r) in
+                // Eigen's order, lane by lane).
+                V4 trace_hr;
+                for (int l = 0; l < 4; ++l) {
+                    Eigen::Matrix3d hl, rl;
+                    for (int k = 0; k < 9; ++k) hl(k / 3, k % 3) = h[k][l], rl(k / 3, k % 3) = r[k][l];
+                    trace_hr[l] = hl.cwiseProduct(rl.transpose()).sum();
+                }
+                const V4 aai = select(here, fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), fs.aa);
+                const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
+                V4 e2 = {};
+                for (int c = 0; c < 3; ++c) {
+                    const V4 d = est.cb[c] - (r[3 * c] * est.ca[0] + r[3 * c + 1] * est.ca[1] + r[3 * c + 2] * est.ca[2]);
+                    e2 = c == 0 ? d * d : e2 + d * d;
+                }
+                const V4 ss = bbi + aai - 2.0 * trace_hr - (est.n + 1.0) * e2;
+                // std::max(ss, 0.0), NaN included.
+                w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * est.inv);
+            }
+            Acc4& acc_i = acc[i];
+            for (int c = 0; c < 3; ++c) acc_i.sum[c] = select(use, acc_i.sum[c] + w * est.est[c], acc_i.sum[c]);
+            acc_i.wsum = select(use, acc_i.wsum + w, acc_i.wsum);
+            acc_i.count = select(use, acc_i.count + 1.0, acc_i.count);
         }
     }
-    sum_per_target4(g, want, out, counts, [&](std::size_t j, std::size_t at, M4, V4(&sum)[3], V4& wsum, V4& count) {
-        const M4 use = valid[at];
-        if (!any(use)) return;
-        const Sums4& fs = sums[j];
-        const M4 here = present[at];
-        const double* a = g.offsets + 3 * at;
-        const V4* b = cur + 3 * at;
-        const V4(&r)[9] = *reinterpret_cast<const V4(*)[9]>(rs + 9 * at);
-        const Estimate4 e = estimate4(fs, a, b, here, r);
-        V4 w = {1.0, 1.0, 1.0, 1.0};
-        if (weighted) {
-            // Mean squared residual of the fit about the centroids, from
-            // the moments, as the scalar loop computes it (trace(hi r) in
-            // Eigen's order, lane by lane).
-            const V4(&h)[9] = *reinterpret_cast<const V4(*)[9]>(hs + 9 * at);
-            V4 trace_hr;
-            for (int l = 0; l < 4; ++l) {
-                Eigen::Matrix3d hl, rl;
-                for (int k = 0; k < 9; ++k) hl(k / 3, k % 3) = h[k][l], rl(k / 3, k % 3) = r[k][l];
-                trace_hr[l] = hl.cwiseProduct(rl.transpose()).sum();
-            }
-            const V4 aai = select(here, fs.aa - (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), fs.aa);
-            const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
-            V4 e2 = {};
-            for (int c = 0; c < 3; ++c) {
-                const V4 d = e.cb[c] - (r[3 * c] * e.ca[0] + r[3 * c + 1] * e.ca[1] + r[3 * c + 2] * e.ca[2]);
-                e2 = c == 0 ? d * d : e2 + d * d;
-            }
-            const V4 ss = bbi + aai - 2.0 * trace_hr - (e.n + 1.0) * e2;
-            // std::max(ss, 0.0), NaN included.
-            w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * e.inv);
-        }
-        for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + w * e.est[c], sum[c]);
-        wsum = select(use, wsum + w, wsum);
-        count = select(use, count + 1.0, count);
-    });
+    put_all4(g, acc, want, out, counts);
 }
 
 }  // namespace
