@@ -21,6 +21,7 @@ add_library(facecap_pcl STATIC
   src/detail/atomic_file.cpp
   src/detail/take_builder.cpp
   src/detail/kdtree.cpp
+  src/detail/memory.cpp
 )
 add_library(facecap_pcl::facecap_pcl ALIAS facecap_pcl)
 target_include_directories(facecap_pcl

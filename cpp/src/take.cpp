@@ -3,6 +3,7 @@
 #include "facecap_pcl/take.h"
 
 #include "detail/gaps.h"
+#include "detail/memory.h"
 
 #include <algorithm>
 #include <cctype>
@@ -78,8 +79,8 @@ Take::Take(std::size_t frames,
       first_frame_(first_frame) {
     check_names(names_, "marker");
     set_rate(rate);
-    positions_.assign(frames_ * names_.size() * 3, kNaN);
-    flags_.assign(frames_ * names_.size(), 0);
+    detail::assign_prefaulted(positions_, frames_ * names_.size() * 3, kNaN);
+    detail::assign_prefaulted(flags_, frames_ * names_.size(), std::uint8_t{0});
 }
 
 void Take::set_rate(double rate) {
@@ -253,9 +254,9 @@ Take Take::without_unlabeled() const {
     out.rate_ = rate_;
     out.units_ = units_;
     out.first_frame_ = first_frame_;
-    out.positions_ = positions_;
-    out.flags_ = flags_;
-    out.residuals_ = residuals_;
+    detail::copy_prefaulted(out.positions_, positions_);
+    detail::copy_prefaulted(out.flags_, flags_);
+    detail::copy_prefaulted(out.residuals_, residuals_);
     out.source_path_ = source_path_;
     return out;
 }
