@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <random>
 
 #include "facecap_pcl/point_cloud.h"
@@ -64,6 +65,61 @@ TEST(Take, CheckCoordinatesNamesMarkerFrameAndValue) {
     const double frame[6] = {1.0, 2.0, 3.0, 4.0, 1e10, 6.0};
     EXPECT_NO_THROW(check_coordinates(frame, 1, "mm", {"A"}, "push"));
     EXPECT_THROW(check_coordinates(frame, 2, "mm", {"A", "B"}, "push"), std::invalid_argument);
+}
+
+TEST(Take, CheckCoordinatesFindsTheFirstBadSampleOfALongTake) {
+    // Many blocks of the screening scan: missing points (one coordinate not
+    // finite, beside a huge one) are skipped, and the first bad sample in
+    // frame order is the one named, a fragment's where it comes first.
+    Take t(2000, {"M0", "M1", "M2", "M3", "M4"}, 120.0, "mm");
+    for (double& v : t.positions()) v = 10.0;
+    const double inf = std::numeric_limits<double>::infinity();
+    t.at(100, 2) = Eigen::Vector3d(inf, 5e12, 0.0);
+    t.at(300, 1) = Eigen::Vector3d(std::nan(""), -5e12, 0.0);
+    EXPECT_NO_THROW(check_coordinates(t, "clean"));
+    t.at(1800, 0) = Eigen::Vector3d(0.0, 0.0, 3e9);
+    t.at(1500, 3) = Eigen::Vector3d(-2e9, 0.0, 0.0);
+    auto message = [](const Take& take) {
+        try {
+            check_coordinates(take, "clean");
+        } catch (const std::invalid_argument& e) {
+            return std::string(e.what());
+        }
+        return std::string("no error");
+    };
+    EXPECT_NE(message(t).find("marker 'M3' at frame 1500 has coordinate -2000000000 mm"), std::string::npos)
+            << message(t);
+    std::vector<double> un(3 * 2000, 1.0);
+    un[3 * 1700] = 7e9;  // after the marker's: the marker is named
+    t.set_unlabeled(un, {"*1"});
+    EXPECT_NE(message(t).find("marker 'M3' at frame 1500"), std::string::npos) << message(t);
+    un[3 * 1700] = 1.0;
+    un[3 * 1200 + 2] = 7e9;  // before it: the fragment is
+    t.set_unlabeled(un, {"*1"});
+    EXPECT_NE(message(t).find("unlabeled fragment '*1' at frame 1200"), std::string::npos) << message(t);
+}
+
+TEST(Take, LargeTakesAreCreatedAndCopiedWhole) {
+    // Large enough (29 MB of positions) for their pages to be faulted in
+    // ahead of the fill and the copy (detail::prefault).
+    std::vector<std::string> names;
+    for (int k = 0; k < 30; ++k) names.push_back("M" + std::to_string(k));
+    Take t(40000, names, 120.0, "mm");
+    std::size_t nan = 0;
+    for (const double v : t.positions()) nan += std::isnan(v);
+    EXPECT_EQ(nan, t.positions().size());
+    for (std::size_t k = 0; k < t.positions().size(); ++k) t.positions()[k] = static_cast<double>(k % 977) - 400.0;
+    t.at(39999, 29).setConstant(std::nan(""));
+    for (std::size_t k = 0; k < t.flags().size(); ++k) t.flags()[k] = static_cast<std::uint8_t>(k % 7);
+    const Take c = t.without_unlabeled();
+    ASSERT_EQ(c.positions().size(), t.positions().size());
+    std::size_t differ = 0;
+    for (std::size_t k = 0; k < t.positions().size(); ++k) {
+        const double a = t.positions()[k], b = c.positions()[k];
+        differ += !(a == b || (std::isnan(a) && std::isnan(b)));
+    }
+    EXPECT_EQ(differ, 0u);
+    EXPECT_EQ(c.flags(), t.flags());
 }
 
 TEST(Take, FragmentsKeepOnlyTheirSpans) {
