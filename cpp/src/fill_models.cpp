@@ -347,6 +347,7 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     basis_.resize(mm);
     proj_.resize(mm);
     weight_.resize(mm);
+    col_scale_.resize(mm);
     // Marker i's PCA is that of the data with column weights w: the right
     // singular vectors of X W are the eigenvectors of W (X^T X) W, so one
     // Gram matrix serves every marker (3M by 3M, not frames by 3M, per marker).
@@ -370,6 +371,7 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
         basis_[i] = eig.eigenvectors().rightCols(k).rowwise().reverse().transpose();
         proj_[i].noalias() = basis_[i].transpose() * basis_[i];
         weight_[i] = w;
+        col_scale_[i] = w.array() / sd_.array();
     }
     ok_ = true;
 }
@@ -487,23 +489,30 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             fit->model = id_;
             fit->target = i;
             fit->miss = miss;
-            // P's unobserved rows (P is symmetric: its columns, contiguous).
-            thread_local Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> pm;
-            pm.resize(nmiss, 3 * mm);
-            for (Eigen::Index r = 0; r < nmiss; ++r) pm.row(r) = proj_[i].col(miss[static_cast<std::size_t>(r)]).transpose();
+            // P's unobserved rows are its columns (P is symmetric), contiguous.
+            const Eigen::MatrixXd& pr = proj_[i];
+            auto p_row = [&](Eigen::Index r) { return pr.col(miss[static_cast<std::size_t>(r)]).transpose(); };
             g.resize(nmiss, nmiss);
             for (Eigen::Index r = 0; r < nmiss; ++r)
-                for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -pm(r, miss[static_cast<std::size_t>(q)]);
+                for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -pr(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
             fit->ok = factorized();
             if (fit->ok) {
                 // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.
                 Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
                 for (int c = 0; c < 3; ++c) e(at_target + c, c) = 1.0;
                 const Eigen::MatrixXd rows = llt.solve(e);  // nmiss by 3
-                fit->a.noalias() = rows.transpose() * pm;
+                // A = rows^T P[miss, :], one row of P at a time (a handful of
+                // rows: no product kernel's packing), in the order of the sum.
+                fit->a.resize(3, 3 * mm);
+                for (int c = 0; c < 3; ++c) {
+                    fit->a.row(c).noalias() = rows(0, c) * p_row(0);
+                    for (Eigen::Index r = 1; r < nmiss; ++r) fit->a.row(c).noalias() += rows(r, c) * p_row(r);
+                }
                 for (const Eigen::Index r : miss) fit->a.col(r).setZero();
-                for (Eigen::Index r = 0; r < 3 * mm; ++r) fit->a.col(r) *= w(r) / sd_(r);
-                for (int c = 0; c < 3; ++c) fit->a.row(c) *= sd_(3 * i + c) / w(3 * i + c);
+                for (int c = 0; c < 3; ++c) {
+                    fit->a.row(c).array() *= col_scale_[i].array();
+                    fit->a.row(c) *= sd_(3 * i + c) / w(3 * i + c);
+                }
                 fit->b = mean_.segment<3>(3 * i).transpose() - fit->a * mean_.transpose();
             }
         }

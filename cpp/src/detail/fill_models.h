@@ -85,6 +85,7 @@ private:
     std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
     std::vector<Eigen::MatrixXd> proj_;   // per marker: 3M by 3M, basis_^T basis_
     std::vector<Eigen::RowVectorXd> weight_;
+    std::vector<Eigen::RowVectorXd> col_scale_;  // per marker: weight_ / sd_
     // Tells this model's solutions apart in the per-thread cache of predict.
     std::uint64_t id_;
 };
