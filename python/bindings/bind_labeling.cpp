@@ -116,7 +116,7 @@ LabelResult
             .def_readwrite("mesh_options", &CleanOptions::mesh_options)
             .def_readwrite("threads", &CleanOptions::threads, "threads for gap filling and denoising (0: all cores)")
             .def_static("fast", &CleanOptions::fast,
-                        "A preset for previews of long takes: 2-7x less CPU time, less accurate "
+                        "A preset for previews of long takes: 2-6x less CPU time, less accurate "
                         "(docs/performance.md). The fill's local_neutral estimate, one smoothing round, "
                         "no swap check and no spike test; fragments are still re-attached.")
             .def("__repr__", [](py::object self) {

@@ -375,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-mesh", help="write the marker mesh used to this file")
     p.add_argument("--report", help="write the JSON report here")
     p.add_argument("--fast", action="store_true",
-                   help="the preview preset (CleanOptions.fast): 2-7x less CPU time, less accurate; "
+                   help="the preview preset (CleanOptions.fast): 2-6x less CPU time, less accurate; "
                         "the options below still apply on top")
     p.add_argument("--no-label", action="store_true", help="skip labeling")
     p.add_argument("--no-fill", action="store_true", help="skip gap filling")

@@ -25,7 +25,7 @@ struct CleanOptions {
     /// denoise_options.threads. The result does not depend on it.
     int threads = 0;
 
-    /// A preset for previews of long takes, 2 to 7 times less CPU time than
+    /// A preset for previews of long takes, 2 to 6 times less CPU time than
     /// the defaults and measurably less accurate (docs/performance.md has
     /// both on the same takes): the fill's one neutral-reference estimate
     /// ("local_neutral") instead of the six-estimator hybrid, one smoothing
