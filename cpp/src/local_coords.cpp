@@ -489,9 +489,23 @@ struct Acc4 {
 // one neighborhood at a time, the current offsets and their presence; per
 // marker, the sums of its estimates.
 struct Frames4 {
-    Scratch<V4> cur;  // 3 vectors per entry
-    Scratch<M4> present;
-    Scratch<Acc4> acc;
+    Scratch<V4> cur_buf;
+    Scratch<M4> present_buf;
+    Scratch<Acc4> acc_buf;
+    V4* cur = nullptr;  // neighbor t of the neighborhood at hand: [3 t, + 3)
+    M4* present = nullptr;
+    Acc4* acc = nullptr;
+
+    // Sized for g's largest neighborhood and its markers, the sums cleared.
+    void start(const FlatMesh& g) {
+        std::size_t most = 0;
+        for (std::size_t j = 0; j < g.m; ++j)
+            most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
+        cur = cur_buf.get(3 * most);
+        present = present_buf.get(most);
+        acc = acc_buf.get(g.m);
+        for (std::size_t i = 0; i < g.m; ++i) acc[i] = Acc4{};
+    }
 };
 
 // predict_all with the target in the frames and uniform weights, for four
@@ -503,12 +517,10 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
                                                                         const std::uint8_t* const (&want)[4]) {
     const std::size_t m = g.m;
     thread_local Frames4 buf;
-    std::size_t most = 0;
-    for (std::size_t j = 0; j < m; ++j) most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
-    V4* const cur = buf.cur.get(3 * most);  // neighbor t of the neighborhood at hand: [3 t, + 3)
-    M4* const present = buf.present.get(most);
-    Acc4* const acc = buf.acc.get(m);
-    for (std::size_t i = 0; i < m; ++i) acc[i] = Acc4{};
+    buf.start(g);
+    V4* const cur = buf.cur;
+    M4* const present = buf.present;
+    Acc4* const acc = buf.acc;
     for (std::size_t j = 0; j < m; ++j) {
         Sums4 fs;
         gather_sums4(g, j, positions, want, fs, cur, present);
@@ -541,12 +553,10 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
         const std::uint8_t* const (&want)[4], bool weighted, double floor2) {
     const std::size_t m = g.m;
     thread_local Frames4 buf;
-    std::size_t most = 0;
-    for (std::size_t j = 0; j < m; ++j) most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
-    V4* const cur = buf.cur.get(3 * most);  // neighbor t of the neighborhood at hand: [3 t, + 3)
-    M4* const present = buf.present.get(most);
-    Acc4* const acc = buf.acc.get(m);
-    for (std::size_t i = 0; i < m; ++i) acc[i] = Acc4{};
+    buf.start(g);
+    V4* const cur = buf.cur;
+    M4* const present = buf.present;
+    Acc4* const acc = buf.acc;
     for (std::size_t j = 0; j < m; ++j) {
         Sums4 fs;
         gather_sums4(g, j, positions, want, fs, cur, present);
