@@ -73,7 +73,8 @@ add_library(facecap_io STATIC
   ${FACECAP_ROOT}/cpp/src/io/vicon_csv.cpp
   ${FACECAP_ROOT}/cpp/src/detail/text_table.cpp
   ${FACECAP_ROOT}/cpp/src/detail/atomic_file.cpp
-  ${FACECAP_ROOT}/cpp/src/detail/take_builder.cpp)
+  ${FACECAP_ROOT}/cpp/src/detail/take_builder.cpp
+  ${FACECAP_ROOT}/cpp/src/detail/memory.cpp)
 target_include_directories(facecap_io
   PUBLIC ${FACECAP_ROOT}/cpp/include
   PRIVATE ${FACECAP_ROOT}/cpp/src)

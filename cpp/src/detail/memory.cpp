@@ -2,7 +2,6 @@
 // facecap_pcl (private): see memory.h.
 #include "detail/memory.h"
 
-#include <omp.h>
 #include <sys/mman.h>
 #include <unistd.h>
 
@@ -24,7 +23,9 @@ void prefault(void* p, std::size_t bytes) {
     const std::size_t chunks = (end - first + kChunk - 1) / kChunk;
     // Chunks of whole pages on every thread; a refusal (an old kernel)
     // leaves the pages to be faulted in where they are written.
+#ifdef _OPENMP
 #pragma omp parallel for schedule(dynamic)
+#endif
     for (std::size_t c = 0; c < chunks; ++c) {
         const std::uintptr_t a = first + c * kChunk, b = std::min<std::uintptr_t>(end, a + kChunk);
         (void)madvise(reinterpret_cast<void*>(a), b - a, MADV_POPULATE_WRITE);
