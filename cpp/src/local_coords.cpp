@@ -343,7 +343,7 @@ struct Scratch {
 // The neighborhoods' flat arrays of a LocalPredictor (see its members).
 struct FlatMesh {
     std::size_t m;
-    const int *first, *flat, *into_first, *into_flat, *into_j;
+    const int *first, *flat;
     const double* offsets;
 };
 
@@ -456,17 +456,6 @@ struct Estimate4 {
     return e;
 }
 
-// The outputs of the lanes that want marker i, from its sums.
-[[gnu::always_inline]] inline void put4(std::size_t i, M4 wi, const V4 (&sum)[3], V4 wsum, V4 count,
-                                        double* const (&out)[4], int* const (&counts)[4]) {
-    for (int l = 0; l < 4; ++l) {
-        if (!wi[l]) continue;
-        counts[l][i] += static_cast<int>(count[l]);
-        if (counts[l][i] > 0)
-            for (std::size_t c = 0; c < 3; ++c) out[l][3 * i + c] = sum[c][l] / wsum[l];
-    }
-}
-
 // Per marker i, the sums of the estimates of i by the neighborhoods it
 // belongs to (lane l: frame l). The four-frame loops below visit the
 // neighborhoods in ascending j, and add each estimate of a neighborhood's
@@ -474,15 +463,25 @@ struct Estimate4 {
 // loops (the reverse index of the entries, LocalPredictor's into_*).
 struct Acc4 {
     V4 sum[3], wsum, count;
+
+    // The estimate est with weight w, in the lanes of `use`.
+    [[gnu::always_inline]] void add(M4 use, const V4 (&est)[3], V4 w) {
+        for (int c = 0; c < 3; ++c) sum[c] = select(use, sum[c] + w * est[c], sum[c]);
+        wsum = select(use, wsum + w, wsum);
+        count = select(use, count + 1.0, count);
+    }
 };
 
 // The outputs of the lanes that want each marker, from its sums.
 [[gnu::always_inline]] inline void put_all4(const FlatMesh& g, const Acc4* acc, const std::uint8_t* const (&want)[4],
                                             double* const (&out)[4], int* const (&counts)[4]) {
-    for (std::size_t i = 0; i < g.m; ++i) {
-        const M4 wi = wanted4(want, static_cast<int>(i));
-        if (any(wi)) put4(i, wi, acc[i].sum, acc[i].wsum, acc[i].count, out, counts);
-    }
+    for (std::size_t i = 0; i < g.m; ++i)
+        for (int l = 0; l < 4; ++l) {
+            if (want[l] && !want[l][i]) continue;
+            counts[l][i] += static_cast<int>(acc[i].count[l]);
+            if (counts[l][i] > 0)
+                for (std::size_t c = 0; c < 3; ++c) out[l][3 * i + c] = acc[i].sum[c][l] / acc[i].wsum[l];
+        }
 }
 
 // Buffers per thread for the four-frame loops below: per neighbor entry of
@@ -492,19 +491,22 @@ struct Frames4 {
     Scratch<V4> cur_buf;
     Scratch<M4> present_buf;
     Scratch<Acc4> acc_buf;
-    V4* cur = nullptr;  // neighbor t of the neighborhood at hand: [3 t, + 3)
-    M4* present = nullptr;
-    Acc4* acc = nullptr;
 
+    // The buffers of one call, held by the caller in a local (not reloaded
+    // from thread-local storage at every access).
+    struct View {
+        V4* cur;  // neighbor t of the neighborhood at hand: [3 t, + 3)
+        M4* present;
+        Acc4* acc;
+    };
     // Sized for g's largest neighborhood and its markers, the sums cleared.
-    void start(const FlatMesh& g) {
+    View start(const FlatMesh& g) {
         std::size_t most = 0;
         for (std::size_t j = 0; j < g.m; ++j)
             most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
-        cur = cur_buf.get(3 * most);
-        present = present_buf.get(most);
-        acc = acc_buf.get(g.m);
-        for (std::size_t i = 0; i < g.m; ++i) acc[i] = Acc4{};
+        const View v{cur_buf.get(3 * most), present_buf.get(most), acc_buf.get(g.m)};
+        for (std::size_t i = 0; i < g.m; ++i) v.acc[i] = Acc4{};
+        return v;
     }
 };
 
@@ -515,15 +517,11 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
                                                                         double* const (&out)[4],
                                                                         int* const (&counts)[4],
                                                                         const std::uint8_t* const (&want)[4]) {
-    const std::size_t m = g.m;
-    thread_local Frames4 buf;
-    buf.start(g);
-    V4* const cur = buf.cur;
-    M4* const present = buf.present;
-    Acc4* const acc = buf.acc;
-    for (std::size_t j = 0; j < m; ++j) {
+    thread_local Frames4 frames;
+    const Frames4::View buf = frames.start(g);
+    for (std::size_t j = 0; j < g.m; ++j) {
         Sums4 fs;
-        gather_sums4(g, j, positions, want, fs, cur, present);
+        gather_sums4(g, j, positions, want, fs, buf.cur, buf.present);
         M4 valid = fs.active;  // the sums of a neighborhood no lane needs are not gathered
         if (!any(valid)) continue;
         valid &= fs.used >= 2.0;
@@ -532,17 +530,14 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
         fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid);
         for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
             const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
-            const M4 here = present[t];
+            const M4 here = buf.present[t];
             const M4 use = valid & wanted4(want, static_cast<int>(i)) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
             if (!any(use)) continue;
-            const Estimate4 est = estimate4(fs, g.offsets + 3 * e, cur + 3 * t, here, r);
-            Acc4& a = acc[i];
-            for (int c = 0; c < 3; ++c) a.sum[c] = select(use, a.sum[c] + 1.0 * est.est[c], a.sum[c]);
-            a.wsum = select(use, a.wsum + 1.0, a.wsum);
-            a.count = select(use, a.count + 1.0, a.count);
+            const Estimate4 est = estimate4(fs, g.offsets + 3 * e, buf.cur + 3 * t, here, r);
+            buf.acc[i].add(use, est.est, V4{1.0, 1.0, 1.0, 1.0});
         }
     }
-    put_all4(g, acc, want, out, counts);
+    put_all4(g, buf.acc, want, out, counts);
 }
 
 // predict_all leaving the target out of the fits, for four frames side by
@@ -551,24 +546,20 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
 __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out(
         const FlatMesh& g, const double* const (&positions)[4], double* const (&out)[4], int* const (&counts)[4],
         const std::uint8_t* const (&want)[4], bool weighted, double floor2) {
-    const std::size_t m = g.m;
-    thread_local Frames4 buf;
-    buf.start(g);
-    V4* const cur = buf.cur;
-    M4* const present = buf.present;
-    Acc4* const acc = buf.acc;
-    for (std::size_t j = 0; j < m; ++j) {
+    thread_local Frames4 frames;
+    const Frames4::View buf = frames.start(g);
+    for (std::size_t j = 0; j < g.m; ++j) {
         Sums4 fs;
-        gather_sums4(g, j, positions, want, fs, cur, present);
+        gather_sums4(g, j, positions, want, fs, buf.cur, buf.present);
         // (The sums and presence of a neighborhood no lane needs are not gathered.)
         if (!any(fs.active)) continue;
         for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
             const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
-            const M4 here = present[t];
+            const M4 here = buf.present[t];
             M4 use = fs.active & wanted4(want, g.flat[e]) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
             if (!any(use)) continue;
             const double* a = g.offsets + 3 * e;
-            const V4* b = cur + 3 * t;
+            const V4* b = buf.cur + 3 * t;
             V4 h[9];
             for (int c = 0; c < 3; ++c)
                 for (int q = 0; q < 3; ++q) h[3 * q + c] = select(here, fs.h[3 * q + c] - a[q] * b[c], fs.h[3 * q + c]);
@@ -602,13 +593,10 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
                 // std::max(ss, 0.0), NaN included.
                 w = 1.0 / (floor2 + select(ss < 0.0, V4{0.0, 0.0, 0.0, 0.0}, ss) * est.inv);
             }
-            Acc4& acc_i = acc[i];
-            for (int c = 0; c < 3; ++c) acc_i.sum[c] = select(use, acc_i.sum[c] + w * est.est[c], acc_i.sum[c]);
-            acc_i.wsum = select(use, acc_i.wsum + w, acc_i.wsum);
-            acc_i.count = select(use, acc_i.count + 1.0, acc_i.count);
+            buf.acc[i].add(use, est.est, w);
         }
     }
-    put_all4(g, acc, want, out, counts);
+    put_all4(g, buf.acc, want, out, counts);
 }
 
 }  // namespace
@@ -642,8 +630,7 @@ void LocalPredictor::predict_all(std::size_t n, const double* const* positions, 
         c4[l] = real ? counts[l] : spare_counts.data() + m * l;
         w4[l] = want[real ? l : 0];
     }
-    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
-                     offsets_.data()};
+    const FlatMesh g{m, first_.data(), flat_.data(), offsets_.data()};
     if (target_in_frames) predict_frames4(g, p4, o4, c4, w4);
     else predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_);
 }
@@ -948,8 +935,7 @@ void LocalPredictor::predict_all(const double* positions, double* out, int* coun
     needed.assign(m, 0);
     hs.clear();
     bound.clear();
-    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
-                     offsets_.data()};
+    const FlatMesh g{m, first_.data(), flat_.data(), offsets_.data()};
     for (std::size_t j = 0; j < m; ++j) {
         if (!gather_sums(g, j, positions, want, cur.data(), present.data(), &sums[j])) continue;
         needed[j] = 1;
@@ -1065,8 +1051,7 @@ void LocalPredictor::predict_all_in_frames(const double* positions, double* out,
     // First the sums of every neighborhood, then its fits four at a time
     // (detail::fit_rotations, the same rotations bit for bit), then the
     // predictions from them.
-    const FlatMesh g{m, first_.data(), flat_.data(), into_first_.data(), into_flat_.data(), into_j_.data(),
-                     offsets_.data()};
+    const FlatMesh g{m, first_.data(), flat_.data(), offsets_.data()};
     for (std::size_t j = 0; j < m; ++j) {
         if (!gather_sums(g, j, positions, want, cur.data(), present.data(), &sums[j])) continue;
         const FitSums& fs = sums[j];
