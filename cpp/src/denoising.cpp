@@ -787,19 +787,23 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     return rep;
 }
 
+// denoise in the memory of `take`, with the scan of the coordinates where `check`.
+DenoiseResult denoise_moved(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options,
+                            const ProgressFn& progress, bool check) {
+    DenoiseResult result{std::move(take), {}};
+    result.report = denoise_in_place(result.take, mesh, options, progress, check);
+    return result;
+}
+
 }  // namespace
 
 DenoiseResult denoise(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options, const ProgressFn& progress) {
-    DenoiseResult result{std::move(take), {}};
-    result.report = denoise_in_place(result.take, mesh, options, progress, true);
-    return result;
+    return denoise_moved(std::move(take), mesh, options, progress, true);
 }
 
 DenoiseResult detail::denoise_unchecked(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options,
                                         const ProgressFn& progress) {
-    DenoiseResult result{std::move(take), {}};
-    result.report = denoise_in_place(result.take, mesh, options, progress, false);
-    return result;
+    return denoise_moved(std::move(take), mesh, options, progress, false);
 }
 
 DenoiseResult denoise(const Take& take, const MarkerMesh* mesh, const DenoiseOptions& options,
