@@ -18,25 +18,27 @@ namespace detail {
 /// faulted in where they are written, as without it.
 void prefault(void* p, std::size_t bytes);
 
-/// v.assign(n, value), with v's fresh pages faulted in by prefault first.
+/// Room in v for n elements; where it takes a new allocation, its fresh
+/// pages are faulted in by prefault (v's elements are then gone).
+template <class T>
+void reserve_prefaulted(std::vector<T>& v, std::size_t n) {
+    if (n <= v.capacity()) return;
+    std::vector<T>().swap(v);
+    v.reserve(n);
+    prefault(v.data(), n * sizeof(T));
+}
+
+/// v.assign(n, value), in room made by reserve_prefaulted.
 template <class T>
 void assign_prefaulted(std::vector<T>& v, std::size_t n, const T& value) {
-    if (n > v.capacity()) {
-        std::vector<T>().swap(v);
-        v.reserve(n);
-        prefault(v.data(), n * sizeof(T));
-    }
+    reserve_prefaulted(v, n);
     v.assign(n, value);
 }
 
 /// v = src, the same way.
 template <class T>
 void copy_prefaulted(std::vector<T>& v, const std::vector<T>& src) {
-    if (src.size() > v.capacity()) {
-        std::vector<T>().swap(v);
-        v.reserve(src.size());
-        prefault(v.data(), src.size() * sizeof(T));
-    }
+    reserve_prefaulted(v, src.size());
     v.assign(src.begin(), src.end());
 }
 
