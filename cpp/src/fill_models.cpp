@@ -2,8 +2,6 @@
 // facecap_pcl: gap-fill models beside the local estimate.
 #include "detail/fill_models.h"
 
-#include "detail/rotations.h"
-
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
@@ -11,6 +9,8 @@
 #include <cmath>
 #include <limits>
 #include <unordered_map>
+
+#include "detail/rotations.h"
 
 namespace facecap_pcl {
 namespace detail {
@@ -494,7 +494,8 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             auto p_row = [&](Eigen::Index r) { return pr.col(miss[static_cast<std::size_t>(r)]).transpose(); };
             g.resize(nmiss, nmiss);
             for (Eigen::Index r = 0; r < nmiss; ++r)
-                for (Eigen::Index q = 0; q < nmiss; ++q) g(q, r) = -pr(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
+                for (Eigen::Index q = 0; q < nmiss; ++q)
+                    g(q, r) = -pr(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
             fit->ok = factorized();
             if (fit->ok) {
                 // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.

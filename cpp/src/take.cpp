@@ -2,9 +2,6 @@
 // facecap_pcl: Take storage, validation and unit conversion.
 #include "facecap_pcl/take.h"
 
-#include "detail/gaps.h"
-#include "detail/memory.h"
-
 #include <algorithm>
 #include <cctype>
 #include <cmath>
@@ -15,6 +12,9 @@
 #include <tuple>
 #include <unordered_set>
 #include <utility>
+
+#include "detail/gaps.h"
+#include "detail/memory.h"
 
 namespace facecap_pcl {
 namespace {
