@@ -49,61 +49,117 @@ struct Proposal {
 
 // Undoes swaps: at a frame where markers i and k both sit far from their
 // neighbor estimates but each sits near the other's, exchange them.
+//
+// A swap needs two flagged markers in its frame (farther than thr from the
+// estimate that leaves them out). With stride > 1, the frames checked first
+// are every stride-th one and the frames where a marker's trajectory breaks
+// (an end of a captured run, or a step of more than thr from the last frame
+// or to the next); around each checked frame with a flagged marker the
+// check then spreads to every frame within stride - 1, and on from those
+// that have one too. Every run of frames with flagged markers that holds one
+// of the first frames is so found whole, and each frame checked gets the
+// verdict it gets with stride 1. A swap starts and ends with such a break
+// unless the two markers are within thr of each other there, where they are
+// seldom flagged; one shorter than stride frames that starts and ends so
+// close could be missed. Noise seldom breaks a trajectory at this step
+// (0.2% of the frames of the 56-marker benchmark take, against 53% at
+// thr / 2). Spreading from frames with two flagged markers only would check
+// half as many frames, but it missed single frames inside swaps that the
+// check of every frame undoes (swaps planted on the shortest mesh edges).
 std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::vector<int>& cols,
-                               const LocalPredictor& pred, double thr, int min_neighbors, int threads) {
+                               const LocalPredictor& pred, double thr, int min_neighbors, int stride, int threads,
+                               std::size_t* checked) {
     const std::size_t mm = cols.size(), nf = take.num_frames();
+    const std::size_t s = static_cast<std::size_t>(stride);
+    // need[f]: frame f is to be checked; done[f]: it was.
+    std::vector<std::uint8_t> need(nf, s == 1 ? 1 : 0), done(nf, 0);
+    if (s > 1) {
+        const double step2 = thr * thr;
+#pragma omp parallel for schedule(static) num_threads(threads)
+        for (std::size_t f = 0; f < nf; ++f) {
+            bool at = f % s == 0 || f + 1 == nf;
+            for (std::size_t i = 0; i < mm && !at; ++i) {
+                const std::size_t c = static_cast<std::size_t>(cols[i]);
+                if (!take.present(f, c)) continue;
+                for (const std::size_t g : {f - 1, f + 1}) {
+                    if (g >= nf || !take.present(g, c) ||
+                        (take.at(f, c) - take.at(g, c)).squaredNorm() > step2) {
+                        at = true;
+                        break;
+                    }
+                }
+            }
+            need[f] = at;
+        }
+    }
     // Frames are independent (a swap is undone within its frame): in
     // parallel, the swapped pairs gathered per frame and merged in order.
     std::vector<std::vector<std::pair<int, int>>> per_frame(nf);
-    // Four frames at a time: predict(i) for every present marker of each
-    // (the neighborhoods' sums gathered once, downdated per marker: equal
-    // to about 1e-9), the frames side by side in SIMD lanes.
-    const std::size_t groups = (nf + 3) / 4;
+    std::vector<std::uint8_t> any_flagged(nf, 0);
+    std::vector<std::size_t> todo;
+    *checked = 0;
+    for (;;) {
+        todo.clear();
+        for (std::size_t f = 0; f < nf; ++f)
+            if (need[f] && !done[f]) todo.push_back(f);
+        if (todo.empty()) break;
+        *checked += todo.size();
+        // Four frames at a time: predict(i) for every present marker of
+        // each (the neighborhoods' sums gathered once, downdated per marker:
+        // equal to about 1e-9), the frames side by side in SIMD lanes.
+        const std::size_t groups = (todo.size() + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t g = 0; g < groups; ++g) {
-        thread_local detail::FrameBatch batch;
-        const std::size_t f0 = 4 * g, n = std::min<std::size_t>(4, nf - f0);
-        batch.resize(mm);
-        for (std::size_t l = 0; l < n; ++l) {
-            double* const pos = batch.positions(l);
-            gather_frame(take, cols, f0 + l, pos);
-            for (std::size_t i = 0; i < mm; ++i) batch.want(l)[i] = finite3(&pos[3 * i]);
-        }
-        batch.predict(pred, n, false);
-        for (std::size_t l = 0; l < n; ++l) {
-            const std::size_t f = f0 + l;
-            double* const pos = batch.positions(l);
-            const double* const est = batch.estimates(l);
-            const int* const count = batch.counts(l);
-            const std::uint8_t* const want = batch.want(l);
-            std::vector<int> flagged;
-            for (std::size_t i = 0; i < mm; ++i) {
-                if (!want[i] || count[i] < min_neighbors) continue;
-                if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
-                    flagged.push_back(static_cast<int>(i));
+        for (std::size_t g = 0; g < groups; ++g) {
+            thread_local detail::FrameBatch batch;
+            const std::size_t q0 = 4 * g, n = std::min<std::size_t>(4, todo.size() - q0);
+            batch.resize(mm);
+            for (std::size_t l = 0; l < n; ++l) {
+                double* const pos = batch.positions(l);
+                gather_frame(take, cols, todo[q0 + l], pos);
+                for (std::size_t i = 0; i < mm; ++i) batch.want(l)[i] = finite3(&pos[3 * i]);
             }
-            std::set<int> done;
-            for (std::size_t a = 0; a < flagged.size(); ++a)
-                for (std::size_t b = a + 1; b < flagged.size(); ++b) {
-                    const int i = flagged[a], k = flagged[b];
-                    if (done.count(i) || done.count(k)) continue;
-                    Eigen::Vector3d pi, pk;
-                    if (pred.predict(i, pos, &pi, k) < min_neighbors || pred.predict(k, pos, &pk, i) < min_neighbors)
-                        continue;
-                    const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
-                    const double kept = (xi - pi).norm() + (xk - pk).norm();
-                    const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
-                    if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
-                        const Eigen::Vector3d tmp = take.at(f, cols[i]);
-                        take.at(f, cols[i]) = take.at(f, cols[k]);
-                        take.at(f, cols[k]) = tmp;
-                        for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
-                        done.insert(i);
-                        done.insert(k);
-                        per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
-                    }
+            batch.predict(pred, n, false);
+            for (std::size_t l = 0; l < n; ++l) {
+                const std::size_t f = todo[q0 + l];
+                done[f] = 1;
+                double* const pos = batch.positions(l);
+                const double* const est = batch.estimates(l);
+                const int* const count = batch.counts(l);
+                const std::uint8_t* const want = batch.want(l);
+                std::vector<int> flagged;
+                for (std::size_t i = 0; i < mm; ++i) {
+                    if (!want[i] || count[i] < min_neighbors) continue;
+                    if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
+                        flagged.push_back(static_cast<int>(i));
                 }
+                any_flagged[f] = !flagged.empty();
+                std::set<int> swapped;
+                for (std::size_t a = 0; a < flagged.size(); ++a)
+                    for (std::size_t b = a + 1; b < flagged.size(); ++b) {
+                        const int i = flagged[a], k = flagged[b];
+                        if (swapped.count(i) || swapped.count(k)) continue;
+                        Eigen::Vector3d pi, pk;
+                        if (pred.predict(i, pos, &pi, k) < min_neighbors || pred.predict(k, pos, &pk, i) < min_neighbors)
+                            continue;
+                        const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
+                        const double kept = (xi - pi).norm() + (xk - pk).norm();
+                        const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
+                        if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
+                            const Eigen::Vector3d tmp = take.at(f, cols[i]);
+                            take.at(f, cols[i]) = take.at(f, cols[k]);
+                            take.at(f, cols[k]) = tmp;
+                            for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
+                            swapped.insert(i);
+                            swapped.insert(k);
+                            per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
+                        }
+                    }
+            }
         }
+        if (s == 1) break;
+        for (const std::size_t f : todo)
+            if (any_flagged[f])
+                for (std::size_t g = f >= s - 1 ? f - (s - 1) : 0; g < std::min(nf, f + s); ++g) need[g] = 1;
     }
     std::map<std::pair<int, int>, std::vector<std::size_t>> swapped;
     for (std::size_t f = 0; f < nf; ++f)
@@ -126,6 +182,7 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                        const ProgressFn& progress, bool check) {
     if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
     if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
+    if (o.swap_check_stride < 1) throw std::invalid_argument("swap_check_stride must be at least 1");
     if (check) check_coordinates(take, "label");
     // The fragments are read from `take`; `out` gets back the ones nobody took.
     LabelResult result{take.without_unlabeled(), {}};
@@ -141,7 +198,9 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     const double accept = o.accept_ratio * mesh.mean_edge_length();
     rep.threshold = thr;
     const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
-    if (o.fix_swaps) rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors, threads);
+    if (o.fix_swaps)
+        rep.swaps = fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors, o.swap_check_stride, threads,
+                              &rep.swap_check_frames);
 
     std::vector<Fragment> frags;
     for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {

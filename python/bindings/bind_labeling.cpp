@@ -29,6 +29,9 @@ void bind_labeling(py::module_& m) {
             .def_readwrite("continuity_s", &LabelOptions::continuity_s,
                            "Carry the local deformation d across gaps up to this many seconds (0: paper).")
             .def_readwrite("fix_swaps", &LabelOptions::fix_swaps)
+            .def_readwrite("swap_check_stride", &LabelOptions::swap_check_stride,
+                           "The swap check looks at every n-th frame and where trajectories break, then spreads "
+                           "around what it flags (1: every frame).")
             .def_readwrite("threads", &LabelOptions::threads,
                            "threads for the swap check, across frames (0: all cores); the result does not depend on it")
             .def_readwrite("frame_method", &LabelOptions::frame_method)
@@ -74,6 +77,8 @@ void bind_labeling(py::module_& m) {
             .def_readonly("assignments", &LabelReport::assignments)
             .def_readonly("rejections", &LabelReport::rejections)
             .def_readonly("swaps", &LabelReport::swaps)
+            .def_readonly("swap_check_frames", &LabelReport::swap_check_frames,
+                          "frames the swap check looked at")
             .def("__repr__", [](const LabelReport& r) {
                 return "LabelReport(assignments=" + std::to_string(r.assignments.size()) +
                        ", rejections=" + std::to_string(r.rejections.size()) +

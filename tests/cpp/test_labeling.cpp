@@ -4,7 +4,9 @@
 
 #include <algorithm>
 #include <map>
+#include <random>
 
+#include "facecap_pcl/io/io.h"
 #include "facecap_pcl/labeling.h"
 #include "facecap_pcl/pipeline.h"
 #include "test_util.h"
@@ -82,6 +84,65 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
     EXPECT_EQ(r.report.swaps[0].first, 30u);
     EXPECT_EQ(r.report.swaps[0].last, 45u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
+}
+
+// The screened swap check (LabelOptions::swap_check_stride) against the
+// check of every frame, on a real take with 1 mm noise, gaps, and swaps of
+// 1 to 20 frames planted every 60 frames on mesh edges, the shortest ones
+// too: the same swaps undone, the same take, and fewer frames looked at.
+TEST(Labeling, ScreenedSwapCheckUndoesWhatTheCheckOfEveryFrameUndoes) {
+    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    std::mt19937 gen(11);
+    std::normal_distribution<double> noise(0.0, 1.0);
+    Take t = truth;
+    for (double& v : t.positions()) v += noise(gen);
+    std::vector<std::pair<std::size_t, std::size_t>> edges;
+    for (std::size_t i = 0; i < mesh.num_markers(); ++i)
+        for (const int j : mesh.neighbors(i))
+            if (static_cast<std::size_t>(j) > i) edges.emplace_back(i, static_cast<std::size_t>(j));
+    // Every other swap on one of the shortest quarter of the edges.
+    std::vector<std::pair<std::size_t, std::size_t>> shortest = edges;
+    auto length = [&](const std::pair<std::size_t, std::size_t>& e) {
+        return (mesh.reference().row(static_cast<Eigen::Index>(e.first)) -
+                mesh.reference().row(static_cast<Eigen::Index>(e.second))).norm();
+    };
+    std::sort(shortest.begin(), shortest.end(), [&](const auto& a, const auto& b) { return length(a) < length(b); });
+    shortest.resize(edges.size() / 4);
+    std::size_t planted = 0;
+    for (std::size_t f0 = 20, k = 0; f0 + 25 < t.num_frames(); f0 += 60, ++k) {
+        const auto& pool = k % 2 ? shortest : edges;
+        const auto e = pool[gen() % pool.size()];
+        const std::size_t a = t.marker_index(mesh.names()[e.first]), b = t.marker_index(mesh.names()[e.second]);
+        const std::size_t len = 1 + gen() % 20;
+        for (std::size_t f = f0; f < f0 + len; ++f) {
+            const Eigen::Vector3d p = t.at(f, a);
+            t.at(f, a) = t.at(f, b);
+            t.at(f, b) = p;
+        }
+        planted += len;
+    }
+    for (std::size_t f = 300; f < 340; ++f) t.at(f, 5).setConstant(std::nan(""));
+    for (std::size_t f = 700; f < 703; ++f) t.at(f, 17).setConstant(std::nan(""));
+    LabelOptions every, screened;
+    every.swap_check_stride = 1;
+    screened.swap_check_stride = 8;
+    const LabelResult a = label(t, &mesh, every), b = label(t, &mesh, screened);
+    EXPECT_EQ(a.report.swap_check_frames, t.num_frames());
+    EXPECT_LT(b.report.swap_check_frames, t.num_frames() / 2);
+    EXPECT_GT(a.report.swaps.size(), 15u);
+    ASSERT_EQ(b.report.swaps.size(), a.report.swaps.size());
+    for (std::size_t k = 0; k < a.report.swaps.size(); ++k) {
+        EXPECT_EQ(b.report.swaps[k].marker_a, a.report.swaps[k].marker_a);
+        EXPECT_EQ(b.report.swaps[k].marker_b, a.report.swaps[k].marker_b);
+        EXPECT_EQ(b.report.swaps[k].first, a.report.swaps[k].first);
+        EXPECT_EQ(b.report.swaps[k].last, a.report.swaps[k].last);
+    }
+    EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+    EXPECT_GT(planted, 200u);
+    LabelOptions zero;
+    zero.swap_check_stride = 0;
+    EXPECT_THROW(label(t, &mesh, zero), std::invalid_argument);
 }
 
 // Labels `t` on 1 and on 4 threads, expects the same swaps, assignments,

@@ -40,6 +40,15 @@ struct LabelOptions {
     double continuity_s = 3.0;
     /// Detect and undo swaps between labeled markers first.
     bool fix_swaps = true;
+    /// The swap check's screen: it checks every swap_check_stride-th frame
+    /// and the frames where a trajectory breaks (a captured run ends, or a
+    /// marker steps more than the threshold in a frame), then every frame
+    /// within swap_check_stride - 1 of a checked frame with a marker far from
+    /// its estimate, spreading on while there is one. What it checks
+    /// gets the same verdict as without the screen; it can miss only a swap
+    /// shorter than swap_check_stride frames between two markers that are
+    /// within the threshold of each other at both its ends. 1: every frame.
+    int swap_check_stride = 8;
     std::string frame_method = "fit";
     std::string weighting = "residual";
     /// Each round joins the fragments it can; the next searches and judges
@@ -83,6 +92,7 @@ struct LabelReport {
     std::vector<LabelAssignment> assignments;
     std::vector<LabelRejection> rejections;
     std::vector<SwapFix> swaps;
+    std::size_t swap_check_frames = 0;  ///< frames the swap check looked at (LabelOptions::swap_check_stride)
 };
 
 struct LabelResult {
