@@ -242,18 +242,35 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         }
         return fr;
     };
-    // Per estimator k of `want` (k < 4), the sum and count of its errors
-    // over the first `window` frames of `run`, in run order.
+    // One gap's errors at the frames of its windows, by frame: the windows
+    // of its simulated gaps and of its real ends share frames. Estimators
+    // k < 4 do not depend on the gap's ends, and each is computed on its own
+    // (errors_at), so an entry computed for `all` serves any subset of them.
+    struct WindowCache {
+        Flags all;  // what each entry holds: the gap's estimators k < 4
+        std::vector<std::size_t> frames;
+        std::vector<Errors> errors;
+        std::vector<Flags> ok;
+    };
+    // Per estimator k of `want` (k < 4, within cache->all), the sum and
+    // count of its errors over the first `window` frames of `run`, in run order.
     auto window_errors = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
-                             Errors* sum, std::array<std::size_t, 6>* count) {
+                             WindowCache* cache, Errors* sum, std::array<std::size_t, 6>* count) {
         for (Eigen::Vector3d& v : *sum) v.setZero();
         count->fill(0);
-        Errors one;
-        Flags ok;
         for (std::size_t q = 0; q < run.size() && q < window; ++q) {
-            errors_at(run[q], i, ends, want, &one, &ok);
+            const auto at = std::find(cache->frames.begin(), cache->frames.end(), run[q]);
+            std::size_t e = static_cast<std::size_t>(at - cache->frames.begin());
+            if (at == cache->frames.end()) {
+                cache->frames.push_back(run[q]);
+                cache->errors.emplace_back();
+                cache->ok.emplace_back();
+                errors_at(run[q], i, ends, cache->all, &cache->errors.back(), &cache->ok.back());
+            }
+            const Errors& one = cache->errors[e];
+            const Flags& ok = cache->ok[e];
             for (int k = 0; k < 4; ++k)
-                if (ok[k]) (*sum)[k] += one[k], ++(*count)[k];
+                if (want[k] && ok[k]) (*sum)[k] += one[k], ++(*count)[k];
         }
     };
     // The local deformation at a gap end: per estimator, the mean of
@@ -262,12 +279,12 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // interpolation are anchored at the end sample (d = 0 there); measured
     // beyond it they would only show their extrapolation error.
     auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
-                               Eigen::Vector3d* d) {
+                               WindowCache* cache, Eigen::Vector3d* d) {
         Flags want;
         for (int k = 0; k < 6; ++k) want[k] = k < 4 && w[k] > 0.0;
         Errors sum;
         std::array<std::size_t, 6> n;
-        window_errors(run, i, ends, want, &sum, &n);
+        window_errors(run, i, ends, want, cache, &sum, &n);
         Eigen::Vector3d total = Eigen::Vector3d::Zero();
         double wsum = 0.0;
         for (int k = 0; k < 6; ++k) {
@@ -291,7 +308,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // checked). The estimators are judged on the same frames, each frame
     // gathered once for all of them.
     const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
-    auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want) {
+    auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want, WindowCache* cache) {
         std::array<double, 6> ss{}, mse;
         std::array<std::size_t, 6> n{};
         const std::size_t len = std::min(end - first, max_sim);
@@ -324,7 +341,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
                 std::array<std::size_t, 6> cnt;
                 Flags need;
                 for (int k = 0; k < 6; ++k) need[k] = use[k] && k < 4;
-                window_errors(frames, i, ends, need, &sum, &cnt);
+                window_errors(frames, i, ends, need, cache, &sum, &cnt);
                 for (int k = 0; k < 6; ++k) {
                     if (!use[k]) continue;
                     if (k >= 4) (*d)[k].setZero();
@@ -370,12 +387,16 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0, 0.0, 0.0}
                    : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0, 0.0, 0.0}
                                             : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+        // What the windows can ask for: every estimator for "local" (its
+        // weights come from them), the method's one otherwise.
+        WindowCache cache;
+        for (int k = 0; k < 6; ++k) cache.all[k] = k < 4 && (method == "local" ? have[k] : b.weight[k] > 0.0);
         if (method == "local") {
             // Inverse-variance weights from the simulated gaps; an estimator
             // that cannot be checked there gets no weight.
             Mix w{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
             double total = 0.0;
-            const std::array<double, 6> mse = simulated_errors(i, b.first, b.end, have);
+            const std::array<double, 6> mse = simulated_errors(i, b.first, b.end, have, &cache);
             for (int k = 0; k < 6; ++k) {
                 const double v = mse[k];
                 if (have[k] && std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
@@ -385,9 +406,9 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         if (blend) {
             const Ends ends{b.e0, b.e1};
             b.has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window), i, ends,
-                                                   b.weight, &b.d0);
+                                                   b.weight, &cache, &b.d0);
             b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window), i, ends,
-                                                   b.weight, &b.d1);
+                                                   b.weight, &cache, &b.d1);
         }
         per_gap[gi] = b;
     }
