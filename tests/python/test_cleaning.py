@@ -156,6 +156,33 @@ def test_label_recovers_real_fragments_without_wrong_merges(data_dir):
     assert labeled.sum() == r.report.labeled_samples == right
 
 
+def test_screened_swap_check_undoes_the_swaps_of_the_full_check(nose):
+    """LabelOptions.swap_check_stride from Python: planted swaps in the real
+    Nose take with 1 mm noise are undone the same with the screen (the
+    default, 8) and with every frame checked (1), looking at fewer frames."""
+    rng = np.random.default_rng(5)
+    noisy, _ = fc.simulate.add_noise(nose, rng, spike_fraction=0.0)
+    mesh = fc.MarkerMesh.from_take(nose)
+    edges = [(i, j) for i in range(mesh.num_markers) for j in mesh.neighbors(i) if j > i]
+    for f in range(30, nose.num_frames - 30, 70):
+        i, j = edges[rng.integers(len(edges))]
+        noisy = fc.simulate.swap(noisy, nose.marker_index(mesh.names[i]), nose.marker_index(mesh.names[j]),
+                                 f, f + int(rng.integers(1, 15)))
+    every = fc.LabelOptions()
+    every.swap_check_stride = 1
+    assert fc.LabelOptions().swap_check_stride == 8
+    a, b = fc.label(noisy, mesh, every), fc.label(noisy, mesh)
+    assert len(a.report.swaps) >= 10
+    key = lambda s: (s.marker_a, s.marker_b, s.first, s.last)  # noqa: E731
+    assert [key(s) for s in b.report.swaps] == [key(s) for s in a.report.swaps]
+    np.testing.assert_array_equal(a.take.positions, b.take.positions)
+    assert a.report.swap_check_frames == nose.num_frames > b.report.swap_check_frames
+    bad = fc.LabelOptions()
+    bad.swap_check_stride = 0
+    with pytest.raises(ValueError, match="swap_check_stride"):
+        fc.label(noisy, mesh, bad)
+
+
 def test_denoise_halves_noise_on_real_data(nose, nose_mesh):
     noisy, spikes = fc.simulate.add_noise(nose, np.random.default_rng(0))
     r = fc.denoise(noisy, nose_mesh)
