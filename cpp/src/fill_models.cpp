@@ -307,6 +307,30 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
             [&](std::size_t k) { return Eigen::Vector3d(pose.col(ids[k])); }, r, t);
 }
 
+// out[c][j] = sum over r < nrows, in r order, of coef[3 r + c] rows[r][j]
+// (c < 3, j < n): the first term a product, each next one added to it.
+// Plain loops in AVX2 registers where the processor has them (chosen at run
+// time; no fused multiply-add, so the sums are the same bit for bit).
+__attribute__((target_clones("avx2", "default"))) void combine_rows(std::size_t n, std::size_t nrows,
+                                                                    const double* coef, const double* const* rows,
+                                                                    double* out0, double* out1, double* out2) {
+    double* const out[3] = {out0, out1, out2};
+    for (int c = 0; c < 3; ++c) {
+        const double k = coef[c];
+        const double* const row = rows[0];
+        double* const o = out[c];
+        for (std::size_t j = 0; j < n; ++j) o[j] = k * row[j];
+    }
+    for (std::size_t r = 1; r < nrows; ++r) {
+        const double* const row = rows[r];
+        for (int c = 0; c < 3; ++c) {
+            const double k = coef[3 * r + static_cast<std::size_t>(c)];
+            double* const o = out[c];
+            for (std::size_t j = 0; j < n; ++j) o[j] += k * row[j];
+        }
+    }
+}
+
 }  // namespace
 
 GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
@@ -491,7 +515,6 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
             fit->miss = miss;
             // P's unobserved rows are its columns (P is symmetric), contiguous.
             const Eigen::MatrixXd& pr = proj_[i];
-            auto p_row = [&](Eigen::Index r) { return pr.col(miss[static_cast<std::size_t>(r)]).transpose(); };
             g.resize(nmiss, nmiss);
             for (Eigen::Index r = 0; r < nmiss; ++r)
                 for (Eigen::Index q = 0; q < nmiss; ++q)
@@ -503,12 +526,19 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
                 for (int c = 0; c < 3; ++c) e(at_target + c, c) = 1.0;
                 const Eigen::MatrixXd rows = llt.solve(e);  // nmiss by 3
                 // A = rows^T P[miss, :], one row of P at a time (a handful of
-                // rows: no product kernel's packing), in the order of the sum.
+                // rows: no product kernel's packing), in the order of the sum
+                // (combine_rows).
                 fit->a.resize(3, 3 * mm);
-                for (int c = 0; c < 3; ++c) {
-                    fit->a.row(c).noalias() = rows(0, c) * p_row(0);
-                    for (Eigen::Index r = 1; r < nmiss; ++r) fit->a.row(c).noalias() += rows(r, c) * p_row(r);
+                thread_local std::vector<const double*> p_rows;
+                thread_local std::vector<double> coef;
+                p_rows.resize(static_cast<std::size_t>(nmiss));
+                coef.resize(3 * static_cast<std::size_t>(nmiss));
+                for (Eigen::Index r = 0; r < nmiss; ++r) {
+                    p_rows[static_cast<std::size_t>(r)] = pr.col(miss[static_cast<std::size_t>(r)]).data();
+                    for (int c = 0; c < 3; ++c) coef[3 * static_cast<std::size_t>(r) + static_cast<std::size_t>(c)] = rows(r, c);
                 }
+                combine_rows(static_cast<std::size_t>(3 * mm), static_cast<std::size_t>(nmiss), coef.data(),
+                             p_rows.data(), fit->a.row(0).data(), fit->a.row(1).data(), fit->a.row(2).data());
                 for (const Eigen::Index r : miss) fit->a.col(r).setZero();
                 for (int c = 0; c < 3; ++c) {
                     fit->a.row(c).array() *= col_scale_[i].array();
