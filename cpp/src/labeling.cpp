@@ -95,6 +95,40 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     // Frames are independent (a swap is undone within its frame): in
     // parallel, the swapped pairs gathered per frame and merged in order.
     std::vector<std::vector<std::pair<int, int>>> per_frame(nf);
+    // The verdict on frame f, from its positions (mesh order, swapped in
+    // place with the take) and the estimates that leave each marker out;
+    // true where a marker is flagged.
+    auto undo_swaps_at = [&](std::size_t f, double* pos, const double* est, const int* count,
+                             const std::uint8_t* want) {
+        std::vector<int> flagged;
+        for (std::size_t i = 0; i < mm; ++i) {
+            if (!want[i] || count[i] < min_neighbors) continue;
+            if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
+                flagged.push_back(static_cast<int>(i));
+        }
+        std::set<int> swapped;
+        for (std::size_t a = 0; a < flagged.size(); ++a)
+            for (std::size_t b = a + 1; b < flagged.size(); ++b) {
+                const int i = flagged[a], k = flagged[b];
+                if (swapped.count(i) || swapped.count(k)) continue;
+                Eigen::Vector3d pi, pk;
+                if (pred.predict(i, pos, &pi, k) < min_neighbors || pred.predict(k, pos, &pk, i) < min_neighbors)
+                    continue;
+                const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
+                const double kept = (xi - pi).norm() + (xk - pk).norm();
+                const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
+                if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
+                    const Eigen::Vector3d tmp = take.at(f, cols[i]);
+                    take.at(f, cols[i]) = take.at(f, cols[k]);
+                    take.at(f, cols[k]) = tmp;
+                    for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
+                    swapped.insert(i);
+                    swapped.insert(k);
+                    per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
+                }
+            }
+        return !flagged.empty();
+    };
     std::vector<std::uint8_t> any_flagged(nf, 0);
     std::vector<std::size_t> todo;
     *checked = 0;
@@ -122,38 +156,7 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
             for (std::size_t l = 0; l < n; ++l) {
                 const std::size_t f = todo[q0 + l];
                 done[f] = 1;
-                double* const pos = batch.positions(l);
-                const double* const est = batch.estimates(l);
-                const int* const count = batch.counts(l);
-                const std::uint8_t* const want = batch.want(l);
-                std::vector<int> flagged;
-                for (std::size_t i = 0; i < mm; ++i) {
-                    if (!want[i] || count[i] < min_neighbors) continue;
-                    if ((Eigen::Map<const Eigen::Vector3d>(&pos[3 * i]) - Eigen::Map<const Eigen::Vector3d>(&est[3 * i])).norm() > thr)
-                        flagged.push_back(static_cast<int>(i));
-                }
-                any_flagged[f] = !flagged.empty();
-                std::set<int> swapped;
-                for (std::size_t a = 0; a < flagged.size(); ++a)
-                    for (std::size_t b = a + 1; b < flagged.size(); ++b) {
-                        const int i = flagged[a], k = flagged[b];
-                        if (swapped.count(i) || swapped.count(k)) continue;
-                        Eigen::Vector3d pi, pk;
-                        if (pred.predict(i, pos, &pi, k) < min_neighbors || pred.predict(k, pos, &pk, i) < min_neighbors)
-                            continue;
-                        const Eigen::Map<const Eigen::Vector3d> xi(&pos[3 * i]), xk(&pos[3 * k]);
-                        const double kept = (xi - pi).norm() + (xk - pk).norm();
-                        const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
-                        if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
-                            const Eigen::Vector3d tmp = take.at(f, cols[i]);
-                            take.at(f, cols[i]) = take.at(f, cols[k]);
-                            take.at(f, cols[k]) = tmp;
-                            for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
-                            swapped.insert(i);
-                            swapped.insert(k);
-                            per_frame[f].emplace_back(std::min(i, k), std::max(i, k));
-                        }
-                    }
+                any_flagged[f] = undo_swaps_at(f, batch.positions(l), batch.estimates(l), batch.counts(l), batch.want(l));
             }
         }
         if (s == 1) break;
