@@ -307,24 +307,25 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
             [&](std::size_t k) { return Eigen::Vector3d(pose.col(ids[k])); }, r, t);
 }
 
-// out[c][j] = sum over r < nrows, in r order, of coef[3 r + c] rows[r][j]
-// (c < 3, j < n): the first term a product, each next one added to it.
-// Plain loops in AVX2 registers where the processor has them (chosen at run
-// time; no fused multiply-add, so the sums are the same bit for bit).
+// out[c][j] = sum over r < nrows, in r order, of coef[r + c nrows] rows[r][j]
+// (c < 3, j < n; coef column-major, nrows by 3): the first term a product,
+// each next one added to it. Plain loops in AVX2 registers where the
+// processor has them (chosen at run time; no fused multiply-add, so the
+// sums are the same bit for bit).
 __attribute__((target_clones("avx2", "default"))) void combine_rows(std::size_t n, std::size_t nrows,
                                                                     const double* coef, const double* const* rows,
                                                                     double* out0, double* out1, double* out2) {
     double* const out[3] = {out0, out1, out2};
-    for (int c = 0; c < 3; ++c) {
-        const double k = coef[c];
+    for (std::size_t c = 0; c < 3; ++c) {
+        const double k = coef[c * nrows];
         const double* const row = rows[0];
         double* const o = out[c];
         for (std::size_t j = 0; j < n; ++j) o[j] = k * row[j];
     }
     for (std::size_t r = 1; r < nrows; ++r) {
         const double* const row = rows[r];
-        for (int c = 0; c < 3; ++c) {
-            const double k = coef[3 * r + static_cast<std::size_t>(c)];
+        for (std::size_t c = 0; c < 3; ++c) {
+            const double k = coef[r + c * nrows];
             double* const o = out[c];
             for (std::size_t j = 0; j < n; ++j) o[j] += k * row[j];
         }
@@ -530,14 +531,10 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
                 // (combine_rows).
                 fit->a.resize(3, 3 * mm);
                 thread_local std::vector<const double*> p_rows;
-                thread_local std::vector<double> coef;
                 p_rows.resize(static_cast<std::size_t>(nmiss));
-                coef.resize(3 * static_cast<std::size_t>(nmiss));
-                for (Eigen::Index r = 0; r < nmiss; ++r) {
+                for (Eigen::Index r = 0; r < nmiss; ++r)
                     p_rows[static_cast<std::size_t>(r)] = pr.col(miss[static_cast<std::size_t>(r)]).data();
-                    for (int c = 0; c < 3; ++c) coef[3 * static_cast<std::size_t>(r) + static_cast<std::size_t>(c)] = rows(r, c);
-                }
-                combine_rows(static_cast<std::size_t>(3 * mm), static_cast<std::size_t>(nmiss), coef.data(),
+                combine_rows(static_cast<std::size_t>(3 * mm), static_cast<std::size_t>(nmiss), rows.data(),
                              p_rows.data(), fit->a.row(0).data(), fit->a.row(1).data(), fit->a.row(2).data());
                 for (const Eigen::Index r : miss) fit->a.col(r).setZero();
                 for (int c = 0; c < 3; ++c) {
