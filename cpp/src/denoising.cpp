@@ -480,52 +480,63 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                     &r, &t))
             head[f] = r;
     }
-    // Eq. 4 for every present sample of frames [f0, f0 + n) (n <= 4): p^
-    // from the neighbors only (NaN where it has too few). in_frames: the
-    // neighbors' rotations fitted with the marker itself among their neighbors
-    // (DenoiseOptions::target_in_frames); spikes are always judged without
-    // it, where a spike cannot pull its own estimate.
-    auto compute_frames = [&](std::size_t f0, std::size_t n, bool in_frames) {
+    // Eq. 4 for every present sample of the frames fr[0, n) (n <= 4): p^
+    // from the neighbors only (NaN where it has too few), into est. kInFrames:
+    // the neighbors' rotations fitted with the marker itself among their
+    // neighbors (DenoiseOptions::target_in_frames); spikes are always judged
+    // without it (kLeaveOut), where a spike cannot pull its own estimate.
+    // kBoth: both, from one gathering of each neighborhood's sums: the first
+    // into est, the second into cur (each frame's cur is read before it is
+    // written). The neighbors' positions are the take's plus cur, or where
+    // `captured` (cur holding something else) the captured data, spikes out.
+    enum class Fits { kLeaveOut, kInFrames, kBoth };
+    auto compute_frames = [&](const std::size_t* fr, std::size_t n, Fits fits, bool captured) {
         thread_local detail::FrameBatch batch;
         batch.resize(mm);
         for (std::size_t k = 0; k < n; ++k) {
-            const std::size_t f = f0 + k;
+            const std::size_t f = fr[k];
             double* const pk = batch.positions(k);
             std::uint8_t* const wk = batch.want(k);
             for (std::size_t i = 0; i < mm; ++i) {
                 const double* r = raw(f, i);
                 wk[i] = finite3(r);
+                const bool spike = captured && (state[f * mm + i] & kSpike);
                 for (std::size_t q = 0; q < 3; ++q)
-                    pk[3 * i + q] = wk[i] ? r[q] + static_cast<double>(cur[slot(f, i) + q]) : kNaN;
+                    pk[3 * i + q] = wk[i] && !spike ? r[q] + (captured ? 0.0 : static_cast<double>(cur[slot(f, i) + q]))
+                                                    : kNaN;
             }
         }
-        batch.predict(pred, n, in_frames);
-        for (std::size_t k = 0; k < n; ++k) {
-            const std::size_t f = f0 + k;
-            const double* const ek = batch.estimates(k);
-            const int* const ck = batch.counts(k);
+        if (fits == Fits::kBoth) batch.predict_both(pred, n);
+        else batch.predict(pred, n, fits == Fits::kInFrames);
+        // The estimates as offsets from the take's samples, NaN where none.
+        auto put = [&](float* to, std::size_t k, const double* ek, const int* ck) {
+            const std::size_t f = fr[k];
             const std::uint8_t* const wk = batch.want(k);
             for (std::size_t i = 0; i < mm; ++i) {
-                float* ph = &est[slot(f, i)];
+                float* ph = to + slot(f, i);
                 const bool ok = wk[i] && ck[i] >= o.min_neighbors;
                 const double* r = raw(f, i);
                 for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(ek[3 * i + q] - r[q]) : kNaNf;
             }
+        };
+        for (std::size_t k = 0; k < n; ++k) {
+            put(est.get(), k, batch.estimates(k), batch.counts(k));
+            if (fits == Fits::kBoth) put(cur.get(), k, batch.estimates_in_frames(k), batch.counts_in_frames(k));
         }
     };
-    auto compute_frame = [&](std::size_t f, bool in_frames) { compute_frames(f, 1, in_frames); };
-    // Every frame (or those of `only`), four frames at a time (the SIMD
-    // lanes of predict_all for several frames).
-    auto compute_all = [&](const std::vector<std::uint8_t>* only, bool in_frames) {
-        if (!only) {
-            const std::size_t groups = (nf + 3) / 4;
+    auto compute_frame = [&](std::size_t f, Fits fits, bool captured) { compute_frames(&f, 1, fits, captured); };
+    // Every frame (or those listed in `only`), four frames at a time (the
+    // SIMD lanes of predict_all for several frames; each frame's estimates
+    // are the same whichever frames share its lanes).
+    auto compute_all = [&](const std::vector<std::size_t>* only, Fits fits) {
+        const std::size_t count = only ? only->size() : nf, groups = (count + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
-            for (std::size_t q = 0; q < groups; ++q) compute_frames(4 * q, std::min<std::size_t>(4, nf - 4 * q), in_frames);
-            return;
+        for (std::size_t q = 0; q < groups; ++q) {
+            std::size_t fr[4];
+            const std::size_t n = std::min<std::size_t>(4, count - 4 * q);
+            for (std::size_t k = 0; k < n; ++k) fr[k] = only ? (*only)[4 * q + k] : 4 * q + k;
+            compute_frames(fr, n, fits, false);
         }
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t f = 0; f < nf; ++f)
-            if ((*only)[f]) compute_frame(f, in_frames);
     };
     // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
     // sample), in the head's axes; false where either is missing. An
@@ -542,7 +553,12 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         std::vector<std::pair<double*, double>> bridge;
     };
     std::vector<BlockBuffers> block_buffers(static_cast<std::size_t>(threads));
-    compute_all(nullptr, o.target_in_frames && !o.reject_spikes);
+    // With the spike test and the target in the frames, the first rounds'
+    // estimates come with the spike test's, into cur (where no frame reads
+    // them until the spikes are judged); only the frames with a spike are
+    // computed again.
+    const bool both = o.reject_spikes && o.target_in_frames;
+    compute_all(nullptr, both ? Fits::kBoth : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames : Fits::kLeaveOut);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
         // d is judged in the reference pose's principal axes: a per-axis
@@ -637,9 +653,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 accepted[q].push_back(sp);
                 // Only this thread touches frame f.
                 state[f * mm + sp.i] |= kSpike;
-                for (int c = 0; c < 3; ++c) cur[slot(f, sp.i) + static_cast<std::size_t>(c)] = kNaNf;
                 if (left.empty()) break;
-                compute_frame(f, false);
+                compute_frame(f, Fits::kLeaveOut, true);
                 std::vector<Suspect> still;
                 Eigen::Vector3d dc;
                 for (Suspect s2 : left) {
@@ -650,20 +665,33 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 left.swap(still);
             }
         }
-        std::vector<std::uint8_t> dirty(nf, 0);
         std::vector<std::vector<Spike>> found(mm);
         for (std::size_t q = 0; q < frames.size(); ++q)
-            for (const Suspect& sp : accepted[q]) {
-                dirty[sp.f] = 1;
+            for (const Suspect& sp : accepted[q])
                 found[sp.i].push_back({take.names()[static_cast<std::size_t>(cols[sp.i])], sp.f, sp.size, false});
-            }
         // Reported in marker order, then frame order.
         for (std::size_t i = 0; i < mm; ++i)
             for (const Spike& sp : found[i]) rep.spikes.push_back(sp);
-        // Without the spikes, the neighbors' estimates at those frames change;
-        // the rounds' frames may hold the marker itself.
-        if (o.target_in_frames) compute_all(nullptr, true);
-        else compute_all(&dirty, false);
+        // Without the spikes, the neighbors' estimates at those frames (each
+        // of `frames` has one) change. The rounds' estimates of the other
+        // frames are in cur: they become est, and cur the current positions
+        // again (the captured data, spikes out).
+        if (both) {
+            cur.swap(est);
+#pragma omp parallel for schedule(static) num_threads(threads)
+            for (std::size_t f = 0; f < nf; ++f)
+                for (std::size_t i = 0; i < mm; ++i) {
+                    const bool here = cap(f, i) != nullptr;
+                    const std::size_t at = slot(f, i);
+                    for (std::size_t c = 0; c < 3; ++c) cur[at + c] = here ? 0.0f : kNaNf;
+                }
+        } else {
+#pragma omp parallel for schedule(static) num_threads(threads)
+            for (std::size_t q = 0; q < frames.size(); ++q)
+                for (const Suspect& sp : accepted[q])
+                    for (std::size_t c = 0; c < 3; ++c) cur[slot(sp.f, sp.i) + c] = kNaNf;
+        }
+        compute_all(&frames, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
     }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     // Per marker (in parallel), the next positions p^ + S(d) overwrite the
@@ -675,7 +703,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         ticker.tick(static_cast<std::size_t>(round) * nf);
-        if (round > 0) compute_all(nullptr, o.target_in_frames);
+        if (round > 0) compute_all(nullptr, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
 #pragma omp parallel num_threads(threads)
         {
             BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];

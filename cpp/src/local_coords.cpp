@@ -490,7 +490,7 @@ struct Acc4 {
 struct Frames4 {
     Scratch<V4> cur_buf;
     Scratch<M4> present_buf;
-    Scratch<Acc4> acc_buf;
+    Scratch<Acc4> acc_buf, acc_in_buf;
 
     // The buffers of one call, held by the caller in a local (not reloaded
     // from thread-local storage at every access).
@@ -498,17 +498,42 @@ struct Frames4 {
         V4* cur;  // neighbor t of the neighborhood at hand: [3 t, + 3)
         M4* present;
         Acc4* acc;
+        Acc4* acc_in;  // a second set of sums, where `both` asked for it (null otherwise)
     };
     // Sized for g's largest neighborhood and its markers, the sums cleared.
-    View start(const FlatMesh& g) {
+    View start(const FlatMesh& g, bool both = false) {
         std::size_t most = 0;
         for (std::size_t j = 0; j < g.m; ++j)
             most = std::max<std::size_t>(most, static_cast<std::size_t>(g.first[j + 1] - g.first[j]));
-        const View v{cur_buf.get(3 * most), present_buf.get(most), acc_buf.get(g.m)};
+        const View v{cur_buf.get(3 * most), present_buf.get(most), acc_buf.get(g.m),
+                     both ? acc_in_buf.get(g.m) : nullptr};
         for (std::size_t i = 0; i < g.m; ++i) v.acc[i] = Acc4{};
+        if (both)
+            for (std::size_t i = 0; i < g.m; ++i) v.acc_in[i] = Acc4{};
         return v;
     }
 };
+
+// The estimates of neighborhood j's markers with the target in its frame
+// (one fit of all of them, only the centroids without the target), from
+// its sums fs, added to acc: predict_frames4's work for one neighborhood.
+[[gnu::always_inline]] inline void add_in_frames4(const FlatMesh& g, std::size_t j, const Sums4& fs,
+                                                  const V4* cur, const M4* present,
+                                                  const std::uint8_t* const (&want)[4], Acc4* acc) {
+    if (!any(fs.active)) return;  // (then the sums were not gathered)
+    M4 valid = fs.active & (fs.used >= 2.0);
+    if (!any(valid)) return;
+    V4 r[9];
+    fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid);
+    for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
+        const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
+        const M4 here = present[t];
+        const M4 use = valid & wanted4(want, static_cast<int>(i)) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
+        if (!any(use)) continue;
+        const Estimate4 est = estimate4(fs, g.offsets + 3 * e, cur + 3 * t, here, r);
+        acc[i].add(use, est.est, V4{1.0, 1.0, 1.0, 1.0});
+    }
+}
 
 // predict_all with the target in the frames and uniform weights, for four
 // frames side by side: lane l of every vector is frame l.
@@ -522,20 +547,7 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
     for (std::size_t j = 0; j < g.m; ++j) {
         Sums4 fs;
         gather_sums4(g, j, positions, want, fs, buf.cur, buf.present);
-        M4 valid = fs.active;  // the sums of a neighborhood no lane needs are not gathered
-        if (!any(valid)) continue;
-        valid &= fs.used >= 2.0;
-        if (!any(valid)) continue;
-        V4 r[9];
-        fit4(fs.h, 0.5 * (fs.aa + fs.bb), r, valid);
-        for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
-            const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
-            const M4 here = buf.present[t];
-            const M4 use = valid & wanted4(want, static_cast<int>(i)) & (select(here, fs.used - 1.0, fs.used) >= 2.0);
-            if (!any(use)) continue;
-            const Estimate4 est = estimate4(fs, g.offsets + 3 * e, buf.cur + 3 * t, here, r);
-            buf.acc[i].add(use, est.est, V4{1.0, 1.0, 1.0, 1.0});
-        }
+        add_in_frames4(g, j, fs, buf.cur, buf.present, want, buf.acc);
     }
     put_all4(g, buf.acc, want, out, counts);
 }
@@ -543,16 +555,23 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4(const Fla
 // predict_all leaving the target out of the fits, for four frames side by
 // side: per entry (j, t), the fit of j's neighbors other than t (all of
 // them in the lanes that lack t), with uniform or residual weights.
+// With out_in (and counts_in), also predict_frames4's estimates, with the
+// target in the frames and uniform weights, from the same sums: per
+// neighborhood the fit predict_frames4 makes, and its estimates added to
+// a second set of sums, in the same order (ascending j) and bit for bit.
 __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out(
         const FlatMesh& g, const double* const (&positions)[4], double* const (&out)[4], int* const (&counts)[4],
-        const std::uint8_t* const (&want)[4], bool weighted, double floor2) {
+        const std::uint8_t* const (&want)[4], bool weighted, double floor2, double* const* out_in = nullptr,
+        int* const* counts_in = nullptr) {
     thread_local Frames4 frames;
-    const Frames4::View buf = frames.start(g);
+    const bool both = out_in != nullptr;
+    const Frames4::View buf = frames.start(g, both);
     for (std::size_t j = 0; j < g.m; ++j) {
         Sums4 fs;
         gather_sums4(g, j, positions, want, fs, buf.cur, buf.present);
         // (The sums and presence of a neighborhood no lane needs are not gathered.)
         if (!any(fs.active)) continue;
+        if (both) add_in_frames4(g, j, fs, buf.cur, buf.present, want, buf.acc_in);
         for (int t = 0; t < g.first[j + 1] - g.first[j]; ++t) {
             const std::size_t e = static_cast<std::size_t>(g.first[j] + t), i = static_cast<std::size_t>(g.flat[e]);
             const M4 here = buf.present[t];
@@ -597,12 +616,34 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
         }
     }
     put_all4(g, buf.acc, want, out, counts);
+    if (both) {
+        double* const o[4] = {out_in[0], out_in[1], out_in[2], out_in[3]};
+        int* const c[4] = {counts_in[0], counts_in[1], counts_in[2], counts_in[3]};
+        put_all4(g, buf.acc_in, want, o, c);
+    }
 }
 
 }  // namespace
 
 void LocalPredictor::predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
                                  const std::uint8_t* const* want, bool target_in_frames) const {
+    predict_lanes(n, positions, out, counts, want, target_in_frames, nullptr, nullptr);
+}
+
+void LocalPredictor::predict_all_both(std::size_t n, const double* const* positions, double* const* out,
+                                      int* const* counts, double* const* out_in, int* const* counts_in,
+                                      const std::uint8_t* const* want) const {
+    if (method_ != FrameMethod::kFit || weighting_ != NeighborWeighting::kUniform || n < 2) {
+        predict_all(n, positions, out, counts, want, false);
+        predict_all(n, positions, out_in, counts_in, want, true);
+        return;
+    }
+    predict_lanes(n, positions, out, counts, want, false, out_in, counts_in);
+}
+
+void LocalPredictor::predict_lanes(std::size_t n, const double* const* positions, double* const* out,
+                                   int* const* counts, const std::uint8_t* const* want, bool target_in_frames,
+                                   double* const* out_in, int* const* counts_in) const {
     if (n > 4) throw std::invalid_argument("predict_all: at most 4 frames at once");
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     if (method_ != FrameMethod::kFit || (target_in_frames && weighted) || n < 2) {
@@ -610,29 +651,36 @@ void LocalPredictor::predict_all(std::size_t n, const double* const* positions, 
         return;
     }
     const std::size_t m = mesh_->num_markers();
+    const bool both = out_in != nullptr;
     for (std::size_t k = 0; k < n; ++k) {
         std::fill(out[k], out[k] + 3 * m, kNaN);
         std::fill(counts[k], counts[k] + m, 0);
+        if (!both) continue;
+        std::fill(out_in[k], out_in[k] + 3 * m, kNaN);
+        std::fill(counts_in[k], counts_in[k] + m, 0);
     }
-    // Lanes without a frame repeat the first one, into scratch outputs.
+    // Lanes without a frame repeat the first one, into scratch outputs
+    // (two sets of them, for out_in).
     thread_local std::vector<double> spare_out;
     thread_local std::vector<int> spare_counts;
-    spare_out.resize(3 * m * 4);
-    spare_counts.assign(m * 4, 0);
+    spare_out.resize(2 * 3 * m * 4);
+    spare_counts.assign(2 * m * 4, 0);
     const double* p4[4];
-    double* o4[4];
-    int* c4[4];
+    double *o4[4], *oi4[4];
+    int *c4[4], *ci4[4];
     const std::uint8_t* w4[4];
     for (std::size_t l = 0; l < 4; ++l) {
         const bool real = l < n;
         p4[l] = positions[real ? l : 0];
         o4[l] = real ? out[l] : spare_out.data() + 3 * m * l;
         c4[l] = real ? counts[l] : spare_counts.data() + m * l;
+        oi4[l] = both && real ? out_in[l] : spare_out.data() + 3 * m * (4 + l);
+        ci4[l] = both && real ? counts_in[l] : spare_counts.data() + m * (4 + l);
         w4[l] = want[real ? l : 0];
     }
     const FlatMesh g{m, first_.data(), flat_.data(), offsets_.data()};
     if (target_in_frames) predict_frames4(g, p4, o4, c4, w4);
-    else predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_);
+    else predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_, both ? oi4 : nullptr, both ? ci4 : nullptr);
 }
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }

@@ -422,7 +422,7 @@ namespace {
 
 // Frames side by side in SIMD lanes must give each frame's own predict_all,
 // bit for bit, with the target in the frames or left out, uniform or
-// residual weights: real data, a different pattern of holes in each frame
+// residual weights, one way or both at once (predict_all_both): real data, a different pattern of holes in each frame
 // (single markers, a whole neighborhood, a marker with one coordinate
 // missing), with and without a mask of the markers wanted, 1 to 4 frames.
 TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
@@ -467,21 +467,36 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
                 c[k] = c_many[k].data();
                 w[k] = masked ? want[k].data() : nullptr;
             }
-            pred.predict_all(n, p, o, c, w, in_frames);
-            for (std::size_t k = 0; k < n; ++k) {
-                EXPECT_EQ(c_one[k], c_many[k]) << "rep " << rep << " frame " << k << " in_frames " << in_frames;
-                for (std::size_t e = 0; e < 3 * m; ++e) {
-                    // Bit for bit, or both NaN.
-                    if (std::isnan(one[k][e]) && std::isnan(many[k][e])) continue;
-                    EXPECT_EQ(one[k][e], many[k][e])
-                            << "rep " << rep << " frame " << k << " entry " << e << " in_frames " << in_frames << " residual " << (weighting == NeighborWeighting::kResidual);
+            // Bit for bit, or both NaN.
+            auto expect_same = [&](const std::vector<std::vector<double>>& got,
+                                   const std::vector<std::vector<int>>& got_counts, const char* how) {
+                for (std::size_t k = 0; k < n; ++k) {
+                    EXPECT_EQ(c_one[k], got_counts[k]) << how << " rep " << rep << " frame " << k << " in_frames " << in_frames;
+                    for (std::size_t e = 0; e < 3 * m; ++e) {
+                        if (std::isnan(one[k][e]) && std::isnan(got[k][e])) continue;
+                        EXPECT_EQ(one[k][e], got[k][e]) << how << " rep " << rep << " frame " << k << " entry " << e
+                                                        << " in_frames " << in_frames << " residual "
+                                                        << (weighting == NeighborWeighting::kResidual);
+                    }
+                    compared += m;
                 }
-                compared += m;
-                if (k > 0 && one[k] != one[0]) ++lanes_differ;
-            }
+            };
+            pred.predict_all(n, p, o, c, w, in_frames);
+            expect_same(many, c_many, "predict_all");
+            for (std::size_t k = 1; k < n; ++k) lanes_differ += one[k] != one[0];
+            // Both at once: each half is its own predict_all.
+            std::vector<std::vector<double>> out_lo(n, std::vector<double>(3 * m, -1.0)), out_in = out_lo;
+            std::vector<std::vector<int>> c_lo(n, std::vector<int>(m, 0)), c_in = c_lo;
+            double *olo[4], *oin[4];
+            int *clo[4], *cin[4];
+            for (std::size_t k = 0; k < n; ++k)
+                olo[k] = out_lo[k].data(), oin[k] = out_in[k].data(), clo[k] = c_lo[k].data(), cin[k] = c_in[k].data();
+            pred.predict_all_both(n, p, olo, clo, oin, cin, w);
+            if (in_frames) expect_same(out_in, c_in, "predict_all_both, in the frames");
+            else expect_same(out_lo, c_lo, "predict_all_both, left out");
         }
     }
-    EXPECT_GT(compared, 8000u);
+    EXPECT_GT(compared, 16000u);
     EXPECT_GT(lanes_differ, 80u);
     // At most four frames at once.
     const LocalPredictor pred(mesh);
@@ -492,6 +507,7 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
     int* c[5] = {count.data(), count.data(), count.data(), count.data(), count.data()};
     const std::uint8_t* w[5] = {nullptr, nullptr, nullptr, nullptr, nullptr};
     EXPECT_THROW(pred.predict_all(5, p, o, c, w, true), std::invalid_argument);
+    EXPECT_THROW(pred.predict_all_both(5, p, o, c, o, c, w), std::invalid_argument);
 }
 
 }  // namespace

@@ -99,6 +99,14 @@ public:
     void predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
                      const std::uint8_t* const* want, bool target_in_frames) const;
 
+    /// predict_all(n, positions, out, counts, want, false) and
+    /// predict_all(n, positions, out_in, counts_in, want, true) at once, the
+    /// same results bit for bit: with "fit" frames and uniform weights, each
+    /// neighborhood's sums are gathered once for both (n >= 2).
+    /// \throws std::invalid_argument when n > 4.
+    void predict_all_both(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                          double* const* out_in, int* const* counts_in, const std::uint8_t* const* want) const;
+
     /// Number of i's neighbors present in `positions`.
     int present_neighbors(int i, const double* positions) const;
 
@@ -110,6 +118,10 @@ private:
     int predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const;
     // predict_all with the target in the frames, from the flat arrays below.
     void predict_all_in_frames(const double* positions, double* out, int* counts, const std::uint8_t* want) const;
+    // predict_all for n <= 4 frames (and, with out_in, predict_all_both).
+    void predict_lanes(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                       const std::uint8_t* const* want, bool target_in_frames, double* const* out_in,
+                       int* const* counts_in) const;
 
     const MarkerMesh* mesh_;
     FrameMethod method_;

@@ -22,12 +22,17 @@ public:
         pos_.resize(4 * 3 * m_);
         est_.resize(4 * 3 * m_);
         count_.resize(4 * m_);
+        est_in_.resize(4 * 3 * m_);
+        count_in_.resize(4 * m_);
         want_.resize(4 * m_);
     }
     double* positions(std::size_t k) { return pos_.data() + 3 * m_ * k; }
     std::uint8_t* want(std::size_t k) { return want_.data() + m_ * k; }
     const double* estimates(std::size_t k) const { return est_.data() + 3 * m_ * k; }
     const int* counts(std::size_t k) const { return count_.data() + m_ * k; }
+    /// After predict_both: the estimates with the target in the frames.
+    const double* estimates_in_frames(std::size_t k) const { return est_in_.data() + 3 * m_ * k; }
+    const int* counts_in_frames(std::size_t k) const { return count_in_.data() + m_ * k; }
 
     /// predict_all of frames [0, n) (n <= 4) of the batch.
     void predict(const LocalPredictor& pred, std::size_t n, bool target_in_frames) {
@@ -39,11 +44,25 @@ public:
             p[k] = positions(k), e[k] = est_.data() + 3 * m_ * k, c[k] = count_.data() + m_ * k, w[k] = want(k);
         pred.predict_all(n, p, e, c, w, target_in_frames);
     }
+    /// predict_all of frames [0, n) both ways (LocalPredictor::predict_all_both):
+    /// leaving the target out (estimates, counts) and with it in the frames
+    /// (estimates_in_frames, counts_in_frames).
+    void predict_both(const LocalPredictor& pred, std::size_t n) {
+        const double* p[4];
+        double *e[4], *ei[4];
+        int *c[4], *ci[4];
+        const std::uint8_t* w[4];
+        for (std::size_t k = 0; k < n; ++k) {
+            p[k] = positions(k), e[k] = est_.data() + 3 * m_ * k, c[k] = count_.data() + m_ * k, w[k] = want(k);
+            ei[k] = est_in_.data() + 3 * m_ * k, ci[k] = count_in_.data() + m_ * k;
+        }
+        pred.predict_all_both(n, p, e, c, ei, ci, w);
+    }
 
 private:
     std::size_t m_ = 0;
-    std::vector<double> pos_, est_;
-    std::vector<int> count_;
+    std::vector<double> pos_, est_, est_in_;
+    std::vector<int> count_, count_in_;
     std::vector<std::uint8_t> want_;
 };
 
