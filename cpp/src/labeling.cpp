@@ -5,6 +5,7 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -323,19 +324,28 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
         const bool has_off = off.f0 >= 0 || off.f1 >= 0;
         std::size_t n_eval = 0, n_out[2] = {0, 0};
         double sum[2] = {0.0, 0.0};
-        Eigen::Vector3d p;
-        std::vector<double> pos;
-        for (std::size_t g : fr.frames) {
-            gather_ring(i, g, pos);
-            if (pred.predict(i, pos.data(), &p) < o.min_neighbors) continue;
-            const Eigen::Vector3d x = take.unlabeled_at(g, fr.column);
-            const double d0 = (x - p).norm();
-            const double d1 = has_off ? (x - p - off.at(g)).norm() : d0;
-            ++n_eval;
-            n_out[0] += d0 > thr;
-            n_out[1] += d1 > thr;
-            sum[0] += d0;
-            sum[1] += d1;
+        // Four frames at a time (their fits side by side), taken in order.
+        std::array<std::vector<double>, 4> pos;
+        const int targets[4] = {i, i, i, i};
+        for (std::size_t q0 = 0; q0 < fr.frames.size(); q0 += 4) {
+            const std::size_t n = std::min<std::size_t>(4, fr.frames.size() - q0);
+            const double* at[4];
+            Eigen::Vector3d p[4];
+            int count[4];
+            for (std::size_t k = 0; k < n; ++k) gather_ring(i, fr.frames[q0 + k], pos[k]), at[k] = pos[k].data();
+            pred.predict_many(n, targets, at, p, count);
+            for (std::size_t k = 0; k < n; ++k) {
+                if (count[k] < o.min_neighbors) continue;
+                const std::size_t g = fr.frames[q0 + k];
+                const Eigen::Vector3d x = take.unlabeled_at(g, fr.column);
+                const double d0 = (x - p[k]).norm();
+                const double d1 = has_off ? (x - p[k] - off.at(g)).norm() : d0;
+                ++n_eval;
+                n_out[0] += d0 > thr;
+                n_out[1] += d1 > thr;
+                sum[0] += d0;
+                sum[1] += d1;
+            }
         }
         const int h = sum[1] < sum[0] ? 1 : 0;
         ev.mean = n_eval ? sum[h] / static_cast<double>(n_eval) : kNaN;
@@ -434,6 +444,9 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             std::vector<int> hits;
             std::vector<float> sqd;
             std::vector<double> frame_pos;
+            std::vector<int> missing, counts;
+            std::vector<Eigen::Vector3d> estimates;
+            std::vector<const double*> frame_of;
 #pragma omp for schedule(dynamic, 16)
             for (std::size_t s = 0; s < to_search.size(); ++s) {
                 if (omp_get_thread_num() == 0) ticker.tick(probes_done.load());
@@ -452,12 +465,22 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                 if (ids.empty()) continue;
                 tree.set_points(cloud);
                 gather_frame(out, cols, f, frame_pos);
+                // The estimates of the frame's missing markers, their fits side by side.
+                missing.clear();
                 for (std::size_t i = 0; i < mm; ++i) {
                     const int mi = static_cast<int>(i);
                     if (finite3(&frame_pos[3 * i])) continue;
                     if (pred.present_neighbors(mi, frame_pos.data()) < o.min_neighbors) continue;
-                    Eigen::Vector3d p;
-                    if (pred.predict(mi, frame_pos.data(), &p) < o.min_neighbors) continue;
+                    missing.push_back(mi);
+                }
+                estimates.resize(missing.size());
+                counts.resize(missing.size());
+                frame_of.assign(missing.size(), frame_pos.data());
+                pred.predict_many(missing.size(), missing.data(), frame_of.data(), estimates.data(), counts.data());
+                for (std::size_t q = 0; q < missing.size(); ++q) {
+                    const int mi = missing[q];
+                    if (counts[q] < o.min_neighbors) continue;
+                    const Eigen::Vector3d& p = estimates[q];
                     const Offset off = offset_for(mi, f, f);
                     for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
                         const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()),

@@ -888,53 +888,109 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
 // predict for "fit" frames on the flat neighbor arrays: per neighbor j,
 // predict_from(j, i) with the fit's sums gathered in one pass, and the
 // residual of the weights from its moments (as predict_all computes it).
+void LocalPredictor::predict_many(std::size_t n, const int* targets, const double* const* positions,
+                                  Eigen::Vector3d* out, int* counts, int exclude) const {
+    if (method_ == FrameMethod::kFit) return predict_fits(n, targets, positions, out, counts, exclude);
+    for (std::size_t k = 0; k < n; ++k) counts[k] = predict(targets[k], positions[k], &out[k], exclude);
+}
+
 int LocalPredictor::predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const {
+    int count = 0;
+    predict_fits(1, &i, &positions, out, &count, exclude);
+    return count;
+}
+
+void LocalPredictor::predict_fits(std::size_t n, const int* targets, const double* const* positions,
+                                  Eigen::Vector3d* out, int* counts, int exclude) const {
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     const RowMatrixX3d& mesh_ref = mesh_->reference();
-    double sum[3] = {0.0, 0.0, 0.0}, wsum = 0.0;
-    int n = 0;
-    for (int j : mesh_->neighbors(static_cast<std::size_t>(i))) {
-        const double* pj = positions + 3 * j;
-        if (j == exclude || !finite3(pj)) continue;
-        const int* nb = flat_.data() + first_[j];
-        const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
-        const int deg = first_[j + 1] - first_[j];
+    // First the sums of every fit that the n estimates need (target k's
+    // neighbors j in order, then the next target's), then the fits four at
+    // a time (detail::fit_rotations: FitSums::fit's rotations bit for bit,
+    // in full batches when the estimates are many), then each target's
+    // estimate from its fits in neighbor order, as one at a time.
+    struct Entry {
         FitSums fs;
-        for (int t = 0; t < deg; ++t) {
-            const int k = nb[t];
-            const double* pk = positions + 3 * k;
-            if (k == i || k == exclude || !finite3(pk)) continue;
-            const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
-            fs.add(ref + 3 * t, b);
-        }
-        Eigen::Matrix3d r;
-        if (!fs.fit(&r)) continue;
-        // Centroids of j and its usable neighbors (j's own offset is 0).
-        const double inv = 1.0 / (fs.used + 1);
-        double ca[3], cb[3], v[3];
-        for (int c = 0; c < 3; ++c) {
-            ca[c] = fs.sa[c] * inv;
-            cb[c] = fs.sb[c] * inv;
-            v[c] = mesh_ref(i, c) - mesh_ref(j, c) - ca[c];
-        }
-        double w = 1.0;
-        if (weighted) {
-            // Mean squared residual of the fit about the centroids.
-            double e2 = 0.0;
-            for (int c = 0; c < 3; ++c) {
-                const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
-                e2 += e * e;
+        std::size_t k;
+        int j;
+    };
+    thread_local Scratch<Entry> entry_buf;
+    thread_local Scratch<Eigen::Matrix3d> h_buf, r_buf;
+    thread_local Scratch<double> bound_buf;
+    thread_local Scratch<std::uint8_t> ok_buf;
+    std::size_t most = 0;
+    for (std::size_t k = 0; k < n; ++k) most += mesh_->neighbors(static_cast<std::size_t>(targets[k])).size();
+    Entry* const entries = entry_buf.get(most);
+    Eigen::Matrix3d* const hs = h_buf.get(most);
+    Eigen::Matrix3d* const rs = r_buf.get(most);
+    double* const bounds = bound_buf.get(most);
+    std::uint8_t* const ok = ok_buf.get(most);
+    std::size_t used = 0;
+    for (std::size_t k = 0; k < n; ++k) {
+        const int i = targets[k];
+        const double* const p = positions[k];
+        for (int j : mesh_->neighbors(static_cast<std::size_t>(i))) {
+            const double* pj = p + 3 * j;
+            if (j == exclude || !finite3(pj)) continue;
+            const int* nb = flat_.data() + first_[j];
+            const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+            const int deg = first_[j + 1] - first_[j];
+            Entry& e = entries[used];
+            e.fs = FitSums{};
+            for (int t = 0; t < deg; ++t) {
+                const int q = nb[t];
+                const double* pk = p + 3 * q;
+                if (q == i || q == exclude || !finite3(pk)) continue;
+                const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
+                e.fs.add(ref + 3 * t, b);
             }
-            const double ss = fs.bb + fs.aa - 2.0 * fs.h.cwiseProduct(r.transpose()).sum() - (fs.used + 1) * e2;
-            w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
+            if (e.fs.used < 2) continue;
+            e.k = k;
+            e.j = j;
+            hs[used] = e.fs.h;
+            bounds[used] = 0.5 * (e.fs.aa + e.fs.bb);
+            ++used;
         }
-        for (int c = 0; c < 3; ++c)
-            sum[c] += w * (pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]));
-        wsum += w;
-        ++n;
     }
-    if (n > 0) *out = Eigen::Vector3d(sum[0], sum[1], sum[2]) / wsum;
-    return n;
+    detail::fit_rotations(used, hs, bounds, rs, ok);
+    for (std::size_t k = 0, q = 0; k < n; ++k) {
+        const int i = targets[k];
+        const double* const p = positions[k];
+        double sum[3] = {0.0, 0.0, 0.0}, wsum = 0.0;
+        int count = 0;
+        for (; q < used && entries[q].k == k; ++q) {
+            if (!ok[q]) continue;
+            const FitSums& fs = entries[q].fs;
+            const int j = entries[q].j;
+            const double* pj = p + 3 * j;
+            const Eigen::Matrix3d& r = rs[q];
+            // Centroids of j and its usable neighbors (j's own offset is 0).
+            const double inv = 1.0 / (fs.used + 1);
+            double ca[3], cb[3], v[3];
+            for (int c = 0; c < 3; ++c) {
+                ca[c] = fs.sa[c] * inv;
+                cb[c] = fs.sb[c] * inv;
+                v[c] = mesh_ref(i, c) - mesh_ref(j, c) - ca[c];
+            }
+            double w = 1.0;
+            if (weighted) {
+                // Mean squared residual of the fit about the centroids.
+                double e2 = 0.0;
+                for (int c = 0; c < 3; ++c) {
+                    const double e = cb[c] - (r(c, 0) * ca[0] + r(c, 1) * ca[1] + r(c, 2) * ca[2]);
+                    e2 += e * e;
+                }
+                const double ss = fs.bb + fs.aa - 2.0 * fs.h.cwiseProduct(r.transpose()).sum() - (fs.used + 1) * e2;
+                w = 1.0 / (floor2_ + std::max(ss, 0.0) * inv);
+            }
+            for (int c = 0; c < 3; ++c)
+                sum[c] += w * (pj[c] + cb[c] + (r(c, 0) * v[0] + r(c, 1) * v[1] + r(c, 2) * v[2]));
+            wsum += w;
+            ++count;
+        }
+        counts[k] = count;
+        if (count > 0) out[k] = Eigen::Vector3d(sum[0], sum[1], sum[2]) / wsum;
+    }
 }
 
 void LocalPredictor::predict_all(const double* positions, double* out, int* counts, const std::uint8_t* want,

@@ -420,6 +420,55 @@ TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {
 namespace facecap_pcl {
 namespace {
 
+// predict_many must give each estimate's own predict, bit for bit: the
+// missing markers of one frame, one marker at several frames, with an
+// excluded marker, uniform and residual weights, fit and Lipman frames.
+TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
+    const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const std::size_t m = mesh.num_markers();
+    std::mt19937 rng(5);
+    std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1);
+    std::uniform_int_distribution<int> marker(0, static_cast<int>(m) - 1);
+    std::bernoulli_distribution hole(0.2);
+    std::size_t compared = 0, estimated = 0;
+    for (const FrameMethod method : {FrameMethod::kFit, FrameMethod::kLipman})
+    for (const NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+        const LocalPredictor pred(mesh, method, weighting);
+        for (int rep = 0; rep < 30; ++rep) {
+            const bool one_frame = rep % 2 == 0;
+            const int exclude = rep % 3 == 0 ? marker(rng) : -1;
+            const std::size_t n = 1 + static_cast<std::size_t>(rep % 9);
+            std::vector<std::vector<double>> pos(n);
+            std::vector<int> targets(n);
+            std::vector<const double*> at(n);
+            for (std::size_t k = 0; k < n; ++k) {
+                if (!one_frame || k == 0) {
+                    gather_frame(take, cols, frame(rng), pos[k]);
+                    for (std::size_t i = 0; i < m; ++i)
+                        if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
+                }
+                at[k] = one_frame ? pos[0].data() : pos[k].data();
+                targets[k] = one_frame || k == 0 ? marker(rng) : targets[0];
+            }
+            std::vector<Eigen::Vector3d> many(n, Eigen::Vector3d::Constant(-1.0));
+            std::vector<int> counts(n, -1);
+            pred.predict_many(n, targets.data(), at.data(), many.data(), counts.data(), exclude);
+            for (std::size_t k = 0; k < n; ++k) {
+                Eigen::Vector3d one = Eigen::Vector3d::Constant(-1.0);
+                const int count = pred.predict(targets[k], at[k], &one, exclude);
+                EXPECT_EQ(count, counts[k]) << "rep " << rep << " estimate " << k;
+                for (int c = 0; c < 3; ++c) EXPECT_EQ(one(c), many[k](c)) << "rep " << rep << " estimate " << k;
+                ++compared;
+                estimated += count > 0;
+            }
+        }
+    }
+    EXPECT_GT(compared, 400u);
+    EXPECT_GT(estimated, 300u);
+}
+
 // Frames side by side in SIMD lanes must give each frame's own predict_all,
 // bit for bit, with the target in the frames or left out, uniform or
 // residual weights, one way or both at once (predict_all_both): real data, a different pattern of holes in each frame

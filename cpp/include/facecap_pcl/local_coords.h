@@ -78,6 +78,14 @@ public:
     /// more marker to ignore. \return how many neighbors contributed (0: none).
     int predict(int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
 
+    /// predict(targets[k], positions[k], &out[k], exclude) for the n
+    /// estimates k < n (counts[k]: what it returns; out[k] is left as it was
+    /// where that is 0): the same results bit for bit. With "fit" frames the
+    /// fits of all n run four at a time, which pays for several estimates
+    /// (markers of one frame, or one marker at several frames).
+    void predict_many(std::size_t n, const int* targets, const double* const* positions, Eigen::Vector3d* out,
+                      int* counts, int exclude = -1) const;
+
     /// predict(i, positions) for every marker i at once (those with want[i]
     /// set; all when `want` is null): `out` (#M by 3) gets the estimates, NaN
     /// where none, `counts` (#M) how many neighbors contributed. Each
@@ -116,6 +124,9 @@ private:
 
     // predict for "fit" frames, from the flat arrays below.
     int predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const;
+    // predict_many for "fit" frames.
+    void predict_fits(std::size_t n, const int* targets, const double* const* positions, Eigen::Vector3d* out,
+                      int* counts, int exclude) const;
     // predict_all with the target in the frames, from the flat arrays below.
     void predict_all_in_frames(const double* positions, double* out, int* counts, const std::uint8_t* want) const;
     // predict_all for n <= 4 frames (and, with out_in, predict_all_both).
