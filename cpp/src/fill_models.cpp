@@ -126,11 +126,13 @@ LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPr
     }
 }
 
-bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude) const {
+bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude,
+                            const Eigen::Matrix3d* rotation) const {
     const Model& md = models_[j];
     if (!md.ok) return false;
     Eigen::Matrix3d r;
-    if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
+    if (rotation) r = *rotation;
+    else if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
     const std::vector<int>& nb = pred_->mesh().neighbors(j);
     thread_local std::vector<Eigen::Index> obs;
     obs.clear();
@@ -186,12 +188,17 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     return true;
 }
 
-int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out) const {
+int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out,
+                      const LocalPredictor::NeighborFits* fits) const {
     Eigen::Vector3d sum = Eigen::Vector3d::Zero(), one;
     int n = 0;
-    for (int j : pred_->mesh().neighbors(i)) {
+    const std::vector<int>& nbs = pred_->mesh().neighbors(i);
+    for (std::size_t q = 0; q < nbs.size(); ++q) {
+        const int j = nbs[q];
         if (!finite3(positions + 3 * j)) continue;
-        if (predict_from(j, i, positions, &one)) sum += one, ++n;
+        // Without a fit j has no rotation, and predict_from would find none either.
+        if (fits && !fits->ok[q]) continue;
+        if (predict_from(j, i, positions, &one, -1, fits ? &fits->rotation[q] : nullptr)) sum += one, ++n;
     }
     if (n > 0) *out = sum / n;
     return n;

@@ -175,8 +175,13 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         std::array<Eigen::Vector3d, 6> e;
         for (auto& v : e) v.setZero();
         std::array<bool, 6> ok{false, false, false, false, false, false};
-        if (w[0] > 0.0) ok[0] = pred.predict(i, p, &e[0]) >= options.min_neighbors;
-        if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1]) >= options.min_neighbors;
+        // The local PCA rotates the neighborhoods that the neutral-reference
+        // estimate fits: it takes their rotations from it.
+        thread_local LocalPredictor::NeighborFits fits;
+        const bool share = w[0] > 0.0 && w[1] > 0.0 && pca && pred.method() == FrameMethod::kFit;
+        if (w[0] > 0.0)
+            ok[0] = (share ? pred.predict(i, p, &e[0], &fits) : pred.predict(i, p, &e[0])) >= options.min_neighbors;
+        if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1], share ? &fits : nullptr) >= options.min_neighbors;
         if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
         if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
         if (w[4] > 0.0) ok[4] = rigid_carry(i, p, f, ends, &e[4]);
@@ -206,13 +211,23 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
         // The neutral-reference estimate: estimator 0, and the fallback of the others.
+        // With the local PCA wanted, computed first: it takes the rotations of
+        // the neighborhoods from it (as in estimate()).
         int neutral_state = -1;  // -1: not computed; 0: failed; 1: in neutral
         Eigen::Vector3d neutral;
+        thread_local LocalPredictor::NeighborFits fits;
+        const bool share = want[1] && pca && pred.method() == FrameMethod::kFit;
         auto fallback = [&](Eigen::Vector3d* p) {
-            if (neutral_state < 0) neutral_state = pred.predict(i, pos.data(), &neutral) >= options.min_neighbors;
+            if (neutral_state < 0)
+                neutral_state = (share ? pred.predict(i, pos.data(), &neutral, &fits)
+                                       : pred.predict(i, pos.data(), &neutral)) >= options.min_neighbors;
             if (neutral_state) *p = neutral;
             return neutral_state == 1;
         };
+        if (share) {
+            Eigen::Vector3d unused;
+            fallback(&unused);
+        }
         for (int k = 0; k < 6; ++k) {
             (*ok)[k] = false;
             if (!want[k]) continue;
@@ -220,7 +235,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             bool got = false;
             switch (k) {
                 case 0: got = fallback(&p); break;
-                case 1: got = pca && pca->predict(i, pos.data(), &p) >= options.min_neighbors; break;
+                case 1: got = pca && pca->predict(i, pos.data(), &p, share ? &fits : nullptr) >= options.min_neighbors; break;
                 case 2: got = gpca && gpca->predict(i, pos.data(), &p); break;
                 case 3: got = gpca_plain && gpca_plain->predict(i, pos.data(), &p); break;
                 case 4: got = rigid_carry(i, pos.data(), f, ends, &p); break;
@@ -423,12 +438,13 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
 #pragma omp parallel num_threads(threads)
     {
     std::vector<std::size_t> chained(nm, 0);
+    std::vector<double> pos;  // the frame at hand, in mesh order
+    std::vector<int> candidates;
 #pragma omp for schedule(static)
     for (std::size_t f = 0; f < nf; ++f) {
         if (omp_get_thread_num() == 0) ticker.tick(done.load());
         ++done;
-        std::vector<double> pos;
-        std::vector<int> candidates;
+        candidates.clear();
         gather_frame(take, cols, f, pos);
         for (std::size_t i = 0; i < mm; ++i)
             if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]]) candidates.push_back(static_cast<int>(i));

@@ -807,21 +807,19 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
                                        int exclude_a, int exclude_b) const {
     if (!finite3(positions + 3 * j)) return false;
     const std::vector<int>& nbrs = mesh_->neighbors(j);
-    const RowMatrixX3d& ref = mesh_->reference();
     if (method_ == FrameMethod::kFit) {
-        const Eigen::Vector3d pj = row(positions, j);
-        const Eigen::Vector3d qj = ref.row(j).transpose();
-        Eigen::Matrix3d h = Eigen::Matrix3d::Zero();
-        double g = 0.0;
-        int used = 0;
-        for (int k : nbrs) {
-            if (k == exclude_a || k == exclude_b || !finite3(positions + 3 * k)) continue;
-            const Eigen::Vector3d a = ref.row(k).transpose() - qj, b = row(positions, k) - pj;
-            h.noalias() += a * b.transpose();
-            g += a.squaredNorm() + b.squaredNorm();
-            ++used;
+        // The sums and the fit of predict's (predict_fits): the same rotation bit for bit.
+        const double* pj = positions + 3 * j;
+        const double* off = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
+        FitSums fs;
+        for (std::size_t t = 0; t < nbrs.size(); ++t) {
+            const int k = nbrs[t];
+            const double* pk = positions + 3 * k;
+            if (k == exclude_a || k == exclude_b || !finite3(pk)) continue;
+            const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
+            fs.add(off + 3 * t, b);
         }
-        return used >= 2 && kabsch(h, rotation, 0.5 * g);
+        return fs.fit(rotation);
     }
     std::vector<int> subset;
     subset.reserve(nbrs.size());
@@ -900,8 +898,18 @@ int LocalPredictor::predict_fit(int i, const double* positions, Eigen::Vector3d*
     return count;
 }
 
+int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out, NeighborFits* fits) const {
+    const std::size_t deg = mesh_->neighbors(static_cast<std::size_t>(i)).size();
+    fits->rotation.resize(deg);
+    fits->ok.assign(deg, 0);
+    if (method_ != FrameMethod::kFit) return predict(i, positions, out);
+    int count = 0;
+    predict_fits(1, &i, &positions, out, &count, -1, fits);
+    return count;
+}
+
 void LocalPredictor::predict_fits(std::size_t n, const int* targets, const double* const* positions,
-                                  Eigen::Vector3d* out, int* counts, int exclude) const {
+                                  Eigen::Vector3d* out, int* counts, int exclude, NeighborFits* fits) const {
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     const RowMatrixX3d& mesh_ref = mesh_->reference();
     // First the sums of every fit that the n estimates need (target k's
@@ -912,7 +920,7 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
     struct Entry {
         FitSums fs;
         std::size_t k;
-        int j;
+        int j, q;  // j: q-th neighbor of target k
     };
     thread_local Scratch<Entry> entry_buf;
     thread_local Scratch<Eigen::Matrix3d> h_buf, r_buf;
@@ -929,7 +937,9 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
     for (std::size_t k = 0; k < n; ++k) {
         const int i = targets[k];
         const double* const p = positions[k];
-        for (int j : mesh_->neighbors(static_cast<std::size_t>(i))) {
+        const std::vector<int>& nbs = mesh_->neighbors(static_cast<std::size_t>(i));
+        for (std::size_t q = 0; q < nbs.size(); ++q) {
+            const int j = nbs[q];
             const double* pj = p + 3 * j;
             if (j == exclude || !finite3(pj)) continue;
             const int* nb = flat_.data() + first_[j];
@@ -947,12 +957,19 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
             if (e.fs.used < 2) continue;
             e.k = k;
             e.j = j;
+            e.q = static_cast<int>(q);
             hs[used] = e.fs.h;
             bounds[used] = 0.5 * (e.fs.aa + e.fs.bb);
             ++used;
         }
     }
     detail::fit_rotations(used, hs, bounds, rs, ok);
+    if (fits)
+        for (std::size_t q = 0; q < used; ++q)
+            if (ok[q]) {
+                fits->rotation[static_cast<std::size_t>(entries[q].q)] = rs[q];
+                fits->ok[static_cast<std::size_t>(entries[q].q)] = 1;
+            }
     for (std::size_t k = 0, q = 0; k < n; ++k) {
         const int i = targets[k];
         const double* const p = positions[k];

@@ -166,5 +166,53 @@ TEST(FillModels, LocalPcaIsTheRidgeFitOfItsComponents) {
     EXPECT_LT(worst, 1e-6);
 }
 
+// The fill hands the local PCA the rotations of the neutral-reference
+// estimate's fits (LocalPredictor::predict with NeighborFits): they must be
+// relative_rotation's bit for bit, and the estimates those without them.
+TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
+    const Take take = jaw();
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    std::mt19937 rng(12);
+    std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1);
+    std::uniform_int_distribution<int> marker(0, static_cast<int>(cols.size()) - 1);
+    int rotations = 0, estimates = 0, missing_fits = 0;
+    for (const NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting);
+        const detail::LocalPca pca(take, cols, pred, 2);
+        for (int rep = 0; rep < 300; ++rep) {
+            const int i = marker(rng);
+            // The target and up to three more markers missing (its neighbors among them at times).
+            std::vector<int> gone{i};
+            const std::vector<int>& nb = mesh.neighbors(static_cast<std::size_t>(i));
+            for (int q = 0; q < rep % 4; ++q) gone.push_back(rep % 2 ? nb[static_cast<std::size_t>(q) % nb.size()] : marker(rng));
+            const std::vector<double> pos = frame_without(take, cols, frame(rng), gone);
+            LocalPredictor::NeighborFits fits;
+            Eigen::Vector3d with = Eigen::Vector3d::Constant(-1.0), without = with;
+            const int n_with = pred.predict(i, pos.data(), &with, &fits);
+            ASSERT_EQ(n_with, pred.predict(i, pos.data(), &without));
+            for (int c = 0; c < 3; ++c) EXPECT_EQ(with(c), without(c));
+            ASSERT_EQ(fits.ok.size(), nb.size());
+            for (std::size_t q = 0; q < nb.size(); ++q) {
+                Eigen::Matrix3d r;
+                const bool ok = pred.relative_rotation(nb[q], pos.data(), &r, i);
+                ASSERT_EQ(ok, fits.ok[q] != 0) << "rep " << rep << " neighbor " << q;
+                missing_fits += !ok;
+                if (!ok) continue;
+                for (int e = 0; e < 9; ++e) EXPECT_EQ(r(e / 3, e % 3), fits.rotation[q](e / 3, e % 3));
+                ++rotations;
+            }
+            Eigen::Vector3d a = Eigen::Vector3d::Constant(-1.0), b = a;
+            const int na = pca.predict(i, pos.data(), &a, &fits), nb_count = pca.predict(i, pos.data(), &b);
+            ASSERT_EQ(na, nb_count) << "rep " << rep;
+            for (int c = 0; c < 3; ++c) EXPECT_EQ(a(c), b(c)) << "rep " << rep;
+            estimates += na > 0;
+        }
+    }
+    EXPECT_GT(rotations, 2000);
+    EXPECT_GT(estimates, 400);
+    EXPECT_GT(missing_fits, 0);
+}
+
 }  // namespace
 }  // namespace facecap_pcl

@@ -78,6 +78,18 @@ public:
     /// more marker to ignore. \return how many neighbors contributed (0: none).
     int predict(int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
 
+    /// The rotations of the fits predict(i, ...) made, per neighbor of i.
+    struct NeighborFits {
+        std::vector<Eigen::Matrix3d> rotation;  ///< of neighbor mesh().neighbors(i)[q], where ok[q]
+        std::vector<std::uint8_t> ok;
+    };
+    /// predict(i, positions, out), keeping in `fits` the rotation each
+    /// neighbor j's fit gave: relative_rotation(j, positions, &r, i) bit for
+    /// bit where that succeeds, and ok false where it fails. For estimators
+    /// that rotate the same neighborhoods (LocalPca). "fit" frames; with
+    /// "lipman" frames every ok is false.
+    int predict(int i, const double* positions, Eigen::Vector3d* out, NeighborFits* fits) const;
+
     /// predict(targets[k], positions[k], &out[k], exclude) for the n
     /// estimates k < n (counts[k]: what it returns; out[k] is left as it was
     /// where that is 0): the same results bit for bit. With "fit" frames the
@@ -126,7 +138,7 @@ private:
     int predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const;
     // predict_many for "fit" frames.
     void predict_fits(std::size_t n, const int* targets, const double* const* positions, Eigen::Vector3d* out,
-                      int* counts, int exclude) const;
+                      int* counts, int exclude, NeighborFits* fits = nullptr) const;
     // predict_all with the target in the frames, from the flat arrays below.
     void predict_all_in_frames(const double* positions, double* out, int* counts, const std::uint8_t* want) const;
     // predict_all for n <= 4 frames (and, with out_in, predict_all_both).

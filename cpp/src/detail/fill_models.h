@@ -30,10 +30,16 @@ public:
     /// observed local coordinates of j's other present neighbors (ridge,
     /// lambda = 1e-3 sigma_1^2), rebuild i's. False when j has no model
     /// (too few training frames) or no frame at `positions`.
-    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude = -1) const;
+    /// `rotation` (optional): j's relative_rotation(j, positions, &r, i,
+    /// exclude), where the caller has it already.
+    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude = -1,
+                      const Eigen::Matrix3d* rotation = nullptr) const;
 
     /// The mean of predict_from over i's present neighbors (Eq. 3 with PCA).
-    int predict(int i, const double* positions, Eigen::Vector3d* out) const;
+    /// `fits` (optional): the rotations of LocalPredictor::predict(i,
+    /// positions, ..., fits), the neighborhoods' own, which are not fitted again.
+    int predict(int i, const double* positions, Eigen::Vector3d* out,
+                const LocalPredictor::NeighborFits* fits = nullptr) const;
 
     struct Model {
         bool ok = false;
