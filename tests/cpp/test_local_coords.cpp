@@ -420,13 +420,19 @@ TEST(LocalCoordinates, UnknownMeshMarkerIsNamed) {
 namespace facecap_pcl {
 namespace {
 
+// The real Jaw take (mm), its marker mesh and the mesh's take columns.
+struct RealFrames {
+    Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    MarkerMesh mesh = MarkerMesh::from_take(take);
+    std::vector<int> cols = mesh_to_take_columns(mesh, take);
+};
+
 // predict_many must give each estimate's own predict, bit for bit: the
 // missing markers of one frame, one marker at several frames, with an
 // excluded marker, uniform and residual weights, fit and Lipman frames.
 TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
-    const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
-    const MarkerMesh mesh = MarkerMesh::from_take(take);
-    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const RealFrames jaw;
+    const auto& [take, mesh, cols] = jaw;
     const std::size_t m = mesh.num_markers();
     std::mt19937 rng(5);
     std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1);
@@ -471,13 +477,13 @@ TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
 
 // Frames side by side in SIMD lanes must give each frame's own predict_all,
 // bit for bit, with the target in the frames or left out, uniform or
-// residual weights, one way or both at once (predict_all_both): real data, a different pattern of holes in each frame
-// (single markers, a whole neighborhood, a marker with one coordinate
-// missing), with and without a mask of the markers wanted, 1 to 4 frames.
+// residual weights, one way or both at once (predict_all_both): real data,
+// a different pattern of holes in each frame (single markers, a whole
+// neighborhood, a marker with one coordinate missing), with and without a
+// mask of the markers wanted, 1 to 4 frames.
 TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
-    const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
-    const MarkerMesh mesh = MarkerMesh::from_take(take);
-    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    const RealFrames jaw;
+    const auto& [take, mesh, cols] = jaw;
     const std::size_t m = mesh.num_markers();
     std::mt19937 rng(21);
     std::uniform_int_distribution<std::size_t> frame(0, take.num_frames() - 1), marker(0, m - 1);
