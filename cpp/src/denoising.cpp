@@ -466,7 +466,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
 #pragma omp parallel for schedule(static) num_threads(threads)
     for (std::size_t f = 0; f < nf; ++f) {
         // Kept per thread: a frame usually has as many markers as the last.
-        thread_local std::vector<int> ids;
+        thread_local std::vector<int> ids_tls;
+        std::vector<int>& ids = ids_tls;  // (one lookup of the thread's storage)
         ids.clear();
         for (std::size_t i = 0; i < mm; ++i)
             if (cap(f, i)) ids.push_back(static_cast<int>(i));
@@ -491,7 +492,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // `captured` (cur holding something else) the captured data, spikes out.
     enum class Fits { kLeaveOut, kInFrames, kBoth };
     auto compute_frames = [&](const std::size_t* fr, std::size_t n, Fits fits, bool captured) {
-        thread_local detail::FrameBatch batch;
+        thread_local detail::FrameBatch batch_tls;
+        detail::FrameBatch& batch = batch_tls;  // (one lookup of the thread's storage)
         batch.resize(mm);
         for (std::size_t k = 0; k < n; ++k) {
             const std::size_t f = fr[k];

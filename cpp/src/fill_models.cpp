@@ -55,13 +55,17 @@ std::uint64_t next_model_id() {
 // more than `capacity` entries.
 template <typename Factor>
 std::unordered_map<std::uint64_t, Factor>& factor_cache(std::uint64_t owner, std::size_t capacity) {
-    thread_local std::unordered_map<std::uint64_t, Factor> cache;
-    thread_local std::uint64_t cache_owner = 0;
-    if (cache_owner != owner || cache.size() > capacity) {
-        cache.clear();
-        cache_owner = owner;
+    struct Cache {
+        std::unordered_map<std::uint64_t, Factor> map;
+        std::uint64_t owner = 0;
+    };
+    thread_local Cache tls;
+    Cache& c = tls;  // (one lookup of the thread's storage; in a shared library each is a call)
+    if (c.owner != owner || c.map.size() > capacity) {
+        c.map.clear();
+        c.owner = owner;
     }
-    return cache;
+    return c.map;
 }
 
 }  // namespace
@@ -134,7 +138,14 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     if (rotation) r = *rotation;
     else if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
     const std::vector<int>& nb = pred_->mesh().neighbors(j);
-    thread_local std::vector<Eigen::Index> obs;
+    // The thread's buffers, looked up once (in a shared library each lookup is a call).
+    struct Buffers {
+        std::vector<Eigen::Index> obs;
+        Eigen::VectorXd y;
+    };
+    thread_local Buffers tls;
+    Buffers& buf = tls;
+    std::vector<Eigen::Index>& obs = buf.obs;
     obs.clear();
     Eigen::Index target = -1;
     std::uint64_t mask = 0;
@@ -176,7 +187,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
         const Eigen::LDLT<Eigen::MatrixXd> ldlt(u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk));
         fac->m.noalias() = md.basis.block(3 * target, 0, 3, kk) * ldlt.solve(u.transpose());
     }
-    thread_local Eigen::VectorXd y;
+    Eigen::VectorXd& y = buf.y;
     y.resize(n_obs);
     for (std::size_t t = 0; t < obs.size(); ++t) {
         const Eigen::Vector3d zk = r.transpose() * (at3(positions, nb[obs[t]]) - at3(positions, j));
@@ -305,7 +316,8 @@ namespace {
 // onto `pose`.
 bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d* r, Eigen::Vector3d* t,
                  Eigen::Index skip = -1) {
-    thread_local std::vector<Eigen::Index> ids;
+    thread_local std::vector<Eigen::Index> ids_tls;
+    std::vector<Eigen::Index>& ids = ids_tls;  // (one lookup of the thread's storage)
     ids.clear();
     for (Eigen::Index k = 0; k < pose.cols(); ++k)
         if (k != skip && finite3(p + 3 * k)) ids.push_back(k);
@@ -418,9 +430,19 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     const Eigen::RowVectorXd& w = weight_[i];
     // x: the observed markers in the mean pose's frame (0 where unobserved);
     // miss: the unobserved coordinates, the target's among them.
-    thread_local Eigen::VectorXd x, y, z, sol;
-    thread_local Eigen::MatrixXd g, u;
-    thread_local std::vector<Eigen::Index> miss, obs;
+    // The thread's buffers, looked up once (in a shared library each lookup is a call).
+    struct Buffers {
+        Eigen::VectorXd x, y, z, sol;
+        Eigen::MatrixXd g, u;
+        std::vector<Eigen::Index> miss, obs;
+        Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+        std::vector<const double*> p_rows;
+    };
+    thread_local Buffers tls;
+    Buffers& buf = tls;
+    Eigen::VectorXd &x = buf.x, &y = buf.y, &z = buf.z, &sol = buf.sol;
+    Eigen::MatrixXd &g = buf.g, &u = buf.u;
+    std::vector<Eigen::Index> &miss = buf.miss, &obs = buf.obs;
     x.resize(3 * mm);
     miss.clear();
     Eigen::Index at_target = 0;
@@ -482,7 +504,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         return xi;
     };
     // g <- I + g, factorized; false where that system is ill-conditioned.
-    thread_local Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+    Eigen::LLT<Eigen::MatrixXd, Eigen::Lower>& llt = buf.llt;
     auto factorized = [&] {
         g.diagonal().array() += 1.0;
         llt.compute(g);
@@ -537,7 +559,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
                 // rows: no product kernel's packing), in the order of the sum
                 // (combine_rows).
                 fit->a.resize(3, 3 * mm);
-                thread_local std::vector<const double*> p_rows;
+                std::vector<const double*>& p_rows = buf.p_rows;
                 p_rows.resize(static_cast<std::size_t>(nmiss));
                 for (Eigen::Index r = 0; r < nmiss; ++r)
                     p_rows[static_cast<std::size_t>(r)] = pr.col(miss[static_cast<std::size_t>(r)]).data();

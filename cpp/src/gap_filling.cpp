@@ -137,7 +137,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         double wsum = 0.0;
         for (const long e : {ends.e0, ends.e1}) {
             if (e < 0) continue;
-            thread_local std::vector<int> donors;
+            thread_local std::vector<int> donors_tls;
+            std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
             donors.clear();
             for (int k : mesh.neighbors(i))
                 if (finite3(p + 3 * k) && here[static_cast<std::size_t>(e) * nm + cols[k]]) donors.push_back(k);
@@ -177,7 +178,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         std::array<bool, 6> ok{false, false, false, false, false, false};
         // The local PCA rotates the neighborhoods that the neutral-reference
         // estimate fits: it takes their rotations from it.
-        thread_local LocalPredictor::NeighborFits fits;
+        thread_local LocalPredictor::NeighborFits fits_tls;
+        LocalPredictor::NeighborFits& fits = fits_tls;  // (one lookup of the thread's storage)
         const bool share = w[0] > 0.0 && w[1] > 0.0 && pca && pred.method() == FrameMethod::kFit;
         if (w[0] > 0.0)
             ok[0] = (share ? pred.predict(i, p, &e[0], &fits) : pred.predict(i, p, &e[0])) >= options.min_neighbors;
@@ -205,8 +207,15 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // the neutral-reference estimate (computed once) as it does.
     using Errors = std::array<Eigen::Vector3d, 6>;
     using Flags = std::array<bool, 6>;
+    // The thread's buffers for errors_at, looked up once a call (in a shared library each lookup is a call).
+    struct ErrorBuffers {
+        std::vector<double> pos;
+        LocalPredictor::NeighborFits fits;
+    };
     auto errors_at = [&](std::size_t f, int i, const Ends& ends, const Flags& want, Errors* d, Flags* ok) {
-        thread_local std::vector<double> pos;
+        thread_local ErrorBuffers tls;
+        ErrorBuffers& buf = tls;
+        std::vector<double>& pos = buf.pos;
         gather_frame(take, cols, f, pos);
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
@@ -215,7 +224,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         // the neighborhoods from it (as in estimate()).
         int neutral_state = -1;  // -1: not computed; 0: failed; 1: in neutral
         Eigen::Vector3d neutral;
-        thread_local LocalPredictor::NeighborFits fits;
+        LocalPredictor::NeighborFits& fits = buf.fits;
         const bool share = want[1] && pca && pred.method() == FrameMethod::kFit;
         auto fallback = [&](Eigen::Vector3d* p) {
             if (neutral_state < 0)

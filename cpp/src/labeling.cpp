@@ -145,7 +145,8 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
         const std::size_t groups = (todo.size() + 3) / 4;
 #pragma omp parallel for schedule(static) num_threads(threads)
         for (std::size_t g = 0; g < groups; ++g) {
-            thread_local detail::FrameBatch batch;
+            thread_local detail::FrameBatch batch_tls;
+            detail::FrameBatch& batch = batch_tls;  // (one lookup of the thread's storage)
             const std::size_t q0 = 4 * g, n = std::min<std::size_t>(4, todo.size() - q0);
             batch.resize(mm);
             for (std::size_t l = 0; l < n; ++l) {
@@ -268,7 +269,8 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     };
     // d = p - p^ of marker i at frame f (a labeled sample), or false.
     auto deformation_at = [&](int i, std::size_t f, Eigen::Vector3d* d) {
-        thread_local std::vector<double> q;
+        thread_local std::vector<double> q_tls;
+        std::vector<double>& q = q_tls;  // (one lookup of the thread's storage)
         gather_ring(i, f, q);
         Eigen::Vector3d p;
         if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;

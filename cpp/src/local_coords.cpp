@@ -661,8 +661,14 @@ void LocalPredictor::predict_lanes(std::size_t n, const double* const* positions
     }
     // Lanes without a frame repeat the first one, into scratch outputs
     // (two sets of them, for out_in).
-    thread_local std::vector<double> spare_out;
-    thread_local std::vector<int> spare_counts;
+    struct Spare {
+        std::vector<double> out;
+        std::vector<int> counts;
+    };
+    thread_local Spare tls;
+    Spare& spare = tls;  // (one lookup of the thread's storage)
+    std::vector<double>& spare_out = spare.out;
+    std::vector<int>& spare_counts = spare.counts;
     spare_out.resize(2 * 3 * m * 4);
     spare_counts.assign(2 * m * 4, 0);
     const double* p4[4];
@@ -922,17 +928,22 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
         std::size_t k;
         int j, q;  // j: q-th neighbor of target k
     };
-    thread_local Scratch<Entry> entry_buf;
-    thread_local Scratch<Eigen::Matrix3d> h_buf, r_buf;
-    thread_local Scratch<double> bound_buf;
-    thread_local Scratch<std::uint8_t> ok_buf;
+    // The thread's buffers, looked up once (in a shared library each lookup is a call).
+    struct Buffers {
+        Scratch<Entry> entries;
+        Scratch<Eigen::Matrix3d> h, r;
+        Scratch<double> bound;
+        Scratch<std::uint8_t> ok;
+    };
+    thread_local Buffers tls;
+    Buffers& buf = tls;
     std::size_t most = 0;
     for (std::size_t k = 0; k < n; ++k) most += mesh_->neighbors(static_cast<std::size_t>(targets[k])).size();
-    Entry* const entries = entry_buf.get(most);
-    Eigen::Matrix3d* const hs = h_buf.get(most);
-    Eigen::Matrix3d* const rs = r_buf.get(most);
-    double* const bounds = bound_buf.get(most);
-    std::uint8_t* const ok = ok_buf.get(most);
+    Entry* const entries = buf.entries.get(most);
+    Eigen::Matrix3d* const hs = buf.h.get(most);
+    Eigen::Matrix3d* const rs = buf.r.get(most);
+    double* const bounds = buf.bound.get(most);
+    std::uint8_t* const ok = buf.ok.get(most);
     std::size_t used = 0;
     for (std::size_t k = 0; k < n; ++k) {
         const int i = targets[k];
