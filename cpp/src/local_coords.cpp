@@ -377,6 +377,25 @@ bool gather_sums(const FlatMesh& g, std::size_t j, const double* positions, cons
     return true;
 }
 
+// Neighborhood j's sums of `positions` (one frame) over its present
+// neighbors other than a and b: the fit of j without them (j itself
+// present; the caller checks).
+FitSums sums_without(const FlatMesh& g, std::size_t j, const double* positions, int a, int b) {
+    const double* pj = positions + 3 * j;
+    const int* nb = g.flat + g.first[j];
+    const double* ref = g.offsets + 3 * static_cast<std::size_t>(g.first[j]);
+    const int deg = g.first[j + 1] - g.first[j];
+    FitSums fs;
+    for (int t = 0; t < deg; ++t) {
+        const int k = nb[t];
+        const double* pk = positions + 3 * k;
+        if (k == a || k == b || !finite3(pk)) continue;
+        const double d[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
+        fs.add(ref + 3 * t, d);
+    }
+    return fs;
+}
+
 // A neighborhood's sums for four frames side by side (lane l: frame l), as
 // FitSums gathers them, with j's position and, per neighbor t (entry
 // first[j] + t), the current offset from j and whether it is there (at t of
@@ -815,17 +834,8 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
     const std::vector<int>& nbrs = mesh_->neighbors(j);
     if (method_ == FrameMethod::kFit) {
         // The sums and the fit of predict's (predict_fits): the same rotation bit for bit.
-        const double* pj = positions + 3 * j;
-        const double* off = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
-        FitSums fs;
-        for (std::size_t t = 0; t < nbrs.size(); ++t) {
-            const int k = nbrs[t];
-            const double* pk = positions + 3 * k;
-            if (k == exclude_a || k == exclude_b || !finite3(pk)) continue;
-            const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
-            fs.add(off + 3 * t, b);
-        }
-        return fs.fit(rotation);
+        const FlatMesh g{mesh_->num_markers(), first_.data(), flat_.data(), offsets_.data()};
+        return sums_without(g, static_cast<std::size_t>(j), positions, exclude_a, exclude_b).fit(rotation);
     }
     std::vector<int> subset;
     subset.reserve(nbrs.size());
@@ -889,9 +899,6 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
     return n;
 }
 
-// predict for "fit" frames on the flat neighbor arrays: per neighbor j,
-// predict_from(j, i) with the fit's sums gathered in one pass, and the
-// residual of the weights from its moments (as predict_all computes it).
 void LocalPredictor::predict_many(std::size_t n, const int* targets, const double* const* positions,
                                   Eigen::Vector3d* out, int* counts, int exclude) const {
     if (method_ == FrameMethod::kFit) return predict_fits(n, targets, positions, out, counts, exclude);
@@ -914,6 +921,9 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
     return count;
 }
 
+// predict for "fit" frames on the flat neighbor arrays: per neighbor j,
+// predict_from(j, i) with the fit's sums gathered in one pass, and the
+// residual of the weights from its moments (as predict_all computes it).
 void LocalPredictor::predict_fits(std::size_t n, const int* targets, const double* const* positions,
                                   Eigen::Vector3d* out, int* counts, int exclude, NeighborFits* fits) const {
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
@@ -937,6 +947,7 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
     };
     thread_local Buffers tls;
     Buffers& buf = tls;
+    const FlatMesh g{mesh_->num_markers(), first_.data(), flat_.data(), offsets_.data()};
     std::size_t most = 0;
     for (std::size_t k = 0; k < n; ++k) most += mesh_->neighbors(static_cast<std::size_t>(targets[k])).size();
     Entry* const entries = buf.entries.get(most);
@@ -951,20 +962,9 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
         const std::vector<int>& nbs = mesh_->neighbors(static_cast<std::size_t>(i));
         for (std::size_t q = 0; q < nbs.size(); ++q) {
             const int j = nbs[q];
-            const double* pj = p + 3 * j;
-            if (j == exclude || !finite3(pj)) continue;
-            const int* nb = flat_.data() + first_[j];
-            const double* ref = offsets_.data() + 3 * static_cast<std::size_t>(first_[j]);
-            const int deg = first_[j + 1] - first_[j];
+            if (j == exclude || !finite3(p + 3 * j)) continue;
             Entry& e = entries[used];
-            e.fs = FitSums{};
-            for (int t = 0; t < deg; ++t) {
-                const int q = nb[t];
-                const double* pk = p + 3 * q;
-                if (q == i || q == exclude || !finite3(pk)) continue;
-                const double b[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
-                e.fs.add(ref + 3 * t, b);
-            }
+            e.fs = sums_without(g, static_cast<std::size_t>(j), p, i, exclude);
             if (e.fs.used < 2) continue;
             e.k = k;
             e.j = j;
