@@ -526,7 +526,6 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             if (fits == Fits::kBoth) put(cur.get(), k, batch.estimates_in_frames(k), batch.counts_in_frames(k));
         }
     };
-    auto compute_frame = [&](std::size_t f, Fits fits, bool captured) { compute_frames(&f, 1, fits, captured); };
     // Every frame (or those listed in `only`), four frames at a time (the
     // SIMD lanes of predict_all for several frames; each frame's estimates
     // are the same whichever frames share its lanes).
@@ -656,7 +655,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 // Only this thread touches frame f.
                 state[f * mm + sp.i] |= kSpike;
                 if (left.empty()) break;
-                compute_frame(f, Fits::kLeaveOut, true);
+                compute_frames(&f, 1, Fits::kLeaveOut, true);
                 std::vector<Suspect> still;
                 Eigen::Vector3d dc;
                 for (Suspect s2 : left) {

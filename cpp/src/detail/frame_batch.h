@@ -36,30 +36,36 @@ public:
 
     /// predict_all of frames [0, n) (n <= 4) of the batch.
     void predict(const LocalPredictor& pred, std::size_t n, bool target_in_frames) {
-        const double* p[4];
-        double* e[4];
-        int* c[4];
-        const std::uint8_t* w[4];
-        for (std::size_t k = 0; k < n; ++k)
-            p[k] = positions(k), e[k] = est_.data() + 3 * m_ * k, c[k] = count_.data() + m_ * k, w[k] = want(k);
-        pred.predict_all(n, p, e, c, w, target_in_frames);
+        const Lanes l = lanes(n);
+        pred.predict_all(n, l.p, l.e, l.c, l.w, target_in_frames);
     }
     /// predict_all of frames [0, n) both ways (LocalPredictor::predict_all_both):
     /// leaving the target out (estimates, counts) and with it in the frames
     /// (estimates_in_frames, counts_in_frames).
     void predict_both(const LocalPredictor& pred, std::size_t n) {
+        const Lanes l = lanes(n);
+        pred.predict_all_both(n, l.p, l.e, l.c, l.ei, l.ci, l.w);
+    }
+
+private:
+    // Frame k's arrays, k < n: positions, estimates and counts (leaving the
+    // target out, and with it in the frames), markers wanted.
+    struct Lanes {
         const double* p[4];
         double *e[4], *ei[4];
         int *c[4], *ci[4];
         const std::uint8_t* w[4];
+    };
+    Lanes lanes(std::size_t n) {
+        Lanes l;
         for (std::size_t k = 0; k < n; ++k) {
-            p[k] = positions(k), e[k] = est_.data() + 3 * m_ * k, c[k] = count_.data() + m_ * k, w[k] = want(k);
-            ei[k] = est_in_.data() + 3 * m_ * k, ci[k] = count_in_.data() + m_ * k;
+            l.p[k] = positions(k), l.w[k] = want(k);
+            l.e[k] = est_.data() + 3 * m_ * k, l.c[k] = count_.data() + m_ * k;
+            l.ei[k] = est_in_.data() + 3 * m_ * k, l.ci[k] = count_in_.data() + m_ * k;
         }
-        pred.predict_all_both(n, p, e, c, ei, ci, w);
+        return l;
     }
 
-private:
     std::size_t m_ = 0;
     std::vector<double> pos_, est_, est_in_;
     std::vector<int> count_, count_in_;
