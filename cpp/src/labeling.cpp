@@ -443,6 +443,9 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
 #pragma omp parallel num_threads(threads)
         {
             detail::KdTree tree;
+            // The tree keeps its own copy of the points: one cloud per thread serves every probe.
+            const pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
+            std::vector<std::size_t> ids;
             std::vector<int> hits;
             std::vector<float> sqd;
             std::vector<double> frame_pos;
@@ -455,8 +458,8 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                 ++probes_done;
                 const Probe& pr = probes[to_search[s]];
                 const std::size_t f = pr.frame;
-                pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-                std::vector<std::size_t> ids;
+                cloud->clear();
+                ids.clear();
                 for (std::size_t k : pr.present) {
                     if (frags[k].assigned) continue;
                     const Eigen::Vector3d v = take.unlabeled_at(f, frags[k].column);
@@ -465,7 +468,6 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                     ids.push_back(k);
                 }
                 if (ids.empty()) continue;
-                tree.set_points(cloud);
                 gather_frame(out, cols, f, frame_pos);
                 // The estimates of the frame's missing markers, their fits side by side.
                 missing.clear();
@@ -479,9 +481,14 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                 counts.resize(missing.size());
                 frame_of.assign(missing.size(), frame_pos.data());
                 pred.predict_many(missing.size(), missing.data(), frame_of.data(), estimates.data(), counts.data());
+                bool built = false;
                 for (std::size_t q = 0; q < missing.size(); ++q) {
                     const int mi = missing[q];
                     if (counts[q] < o.min_neighbors) continue;
+                    if (!built) {  // the tree, only for a frame with an estimate to search around
+                        tree.set_points(cloud);
+                        built = true;
+                    }
                     const Eigen::Vector3d& p = estimates[q];
                     const Offset off = offset_for(mi, f, f);
                     for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
