@@ -16,6 +16,7 @@
 #include <unordered_map>
 
 #include "detail/frame_batch.h"
+#include "detail/frame_memo.h"
 #include "detail/kdtree.h"
 #include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
@@ -267,15 +268,21 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             for (int c = 0; c < 3; ++c) q[3 * static_cast<std::size_t>(k) + static_cast<std::size_t>(c)] = x(c);
         }
     };
+    // deformation_at's answers, per thread: the probes across a gap of a
+    // marker, and its whole-span checks, all ask for the deformation at the
+    // gap's two ends. An answer holds until a fragment is joined at its frame.
+    detail::FrameMemo<Eigen::Vector3d> deformations(nf, mm, threads);
     // d = p - p^ of marker i at frame f (a labeled sample), or false.
     auto deformation_at = [&](int i, std::size_t f, Eigen::Vector3d* d) {
-        thread_local std::vector<double> q_tls;
-        std::vector<double>& q = q_tls;  // (one lookup of the thread's storage)
-        gather_ring(i, f, q);
-        Eigen::Vector3d p;
-        if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;
-        *d = Eigen::Map<const Eigen::Vector3d>(&q[3 * i]) - p;
-        return true;
+        return deformations.get(omp_get_thread_num(), f, static_cast<std::size_t>(i), d, [&](Eigen::Vector3d* out) {
+            thread_local std::vector<double> q_tls;
+            std::vector<double>& q = q_tls;  // (one lookup of the thread's storage)
+            gather_ring(i, f, q);
+            Eigen::Vector3d p;
+            if (pred.predict(i, q.data(), &p) < o.min_neighbors) return false;
+            *out = Eigen::Map<const Eigen::Vector3d>(&q[3 * i]) - p;
+            return true;
+        });
     };
     // The expected offset of marker i over [first, last] from its labeled
     // samples just before and after (the gap-filling blend, §4.3).
@@ -547,6 +554,7 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             }
             add_runs(static_cast<std::size_t>(pr.marker), fr.frames);
             fr.assigned = true;
+            for (std::size_t g : fr.frames) deformations.changed(g);
             for (std::size_t q : probes_of[pr.fragment]) --probes[q].owners;
             joined.emplace_back(fr.frames.front(), fr.frames.back());
             rep.labeled_samples += fr.frames.size();
