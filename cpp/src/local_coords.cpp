@@ -932,11 +932,15 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
     // neighbors j in order, then the next target's), then the fits four at
     // a time (detail::fit_rotations: FitSums::fit's rotations bit for bit,
     // in full batches when the estimates are many), then each target's
-    // estimate from its fits in neighbor order, as one at a time.
+    // estimate from its fits in neighbor order, as one at a time. Where the
+    // target is missing from its positions, j's sums are those of its
+    // present neighborhood whatever the target: estimates of several missing
+    // markers of one frame (the labeling's probes) share them, and the fit.
     struct Entry {
         FitSums fs;
-        std::size_t k;
-        int j, q;  // j: q-th neighbor of target k
+        std::size_t k, fit;  // fit: its rotation's index
+        int j, q;            // j: q-th neighbor of target k
+        bool shared;         // the target is missing: fs is j's present neighborhood's
     };
     // The thread's buffers, looked up once (in a shared library each lookup is a call).
     struct Buffers {
@@ -955,30 +959,46 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
     Eigen::Matrix3d* const rs = buf.r.get(most);
     double* const bounds = buf.bound.get(most);
     std::uint8_t* const ok = buf.ok.get(most);
-    std::size_t used = 0;
+    std::size_t used = 0, fitted = 0;
+    // The entries of the estimates from the same positions as estimate k (consecutive ones).
+    std::size_t same_positions = 0;
     for (std::size_t k = 0; k < n; ++k) {
         const int i = targets[k];
         const double* const p = positions[k];
+        if (k == 0 || positions[k - 1] != p) same_positions = used;
+        const bool shared = !finite3(p + 3 * i);
         const std::vector<int>& nbs = mesh_->neighbors(static_cast<std::size_t>(i));
         for (std::size_t q = 0; q < nbs.size(); ++q) {
             const int j = nbs[q];
             if (j == exclude || !finite3(p + 3 * j)) continue;
             Entry& e = entries[used];
-            e.fs = sums_without(g, static_cast<std::size_t>(j), p, i, exclude);
-            if (e.fs.used < 2) continue;
+            std::size_t same = used;
+            if (shared)
+                for (std::size_t u = same_positions; u < used && same == used; ++u)
+                    if (entries[u].shared && entries[u].j == j) same = u;
+            if (same < used) {
+                e.fs = entries[same].fs;
+                e.fit = entries[same].fit;
+            } else {
+                e.fs = sums_without(g, static_cast<std::size_t>(j), p, i, exclude);
+                if (e.fs.used < 2) continue;
+                e.fit = fitted;
+                hs[fitted] = e.fs.h;
+                bounds[fitted] = 0.5 * (e.fs.aa + e.fs.bb);
+                ++fitted;
+            }
             e.k = k;
             e.j = j;
             e.q = static_cast<int>(q);
-            hs[used] = e.fs.h;
-            bounds[used] = 0.5 * (e.fs.aa + e.fs.bb);
+            e.shared = shared;
             ++used;
         }
     }
-    detail::fit_rotations(used, hs, bounds, rs, ok);
+    detail::fit_rotations(fitted, hs, bounds, rs, ok);
     if (fits)
         for (std::size_t q = 0; q < used; ++q)
-            if (ok[q]) {
-                fits->rotation[static_cast<std::size_t>(entries[q].q)] = rs[q];
+            if (ok[entries[q].fit]) {
+                fits->rotation[static_cast<std::size_t>(entries[q].q)] = rs[entries[q].fit];
                 fits->ok[static_cast<std::size_t>(entries[q].q)] = 1;
             }
     for (std::size_t k = 0, q = 0; k < n; ++k) {
@@ -987,11 +1007,11 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
         double sum[3] = {0.0, 0.0, 0.0}, wsum = 0.0;
         int count = 0;
         for (; q < used && entries[q].k == k; ++q) {
-            if (!ok[q]) continue;
+            if (!ok[entries[q].fit]) continue;
             const FitSums& fs = entries[q].fs;
             const int j = entries[q].j;
             const double* pj = p + 3 * j;
-            const Eigen::Matrix3d& r = rs[q];
+            const Eigen::Matrix3d& r = rs[entries[q].fit];
             // Centroids of j and its usable neighbors (j's own offset is 0).
             const double inv = 1.0 / (fs.used + 1);
             double ca[3], cb[3], v[3];
