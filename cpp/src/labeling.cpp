@@ -551,10 +551,10 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             for (std::size_t g : fr.frames) {
                 out.at(g, m) = take.unlabeled_at(g, fr.column);
                 out.flags()[g * nm + m] = kLabeled;
+                deformations.changed(g);  // the frame's deformations are made again
             }
             add_runs(static_cast<std::size_t>(pr.marker), fr.frames);
             fr.assigned = true;
-            for (std::size_t g : fr.frames) deformations.changed(g);
             for (std::size_t q : probes_of[pr.fragment]) --probes[q].owners;
             joined.emplace_back(fr.frames.front(), fr.frames.back());
             rep.labeled_samples += fr.frames.size();
