@@ -110,3 +110,16 @@ def test_presets_on_the_real_takes_trade_accuracy_for_time(data_dir):
         assert default["rms_mm"] < fast["rms_mm"] < 1.6
         assert default["rms_removed_mm"] < fast["rms_removed_mm"]
     assert "| Jaw | fast preset |" in bench.presets_table(rows)
+
+
+def test_the_fit_counting_patch_still_applies():
+    """tools/perf/count_fits.patch (the fit counts of docs/performance.md)
+    must apply to the sources as they are, or its numbers could not be made
+    again."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run(["git", "apply", "--check", "tools/perf/count_fits.patch"], cwd=root,
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
