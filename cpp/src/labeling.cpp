@@ -8,6 +8,7 @@
 #include <array>
 #include <atomic>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <map>
 #include <optional>
@@ -429,6 +430,29 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
                       [&](std::size_t a, std::size_t b) { return frags[a].column < frags[b].column; });
         }
     }
+    // Kept as the rounds go, so that what a round must search again, the
+    // pairs it lists and the fragments it changed cost in proportion to what
+    // it joined (and a byte per probe), not a pass over every probe's and
+    // fragment's records: a long take needs a round per few seconds of it,
+    // which made those passes quadratic in its length.
+    //  - dirty: the probes whose window changed since their last search
+    //    (all, at first);
+    //  - holds: the probes that some unassigned fragment owns and whose last
+    //    search found a pair (the others list none);
+    //  - by_first: the fragments in order of their first frame; longest: the
+    //    longest span.
+    std::vector<std::size_t> dirty(probes.size());
+    std::vector<std::uint8_t> is_dirty(probes.size(), 1), holds(probes.size(), 0);
+    for (std::size_t q = 0; q < probes.size(); ++q) dirty[q] = q;
+    std::vector<std::size_t> by_first(frags.size());
+    std::size_t longest = 0;
+    for (std::size_t k = 0; k < frags.size(); ++k) {
+        by_first[k] = k;
+        longest = std::max(longest, frags[k].frames.back() - frags[k].frames.front());
+    }
+    std::stable_sort(by_first.begin(), by_first.end(), [&](std::size_t a, std::size_t b) {
+        return frags[a].frames.front() < frags[b].frames.front();
+    });
     // Per (fragment, marker): the round it was last met while listing a
     // round's pairs, and its last judgement (round, evaluation).
     std::vector<int> met(frags.size() * mm, -1);
@@ -439,11 +463,26 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     };
     for (int round = 0; round < o.max_rounds; ++round) {
         ++rep.rounds;
+        if (!o.incremental) {
+            // Every window counts as changed since the last round.
+            dirty.clear();
+            for (std::size_t q = 0; q < probes.size(); ++q) {
+                probes[q].changed = round;
+                is_dirty[q] = 1;
+                dirty.push_back(q);
+            }
+            std::fill(changed_near.begin(), changed_near.end(), round);
+        }
         // Probe frames still owned by an unassigned fragment and not searched
         // since their window changed: searched again, in parallel.
+        // (A probe no fragment owns any more is never searched again.)
         std::vector<std::size_t> to_search;
-        for (std::size_t q = 0; q < probes.size(); ++q)
+        for (std::size_t q : dirty) {
+            is_dirty[q] = 0;
             if (probes[q].owners > 0 && probes[q].searched <= probes[q].changed) to_search.push_back(q);
+        }
+        dirty.clear();
+        std::sort(to_search.begin(), to_search.end());
         ProgressTicker ticker(progress, "label (round " + std::to_string(round + 1) + ")", to_search.size());
         std::vector<std::vector<std::pair<std::size_t, int>>> found_at(to_search.size());
         std::atomic<std::size_t> probes_done{0};
@@ -509,16 +548,19 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             }
         }
         for (std::size_t s = 0; s < to_search.size(); ++s) {
-            probes[to_search[s]].found = std::move(found_at[s]);
-            probes[to_search[s]].searched = round;
+            Probe& pr = probes[to_search[s]];
+            pr.found = std::move(found_at[s]);
+            pr.searched = round;
+            holds[to_search[s]] = !pr.found.empty();
         }
         // The pairs found now, each once, in probe order (as a full search
         // would list them); judged again where their fragment's window
         // changed since their last judgement, in parallel; then noted and
         // proposed in that order.
         std::vector<std::pair<std::size_t, int>> pairs;
-        for (const Probe& pr : probes) {
-            if (pr.owners == 0) continue;
+        for (std::size_t q = 0; q < probes.size(); ++q) {
+            if (!holds[q]) continue;
+            const Probe& pr = probes[q];
             for (const auto& pair : pr.found) {
                 const std::size_t key = pair_key(pair);
                 if (frags[pair.first].assigned || met[key] == round) continue;
@@ -555,7 +597,8 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             }
             add_runs(static_cast<std::size_t>(pr.marker), fr.frames);
             fr.assigned = true;
-            for (std::size_t q : probes_of[pr.fragment]) --probes[q].owners;
+            for (std::size_t q : probes_of[pr.fragment])
+                if (--probes[q].owners == 0) holds[q] = 0;
             joined.emplace_back(fr.frames.front(), fr.frames.back());
             rep.labeled_samples += fr.frames.size();
             rep.assignments.push_back({take.unlabeled_names()[fr.column], take.names()[m], fr.frames.front(),
@@ -568,17 +611,25 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             const std::size_t lo = j.first > reach ? j.first - reach : 0, hi = j.second + reach;
             auto it = std::lower_bound(probes.begin(), probes.end(), lo,
                                        [](const Probe& p, std::size_t f) { return p.frame < f; });
-            for (; it != probes.end() && it->frame <= hi; ++it) it->changed = round;
+            for (; it != probes.end() && it->frame <= hi; ++it) {
+                it->changed = round;
+                const std::size_t q = static_cast<std::size_t>(it - probes.begin());
+                if (!is_dirty[q]) is_dirty[q] = 1, dirty.push_back(q);
+            }
         }
-        for (std::size_t k = 0; k < frags.size(); ++k) {
-            if (frags[k].assigned) continue;
-            const std::size_t lo = frags[k].frames.front() > reach ? frags[k].frames.front() - reach : 0;
-            const std::size_t hi = frags[k].frames.back() + reach;
-            for (const Run& j : joined)
-                if (j.first <= hi && j.second >= lo) {
-                    changed_near[k] = round;
-                    break;
-                }
+        // A fragment whose window meets a joined span starts at most
+        // reach + longest frames before the span and ends at most reach after.
+        for (const Run& j : joined) {
+            const std::size_t from = j.first > reach + longest ? j.first - reach - longest : 0;
+            auto it = std::lower_bound(by_first.begin(), by_first.end(), from,
+                                       [&](std::size_t k, std::size_t f) { return frags[k].frames.front() < f; });
+            for (; it != by_first.end() && frags[*it].frames.front() <= j.second + reach; ++it) {
+                const std::size_t k = *it;
+                if (frags[k].assigned || changed_near[k] == round) continue;
+                const std::size_t lo = frags[k].frames.front() > reach ? frags[k].frames.front() - reach : 0;
+                const std::size_t hi = frags[k].frames.back() + reach;
+                if (j.first <= hi && j.second >= lo) changed_near[k] = round;
+            }
         }
     }
     // Keep only the fragments nobody took.

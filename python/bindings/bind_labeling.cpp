@@ -37,6 +37,9 @@ void bind_labeling(py::module_& m) {
             .def_readwrite("frame_method", &LabelOptions::frame_method)
             .def_readwrite("weighting", &LabelOptions::weighting)
             .def_readwrite("max_rounds", &LabelOptions::max_rounds)
+            .def_readwrite("incremental", &LabelOptions::incremental,
+                           "False: every round searches and judges everything again (the same outcome, "
+                           "slowly; for checking).")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "LabelOptions",
                                    {"threshold_ratio", "max_outlier_fraction", "min_evidence", "fix_swaps"});

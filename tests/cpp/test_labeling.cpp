@@ -87,17 +87,26 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
 }
 
+// The real Jaw take, in millimetres.
+Take jaw_mm() { return io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm"); }
+
+// `t` with Gaussian noise of 1 mm on every coordinate, from `gen`.
+Take with_noise(const Take& t, std::mt19937& gen) {
+    std::normal_distribution<double> noise(0.0, 1.0);
+    Take out = t;
+    for (double& v : out.positions()) v += noise(gen);
+    return out;
+}
+
 // The screened swap check (LabelOptions::swap_check_stride) against the
 // check of every frame, on a real take with 1 mm noise, gaps, and swaps of
 // 1 to 20 frames planted every 60 frames on mesh edges, the shortest ones
 // too: the same swaps undone, the same take, and fewer frames looked at.
 TEST(Labeling, ScreenedSwapCheckUndoesWhatTheCheckOfEveryFrameUndoes) {
-    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const Take truth = jaw_mm();
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     std::mt19937 gen(11);
-    std::normal_distribution<double> noise(0.0, 1.0);
-    Take t = truth;
-    for (double& v : t.positions()) v += noise(gen);
+    Take t = with_noise(truth, gen);
     std::vector<std::pair<std::size_t, std::size_t>> edges;
     for (std::size_t i = 0; i < mesh.num_markers(); ++i)
         for (const int j : mesh.neighbors(i))
@@ -146,14 +155,8 @@ TEST(Labeling, ScreenedSwapCheckUndoesWhatTheCheckOfEveryFrameUndoes) {
     EXPECT_THROW(label(t, &mesh, zero), std::invalid_argument);
 }
 
-// Labels `t` on 1 and on 4 threads, expects the same swaps, assignments,
-// rejections and take from both, and returns the first.
-LabelResult label_with_1_and_4_threads(const Take& t, const MarkerMesh& mesh) {
-    LabelOptions one, four;
-    one.threads = 1;
-    four.threads = 4;
-    LabelResult a = label(t, &mesh, one);
-    const LabelResult b = label(t, &mesh, four);
+// Expects the same swaps, assignments, rejections and take from a and b.
+void expect_same_labeling(const LabelResult& a, const LabelResult& b) {
     EXPECT_EQ(b.report.swaps.size(), a.report.swaps.size());
     for (std::size_t k = 0; k < std::min(a.report.swaps.size(), b.report.swaps.size()); ++k) {
         EXPECT_EQ(a.report.swaps[k].first, b.report.swaps[k].first);
@@ -173,7 +176,58 @@ LabelResult label_with_1_and_4_threads(const Take& t, const MarkerMesh& mesh) {
         EXPECT_EQ(a.report.rejections[k].nearest_marker, b.report.rejections[k].nearest_marker);
     }
     EXPECT_EQ(testing::max_abs_diff(a.take, b.take), 0.0);
+}
+
+// Labels `t` on 1 and on 4 threads, expects the same outcome from both, and
+// returns the first.
+LabelResult label_with_1_and_4_threads(const Take& t, const MarkerMesh& mesh) {
+    LabelOptions one, four;
+    one.threads = 1;
+    four.threads = 4;
+    LabelResult a = label(t, &mesh, one);
+    expect_same_labeling(a, label(t, &mesh, four));
     return a;
+}
+
+TEST(Labeling, IncrementalRoundsEndAsRoundsThatRedoEverything) {
+    // The real Jaw take, with 1 mm of noise, where every marker comes back
+    // only as fragments after its first gap (as in the benchmark's long
+    // takes): stretches of 20-600 frames between gaps of 2-12, some longer
+    // than twice the labeling's 3 s window, and ghost points. The labeling
+    // walks forward round after round; each round keeps what the joins
+    // since cannot have changed, and must end where rounds that search and
+    // judge everything again end.
+    const Take truth = jaw_mm();
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    std::mt19937 gen(2010);
+    Take t = with_noise(truth, gen);
+    const std::size_t nf = t.num_frames();
+    int n = 0;
+    std::size_t longest = 0;
+    for (std::size_t m = 0; m < t.num_markers(); ++m)
+        for (std::size_t a = 10 + gen() % 200; a + 2 < nf;) {
+            const std::size_t gap = 2 + gen() % 11, stretch = gen() % 4 == 0 ? 300 + gen() % 301 : 20 + gen() % 200;
+            const std::size_t until = std::min(nf - 1, a + gap - 1 + stretch);
+            fragment_after_gap(t, m, a, a + gap - 1, until, "*" + std::to_string(++n));
+            longest = std::max(longest, until - a - gap + 1);
+            a = until + 1;
+        }
+    for (int g = 0; g < 20; ++g) {
+        const std::size_t u = t.add_unlabeled("ghost" + std::to_string(g)), f0 = gen() % (nf - 40);
+        const Eigen::Vector3d at = truth.at(f0, gen() % truth.num_markers()) + Eigen::Vector3d(15.0, -10.0, 5.0);
+        for (std::size_t f = f0; f < f0 + 30; ++f) t.set_unlabeled_at(f, u, at + 0.2 * Eigen::Vector3d::Random());
+    }
+    LabelOptions redo;
+    redo.incremental = false;
+    const LabelResult a = label(t, &mesh, {}), b = label(t, &mesh, redo);
+    expect_same_labeling(a, b);
+    EXPECT_EQ(a.report.rounds, b.report.rounds);
+    // The take is what the test says it is: many rounds, long stretches,
+    // most fragments joined, the ghosts left.
+    EXPECT_GT(a.report.rounds, 10);
+    EXPECT_GT(longest, 2 * 180u);
+    EXPECT_GT(a.report.assignments.size(), static_cast<std::size_t>(n) * 9 / 10);
+    EXPECT_GE(a.report.rejections.size(), 20u);
 }
 
 TEST(Labeling, SwapsAreFoundTheSameWithAnyThreadCount) {
@@ -257,6 +311,36 @@ TEST(Labeling, JoinsAChainOfFragmentsRoundAfterRound) {
             EXPECT_EQ(r.take.at(f, m), truth.at(f, m));
         }
     EXPECT_EQ(missing, 4u * static_cast<std::size_t>(n));
+}
+
+TEST(Labeling, ALongFragmentIsJudgedAgainWhenItsNeighboursAreJoinedInItsMiddle) {
+    // Marker 14 comes back as one fragment over frames 110-2899 (23 s). Its
+    // neighbours are missing over 110-1199, come back as fragments over
+    // 1200-2599 and are labeled after that: at first only 11% of the long
+    // fragment can be checked (too little evidence), until the neighbours'
+    // fragments are joined, more than the labeling's 3 s window after the
+    // long fragment starts. The round after, the long fragment's window has
+    // changed and it must be judged again, and joined.
+    const Take truth = testing::make_face_take(3000, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    fragment_after_gap(t, 14, 100, 109, 2899, "*long");
+    std::map<std::string, std::string> expect{{"*long", t.names()[14]}};
+    for (const int k : mesh.neighbors(14)) {
+        const std::size_t m = t.marker_index(mesh.names()[static_cast<std::size_t>(k)]);
+        const std::string name = "*" + t.names()[m];
+        fragment_after_gap(t, m, 110, 1199, 2599, name);
+        expect[name] = t.names()[m];
+    }
+    for (const bool incremental : {true, false}) {
+        LabelOptions o;
+        o.incremental = incremental;
+        const LabelResult r = label(t, &mesh, o);
+        std::map<std::string, std::string> got;
+        for (const auto& a : r.report.assignments) got[a.fragment] = a.marker;
+        EXPECT_EQ(got, expect) << "incremental " << incremental;
+        EXPECT_EQ(r.report.rounds, 3u) << "incremental " << incremental;  // the neighbours, the long one, none
+    }
 }
 
 TEST(FrameMemo, KeepsAnAnswerUntilItsFrameChanges) {

@@ -156,6 +156,27 @@ def test_label_recovers_real_fragments_without_wrong_merges(data_dir):
     assert labeled.sum() == r.report.labeled_samples == right
 
 
+def test_incremental_labeling_ends_as_rounds_that_redo_everything(data_dir):
+    """LabelOptions.incremental from Python: on the real Eyebrows take cut
+    into fragments, the rounds that keep what the joins cannot have changed
+    (the default) join, reject and write what rounds that search and judge
+    everything again do."""
+    take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
+    mesh = fc.MarkerMesh.from_take(take)
+    sim = fc.simulate.fragment(take, np.random.default_rng(12), mesh=mesh)
+    redo = fc.LabelOptions()
+    redo.incremental = False
+    assert fc.LabelOptions().incremental is True
+    a, b = fc.label(sim.take, mesh), fc.label(sim.take, mesh, redo)
+    key = lambda j: (j.fragment, j.marker, j.first, j.last, j.mean_distance)  # noqa: E731
+    assert len(a.report.assignments) > 20
+    assert [key(j) for j in a.report.assignments] == [key(j) for j in b.report.assignments]
+    why = lambda j: (j.fragment, j.reason, j.nearest_marker)  # noqa: E731
+    assert [why(j) for j in a.report.rejections] == [why(j) for j in b.report.rejections]
+    np.testing.assert_array_equal(a.take.positions, b.take.positions)
+    assert a.report.rounds == b.report.rounds
+
+
 def test_screened_swap_check_undoes_the_swaps_of_the_full_check(nose):
     """LabelOptions.swap_check_stride from Python: planted swaps in the real
     Nose take with 1 mm noise are undone the same with the screen (the
