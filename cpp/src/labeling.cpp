@@ -393,12 +393,20 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
         std::size_t frame = 0;
         std::vector<std::size_t> present;  // fragments present at the frame, by column
         int owners = 0;                    // unassigned fragments whose frame it is
-        int searched = -1;                 // the round of `found`, -1: never
-        int changed = -1;                  // the last round that changed its window
         std::vector<std::pair<std::size_t, int>> found;
     };
     std::vector<Probe> probes;
     std::vector<std::vector<std::size_t>> probes_of(frags.size());
+    // The fragments in order of their first frame, and the longest span.
+    std::vector<std::size_t> by_first(frags.size());
+    std::size_t longest = 0;
+    for (std::size_t k = 0; k < frags.size(); ++k) {
+        by_first[k] = k;
+        longest = std::max(longest, frags[k].frames.back() - frags[k].frames.front());
+    }
+    std::stable_sort(by_first.begin(), by_first.end(), [&](std::size_t a, std::size_t b) {
+        return frags[a].frames.front() < frags[b].frames.front();
+    });
     {
         std::vector<std::pair<std::size_t, std::size_t>> at;  // (frame, fragment)
         for (std::size_t k = 0; k < frags.size(); ++k) {
@@ -413,14 +421,11 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             probes_of[k].push_back(probes.size() - 1);
         }
         // The fragments present at each probe frame: a sweep in time order.
-        std::vector<std::size_t> order(frags.size()), active;
-        for (std::size_t k = 0; k < frags.size(); ++k) order[k] = k;
-        std::sort(order.begin(), order.end(), [&](std::size_t a, std::size_t b) {
-            return frags[a].frames.front() < frags[b].frames.front();
-        });
+        std::vector<std::size_t> active;
         std::size_t next = 0;
         for (Probe& pr : probes) {
-            while (next < order.size() && frags[order[next]].frames.front() <= pr.frame) active.push_back(order[next++]);
+            while (next < by_first.size() && frags[by_first[next]].frames.front() <= pr.frame)
+                active.push_back(by_first[next++]);
             active.erase(std::remove_if(active.begin(), active.end(),
                                         [&](std::size_t k) { return frags[k].frames.back() < pr.frame; }),
                          active.end());
@@ -439,20 +444,10 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     //    (all, at first);
     //  - holds: the probes that some unassigned fragment owns and whose last
     //    search found a pair (the others list none);
-    //  - by_first: the fragments in order of their first frame; longest: the
-    //    longest span.
+    //  - by_first and longest (above), for the fragments near a joined span.
     std::vector<std::size_t> dirty(probes.size());
     std::vector<std::uint8_t> is_dirty(probes.size(), 1), holds(probes.size(), 0);
     for (std::size_t q = 0; q < probes.size(); ++q) dirty[q] = q;
-    std::vector<std::size_t> by_first(frags.size());
-    std::size_t longest = 0;
-    for (std::size_t k = 0; k < frags.size(); ++k) {
-        by_first[k] = k;
-        longest = std::max(longest, frags[k].frames.back() - frags[k].frames.front());
-    }
-    std::stable_sort(by_first.begin(), by_first.end(), [&](std::size_t a, std::size_t b) {
-        return frags[a].frames.front() < frags[b].frames.front();
-    });
     // Per (fragment, marker): the round it was last met while listing a
     // round's pairs, and its last judgement (round, evaluation).
     std::vector<int> met(frags.size() * mm, -1);
@@ -466,20 +461,16 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
         if (!o.incremental) {
             // Every window counts as changed since the last round.
             dirty.clear();
-            for (std::size_t q = 0; q < probes.size(); ++q) {
-                probes[q].changed = round;
-                is_dirty[q] = 1;
-                dirty.push_back(q);
-            }
+            for (std::size_t q = 0; q < probes.size(); ++q) is_dirty[q] = 1, dirty.push_back(q);
             std::fill(changed_near.begin(), changed_near.end(), round);
         }
         // Probe frames still owned by an unassigned fragment and not searched
-        // since their window changed: searched again, in parallel.
-        // (A probe no fragment owns any more is never searched again.)
+        // since their window changed: searched again, in parallel. (A probe
+        // no fragment owns any more is never searched again.)
         std::vector<std::size_t> to_search;
         for (std::size_t q : dirty) {
             is_dirty[q] = 0;
-            if (probes[q].owners > 0 && probes[q].searched <= probes[q].changed) to_search.push_back(q);
+            if (probes[q].owners > 0) to_search.push_back(q);
         }
         dirty.clear();
         std::sort(to_search.begin(), to_search.end());
@@ -550,7 +541,6 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
         for (std::size_t s = 0; s < to_search.size(); ++s) {
             Probe& pr = probes[to_search[s]];
             pr.found = std::move(found_at[s]);
-            pr.searched = round;
             holds[to_search[s]] = !pr.found.empty();
         }
         // The pairs found now, each once, in probe order (as a full search
@@ -612,7 +602,6 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
             auto it = std::lower_bound(probes.begin(), probes.end(), lo,
                                        [](const Probe& p, std::size_t f) { return p.frame < f; });
             for (; it != probes.end() && it->frame <= hi; ++it) {
-                it->changed = round;
                 const std::size_t q = static_cast<std::size_t>(it - probes.begin());
                 if (!is_dirty[q]) is_dirty[q] = 1, dirty.push_back(q);
             }
