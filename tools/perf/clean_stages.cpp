@@ -6,8 +6,9 @@
 // the marker mesh of TRUTH (as tools/bench.py does), and prints each stage's
 // wall and CPU seconds, the RMS error against TRUTH and the samples left
 // missing; and each stage's rotation fits, in a library built with
-// tools/perf/count_fits.patch applied. OUT.bin, when given, receives the cleaned positions (frames x
-// markers x 3 doubles), to compare two builds byte for byte. The takes come
+// tools/perf/count_fits.patch applied. OUT.bin, when given, receives the
+// cleaned positions (frames x markers x 3 doubles), to compare two builds
+// byte for byte. The takes come
 // from tools/make_long_take.py (with and without --clean). Timings belong to
 // docs/performance.md, never to a test.
 #include <facecap_pcl/facecap_pcl.h>

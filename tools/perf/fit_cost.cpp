@@ -77,8 +77,7 @@ void report_fit_cost(const char* path, std::size_t stride) {
 }  // namespace
 
 int main(int argc, char** argv) {
-    const bool usage = argc < 2 || argc > 3;
-    if (usage) {
+    if (argc < 2 || argc > 3) {
         std::fprintf(stderr, "usage: %s TAKE [STRIDE]\n", argv[0]);
         return 2;
     }
