@@ -215,6 +215,81 @@ int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out,
     return n;
 }
 
+namespace {
+
+// Frames of the take spread evenly, at most `max_frames` of them.
+std::vector<std::size_t> spread_frames(std::size_t nf, std::size_t max_frames) {
+    const std::size_t n = std::min(nf, std::max<std::size_t>(max_frames, 1));
+    std::vector<std::size_t> frames(n);
+    for (std::size_t q = 0; q < n; ++q) frames[q] = n == nf ? q : q * (nf - 1) / std::max<std::size_t>(n - 1, 1);
+    return frames;
+}
+
+// The variance of get(0), ..., get(n - 1) (two passes: the lab's offsets do not
+// enter the sums).
+template <class Get>
+double variance_of(std::size_t n, const Get& get) {
+    double mean = 0.0;
+    for (std::size_t q = 0; q < n; ++q) mean += get(q);
+    mean /= static_cast<double>(n);
+    double ss = 0.0;
+    for (std::size_t q = 0; q < n; ++q) ss += (get(q) - mean) * (get(q) - mean);
+    return ss / static_cast<double>(n);
+}
+
+// The `keep` markers of lowest score (ties: the first name).
+std::vector<int> lowest(std::vector<std::pair<double, int>> scored, const MarkerMesh& mesh, std::size_t keep) {
+    std::sort(scored.begin(), scored.end(), [&](const auto& a, const auto& b) {
+        if (a.first != b.first) return a.first < b.first;
+        return mesh.names()[static_cast<std::size_t>(a.second)] < mesh.names()[static_cast<std::size_t>(b.second)];
+    });
+    std::vector<int> out;
+    for (std::size_t q = 0; q < scored.size() && q < keep; ++q) out.push_back(scored[q].second);
+    return out;
+}
+
+}  // namespace
+
+DonorRanking rank_donors(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh,
+                         const std::vector<std::uint8_t>& here, std::size_t keep, int threads,
+                         std::size_t max_frames) {
+    constexpr std::size_t kMinTogether = 10;
+    const std::size_t nm = take.num_markers(), mm = cols.size();
+    const std::vector<std::size_t> frames = spread_frames(take.num_frames(), max_frames);
+    DonorRanking out;
+    out.by_offset.resize(mm);
+    out.by_distance.resize(mm);
+#pragma omp parallel num_threads(threads)
+    {
+        std::vector<Eigen::Vector3d> offset;
+        std::vector<double> distance;
+#pragma omp for schedule(dynamic)
+        for (std::size_t i = 0; i < mm; ++i) {
+            std::vector<std::pair<double, int>> by_offset, by_distance;
+            for (std::size_t k = 0; k < mm; ++k) {
+                if (k == i) continue;
+                offset.clear();
+                distance.clear();
+                for (std::size_t f : frames)
+                    if (here[f * nm + cols[i]] && here[f * nm + cols[k]]) {
+                        offset.push_back(take.at(f, cols[i]) - take.at(f, cols[k]));
+                        distance.push_back(offset.back().norm());
+                    }
+                const std::size_t n = offset.size();
+                if (n < kMinTogether) continue;
+                double spread = 0.0;
+                for (int c = 0; c < 3; ++c) spread += variance_of(n, [&](std::size_t q) { return offset[q](c); });
+                by_offset.emplace_back(spread, static_cast<int>(k));
+                by_distance.emplace_back(variance_of(n, [&](std::size_t q) { return distance[q]; }),
+                                         static_cast<int>(k));
+            }
+            out.by_offset[i] = lowest(std::move(by_offset), mesh, keep);
+            out.by_distance[i] = lowest(std::move(by_distance), mesh, keep);
+        }
+    }
+    return out;
+}
+
 void fill_pattern(const Take& in, Take& out, const std::vector<int>& cols,
                   const std::vector<Gap>& gaps, const std::vector<bool>& blocked) {
     const std::size_t nf = in.num_frames();

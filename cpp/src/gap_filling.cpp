@@ -23,15 +23,37 @@
 namespace facecap_pcl {
 namespace {
 
+// The estimators "local" weighs, in the order of its weights.
+enum Estimator : int {
+    kNeutral,         // the neutral-reference local estimate (Eq. 3, fit frames, residual weights)
+    kLocalPca,        // PCA on local coordinates (Park & Hodgins 2006)
+    kGlobalPcaHead,   // PCA of the whole marker set in the head's frame
+    kGlobalPcaPlain,  // the same in the lab's frame (Gløersen & Federolf 2016)
+    kRigidCarry,      // the mesh neighbours carry the gap's end samples rigidly
+    kTemporal,        // cubic Hermite interpolation between the gap's ends
+    kDonorPattern,    // the donor of steadiest offset carries them by translation
+    kRigidDonors,     // the most rigidly attached markers carry them rigidly
+    kEstimators
+};
+// The estimators built on the gap's end samples (exact there: d = 0 at the
+// ends); the others depend on the frame alone.
+constexpr bool anchored(int k) { return k >= kRigidCarry; }
+using Mix = std::array<double, kEstimators>;
+Mix only(Estimator k) {
+    Mix w{};
+    w[k] = 1.0;
+    return w;
+}
+// How many donors each marker's rankings keep, and how many of the rigidly
+// attached ones a rigid carry fits (at least 3 of them present).
+constexpr std::size_t kRankedDonors = 8, kRigidDonorsFitted = 5;
+
 struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
     Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
     bool has0 = false, has1 = false;
     long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
-    // Weights of the neutral-reference estimate, the local PCA, the
-    // stabilized and the plain global PCA, the rigid carry from the ends,
-    // and the temporal (cubic Hermite) interpolation between the ends.
-    std::array<double, 6> weight{1.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+    Mix weight = only(kNeutral);  // by Estimator
 
     // The local deformation d interpolated across the gap from its ends
     // (constant from the one end an edge gap has; zero with neither).
@@ -105,11 +127,10 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
 //  - "pca_global": PCA of the whole marker set in the head's frame;
 //  - "local_neutral": fit frames, residual weights, blended end deformation;
-//  - "local": per gap, six estimators (the neutral-reference one, the local
-//    PCA, the stabilized and the plain global PCA, the rigid carry from the
-//    gap ends, the temporal interpolation between them) weighted by the inverse of the mean squared error each makes
-//    on a gap of the same length simulated in the captured data next to the
-//    real one, then the same end blending.
+//  - "local": per gap, the estimators of Estimator weighted by the inverse
+//    of the mean squared error each makes on a gap of the same length
+//    simulated in the captured data next to the real one, then the same end
+//    blending.
 // `take` and `out` may be the same take, filled in place: `here` (#F x #M)
 // says which samples were captured, and the fill reads `take` only there, or
 // at the frame it fills.
@@ -136,41 +157,23 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     if (use_pca) pca.emplace(take, cols, pred, threads);
     if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true, threads);
     if (method == "local") gpca_plain.emplace(take, cols, mesh, false, threads);
+    std::optional<detail::DonorRanking> donors_of;
+    if (method == "local") donors_of = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
-    using Mix = std::array<double, 6>;
-    // Gap ends (-1: none) for the rigid carry: neighbors present at f and at
-    // an end move marker i's sample at that end rigidly (Horn / umeyama).
+    // A gap's ends (-1: none): the captured frames next to it.
     struct Ends {
         long e0 = -1, e1 = -1;
     };
-    auto rigid_carry = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+    // Marker i at frame f carried from the gap's end samples: `move(e, &q)`
+    // gives the end sample at frame e moved to f; the two ends are blended
+    // linearly across the gap (the nearer end counts more).
+    auto carry_from_ends = [&](std::size_t f, const Ends& ends, const auto& move, Eigen::Vector3d* out_p) {
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
         double wsum = 0.0;
         for (const long e : {ends.e0, ends.e1}) {
-            if (e < 0) continue;
-            thread_local std::vector<int> donors_tls;
-            std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
-            donors.clear();
-            auto usable = [&](int k) { return finite3(p + 3 * k) && here[static_cast<std::size_t>(e) * nm + cols[k]]; };
-            for (int k : mesh.neighbors(i))
-                if (usable(k)) donors.push_back(k);
-            // Too few of the 1-ring at both frames: the ring beyond carries it.
-            if (donors.size() < 3)
-                for (int j : mesh.neighbors(i))
-                    for (int k : mesh.neighbors(static_cast<std::size_t>(j)))
-                        if (k != i && usable(k) && std::find(donors.begin(), donors.end(), k) == donors.end())
-                            donors.push_back(k);
-            Eigen::Matrix3d rot;
-            Eigen::Vector3d tr;
-            if (!detail::fit_rigid_pairs(
-                        donors.size(),
-                        [&](std::size_t k) { return Eigen::Vector3d(take.at(static_cast<std::size_t>(e), cols[donors[k]])); },
-                        [&](std::size_t k) { return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k])); },
-                        &rot, &tr))
-                continue;
-            const Eigen::Vector3d moved = rot * take.at(static_cast<std::size_t>(e), cols[i]) + tr;
-            // Linear blend across the gap: the nearer end counts more.
+            Eigen::Vector3d moved;
+            if (e < 0 || !move(static_cast<std::size_t>(e), &moved)) continue;
             const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);
             const double w = other < 0 ? 1.0 : std::abs(other - static_cast<double>(f));
             sum += w * moved;
@@ -179,6 +182,70 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         if (!(wsum > 0.0)) return false;
         *out_p = sum / wsum;
         return true;
+    };
+    // Donor k at positions p (frame f) and captured at frame e.
+    auto usable_at = [&](int k, const double* p, long e) {
+        return finite3(p + 3 * k) && (e < 0 || here[static_cast<std::size_t>(e) * nm + cols[k]]);
+    };
+    // Marker i's sample at frame e moved rigidly by the fit of `donors` from e to p.
+    auto rigid_move = [&](int i, const double* p, std::size_t e, const std::vector<int>& donors, Eigen::Vector3d* q) {
+        Eigen::Matrix3d rot;
+        Eigen::Vector3d tr;
+        if (!detail::fit_rigid_pairs(
+                    donors.size(), [&](std::size_t k) { return Eigen::Vector3d(take.at(e, cols[donors[k]])); },
+                    [&](std::size_t k) { return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k])); },
+                    &rot, &tr))
+            return false;
+        *q = rot * take.at(e, cols[i]) + tr;
+        return true;
+    };
+    // The mesh neighbours present at f and at an end carry i's end sample
+    // rigidly (Horn); with fewer than 3 of the 1-ring, the ring beyond.
+    auto rigid_carry = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+        auto move = [&](std::size_t e, Eigen::Vector3d* q) {
+            thread_local std::vector<int> donors_tls;
+            std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
+            donors.clear();
+            const long end = static_cast<long>(e);
+            for (int k : mesh.neighbors(i))
+                if (usable_at(k, p, end)) donors.push_back(k);
+            if (donors.size() < 3)
+                for (int j : mesh.neighbors(i))
+                    for (int k : mesh.neighbors(static_cast<std::size_t>(j)))
+                        if (k != i && usable_at(k, p, end) && std::find(donors.begin(), donors.end(), k) == donors.end())
+                            donors.push_back(k);
+            return rigid_move(i, p, e, donors, q);
+        };
+        return carry_from_ends(f, ends, move, out_p);
+    };
+    // The markers whose distance to i varies least over the take (wherever
+    // the mesh puts them: on a body, those of i's segment), present at f and
+    // at both ends, carry i's end samples rigidly.
+    auto rigid_donors = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+        thread_local std::vector<int> donors_tls;
+        std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
+        donors.clear();
+        for (int k : donors_of->by_distance[static_cast<std::size_t>(i)])
+            if (donors.size() < kRigidDonorsFitted && usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1))
+                donors.push_back(k);
+        if (donors.size() < 3) return false;
+        auto move = [&](std::size_t e, Eigen::Vector3d* q) { return rigid_move(i, p, e, donors, q); };
+        return carry_from_ends(f, ends, move, out_p);
+    };
+    // Vicon's pattern fill with the donor of steadiest offset over the take
+    // present at f and at both ends: i moves as the donor does, its offset
+    // blended from the ends.
+    auto donor_pattern = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+        const std::vector<int>& ranked = donors_of->by_offset[static_cast<std::size_t>(i)];
+        const auto donor = std::find_if(ranked.begin(), ranked.end(),
+                                        [&](int k) { return usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1); });
+        if (donor == ranked.end()) return false;
+        const int k = *donor;
+        auto move = [&](std::size_t e, Eigen::Vector3d* q) {
+            *q = take.at(e, cols[i]) - take.at(e, cols[k]) + Eigen::Map<const Eigen::Vector3d>(p + 3 * k);
+            return true;
+        };
+        return carry_from_ends(f, ends, move, out_p);
     };
     // The "spline" method's interpolation between the gap ends, per frame.
     auto temporal = [&](int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
@@ -192,24 +259,29 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // neutral-reference estimate if it has weight or "local" asked for it.
     auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& w,
                         Eigen::Vector3d* out_p) {
-        std::array<Eigen::Vector3d, 6> e;
+        std::array<Eigen::Vector3d, kEstimators> e;
         for (auto& v : e) v.setZero();
-        std::array<bool, 6> ok{false, false, false, false, false, false};
+        std::array<bool, kEstimators> ok{};
         // The local PCA rotates the neighborhoods that the neutral-reference
         // estimate fits: it takes their rotations from it.
         thread_local LocalPredictor::NeighborFits fits_tls;
         LocalPredictor::NeighborFits& fits = fits_tls;  // (one lookup of the thread's storage)
-        const bool share = w[0] > 0.0 && w[1] > 0.0 && pca && pred.method() == FrameMethod::kFit;
-        if (w[0] > 0.0)
-            ok[0] = (share ? pred.predict(i, p, &e[0], &fits) : pred.predict(i, p, &e[0])) >= options.min_neighbors;
-        if (w[1] > 0.0 && pca) ok[1] = pca->predict(i, p, &e[1], share ? &fits : nullptr) >= options.min_neighbors;
-        if (w[2] > 0.0 && gpca) ok[2] = gpca->predict(i, p, &e[2]);
-        if (w[3] > 0.0 && gpca_plain) ok[3] = gpca_plain->predict(i, p, &e[3]);
-        if (w[4] > 0.0) ok[4] = rigid_carry(i, p, f, ends, &e[4]);
-        if (w[5] > 0.0) ok[5] = temporal(i, f, ends, &e[5]);
+        const bool share = w[kNeutral] > 0.0 && w[kLocalPca] > 0.0 && pca && pred.method() == FrameMethod::kFit;
+        auto wanted = [&](Estimator k) { return w[k] > 0.0; };
+        if (wanted(kNeutral))
+            ok[kNeutral] = (share ? pred.predict(i, p, &e[kNeutral], &fits) : pred.predict(i, p, &e[kNeutral])) >=
+                           options.min_neighbors;
+        if (wanted(kLocalPca) && pca)
+            ok[kLocalPca] = pca->predict(i, p, &e[kLocalPca], share ? &fits : nullptr) >= options.min_neighbors;
+        if (wanted(kGlobalPcaHead) && gpca) ok[kGlobalPcaHead] = gpca->predict(i, p, &e[kGlobalPcaHead]);
+        if (wanted(kGlobalPcaPlain) && gpca_plain) ok[kGlobalPcaPlain] = gpca_plain->predict(i, p, &e[kGlobalPcaPlain]);
+        if (wanted(kRigidCarry)) ok[kRigidCarry] = rigid_carry(i, p, f, ends, &e[kRigidCarry]);
+        if (wanted(kTemporal)) ok[kTemporal] = temporal(i, f, ends, &e[kTemporal]);
+        if (wanted(kDonorPattern) && donors_of) ok[kDonorPattern] = donor_pattern(i, p, f, ends, &e[kDonorPattern]);
+        if (wanted(kRigidDonors) && donors_of) ok[kRigidDonors] = rigid_donors(i, p, f, ends, &e[kRigidDonors]);
         double total = 0.0;
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        for (int k = 0; k < 6; ++k)
+        for (int k = 0; k < kEstimators; ++k)
             if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
         if (total > 0.0) {
             *out_p = sum / total;
@@ -217,15 +289,16 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         }
         // With no estimator able to give one, "local" falls back on the
         // neutral-reference estimate (which had no weight, or it would count).
-        if (w[0] > 0.0 || method != "local") return false;
+        if (w[kNeutral] > 0.0 || method != "local") return false;
         return pred.predict(i, p, out_p) >= options.min_neighbors;
     };
     // truth - estimate at a captured frame f, with marker i taken out, for
     // each estimator k of `want` alone (unit weight), from one gather of the
     // frame: what estimate() gives with that estimator only, falling back on
     // the neutral-reference estimate (computed once) as it does.
-    using Errors = std::array<Eigen::Vector3d, 6>;
-    using Flags = std::array<bool, 6>;
+    using Errors = std::array<Eigen::Vector3d, kEstimators>;
+    using Flags = std::array<bool, kEstimators>;
+    using Counts = std::array<std::size_t, kEstimators>;
     // The thread's buffers for errors_at, looked up once a call (in a shared library each lookup is a call).
     struct ErrorBuffers {
         std::vector<double> pos;
@@ -256,20 +329,25 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             Eigen::Vector3d unused;
             fallback(&unused);
         }
-        for (int k = 0; k < 6; ++k) {
+        for (int k = 0; k < kEstimators; ++k) {
             (*ok)[k] = false;
             if (!want[k]) continue;
             Eigen::Vector3d p;
             bool got = false;
-            switch (k) {
-                case 0: got = fallback(&p); break;
-                case 1: got = pca && pca->predict(i, pos.data(), &p, share ? &fits : nullptr) >= options.min_neighbors; break;
-                case 2: got = gpca && gpca->predict(i, pos.data(), &p); break;
-                case 3: got = gpca_plain && gpca_plain->predict(i, pos.data(), &p); break;
-                case 4: got = rigid_carry(i, pos.data(), f, ends, &p); break;
-                default: got = temporal(i, f, ends, &p); break;
+            switch (static_cast<Estimator>(k)) {
+                case kNeutral: got = fallback(&p); break;
+                case kLocalPca:
+                    got = pca && pca->predict(i, pos.data(), &p, share ? &fits : nullptr) >= options.min_neighbors;
+                    break;
+                case kGlobalPcaHead: got = gpca && gpca->predict(i, pos.data(), &p); break;
+                case kGlobalPcaPlain: got = gpca_plain && gpca_plain->predict(i, pos.data(), &p); break;
+                case kRigidCarry: got = rigid_carry(i, pos.data(), f, ends, &p); break;
+                case kTemporal: got = temporal(i, f, ends, &p); break;
+                case kDonorPattern: got = donors_of && donor_pattern(i, pos.data(), f, ends, &p); break;
+                case kRigidDonors: got = donors_of && rigid_donors(i, pos.data(), f, ends, &p); break;
+                case kEstimators: break;
             }
-            if (!got && k != 0 && method == "local") got = fallback(&p);
+            if (!got && k != kNeutral && method == "local") got = fallback(&p);
             if (got) (*d)[k] = truth - p, (*ok)[k] = true;
         }
     };
@@ -287,18 +365,18 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     };
     // One gap's errors at the frames of its windows, by frame: the windows
     // of its simulated gaps and of its real ends share frames. Estimators
-    // k < 4 do not depend on the gap's ends, and each is computed on its own
+    // not anchored at the gap's ends do not depend on them, and each is computed on its own
     // (errors_at), so an entry computed for `all` serves any subset of them.
     struct WindowCache {
-        Flags all;  // what each entry holds: the gap's estimators k < 4
+        Flags all;  // what each entry holds: the gap's estimators not anchored()
         std::vector<std::size_t> frames;
         std::vector<Errors> errors;
         std::vector<Flags> ok;
     };
-    // Per estimator k of `want` (k < 4, within cache->all), the sum and
+    // Per estimator k of `want` (not anchored(), within cache->all), the sum and
     // count of its errors over the first `window` frames of `run`, in run order.
     auto window_errors = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
-                             WindowCache* cache, Errors* sum, std::array<std::size_t, 6>* count) {
+                             WindowCache* cache, Errors* sum, Counts* count) {
         for (Eigen::Vector3d& v : *sum) v.setZero();
         count->fill(0);
         for (std::size_t q = 0; q < run.size() && q < window; ++q) {
@@ -312,8 +390,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             }
             const Errors& one = cache->errors[e];
             const Flags& ok = cache->ok[e];
-            for (int k = 0; k < 4; ++k)
-                if (want[k] && ok[k]) (*sum)[k] += one[k], ++(*count)[k];
+            for (int k = 0; k < kEstimators; ++k)
+                if (!anchored(k) && want[k] && ok[k]) (*sum)[k] += one[k], ++(*count)[k];
         }
     };
     // The local deformation at a gap end: per estimator, the mean of
@@ -324,15 +402,15 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
                                WindowCache* cache, Eigen::Vector3d* d) {
         Flags want;
-        for (int k = 0; k < 6; ++k) want[k] = k < 4 && w[k] > 0.0;
+        for (int k = 0; k < kEstimators; ++k) want[k] = !anchored(k) && w[k] > 0.0;
         Errors sum;
-        std::array<std::size_t, 6> n;
+        Counts n;
         window_errors(run, i, ends, want, cache, &sum, &n);
         Eigen::Vector3d total = Eigen::Vector3d::Zero();
         double wsum = 0.0;
-        for (int k = 0; k < 6; ++k) {
+        for (int k = 0; k < kEstimators; ++k) {
             if (!(w[k] > 0.0)) continue;
-            if (k >= 4) {
+            if (anchored(k)) {
                 wsum += w[k];
                 continue;
             }
@@ -352,8 +430,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // gathered once for all of them.
     const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
     auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want, WindowCache* cache) {
-        std::array<double, 6> ss{}, mse;
-        std::array<std::size_t, 6> n{};
+        Mix ss{}, mse;
+        Counts n{};
         const std::size_t len = std::min(end - first, max_sim);
         for (int side = 0; side < 2; ++side) {
             // The captured run next to the real gap: [lo, hi] inclusive.
@@ -372,7 +450,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             for (long f = ends.e0; f >= static_cast<long>(run[0]); --f) before.push_back(static_cast<std::size_t>(f));
             for (std::size_t f = s1; f <= run.back(); ++f) after.push_back(f);
             // end_deformation with estimator k alone: the mean error over the
-            // first `window` frames of the run (k < 4), or 0 for the
+            // first `window` frames of the run (not anchored()), or 0 for the
             // estimators anchored at the end sample; use[k] false where none
             // of those frames gives one, which skips this side for k.
             Errors d0, d1, one;
@@ -381,13 +459,13 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             Flags use = want, ok;
             auto end_of = [&](const std::vector<std::size_t>& frames, Errors* d) {
                 Errors sum;
-                std::array<std::size_t, 6> cnt;
+                Counts cnt;
                 Flags need;
-                for (int k = 0; k < 6; ++k) need[k] = use[k] && k < 4;
+                for (int k = 0; k < kEstimators; ++k) need[k] = use[k] && !anchored(k);
                 window_errors(frames, i, ends, need, cache, &sum, &cnt);
-                for (int k = 0; k < 6; ++k) {
+                for (int k = 0; k < kEstimators; ++k) {
                     if (!use[k]) continue;
-                    if (k >= 4) (*d)[k].setZero();
+                    if (anchored(k)) (*d)[k].setZero();
                     else if (cnt[k] == 0) use[k] = false;
                     else (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
                 }
@@ -398,22 +476,27 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             for (std::size_t f = s0; f < s1; f += step) {
                 errors_at(f, i, ends, use, &one, &ok);
                 const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
-                for (int k = 0; k < 6; ++k) {
+                for (int k = 0; k < kEstimators; ++k) {
                     if (!ok[k]) continue;
                     ss[k] += (one[k] - ((1.0 - t) * d0[k] + t * d1[k])).squaredNorm();
                     ++n[k];
                 }
             }
         }
-        for (int k = 0; k < 6; ++k)
+        for (int k = 0; k < kEstimators; ++k)
             mse[k] = n[k] ? ss[k] / static_cast<double>(n[k]) : std::numeric_limits<double>::quiet_NaN();
         return mse;
     };
     std::vector<std::vector<BlendGap>> blend_of(mm);
     // Only guards a zero variance (an estimator exact on the calibration frames).
     const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
-    const Flags have{true, pca.has_value(), gpca && gpca->ok(), gpca_plain && gpca_plain->ok(),
-                     method == "local", method == "local"};
+    Flags have{};
+    have[kNeutral] = true;
+    have[kLocalPca] = pca.has_value();
+    have[kGlobalPcaHead] = gpca && gpca->ok();
+    have[kGlobalPcaPlain] = gpca_plain && gpca_plain->ok();
+    have[kRigidCarry] = have[kTemporal] = method == "local";
+    have[kDonorPattern] = have[kRigidDonors] = donors_of.has_value();
     // Each gap's calibration is independent of the others': in parallel,
     // gathered in gap order.
     std::vector<std::optional<BlendGap>> per_gap(gaps.size());
@@ -427,20 +510,20 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         b.end = g.first + g.length;
         b.e0 = g.first > 0 ? static_cast<long>(g.first) - 1 : -1;
         b.e1 = b.end < nf ? static_cast<long>(b.end) : -1;
-        b.weight = method == "pca_ph2006"   ? Mix{0.0, 1.0, 0.0, 0.0, 0.0, 0.0}
-                   : method == "pca_global" ? Mix{0.0, 0.0, 1.0, 0.0, 0.0, 0.0}
-                                            : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0};
+        b.weight = method == "pca_ph2006"   ? only(kLocalPca)
+                   : method == "pca_global" ? only(kGlobalPcaHead)
+                                            : only(kNeutral);
         // What the windows can ask for: every estimator for "local" (its
         // weights come from them), the method's one otherwise.
         WindowCache cache;
-        for (int k = 0; k < 6; ++k) cache.all[k] = k < 4 && (method == "local" ? have[k] : b.weight[k] > 0.0);
+        for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (method == "local" ? have[k] : b.weight[k] > 0.0);
         if (method == "local") {
             // Inverse-variance weights from the simulated gaps; an estimator
             // that cannot be checked there gets no weight.
             Mix w{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
             double total = 0.0;
-            const std::array<double, 6> mse = simulated_errors(i, b.first, b.end, have, &cache);
-            for (int k = 0; k < 6; ++k) {
+            const Mix mse = simulated_errors(i, b.first, b.end, have, &cache);
+            for (int k = 0; k < kEstimators; ++k) {
                 const double v = mse[k];
                 if (have[k] && std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
             }
@@ -498,7 +581,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             const BlendGap* gap = it != bl.end() && it->first <= f ? &*it : nullptr;
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
-            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : Mix{1.0, 0.0, 0.0, 0.0, 0.0, 0.0}, &p)) continue;
+            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), &p)) continue;
             if (gap) p += gap->offset(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;

@@ -16,8 +16,10 @@ struct GapFillOptions {
     /// "local" (default, ours): per gap, the neutral-reference local estimate
     /// (fit frames, residual-weighted neighbors), PCA on local coordinates,
     /// PCA of the whole marker set (in the head's frame and plain), the
-    /// rigid carry of the neighbors from the gap ends and the cubic
-    /// interpolation between them, each weighted by the
+    /// rigid carry of the neighbors from the gap ends, the cubic
+    /// interpolation between them, the pattern fill from the marker of
+    /// steadiest offset and the rigid carry of the markers most rigidly
+    /// attached to it (wherever the mesh puts them), each weighted by the
     /// inverse of its mean squared error on a gap of the same length (at
     /// most 2 s) simulated in the captured data next to the real one, plus
     /// the local deformation blended from the gap ends.

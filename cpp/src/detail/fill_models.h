@@ -96,6 +96,27 @@ private:
     std::uint64_t id_;
 };
 
+/// Per mesh marker i, the other mesh markers ranked by how well they carry
+/// i across a gap, from the take's captured samples (at most `max_frames`
+/// frames, evenly spaced; pairs seen together in fewer than 10 of them are
+/// not ranked). Both spreads are of quantities a rigid motion of the whole
+/// take leaves unchanged, so the ranking does not depend on the lab's frame;
+/// ties go to the first name.
+struct DonorRanking {
+    /// By the spread of the offset p_i - p_k (the trace of its covariance):
+    /// donors whose translation carries i (a pattern fill).
+    std::vector<std::vector<int>> by_offset;
+    /// By the spread of the distance |p_i - p_k|: donors rigidly attached to
+    /// i (a rigid carry of several), wherever the mesh puts them.
+    std::vector<std::vector<int>> by_distance;
+};
+
+/// The `keep` best donors of each marker of `columns` (mesh order), on
+/// `threads` threads; `here` (#F x #M) says which samples were captured.
+DonorRanking rank_donors(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh,
+                         const std::vector<std::uint8_t>& here, std::size_t keep, int threads = 1,
+                         std::size_t max_frames = 4000);
+
 /// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear
 /// interpolation across the gap, D the donor: the neighbor present over the
 /// whole gap whose motion correlates best with the target's around it.
