@@ -428,9 +428,28 @@ __attribute__((target_clones("avx2", "default"))) void combine_rows(std::size_t 
 
 }  // namespace
 
-GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, bool stabilize,
+namespace {
+
+// The rigid transform x -> r x + t into the principal axes of `pose` (its
+// centroid at 0, its largest spread along x, the least along z; a proper
+// rotation). Coordinates there do not depend on how the lab's axes lie: a
+// rigid motion of the whole take moves the pose and its axes with it (up
+// to the axes' signs, which a scale per axis and the PCA do not see).
+void principal_frame(const Eigen::Matrix3Xd& pose, Eigen::Matrix3d* r, Eigen::Vector3d* t) {
+    const Eigen::Vector3d c = pose.rowwise().mean();
+    const Eigen::Matrix3Xd centred = pose.colwise() - c;
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(centred * centred.transpose());
+    *r = eig.eigenvectors().rowwise().reverse().transpose();  // rows: the axes, largest spread first
+    if (r->determinant() < 0.0) r->row(2) *= -1.0;
+    *t = -(*r * c);
+}
+
+}  // namespace
+
+GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh, GlobalPcaFrame frame,
                      int threads, double variance, std::size_t max_frames)
-    : stabilize_(stabilize), id_(next_model_id()) {
+    : stabilize_(frame == GlobalPcaFrame::kHead), id_(next_model_id()) {
+    const bool stabilize = stabilize_;
     const std::size_t nf = take.num_frames(), mm = cols.size();
     std::vector<std::size_t> complete;
     for (std::size_t f = 0; f < nf; ++f) {
@@ -443,13 +462,16 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     const Eigen::Index dims = static_cast<Eigen::Index>(3 * mm);
     std::vector<std::vector<double>> frames(complete.size());
     for (std::size_t r = 0; r < complete.size(); ++r) gather_frame(take, cols, complete[r], frames[r]);
-    mean_pose_ = mesh.reference().transpose();
+    // The stabilized model brings frames onto the reference pose, the plain
+    // one takes them as they are, both in the pose's principal axes (or the lab's).
+    if (frame != GlobalPcaFrame::kLab) principal_frame(mesh.reference().transpose(), &frame_rot_, &frame_tr_);
+    mean_pose_ = (frame_rot_ * mesh.reference().transpose()).colwise() + frame_tr_;
     Eigen::MatrixXd x(complete.size(), dims);
     // Two passes: bring every frame onto the pose, then onto the mean of those.
     for (int pass = 0; pass < (stabilize ? 2 : 1); ++pass) {
         for (std::size_t r = 0; r < complete.size(); ++r) {
-            Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
-            Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+            Eigen::Matrix3d rot = frame_rot_;
+            Eigen::Vector3d tr = frame_tr_;
             if (stabilize) fit_to_pose(frames[r].data(), mean_pose_, &rot, &tr);
             for (std::size_t i = 0; i < mm; ++i)
                 x.block<1, 3>(r, 3 * i) = (rot * at3(frames[r].data(), static_cast<int>(i)) + tr).transpose();
@@ -458,15 +480,9 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
         for (std::size_t i = 0; i < mm; ++i) mean_pose_.col(i) = m.segment<3>(3 * i).transpose();
     }
     mean_ = x.colwise().mean();
-    // One scale per marker, the RMS of its three coordinates' deviations: a
-    // scale per axis would make the model depend on how the lab's axes lie.
-    const Eigen::RowVectorXd var =
-            (x.rowwise() - mean_).array().square().colwise().sum() / static_cast<double>(complete.size() - 1);
-    sd_.resize(dims);
-    for (std::size_t i = 0; i < mm; ++i) {
-        const double sd = std::sqrt(var.segment<3>(3 * static_cast<Eigen::Index>(i)).mean());
-        sd_.segment<3>(3 * static_cast<Eigen::Index>(i)).setConstant(sd > 1e-12 ? sd : 1.0);
-    }
+    sd_ = ((x.rowwise() - mean_).array().square().colwise().sum() / static_cast<double>(complete.size() - 1)).sqrt();
+    for (Eigen::Index c = 0; c < dims; ++c)
+        if (!(sd_(c) > 1e-12)) sd_(c) = 1.0;
     const Eigen::MatrixXd norm = (x.rowwise() - mean_).array().rowwise() / sd_.array();
     const double s = 2.0 * mesh.mean_edge_length();
     basis_.resize(mm);
@@ -504,8 +520,8 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
 bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     if (!ok_) return false;
     const Eigen::Index mm = mean_pose_.cols();
-    Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
-    Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d rot = frame_rot_;
+    Eigen::Vector3d tr = frame_tr_;
     if (stabilize_ && !fit_to_pose(p, mean_pose_, &rot, &tr, i)) return false;
     const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
     const Eigen::RowVectorXd& w = weight_[i];
@@ -681,7 +697,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
 
 void fill_gloersen(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& cols,
                    const std::vector<std::uint8_t>& blocked_sample) {
-    const GlobalPca model(in, cols, mesh, false);
+    const GlobalPca model(in, cols, mesh, GlobalPcaFrame::kLab);
     if (!model.ok()) return;
     const std::size_t nm = in.num_markers();
     std::vector<double> pos;

@@ -4,6 +4,7 @@
 
 #include <omp.h>
 
+#include <Eigen/Dense>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <array>
@@ -48,12 +49,105 @@ Mix only(Estimator k) {
 // attached ones a rigid carry fits (at least 3 of them present).
 constexpr std::size_t kRankedDonors = 8, kRigidDonorsFitted = 5;
 
+// The second moments E[e_k . e_l] of the estimators' errors on a gap's
+// calibration frames (NaN where a pair was never checked together).
+using ErrorMoments = Eigen::Matrix<double, kEstimators, kEstimators>;
+
+// The sums behind the moments, on the simulated gap on one side of a real one.
+struct SideMoments {
+    ErrorMoments sum = ErrorMoments::Zero(), count = ErrorMoments::Zero();
+    void add(int k, int l, double v) {
+        sum(k, l) += v, count(k, l) += 1.0;
+        if (k != l) sum(l, k) += v, count(l, k) += 1.0;
+    }
+    bool empty() const { return count.maxCoeff() == 0.0; }
+    ErrorMoments moments() const {
+        ErrorMoments m = ErrorMoments::Constant(std::numeric_limits<double>::quiet_NaN());
+        for (int k = 0; k < kEstimators; ++k)
+            for (int l = 0; l < kEstimators; ++l)
+                if (count(k, l) > 0.0) m(k, l) = sum(k, l) / count(k, l);
+        return m;
+    }
+};
+
+// Weights summing to 1 of the combination of least mean squared error, with
+// the errors' moments `m` over the estimators that were checked (`have` and
+// a finite moment): w proportional to C^-1 1, C the moments with their off-
+// diagonal part scaled by `trust` (1: the moments as measured; 0: each
+// estimator's own error alone, inverse-variance weights), `eps` added to
+// the diagonal. An estimator of negative weight is dropped and the rest
+// solved again, so each weight is >= 0. False where none was checked.
+bool combination_weights(const ErrorMoments& m, const std::array<bool, kEstimators>& have, double eps, double trust,
+                         Mix* w) {
+    std::vector<int> kept;
+    for (int k = 0; k < kEstimators; ++k)
+        if (have[k] && std::isfinite(m(k, k))) kept.push_back(k);
+    while (!kept.empty()) {
+        const Eigen::Index n = static_cast<Eigen::Index>(kept.size());
+        Eigen::MatrixXd c(n, n);
+        for (Eigen::Index a = 0; a < n; ++a)
+            for (Eigen::Index b = 0; b < n; ++b) {
+                const double v = m(kept[static_cast<std::size_t>(a)], kept[static_cast<std::size_t>(b)]);
+                c(a, b) = a == b ? v + eps : (std::isfinite(v) ? trust * v : 0.0);
+            }
+        const Eigen::VectorXd x = c.ldlt().solve(Eigen::VectorXd::Ones(n));
+        Eigen::Index worst = 0;
+        if (x.minCoeff(&worst) >= 0.0 && x.sum() > 0.0) {
+            w->fill(0.0);
+            for (Eigen::Index a = 0; a < n; ++a) (*w)[kept[static_cast<std::size_t>(a)]] = x(a) / x.sum();
+            return true;
+        }
+        kept.erase(kept.begin() + worst);
+    }
+    return false;
+}
+
+// The mean squared error on moments `m` of the combination `w` (NaN where
+// `m` lacks a pair the combination needs).
+double combination_error(const ErrorMoments& m, const Mix& w) {
+    double e = 0.0;
+    for (int k = 0; k < kEstimators; ++k)
+        for (int l = 0; l < kEstimators; ++l)
+            if (w[k] > 0.0 && w[l] > 0.0) e += w[k] * w[l] * m(k, l);
+    return e;
+}
+
+// The combination's weights from both sides' simulated gaps, with the trust
+// in the estimators' co-variation that predicts one side best from the
+// other (a few dozen frames measure how estimators co-vary less well than
+// their own errors, and how much that is worth depends on the take). With
+// one side only, inverse-variance weights (no trust), the safe choice.
+bool cross_validated_weights(const std::array<SideMoments, 2>& sides, const std::array<bool, kEstimators>& have,
+                             double eps, Mix* w, ErrorMoments* pooled, double* chosen) {
+    constexpr double kTrusts[] = {0.0, 0.25, 0.5};
+    SideMoments both = sides[0];
+    both.sum += sides[1].sum, both.count += sides[1].count;
+    double trust = 0.0;
+    if (!sides[0].empty() && !sides[1].empty()) {
+        const ErrorMoments m0 = sides[0].moments(), m1 = sides[1].moments();
+        double best = std::numeric_limits<double>::infinity();
+        for (const double t : kTrusts) {
+            Mix w0, w1;
+            if (!combination_weights(m0, have, eps, t, &w0) || !combination_weights(m1, have, eps, t, &w1)) continue;
+            const double e = combination_error(m1, w0) + combination_error(m0, w1);
+            if (e < best) best = e, trust = t;  // NaN never wins
+        }
+    }
+    *pooled = both.moments();
+    *chosen = trust;
+    return combination_weights(*pooled, have, eps, trust, w);
+}
+
 struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
     Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
     bool has0 = false, has1 = false;
     long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
     Mix weight = only(kNeutral);  // by Estimator
+    // "local": the calibration the weights come from (cross_validated_weights).
+    bool calibrated = false;
+    ErrorMoments moments = ErrorMoments::Constant(std::numeric_limits<double>::quiet_NaN());
+    double trust = 0.0;
 
     // The local deformation d interpolated across the gap from its ends
     // (constant from the one end an edge gap has; zero with neither).
@@ -127,10 +221,10 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 //  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
 //  - "pca_global": PCA of the whole marker set in the head's frame;
 //  - "local_neutral": fit frames, residual weights, blended end deformation;
-//  - "local": per gap, the estimators of Estimator weighted by the inverse
-//    of the mean squared error each makes on a gap of the same length
-//    simulated in the captured data next to the real one, then the same end
-//    blending.
+//  - "local": per gap, the estimators of Estimator combined with the
+//    weights of least mean squared error on gaps of the same length
+//    simulated in the captured data next to the real one
+//    (cross_validated_weights), then the same end blending.
 // `take` and `out` may be the same take, filled in place: `here` (#F x #M)
 // says which samples were captured, and the fill reads `take` only there, or
 // at the frame it fills.
@@ -155,12 +249,14 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     std::optional<detail::GlobalPca> gpca, gpca_plain;
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     if (use_pca) pca.emplace(take, cols, pred, threads);
-    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, true, threads);
-    if (method == "local") gpca_plain.emplace(take, cols, mesh, false, threads);
+    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
+    if (method == "local") gpca_plain.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
     std::optional<detail::DonorRanking> donors_of;
     if (method == "local") donors_of = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
+    // Only guards a zero variance (an estimator exact on the calibration frames).
+    const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
     // A gap's ends (-1: none): the captured frames next to it.
     struct Ends {
         long e0 = -1, e1 = -1;
@@ -218,27 +314,31 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         };
         return carry_from_ends(f, ends, move, out_p);
     };
+    // Donors from outside the mesh were checked on captured samples only: a
+    // filled one would carry its own error on, and it need not be small.
+    auto captured_donor = [&](int k, const double* p, std::size_t f, const Ends& ends) {
+        return here[f * nm + cols[k]] && usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1);
+    };
     // The markers whose distance to i varies least over the take (wherever
-    // the mesh puts them: on a body, those of i's segment), present at f and
+    // the mesh puts them: on a body, those of i's segment), captured at f and
     // at both ends, carry i's end samples rigidly.
     auto rigid_donors = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
         thread_local std::vector<int> donors_tls;
         std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
         donors.clear();
         for (int k : donors_of->by_distance[static_cast<std::size_t>(i)])
-            if (donors.size() < kRigidDonorsFitted && usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1))
-                donors.push_back(k);
+            if (donors.size() < kRigidDonorsFitted && captured_donor(k, p, f, ends)) donors.push_back(k);
         if (donors.size() < 3) return false;
         auto move = [&](std::size_t e, Eigen::Vector3d* q) { return rigid_move(i, p, e, donors, q); };
         return carry_from_ends(f, ends, move, out_p);
     };
     // Vicon's pattern fill with the donor of steadiest offset over the take
-    // present at f and at both ends: i moves as the donor does, its offset
+    // captured at f and at both ends: i moves as the donor does, its offset
     // blended from the ends.
     auto donor_pattern = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
         const std::vector<int>& ranked = donors_of->by_offset[static_cast<std::size_t>(i)];
-        const auto donor = std::find_if(ranked.begin(), ranked.end(),
-                                        [&](int k) { return usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1); });
+        const auto donor =
+                std::find_if(ranked.begin(), ranked.end(), [&](int k) { return captured_donor(k, p, f, ends); });
         if (donor == ranked.end()) return false;
         const int k = *donor;
         auto move = [&](std::size_t e, Eigen::Vector3d* q) {
@@ -254,31 +354,71 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
                              static_cast<std::size_t>(ends.e1), f, true, here.data());
         return true;
     };
+    // Estimator k other than the neutral-reference one for marker i from
+    // positions p at frame f; `fits`: the neighbourhoods' rotations for the
+    // local PCA, where the neutral-reference estimate has fitted them.
+    auto estimator_from_frame = [&](Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
+                                    const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) {
+        switch (k) {
+            case kLocalPca: return pca && pca->predict(i, p, out_p, fits) >= options.min_neighbors;
+            case kGlobalPcaHead: return gpca && gpca->predict(i, p, out_p);
+            case kGlobalPcaPlain: return gpca_plain && gpca_plain->predict(i, p, out_p);
+            case kRigidCarry: return rigid_carry(i, p, f, ends, out_p);
+            case kTemporal: return temporal(i, f, ends, out_p);
+            case kDonorPattern: return donors_of && donor_pattern(i, p, f, ends, out_p);
+            case kRigidDonors: return donors_of && rigid_donors(i, p, f, ends, out_p);
+            case kNeutral:
+            case kEstimators: break;
+        }
+        return false;
+    };
     // The estimate of marker i from positions p: the weighted mean of the
-    // estimators with a weight that can give one; with none of them, the
-    // neutral-reference estimate if it has weight or "local" asked for it.
-    auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& w,
-                        Eigen::Vector3d* out_p) {
+    // estimators with a weight that can give one. Where one of them cannot,
+    // the weights are those of least error among the estimators that can
+    // (from the gap's calibration), so that losing the best one does not
+    // leave the others in the proportions they had beside it. With none of
+    // them, the neutral-reference estimate if it has weight or "local" asked
+    // for it.
+    auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& weights,
+                        const BlendGap* gap, Eigen::Vector3d* out_p) {
+        Mix w = weights;
         std::array<Eigen::Vector3d, kEstimators> e;
         for (auto& v : e) v.setZero();
-        std::array<bool, kEstimators> ok{};
+        std::array<bool, kEstimators> ok{}, tried{};
         // The local PCA rotates the neighborhoods that the neutral-reference
         // estimate fits: it takes their rotations from it.
         thread_local LocalPredictor::NeighborFits fits_tls;
         LocalPredictor::NeighborFits& fits = fits_tls;  // (one lookup of the thread's storage)
         const bool share = w[kNeutral] > 0.0 && w[kLocalPca] > 0.0 && pca && pred.method() == FrameMethod::kFit;
-        auto wanted = [&](Estimator k) { return w[k] > 0.0; };
-        if (wanted(kNeutral))
-            ok[kNeutral] = (share ? pred.predict(i, p, &e[kNeutral], &fits) : pred.predict(i, p, &e[kNeutral])) >=
-                           options.min_neighbors;
-        if (wanted(kLocalPca) && pca)
-            ok[kLocalPca] = pca->predict(i, p, &e[kLocalPca], share ? &fits : nullptr) >= options.min_neighbors;
-        if (wanted(kGlobalPcaHead) && gpca) ok[kGlobalPcaHead] = gpca->predict(i, p, &e[kGlobalPcaHead]);
-        if (wanted(kGlobalPcaPlain) && gpca_plain) ok[kGlobalPcaPlain] = gpca_plain->predict(i, p, &e[kGlobalPcaPlain]);
-        if (wanted(kRigidCarry)) ok[kRigidCarry] = rigid_carry(i, p, f, ends, &e[kRigidCarry]);
-        if (wanted(kTemporal)) ok[kTemporal] = temporal(i, f, ends, &e[kTemporal]);
-        if (wanted(kDonorPattern) && donors_of) ok[kDonorPattern] = donor_pattern(i, p, f, ends, &e[kDonorPattern]);
-        if (wanted(kRigidDonors) && donors_of) ok[kRigidDonors] = rigid_donors(i, p, f, ends, &e[kRigidDonors]);
+        // The global PCAs see the frame's captured markers only, as their
+        // calibration did: a filled one would pass its error on to the whole set.
+        thread_local std::vector<double> captured_tls;
+        std::vector<double>& captured = captured_tls;  // (one lookup of the thread's storage)
+        auto captured_only = [&] {
+            captured.assign(p, p + 3 * mm);
+            for (std::size_t q = 0; q < mm; ++q)
+                if (!here[f * nm + cols[q]])
+                    for (int c = 0; c < 3; ++c) captured[3 * q + c] = std::nan("");
+            return captured.data();
+        };
+        auto compute = [&](int k) {
+            tried[k] = true;
+            if (k == kGlobalPcaHead || k == kGlobalPcaPlain)
+                ok[k] = estimator_from_frame(static_cast<Estimator>(k), i, captured_only(), f, ends, nullptr, &e[k]);
+            else if (k == kNeutral)
+                ok[k] = (share ? pred.predict(i, p, &e[k], &fits) : pred.predict(i, p, &e[k])) >= options.min_neighbors;
+            else
+                ok[k] = estimator_from_frame(static_cast<Estimator>(k), i, p, f, ends, share ? &fits : nullptr, &e[k]);
+        };
+        bool lost = false;
+        for (int k = 0; k < kEstimators; ++k)
+            if (w[k] > 0.0) compute(k), lost = lost || !ok[k];
+        if (lost && gap && gap->calibrated) {
+            for (int k = 0; k < kEstimators; ++k)
+                if (!tried[k] && std::isfinite(gap->moments(k, k))) compute(k);
+            Mix again;
+            if (combination_weights(gap->moments, ok, eps, gap->trust, &again)) w = again;
+        }
         double total = 0.0;
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
         for (int k = 0; k < kEstimators; ++k)
@@ -333,20 +473,10 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             (*ok)[k] = false;
             if (!want[k]) continue;
             Eigen::Vector3d p;
-            bool got = false;
-            switch (static_cast<Estimator>(k)) {
-                case kNeutral: got = fallback(&p); break;
-                case kLocalPca:
-                    got = pca && pca->predict(i, pos.data(), &p, share ? &fits : nullptr) >= options.min_neighbors;
-                    break;
-                case kGlobalPcaHead: got = gpca && gpca->predict(i, pos.data(), &p); break;
-                case kGlobalPcaPlain: got = gpca_plain && gpca_plain->predict(i, pos.data(), &p); break;
-                case kRigidCarry: got = rigid_carry(i, pos.data(), f, ends, &p); break;
-                case kTemporal: got = temporal(i, f, ends, &p); break;
-                case kDonorPattern: got = donors_of && donor_pattern(i, pos.data(), f, ends, &p); break;
-                case kRigidDonors: got = donors_of && rigid_donors(i, pos.data(), f, ends, &p); break;
-                case kEstimators: break;
-            }
+            const bool got_one = k == kNeutral ? fallback(&p)
+                                               : estimator_from_frame(static_cast<Estimator>(k), i, pos.data(), f, ends,
+                                                                      share ? &fits : nullptr, &p);
+            bool got = got_one;
             if (!got && k != kNeutral && method == "local") got = fallback(&p);
             if (got) (*d)[k] = truth - p, (*ok)[k] = true;
         }
@@ -423,15 +553,15 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         return true;
     };
     // Calibration: a gap of the real one's length (at most 2 s) simulated in
-    // the captured run just before it, or just after, filled the way the real
-    // one will be (estimate + blended end deformation); its mean squared
-    // error, per estimator k of `want` alone (NaN where it cannot be
-    // checked). The estimators are judged on the same frames, each frame
-    // gathered once for all of them.
+    // the captured run just before it, and one just after, filled the way
+    // the real one will be (estimate + blended end deformation); per side,
+    // the sums of the products of the errors of the estimators of `want`,
+    // each alone (SideMoments). The estimators are judged on the same
+    // frames, each frame gathered once for all of them.
     const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
     auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want, WindowCache* cache) {
-        Mix ss{}, mse;
-        Counts n{};
+        std::array<SideMoments, 2> sides;
+        Errors res;
         const std::size_t len = std::min(end - first, max_sim);
         for (int side = 0; side < 2; ++side) {
             // The captured run next to the real gap: [lo, hi] inclusive.
@@ -476,20 +606,16 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             for (std::size_t f = s0; f < s1; f += step) {
                 errors_at(f, i, ends, use, &one, &ok);
                 const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
-                for (int k = 0; k < kEstimators; ++k) {
-                    if (!ok[k]) continue;
-                    ss[k] += (one[k] - ((1.0 - t) * d0[k] + t * d1[k])).squaredNorm();
-                    ++n[k];
-                }
+                for (int k = 0; k < kEstimators; ++k)
+                    if (ok[k]) res[k] = one[k] - ((1.0 - t) * d0[k] + t * d1[k]);
+                for (int k = 0; k < kEstimators; ++k)
+                    for (int l = 0; l <= k && ok[k]; ++l)
+                        if (ok[l]) sides[side].add(k, l, res[k].dot(res[l]));
             }
         }
-        for (int k = 0; k < kEstimators; ++k)
-            mse[k] = n[k] ? ss[k] / static_cast<double>(n[k]) : std::numeric_limits<double>::quiet_NaN();
-        return mse;
+        return sides;
     };
     std::vector<std::vector<BlendGap>> blend_of(mm);
-    // Only guards a zero variance (an estimator exact on the calibration frames).
-    const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
     Flags have{};
     have[kNeutral] = true;
     have[kLocalPca] = pca.has_value();
@@ -518,16 +644,11 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         WindowCache cache;
         for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (method == "local" ? have[k] : b.weight[k] > 0.0);
         if (method == "local") {
-            // Inverse-variance weights from the simulated gaps; an estimator
-            // that cannot be checked there gets no weight.
-            Mix w{0.0, 0.0, 0.0, 0.0, 0.0, 0.0};
-            double total = 0.0;
-            const Mix mse = simulated_errors(i, b.first, b.end, have, &cache);
-            for (int k = 0; k < kEstimators; ++k) {
-                const double v = mse[k];
-                if (have[k] && std::isfinite(v)) w[k] = 1.0 / (v + eps), total += w[k];
-            }
-            if (total > 0.0) b.weight = w;
+            // The combination of least mean squared error on the simulated
+            // gaps; an estimator that cannot be checked there gets no weight.
+            Mix w{};
+            const std::array<SideMoments, 2> sides = simulated_errors(i, b.first, b.end, have, &cache);
+            if (cross_validated_weights(sides, have, eps, &w, &b.moments, &b.trust)) b.weight = w, b.calibrated = true;
         }
         if (blend) {
             const Ends ends{b.e0, b.e1};
@@ -581,7 +702,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             const BlendGap* gap = it != bl.end() && it->first <= f ? &*it : nullptr;
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
-            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), &p)) continue;
+            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
             if (gap) p += gap->offset(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;

@@ -4,8 +4,10 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Dense>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <random>
 #include <vector>
 
@@ -29,12 +31,13 @@ std::vector<double> frame_without(const Take& take, const std::vector<int>& cols
 }
 
 // GlobalPca::predict written out: bring the present markers (the target
-// left out) onto the mean pose, standardize and weight them, fit the
-// components to them by least squares (pivoted QR), rebuild the target.
+// left out) onto the mean pose (without `stabilize`, into the reference
+// pose's principal axes), standardize and weight them, fit the components
+// to them by least squares (pivoted QR), rebuild the target.
 Eigen::Vector3d global_pca_definition(const detail::GlobalPca& model, bool stabilize, int i, const double* p) {
     const Eigen::Index mm = model.mean_pose().cols();
-    Eigen::Matrix3d rot = Eigen::Matrix3d::Identity();
-    Eigen::Vector3d tr = Eigen::Vector3d::Zero();
+    Eigen::Matrix3d rot = model.frame_rotation();
+    Eigen::Vector3d tr = model.frame_translation();
     std::vector<Eigen::Index> obs;
     for (Eigen::Index k = 0; k < mm; ++k)
         if (k != i && std::isfinite(p[3 * k])) obs.push_back(k);
@@ -77,8 +80,10 @@ TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     const int mm = static_cast<int>(cols.size());
     std::mt19937 rng(7);
-    for (const bool stabilize : {false, true}) {
-        const detail::GlobalPca model(take, cols, mesh, stabilize, 2);
+    for (const auto space : {detail::GlobalPcaFrame::kLab, detail::GlobalPcaFrame::kPrincipalAxes,
+                             detail::GlobalPcaFrame::kHead}) {
+        const bool stabilize = space == detail::GlobalPcaFrame::kHead;
+        const detail::GlobalPca model(take, cols, mesh, space, 2);
         ASSERT_TRUE(model.ok());
         // A few unobserved sets, each used for several targets and frames.
         std::vector<std::vector<int>> sets;
@@ -105,7 +110,7 @@ TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
                     ++checked;
                 }
         EXPECT_EQ(checked, 72);
-        EXPECT_LT(worst, 1e-6) << "stabilize " << stabilize;
+        EXPECT_LT(worst, 1e-6) << "frame " << static_cast<int>(space);
     }
 }
 
@@ -212,6 +217,32 @@ TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
     EXPECT_GT(rotations, 2000);
     EXPECT_GT(estimates, 400);
     EXPECT_GT(missing_fits, 0);
+}
+
+// The donors are ranked by spreads a rigid motion of the whole take leaves
+// as they are: the same lists in any lab's frame.
+TEST(FillModels, DonorRankingDoesNotDependOnTheLabsFrame) {
+    const Take take = jaw();
+    Take moved = take;
+    const Eigen::Matrix3d rot =
+            Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()).toRotationMatrix();
+    for (std::size_t f = 0; f < take.num_frames(); ++f)
+        for (std::size_t m = 0; m < take.num_markers(); ++m)
+            moved.at(f, m) = rot * take.at(f, m) + Eigen::Vector3d(-2500.0, 800.0, 1200.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(take);
+    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
+    std::vector<std::uint8_t> here(take.num_frames() * take.num_markers());
+    for (std::size_t f = 0; f < take.num_frames(); ++f)
+        for (std::size_t m = 0; m < take.num_markers(); ++m) here[f * take.num_markers() + m] = take.present(f, m);
+    const detail::DonorRanking a = detail::rank_donors(take, cols, mesh, here, 6, 2);
+    const detail::DonorRanking b = detail::rank_donors(moved, cols, mesh, here, 6, 2);
+    ASSERT_EQ(a.by_offset.size(), cols.size());
+    for (std::size_t i = 0; i < cols.size(); ++i) {
+        EXPECT_EQ(a.by_offset[i].size(), 6u);
+        EXPECT_EQ(std::count(a.by_distance[i].begin(), a.by_distance[i].end(), static_cast<int>(i)), 0);
+        EXPECT_EQ(a.by_offset[i], b.by_offset[i]) << mesh.names()[i];
+        EXPECT_EQ(a.by_distance[i], b.by_distance[i]) << mesh.names()[i];
+    }
 }
 
 }  // namespace

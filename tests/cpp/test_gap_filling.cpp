@@ -39,7 +39,8 @@ TEST_P(MeshMethods, FillsAGapInARigidlyMovingFaceExactly) {
     const GapFillResult r = fill_with(t, GetParam(), &mesh);
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_EQ(r.report.filled, 61u + 90u + 11u);
-    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
+    // Exact to the rounding of the fits, on coordinates of about 1000 mm.
+    EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-5);
     EXPECT_EQ(r.take.flag(40, 14), kFilled);
     EXPECT_EQ(r.take.flag(10, 14), kCaptured);
     EXPECT_EQ(r.report.filled_per_marker[14], 61u);
@@ -116,6 +117,47 @@ TEST(GapFilling, PatternFillRecoversATranslatingMarkerExactly) {
     const GapFillResult r = fill_with(t, "pattern");
     EXPECT_EQ(r.report.still_missing, 0u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-9);
+}
+
+// Two rigid segments that turn about different axes (a knee), their
+// markers interleaved so that the mesh joins them: a marker's mesh
+// neighbours include the other segment's, which do not carry it.
+Take two_segments(std::size_t frames) {
+    const std::vector<Eigen::Vector3d> a{{0, 0, 0}, {40, 0, 0}, {0, 40, 0}, {20, 20, 30}};
+    const std::vector<Eigen::Vector3d> b{{20, -10, -20}, {60, 10, -10}, {-20, 30, -25}, {40, 50, -15}};
+    Take t(frames, {"A0", "A1", "A2", "A3", "B0", "B1", "B2", "B3"}, 100.0, "mm");
+    const Eigen::Vector3d pivot_b(20, 20, -20);
+    for (std::size_t f = 0; f < frames; ++f) {
+        const double s = static_cast<double>(f) / 100.0;
+        const Eigen::Matrix3d ra = Eigen::AngleAxisd(0.4 * std::sin(1.1 * s), Eigen::Vector3d::UnitX()).toRotationMatrix();
+        const Eigen::Matrix3d rb =
+                Eigen::AngleAxisd(0.5 * std::sin(0.7 * s + 1.0), Eigen::Vector3d::UnitZ()).toRotationMatrix();
+        const Eigen::Vector3d shift(30.0 * std::sin(0.5 * s), 10.0 * s, 800.0);
+        for (std::size_t m = 0; m < 4; ++m) {
+            t.at(f, m) = ra * a[m] + shift;
+            t.at(f, m + 4) = rb * (b[m] - pivot_b) + pivot_b + shift;
+        }
+    }
+    t.mark_present_as_captured();
+    return t;
+}
+
+TEST(GapFilling, LocalCarriesAMarkerWithTheMarkersRigidlyAttachedToIt) {
+    const Take truth = two_segments(300);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    const int a1 = 1;
+    bool across = false;
+    for (const int k : mesh.neighbors(a1)) across = across || k >= 4;
+    ASSERT_TRUE(across) << "the mesh must join the segments for this test to mean anything";
+    Take t = truth;
+    cut(t, 1, 100, 160);
+    const GapFillResult local = fill_with(t, "local", &mesh);
+    const GapFillResult neutral = fill_with(t, "local_neutral", &mesh);
+    EXPECT_EQ(local.report.still_missing, 0u);
+    // The mesh's neighbours alone are off by tenths of a millimetre; the markers of
+    // A1's own segment carry it to rounding.
+    EXPECT_GT(testing::max_abs_diff(neutral.take, truth), 0.1);
+    EXPECT_LT(testing::max_abs_diff(local.take, truth), 1e-4);
 }
 
 TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {

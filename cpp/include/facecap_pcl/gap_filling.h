@@ -19,10 +19,12 @@ struct GapFillOptions {
     /// rigid carry of the neighbors from the gap ends, the cubic
     /// interpolation between them, the pattern fill from the marker of
     /// steadiest offset and the rigid carry of the markers most rigidly
-    /// attached to it (wherever the mesh puts them), each weighted by the
-    /// inverse of its mean squared error on a gap of the same length (at
-    /// most 2 s) simulated in the captured data next to the real one, plus
-    /// the local deformation blended from the gap ends.
+    /// attached to it (wherever the mesh puts them), combined with the
+    /// weights of least mean squared error on gaps of the same length (at
+    /// most 2 s) simulated in the captured data on each side of the real
+    /// one (how far the estimators' co-variation is trusted is chosen by
+    /// predicting one side from the other), plus the local deformation
+    /// blended from the gap ends.
     /// Ablations: "local_neutral" (the neutral estimate + blending alone),
     /// "pca_global" (head-frame global PCA alone).
     /// Baselines: "park2010" (the paper's Eq. 3 as written: Lipman frames,

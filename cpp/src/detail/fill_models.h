@@ -62,32 +62,52 @@ private:
 /// (Gløersen & Federolf 2016, weighted variant R2): for each marker i the
 /// columns are weighted by exp(-d^2 / (2 s^2)), d the distance to i in the
 /// mean pose and s = 2 x the mesh's mean edge length, and i is rebuilt from
-/// the components fitted to the present markers. With `stabilize`, every
-/// frame is first brought to the mean pose by a rigid fit of its present
-/// markers, so that the components model expression, not head motion.
+/// the components fitted to the present markers, in the coordinates of
+/// `GlobalPcaFrame`.
+enum class GlobalPcaFrame {
+    /// Every frame first brought to the mean pose by a rigid fit of its
+    /// present markers, so that the components model expression, not head
+    /// motion (the pose in the reference pose's principal axes).
+    kHead,
+    /// The frames as they are, in the reference pose's principal axes: a
+    /// rigid motion of the whole take moves the estimates with it.
+    kPrincipalAxes,
+    /// The lab's coordinates, each standardized on its own (the paper).
+    kLab,
+};
+
 class GlobalPca {
 public:
     /// The per-marker bases are built on `threads` threads.
-    GlobalPca(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh, bool stabilize,
+    GlobalPca(const Take& take, const std::vector<int>& columns, const MarkerMesh& mesh, GlobalPcaFrame frame,
               int threads = 1, double variance = 0.99, std::size_t max_training_frames = 4000);
     bool ok() const { return ok_; }
     /// Marker i from the present markers of `positions` (#M by 3, mesh order).
     bool predict(int i, const double* positions, Eigen::Vector3d* out) const;
 
     /// The model (for tests): marker i's basis (K by 3M, transposed) and
-    /// column weights, the coordinates' means and standard deviations, the
-    /// pose every frame is brought to with `stabilize`.
+    /// column weights, the coordinates' means and standard deviations (in
+    /// the reference pose's principal axes), the pose every frame is brought
+    /// to in the head's frame.
     const Eigen::MatrixXd& basis(int i) const { return basis_[static_cast<std::size_t>(i)]; }
     const Eigen::RowVectorXd& weight(int i) const { return weight_[static_cast<std::size_t>(i)]; }
     const Eigen::RowVectorXd& mean() const { return mean_; }
     const Eigen::RowVectorXd& scale() const { return sd_; }
     const Eigen::Matrix3Xd& mean_pose() const { return mean_pose_; }
+    /// x -> R x + t into the coordinates of a model that is not in the head's
+    /// frame (the identity in the lab's).
+    const Eigen::Matrix3d& frame_rotation() const { return frame_rot_; }
+    const Eigen::Vector3d& frame_translation() const { return frame_tr_; }
 
 private:
     bool ok_ = false;
     bool stabilize_;
     Eigen::RowVectorXd mean_, sd_;
     Eigen::Matrix3Xd mean_pose_;
+    // Into the reference pose's principal axes: the frame the plain model's
+    // coordinates are taken in (the stabilized model's pose lies in it too).
+    Eigen::Matrix3d frame_rot_ = Eigen::Matrix3d::Identity();
+    Eigen::Vector3d frame_tr_ = Eigen::Vector3d::Zero();
     std::vector<Eigen::MatrixXd> basis_;  // per marker: K by 3M (the basis, transposed)
     std::vector<Eigen::MatrixXd> proj_;   // per marker: 3M by 3M, basis_^T basis_
     std::vector<Eigen::RowVectorXd> weight_;
@@ -130,8 +150,8 @@ void fill_rigid(const Take& in, Take& out, const MarkerMesh& mesh, const std::ve
                 const std::vector<Gap>& gaps, const std::vector<bool>& blocked);
 
 /// Gløersen & Federolf 2016 (PLoS ONE 11(3):e0152616), weighted variant R2
-/// (GlobalPca without stabilization), each missing sample rebuilt from the
-/// captured markers of its frame.
+/// (GlobalPca in the lab's coordinates, as published), each missing sample
+/// rebuilt from the captured markers of its frame.
 void fill_gloersen(const Take& in, Take& out, const MarkerMesh& mesh, const std::vector<int>& columns,
                    const std::vector<std::uint8_t>& blocked_sample);
 
