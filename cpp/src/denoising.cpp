@@ -180,68 +180,84 @@ bool side_median(const double* dc, std::size_t nf, std::size_t from, int step, s
     return true;
 }
 
+// d of one marker at frame f (dc: 3 axes per frame).
+inline Eigen::Vector3d d_at_frame(const double* dc, std::size_t f) {
+    return Eigen::Vector3d(dc[3 * f], dc[3 * f + 1], dc[3 * f + 2]);
+}
+
+// A run [a, b] of spike suspects inside the take comes back when d over it
+// leaves the line between d on either side (d0 before, d1 after: the medians
+// of up to `max_run` frames, so that one noisy sample does not decide) by
+// more than d steps across it, |d1 - d0|: a change of level, however fast,
+// never leaves the line between its two levels by more than the step, while
+// a spike does during motion too. And the marker's own trajectory
+// (`position(f)`: its sample, or null where missing) must leave the line
+// between its samples around the run by more than half of `limit` (d's
+// limit: the trajectory carries the noise of one sample where d carries its
+// neighbours' too).
+template <class Position>
+bool run_returns_between_its_sides(const double* dc, const Position& position, std::size_t a, std::size_t b,
+                                   const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit) {
+    const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
+    const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
+    double d_excursion = 0.0, p_excursion = 0.0;
+    for (std::size_t f = a; f <= b; ++f) {
+        const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
+        if (std::isfinite(dc[3 * f]))
+            d_excursion = std::max(d_excursion, (d_at_frame(dc, f) - ((1 - t) * d0 + t * d1)).norm());
+        if (const double* p = position(f))
+            p_excursion = std::max(p_excursion, (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm());
+    }
+    return (d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit;
+}
+
+// A run [a, b] at the take's first or last frames, with one side only
+// (`beyond`, its d `base_d`), where nothing shows that the change comes back:
+// it is a spike (a wild sample) only where, at each of its frames, both d
+// and the marker's own trajectory jump beyond `limit` from that side. A
+// closing eyelid makes a larger local deformation than its marker moves in
+// a frame, so its trajectory stays within the limit of the sample beside it.
+template <class Position>
+bool run_is_wild_at_take_end(const double* dc, const Position& position, std::size_t a, std::size_t b,
+                             std::size_t beyond, const Eigen::Vector3d& base_d, double limit) {
+    const Eigen::Vector3d base_p = Eigen::Map<const Eigen::Vector3d>(position(beyond));
+    for (std::size_t f = a; f <= b; ++f) {
+        const double* p = position(f);
+        if (!p || !std::isfinite(dc[3 * f]) || !((d_at_frame(dc, f) - base_d).norm() > limit) ||
+            !((Eigen::Map<const Eigen::Vector3d>(p) - base_p).norm() > limit))
+            return false;
+    }
+    return true;
+}
+
 // Of one marker's spike suspects (`frames`, ascending), keeps those in a
 // short excursion that comes back (see DenoiseOptions::reject_spikes): each
 // run of consecutive suspect frames, at most `max_run` long, with present
-// samples on both sides, where d (dc: 3 axes per frame, NaN where missing)
-// on either side (the median of up to `max_run` frames, so that one noisy
-// sample does not decide) differs by less than half the run's excursion from
-// them, and over which the marker's own trajectory (`position(f)`: its
-// sample, or null where missing) leaves the line between the samples around
-// the run by more than half of `limit` (d's limit: the trajectory carries
-// the noise of one sample where d carries its neighbours' too).
-// How far beyond the spike limit a change at the take's first or last frames
-// must go, from the side there is, to be taken for a spike.
-constexpr double kEdgeSpikeRatio = 3.0;
-
+// samples on both sides that run_returns_between_its_sides, or at the take's
+// first or last frames that run_is_wild_at_take_end.
 template <class Position>
 void keep_excursions_that_return(const double* dc, std::size_t nf, const Position& position, double limit,
                                  std::size_t max_run, std::vector<std::size_t>& frames) {
     std::vector<std::size_t> kept;
-    auto d_at = [&](std::size_t f) { return Eigen::Vector3d(dc[3 * f], dc[3 * f + 1], dc[3 * f + 2]); };
     for (std::size_t q = 0; q < frames.size();) {
         std::size_t end = q + 1;
         while (end < frames.size() && frames[end] == frames[end - 1] + 1) ++end;
         const std::size_t a = frames[q], b = frames[end - 1];
+        const bool short_run = end - q <= max_run;
         Eigen::Vector3d d0, d1;
-        const bool bounded = a > 0 && b + 1 < nf && end - q <= max_run && position(a - 1) && position(b + 1) &&
-                             side_median(dc, nf, a - 1, -1, max_run, frames, &d0) &&
-                             side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
-        // At the take's first or last frames nothing shows that the change
-        // comes back: only an excursion far beyond the limit, against the
-        // one side there is, is a spike there (a wild sample, not a closing eyelid).
-        const bool at_start = a == 0 && b + 1 < nf && end - q <= max_run && position(b + 1) &&
-                              side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
-        const bool at_end = !at_start && a > 0 && b + 1 == nf && end - q <= max_run && position(a - 1) &&
-                            side_median(dc, nf, a - 1, -1, max_run, frames, &d0);
-        if (at_start || at_end) {
-            const std::size_t beyond = at_start ? b + 1 : a - 1;
-            const Eigen::Vector3d base_d = at_start ? d1 : d0;
-            const Eigen::Vector3d base_p = Eigen::Map<const Eigen::Vector3d>(position(beyond));
-            bool wild = true;
-            for (std::size_t f = a; f <= b && wild; ++f) {
-                const double* p = position(f);
-                wild = p && std::isfinite(dc[3 * f]) && (d_at(f) - base_d).norm() > kEdgeSpikeRatio * limit &&
-                       (Eigen::Map<const Eigen::Vector3d>(p) - base_p).norm() > kEdgeSpikeRatio * limit;
-            }
-            if (wild)
-                kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
-                            frames.begin() + static_cast<std::ptrdiff_t>(end));
-        }
-        if (bounded) {
-            const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
-            const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
-            double d_excursion = 0.0, p_excursion = 0.0;
-            for (std::size_t f = a; f <= b; ++f) {
-                const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
-                if (std::isfinite(dc[3 * f])) d_excursion = std::max(d_excursion, (d_at(f) - 0.5 * (d0 + d1)).norm());
-                if (const double* p = position(f))
-                    p_excursion = std::max(p_excursion, (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm());
-            }
-            if ((d1 - d0).norm() < 0.5 * d_excursion && p_excursion > 0.5 * limit)
-                kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
-                            frames.begin() + static_cast<std::ptrdiff_t>(end));
-        }
+        const bool has_before = short_run && a > 0 && position(a - 1) && side_median(dc, nf, a - 1, -1, max_run, frames, &d0);
+        const bool has_after =
+                short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
+        bool spike = false;
+        if (has_before && has_after)
+            spike = run_returns_between_its_sides(dc, position, a, b, d0, d1, limit);
+        else if (a == 0 && has_after)
+            spike = run_is_wild_at_take_end(dc, position, a, b, b + 1, d1, limit);
+        else if (b + 1 == nf && has_before)
+            spike = run_is_wild_at_take_end(dc, position, a, b, a - 1, d0, limit);
+        if (spike)
+            kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
+                        frames.begin() + static_cast<std::ptrdiff_t>(end));
         q = end;
     }
     frames.swap(kept);

@@ -92,6 +92,35 @@ TEST(Denoising, RemovesNoiseAndSpikes) {
     EXPECT_EQ(r.take.flag(10, 3), kCaptured | kFiltered);
 }
 
+// A spike while its marker moves fast against its neighbours (d changes level
+// across it) still comes back to the line through d on either side; a spike
+// at the take's first frame jumps beyond the limit in d and in the marker's
+// own trajectory from the one side there is. Both are taken out.
+TEST(Denoising, SpikesDuringFastLocalMotionAndAtTheFirstFrameAreRemoved) {
+    const Take truth = [] {
+        Take t = testing::make_face_take(240, 2.0);
+        // Marker 8 rises 10 mm against its neighbours over frames 98..104 and stays there.
+        for (std::size_t f = 98; f < t.num_frames(); ++f) {
+            const double s = std::min(1.0, static_cast<double>(f - 98) / 6.0);
+            t.at(f, 8).z() += 10.0 * s * s * (3.0 - 2.0 * s);
+        }
+        return t;
+    }();
+    Take noisy = with_noise(truth, 11);
+    noisy.at(101, 8) += Eigen::Vector3d(0.0, 12.0, 0.0);
+    noisy.at(0, 3) += Eigen::Vector3d(12.0, 0.0, 0.0);
+    const DenoiseResult r = denoise(noisy, nullptr);
+    bool during_motion = false, at_first_frame = false;
+    for (const Spike& s : r.report.spikes) {
+        during_motion |= s.marker == "M12" && s.frame == 101 && s.refilled;
+        at_first_frame |= s.marker == "M03" && s.frame == 0 && s.refilled;
+    }
+    EXPECT_TRUE(during_motion);
+    EXPECT_TRUE(at_first_frame);
+    EXPECT_LT((r.take.at(101, 8) - truth.at(101, 8)).norm(), 3.0);
+    EXPECT_LT((r.take.at(0, 3) - truth.at(0, 3)).norm(), 3.0);
+}
+
 TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
     // target_in_frames changes only the smoothing rounds' fits: spikes are
     // judged with fits that leave the marker out either way, and both

@@ -53,13 +53,15 @@ struct DenoiseOptions {
     /// from its neighbors and the smoothed d.
     /// A spike is a short excursion that comes back: a suspect is taken out
     /// only when its run of frames has captured samples on both sides, d
-    /// returns to where it was (the step across the run is less than half
-    /// the excursion), and the marker's own trajectory leaves the line
-    /// between those samples by more than half the limit. A sustained change
-    /// (an eyelid closing, at the take's first or last frames too) is not
-    /// a spike; at those frames only an excursion of more than 3 times the
-    /// limit from the one side there is (a wild sample) is one. A spike's repair must bring it nearer that line; one that
-    /// would not is left as captured and reported as a suspect.
+    /// over the run leaves the line between d on either side by more than
+    /// d steps across the run (a change of level never does, however fast),
+    /// and the marker's own trajectory leaves the line between those samples
+    /// by more than half the limit. A sustained change (an eyelid closing, at
+    /// the take's first or last frames too) is not a spike; at those frames
+    /// a run is one only where both d and the marker's trajectory jump
+    /// beyond the limit from the one side there is (a wild sample). A
+    /// spike's repair must bring it nearer that line; one that would not is
+    /// left as captured and reported as a suspect.
     bool reject_spikes = true;
     double spike_z = 5.0;
     double spike_min = 0.12;
