@@ -405,6 +405,128 @@ void check_butterworth(double rate, double cutoff_hz, int order) {
         throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
 }
 
+// The median 3-D norm of a Gaussian's second difference, in standard
+// deviations per coordinate: 1.5382 (Maxwell's median) times sqrt(6).
+constexpr double kSecondDifferenceMedian = 1.5382 * 2.449489742783178;
+
+// The noise of `count` series of `len` values (x[s len, + len), NaN where
+// missing), taken three by three as the axes of one 3-D series: its
+// standard deviation per coordinate, from the median 3-D second difference
+// (the estimator of measure_noise_level, applied to the series filtered).
+double series_noise_sigma(const std::vector<double>& x, std::size_t len, std::size_t count) {
+    std::vector<float> jitter;
+    for (std::size_t s = 0; s + 2 < count; s += 3) {
+        const double* ax[3] = {&x[s * len], &x[(s + 1) * len], &x[(s + 2) * len]};
+        for (std::size_t t = 1; t + 1 < len; ++t) {
+            double sq = 0.0;
+            for (const double* a : ax) {
+                const double v = a[t - 1] - 2.0 * a[t] + a[t + 1];
+                sq += v * v;
+            }
+            if (std::isfinite(sq)) jitter.push_back(static_cast<float>(std::sqrt(sq)));
+        }
+    }
+    if (jitter.empty()) return 0.0;
+    std::nth_element(jitter.begin(), jitter.begin() + static_cast<std::ptrdiff_t>(jitter.size() / 2), jitter.end());
+    return static_cast<double>(jitter[jitter.size() / 2]) / kSecondDifferenceMedian;
+}
+
+// What a smoother does to white noise of unit variance, away from a run's
+// ends, read from its response `h` to a unit impulse at h[centre]: `kept`,
+// the share of a sample's own noise left in its output (the smoother's
+// diagonal: Stein's degrees of freedom per sample), and `removed`, the
+// variance of the correction it makes (the output minus the input).
+struct NoiseResponse {
+    double kept = 0.0, removed = 0.0;
+};
+
+NoiseResponse noise_response(const std::vector<double>& h, std::size_t centre) {
+    NoiseResponse r;
+    r.kept = h[centre];
+    for (std::size_t t = 0; t < h.size(); ++t) {
+        const double c = (std::isfinite(h[t]) ? h[t] : 0.0) - (t == centre ? 1.0 : 0.0);
+        r.removed += c * c;
+    }
+    return r;
+}
+
+// A unit impulse at the centre of kImpulseHalf zeros on either side (far
+// longer than the impulse response of any cutoff the rate allows).
+constexpr std::size_t kImpulseHalf = 4096;
+std::vector<double> unit_impulse() {
+    std::vector<double> x(2 * kImpulseHalf + 1, 0.0);
+    x[kImpulseHalf] = 1.0;
+    return x;
+}
+
+NoiseResponse zero_phase_noise_response(const std::vector<Biquad>& sos) {
+    std::vector<double> h = unit_impulse(), work;
+    const double* const in[1] = {h.data()};
+    double* const out[1] = {h.data()};
+    filtfilt_runs<1>(sos, in, h.size(), out, work);
+    return noise_response(h, kImpulseHalf);
+}
+
+// The 3-D norm, in standard deviations per coordinate, that Gaussian noise
+// exceeds once in a million samples (chi with 3 degrees of freedom): a
+// correction up to this many standard deviations of the correction that
+// removing the measured noise makes is explained by that noise.
+constexpr double kNoiseCorrectionTail = 5.54;
+
+// The candidate cutoffs of CutoffChoice::kFromNoise, in Hz: kCutoffSteps
+// steps, evenly spaced in log frequency, from kLowestCutoffHz (slower than
+// any facial expression) to kHighestCutoffShare of the rate (just below
+// Nyquist, where the filter leaves almost all of d as it is).
+constexpr double kLowestCutoffHz = 0.5, kHighestCutoffShare = 0.45;
+constexpr int kCutoffSteps = 32;
+
+std::vector<double> candidate_cutoffs(double rate) {
+    const double lo = std::min(kLowestCutoffHz, 0.25 * rate), hi = kHighestCutoffShare * rate;
+    std::vector<double> out;
+    for (int q = 0; q <= kCutoffSteps; ++q) out.push_back(lo * std::pow(hi / lo, static_cast<double>(q) / kCutoffSteps));
+    return out;
+}
+
+// Of the candidate cutoffs, and of leaving the series as they are (0), the
+// one whose filter of the series x (as for series_noise_sigma) has the
+// least expected squared error against the series without their noise
+// (white, `sigma` per coordinate), by Stein's unbiased risk estimate:
+// |x - S x|^2 - n sigma^2 + 2 sigma^2 tr(S). Where the noise is small
+// against the signal, no filter wins (even the highest cutoff rings at a
+// step of the data by more than the noise it removes) and real motion stays
+// as it is; where it is large, the cutoff drops to where the signal's
+// spectrum meets the noise's.
+double least_risk_cutoff(const std::vector<double>& x, std::size_t len, std::size_t count, double rate, int order,
+                         double sigma, int threads) {
+    std::size_t present = 0;
+    for (const double v : x) present += std::isfinite(v);
+    const std::vector<double> cutoffs = candidate_cutoffs(rate);
+    std::vector<double> risks(cutoffs.size());
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    for (std::size_t q = 0; q < cutoffs.size(); ++q) {
+        const std::vector<Biquad> sos = butterworth_sections(rate, cutoffs[q], order);
+        const double kept = zero_phase_noise_response(sos).kept;
+        std::vector<double> y(len), work;
+        double risk = 0.0;
+        for (std::size_t s = 0; s < count; ++s) {
+            const double* const in[1] = {&x[s * len]};
+            double* const out[1] = {y.data()};
+            filtfilt_runs<1>(sos, in, len, out, work);
+            for (std::size_t t = 0; t < len; ++t)
+                if (std::isfinite(in[0][t])) {
+                    const double e = in[0][t] - y[t];
+                    risk += e * e + sigma * sigma * (2.0 * kept - 1.0);
+                }
+        }
+        risks[q] = risk;
+    }
+    // S = I: no residual, and tr(S) = n.
+    double best = 0.0, best_risk = static_cast<double>(present) * sigma * sigma;
+    for (std::size_t q = 0; q < cutoffs.size(); ++q)
+        if (risks[q] < best_risk) best_risk = risks[q], best = cutoffs[q];
+    return best;
+}
+
 }  // namespace
 
 std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
@@ -514,7 +636,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     if (nf == 0 || (k == 0 && !butter)) return rep;
     // Bad filter settings throw here, before any parallel region.
     if (butter) check_butterworth(take.rate(), rep.cutoff_hz, o.butterworth_order);
-    const std::vector<Biquad> sos =
+    std::vector<Biquad> sos =
             butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order) : std::vector<Biquad>{};
     // x[0, nf) smoothed in place; work: scratch.
     auto smooth = [&](double* x, std::vector<double>& work) {
@@ -701,6 +823,28 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
         return true;
     };
+    // d of every marker as the first round sees it, where the cutoff is
+    // chosen: series of `len` frames (3 per marker and chunk, NaN where
+    // missing), the whole take or, for a long one, chunks of it spread
+    // evenly over it.
+    auto sample_first_round_d = [&](std::size_t* len, std::size_t* count) {
+        // At most about kCutoffValues values (16 MB), in chunks of kChunkFrames.
+        constexpr std::size_t kCutoffValues = std::size_t{1} << 21, kChunkFrames = 1024;
+        const std::size_t frames_held = std::max(kChunkFrames, kCutoffValues / (3 * std::max<std::size_t>(mm, 1)));
+        const std::size_t chunks = nf > frames_held ? frames_held / kChunkFrames : 1;
+        *len = chunks == 1 ? nf : kChunkFrames;
+        *count = chunks * mm * 3;
+        std::vector<double> x(*count * *len, kNaN);
+        Eigen::Vector3d v;
+        for (std::size_t q = 0; q < chunks; ++q) {
+            const std::size_t first = chunks == 1 ? 0 : q * (nf - *len) / (chunks - 1);
+            for (std::size_t i = 0; i < mm; ++i)
+                for (std::size_t t = 0; t < *len; ++t)
+                    if (local_d(first + t, i, slot(first + t, i), &v))
+                        for (std::size_t c = 0; c < 3; ++c) x[((q * mm + i) * 3 + c) * *len + t] = v(static_cast<Eigen::Index>(c));
+        }
+        return x;
+    };
     struct BlockBuffers {
         std::vector<double> d, work;
         std::vector<std::pair<double*, double>> bridge;
@@ -851,6 +995,27 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         }
         compute_all(&frames, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
     }
+    // The noise of d chooses the cutoff, and bounds the corrections from below
+    // by what removing it takes (below, with the take's noise level).
+    {
+        std::size_t len = 0, count = 0;
+        const std::vector<double> d = sample_first_round_d(&len, &count);
+        rep.d_noise = series_noise_sigma(d, len, count);
+        if (kernel == "butterworth" && !(o.cutoff_hz > 0.0) && o.cutoff_choice == CutoffChoice::kFromNoise) {
+            rep.cutoff_hz = least_risk_cutoff(d, len, count, take.rate(), o.butterworth_order, rep.d_noise, threads);
+            if (rep.cutoff_hz > 0.0) sos = butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order);
+        }
+        NoiseResponse response;
+        if (butter && rep.cutoff_hz == 0.0) {
+            response = NoiseResponse{1.0, 0.0};
+        } else if (butter) {
+            response = zero_phase_noise_response(sos);
+        } else {
+            const std::vector<double> h = smooth_series(unit_impulse(), kernel, k, o.savgol_order);
+            response = noise_response(h, kImpulseHalf);
+        }
+        rep.noise_correction = kNoiseCorrectionTail * rep.d_noise * std::sqrt(response.removed);
+    }
     // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
     // Per marker (in parallel), the next positions p^ + S(d) overwrite the
     // estimates.
@@ -894,7 +1059,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                         for (std::size_t f = 0; f < nf; ++f)
                             if (!std::isfinite(x[c][f]))
                                 buf.bridge.push_back({x[c] + f, window_mean(x[c], nf, f, std::max(k, 2))});
-                    filtfilt_runs<3>(sos, x, nf, x, buf.work);
+                    if (rep.cutoff_hz > 0.0) filtfilt_runs<3>(sos, x, nf, x, buf.work);
                     for (const auto& [at, v] : buf.bridge) *at = v;
                 }
                 // Summed here, not in change_of, which the other threads' blocks share cache lines with.
@@ -947,7 +1112,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // sample as captured (kSuspect, kBadRepair), reported below.
     constexpr std::uint8_t kSuspect = 8, kBadRepair = 16;
     rep.noise_level = measure_noise_level(take, cols);
-    rep.max_correction = o.max_correction > 0.0 ? o.max_correction : o.max_correction_noise_ratio * rep.noise_level;
+    rep.max_correction = o.max_correction > 0.0
+                                 ? o.max_correction
+                                 : o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
     const double bound = rep.max_correction;
     // Marker i's sample nearest f (within w frames, on the side `step`)
     // that is present and no spike, or null.

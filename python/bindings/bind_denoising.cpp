@@ -13,6 +13,10 @@ namespace facecap_pcl {
 namespace bindings {
 
 void bind_denoising(py::module_& m) {
+    py::enum_<CutoffChoice>(m, "CutoffChoice", "How the butterworth cutoff is chosen where cutoff_hz is 0.")
+            .value("FROM_NOISE", CutoffChoice::kFromNoise,
+                   "the least expected error for the take's own noise (Stein's unbiased risk of the filtered d)")
+            .value("MEAN_WINDOW", CutoffChoice::kMeanWindow, "the mean window's -3 dB cutoff, 0.443 rate / (2k + 1)");
     py::class_<DenoiseOptions> opts(m, "DenoiseOptions", "Options for denoise.");
     def_kwargs_init(opts);
     opts.def_readwrite("kernel", &DenoiseOptions::kernel,
@@ -20,7 +24,10 @@ void bind_denoising(py::module_& m) {
             .def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
                            "Window half-width in seconds (paper: 5 frames at 120 Hz).")
             .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,
-                           "Butterworth cutoff (0: the mean window's -3 dB cutoff).")
+                           "Butterworth cutoff in Hz (0: chosen by cutoff_choice; butterworth_global: the mean "
+                           "window's -3 dB cutoff).")
+            .def_readwrite("cutoff_choice", &DenoiseOptions::cutoff_choice,
+                           "CutoffChoice.FROM_NOISE (default) or CutoffChoice.MEAN_WINDOW, where cutoff_hz is 0.")
             .def_readwrite("butterworth_order", &DenoiseOptions::butterworth_order)
             .def_readwrite("savgol_order", &DenoiseOptions::savgol_order)
             .def_readwrite("iterations", &DenoiseOptions::iterations,
@@ -38,15 +45,17 @@ void bind_denoising(py::module_& m) {
                            "...and its jump exceeds this x the mean edge length.")
             .def_readwrite("max_correction", &DenoiseOptions::max_correction,
                            "No captured sample moves more than this (take units); a larger correction leaves it "
-                           "as captured, reported as a suspect. 0: the noise level x max_correction_noise_ratio; "
-                           "inf: no bound.")
+                           "as captured, reported as a suspect. 0: max_correction_noise_ratio x the larger of the "
+                           "noise level and the noise correction (DenoiseReport); inf: no bound.")
             .def_readwrite("max_correction_noise_ratio", &DenoiseOptions::max_correction_noise_ratio,
-                           "The default max_correction in units of the measured noise level.")
+                           "The default max_correction in units of the larger of the report's noise_level and "
+                           "noise_correction.")
             .def_readwrite("threads", &DenoiseOptions::threads,
                            "threads across frames and markers (0: all cores); the result does not depend on it")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "DenoiseOptions",
-                                   {"kernel", "half_width_s", "cutoff_hz", "reject_spikes", "spike_z", "max_correction"});
+                                   {"kernel", "half_width_s", "cutoff_hz", "cutoff_choice", "reject_spikes", "spike_z",
+                                    "max_correction"});
             });
     py::enum_<SuspectKind>(m, "SuspectKind", "Why a run of samples was left as captured.")
             .value("LARGE_CORRECTION", SuspectKind::kLargeCorrection,
@@ -74,20 +83,26 @@ void bind_denoising(py::module_& m) {
             .def_readonly("kernel", &DenoiseReport::kernel)
             .def_readonly("half_width_frames", &DenoiseReport::half_width_frames)
             .def_readonly("iterations", &DenoiseReport::iterations, "Rounds actually used.")
-            .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz)
+            .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz, "The cutoff used (butterworth kernels), Hz.")
+            .def_readonly("d_noise", &DenoiseReport::d_noise,
+                          "Noise of the first round's local deformation d per coordinate (take units), from its "
+                          "median 3-D second difference.")
             .def_readonly("filtered", &DenoiseReport::filtered)
             .def_readonly("unfiltered", &DenoiseReport::unfiltered)
             .def_readonly("spikes_removed", &DenoiseReport::spikes_removed)
             .def_readonly("spikes", &DenoiseReport::spikes)
             .def_readonly("noise_level", &DenoiseReport::noise_level,
                           "Median 3-D second difference of the captured samples (take units).")
+            .def_readonly("noise_correction", &DenoiseReport::noise_correction,
+                          "The largest correction removing noise of d_noise makes with this filter: 5.54 standard "
+                          "deviations of it (take units).")
             .def_readonly("max_correction", &DenoiseReport::max_correction, "The bound applied (take units).")
             .def_readonly("suspect_samples", &DenoiseReport::suspect_samples, "Samples left as captured.")
             .def_readonly("suspects", &DenoiseReport::suspects)
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "DenoiseReport",
-                                   {"kernel", "half_width_frames", "filtered", "unfiltered", "spikes_removed",
-                                    "suspect_samples"});
+                                   {"kernel", "half_width_frames", "cutoff_hz", "filtered", "unfiltered",
+                                    "spikes_removed", "suspect_samples"});
             });
     py::class_<DenoiseResult>(m, "DenoiseResult")
             .def_readonly("take", &DenoiseResult::take)

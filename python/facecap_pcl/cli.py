@@ -187,7 +187,8 @@ def print_clean_summary(take, result, out=None) -> None:
               f"themselves, where their error is not bounded: {top}; --max-gap limits the gaps filled")
     if rep.denoised:
         dn = rep.denoise
-        p(f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, cutoff {dn.cutoff_hz:.2f} Hz), "
+        cutoff = f"cutoff {dn.cutoff_hz:.2f} Hz" if dn.cutoff_hz > 0 else "no cutoff lowers the error: d kept"
+        p(f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, {cutoff}), "
           f"{dn.spikes_removed} spikes removed, {dn.unfiltered} kept (no neighbors)")
         if dn.suspect_samples:
             p(f"           {dn.suspect_samples} samples left as captured in {len(dn.suspects)} suspect runs: their "

@@ -37,6 +37,14 @@ double rms(const Take& a, const Take& truth) {
     return std::sqrt(s / static_cast<double>(n));
 }
 
+// How many samples of `a` lie farther than `distance` from those of `b`.
+std::size_t samples_moved_more_than(const Take& a, const Take& b, double distance) {
+    std::size_t n = 0;
+    for (std::size_t f = 0; f < a.num_frames(); ++f)
+        for (std::size_t m = 0; m < a.num_markers(); ++m) n += (a.at(f, m) - b.at(f, m)).norm() > distance;
+    return n;
+}
+
 class Kernels : public ::testing::TestWithParam<const char*> {};
 
 TEST_P(Kernels, RigidMotionKeepsTheShape) {
@@ -371,16 +379,56 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
     for (std::size_t f = 0; f < take.num_frames(); ++f)
         for (std::size_t m = 0; m < take.num_markers(); ++m) worst = std::max(worst, (r.take.at(f, m) - take.at(f, m)).norm());
     EXPECT_LE(worst, r.report.max_correction);
-    // Without the bound, the same take is changed by far more than its noise.
+    // The cutoff chosen from the noise filters the take's real motion hardly
+    // at all: even without the bound, almost no sample would move by more
+    // than the noise, so that few are suspects.
+    EXPECT_LT(r.report.suspect_samples, take.num_frames() * take.num_markers() / 500);
     DenoiseOptions unbounded;
     unbounded.max_correction = std::numeric_limits<double>::infinity();
-    const DenoiseResult u = denoise(take, nullptr, unbounded);
+    EXPECT_LT(samples_moved_more_than(denoise(take, nullptr, unbounded).take, take, r.report.noise_level),
+              take.num_frames() * take.num_markers() / 500);
+    // The mean window's fixed cutoff, unbounded, changes the same take by far
+    // more than its noise, and most samples by more than it: it filters the
+    // face's motion.
+    DenoiseOptions fixed = unbounded;
+    fixed.cutoff_choice = CutoffChoice::kMeanWindow;
+    const DenoiseResult u = denoise(take, nullptr, fixed);
     EXPECT_TRUE(u.report.suspects.empty());
-    double unbounded_worst = 0.0;
-    for (std::size_t f = 0; f < take.num_frames(); ++f)
-        for (std::size_t m = 0; m < take.num_markers(); ++m)
-            unbounded_worst = std::max(unbounded_worst, (u.take.at(f, m) - take.at(f, m)).norm());
-    EXPECT_GT(unbounded_worst, 10.0 * r.report.noise_level);
+    EXPECT_GT(samples_moved_more_than(u.take, take, 10.0 * r.report.noise_level), 0u);
+    EXPECT_GT(samples_moved_more_than(u.take, take, r.report.noise_level), take.num_frames() * take.num_markers() / 2);
+}
+
+// Noise added to a real take: the cutoff chosen from the take's own noise
+// removes it better than the mean window's fixed cutoff (both error and
+// shape), measures that noise, and drops as the noise grows.
+TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
+    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    auto noisy_by = [&](double sigma) {
+        Take t = truth;
+        std::mt19937 gen(17);
+        std::normal_distribution<double> n(0.0, sigma);
+        for (double& v : t.positions()) v += n(gen);
+        return t;
+    };
+    const Take noisy = noisy_by(1.0);
+    DenoiseOptions fixed;
+    fixed.cutoff_choice = CutoffChoice::kMeanWindow;
+    const DenoiseResult chosen = denoise(noisy, &mesh), reference = denoise(noisy, &mesh, fixed);
+    EXPECT_LT(rms(chosen.take, truth), rms(reference.take, truth) - 0.02);
+    EXPECT_LT(edge_rms(chosen.take, truth, mesh), edge_rms(reference.take, truth, mesh));
+    EXPECT_LT(rms(chosen.take, truth), 0.45 * rms(noisy, truth));
+    // d's noise: the sample's own, partly followed by its estimate (the marker is in its neighbours' frames).
+    EXPECT_GT(chosen.report.d_noise, 0.7);
+    EXPECT_LT(chosen.report.d_noise, 1.2);
+    EXPECT_GT(chosen.report.cutoff_hz, 0.5);
+    EXPECT_LT(chosen.report.cutoff_hz, reference.report.cutoff_hz);
+    // The correction that noise explains bounds it, not the noise level alone.
+    EXPECT_GT(chosen.report.max_correction, chosen.report.noise_level);
+    EXPECT_EQ(chosen.report.max_correction, chosen.report.noise_correction);
+    EXPECT_LT(chosen.report.suspect_samples, truth.num_frames() * truth.num_markers() / 1000);
+    const DenoiseResult quieter = denoise(noisy_by(0.1), &mesh);
+    EXPECT_GT(quieter.report.cutoff_hz, chosen.report.cutoff_hz);
 }
 
 // A correction beyond max_correction leaves the sample as captured and is

@@ -225,7 +225,28 @@ def test_denoise_halves_noise_on_real_data(nose, nose_mesh):
     # Every sample is filtered but the suspects, which stay as captured.
     unfiltered = (r.take.flags & fc.FILTERED) == 0
     assert unfiltered.sum() == r.report.suspect_samples < 0.002 * unfiltered.size
-    assert r.report.max_correction == r.report.noise_level > 0
+    # The bound lets the filter remove the noise it measured: the correction that noise explains.
+    assert r.report.max_correction == r.report.noise_correction > r.report.noise_level > 0
+
+
+def test_denoise_cutoff_follows_the_noise(nose, nose_mesh):
+    """The cutoff chosen from the noise: none on the clean take (d is left as
+    it is or hardly filtered), lower as more noise is added, and on heavy noise
+    no worse than the mean window's fixed cutoff."""
+    rng = np.random.default_rng(4)
+    cutoffs, errors = [], []
+    rms = lambda t: np.sqrt(np.mean(np.sum((t.positions - nose.positions) ** 2, axis=2)))  # noqa: E731
+    for sigma in (0.0, 0.1, 0.5, 1.5):
+        noisy = nose.copy()
+        noisy.positions[:] = nose.positions + rng.normal(scale=sigma, size=nose.positions.shape)
+        r = fc.denoise(noisy, nose_mesh)
+        cutoffs.append(r.report.cutoff_hz or nose.rate / 2)
+        errors.append(rms(r.take))
+        if sigma:
+            fixed = fc.denoise(noisy, nose_mesh, fc.DenoiseOptions(cutoff_choice=fc.CutoffChoice.MEAN_WINDOW))
+            assert rms(r.take) < rms(fixed.take), sigma
+    assert cutoffs == sorted(cutoffs, reverse=True) and cutoffs[0] > 3 * cutoffs[-1]
+    assert errors[0] < 0.05
 
 
 def test_denoise_commutes_with_rigid_motion(nose, nose_mesh):

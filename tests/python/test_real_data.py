@@ -57,6 +57,9 @@ def test_every_real_take_cleans_and_does_no_harm(shared_real, path):
         assert m.reason and np.array_equal(np.isnan(r.take.positions[:, take.marker_index(m.name)]),
                                            np.isnan(take.positions[:, take.marker_index(m.name)]))
     body = "/body/" in path
+    # A suspect is something to look at: on a face take, few samples are.
+    if not body:
+        assert rep.denoise.suspect_samples <= 0.002 * captured.sum(), rep.denoise.suspects[:5]
     assert any("do not look like a face" in w for w in rep.warnings) == body
 
 

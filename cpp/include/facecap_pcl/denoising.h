@@ -11,6 +11,20 @@
 
 namespace facecap_pcl {
 
+/// How the butterworth kernel's cutoff is chosen where cutoff_hz is 0.
+enum class CutoffChoice {
+    /// The cutoff with the least expected error for the take's own noise:
+    /// Stein's unbiased risk estimate of the filtered d, with the noise of d
+    /// measured from its second differences (DenoiseReport::d_noise), over
+    /// the candidates from 0.5 Hz to 0.45 * rate and no filter at all. A
+    /// clean take is hardly filtered, if at all (its real motion stays), a
+    /// noisy one more.
+    kFromNoise,
+    /// The -3 dB cutoff of the mean window, 0.443 * rate / (2k + 1), so that
+    /// the kernels compare at one cutoff.
+    kMeanWindow,
+};
+
 /// Options for denoise.
 struct DenoiseOptions {
     /// How the local deformation d = p - p^ (Eq. 4) is smoothed over time:
@@ -22,9 +36,10 @@ struct DenoiseOptions {
     /// Half-width of the mean / gaussian / savgol window in seconds (the
     /// paper's k = 5 frames at 120 Hz). Gaussian: sigma = half-width / 2.
     double half_width_s = 5.0 / 120.0;
-    /// Cutoff of the butterworth kernels in Hz; 0: the -3 dB cutoff of the
-    /// mean window, 0.443 * rate / (2k + 1), so that the two compare fairly.
+    /// Cutoff of the butterworth kernels in Hz; 0: chosen by cutoff_choice
+    /// ("butterworth_global" always takes the mean window's).
     double cutoff_hz = 0.0;
+    CutoffChoice cutoff_choice = CutoffChoice::kFromNoise;
     int butterworth_order = 2;  ///< even, 2..8
     int savgol_order = 2;       ///< polynomial degree of "savgol"
     /// Rounds of p <- p^(p) + S(p_captured - p^(p)): the neighbors' estimate
@@ -67,11 +82,13 @@ struct DenoiseOptions {
     double spike_min = 0.12;
     /// No captured sample is moved by more than this (take units) by the
     /// smoothing; a sample whose correction would be larger is left as
-    /// captured and reported as a suspect. 0: the measured noise level
-    /// (DenoiseReport::noise_level) times max_correction_noise_ratio, so
-    /// that a clean take changes by less than its own noise; infinity:
-    /// no bound. Spikes are not bound by it (their repair is checked
-    /// against the marker's own trajectory instead).
+    /// captured and reported as a suspect. 0: max_correction_noise_ratio
+    /// times the larger of the measured noise level
+    /// (DenoiseReport::noise_level) and the correction that removing the
+    /// measured noise of d takes (DenoiseReport::noise_correction): a clean
+    /// take changes by less than its own noise, and a noisy one loses its
+    /// noise, however large; infinity: no bound. Spikes are not bound by it
+    /// (their repair is checked against the marker's own trajectory instead).
     double max_correction = 0.0;
     double max_correction_noise_ratio = 1.0;
     /// Threads (OpenMP, across frames and markers); 0: as many as the machine
@@ -106,7 +123,14 @@ struct DenoiseReport {
     std::string kernel;
     int half_width_frames = 0;
     int iterations = 0;  ///< rounds actually used (see DenoiseOptions::iterations)
+    /// The cutoff used (butterworth kernels); 0 where CutoffChoice::kFromNoise
+    /// found that no filter lowers the expected error of d (a clean take: d
+    /// is left as it is, but for its spikes).
     double cutoff_hz = 0.0;
+    /// The noise of the first round's d per coordinate (take units), from
+    /// its median 3-D second difference: it chooses the cutoff
+    /// (CutoffChoice::kFromNoise) and sets noise_correction.
+    double d_noise = 0.0;
     std::size_t filtered = 0;    ///< samples changed by the filter
     std::size_t unfiltered = 0;  ///< present samples with no usable neighbors (kept)
     std::size_t spikes_removed = 0;
@@ -114,6 +138,10 @@ struct DenoiseReport {
     /// The take's noise level: the median, over its captured samples, of
     /// the 3-D second difference |p(f-1) - 2 p(f) + p(f+1)| (take units).
     double noise_level = 0.0;
+    /// The largest correction that removing noise of d_noise makes with
+    /// this filter, 5.54 standard deviations of it (a 3-D norm Gaussian
+    /// noise exceeds once in a million samples), take units.
+    double noise_correction = 0.0;
     double max_correction = 0.0;  ///< the bound that was applied (take units)
     std::size_t suspect_samples = 0;  ///< samples left as captured (all suspects)
     std::vector<Suspect> suspects;    ///< in marker, then frame order
