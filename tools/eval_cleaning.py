@@ -392,6 +392,11 @@ def denoise_variants(cutoff_hz: float) -> List[Tuple[str, Optional["fc.DenoiseOp
     ]
 
 
+def mean_window_cutoff(rate: float, half_width_frames: int) -> float:
+    """The -3 dB cutoff of the mean window of half-width k (CutoffChoice.MEAN_WINDOW)."""
+    return 0.443 * rate / (2 * half_width_frames + 1)
+
+
 def run_denoise(noisy, mesh, opts):
     t0 = time.perf_counter()
     res = fc.denoise(noisy, mesh, opts)
@@ -408,13 +413,17 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         ours, dt_ours = run_denoise(noisy, mesh, fc.DenoiseOptions())
         cutoff = ours.report.cutoff_hz
         cutoffs[name] = cutoff
+        # The error spectrum is split at one cutoff for every variant and
+        # every version of our filter, whose own cutoff follows the noise:
+        # the mean window's, which the window kernels share.
+        split = mean_window_cutoff(take.rate, ours.report.half_width_frames)
         res = {}
         for label, opts in denoise_variants(cutoff):
             if opts is None:
                 p = noisy.positions
                 res[label] = dict(rms=rms_error(p, take.positions), edge=edge_distortion(p, take.positions, edges),
                                   recall=None, precision=None, n_det=None, time=0.0, cutoff=None,
-                                  hf=error_above(p, take.positions, take.rate, cutoff))
+                                  hf=error_above(p, take.positions, take.rate, split))
                 continue
             if label.startswith("ours"):
                 r, dt = ours, dt_ours
@@ -424,7 +433,7 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
             rec, prec, n_det = spike_scores(take, r.report, mask)
             res[label] = dict(rms=rms_error(p, take.positions), edge=edge_distortion(p, take.positions, edges),
                               recall=rec, precision=prec, n_det=n_det, time=dt, cutoff=r.report.cutoff_hz,
-                              n_spikes=int(mask.sum()), hf=error_above(p, take.positions, take.rate, cutoff))
+                              n_spikes=int(mask.sum()), hf=error_above(p, take.positions, take.rate, split))
         summary[name] = res
 
     labels = [v[0] for v in denoise_variants(0.0)]
@@ -483,7 +492,8 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         "sqrt(mean over samples of the squared 3-D error); edge distortion = RMS over frames and mesh edges "
         "of (edge length − the original's edge length); spike recall/precision = flagged (marker, frame) "
         "samples in `report.spikes` against the injected spike mask; error energy above cutoff = share of the "
-        "error's temporal spectrum (per marker and axis) above our cutoff, i.e. noise the filter let through. The global low-pass "
+        "error's temporal spectrum (per marker and axis) above the mean window's cutoff (the one the window kernels "
+        "share; ours chooses its own from the take's noise), i.e. noise a filter let through. The global low-pass "
         f"`butterworth_global` runs at the cutoff our filter reported (`report.cutoff_hz`: {cut_txt}). "
         "The marker mesh of every section is `MarkerMesh.from_take` of the clean take (its first frame).",
         "",
