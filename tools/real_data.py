@@ -74,6 +74,7 @@ def clean_summary(take: "fc.Take") -> Dict[str, Any]:
         unfilled_by_reason=reasons, spikes=int(rep.denoise.spikes_removed), swaps=len(rep.label.swaps),
         suspects=len(rep.denoise.suspects), suspect_samples=int(rep.denoise.suspect_samples),
         noise_level=noise, max_correction=float(rep.denoise.max_correction), units=take.units,
+        cutoff_hz=float(rep.denoise.cutoff_hz),
         largest_change=float(moved.max()) if moved.size else 0.0,
         over_noise=int((moved > noise).sum()), captured=int(captured.sum()),
         deleted_captured=int((~np.isfinite(change)).sum()))
@@ -200,8 +201,11 @@ def section_clean(rows) -> List[str]:
 def section_harm(rows) -> List[str]:
     out = ["## 2. First, do no harm", "",
            "How far the default clean moves the take's captured samples. *Noise level*: the median 3-D second "
-           "difference of the captured samples (`DenoiseReport.noise_level`), which is also the default bound "
-           "on a correction (`DenoiseOptions.max_correction`); a larger correction leaves the sample as captured "
+           "difference of the captured samples (`DenoiseReport.noise_level`). *Cutoff*: the Butterworth cutoff "
+           "the take's own noise chose (`DenoiseReport.cutoff_hz`; none: no filter lowers the expected error, "
+           "and d is left as it is). The default bound on a correction (`DenoiseOptions.max_correction`) is the "
+           "larger of the noise level and the correction that removing the measured noise takes "
+           "(`DenoiseReport.noise_correction`); a larger correction leaves the sample as captured "
            "and is reported as a suspect. Spikes (short excursions that come back) are taken out and refilled; "
            "*removed* counts captured samples a spike repair could not refill.", ""]
     table = []
@@ -209,10 +213,13 @@ def section_harm(rows) -> List[str]:
         if "clean" not in r:
             continue
         c = r["clean"]
-        table.append([r["name"], f"{c['noise_level']:.4f}", f"{c['largest_change']:.4f}",
+        cutoff = f"{c['cutoff_hz']:.2f}" if c["cutoff_hz"] > 0 else "none"
+        table.append([r["name"], f"{c['noise_level']:.4f}", cutoff, f"{c['max_correction']:.4f}",
+                      f"{c['largest_change']:.4f}",
                       f"{c['over_noise']} of {c['captured']}", str(c["spikes"]), f"{c['suspects']} ({c['suspect_samples']} samples)",
                       str(c["deleted_captured"])])
-    out += [ev.md_table(["take", "noise level (mm)", "largest change (mm)", "samples changed by more than the noise level",
+    out += [ev.md_table(["take", "noise level (mm)", "cutoff (Hz)", "bound (mm)", "largest change (mm)",
+                         "samples changed by more than the noise level",
                          "spikes repaired", "suspects left as captured", "removed"], table), ""]
     return out
 
