@@ -172,10 +172,16 @@ bool side_median(const double* dc, std::size_t nf, std::size_t from, int step, s
         for (int c = 0; c < 3; ++c) v[static_cast<std::size_t>(c)].push_back(dc[3 * g + static_cast<std::size_t>(c)]);
     }
     if (v[0].empty()) return false;
+    // The true median (the mean of the middle two for an even count): it
+    // changes sign with the axis, so that the verdict does not depend on the
+    // sign the canonical axes come with; the upper of the two would not.
     for (int c = 0; c < 3; ++c) {
         std::vector<double>& x = v[static_cast<std::size_t>(c)];
-        std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2), x.end());
-        (*out)(c) = x[x.size() / 2];
+        const auto mid = x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2);
+        std::nth_element(x.begin(), mid, x.end());
+        double m = *mid;
+        if (x.size() % 2 == 0) m = 0.5 * (m + *std::max_element(x.begin(), mid));
+        (*out)(c) = m;
     }
     return true;
 }
