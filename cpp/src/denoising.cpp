@@ -134,6 +134,14 @@ __attribute__((target_clones("avx2", "default"))) void window_medians(const doub
     }
 }
 
+// The upper median of the 3-D second differences in `jitter` (0 for none),
+// the noise estimators' statistic; reorders `jitter`.
+double upper_median(std::vector<float>& jitter) {
+    if (jitter.empty()) return 0.0;
+    std::nth_element(jitter.begin(), jitter.begin() + static_cast<std::ptrdiff_t>(jitter.size() / 2), jitter.end());
+    return static_cast<double>(jitter[jitter.size() / 2]);
+}
+
 // The noise level of the take's captured samples (not filled ones) of the
 // take columns `cols`: the median 3-D second difference, from at most about
 // kNoiseSamples triples of frames spread over the take. A rigid motion of
@@ -153,9 +161,7 @@ double measure_noise_level(const Take& take, const std::vector<int>& cols) {
             if (!captured(f - 1, m) || !captured(f, m) || !captured(f + 1, m)) continue;
             jitter.push_back(static_cast<float>((take.at(f - 1, m) - 2.0 * take.at(f, m) + take.at(f + 1, m)).norm()));
         }
-    if (jitter.empty()) return 0.0;
-    std::nth_element(jitter.begin(), jitter.begin() + static_cast<std::ptrdiff_t>(jitter.size() / 2), jitter.end());
-    return static_cast<double>(jitter[jitter.size() / 2]);
+    return upper_median(jitter);
 }
 
 // The per-axis median of d (dc: 3 axes per frame, NaN where missing) over
@@ -432,9 +438,7 @@ double series_noise_sigma(const std::vector<double>& x, std::size_t len, std::si
             if (std::isfinite(sq)) jitter.push_back(static_cast<float>(std::sqrt(sq)));
         }
     }
-    if (jitter.empty()) return 0.0;
-    std::nth_element(jitter.begin(), jitter.begin() + static_cast<std::ptrdiff_t>(jitter.size() / 2), jitter.end());
-    return static_cast<double>(jitter[jitter.size() / 2]) / kSecondDifferenceMedian;
+    return upper_median(jitter) / kSecondDifferenceMedian;
 }
 
 // What a smoother does to white noise of unit variance, away from a run's

@@ -29,7 +29,7 @@ enum Estimator : int {
     kNeutral,         // the neutral-reference local estimate (Eq. 3, fit frames, residual weights)
     kLocalPca,        // PCA on local coordinates (Park & Hodgins 2006)
     kGlobalPcaHead,   // PCA of the whole marker set in the head's frame
-    kGlobalPcaPlain,  // the same in the lab's frame (Gløersen & Federolf 2016)
+    kGlobalPcaPlain,  // the same on the frames as they are (Gløersen & Federolf 2016), in the reference pose's axes
     kRigidCarry,      // the mesh neighbours carry the gap's end samples rigidly
     kTemporal,        // cubic Hermite interpolation between the gap's ends
     kDonorPattern,    // the donor of steadiest offset carries them by translation
@@ -144,8 +144,8 @@ struct BlendGap {
     bool has0 = false, has1 = false;
     long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
     Mix weight = only(kNeutral);  // by Estimator
-    // "local": the calibration the weights come from (cross_validated_weights).
-    bool calibrated = false;
+    // "local": the calibration the weights come from (cross_validated_weights;
+    // NaN for the other methods).
     ErrorMoments moments = ErrorMoments::Constant(std::numeric_limits<double>::quiet_NaN());
     double trust = 0.0;
 
@@ -392,14 +392,17 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         const bool share = w[kNeutral] > 0.0 && w[kLocalPca] > 0.0 && pca && pred.method() == FrameMethod::kFit;
         // The global PCAs see the frame's captured markers only, as their
         // calibration did: a filled one would pass its error on to the whole set.
+        // Made once an estimate, for both.
         thread_local std::vector<double> captured_tls;
         std::vector<double>& captured = captured_tls;  // (one lookup of the thread's storage)
+        const double* captured_p = nullptr;
         auto captured_only = [&] {
+            if (captured_p) return captured_p;
             captured.assign(p, p + 3 * mm);
             for (std::size_t q = 0; q < mm; ++q)
                 if (!here[f * nm + cols[q]])
                     for (int c = 0; c < 3; ++c) captured[3 * q + c] = std::nan("");
-            return captured.data();
+            return captured_p = captured.data();
         };
         auto compute = [&](int k) {
             tried[k] = true;
@@ -413,7 +416,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         bool lost = false;
         for (int k = 0; k < kEstimators; ++k)
             if (w[k] > 0.0) compute(k), lost = lost || !ok[k];
-        if (lost && gap && gap->calibrated) {
+        if (lost && gap) {
             for (int k = 0; k < kEstimators; ++k)
                 if (!tried[k] && std::isfinite(gap->moments(k, k))) compute(k);
             Mix again;
@@ -473,10 +476,9 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             (*ok)[k] = false;
             if (!want[k]) continue;
             Eigen::Vector3d p;
-            const bool got_one = k == kNeutral ? fallback(&p)
-                                               : estimator_from_frame(static_cast<Estimator>(k), i, pos.data(), f, ends,
-                                                                      share ? &fits : nullptr, &p);
-            bool got = got_one;
+            bool got = k == kNeutral ? fallback(&p)
+                                     : estimator_from_frame(static_cast<Estimator>(k), i, pos.data(), f, ends,
+                                                            share ? &fits : nullptr, &p);
             if (!got && k != kNeutral && method == "local") got = fallback(&p);
             if (got) (*d)[k] = truth - p, (*ok)[k] = true;
         }
@@ -648,7 +650,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             // gaps; an estimator that cannot be checked there gets no weight.
             Mix w{};
             const std::array<SideMoments, 2> sides = simulated_errors(i, b.first, b.end, have, &cache);
-            if (cross_validated_weights(sides, have, eps, &w, &b.moments, &b.trust)) b.weight = w, b.calibrated = true;
+            if (cross_validated_weights(sides, have, eps, &w, &b.moments, &b.trust)) b.weight = w;
         }
         if (blend) {
             const Ends ends{b.e0, b.e1};
