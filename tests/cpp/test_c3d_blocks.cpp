@@ -200,6 +200,7 @@ struct Spec {
     float header_scale = -1.0f;                 // decides the analog format
     float rate = 120.0f;
     std::size_t analogs = 0, analog_sub = 0;    // ANALOG:USED, samples per frame
+    std::optional<float> analog_rate;           // ANALOG:RATE; default: rate x analog_sub
     std::string units = "mm";
     std::vector<std::string> angles;            // POINT:ANGLES
     bool vicon = false;                         // MANUFACTURER:COMPANY Vicon, TRIAL:ACTUAL_*_FIELD
@@ -224,7 +225,7 @@ std::string make_c3d(const Spec& s) {
     point.push_back(text("UNITS", {s.units}));
     if (!s.angles.empty()) point.push_back(text("ANGLES", s.angles));
     std::vector<Param> analog = {ints("USED", {static_cast<int>(s.analogs)}, true),
-                                 floats("RATE", {s.rate * static_cast<float>(s.analog_sub)}, true),
+                                 floats("RATE", {s.analog_rate.value_or(s.rate * static_cast<float>(s.analog_sub))}, true),
                                  floats("GEN_SCALE", {1.0f}, true)};
     if (s.analogs > 0) {
         analog.push_back(floats("SCALE", std::vector<float>(s.analogs, 0.5f)));
@@ -471,6 +472,33 @@ TEST(C3dBlocks, SkipsAnalogSamplesBetweenFrames) {
             EXPECT_DOUBLE_EQ(t.at(fr, 2).z(), f ? 702.0 : 5002 * 0.5) << name;
         }
     }
+}
+
+// EVaRT's way (c3d.org sample_11/evart.c3d): ANALOG:RATE 1000 with
+// POINT:RATE 60, and 17 analog samples per frame, which header words 3 and 10
+// both say. Stepping over floor(1000 / 60) = 16 would shift every frame by
+// the missing samples and read analog values as positions.
+TEST(C3dBlocks, AnalogRateNotAWholeMultipleStepsOverTheHeadersSamplesPerFrame) {
+    TempDir dir;
+    Spec s;
+    s.labels = {"A", "B", "C"};
+    s.frames = 120;
+    s.rate = 60.0f;
+    s.analogs = 3;
+    s.analog_sub = 17;
+    s.analog_rate = 1000.0f;
+    testing::write_text(dir.file("evart.c3d"), make_c3d(s));
+    const Take t = io::read_c3d(dir.file("evart.c3d"));
+    ASSERT_EQ(t.num_frames(), 120u);
+    for (std::size_t fr : {std::size_t{0}, std::size_t{1}, std::size_t{77}, std::size_t{119}}) {
+        EXPECT_DOUBLE_EQ(t.at(fr, 2).x(), 20.0 + 0.25 * fr);
+        EXPECT_DOUBLE_EQ(t.at(fr, 2).z(), 702.0);
+    }
+    ASSERT_FALSE(t.warnings().empty());
+    EXPECT_NE(t.warnings()[0].find("header's 17 analog samples per frame, not 16"), std::string::npos)
+            << t.warnings()[0];
+    // ezc3d's objects would step over 16: that path refuses instead.
+    EXPECT_THROW(io::read_c3d_objects(dir.file("evart.c3d")), FormatError);
 }
 
 TEST(C3dBlocks, ReadsPast65535FramesToTheEndOfTheFile) {

@@ -95,7 +95,8 @@ WARNING_KINDS = [
     ("labels for the", "labels beyond POINT:USED"),
     ("points without a label", "points without labels"),
     ("whole frames", "last frame short"),
-    ("ANALOG:", "analog parameters"),
+    ("not a whole multiple", "analog samples per frame from the header"),
+    ("C3D ANALOG:", "analog parameters"),
     ("POINT:UNITS '", "units cut short"),
     ("no POINT:UNITS", "no units (mm)"),
     ("model outputs", "computed points left out"),
@@ -116,15 +117,18 @@ def test_every_sample_reads_and_agrees_with_ezc3d(samples, capsys):
             refused.append(f"{name}: {e}")
             rows.append((name, "-", "-", "-", "-", "REFUSED", str(e).replace(str(path), "<file>")))
             continue
-        if diff:
-            differ.append(f"{name}: {diff}")
+        # Where ezc3d steps over fewer analog samples than the header's
+        # (test_evart_...), its frames are shifted and ours must differ.
+        if bool(diff) != ("analog samples per frame from the header" in warning_kinds(take)):
+            differ.append(f"{name}: {diff or 'agrees with a shifted ezc3d reading'}")
         rows.append((name, str(take.num_frames), str(take.num_markers), str(compared), str(renamed),
                      f"DIFFERS: {diff}" if diff else "agrees", ", ".join(warning_kinds(take))))
     head = ("file", "frames", "markers", "named once", "shared label", "with ezc3d", "warnings")
     widths = [max(len(r[k]) for r in rows + [head]) for k in range(6)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r[:6], widths)) + "  " + r[6] for r in [head] + rows]
     read = len(rows) - len(refused)
-    lines.append(f"{len(rows)} files: {read} read, {read - len(differ)} agree with ezc3d, {len(refused)} refused")
+    agree = sum(r[5] == "agrees" for r in rows)
+    lines.append(f"{len(rows)} files: {read} read, {agree} agree with ezc3d, {len(refused)} refused")
     with capsys.disabled():
         print("\n" + "\n".join(lines))
     assert len(rows) == 52
@@ -167,12 +171,28 @@ def test_frame_count_one_too_large_reads_the_whole_frames(samples):
     ]
 
 
-def test_analog_scale_shorter_than_its_channels_does_not_stop_the_points(samples):
-    take, compared, renamed, diff = compare_with_ezc3d(samples / "sample_11" / "evart.c3d")
-    assert (take.num_markers, compared, renamed, diff) == (22, 22, 0, "")
+def test_evart_analog_rate_not_a_whole_multiple_reads_smooth_trajectories(samples):
+    # ANALOG:RATE 1000 with POINT:RATE 60, and 17 analog samples per frame in
+    # header words 3 and 10. ezc3d steps over 16, so that its frame f starts
+    # 7 points late per frame: analog values near 2048 x POINT:SCALE (about
+    # 140 mm on all three axes) are read as positions, and markers jump by
+    # metres from frame to frame. A walk at 60 Hz moves a marker by well
+    # under 100 mm a frame.
+    path = samples / "sample_11" / "evart.c3d"
+    take, compared, renamed, diff = compare_with_ezc3d(path)
+    assert (take.num_markers, take.num_frames) == (22, 243)
+    assert diff != "", "ezc3d reads this file shifted; ours should not agree with it"
     assert take.warnings == [
-        "C3D ANALOG:SCALE has 24 values for 28 analog channels; the points are read (the analog samples are skipped)"
+        "ANALOG:RATE 1000 Hz is not a whole multiple of POINT:RATE 60 Hz; the frames are read with "
+        "the header's 17 analog samples per frame, not 16",
+        "C3D ANALOG:SCALE has 24 values for 28 analog channels; the points are read (the analog samples are skipped)",
     ]
+    steps = np.linalg.norm(np.diff(take.positions, axis=0), axis=-1)
+    assert np.nanmax(steps) < 100.0
+    theirs, _ = ezc3d_points(path)
+    assert np.nanmax(np.linalg.norm(np.diff(theirs, axis=0), axis=-1)) > 1000.0
+    # Frame 0 is where both readings start: they agree there.
+    np.testing.assert_allclose(take.positions[0], theirs[0], atol=1e-3)
 
 
 def test_units_cut_short_or_missing(samples):

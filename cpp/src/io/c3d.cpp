@@ -40,6 +40,7 @@
 #include <map>
 #include <memory>
 #include <set>
+#include <sstream>
 #include <stdexcept>
 #include <utility>
 
@@ -205,7 +206,26 @@ struct C3dFileCheck {
     // do). The points never need them (the blocks reader steps over the
     // analog samples), but ezc3d's objects index the lists by channel.
     std::string analog_misfit;
+    // The analog samples per frame the writer used, when they are not the
+    // count ezc3d derives (0 when they are): see writer_analog_samples.
+    std::uintmax_t analog_samples_per_frame = 0;
 };
+
+// ezc3d steps over floor(ANALOG:RATE / POINT:RATE) analog samples per
+// frame. When that ratio is not whole (EVaRT writes ANALOG:RATE 1000 with
+// POINT:RATE 60, and 17 samples per frame), the writer's count is in the
+// header: word 10, which word 3 confirms as channels x samples. Reading with
+// ezc3d's count there shifts every frame by the missing samples, so that
+// analog values are read as marker positions. Returns the header's count
+// when the ratio is not whole and the two header words agree on a count
+// other than ezc3d's, else 0.
+std::uintmax_t writer_analog_samples(const unsigned char* h, double ratio, std::uintmax_t channels,
+                                     std::uintmax_t ezc3d_count) {
+    const std::uintmax_t per_frame = word_le(h + 18), measurements = word_le(h + 4);
+    const bool whole = std::abs(ratio - std::round(ratio)) < 1e-6;
+    if (whole || channels == 0 || per_frame == 0 || per_frame == ezc3d_count) return 0;
+    return measurements == channels * per_frame ? per_frame : 0;
+}
 
 // Checks a C3D file before ezc3d reads it, so that a truncated or hostile
 // file is refused with a clear message instead of being read past its end or
@@ -295,6 +315,15 @@ C3dFileCheck check_c3d_file(const std::string& path) {
         if (ratio > 65535.0) bad("C3D ANALOG:RATE / POINT:RATE is over 65535");
         const bool shadow = prm.group_id("SHADOW") != 0;
         if (!(sub == 1 && shadow)) sub = static_cast<std::uintmax_t>(ratio);
+        out.analog_samples_per_frame = writer_analog_samples(h, ratio, analogs, sub);
+        if (out.analog_samples_per_frame != 0) {
+            std::ostringstream w;
+            w << "ANALOG:RATE " << analog_rate << " Hz is not a whole multiple of POINT:RATE " << point_rate
+              << " Hz; the frames are read with the header's " << out.analog_samples_per_frame
+              << " analog samples per frame, not " << sub;
+            out.warnings.push_back(w.str());
+            sub = out.analog_samples_per_frame;
+        }
     }
     std::uintmax_t first = word_le(h + 6), last = word_le(h + 8);
     if (first != 0) {
@@ -675,6 +704,10 @@ Take read_objects(const std::string& path, const C3dFileCheck& checked, bool com
     // ezc3d reads the analog samples too, indexing their parameters by channel.
     if (!checked.analog_misfit.empty())
         throw FormatError(path + ": cannot read C3D through ezc3d's objects: " + checked.analog_misfit);
+    if (checked.analog_samples_per_frame != 0)
+        throw FormatError(path + ": cannot read C3D through ezc3d's objects, which step over " +
+                          "floor(ANALOG:RATE / POINT:RATE) analog samples per frame instead of the header's " +
+                          std::to_string(checked.analog_samples_per_frame));
     std::unique_ptr<ezc3d::c3d> c3d;
     C3dFrameCount count;
     try {
@@ -807,7 +840,10 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
         offsets[i] = stride;
         stride += (scales.size() < i + 1 ? scales[0] : scales[i]) < 0 ? 16 : 8;
     }
-    stride += header.nbAnalogByFrame() * header.nbAnalogs() * (header.scaleFactor() < 0 ? 4 : 2);
+    const std::size_t analog_samples = checked.analog_samples_per_frame != 0
+                                               ? static_cast<std::size_t>(checked.analog_samples_per_frame)
+                                               : header.nbAnalogByFrame();
+    stride += analog_samples * header.nbAnalogs() * (header.scaleFactor() < 0 ? 4 : 2);
     // ezc3d starts at the header's data-start block (POINT:DATA_START is
     // only written, never read) and reads whole frames to its count or to
     // the end of the file, whichever comes first.
