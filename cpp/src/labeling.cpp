@@ -50,6 +50,37 @@ struct Proposal {
     int marker;  // mesh index
 };
 
+// Exchanges take columns ci and ck over frames first..last.
+void exchange_columns(Take& take, int ci, int ck, std::size_t first, std::size_t last) {
+    for (std::size_t f = first; f <= last; ++f) {
+        const Eigen::Vector3d tmp = take.at(f, ci);
+        take.at(f, ci) = take.at(f, ck);
+        take.at(f, ck) = tmp;
+    }
+}
+
+// Whether exchanging columns ci and ck over first..last (already done in
+// `take`) joins their trajectories to the frames around the run better than
+// the labels as captured did. A label swap breaks both trajectories where it
+// starts and ends, by about the distance between the markers; undoing it
+// mends those breaks. Where the trajectories run on unbroken into the run,
+// the neighbours' verdict was wrong (on a body, where the mesh joins limbs
+// that cross, such as two knees in a gait cycle), and undoing it would make
+// the breaks. With no captured frame on either side, there is nothing to
+// contradict the verdict.
+bool undo_joins_trajectories(const Take& take, int ci, int ck, std::size_t first, std::size_t last) {
+    double undone = 0.0, captured = 0.0;
+    auto join = [&](std::size_t in, std::size_t out) {
+        if (!take.present(in, ci) || !take.present(in, ck) || !take.present(out, ci) || !take.present(out, ck))
+            return;
+        undone += (take.at(in, ci) - take.at(out, ci)).norm() + (take.at(in, ck) - take.at(out, ck)).norm();
+        captured += (take.at(in, ck) - take.at(out, ci)).norm() + (take.at(in, ci) - take.at(out, ck)).norm();
+    };
+    if (first > 0) join(first, first - 1);
+    if (last + 1 < take.num_frames()) join(last, last + 1);
+    return undone <= captured;
+}
+
 // Undoes swaps: at a frame where markers i and k both sit far from their
 // neighbor estimates but each sits near the other's, exchange them.
 //
@@ -121,9 +152,7 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
                 const double kept = (xi - pi).norm() + (xk - pk).norm();
                 const double swap_i = (xk - pi).norm(), swap_k = (xi - pk).norm();
                 if (swap_i < thr && swap_k < thr && swap_i + swap_k < kept) {
-                    const Eigen::Vector3d tmp = take.at(f, cols[i]);
-                    take.at(f, cols[i]) = take.at(f, cols[k]);
-                    take.at(f, cols[k]) = tmp;
+                    exchange_columns(take, cols[i], cols[k], f, f);
                     for (int c = 0; c < 3; ++c) std::swap(pos[3 * i + c], pos[3 * k + c]);
                     swapped.insert(i);
                     swapped.insert(k);
@@ -177,7 +206,11 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
         while (s < frames.size()) {
             std::size_t e = s;
             while (e + 1 < frames.size() && frames[e + 1] == frames[e] + 1) ++e;
-            runs.push_back({mesh.names()[pair.first], mesh.names()[pair.second], frames[s], frames[e]});
+            const int ci = cols[static_cast<std::size_t>(pair.first)], ck = cols[static_cast<std::size_t>(pair.second)];
+            if (undo_joins_trajectories(take, ci, ck, frames[s], frames[e]))
+                runs.push_back({mesh.names()[pair.first], mesh.names()[pair.second], frames[s], frames[e]});
+            else
+                exchange_columns(take, ci, ck, frames[s], frames[e]);
             s = e + 1;
         }
     }

@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cstdlib>
+#include <filesystem>
 #include <map>
 #include <random>
 
@@ -85,6 +87,38 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
     EXPECT_EQ(r.report.swaps[0].first, 30u);
     EXPECT_EQ(r.report.swaps[0].last, 45u);
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-12);
+}
+
+// A body take (c3d.org sample_34, 4921 frames, 40 markers) whose two medial
+// knee markers pass within the swap threshold of each other's neighbour
+// estimates once a gait cycle: the mesh joins the two legs, and its verdict
+// there said "swapped" in 6 runs of 2-7 frames, where the captured
+// trajectories run on unbroken (steps of 4-25 mm a frame) and exchanging
+// them made breaks of 260 mm. A swap planted into the same take is undone.
+TEST(Labeling, SwapIsUndoneOnlyWhereItMendsBreaksInTheTrajectories) {
+    const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_34/AlbertoINT.c3d";
+    if (!std::filesystem::exists(path)) {
+        if (std::getenv("CI")) FAIL() << "CI run without " << path;
+        GTEST_SKIP() << path << " not present";
+    }
+    const Take captured = io::read(path);
+    const LabelResult kept = label(captured, nullptr, {});
+    EXPECT_TRUE(kept.report.swaps.empty());
+    EXPECT_EQ(testing::max_abs_diff(kept.take, captured.without_unlabeled()), 0.0);
+
+    Take planted = captured;
+    const std::size_t r = planted.marker_index("pRightKneeMedEpicondyle");
+    const std::size_t l = planted.marker_index("pLeftKneeMedEpicondyle");
+    for (std::size_t f = 1000; f <= 1010; ++f) {
+        const Eigen::Vector3d a = planted.at(f, r);
+        planted.at(f, r) = planted.at(f, l);
+        planted.at(f, l) = a;
+    }
+    const LabelResult undone = label(planted, nullptr, {});
+    ASSERT_EQ(undone.report.swaps.size(), 1u);
+    EXPECT_EQ(undone.report.swaps[0].first, 1000u);
+    EXPECT_EQ(undone.report.swaps[0].last, 1010u);
+    EXPECT_EQ(testing::max_abs_diff(undone.take, captured.without_unlabeled()), 0.0);
 }
 
 // The real Jaw take, in millimetres.
