@@ -19,6 +19,7 @@ import glob
 import json
 import os
 import time
+from dataclasses import dataclass, field
 from typing import Any, Dict, List, Sequence
 
 import numpy as np
@@ -30,24 +31,58 @@ from _docgen import REPO, command_line, core_build
 REAL = os.path.normpath(os.path.join(REPO, "..", "shared", "data", "real"))
 SAMPLES = os.path.normpath(os.path.join(REPO, "..", "shared", "data", "c3d-org-samples"))
 
-# The labs' takes, with what their files do not say (the OptiTrack exports
-# state neither rate nor units: metres per the source's README; the rate is
-# assumed).
+@dataclass(frozen=True)
+class Lab:
+    """One lab's takes: where they are, how to read them, and the prose of
+    docs/real-data.md's per-lab section that no measurement gives."""
+    name: str
+    pattern: str  # under ../shared/data/real
+    read: Dict[str, Any] = field(default_factory=dict)  # what the files do not say
+    needed: str = ""  # what reading and cleaning these files took
+    open_points: str = ""  # what the data leave open, whatever the code does
+    withheld: str = ""  # why no result of these takes is published ("": they are)
+
+
 LABS = [
-    ("AnimFace (Bournemouth), Maya export, 41 markers", "facial/animface_bournemouth/*.csv", {}),
-    ("FaceMoCap (Amiens), Vicon Nexus CSV", "facial/facemocap_static_vicon_csv/*.csv", {}),
-    ("OptiTrack, headerless CSV, 17 markers (rate assumed 120 Hz)", "facial/optitrack_17markers_hamin7/*.csv",
-     dict(rate=120.0, units="m")),
-    ("numediart (Mons), body C3D", "body/numediart_*.c3d", {}),
-    ("CMU, body C3D", "body/cmu_*.c3d", {}),
+    Lab("AnimFace (Bournemouth), Maya export, 41 markers", "facial/animface_bournemouth/*.csv",
+        needed="nothing beyond the method: these are the development takes (gap-free, 60 Hz), the ground truth "
+               "of docs/cleaning.md and docs/evaluation.md",
+        open_points="gap-free, so every gap measured here is cut into them"),
+    Lab("FaceMoCap (Amiens), Vicon Nexus CSV", "facial/facemocap_static_vicon_csv/*.csv",
+        needed="the Vicon Nexus CSV reader (empty fields are gaps, `Subject:label` names); 17-19 labels never "
+               "seen, or seen too rarely to place, are named and left out of the marker mesh; the reference pose "
+               "is built from partial frames, since no frame has every marker; edge gaps longer than "
+               "`max_edge_gap_s` are reported and left unfilled",
+        open_points="static (neutral) trials only: the dynamic FaceMoCap takes are not public",
+        withheld="the data's README asks the author's permission before any result is published; this script "
+                 "measures them all the same (`--include-withheld` writes them to a file of your choosing)"),
+    Lab("OptiTrack, headerless CSV, 17 markers (rate assumed 120 Hz)", "facial/optitrack_17markers_hamin7/*.csv",
+        read=dict(rate=120.0, units="m"),
+        needed="the headerless CSV path: generated names M1..M17 (or `--names`), with `--rate` and `--units m`, "
+               "which the error for a headerless file names",
+        open_points="the files state no frame rate (120 Hz is assumed, so the cutoffs in Hz scale with that "
+                    "guess) and no marker order, so no named template can be matched to them"),
+    Lab("numediart (Mons), body C3D", "body/numediart_*.c3d",
+        needed="a reference pose from partial frames (no frame has all 68 markers); the not-a-face warning; "
+               "fill estimators that need no mesh neighbours (a donor's pattern, a rigid carry by the markers "
+               "whose distance to the target varies least), since a body's mesh joins limbs that do not move "
+               "together",
+        open_points="a body, not a face: the local model is not made for it, and what the stages cannot check "
+                    "they leave as captured"),
+    Lab("CMU, body C3D", "body/cmu_*.c3d",
+        needed="the not-a-face warning; spikes only where the marker's own trajectory leaves and rejoins its "
+               "line (a repair once put a knee marker 626 mm away); the same neighbour-free fill estimators as "
+               "numediart's",
+        open_points="a body, not a face, and gap-free, so every gap measured here is cut into it"),
 ]
 
 
 def lab_takes() -> List[Dict[str, Any]]:
     out = []
-    for lab, pattern, kwargs in LABS:
-        for path in sorted(glob.glob(os.path.join(REAL, pattern))):
-            out.append(dict(lab=lab, path=path, name=os.path.basename(path), kwargs=kwargs))
+    for lab in LABS:
+        for path in sorted(glob.glob(os.path.join(REAL, lab.pattern))):
+            out.append(dict(lab=lab.name, path=path, name=os.path.basename(path), kwargs=lab.read,
+                            withheld=lab.withheld))
     return out
 
 
@@ -121,15 +156,15 @@ def c3d_org_samples() -> List[Dict[str, Any]]:
 
 
 def section_samples(samples) -> List[str]:
-    out = ["## 4. The c3d.org sample files, and what the face pipeline does with a body take", "",
+    out = ["## 5. The c3d.org sample files, and what the face pipeline does with a body take", "",
            "`fc.clean` with the defaults on every file of `../shared/data/c3d-org-samples/` (body, gait and sports "
            "captures from a dozen vendors) that has at least 4 markers in a frame. A body marker set is not a face: "
            "the clean says so in one warning line, and still runs every stage, which can only do what it can "
            "check. Its mesh joins markers across limbs that do not move rigidly together, so the neighbours' "
            "estimates are poor: the denoiser's corrections exceed the take's noise level almost everywhere, and "
            "those samples stay as captured (suspects); what it does change are the spikes that come back (a "
-           "marker's own trajectory leaves and rejoins its line) and label swaps between neighbours, each "
-           "reported. The largest changes below are those repairs.", ""]
+           "marker's own trajectory leaves and rejoins its line) and label swaps between neighbours whose undoing "
+           "mends a break in both trajectories, each reported. The largest changes below are those repairs.", ""]
     table = []
     for r in samples:
         if "clean" not in r:
@@ -153,7 +188,8 @@ def run(seeds: Sequence[int], quick: bool) -> List[Dict[str, Any]]:
         take = fc.read(t["path"], **t["kwargs"])
         if take.units != "mm":
             take = take.to_units("mm")
-        row = dict(lab=t["lab"], name=t["name"], frames=take.num_frames, markers=take.num_markers, rate=take.rate)
+        row = dict(lab=t["lab"], name=t["name"], frames=take.num_frames, markers=take.num_markers, rate=take.rate,
+                   withheld=t["withheld"])
         try:
             row["clean"] = clean_summary(take)
         except Exception as e:  # noqa: BLE001 - a take that fails is a row with its error
@@ -176,7 +212,7 @@ def f2(x: float) -> str:
 
 
 def section_clean(rows) -> List[str]:
-    out = ["## 1. Does every take clean?", "",
+    out = ["## 2. Does every take clean?", "",
            "`fc.clean(take)` with the default options, the take in mm. *Left out*: markers the reference pose "
            "cannot place (never present, or in fewer than `MarkerMeshOptions.min_present_frames` frames); the "
            "stages leave them as they are. *Still missing*: what the fill left, by reason.", ""]
@@ -199,7 +235,7 @@ def section_clean(rows) -> List[str]:
 
 
 def section_harm(rows) -> List[str]:
-    out = ["## 2. First, do no harm", "",
+    out = ["## 3. First, do no harm", "",
            "How far the default clean moves the take's captured samples. *Noise level*: the median 3-D second "
            "difference of the captured samples (`DenoiseReport.noise_level`). *Cutoff*: the Butterworth cutoff "
            "the take's own noise chose (`DenoiseReport.cutoff_hz`; none: no filter lowers the expected error, "
@@ -225,7 +261,7 @@ def section_harm(rows) -> List[str]:
 
 
 def section_fill(rows, seeds) -> List[str]:
-    out = ["## 3. Gap filling on every lab's data", "",
+    out = ["## 4. Gap filling on every lab's data", "",
            f"`facecap evaluate`'s random protocol (40 occlusions of 1-4 markers, 0.1-5 s, seeds {list(seeds)}) cut "
            "into each take's captured samples, so that the deleted samples have real ground truth; every fill "
            "method of `facecap evaluate` fills the damaged take. Per take and method: the mean 3-D error over "
@@ -260,17 +296,81 @@ def section_fill(rows, seeds) -> List[str]:
     return out
 
 
+def plural(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
+def lab_findings(rows) -> List[str]:
+    """What the measurements of `lab`'s takes leave to do: fills that lose,
+    samples left missing, suspects."""
+    found = []
+    for r in rows:
+        c, st = r.get("clean"), r.get("fill", {}).get("stats", {})
+        if c is None:
+            found.append(f"`{r['name']}` does not clean: {r.get('clean_error', '')}")
+            continue
+        if ev.OURS_FILL in st:
+            best = min((m for m in st if m != ev.OURS_FILL), key=lambda m: st[m]["mean_all"], default=None)
+            ours, theirs = st[ev.OURS_FILL]["mean_all"], st[best]["mean_all"] if best else np.inf
+            if best and not ours < theirs:
+                found.append(f"on `{r['name']}` the default fill loses to `{best}` "
+                             f"({f2(ours)} against {f2(theirs)} mm, section 4)")
+        if c["missing_after"]:
+            why = ", ".join(f"{n} as {k}" for k, n in sorted(c["unfilled_by_reason"].items()))
+            found.append(f"`{r['name']}` keeps {plural(c['missing_after'], 'sample')} missing ({why})")
+        if c["suspects"]:
+            found.append(f"`{r['name']}` has {plural(c['suspects'], 'suspect')} "
+                         f"({plural(c['suspect_samples'], 'sample')}) reported and left as captured")
+    return found
+
+
+def section_labs(rows) -> List[str]:
+    out = ["## 1. Per lab: what was needed, and what is still missing", "",
+           "What reading and cleaning each lab's files took, then what the measurements below leave to do.", ""]
+    for lab in LABS:
+        mine = [r for r in rows if r["lab"] == lab.name]
+        if not mine:
+            continue
+        out += [f"**{lab.name}** ({len(mine)} take{'s' if len(mine) != 1 else ''}).", "",
+                f"- Needed: {lab.needed}.", f"- Open, whatever the code does: {lab.open_points}."]
+        if any(r.get("withheld") for r in mine):
+            out += [f"- Results not shown: {lab.withheld}.", ""]
+            continue
+        found = lab_findings(mine)
+        out += [f"- Still missing: {'; '.join(found) if found else 'nothing these measurements show'}.", ""]
+    return out
+
+
+def withheld_note(rows) -> List[str]:
+    held = [r for r in rows if r.get("withheld")]
+    if not held:
+        return []
+    labs = sorted({r["lab"] for r in held})
+    return [f"Not shown: the {len(held)} takes of {', '.join(labs)} (section 1 says why); they are measured "
+            "the same way.", ""]
+
+
 def render(rows, samples, seeds, quick: bool) -> str:
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     lines = ["# Real captures from every lab", "",
              f"Generated by `{command_line()}` on {now}, build {core_build()}. The takes are those of "
              "`../shared/data/real/` (its README gives their sources and licenses); none is copied into this "
              "repository except the AnimFace takes (`data/animface/`).", ""]
-    lines += section_clean(rows) + section_harm(rows)
+    shown = [r for r in rows if not r.get("withheld")]
+    lines += section_labs(rows)
+    lines += section_clean(shown) + withheld_note(rows) + section_harm(shown)
     if not quick:
-        lines += section_fill(rows, seeds)
+        lines += section_fill(shown, seeds)
     lines += section_samples(samples)
     return "\n".join(lines) + "\n"
+
+
+def write_report(path: str, rows, samples, seeds, quick: bool) -> None:
+    """The page at `path`, and its numbers as JSON beside it."""
+    fc.write_text_atomic(path, render(rows, samples, seeds, quick))
+    fc.write_text_atomic(os.path.splitext(path)[0] + ".json",
+                         json.dumps(ev.to_jsonable(dict(takes=rows, c3d_org_samples=samples)), indent=1))
+    print(f"wrote {path}")
 
 
 def main() -> None:
@@ -278,15 +378,18 @@ def main() -> None:
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "real-data.md"))
     ap.add_argument("--seeds", type=int, default=3, help="random-gap draws per take")
     ap.add_argument("--quick", action="store_true", help="the clean and do-no-harm sections only")
+    ap.add_argument("--include-withheld", metavar="FILE",
+                    help="also write the page with every take, those whose results are not to be published "
+                         "included, to FILE (keep it out of the repository)")
     args = ap.parse_args()
     seeds = list(range(args.seeds))
     rows = run(seeds, args.quick)
     samples = c3d_org_samples()
-    text = render(rows, samples, seeds, args.quick)
-    fc.write_text_atomic(args.out, text)
-    fc.write_text_atomic(os.path.splitext(args.out)[0] + ".json",
-                         json.dumps(ev.to_jsonable(dict(takes=rows, c3d_org_samples=samples)), indent=1))
-    print(f"wrote {args.out}")
+    shown = [r if not r.get("withheld") else dict(lab=r["lab"], name=r["name"], withheld=r["withheld"])
+             for r in rows]
+    write_report(args.out, shown, samples, seeds, args.quick)
+    if args.include_withheld:
+        write_report(args.include_withheld, [dict(r, withheld="") for r in rows], samples, seeds, args.quick)
 
 
 if __name__ == "__main__":
