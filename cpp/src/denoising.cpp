@@ -197,6 +197,54 @@ inline Eigen::Vector3d d_at_frame(const double* dc, std::size_t f) {
     return Eigen::Vector3d(dc[3 * f], dc[3 * f + 1], dc[3 * f + 2]);
 }
 
+// The least-squares line through up to `count` consecutive present samples
+// of a trajectory from frame `from` on in direction `dir` (+1 or -1),
+// evaluated at frame `at`: where the marker's motion on that side carries
+// it. One sample gives itself.
+template <class Position>
+Eigen::Vector3d side_line_at(const Position& position, std::size_t nf, std::size_t from, int dir, std::size_t count,
+                             double at) {
+    Eigen::Vector3d sum_p = Eigen::Vector3d::Zero(), sum_tp = Eigen::Vector3d::Zero();
+    double n = 0.0, sum_t = 0.0, sum_tt = 0.0;
+    for (std::size_t k = 0, f = from; k < count && f < nf; ++k, f += static_cast<std::size_t>(dir)) {
+        const double* p = position(f);
+        if (!p) break;
+        const double t = static_cast<double>(f);
+        const Eigen::Map<const Eigen::Vector3d> x(p);
+        n += 1.0;
+        sum_t += t;
+        sum_tt += t * t;
+        sum_p += x;
+        sum_tp += t * x;
+    }
+    const double var = n * sum_tt - sum_t * sum_t;
+    if (n < 2.0 || !(var > 0.0)) return sum_p / n;
+    const Eigen::Vector3d slope = (n * sum_tp - sum_t * sum_p) / var;
+    return (sum_p - slope * sum_t) / n + slope * at;
+}
+
+// How far a marker's trajectory steps across the run [a, b] beyond what its
+// motion carries it: the distance, at the run's middle, between the lines
+// through its samples just before and just after the run (up to
+// kSideLineSamples each, so that one noisy sample does not decide). A spike on a moving
+// marker comes back onto the line of its motion (a step within the noise);
+// a trajectory that jumps onto another line keeps the jump.
+//
+// Eight samples a side average one sample's noise down about threefold and
+// span 67-133 ms at 60-120 Hz, over which a walking marker's path is still
+// nearly straight. With two a side, 3% of the 10 mm spikes planted into the
+// AnimFace takes with 1 mm noise (docs/cleaning.md) went unrepaired; with
+// eight, every one that was repaired before is.
+constexpr std::size_t kSideLineSamples = 8;
+
+template <class Position>
+double trajectory_step_across(const Position& position, std::size_t nf, std::size_t a, std::size_t b) {
+    const double middle = 0.5 * static_cast<double>(a + b);
+    return (side_line_at(position, nf, a - 1, -1, kSideLineSamples, middle) -
+            side_line_at(position, nf, b + 1, +1, kSideLineSamples, middle))
+            .norm();
+}
+
 // A run [a, b] of spike suspects inside the take comes back when d over it
 // leaves the line between d on either side (d0 before, d1 after: the medians
 // of up to `max_run` frames, so that one noisy sample does not decide) by
@@ -206,10 +254,13 @@ inline Eigen::Vector3d d_at_frame(const double* dc, std::size_t f) {
 // (`position(f)`: its sample, or null where missing) must leave the line
 // between its samples around the run by more than half of `limit` (d's
 // limit: the trajectory carries the noise of one sample where d carries its
-// neighbours' too).
+// neighbours' too), and, for the same reason as d, by more than it steps
+// across the run beyond its own motion (trajectory_step_across): a
+// trajectory that jumps onto another line (a label handed to another marker
+// in the file, a sustained move) stays within that step.
 template <class Position>
-bool run_returns_between_its_sides(const double* dc, const Position& position, std::size_t a, std::size_t b,
-                                   const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit) {
+bool run_returns_between_its_sides(const double* dc, const Position& position, std::size_t nf, std::size_t a,
+                                   std::size_t b, const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit) {
     const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
     const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
     double d_excursion = 0.0, p_excursion = 0.0;
@@ -220,7 +271,8 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
         if (const double* p = position(f))
             p_excursion = std::max(p_excursion, (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm());
     }
-    return (d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit;
+    return (d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit &&
+           p_excursion > trajectory_step_across(position, nf, a, b);
 }
 
 // A run [a, b] at the take's first or last frames, with one side only
@@ -229,17 +281,45 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
 // and the marker's own trajectory jump beyond `limit` from that side. A
 // closing eyelid makes a larger local deformation than its marker moves in
 // a frame, so its trajectory stays within the limit of the sample beside it.
+// A fast marker (an ankle in a stride, a club in a swing) can move farther
+// than the limit in those frames, but along its motion: where the sample
+// after `beyond` is present too, the trajectory must also leave the line
+// through the two by more than the limit.
 template <class Position>
-bool run_is_wild_at_take_end(const double* dc, const Position& position, std::size_t a, std::size_t b,
-                             std::size_t beyond, const Eigen::Vector3d& base_d, double limit) {
+bool run_is_wild_at_take_end(const double* dc, const Position& position, std::size_t nf, std::size_t a,
+                             std::size_t b, std::size_t beyond, const Eigen::Vector3d& base_d, double limit) {
     const Eigen::Vector3d base_p = Eigen::Map<const Eigen::Vector3d>(position(beyond));
+    const bool after = beyond > b;
+    const std::size_t next = after ? beyond + 1 : beyond - 1;  // beyond - 1 wraps past 0, caught below
+    const double* next_p = next < nf ? position(next) : nullptr;
+    const Eigen::Vector3d step = next_p ? Eigen::Vector3d(base_p - Eigen::Map<const Eigen::Vector3d>(next_p))
+                                        : Eigen::Vector3d::Zero();
     for (std::size_t f = a; f <= b; ++f) {
         const double* p = position(f);
-        if (!p || !std::isfinite(dc[3 * f]) || !((d_at_frame(dc, f) - base_d).norm() > limit) ||
-            !((Eigen::Map<const Eigen::Vector3d>(p) - base_p).norm() > limit))
-            return false;
+        if (!p || !std::isfinite(dc[3 * f]) || !((d_at_frame(dc, f) - base_d).norm() > limit)) return false;
+        const Eigen::Map<const Eigen::Vector3d> x(p);
+        const double frames_out = static_cast<double>(after ? beyond - f : f - beyond);
+        if (!((x - base_p).norm() > limit) || !((x - (base_p + frames_out * step)).norm() > limit)) return false;
     }
     return true;
+}
+
+// Of a run [a, b] that comes back (run_returns_between_its_sides), appends
+// to `kept` the frames where the marker's own trajectory is off the line
+// between its samples around the run by more than `off`, and those where it
+// has no sample. The neighbours' estimate can be off at the frames beside a
+// spike too (on a body, where they are poor); where the trajectory runs on
+// its line there, the sample is not part of the excursion.
+template <class Position>
+void keep_frames_off_the_line(const Position& position, std::size_t a, std::size_t b, double off,
+                              std::vector<std::size_t>& kept) {
+    const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
+    const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
+    for (std::size_t f = a; f <= b; ++f) {
+        const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
+        const double* p = position(f);
+        if (!p || (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm() > off) kept.push_back(f);
+    }
 }
 
 // Of one marker's spike suspects (`frames`, ascending), keeps those in a
@@ -262,12 +342,14 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
                 short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
         bool spike = false;
         if (has_before && has_after)
-            spike = run_returns_between_its_sides(dc, position, a, b, d0, d1, limit);
+            spike = run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit);
         else if (a == 0 && has_after)
-            spike = run_is_wild_at_take_end(dc, position, a, b, b + 1, d1, limit);
+            spike = run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit);
         else if (b + 1 == nf && has_before)
-            spike = run_is_wild_at_take_end(dc, position, a, b, a - 1, d0, limit);
-        if (spike)
+            spike = run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit);
+        if (spike && has_before && has_after)
+            keep_frames_off_the_line(position, a, b, 0.5 * limit, kept);
+        else if (spike)
             kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
                         frames.begin() + static_cast<std::ptrdiff_t>(end));
         q = end;

@@ -5,12 +5,15 @@
 #include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <limits>
 #include <random>
 
 #include "facecap_pcl/denoising.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
+#include "facecap_pcl/pipeline.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -401,6 +404,47 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
 // Noise added to a real take: the cutoff chosen from the take's own noise
 // removes it better than the mean window's fixed cutoff (both error and
 // shape), measures that noise, and drops as the noise grows.
+// Real body takes (c3d.org sample_26), cleaned with the defaults, where the
+// neighbours' estimates are poor and d strays on its own. In
+// Walking_Hybrid_2 the file hands the label L_THIGH_3#2 to another marker
+// 150 mm away at frame 511: a jump onto another line of motion, which does
+// not come back. In Capture0003 the left ankle is mid-stride in the first
+// frames, moving farther than the spike limit a frame, but along its
+// motion. Neither is a spike, and no captured sample there moves by more
+// than the bound; a spike planted into the same trajectory is still found.
+TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
+    const std::string dir = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_26/";
+    if (!std::filesystem::is_directory(dir)) {
+        if (std::getenv("CI")) FAIL() << "CI run without " << dir;
+        GTEST_SKIP() << dir << " not present";
+    }
+    struct Case {
+        const char* file;
+        const char* marker;
+        std::size_t first, last;
+    };
+    for (const Case& c : {Case{"Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511}, Case{"Capture0003.c3d", "l_ankle", 0, 2}}) {
+        SCOPED_TRACE(c.file);
+        const Take take = io::read(dir + c.file);
+        const std::size_t m = take.marker_index(c.marker);
+        const CleanResult r = clean(take);
+        const DenoiseReport& rep = r.report.denoise;
+        for (const Spike& s : rep.spikes)
+            if (s.marker == c.marker && s.frame >= c.first && s.frame <= c.last) ADD_FAILURE() << "spike at frame " << s.frame;
+        for (std::size_t f = c.first; f <= c.last; ++f) {
+            ASSERT_TRUE(take.present(f, m));
+            EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
+        }
+    }
+    Take planted = io::read(dir + "Walking_Hybrid_2.c3d");
+    const std::size_t m = planted.marker_index("L_THIGH_3#2");
+    ASSERT_TRUE(planted.present(300, m));
+    planted.at(300, m).x() += 60.0;
+    const DenoiseReport rep = clean(planted).report.denoise;
+    EXPECT_TRUE(std::any_of(rep.spikes.begin(), rep.spikes.end(),
+                            [](const Spike& s) { return s.marker == "L_THIGH_3#2" && s.frame == 300; }));
+}
+
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
     const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
