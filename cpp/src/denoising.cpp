@@ -255,12 +255,31 @@ double trajectory_step_across(const Position& position, std::size_t nf, std::siz
 // between its samples around the run by more than half of `limit` (d's
 // limit: the trajectory carries the noise of one sample where d carries its
 // neighbours' too), and, for the same reason as d, by more than it steps
-// across the run beyond its own motion (trajectory_step_across): a
-// trajectory that jumps onto another line (a label handed to another marker
-// in the file, a sustained move) stays within that step.
+// across the run beyond its own motion (trajectory_step_across) where that
+// step is a jump (beyond `usual_step`, usual_step_across): a trajectory that
+// jumps onto another line (a label handed to another marker in the file, a
+// sustained move) stays within that step.
+// The step across (trajectory_step_across) a marker's trajectory usually
+// makes at a single frame, beyond which a step is a jump: 3 times its median
+// over up to 2000 frames spread over the take, or 0 with fewer than 10. Fast
+// motion bends the side lines (a head turning at 3 Hz), and a step that the
+// marker's motion makes all the time is no jump; 3 medians are past the
+// 99.9th percentile of a 3-D Gaussian step's norm.
+template <class Position>
+double usual_step_across(const Position& position, std::size_t nf) {
+    std::vector<double> steps;
+    const std::size_t stride = std::max<std::size_t>(1, nf / 2000);
+    for (std::size_t f = 1; f + 1 < nf; f += stride)
+        if (position(f - 1) && position(f + 1)) steps.push_back(trajectory_step_across(position, nf, f, f));
+    if (steps.size() < 10) return 0.0;
+    std::nth_element(steps.begin(), steps.begin() + static_cast<std::ptrdiff_t>(steps.size() / 2), steps.end());
+    return 3.0 * steps[steps.size() / 2];
+}
+
 template <class Position>
 bool run_returns_between_its_sides(const double* dc, const Position& position, std::size_t nf, std::size_t a,
-                                   std::size_t b, const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit) {
+                                   std::size_t b, const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit,
+                                   double usual_step) {
     const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
     const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
     double d_excursion = 0.0, p_excursion = 0.0;
@@ -271,8 +290,9 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
         if (const double* p = position(f))
             p_excursion = std::max(p_excursion, (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm());
     }
-    return (d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit &&
-           p_excursion > trajectory_step_across(position, nf, a, b);
+    if (!((d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit)) return false;
+    const double step = trajectory_step_across(position, nf, a, b);
+    return !(step > p_excursion && step > usual_step);
 }
 
 // A run [a, b] at the take's first or last frames, with one side only
@@ -331,6 +351,7 @@ template <class Position>
 void keep_excursions_that_return(const double* dc, std::size_t nf, const Position& position, double limit,
                                  std::size_t max_run, std::vector<std::size_t>& frames) {
     std::vector<std::size_t> kept;
+    double usual_step = -1.0;  // usual_step_across, once a run needs it
     for (std::size_t q = 0; q < frames.size();) {
         std::size_t end = q + 1;
         while (end < frames.size() && frames[end] == frames[end - 1] + 1) ++end;
@@ -341,8 +362,10 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
         const bool has_after =
                 short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
         bool spike = false;
-        if (has_before && has_after)
-            spike = run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit);
+        if (has_before && has_after) {
+            if (!(usual_step >= 0.0)) usual_step = usual_step_across(position, nf);
+            spike = run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step);
+        }
         else if (a == 0 && has_after)
             spike = run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit);
         else if (b + 1 == nf && has_before)
