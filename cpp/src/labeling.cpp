@@ -66,15 +66,21 @@ void exchange_columns(Take& take, int ci, int ck, std::size_t first, std::size_t
 // mends those breaks. Where the trajectories run on unbroken into the run,
 // the neighbours' verdict was wrong (on a body, where the mesh joins limbs
 // that cross, such as two knees in a gait cycle), and undoing it would make
-// the breaks. With no captured frame on either side, there is nothing to
-// contradict the verdict.
+// the breaks. Each marker captured beside the run counts, so that one that
+// appears at the run's start (after a gap) does not hide the other's
+// unbroken trajectory. With neither captured on either side, there is
+// nothing to contradict the verdict.
 bool undo_joins_trajectories(const Take& take, int ci, int ck, std::size_t first, std::size_t last) {
     double undone = 0.0, captured = 0.0;
+    // Each marker's own join, where it is captured beside the run: its
+    // sample at `in` as undone (column c) and as captured (the other column).
     auto join = [&](std::size_t in, std::size_t out) {
-        if (!take.present(in, ci) || !take.present(in, ck) || !take.present(out, ci) || !take.present(out, ck))
-            return;
-        undone += (take.at(in, ci) - take.at(out, ci)).norm() + (take.at(in, ck) - take.at(out, ck)).norm();
-        captured += (take.at(in, ck) - take.at(out, ci)).norm() + (take.at(in, ci) - take.at(out, ck)).norm();
+        if (!take.present(in, ci) || !take.present(in, ck)) return;
+        for (const auto& [c, other] : {std::pair<int, int>{ci, ck}, std::pair<int, int>{ck, ci}}) {
+            if (!take.present(out, c)) continue;
+            undone += (take.at(in, c) - take.at(out, c)).norm();
+            captured += (take.at(in, other) - take.at(out, c)).norm();
+        }
     };
     if (first > 0) join(first, first - 1);
     if (last + 1 < take.num_frames()) join(last, last + 1);

@@ -121,6 +121,25 @@ TEST(Labeling, SwapIsUndoneOnlyWhereItMendsBreaksInTheTrajectories) {
     EXPECT_EQ(testing::max_abs_diff(undone.take, captured.without_unlabeled()), 0.0);
 }
 
+// numediart_03_rolling.c3d (a body take): LR_SK4 reappears at frame 2181
+// beside LR_SK3, whose trajectory runs on unbroken (steps of 2-3 mm), and the
+// neighbours said "swapped" from there to the take's end. Only LR_SK3 is
+// captured on both sides of that start, and exchanging them would break its
+// trajectory by 65 mm: the labels stay as captured.
+TEST(Labeling, AMarkerReappearingBesideAnotherDoesNotHideThatOnesUnbrokenTrajectory) {
+    const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/real/body/numediart_03_rolling.c3d";
+    if (!std::filesystem::exists(path)) {
+        if (std::getenv("CI")) FAIL() << "CI run without " << path;
+        GTEST_SKIP() << path << " not present";
+    }
+    const Take captured = io::read(path);
+    const std::size_t sk3 = captured.marker_index("LR_SK3"), sk4 = captured.marker_index("LR_SK4");
+    ASSERT_TRUE(captured.present(2180, sk3) && !captured.present(2180, sk4) && captured.present(2181, sk4));
+    const LabelResult r = label(captured, nullptr, {});
+    for (const SwapFix& s : r.report.swaps) ADD_FAILURE() << s.marker_a << " / " << s.marker_b << " " << s.first;
+    EXPECT_EQ(testing::max_abs_diff(r.take, captured.without_unlabeled()), 0.0);
+}
+
 // The real Jaw take, in millimetres.
 Take jaw_mm() { return io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm"); }
 
