@@ -8,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <limits>
+#include <numeric>
 #include <unordered_map>
 
 #include "detail/rotations.h"
@@ -217,14 +218,6 @@ int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out,
 
 namespace {
 
-// Frames of the take spread evenly, at most `max_frames` of them.
-std::vector<std::size_t> spread_frames(std::size_t nf, std::size_t max_frames) {
-    const std::size_t n = std::min(nf, std::max<std::size_t>(max_frames, 1));
-    std::vector<std::size_t> frames(n);
-    for (std::size_t q = 0; q < n; ++q) frames[q] = n == nf ? q : q * (nf - 1) / std::max<std::size_t>(n - 1, 1);
-    return frames;
-}
-
 // The variance of get(0), ..., get(n - 1) (two passes: the lab's offsets do not
 // enter the sums).
 template <class Get>
@@ -255,7 +248,10 @@ DonorRanking rank_donors(const Take& take, const std::vector<int>& cols, const M
                          std::size_t max_frames) {
     constexpr std::size_t kMinTogether = 10;
     const std::size_t nm = take.num_markers(), mm = cols.size();
-    const std::vector<std::size_t> frames = spread_frames(take.num_frames(), max_frames);
+    // The take's frames, evenly thinned as the PCAs thin theirs.
+    std::vector<std::size_t> frames(take.num_frames());
+    std::iota(frames.begin(), frames.end(), std::size_t{0});
+    frames = thin(frames, std::max<std::size_t>(max_frames, 1));
     DonorRanking out;
     out.by_offset.resize(mm);
     out.by_distance.resize(mm);
