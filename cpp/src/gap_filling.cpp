@@ -39,6 +39,11 @@ enum Estimator : int {
 // The estimators built on the gap's end samples (exact there: d = 0 at the
 // ends); the others depend on the frame alone.
 constexpr bool anchored(int k) { return k >= kRigidCarry; }
+// The estimators that take only the frame's captured markers (a fill passes
+// its error on); the others take the markers filled before as captured.
+constexpr bool sees_captured_only(int k) {
+    return k == kGlobalPcaHead || k == kGlobalPcaPlain || k == kDonorPattern || k == kRigidDonors;
+}
 using Mix = std::array<double, kEstimators>;
 Mix only(Estimator k) {
     Mix w{};
@@ -444,16 +449,27 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     using Counts = std::array<std::size_t, kEstimators>;
     // The thread's buffers for errors_at, looked up once a call (in a shared library each lookup is a call).
     struct ErrorBuffers {
-        std::vector<double> pos;
+        std::vector<double> pos, captured;
         LocalPredictor::NeighborFits fits;
     };
-    auto errors_at = [&](std::size_t f, int i, const Ends& ends, const Flags& want, Errors* d, Flags* ok) {
+    auto errors_at = [&](std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden,
+                         Errors* d, Flags* ok) {
         thread_local ErrorBuffers tls;
         ErrorBuffers& buf = tls;
         std::vector<double>& pos = buf.pos;
         gather_frame(take, cols, f, pos);
         const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
         for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+        // The estimators that see captured markers only (sees_captured_only)
+        // see the frame without the hidden ones; the others will have their
+        // fills, and see them as captured.
+        std::vector<double>& captured = buf.captured;
+        if (!hidden.empty()) {
+            captured = pos;
+            for (const int k : hidden)
+                for (int c = 0; c < 3; ++c) captured[3 * k + c] = std::nan("");
+        }
+        const double* const only_captured = hidden.empty() ? pos.data() : captured.data();
         // The neutral-reference estimate: estimator 0, and the fallback of the others.
         // With the local PCA wanted, computed first: it takes the rotations of
         // the neighborhoods from it (as in estimate()).
@@ -476,8 +492,9 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             (*ok)[k] = false;
             if (!want[k]) continue;
             Eigen::Vector3d p;
+            const double* seen = sees_captured_only(k) ? only_captured : pos.data();
             bool got = k == kNeutral ? fallback(&p)
-                                     : estimator_from_frame(static_cast<Estimator>(k), i, pos.data(), f, ends,
+                                     : estimator_from_frame(static_cast<Estimator>(k), i, seen, f, ends,
                                                             share ? &fits : nullptr, &p);
             if (!got && k != kNeutral && method == "local") got = fallback(&p);
             if (got) (*d)[k] = truth - p, (*ok)[k] = true;
@@ -501,6 +518,10 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     // (errors_at), so an entry computed for `all` serves any subset of them.
     struct WindowCache {
         Flags all;  // what each entry holds: the gap's estimators not anchored()
+        // The other markers the real gap lacks throughout (co_missing), taken
+        // out of every frame it is calibrated on for the estimators that see
+        // captured markers only: judged as they will fill it, without them.
+        std::vector<int> hidden;
         std::vector<std::size_t> frames;
         std::vector<Errors> errors;
         std::vector<Flags> ok;
@@ -518,7 +539,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
                 cache->frames.push_back(run[q]);
                 cache->errors.emplace_back();
                 cache->ok.emplace_back();
-                errors_at(run[q], i, ends, cache->all, &cache->errors.back(), &cache->ok.back());
+                errors_at(run[q], i, ends, cache->all, cache->hidden, &cache->errors.back(), &cache->ok.back());
             }
             const Errors& one = cache->errors[e];
             const Flags& ok = cache->ok[e];
@@ -606,7 +627,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             end_of(after, &d1);
             const std::size_t step = std::max<std::size_t>(1, sim_len / 30);
             for (std::size_t f = s0; f < s1; f += step) {
-                errors_at(f, i, ends, use, &one, &ok);
+                errors_at(f, i, ends, use, cache->hidden, &one, &ok);
                 const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
                 for (int k = 0; k < kEstimators; ++k)
                     if (ok[k]) res[k] = one[k] - ((1.0 - t) * d0[k] + t * d1[k]);
@@ -625,6 +646,19 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     have[kGlobalPcaPlain] = gpca_plain && gpca_plain->ok();
     have[kRigidCarry] = have[kTemporal] = method == "local";
     have[kDonorPattern] = have[kRigidDonors] = donors_of.has_value();
+    // The markers other than i missing throughout [first, end) (cut by the
+    // same occlusion): the estimators that see captured markers only fill
+    // the gap without them. Those missing for part of it are there for the
+    // rest, and the other estimators take their fills.
+    auto co_missing = [&](int i, std::size_t first, std::size_t end) {
+        std::vector<int> out;
+        for (std::size_t k = 0; k < mm; ++k) {
+            bool throughout = static_cast<int>(k) != i;
+            for (std::size_t f = first; f < end && throughout; ++f) throughout = !here[f * nm + cols[k]];
+            if (throughout) out.push_back(static_cast<int>(k));
+        }
+        return out;
+    };
     // Each gap's calibration is independent of the others': in parallel,
     // gathered in gap order.
     std::vector<std::optional<BlendGap>> per_gap(gaps.size());
@@ -646,6 +680,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         WindowCache cache;
         for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (method == "local" ? have[k] : b.weight[k] > 0.0);
         if (method == "local") {
+            cache.hidden = co_missing(i, b.first, b.end);
             // The combination of least mean squared error on the simulated
             // gaps; an estimator that cannot be checked there gets no weight.
             Mix w{};

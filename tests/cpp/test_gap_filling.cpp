@@ -184,6 +184,44 @@ TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
     EXPECT_LT(testing::max_abs_diff(r.take, truth), 1e-6);
 }
 
+// M2 and M3 share a motion no other marker has, and an occlusion hides
+// both at once. With M3 there, the global PCAs predict M2 exactly, and on
+// the captured frames next to the gap they do; in the gap they see neither,
+// and the calibration must judge them so (the markers missing throughout
+// the gap taken out), not give them M2 on the strength of M3.
+TEST(GapFilling, LocalCalibratesWithoutTheMarkersTheGapLacks) {
+    const int markers = 8;
+    std::vector<std::string> names;
+    for (int m = 0; m < markers; ++m) names.push_back("M" + std::to_string(m));
+    Take truth(300, names, 100.0);
+    std::mt19937 gen(5);
+    std::uniform_real_distribution<double> u(-1.0, 1.0);
+    Eigen::MatrixXd mix(3 * markers, 3);
+    for (Eigen::Index k = 0; k < mix.size(); ++k) mix(k) = u(gen);
+    for (std::size_t f = 0; f < 300; ++f) {
+        const Eigen::Vector3d latent(1.0, 20.0 * std::sin(0.05 * f), 15.0 * std::cos(0.031 * f));
+        const Eigen::VectorXd x = mix * latent;
+        const Eigen::Vector3d own(10.0 * std::sin(0.02 * f), 0.0, 0.0);  // M2 and M3 only
+        for (int m = 0; m < markers; ++m)
+            truth.at(f, m) = Eigen::Vector3d(40.0 * (m % 4), 40.0 * (m / 4), 3.0 * m) + x.segment<3>(3 * m) +
+                             (m == 2 || m == 3 ? own : Eigen::Vector3d::Zero());
+    }
+    truth.mark_present_as_captured();
+    Take t = truth;
+    cut(t, 2, 100, 180);
+    cut(t, 3, 100, 180);
+    auto mean_err = [&](const Take& x) {
+        double s = 0.0;
+        for (std::size_t f = 100; f <= 180; ++f) s += (x.at(f, 2) - truth.at(f, 2)).norm();
+        return s / 81.0;
+    };
+    const double local = mean_err(fill_with(t, "local").take), spline = mean_err(fill_with(t, "spline").take),
+                 gloersen = mean_err(fill_with(t, "gloersen2016").take);
+    ASSERT_GT(gloersen, spline) << "the global PCA must miss the shared motion for this test to mean anything";
+    // Judged with M3, the global PCAs took M2 (8.4 mm here; spline 3.3, local 1.7).
+    EXPECT_LT(local, spline);
+}
+
 TEST(GapFilling, LocalMethodBlendsTheDeformationAtBothEnds) {
     // A bending face: the filled value meets the captured one at both ends.
     const Take truth = testing::make_face_take(120, 6.0);
