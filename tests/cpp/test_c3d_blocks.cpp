@@ -338,10 +338,7 @@ TEST(C3dBlocks, ReadsShippedAndCorpusFilesAsEzc3dObjectsDo) {
 // take seconds on the rest, under the sanitizers much longer.)
 TEST(C3dBlocks, ReadsTheC3dOrgSamplesAsEzc3dObjectsDo) {
     const std::filesystem::path dir = FACECAP_SHARED_DIR "/data/c3d-org-samples";
-    if (!std::filesystem::is_directory(dir)) {
-        if (std::getenv("CI")) FAIL() << "CI run without " << dir;
-        GTEST_SKIP() << dir << " not present";
-    }
+    FACECAP_REQUIRE_SHARED(dir);
     std::size_t files = 0, compared = 0, misfits = 0;
     for (const auto& e : std::filesystem::recursive_directory_iterator(dir)) {
         std::string ext = e.path().extension().string();

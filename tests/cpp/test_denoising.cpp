@@ -414,10 +414,7 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
 // than the bound; a spike planted into the same trajectory is still found.
 TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
     const std::string dir = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_26/";
-    if (!std::filesystem::is_directory(dir)) {
-        if (std::getenv("CI")) FAIL() << "CI run without " << dir;
-        GTEST_SKIP() << dir << " not present";
-    }
+    FACECAP_REQUIRE_SHARED(dir);
     struct Case {
         const char* file;
         const char* marker;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <functional>
 #include <random>
 
 #include "facecap_pcl/gap_filling.h"
@@ -160,13 +161,14 @@ TEST(GapFilling, LocalCarriesAMarkerWithTheMarkersRigidlyAttachedToIt) {
     EXPECT_LT(testing::max_abs_diff(local.take, truth), 1e-4);
 }
 
-TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
-    // Every coordinate is a fixed mix of two latent signals: rank 2.
+// 8 markers over 300 frames, every coordinate a fixed random mix (from
+// `seed`) of two latent signals (rank 2), plus `own(f, m)`.
+Take rank_two_take(unsigned seed, const std::function<Eigen::Vector3d(std::size_t, int)>& own = {}) {
     const int markers = 8;
     std::vector<std::string> names;
     for (int m = 0; m < markers; ++m) names.push_back("M" + std::to_string(m));
     Take truth(300, names, 100.0);
-    std::mt19937 gen(3);
+    std::mt19937 gen(seed);
     std::uniform_real_distribution<double> u(-1.0, 1.0);
     Eigen::MatrixXd mix(3 * markers, 3);
     for (Eigen::Index k = 0; k < mix.size(); ++k) mix(k) = u(gen);
@@ -174,9 +176,15 @@ TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
         const Eigen::Vector3d latent(1.0, 20.0 * std::sin(0.05 * f), 15.0 * std::cos(0.031 * f));
         const Eigen::VectorXd x = mix * latent;
         for (int m = 0; m < markers; ++m)
-            truth.at(f, m) = Eigen::Vector3d(40.0 * (m % 4), 40.0 * (m / 4), 3.0 * m) + x.segment<3>(3 * m);
+            truth.at(f, m) = Eigen::Vector3d(40.0 * (m % 4), 40.0 * (m / 4), 3.0 * m) + x.segment<3>(3 * m) +
+                             (own ? own(f, m) : Eigen::Vector3d::Zero());
     }
     truth.mark_present_as_captured();
+    return truth;
+}
+
+TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
+    const Take truth = rank_two_take(3);
     Take t = truth;
     cut(t, 2, 100, 180);
     const GapFillResult r = fill_with(t, "gloersen2016");
@@ -190,23 +198,10 @@ TEST(GapFilling, GloersenPcaRecoversALowRankGapExactly) {
 // and the calibration must judge them so (the markers missing throughout
 // the gap taken out), not give them M2 on the strength of M3.
 TEST(GapFilling, LocalCalibratesWithoutTheMarkersTheGapLacks) {
-    const int markers = 8;
-    std::vector<std::string> names;
-    for (int m = 0; m < markers; ++m) names.push_back("M" + std::to_string(m));
-    Take truth(300, names, 100.0);
-    std::mt19937 gen(5);
-    std::uniform_real_distribution<double> u(-1.0, 1.0);
-    Eigen::MatrixXd mix(3 * markers, 3);
-    for (Eigen::Index k = 0; k < mix.size(); ++k) mix(k) = u(gen);
-    for (std::size_t f = 0; f < 300; ++f) {
-        const Eigen::Vector3d latent(1.0, 20.0 * std::sin(0.05 * f), 15.0 * std::cos(0.031 * f));
-        const Eigen::VectorXd x = mix * latent;
-        const Eigen::Vector3d own(10.0 * std::sin(0.02 * f), 0.0, 0.0);  // M2 and M3 only
-        for (int m = 0; m < markers; ++m)
-            truth.at(f, m) = Eigen::Vector3d(40.0 * (m % 4), 40.0 * (m / 4), 3.0 * m) + x.segment<3>(3 * m) +
-                             (m == 2 || m == 3 ? own : Eigen::Vector3d::Zero());
-    }
-    truth.mark_present_as_captured();
+    const Take truth = rank_two_take(5, [](std::size_t f, int m) {
+        return m == 2 || m == 3 ? Eigen::Vector3d(10.0 * std::sin(0.02 * static_cast<double>(f)), 0.0, 0.0)
+                                : Eigen::Vector3d::Zero();
+    });
     Take t = truth;
     cut(t, 2, 100, 180);
     cut(t, 3, 100, 180);

@@ -97,10 +97,7 @@ TEST(Labeling, UndoesASwapBetweenNeighbors) {
 // them made breaks of 260 mm. A swap planted into the same take is undone.
 TEST(Labeling, SwapIsUndoneOnlyWhereItMendsBreaksInTheTrajectories) {
     const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_34/AlbertoINT.c3d";
-    if (!std::filesystem::exists(path)) {
-        if (std::getenv("CI")) FAIL() << "CI run without " << path;
-        GTEST_SKIP() << path << " not present";
-    }
+    FACECAP_REQUIRE_SHARED(path);
     const Take captured = io::read(path);
     const LabelResult kept = label(captured, nullptr, {});
     EXPECT_TRUE(kept.report.swaps.empty());
@@ -128,10 +125,7 @@ TEST(Labeling, SwapIsUndoneOnlyWhereItMendsBreaksInTheTrajectories) {
 // trajectory by 65 mm: the labels stay as captured.
 TEST(Labeling, AMarkerReappearingBesideAnotherDoesNotHideThatOnesUnbrokenTrajectory) {
     const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/real/body/numediart_03_rolling.c3d";
-    if (!std::filesystem::exists(path)) {
-        if (std::getenv("CI")) FAIL() << "CI run without " << path;
-        GTEST_SKIP() << path << " not present";
-    }
+    FACECAP_REQUIRE_SHARED(path);
     const Take captured = io::read(path);
     const std::size_t sk3 = captured.marker_index("LR_SK3"), sk4 = captured.marker_index("LR_SK4");
     ASSERT_TRUE(captured.present(2180, sk3) && !captured.present(2180, sk4) && captured.present(2181, sk4));

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <random>
@@ -13,6 +14,17 @@
 #include <Eigen/Geometry>
 
 #include "facecap_pcl/take.h"
+
+// In a test body: skips the test when `path` (a file or folder of
+// ../shared, which a clone without it lacks) does not exist, and fails it in
+// CI, which always has it.
+#define FACECAP_REQUIRE_SHARED(path)                                          \
+    do {                                                                      \
+        if (!std::filesystem::exists(path)) {                                 \
+            if (std::getenv("CI")) FAIL() << "CI run without " << (path);     \
+            GTEST_SKIP() << (path) << " not present";                         \
+        }                                                                     \
+    } while (0)
 
 namespace facecap_pcl {
 namespace testing {
