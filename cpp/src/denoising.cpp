@@ -1019,9 +1019,14 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
             std::vector<std::size_t> over;
             for (std::size_t f = 0; f < nf; ++f)
                 if (std::isfinite(r[f]) && r[f] > limit) over.push_back(f);
-            keep_excursions_that_return(
-                    dc, nf, [&](std::size_t f) { return finite3(raw(f, i)) ? raw(f, i) : nullptr; }, limit,
-                    static_cast<std::size_t>(w), over);
+            // The marker's own trajectory is its captured samples: a fill's
+            // estimate beside a sample (an edge gap extrapolated on a body)
+            // says nothing of whether the sample came back.
+            const auto captured_sample = [&](std::size_t f) -> const double* {
+                const std::size_t c = static_cast<std::size_t>(cols[i]);
+                return finite3(raw(f, i)) && !(take.flags()[f * nm + c] & kFilled) ? raw(f, i) : nullptr;
+            };
+            keep_excursions_that_return(dc, nf, captured_sample, limit, static_cast<std::size_t>(w), over);
             for (const std::size_t f : over)
                 suspects[i].push_back({i, f, r[f], limit, Eigen::Map<const Eigen::Vector3d>(&median[3 * f])});
         };

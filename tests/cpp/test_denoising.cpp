@@ -404,23 +404,27 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
 // Noise added to a real take: the cutoff chosen from the take's own noise
 // removes it better than the mean window's fixed cutoff (both error and
 // shape), measures that noise, and drops as the noise grows.
-// Real body takes (c3d.org sample_26), cleaned with the defaults, where the
+// Real body takes (c3d.org), cleaned with the defaults, where the
 // neighbours' estimates are poor and d strays on its own. In
 // Walking_Hybrid_2 the file hands the label L_THIGH_3#2 to another marker
 // 150 mm away at frame 511: a jump onto another line of motion, which does
 // not come back. In Capture0003 the left ankle is mid-stride in the first
 // frames, moving farther than the spike limit a frame, but along its
-// motion. Neither is a spike, and no captured sample there moves by more
-// than the bound; a spike planted into the same trajectory is still found.
+// motion. In pc_real, LSK3's last sample before the take's last 4 frames
+// (an edge gap the fill extrapolates) is on its line of 60 mm a frame: a
+// fill's estimate beside it is no evidence of a spike. None is a spike, and
+// no captured sample there moves by more than the bound; a spike planted
+// into the same trajectory is still found.
 TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
-    const std::string dir = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_26/";
+    const std::string dir = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/";
     FACECAP_REQUIRE_SHARED(dir);
     struct Case {
         const char* file;
         const char* marker;
         std::size_t first, last;
     };
-    for (const Case& c : {Case{"Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511}, Case{"Capture0003.c3d", "l_ankle", 0, 2}}) {
+    for (const Case& c : {Case{"sample_26/Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511},
+                          Case{"sample_26/Capture0003.c3d", "l_ankle", 0, 2}, Case{"sample_02/pc_real.c3d", "LSK3", 84, 84}}) {
         SCOPED_TRACE(c.file);
         const Take take = io::read(dir + c.file);
         const std::size_t m = take.marker_index(c.marker);
@@ -433,7 +437,7 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
             EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
         }
     }
-    Take planted = io::read(dir + "Walking_Hybrid_2.c3d");
+    Take planted = io::read(dir + "sample_26/Walking_Hybrid_2.c3d");
     const std::size_t m = planted.marker_index("L_THIGH_3#2");
     ASSERT_TRUE(planted.present(300, m));
     planted.at(300, m).x() += 60.0;
