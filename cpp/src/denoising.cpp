@@ -226,15 +226,15 @@ Eigen::Vector3d side_line_at(const Position& position, std::size_t nf, std::size
 // How far a marker's trajectory steps across the run [a, b] beyond what its
 // motion carries it: the distance, at the run's middle, between the lines
 // through its samples just before and just after the run (up to
-// kSideLineSamples each, so that one noisy sample does not decide). A spike on a moving
-// marker comes back onto the line of its motion (a step within the noise);
-// a trajectory that jumps onto another line keeps the jump.
+// kSideLineSamples each, so that one noisy sample does not decide). A spike
+// on a moving marker comes back onto the line of its motion (a step within
+// the noise); a trajectory that jumps onto another line keeps the jump.
 //
 // Eight samples a side average one sample's noise down about threefold and
 // span 67-133 ms at 60-120 Hz, over which a walking marker's path is still
 // nearly straight. With two a side, 3% of the 10 mm spikes planted into the
-// AnimFace takes with 1 mm noise (docs/cleaning.md) went unrepaired; with
-// eight, every one that was repaired before is.
+// AnimFace takes with 1 mm noise (docs/cleaning.md) go unrepaired; with
+// eight, as many are repaired as without this test.
 constexpr std::size_t kSideLineSamples = 8;
 
 template <class Position>
@@ -245,20 +245,17 @@ double trajectory_step_across(const Position& position, std::size_t nf, std::siz
             .norm();
 }
 
-// A run [a, b] of spike suspects inside the take comes back when d over it
-// leaves the line between d on either side (d0 before, d1 after: the medians
-// of up to `max_run` frames, so that one noisy sample does not decide) by
-// more than d steps across it, |d1 - d0|: a change of level, however fast,
-// never leaves the line between its two levels by more than the step, while
-// a spike does during motion too. And the marker's own trajectory
-// (`position(f)`: its sample, or null where missing) must leave the line
-// between its samples around the run by more than half of `limit` (d's
-// limit: the trajectory carries the noise of one sample where d carries its
-// neighbours' too), and, for the same reason as d, by more than it steps
-// across the run beyond its own motion (trajectory_step_across) where that
-// step is a jump (beyond `usual_step`, usual_step_across): a trajectory that
-// jumps onto another line (a label handed to another marker in the file, a
-// sustained move) stays within that step.
+// How far the marker's sample at frame f of the run [a, b] is off the line
+// between its samples around the run (-1 where it has none).
+template <class Position>
+double off_the_line_between_sides(const Position& position, std::size_t a, std::size_t b, std::size_t f) {
+    const double* p = position(f);
+    if (!p) return -1.0;
+    const Eigen::Map<const Eigen::Vector3d> p0(position(a - 1)), p1(position(b + 1));
+    const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
+    return (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm();
+}
+
 // The step across (trajectory_step_across) a marker's trajectory usually
 // makes at a single frame, beyond which a step is a jump: 3 times its median
 // over up to 2000 frames spread over the take, or 0 with fewer than 10. Fast
@@ -276,19 +273,31 @@ double usual_step_across(const Position& position, std::size_t nf) {
     return 3.0 * steps[steps.size() / 2];
 }
 
+
+// A run [a, b] of spike suspects inside the take comes back when d over it
+// leaves the line between d on either side (d0 before, d1 after: the medians
+// of up to `max_run` frames, so that one noisy sample does not decide) by
+// more than d steps across it, |d1 - d0|: a change of level, however fast,
+// never leaves the line between its two levels by more than the step, while
+// a spike does during motion too. And the marker's own trajectory
+// (`position(f)`: its sample, or null where missing) must leave the line
+// between its samples around the run by more than half of `limit` (d's
+// limit: the trajectory carries the noise of one sample where d carries its
+// neighbours' too), and, for the same reason as d, by more than it steps
+// across the run beyond its own motion (trajectory_step_across) where that
+// step is a jump (beyond `usual_step`, usual_step_across): a trajectory that
+// jumps onto another line (a label handed to another marker in the file, a
+// sustained move) stays within that step.
 template <class Position>
 bool run_returns_between_its_sides(const double* dc, const Position& position, std::size_t nf, std::size_t a,
                                    std::size_t b, const Eigen::Vector3d& d0, const Eigen::Vector3d& d1, double limit,
                                    double usual_step) {
-    const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
-    const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
     double d_excursion = 0.0, p_excursion = 0.0;
     for (std::size_t f = a; f <= b; ++f) {
         const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
         if (std::isfinite(dc[3 * f]))
             d_excursion = std::max(d_excursion, (d_at_frame(dc, f) - ((1 - t) * d0 + t * d1)).norm());
-        if (const double* p = position(f))
-            p_excursion = std::max(p_excursion, (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm());
+        p_excursion = std::max(p_excursion, off_the_line_between_sides(position, a, b, f));
     }
     if (!((d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit)) return false;
     const double step = trajectory_step_across(position, nf, a, b);
@@ -333,12 +342,9 @@ bool run_is_wild_at_take_end(const double* dc, const Position& position, std::si
 template <class Position>
 void keep_frames_off_the_line(const Position& position, std::size_t a, std::size_t b, double off,
                               std::vector<std::size_t>& kept) {
-    const Eigen::Vector3d p0 = Eigen::Map<const Eigen::Vector3d>(position(a - 1));
-    const Eigen::Vector3d p1 = Eigen::Map<const Eigen::Vector3d>(position(b + 1));
     for (std::size_t f = a; f <= b; ++f) {
-        const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
-        const double* p = position(f);
-        if (!p || (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm() > off) kept.push_back(f);
+        const double x = off_the_line_between_sides(position, a, b, f);
+        if (x < 0.0 || x > off) kept.push_back(f);
     }
 }
 
@@ -361,20 +367,15 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
         const bool has_before = short_run && a > 0 && position(a - 1) && side_median(dc, nf, a - 1, -1, max_run, frames, &d0);
         const bool has_after =
                 short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
-        bool spike = false;
         if (has_before && has_after) {
             if (!(usual_step >= 0.0)) usual_step = usual_step_across(position, nf);
-            spike = run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step);
-        }
-        else if (a == 0 && has_after)
-            spike = run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit);
-        else if (b + 1 == nf && has_before)
-            spike = run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit);
-        if (spike && has_before && has_after)
-            keep_frames_off_the_line(position, a, b, 0.5 * limit, kept);
-        else if (spike)
+            if (run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step))
+                keep_frames_off_the_line(position, a, b, 0.5 * limit, kept);
+        } else if ((a == 0 && has_after && run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit)) ||
+                   (b + 1 == nf && has_before && run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit))) {
             kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
                         frames.begin() + static_cast<std::ptrdiff_t>(end));
+        }
         q = end;
     }
     frames.swap(kept);
