@@ -260,6 +260,11 @@ def section_harm(rows) -> List[str]:
     return out
 
 
+def best_other_method(stats: Dict[str, Any]):
+    """The method other than ours with the lowest mean over all deleted samples (None if there is none)."""
+    return min((m for m in stats if m != ev.OURS_FILL), key=lambda m: stats[m]["mean_all"], default=None)
+
+
 def section_fill(rows, seeds) -> List[str]:
     out = ["## 4. Gap filling on every lab's data", "",
            f"`facecap evaluate`'s random protocol (40 occlusions of 1-4 markers, 0.1-5 s, seeds {list(seeds)}) cut "
@@ -278,7 +283,7 @@ def section_fill(rows, seeds) -> List[str]:
             table.append([r["name"]] + ["—"] * (len(methods) + 1))
             continue
         st = r["fill"]["stats"]
-        best_other = min((m for m in st if m != ev.OURS_FILL), key=lambda m: st[m]["mean_all"], default=None)
+        best_other = best_other_method(st)
         cells = []
         for m in methods:
             s = st.get(m)
@@ -310,7 +315,7 @@ def lab_findings(rows) -> List[str]:
             found.append(f"`{r['name']}` does not clean: {r.get('clean_error', '')}")
             continue
         if ev.OURS_FILL in st:
-            best = min((m for m in st if m != ev.OURS_FILL), key=lambda m: st[m]["mean_all"], default=None)
+            best = best_other_method(st)
             ours, theirs = st[ev.OURS_FILL]["mean_all"], st[best]["mean_all"] if best else np.inf
             if best and not ours < theirs:
                 found.append(f"on `{r['name']}` the default fill loses to `{best}` "
