@@ -239,8 +239,11 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
                          const GapFillOptions& options, const std::string& method, ProgressTicker& ticker,
                          std::vector<std::size_t>& from_fills) {
     const std::size_t nm = take.num_markers(), nf = take.num_frames(), mm = cols.size();
-    const bool blend = method == "local" || method == "local_neutral";
-    const bool use_pca = method == "local" || method == "pca_ph2006";
+    // The default method, which weighs every estimator (asked once: the
+    // calibration's inner loops branch on it).
+    const bool local = method == "local";
+    const bool blend = local || method == "local_neutral";
+    const bool use_pca = local || method == "pca_ph2006";
     const FrameMethod fm = options.frame_method.empty()
                                    ? (method == "park2010" ? FrameMethod::kLipman : FrameMethod::kFit)
                                    : parse_frame_method(options.frame_method);
@@ -254,10 +257,10 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     std::optional<detail::GlobalPca> gpca, gpca_plain;
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     if (use_pca) pca.emplace(take, cols, pred, threads);
-    if (method == "local" || method == "pca_global") gpca.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
-    if (method == "local") gpca_plain.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
+    if (local || method == "pca_global") gpca.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
+    if (local) gpca_plain.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
     std::optional<detail::DonorRanking> donors_of;
-    if (method == "local") donors_of = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
+    if (local) donors_of = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
     std::vector<int> mesh_of(nm, -1);
     for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
     // Only guards a zero variance (an estimator exact on the calibration frames).
@@ -437,7 +440,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         }
         // With no estimator able to give one, "local" falls back on the
         // neutral-reference estimate (which had no weight, or it would count).
-        if (w[kNeutral] > 0.0 || method != "local") return false;
+        if (w[kNeutral] > 0.0 || !local) return false;
         return pred.predict(i, p, out_p) >= options.min_neighbors;
     };
     // truth - estimate at a captured frame f, with marker i taken out, for
@@ -496,7 +499,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             bool got = k == kNeutral ? fallback(&p)
                                      : estimator_from_frame(static_cast<Estimator>(k), i, seen, f, ends,
                                                             share ? &fits : nullptr, &p);
-            if (!got && k != kNeutral && method == "local") got = fallback(&p);
+            if (!got && k != kNeutral && local) got = fallback(&p);
             if (got) (*d)[k] = truth - p, (*ok)[k] = true;
         }
     };
@@ -644,7 +647,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     have[kLocalPca] = pca.has_value();
     have[kGlobalPcaHead] = gpca && gpca->ok();
     have[kGlobalPcaPlain] = gpca_plain && gpca_plain->ok();
-    have[kRigidCarry] = have[kTemporal] = method == "local";
+    have[kRigidCarry] = have[kTemporal] = local;
     have[kDonorPattern] = have[kRigidDonors] = donors_of.has_value();
     // The markers other than i missing throughout [first, end) (cut by the
     // same occlusion): the estimators that see captured markers only fill
@@ -678,8 +681,8 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         // What the windows can ask for: every estimator for "local" (its
         // weights come from them), the method's one otherwise.
         WindowCache cache;
-        for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (method == "local" ? have[k] : b.weight[k] > 0.0);
-        if (method == "local") {
+        for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (local ? have[k] : b.weight[k] > 0.0);
+        if (local) {
             cache.hidden = co_missing(i, b.first, b.end);
             // The combination of least mean squared error on the simulated
             // gaps; an estimator that cannot be checked there gets no weight.
@@ -730,7 +733,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
             // With too few neighbors, "local" still has the estimators that
             // do not need them (the global PCAs, the temporal interpolation),
             // as its calibration weighted them; the other methods stop here.
-            if (best_count < options.min_neighbors && method != "local") break;
+            if (best_count < options.min_neighbors && !local) break;
             const int i = candidates[best];
             candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
             const std::vector<BlendGap>& bl = blend_of[i];
