@@ -157,6 +157,63 @@ def section_paper(paper: Dict[str, Dict[str, Any]], methods: List[str], plots: D
     return "\n".join(text), dict(summary=summary, best_other=best_other, wins=wins, best_per_take=best_per_take)
 
 
+# The paper protocol's cut (its length and markers) started at these frames too:
+# one window of two markers per take is a small sample, and this says how much
+# a ranking owes to where the window happens to fall.
+PAPER_WINDOW_STARTS = (100, 150, 200, 250, 300)
+
+
+def paper_windows(take: "fc.Take", methods: List[str], mesh: "fc.MarkerMesh") -> List[Dict[str, Any]]:
+    """``ev.fill_paper`` with the paper's cut moved to each of PAPER_WINDOW_STARTS that fits in the take."""
+    length = ev.PAPER_LAST - ev.PAPER_FIRST
+    return [ev.fill_paper(take, methods, first=a, last=a + length, mesh=mesh)
+            for a in PAPER_WINDOW_STARTS if a + length < take.num_frames - 1]
+
+
+def section_paper_windows(windows: Dict[str, List[Dict[str, Any]]], methods: List[str]) -> Tuple[str, dict]:
+    headers = ["method"] + [f"{t} (mean of {len(ws)} windows)" for t, ws in windows.items()] + [
+        "mean over takes", "windows where it is lowest"]
+    per_method: Dict[str, Dict[str, List[float]]] = {m: {t: [] for t in windows} for m in methods}
+    lowest = {m: 0 for m in methods}
+    n_windows = 0
+    for t, ws in windows.items():
+        for res in ws:
+            n_windows += 1
+            got = {m: ok_rec(res, m)["stats"]["mean"] for m in methods if ok_rec(res, m) is not None}
+            for m, v in got.items():
+                per_method[m][t].append(v)
+            if got:
+                lowest[min(got, key=got.get)] += 1
+    rows, summary = [], {}
+    for m in methods:
+        complete = all(len(v) == len(windows[t]) for t, v in per_method[m].items())
+        means = {t: float(np.mean(v)) for t, v in per_method[m].items() if v}
+        summary[m] = float(np.mean(list(means.values()))) if complete else float("nan")
+        rows.append([f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`"]
+                    + [f2(means[t]) if t in means else "—" for t in windows]
+                    + [f2(summary[m]) if complete else "—", str(lowest[m])])
+    ran = [m for m in methods if np.isfinite(summary[m]) and m != ev.OURS_FILL]
+    best_other = min(ran, key=lambda m: summary[m]) if ran else None
+    any_res = next(iter(windows.values()))[0]
+    starts = sorted({r["first"] for ws in windows.values() for r in ws})
+    text = [
+        "### The same cut, moved",
+        "",
+        f"The cut above, {any_res['frames']} frames of {' and '.join(any_res['markers'])}, started at frames "
+        f"{', '.join(map(str, starts))} wherever it fits in the take ({n_windows} windows in all): one window per take "
+        "is a small sample. Cells: the mean error (mm) over a take's windows; the last column counts the windows "
+        "where a method has the lowest mean error.",
+        "",
+        ev.md_table(headers, rows),
+        "",
+    ]
+    if best_other and np.isfinite(summary[ev.OURS_FILL]):
+        o, b = summary[ev.OURS_FILL], summary[best_other]
+        text += [f"Over the moved windows, ours {o:.2f} mm against the best other method `{best_other}` {b:.2f} mm "
+                 f"(ratio {o / b:.2f}); ours is lowest in {lowest[ev.OURS_FILL]} of {n_windows} windows.", ""]
+    return "\n".join(text), dict(summary=summary, best_other=best_other, lowest=lowest, windows=n_windows)
+
+
 # --------------------------------------------------------------------------- section 2: random protocol
 
 
@@ -458,7 +515,7 @@ def section_denoise(den: Dict[str, Dict[str, Any]], plots: Dict[str, str]) -> Tu
 # --------------------------------------------------------------------------- summary prose
 
 
-def summary_prose(paper_s, random_s, label_s, den_s, peers_status: Dict[str, str], same: List[str]) -> str:
+def summary_prose(paper_s, windows_s, random_s, label_s, den_s, peers_status: Dict[str, str], same: List[str]) -> str:
     out = ["## Summary", ""]
     ps = paper_s["summary"]
     o = ps[ev.OURS_FILL]["mean"]
@@ -474,6 +531,12 @@ def summary_prose(paper_s, random_s, label_s, den_s, peers_status: Dict[str, str
             + "".join(f" On {t} it loses to `{m}`: {ps[ev.OURS_FILL]['per_take'][t]:.2f} vs {ps[m]['per_take'][t]:.2f} mm."
                       for t, m in paper_s["best_per_take"].items()
                       if m != ev.OURS_FILL and ps[ev.OURS_FILL]["per_take"].get(t) is not None))
+    wb = windows_s["best_other"]
+    if wb and np.isfinite(windows_s["summary"][ev.OURS_FILL]):
+        wo, wbv = windows_s["summary"][ev.OURS_FILL], windows_s["summary"][wb]
+        out.append(f"- **The same cut, moved** ({windows_s['windows']} windows): ours {wo:.2f} mm against "
+                   f"`{wb}` {wbv:.2f} mm (×{wo / wbv:.2f}), lowest in {windows_s['lowest'][ev.OURS_FILL]} of "
+                   f"{windows_s['windows']} windows.")
     g = random_s["goal"]
     st = random_s["stats"]
     if g:
@@ -595,6 +658,7 @@ def main(argv=None) -> int:
         return r
 
     paper = {t: timed("1. paper protocol", lambda t=t: ev.fill_paper(takes[t], methods, mesh=meshes[t])) for t in takes}
+    windows = {t: timed("1. paper protocol", lambda t=t: paper_windows(takes[t], methods, meshes[t])) for t in takes}
     print(f"paper protocol done ({timings['1. paper protocol']:.1f} s)", file=sys.stderr)
     random_runs = {t: [timed("2. random protocol", lambda t=t, s=s: ev.fill_random(takes[t], methods, seed=s, events=args.events,
                                                                                    mesh=meshes[t])) for s in seeds]
@@ -632,11 +696,13 @@ def main(argv=None) -> int:
     timings["plots"] = time.perf_counter() - t0
 
     s1, paper_s = section_paper(paper, methods, paper_plots)
+    s1w, windows_s = section_paper_windows(windows, methods)
+    s1 = s1 + "\n" + s1w
     s2, random_s = section_random(random_runs, methods, seeds, rel(random_plot) if have_mpl else "(matplotlib missing)")
     s3, label_s = section_label(label_runs, label_seeds, label_plots)
     s4, den_s = section_denoise(den, den_plots)
     same = identical_methods(random_runs, paper, methods)
-    prose = summary_prose(paper_s, random_s, label_s, den_s, env["peers"], same)
+    prose = summary_prose(paper_s, windows_s, random_s, label_s, den_s, env["peers"], same)
     total = time.perf_counter() - t_start
 
     uname = run_cmd(["uname", "-a"]) or " ".join(platform.uname())

@@ -354,3 +354,31 @@ def test_cli_rejects_bad_combinations(short_csv, tmp_path):
     r = run_cli(short_csv, "--markers", "Chin_L2", "NoSuchMarker", "--out", "y", cwd=tmp_path)
     assert r.returncode == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
+def _paper_result(first, means):
+    """A fill_paper-shaped result: the paper's cut at `first`, one mean error per method."""
+    return dict(first=first, frames=501, markers=["Chin_L2", "Chin_R2"],
+                methods=[dict(method=m, status="ok", stats=dict(mean=v)) for m, v in means.items()])
+
+
+def test_the_moved_paper_windows_are_averaged_per_take_and_counted_per_window():
+    import importlib.util
+    from pathlib import Path
+
+    tool = Path(__file__).resolve().parents[2] / "tools" / "eval_peers.py"
+    spec = importlib.util.spec_from_file_location("eval_peers", tool)
+    peers = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(tool.parent))
+    try:
+        spec.loader.exec_module(peers)
+    finally:
+        sys.path.remove(str(tool.parent))
+    windows = {"Jaw": [_paper_result(100, {"local": 1.0, "rigid": 2.0}), _paper_result(150, {"local": 3.0, "rigid": 2.0})],
+               "Nose": [_paper_result(100, {"local": 0.5, "rigid": 1.5})]}
+    text, s = peers.section_paper_windows(windows, ["local", "rigid"])
+    assert s["summary"]["local"] == pytest.approx((2.0 + 0.5) / 2)
+    assert s["summary"]["rigid"] == pytest.approx((2.0 + 1.5) / 2)
+    assert s["lowest"] == {"local": 2, "rigid": 1}
+    assert s["windows"] == 3 and s["best_other"] == "rigid"
+    assert "started at frames 100, 150" in text and "lowest in 2 of 3 windows" in text
