@@ -220,305 +220,405 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
     }
 }
 
-// The neighbor-based methods: Eq. 3 greedy per frame (most present
-// neighbors first; filled markers serve as neighbors), with
-//  - "park2010": Lipman frames, uniform mean, no blending (the paper);
-//  - "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours);
-//  - "pca_global": PCA of the whole marker set in the head's frame;
-//  - "local_neutral": fit frames, residual weights, blended end deformation;
-//  - "local": per gap, the estimators of Estimator combined with the
-//    weights of least mean squared error on gaps of the same length
-//    simulated in the captured data next to the real one
-//    (cross_validated_weights), then the same end blending.
-// `take` and `out` may be the same take, filled in place: `here` (#F x #M)
-// says which samples were captured, and the fill reads `take` only there, or
-// at the frame it fills.
-void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here,
-                         const MarkerMesh& mesh, const std::vector<int>& cols,
-                         const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
-                         const GapFillOptions& options, const std::string& method, ProgressTicker& ticker,
-                         std::vector<std::size_t>& from_fills) {
-    const std::size_t nm = take.num_markers(), nf = take.num_frames(), mm = cols.size();
-    // The default method, which weighs every estimator (asked once: the
-    // calibration's inner loops branch on it).
-    const bool local = method == "local";
-    const bool blend = local || method == "local_neutral";
-    const bool use_pca = local || method == "pca_ph2006";
-    const FrameMethod fm = options.frame_method.empty()
-                                   ? (method == "park2010" ? FrameMethod::kLipman : FrameMethod::kFit)
-                                   : parse_frame_method(options.frame_method);
-    const NeighborWeighting wt =
-            options.weighting.empty()
-                    ? (method == "park2010" || method == "pca_ph2006" ? NeighborWeighting::kUniform
-                                                                       : NeighborWeighting::kResidual)
-                    : parse_weighting(options.weighting);
-    const LocalPredictor pred(mesh, fm, wt);
-    std::optional<detail::LocalPca> pca;
-    std::optional<detail::GlobalPca> gpca, gpca_plain;
-    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
-    if (use_pca) pca.emplace(take, cols, pred, threads);
-    if (local || method == "pca_global") gpca.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
-    if (local) gpca_plain.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
-    std::optional<detail::DonorRanking> donors_of;
-    if (local) donors_of = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
-    std::vector<int> mesh_of(nm, -1);
-    for (std::size_t i = 0; i < mm; ++i) mesh_of[cols[i]] = static_cast<int>(i);
+// The neighbor-based methods, parsed once from GapFillOptions::method.
+enum class NeighborMethod {
+    kLocal,         // "local": every Estimator, combined per gap (cross_validated_weights)
+    kLocalNeutral,  // "local_neutral": the neutral-reference estimate with the blended end deformation
+    kPark2010,      // "park2010": Lipman frames, uniform mean, no blending (the paper)
+    kPcaPh2006,     // "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours)
+    kPcaGlobal,     // "pca_global": PCA of the whole marker set in the head's frame
+};
+
+NeighborMethod neighbor_method(const std::string& method) {
+    if (method == "local") return NeighborMethod::kLocal;
+    if (method == "local_neutral") return NeighborMethod::kLocalNeutral;
+    if (method == "park2010") return NeighborMethod::kPark2010;
+    if (method == "pca_ph2006") return NeighborMethod::kPcaPh2006;
+    if (method == "pca_global") return NeighborMethod::kPcaGlobal;
+    throw std::logic_error("not a neighbor-based gap-fill method: '" + method + "'");
+}
+
+// The local frames a method's predictor fits, unless the options say.
+FrameMethod frame_method_for(NeighborMethod method, const GapFillOptions& options) {
+    if (!options.frame_method.empty()) return parse_frame_method(options.frame_method);
+    return method == NeighborMethod::kPark2010 ? FrameMethod::kLipman : FrameMethod::kFit;
+}
+
+// How a method's predictor weighs the neighbours' estimates, unless the options say.
+NeighborWeighting weighting_for(NeighborMethod method, const GapFillOptions& options) {
+    if (!options.weighting.empty()) return parse_weighting(options.weighting);
+    return method == NeighborMethod::kPark2010 || method == NeighborMethod::kPcaPh2006 ? NeighborWeighting::kUniform
+                                                                                      : NeighborWeighting::kResidual;
+}
+
+// A gap's ends (-1: none): the captured frames next to it.
+struct Ends {
+    long e0 = -1, e1 = -1;
+};
+using Errors = std::array<Eigen::Vector3d, kEstimators>;
+using Flags = std::array<bool, kEstimators>;
+using Counts = std::array<std::size_t, kEstimators>;
+
+// The estimators of Estimator over one take, built once per fill: the local
+// predictor, the PCA models and the donor rankings the method uses, and the
+// estimate of a marker at a frame from any weighting of them.
+// `take` may be the take being filled in place: `here` (#F x #M) says which
+// samples were captured, and the estimators read `take` only there, or at
+// the frame they estimate.
+class EstimatorSet {
+public:
+    EstimatorSet(const Take& take, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
+                 const std::vector<int>& cols, const GapFillOptions& options, NeighborMethod method, int threads);
+    EstimatorSet(const EstimatorSet&) = delete;  // the PCA on local coordinates points at pred_
+    EstimatorSet& operator=(const EstimatorSet&) = delete;
+
+    const LocalPredictor& predictor() const { return pred_; }
+    // "local", the default method, which weighs every estimator.
+    bool local() const { return method_ == NeighborMethod::kLocal; }
+    // The estimators this take and method have (those "local" can weigh).
+    const Flags& available() const { return have_; }
+    // The weights of a method other than "local" (and of "local" before its calibration).
+    Mix method_weight() const {
+        return method_ == NeighborMethod::kPcaPh2006   ? only(kLocalPca)
+               : method_ == NeighborMethod::kPcaGlobal ? only(kGlobalPcaHead)
+                                                       : only(kNeutral);
+    }
     // Only guards a zero variance (an estimator exact on the calibration frames).
-    const double eps = std::pow(1e-6 * mesh.mean_edge_length(), 2);
-    // A gap's ends (-1: none): the captured frames next to it.
-    struct Ends {
-        long e0 = -1, e1 = -1;
-    };
-    // Marker i at frame f carried from the gap's end samples: `move(e, &q)`
-    // gives the end sample at frame e moved to f; the two ends are blended
-    // linearly across the gap (the nearer end counts more).
-    auto carry_from_ends = [&](std::size_t f, const Ends& ends, const auto& move, Eigen::Vector3d* out_p) {
-        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        double wsum = 0.0;
-        for (const long e : {ends.e0, ends.e1}) {
-            Eigen::Vector3d moved;
-            if (e < 0 || !move(static_cast<std::size_t>(e), &moved)) continue;
-            const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);
-            const double w = other < 0 ? 1.0 : std::abs(other - static_cast<double>(f));
-            sum += w * moved;
-            wsum += w;
-        }
-        if (!(wsum > 0.0)) return false;
-        *out_p = sum / wsum;
-        return true;
-    };
-    // Donor k at positions p (frame f) and captured at frame e.
-    auto usable_at = [&](int k, const double* p, long e) {
-        return finite3(p + 3 * k) && (e < 0 || here[static_cast<std::size_t>(e) * nm + cols[k]]);
-    };
-    // Marker i's sample at frame e moved rigidly by the fit of `donors` from e to p.
-    auto rigid_move = [&](int i, const double* p, std::size_t e, const std::vector<int>& donors, Eigen::Vector3d* q) {
-        Eigen::Matrix3d rot;
-        Eigen::Vector3d tr;
-        if (!detail::fit_rigid_pairs(
-                    donors.size(), [&](std::size_t k) { return Eigen::Vector3d(take.at(e, cols[donors[k]])); },
-                    [&](std::size_t k) { return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k])); },
-                    &rot, &tr))
-            return false;
-        *q = rot * take.at(e, cols[i]) + tr;
-        return true;
-    };
-    // The mesh neighbours present at f and at an end carry i's end sample
-    // rigidly (Horn); with fewer than 3 of the 1-ring, the ring beyond.
-    auto rigid_carry = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
-        auto move = [&](std::size_t e, Eigen::Vector3d* q) {
-            thread_local std::vector<int> donors_tls;
-            std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
-            donors.clear();
-            const long end = static_cast<long>(e);
-            for (int k : mesh.neighbors(i))
-                if (usable_at(k, p, end)) donors.push_back(k);
-            if (donors.size() < 3)
-                for (int j : mesh.neighbors(i))
-                    for (int k : mesh.neighbors(static_cast<std::size_t>(j)))
-                        if (k != i && usable_at(k, p, end) && std::find(donors.begin(), donors.end(), k) == donors.end())
-                            donors.push_back(k);
-            return rigid_move(i, p, e, donors, q);
-        };
-        return carry_from_ends(f, ends, move, out_p);
-    };
-    // Donors from outside the mesh were checked on captured samples only: a
-    // filled one would carry its own error on, and it need not be small.
-    auto captured_donor = [&](int k, const double* p, std::size_t f, const Ends& ends) {
-        return here[f * nm + cols[k]] && usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1);
-    };
-    // The markers whose distance to i varies least over the take (wherever
-    // the mesh puts them: on a body, those of i's segment), captured at f and
-    // at both ends, carry i's end samples rigidly.
-    auto rigid_donors = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
+    double eps() const { return eps_; }
+
+    // The estimate of marker i from positions p at frame f with `weights`
+    // (`gap`: the calibration they come from, if any); see the definition.
+    bool estimate(int i, const double* p, std::size_t f, const Ends& ends, const Mix& weights, const BlendGap* gap,
+                  Eigen::Vector3d* out_p) const;
+    // truth - estimate at a captured frame f, with marker i taken out, for
+    // each estimator of `want` alone; see the definition.
+    void errors_at(std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden,
+                   Errors* d, Flags* ok) const;
+
+private:
+    template <typename Move>
+    bool carry_from_ends(std::size_t f, const Ends& ends, const Move& move, Eigen::Vector3d* out_p) const;
+    bool usable_at(int k, const double* p, long e) const;
+    bool rigid_move(int i, const double* p, std::size_t e, const std::vector<int>& donors, Eigen::Vector3d* q) const;
+    bool rigid_carry(int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const;
+    bool captured_donor(int k, const double* p, std::size_t f, const Ends& ends) const;
+    bool rigid_donors(int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const;
+    bool donor_pattern(int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const;
+    bool temporal(int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const;
+    bool from_frame(Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
+                    const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) const;
+
+    const Take& take_;
+    const std::vector<std::uint8_t>& here_;
+    const MarkerMesh& mesh_;
+    const std::vector<int>& cols_;
+    const GapFillOptions& options_;
+    const NeighborMethod method_;
+    const std::size_t nm_, mm_;
+    const LocalPredictor pred_;
+    std::optional<detail::LocalPca> pca_;
+    std::optional<detail::GlobalPca> gpca_, gpca_plain_;
+    std::optional<detail::DonorRanking> donors_of_;
+    Flags have_{};
+    double eps_;
+};
+
+EstimatorSet::EstimatorSet(const Take& take, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
+                           const std::vector<int>& cols, const GapFillOptions& options, NeighborMethod method,
+                           int threads)
+    : take_(take),
+      here_(here),
+      mesh_(mesh),
+      cols_(cols),
+      options_(options),
+      method_(method),
+      nm_(take.num_markers()),
+      mm_(cols.size()),
+      pred_(mesh, frame_method_for(method, options), weighting_for(method, options)),
+      eps_(std::pow(1e-6 * mesh.mean_edge_length(), 2)) {
+    const bool local = method == NeighborMethod::kLocal;
+    if (local || method == NeighborMethod::kPcaPh2006) pca_.emplace(take, cols, pred_, threads);
+    if (local || method == NeighborMethod::kPcaGlobal)
+        gpca_.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
+    if (local) gpca_plain_.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
+    if (local) donors_of_ = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
+    have_[kNeutral] = true;
+    have_[kLocalPca] = pca_.has_value();
+    have_[kGlobalPcaHead] = gpca_ && gpca_->ok();
+    have_[kGlobalPcaPlain] = gpca_plain_ && gpca_plain_->ok();
+    have_[kRigidCarry] = have_[kTemporal] = local;
+    have_[kDonorPattern] = have_[kRigidDonors] = donors_of_.has_value();
+}
+
+// Marker i at frame f carried from the gap's end samples: `move(e, &q)`
+// gives the end sample at frame e moved to f; the two ends are blended
+// linearly across the gap (the nearer end counts more).
+template <typename Move>
+bool EstimatorSet::carry_from_ends(std::size_t f, const Ends& ends, const Move& move, Eigen::Vector3d* out_p) const {
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    double wsum = 0.0;
+    for (const long e : {ends.e0, ends.e1}) {
+        Eigen::Vector3d moved;
+        if (e < 0 || !move(static_cast<std::size_t>(e), &moved)) continue;
+        const double other = e == ends.e0 ? static_cast<double>(ends.e1) : static_cast<double>(ends.e0);
+        const double w = other < 0 ? 1.0 : std::abs(other - static_cast<double>(f));
+        sum += w * moved;
+        wsum += w;
+    }
+    if (!(wsum > 0.0)) return false;
+    *out_p = sum / wsum;
+    return true;
+}
+
+// Donor k at positions p (frame f) and captured at frame e.
+bool EstimatorSet::usable_at(int k, const double* p, long e) const {
+    return finite3(p + 3 * k) && (e < 0 || here_[static_cast<std::size_t>(e) * nm_ + cols_[k]]);
+}
+
+// Marker i's sample at frame e moved rigidly by the fit of `donors` from e to p.
+bool EstimatorSet::rigid_move(int i, const double* p, std::size_t e, const std::vector<int>& donors,
+                              Eigen::Vector3d* q) const {
+    Eigen::Matrix3d rot;
+    Eigen::Vector3d tr;
+    if (!detail::fit_rigid_pairs(
+                donors.size(), [&](std::size_t k) { return Eigen::Vector3d(take_.at(e, cols_[donors[k]])); },
+                [&](std::size_t k) { return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(p + 3 * donors[k])); },
+                &rot, &tr))
+        return false;
+    *q = rot * take_.at(e, cols_[i]) + tr;
+    return true;
+}
+
+// The mesh neighbours present at f and at an end carry i's end sample
+// rigidly (Horn); with fewer than 3 of the 1-ring, the ring beyond.
+bool EstimatorSet::rigid_carry(int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const {
+    auto move = [&](std::size_t e, Eigen::Vector3d* q) {
         thread_local std::vector<int> donors_tls;
         std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
         donors.clear();
-        for (int k : donors_of->by_distance[static_cast<std::size_t>(i)])
-            if (donors.size() < kRigidDonorsFitted && captured_donor(k, p, f, ends)) donors.push_back(k);
-        if (donors.size() < 3) return false;
-        auto move = [&](std::size_t e, Eigen::Vector3d* q) { return rigid_move(i, p, e, donors, q); };
-        return carry_from_ends(f, ends, move, out_p);
+        const long end = static_cast<long>(e);
+        for (int k : mesh_.neighbors(i))
+            if (usable_at(k, p, end)) donors.push_back(k);
+        if (donors.size() < 3)
+            for (int j : mesh_.neighbors(i))
+                for (int k : mesh_.neighbors(static_cast<std::size_t>(j)))
+                    if (k != i && usable_at(k, p, end) && std::find(donors.begin(), donors.end(), k) == donors.end())
+                        donors.push_back(k);
+        return rigid_move(i, p, e, donors, q);
     };
-    // Vicon's pattern fill with the donor of steadiest offset over the take
-    // captured at f and at both ends: i moves as the donor does, its offset
-    // blended from the ends.
-    auto donor_pattern = [&](int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
-        const std::vector<int>& ranked = donors_of->by_offset[static_cast<std::size_t>(i)];
-        const auto donor =
-                std::find_if(ranked.begin(), ranked.end(), [&](int k) { return captured_donor(k, p, f, ends); });
-        if (donor == ranked.end()) return false;
-        const int k = *donor;
-        auto move = [&](std::size_t e, Eigen::Vector3d* q) {
-            *q = take.at(e, cols[i]) - take.at(e, cols[k]) + Eigen::Map<const Eigen::Vector3d>(p + 3 * k);
-            return true;
-        };
-        return carry_from_ends(f, ends, move, out_p);
-    };
-    // The "spline" method's interpolation between the gap ends, per frame.
-    auto temporal = [&](int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) {
-        if (ends.e0 < 0 || ends.e1 < 0) return false;
-        *out_p = interpolate(take, static_cast<std::size_t>(cols[i]), static_cast<std::size_t>(ends.e0),
-                             static_cast<std::size_t>(ends.e1), f, true, here.data());
+    return carry_from_ends(f, ends, move, out_p);
+}
+
+// Donors from outside the mesh were checked on captured samples only: a
+// filled one would carry its own error on, and it need not be small.
+bool EstimatorSet::captured_donor(int k, const double* p, std::size_t f, const Ends& ends) const {
+    return here_[f * nm_ + cols_[k]] && usable_at(k, p, ends.e0) && usable_at(k, p, ends.e1);
+}
+
+// The markers whose distance to i varies least over the take (wherever
+// the mesh puts them: on a body, those of i's segment), captured at f and
+// at both ends, carry i's end samples rigidly.
+bool EstimatorSet::rigid_donors(int i, const double* p, std::size_t f, const Ends& ends,
+                                Eigen::Vector3d* out_p) const {
+    thread_local std::vector<int> donors_tls;
+    std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
+    donors.clear();
+    for (int k : donors_of_->by_distance[static_cast<std::size_t>(i)])
+        if (donors.size() < kRigidDonorsFitted && captured_donor(k, p, f, ends)) donors.push_back(k);
+    if (donors.size() < 3) return false;
+    auto move = [&](std::size_t e, Eigen::Vector3d* q) { return rigid_move(i, p, e, donors, q); };
+    return carry_from_ends(f, ends, move, out_p);
+}
+
+// Vicon's pattern fill with the donor of steadiest offset over the take
+// captured at f and at both ends: i moves as the donor does, its offset
+// blended from the ends.
+bool EstimatorSet::donor_pattern(int i, const double* p, std::size_t f, const Ends& ends,
+                                 Eigen::Vector3d* out_p) const {
+    const std::vector<int>& ranked = donors_of_->by_offset[static_cast<std::size_t>(i)];
+    const auto donor = std::find_if(ranked.begin(), ranked.end(), [&](int k) { return captured_donor(k, p, f, ends); });
+    if (donor == ranked.end()) return false;
+    const int k = *donor;
+    auto move = [&](std::size_t e, Eigen::Vector3d* q) {
+        *q = take_.at(e, cols_[i]) - take_.at(e, cols_[k]) + Eigen::Map<const Eigen::Vector3d>(p + 3 * k);
         return true;
     };
-    // Estimator k other than the neutral-reference one for marker i from
-    // positions p at frame f; `fits`: the neighbourhoods' rotations for the
-    // local PCA, where the neutral-reference estimate has fitted them.
-    auto estimator_from_frame = [&](Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
-                                    const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) {
-        switch (k) {
-            case kLocalPca: return pca && pca->predict(i, p, out_p, fits) >= options.min_neighbors;
-            case kGlobalPcaHead: return gpca && gpca->predict(i, p, out_p);
-            case kGlobalPcaPlain: return gpca_plain && gpca_plain->predict(i, p, out_p);
-            case kRigidCarry: return rigid_carry(i, p, f, ends, out_p);
-            case kTemporal: return temporal(i, f, ends, out_p);
-            case kDonorPattern: return donors_of && donor_pattern(i, p, f, ends, out_p);
-            case kRigidDonors: return donors_of && rigid_donors(i, p, f, ends, out_p);
-            case kNeutral:
-            case kEstimators: break;
-        }
-        return false;
+    return carry_from_ends(f, ends, move, out_p);
+}
+
+// The "spline" method's interpolation between the gap ends, per frame.
+bool EstimatorSet::temporal(int i, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const {
+    if (ends.e0 < 0 || ends.e1 < 0) return false;
+    *out_p = interpolate(take_, static_cast<std::size_t>(cols_[i]), static_cast<std::size_t>(ends.e0),
+                         static_cast<std::size_t>(ends.e1), f, true, here_.data());
+    return true;
+}
+
+// Estimator k other than the neutral-reference one for marker i from
+// positions p at frame f; `fits`: the neighbourhoods' rotations for the
+// local PCA, where the neutral-reference estimate has fitted them.
+bool EstimatorSet::from_frame(Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
+                              const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) const {
+    switch (k) {
+        case kLocalPca: return pca_ && pca_->predict(i, p, out_p, fits) >= options_.min_neighbors;
+        case kGlobalPcaHead: return gpca_ && gpca_->predict(i, p, out_p);
+        case kGlobalPcaPlain: return gpca_plain_ && gpca_plain_->predict(i, p, out_p);
+        case kRigidCarry: return rigid_carry(i, p, f, ends, out_p);
+        case kTemporal: return temporal(i, f, ends, out_p);
+        case kDonorPattern: return donors_of_ && donor_pattern(i, p, f, ends, out_p);
+        case kRigidDonors: return donors_of_ && rigid_donors(i, p, f, ends, out_p);
+        case kNeutral:
+        case kEstimators: break;
+    }
+    return false;
+}
+
+// The estimate of marker i from positions p: the weighted mean of the
+// estimators with a weight that can give one. Where one of them cannot,
+// the weights are those of least error among the estimators that can
+// (from the gap's calibration), so that losing the best one does not
+// leave the others in the proportions they had beside it. With none of
+// them, the neutral-reference estimate if it has weight or "local" asked
+// for it.
+bool EstimatorSet::estimate(int i, const double* p, std::size_t f, const Ends& ends, const Mix& weights,
+                            const BlendGap* gap, Eigen::Vector3d* out_p) const {
+    Mix w = weights;
+    std::array<Eigen::Vector3d, kEstimators> e;
+    for (auto& v : e) v.setZero();
+    std::array<bool, kEstimators> ok{}, tried{};
+    // The local PCA rotates the neighborhoods that the neutral-reference
+    // estimate fits: it takes their rotations from it.
+    thread_local LocalPredictor::NeighborFits fits_tls;
+    LocalPredictor::NeighborFits& fits = fits_tls;  // (one lookup of the thread's storage)
+    const bool share = w[kNeutral] > 0.0 && w[kLocalPca] > 0.0 && pca_ && pred_.method() == FrameMethod::kFit;
+    // The global PCAs see the frame's captured markers only, as their
+    // calibration did: a filled one would pass its error on to the whole set.
+    // Made once an estimate, for both.
+    thread_local std::vector<double> captured_tls;
+    std::vector<double>& captured = captured_tls;  // (one lookup of the thread's storage)
+    const double* captured_p = nullptr;
+    auto captured_only = [&] {
+        if (captured_p) return captured_p;
+        captured.assign(p, p + 3 * mm_);
+        for (std::size_t q = 0; q < mm_; ++q)
+            if (!here_[f * nm_ + cols_[q]])
+                for (int c = 0; c < 3; ++c) captured[3 * q + c] = std::nan("");
+        return captured_p = captured.data();
     };
-    // The estimate of marker i from positions p: the weighted mean of the
-    // estimators with a weight that can give one. Where one of them cannot,
-    // the weights are those of least error among the estimators that can
-    // (from the gap's calibration), so that losing the best one does not
-    // leave the others in the proportions they had beside it. With none of
-    // them, the neutral-reference estimate if it has weight or "local" asked
-    // for it.
-    auto estimate = [&](int i, const double* p, std::size_t f, const Ends& ends, const Mix& weights,
-                        const BlendGap* gap, Eigen::Vector3d* out_p) {
-        Mix w = weights;
-        std::array<Eigen::Vector3d, kEstimators> e;
-        for (auto& v : e) v.setZero();
-        std::array<bool, kEstimators> ok{}, tried{};
-        // The local PCA rotates the neighborhoods that the neutral-reference
-        // estimate fits: it takes their rotations from it.
-        thread_local LocalPredictor::NeighborFits fits_tls;
-        LocalPredictor::NeighborFits& fits = fits_tls;  // (one lookup of the thread's storage)
-        const bool share = w[kNeutral] > 0.0 && w[kLocalPca] > 0.0 && pca && pred.method() == FrameMethod::kFit;
-        // The global PCAs see the frame's captured markers only, as their
-        // calibration did: a filled one would pass its error on to the whole set.
-        // Made once an estimate, for both.
-        thread_local std::vector<double> captured_tls;
-        std::vector<double>& captured = captured_tls;  // (one lookup of the thread's storage)
-        const double* captured_p = nullptr;
-        auto captured_only = [&] {
-            if (captured_p) return captured_p;
-            captured.assign(p, p + 3 * mm);
-            for (std::size_t q = 0; q < mm; ++q)
-                if (!here[f * nm + cols[q]])
-                    for (int c = 0; c < 3; ++c) captured[3 * q + c] = std::nan("");
-            return captured_p = captured.data();
-        };
-        auto compute = [&](int k) {
-            tried[k] = true;
-            if (k == kGlobalPcaHead || k == kGlobalPcaPlain)
-                ok[k] = estimator_from_frame(static_cast<Estimator>(k), i, captured_only(), f, ends, nullptr, &e[k]);
-            else if (k == kNeutral)
-                ok[k] = (share ? pred.predict(i, p, &e[k], &fits) : pred.predict(i, p, &e[k])) >= options.min_neighbors;
-            else
-                ok[k] = estimator_from_frame(static_cast<Estimator>(k), i, p, f, ends, share ? &fits : nullptr, &e[k]);
-        };
-        bool lost = false;
-        for (int k = 0; k < kEstimators; ++k)
-            if (w[k] > 0.0) compute(k), lost = lost || !ok[k];
-        if (lost && gap) {
-            for (int k = 0; k < kEstimators; ++k)
-                if (!tried[k] && std::isfinite(gap->moments(k, k))) compute(k);
-            Mix again;
-            if (combination_weights(gap->moments, ok, eps, gap->trust, &again)) w = again;
-        }
-        double total = 0.0;
-        Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-        for (int k = 0; k < kEstimators; ++k)
-            if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
-        if (total > 0.0) {
-            *out_p = sum / total;
-            return true;
-        }
-        // With no estimator able to give one, "local" falls back on the
-        // neutral-reference estimate (which had no weight, or it would count).
-        if (w[kNeutral] > 0.0 || !local) return false;
-        return pred.predict(i, p, out_p) >= options.min_neighbors;
+    auto compute = [&](int k) {
+        tried[k] = true;
+        if (k == kGlobalPcaHead || k == kGlobalPcaPlain)
+            ok[k] = from_frame(static_cast<Estimator>(k), i, captured_only(), f, ends, nullptr, &e[k]);
+        else if (k == kNeutral)
+            ok[k] = (share ? pred_.predict(i, p, &e[k], &fits) : pred_.predict(i, p, &e[k])) >= options_.min_neighbors;
+        else
+            ok[k] = from_frame(static_cast<Estimator>(k), i, p, f, ends, share ? &fits : nullptr, &e[k]);
     };
-    // truth - estimate at a captured frame f, with marker i taken out, for
-    // each estimator k of `want` alone (unit weight), from one gather of the
-    // frame: what estimate() gives with that estimator only, falling back on
-    // the neutral-reference estimate (computed once) as it does.
-    using Errors = std::array<Eigen::Vector3d, kEstimators>;
-    using Flags = std::array<bool, kEstimators>;
-    using Counts = std::array<std::size_t, kEstimators>;
-    // The thread's buffers for errors_at, looked up once a call (in a shared library each lookup is a call).
+    bool lost = false;
+    for (int k = 0; k < kEstimators; ++k)
+        if (w[k] > 0.0) compute(k), lost = lost || !ok[k];
+    if (lost && gap) {
+        for (int k = 0; k < kEstimators; ++k)
+            if (!tried[k] && std::isfinite(gap->moments(k, k))) compute(k);
+        Mix again;
+        if (combination_weights(gap->moments, ok, eps_, gap->trust, &again)) w = again;
+    }
+    double total = 0.0;
+    Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+    for (int k = 0; k < kEstimators; ++k)
+        if (ok[k] && w[k] > 0.0) sum += w[k] * e[k], total += w[k];
+    if (total > 0.0) {
+        *out_p = sum / total;
+        return true;
+    }
+    // With no estimator able to give one, "local" falls back on the
+    // neutral-reference estimate (which had no weight, or it would count).
+    if (w[kNeutral] > 0.0 || !local()) return false;
+    return pred_.predict(i, p, out_p) >= options_.min_neighbors;
+}
+
+// truth - estimate at a captured frame f, with marker i taken out, for
+// each estimator k of `want` alone (unit weight), from one gather of the
+// frame: what estimate() gives with that estimator only, falling back on
+// the neutral-reference estimate (computed once) as it does.
+void EstimatorSet::errors_at(std::size_t f, int i, const Ends& ends, const Flags& want,
+                             const std::vector<int>& hidden, Errors* d, Flags* ok) const {
+    // The thread's buffers, looked up once a call (in a shared library each lookup is a call).
     struct ErrorBuffers {
         std::vector<double> pos, captured;
         LocalPredictor::NeighborFits fits;
     };
-    auto errors_at = [&](std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden,
-                         Errors* d, Flags* ok) {
-        thread_local ErrorBuffers tls;
-        ErrorBuffers& buf = tls;
-        std::vector<double>& pos = buf.pos;
-        gather_frame(take, cols, f, pos);
-        const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
-        for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
-        // The estimators that see captured markers only (sees_captured_only)
-        // see the frame without the hidden ones; the others will have their
-        // fills, and see them as captured.
-        std::vector<double>& captured = buf.captured;
-        if (!hidden.empty()) {
-            captured = pos;
-            for (const int k : hidden)
-                for (int c = 0; c < 3; ++c) captured[3 * k + c] = std::nan("");
-        }
-        const double* const only_captured = hidden.empty() ? pos.data() : captured.data();
-        // The neutral-reference estimate: estimator 0, and the fallback of the others.
-        // With the local PCA wanted, computed first: it takes the rotations of
-        // the neighborhoods from it (as in estimate()).
-        int neutral_state = -1;  // -1: not computed; 0: failed; 1: in neutral
-        Eigen::Vector3d neutral;
-        LocalPredictor::NeighborFits& fits = buf.fits;
-        const bool share = want[1] && pca && pred.method() == FrameMethod::kFit;
-        auto fallback = [&](Eigen::Vector3d* p) {
-            if (neutral_state < 0)
-                neutral_state = (share ? pred.predict(i, pos.data(), &neutral, &fits)
-                                       : pred.predict(i, pos.data(), &neutral)) >= options.min_neighbors;
-            if (neutral_state) *p = neutral;
-            return neutral_state == 1;
-        };
-        if (share) {
-            Eigen::Vector3d unused;
-            fallback(&unused);
-        }
-        for (int k = 0; k < kEstimators; ++k) {
-            (*ok)[k] = false;
-            if (!want[k]) continue;
-            Eigen::Vector3d p;
-            const double* seen = sees_captured_only(k) ? only_captured : pos.data();
-            bool got = k == kNeutral ? fallback(&p)
-                                     : estimator_from_frame(static_cast<Estimator>(k), i, seen, f, ends,
-                                                            share ? &fits : nullptr, &p);
-            if (!got && k != kNeutral && local) got = fallback(&p);
-            if (got) (*d)[k] = truth - p, (*ok)[k] = true;
-        }
+    thread_local ErrorBuffers tls;
+    ErrorBuffers& buf = tls;
+    std::vector<double>& pos = buf.pos;
+    gather_frame(take_, cols_, f, pos);
+    const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
+    for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
+    // The estimators that see captured markers only (sees_captured_only)
+    // see the frame without the hidden ones; the others will have their
+    // fills, and see them as captured.
+    std::vector<double>& captured = buf.captured;
+    if (!hidden.empty()) {
+        captured = pos;
+        for (const int k : hidden)
+            for (int c = 0; c < 3; ++c) captured[3 * k + c] = std::nan("");
+    }
+    const double* const only_captured = hidden.empty() ? pos.data() : captured.data();
+    // The neutral-reference estimate: estimator 0, and the fallback of the others.
+    // With the local PCA wanted, computed first: it takes the rotations of
+    // the neighborhoods from it (as in estimate()).
+    int neutral_state = -1;  // -1: not computed; 0: failed; 1: in neutral
+    Eigen::Vector3d neutral;
+    LocalPredictor::NeighborFits& fits = buf.fits;
+    const bool share = want[1] && pca_ && pred_.method() == FrameMethod::kFit;
+    auto fallback = [&](Eigen::Vector3d* p) {
+        if (neutral_state < 0)
+            neutral_state = (share ? pred_.predict(i, pos.data(), &neutral, &fits)
+                                   : pred_.predict(i, pos.data(), &neutral)) >= options_.min_neighbors;
+        if (neutral_state) *p = neutral;
+        return neutral_state == 1;
     };
-    const std::size_t window = std::max<std::size_t>(
-            1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())));
-    // Captured frames of marker i next to a gap end, walking away from it.
-    auto run_from = [&](std::size_t start, int step, int i, std::size_t count) {
-        std::vector<std::size_t> fr;
-        for (std::size_t k = 0; k < count; ++k) {
-            const long f = static_cast<long>(start) + step * static_cast<long>(k);
-            if (f < 0 || f >= static_cast<long>(nf) || !here[static_cast<std::size_t>(f) * nm + cols[i]]) break;
-            fr.push_back(static_cast<std::size_t>(f));
-        }
-        return fr;
-    };
+    if (share) {
+        Eigen::Vector3d unused;
+        fallback(&unused);
+    }
+    for (int k = 0; k < kEstimators; ++k) {
+        (*ok)[k] = false;
+        if (!want[k]) continue;
+        Eigen::Vector3d p;
+        const double* seen = sees_captured_only(k) ? only_captured : pos.data();
+        bool got = k == kNeutral ? fallback(&p)
+                                 : from_frame(static_cast<Estimator>(k), i, seen, f, ends, share ? &fits : nullptr, &p);
+        if (!got && k != kNeutral && local()) got = fallback(&p);
+        if (got) (*d)[k] = truth - p, (*ok)[k] = true;
+    }
+}
+
+// A gap's calibration: the weights of "local" from gaps of its length
+// simulated in the captured runs beside it, and for the blending methods
+// the local deformation at its ends.
+class GapCalibration {
+public:
+    GapCalibration(const EstimatorSet& est, const Take& take, const std::vector<std::uint8_t>& here,
+                   const std::vector<int>& cols, const GapFillOptions& options, bool blend)
+        : est_(est),
+          here_(here),
+          cols_(cols),
+          nm_(take.num_markers()),
+          nf_(take.num_frames()),
+          blend_(blend),
+          window_(std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())))),
+          max_sim_(static_cast<std::size_t>(std::lround(2.0 * take.rate()))) {}
+
+    // Gap g of mesh marker i, calibrated.
+    BlendGap calibrate(const Gap& g, int i) const;
+
+private:
     // One gap's errors at the frames of its windows, by frame: the windows
     // of its simulated gaps and of its real ends share frames. Estimators
-    // not anchored at the gap's ends do not depend on them, and each is computed on its own
-    // (errors_at), so an entry computed for `all` serves any subset of them.
+    // not anchored at the gap's ends do not depend on them, and each is
+    // computed on its own (errors_at), so an entry computed for `all`
+    // serves any subset of them.
     struct WindowCache {
         Flags all;  // what each entry holds: the gap's estimators not anchored()
         // The other markers the real gap lacks throughout (co_missing), taken
@@ -529,182 +629,246 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         std::vector<Errors> errors;
         std::vector<Flags> ok;
     };
-    // Per estimator k of `want` (not anchored(), within cache->all), the sum and
-    // count of its errors over the first `window` frames of `run`, in run order.
-    auto window_errors = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
-                             WindowCache* cache, Errors* sum, Counts* count) {
-        for (Eigen::Vector3d& v : *sum) v.setZero();
-        count->fill(0);
-        for (std::size_t q = 0; q < run.size() && q < window; ++q) {
-            const auto at = std::find(cache->frames.begin(), cache->frames.end(), run[q]);
-            std::size_t e = static_cast<std::size_t>(at - cache->frames.begin());
-            if (at == cache->frames.end()) {
-                cache->frames.push_back(run[q]);
-                cache->errors.emplace_back();
-                cache->ok.emplace_back();
-                errors_at(run[q], i, ends, cache->all, cache->hidden, &cache->errors.back(), &cache->ok.back());
-            }
-            const Errors& one = cache->errors[e];
-            const Flags& ok = cache->ok[e];
-            for (int k = 0; k < kEstimators; ++k)
-                if (!anchored(k) && want[k] && ok[k]) (*sum)[k] += one[k], ++(*count)[k];
+    std::vector<std::size_t> run_from(std::size_t start, int step, int i, std::size_t count) const;
+    void window_errors(const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
+                       WindowCache* cache, Errors* sum, Counts* count) const;
+    bool end_deformation(const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
+                         WindowCache* cache, Eigen::Vector3d* d) const;
+    std::array<SideMoments, 2> simulated_errors(int i, std::size_t first, std::size_t end, WindowCache* cache) const;
+    std::vector<int> co_missing(int i, std::size_t first, std::size_t end) const;
+
+    const EstimatorSet& est_;
+    const std::vector<std::uint8_t>& here_;
+    const std::vector<int>& cols_;  // the take's column of each mesh marker
+    const std::size_t nm_, nf_;
+    const bool blend_;
+    const std::size_t window_;   // the frames an end deformation is measured over
+    const std::size_t max_sim_;  // the longest simulated gap (2 s)
+};
+
+// Captured frames of mesh marker i next to a gap end, walking away from it.
+std::vector<std::size_t> GapCalibration::run_from(std::size_t start, int step, int i, std::size_t count) const {
+    std::vector<std::size_t> fr;
+    for (std::size_t k = 0; k < count; ++k) {
+        const long f = static_cast<long>(start) + step * static_cast<long>(k);
+        if (f < 0 || f >= static_cast<long>(nf_) || !here_[static_cast<std::size_t>(f) * nm_ + cols_[i]]) break;
+        fr.push_back(static_cast<std::size_t>(f));
+    }
+    return fr;
+}
+
+// Per estimator k of `want` (not anchored(), within cache->all), the sum and
+// count of its errors over the first `window_` frames of `run`, in run order.
+void GapCalibration::window_errors(const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
+                                   WindowCache* cache, Errors* sum, Counts* count) const {
+    for (Eigen::Vector3d& v : *sum) v.setZero();
+    count->fill(0);
+    for (std::size_t q = 0; q < run.size() && q < window_; ++q) {
+        const auto at = std::find(cache->frames.begin(), cache->frames.end(), run[q]);
+        std::size_t e = static_cast<std::size_t>(at - cache->frames.begin());
+        if (at == cache->frames.end()) {
+            cache->frames.push_back(run[q]);
+            cache->errors.emplace_back();
+            cache->ok.emplace_back();
+            est_.errors_at(run[q], i, ends, cache->all, cache->hidden, &cache->errors.back(), &cache->ok.back());
         }
-    };
-    // The local deformation at a gap end: per estimator, the mean of
-    // truth - estimate over the first `window` frames of the run next to the
-    // end, combined with the weights. The rigid carry and the temporal
-    // interpolation are anchored at the end sample (d = 0 there); measured
-    // beyond it they would only show their extrapolation error.
-    auto end_deformation = [&](const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
-                               WindowCache* cache, Eigen::Vector3d* d) {
-        Flags want;
-        for (int k = 0; k < kEstimators; ++k) want[k] = !anchored(k) && w[k] > 0.0;
-        Errors sum;
-        Counts n;
-        window_errors(run, i, ends, want, cache, &sum, &n);
-        Eigen::Vector3d total = Eigen::Vector3d::Zero();
-        double wsum = 0.0;
-        for (int k = 0; k < kEstimators; ++k) {
-            if (!(w[k] > 0.0)) continue;
-            if (anchored(k)) {
-                wsum += w[k];
-                continue;
-            }
-            if (n[k] == 0) continue;
-            total += w[k] * sum[k] / static_cast<double>(n[k]);
+        const Errors& one = cache->errors[e];
+        const Flags& ok = cache->ok[e];
+        for (int k = 0; k < kEstimators; ++k)
+            if (!anchored(k) && want[k] && ok[k]) (*sum)[k] += one[k], ++(*count)[k];
+    }
+}
+
+// The local deformation at a gap end: per estimator, the mean of
+// truth - estimate over the first `window_` frames of the run next to the
+// end, combined with the weights. The rigid carry and the temporal
+// interpolation are anchored at the end sample (d = 0 there); measured
+// beyond it they would only show their extrapolation error.
+bool GapCalibration::end_deformation(const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
+                                     WindowCache* cache, Eigen::Vector3d* d) const {
+    Flags want;
+    for (int k = 0; k < kEstimators; ++k) want[k] = !anchored(k) && w[k] > 0.0;
+    Errors sum;
+    Counts n;
+    window_errors(run, i, ends, want, cache, &sum, &n);
+    Eigen::Vector3d total = Eigen::Vector3d::Zero();
+    double wsum = 0.0;
+    for (int k = 0; k < kEstimators; ++k) {
+        if (!(w[k] > 0.0)) continue;
+        if (anchored(k)) {
             wsum += w[k];
+            continue;
         }
-        if (!(wsum > 0.0)) return false;
-        *d = total / wsum;
-        return true;
-    };
-    // Calibration: a gap of the real one's length (at most 2 s) simulated in
-    // the captured run just before it, and one just after, filled the way
-    // the real one will be (estimate + blended end deformation); per side,
-    // the sums of the products of the errors of the estimators of `want`,
-    // each alone (SideMoments). The estimators are judged on the same
-    // frames, each frame gathered once for all of them.
-    const std::size_t max_sim = static_cast<std::size_t>(std::lround(2.0 * take.rate()));
-    auto simulated_errors = [&](int i, std::size_t first, std::size_t end, const Flags& want, WindowCache* cache) {
-        std::array<SideMoments, 2> sides;
-        Errors res;
-        const std::size_t len = std::min(end - first, max_sim);
-        for (int side = 0; side < 2; ++side) {
-            // The captured run next to the real gap: [lo, hi] inclusive.
-            std::vector<std::size_t> run = side == 0 ? (first > 0 ? run_from(first - 1, -1, i, len + 2 * window + 2)
-                                                                  : std::vector<std::size_t>{})
-                                                     : (end < nf ? run_from(end, +1, i, len + 2 * window + 2)
-                                                                 : std::vector<std::size_t>{});
-            if (run.size() < 2 * window + 3) continue;
-            std::sort(run.begin(), run.end());
-            const std::size_t sim_len = std::min(len, run.size() - 2 * window);
-            const std::size_t s0 = run[0] + window, s1 = s0 + sim_len;  // simulated [s0, s1)
-            Ends ends;
-            ends.e0 = static_cast<long>(s0) - 1;
-            ends.e1 = static_cast<long>(s1);
-            std::vector<std::size_t> before, after;
-            for (long f = ends.e0; f >= static_cast<long>(run[0]); --f) before.push_back(static_cast<std::size_t>(f));
-            for (std::size_t f = s1; f <= run.back(); ++f) after.push_back(f);
-            // end_deformation with estimator k alone: the mean error over the
-            // first `window` frames of the run (not anchored()), or 0 for the
-            // estimators anchored at the end sample; use[k] false where none
-            // of those frames gives one, which skips this side for k.
-            Errors d0, d1, one;
-            for (Errors* e : {&d0, &d1, &one})
-                for (Eigen::Vector3d& v : *e) v.setZero();
-            Flags use = want, ok;
-            auto end_of = [&](const std::vector<std::size_t>& frames, Errors* d) {
-                Errors sum;
-                Counts cnt;
-                Flags need;
-                for (int k = 0; k < kEstimators; ++k) need[k] = use[k] && !anchored(k);
-                window_errors(frames, i, ends, need, cache, &sum, &cnt);
-                for (int k = 0; k < kEstimators; ++k) {
-                    if (!use[k]) continue;
-                    if (anchored(k)) (*d)[k].setZero();
-                    else if (cnt[k] == 0) use[k] = false;
-                    else (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
-                }
-            };
-            end_of(before, &d0);
-            end_of(after, &d1);
-            const std::size_t step = std::max<std::size_t>(1, sim_len / 30);
-            for (std::size_t f = s0; f < s1; f += step) {
-                errors_at(f, i, ends, use, cache->hidden, &one, &ok);
-                const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
-                for (int k = 0; k < kEstimators; ++k)
-                    if (ok[k]) res[k] = one[k] - ((1.0 - t) * d0[k] + t * d1[k]);
-                for (int k = 0; k < kEstimators; ++k)
-                    for (int l = 0; l <= k && ok[k]; ++l)
-                        if (ok[l]) sides[side].add(k, l, res[k].dot(res[l]));
+        if (n[k] == 0) continue;
+        total += w[k] * sum[k] / static_cast<double>(n[k]);
+        wsum += w[k];
+    }
+    if (!(wsum > 0.0)) return false;
+    *d = total / wsum;
+    return true;
+}
+
+// Calibration: a gap of the real one's length (at most 2 s) simulated in
+// the captured run just before it, and one just after, filled the way
+// the real one will be (estimate + blended end deformation); per side,
+// the sums of the products of the errors of the estimators available,
+// each alone (SideMoments). The estimators are judged on the same
+// frames, each frame gathered once for all of them.
+std::array<SideMoments, 2> GapCalibration::simulated_errors(int i, std::size_t first, std::size_t end,
+                                                            WindowCache* cache) const {
+    std::array<SideMoments, 2> sides;
+    Errors res;
+    const std::size_t len = std::min(end - first, max_sim_);
+    for (int side = 0; side < 2; ++side) {
+        // The captured run next to the real gap: [lo, hi] inclusive.
+        std::vector<std::size_t> run =
+                side == 0 ? (first > 0 ? run_from(first - 1, -1, i, len + 2 * window_ + 2)
+                                       : std::vector<std::size_t>{})
+                          : (end < nf_ ? run_from(end, +1, i, len + 2 * window_ + 2) : std::vector<std::size_t>{});
+        if (run.size() < 2 * window_ + 3) continue;
+        std::sort(run.begin(), run.end());
+        const std::size_t sim_len = std::min(len, run.size() - 2 * window_);
+        const std::size_t s0 = run[0] + window_, s1 = s0 + sim_len;  // simulated [s0, s1)
+        Ends ends;
+        ends.e0 = static_cast<long>(s0) - 1;
+        ends.e1 = static_cast<long>(s1);
+        std::vector<std::size_t> before, after;
+        for (long f = ends.e0; f >= static_cast<long>(run[0]); --f) before.push_back(static_cast<std::size_t>(f));
+        for (std::size_t f = s1; f <= run.back(); ++f) after.push_back(f);
+        // end_deformation with estimator k alone: the mean error over the
+        // first `window_` frames of the run (not anchored()), or 0 for the
+        // estimators anchored at the end sample; use[k] false where none
+        // of those frames gives one, which skips this side for k.
+        Errors d0, d1, one;
+        for (Errors* e : {&d0, &d1, &one})
+            for (Eigen::Vector3d& v : *e) v.setZero();
+        Flags use = est_.available(), ok;
+        auto end_of = [&](const std::vector<std::size_t>& frames, Errors* d) {
+            Errors sum;
+            Counts cnt;
+            Flags need;
+            for (int k = 0; k < kEstimators; ++k) need[k] = use[k] && !anchored(k);
+            window_errors(frames, i, ends, need, cache, &sum, &cnt);
+            for (int k = 0; k < kEstimators; ++k) {
+                if (!use[k]) continue;
+                if (anchored(k)) (*d)[k].setZero();
+                else if (cnt[k] == 0) use[k] = false;
+                else (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
             }
+        };
+        end_of(before, &d0);
+        end_of(after, &d1);
+        const std::size_t step = std::max<std::size_t>(1, sim_len / 30);
+        for (std::size_t f = s0; f < s1; f += step) {
+            est_.errors_at(f, i, ends, use, cache->hidden, &one, &ok);
+            const double t = static_cast<double>(f - s0 + 1) / static_cast<double>(sim_len + 1);
+            for (int k = 0; k < kEstimators; ++k)
+                if (ok[k]) res[k] = one[k] - ((1.0 - t) * d0[k] + t * d1[k]);
+            for (int k = 0; k < kEstimators; ++k)
+                for (int l = 0; l <= k && ok[k]; ++l)
+                    if (ok[l]) sides[side].add(k, l, res[k].dot(res[l]));
         }
-        return sides;
-    };
-    std::vector<std::vector<BlendGap>> blend_of(mm);
-    Flags have{};
-    have[kNeutral] = true;
-    have[kLocalPca] = pca.has_value();
-    have[kGlobalPcaHead] = gpca && gpca->ok();
-    have[kGlobalPcaPlain] = gpca_plain && gpca_plain->ok();
-    have[kRigidCarry] = have[kTemporal] = local;
-    have[kDonorPattern] = have[kRigidDonors] = donors_of.has_value();
-    // The markers other than i missing throughout [first, end) (cut by the
-    // same occlusion): the estimators that see captured markers only fill
-    // the gap without them. Those missing for part of it are there for the
-    // rest, and the other estimators take their fills.
-    auto co_missing = [&](int i, std::size_t first, std::size_t end) {
-        std::vector<int> out;
-        for (std::size_t k = 0; k < mm; ++k) {
-            bool throughout = static_cast<int>(k) != i;
-            for (std::size_t f = first; f < end && throughout; ++f) throughout = !here[f * nm + cols[k]];
-            if (throughout) out.push_back(static_cast<int>(k));
-        }
-        return out;
-    };
-    // Each gap's calibration is independent of the others': in parallel,
-    // gathered in gap order.
+    }
+    return sides;
+}
+
+// The mesh markers other than i missing throughout [first, end) (cut by the
+// same occlusion): the estimators that see captured markers only fill
+// the gap without them. Those missing for part of it are there for the
+// rest, and the other estimators take their fills.
+std::vector<int> GapCalibration::co_missing(int i, std::size_t first, std::size_t end) const {
+    std::vector<int> out;
+    for (std::size_t k = 0; k < cols_.size(); ++k) {
+        bool throughout = static_cast<int>(k) != i;
+        for (std::size_t f = first; f < end && throughout; ++f) throughout = !here_[f * nm_ + cols_[k]];
+        if (throughout) out.push_back(static_cast<int>(k));
+    }
+    return out;
+}
+
+BlendGap GapCalibration::calibrate(const Gap& g, int i) const {
+    BlendGap b;
+    b.first = g.first;
+    b.end = g.first + g.length;
+    b.e0 = g.first > 0 ? static_cast<long>(g.first) - 1 : -1;
+    b.e1 = b.end < nf_ ? static_cast<long>(b.end) : -1;
+    b.weight = est_.method_weight();
+    // What the windows can ask for: every estimator for "local" (its
+    // weights come from them), the method's one otherwise.
+    WindowCache cache;
+    for (int k = 0; k < kEstimators; ++k)
+        cache.all[k] = !anchored(k) && (est_.local() ? est_.available()[k] : b.weight[k] > 0.0);
+    if (est_.local()) {
+        cache.hidden = co_missing(i, b.first, b.end);
+        // The combination of least mean squared error on the simulated
+        // gaps; an estimator that cannot be checked there gets no weight.
+        Mix w{};
+        const std::array<SideMoments, 2> sides = simulated_errors(i, b.first, b.end, &cache);
+        if (cross_validated_weights(sides, est_.available(), est_.eps(), &w, &b.moments, &b.trust)) b.weight = w;
+    }
+    if (blend_) {
+        const Ends ends{b.e0, b.e1};
+        b.has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window_), i, ends,
+                                               b.weight, &cache, &b.d0);
+        b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window_), i, ends,
+                                               b.weight, &cache, &b.d1);
+    }
+    return b;
+}
+
+// Per mesh marker, its calibrated gaps in frame order. Each gap's
+// calibration is independent of the others': in parallel, gathered in gap order.
+std::vector<std::vector<BlendGap>> calibrate_gaps(const GapCalibration& calibration, const std::vector<Gap>& gaps,
+                                                  const std::vector<int>& mesh_of, std::size_t mesh_markers,
+                                                  int threads) {
     std::vector<std::optional<BlendGap>> per_gap(gaps.size());
 #pragma omp parallel for schedule(dynamic) num_threads(threads)
     for (std::size_t gi = 0; gi < gaps.size(); ++gi) {
-        const Gap& g = gaps[gi];
-        const int i = mesh_of[g.marker];
-        if (i < 0) continue;
-        BlendGap b;
-        b.first = g.first;
-        b.end = g.first + g.length;
-        b.e0 = g.first > 0 ? static_cast<long>(g.first) - 1 : -1;
-        b.e1 = b.end < nf ? static_cast<long>(b.end) : -1;
-        b.weight = method == "pca_ph2006"   ? only(kLocalPca)
-                   : method == "pca_global" ? only(kGlobalPcaHead)
-                                            : only(kNeutral);
-        // What the windows can ask for: every estimator for "local" (its
-        // weights come from them), the method's one otherwise.
-        WindowCache cache;
-        for (int k = 0; k < kEstimators; ++k) cache.all[k] = !anchored(k) && (local ? have[k] : b.weight[k] > 0.0);
-        if (local) {
-            cache.hidden = co_missing(i, b.first, b.end);
-            // The combination of least mean squared error on the simulated
-            // gaps; an estimator that cannot be checked there gets no weight.
-            Mix w{};
-            const std::array<SideMoments, 2> sides = simulated_errors(i, b.first, b.end, have, &cache);
-            if (cross_validated_weights(sides, have, eps, &w, &b.moments, &b.trust)) b.weight = w;
-        }
-        if (blend) {
-            const Ends ends{b.e0, b.e1};
-            b.has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window), i, ends,
-                                                   b.weight, &cache, &b.d0);
-            b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window), i, ends,
-                                                   b.weight, &cache, &b.d1);
-        }
-        per_gap[gi] = b;
+        const int i = mesh_of[gaps[gi].marker];
+        if (i >= 0) per_gap[gi] = calibration.calibrate(gaps[gi], i);
     }
+    std::vector<std::vector<BlendGap>> blend_of(mesh_markers);
     for (std::size_t gi = 0; gi < gaps.size(); ++gi)
         if (per_gap[gi]) blend_of[static_cast<std::size_t>(mesh_of[gaps[gi].marker])].push_back(*per_gap[gi]);
-    // Frames are filled independently of each other: in parallel. Per
-    // take column, the samples filled with fewer than min_neighbors
-    // captured neighbors (from neighbors that were filled themselves),
-    // counted per thread and summed.
+    return blend_of;
+}
+
+// The calibrated gap of `gaps` (one marker's, in frame order) that holds frame f, if any.
+const BlendGap* gap_holding(const std::vector<BlendGap>& gaps, std::size_t f) {
+    const auto it = std::upper_bound(gaps.begin(), gaps.end(), f,
+                                     [](std::size_t frame, const BlendGap& g) { return frame < g.end; });
+    return it != gaps.end() && it->first <= f ? &*it : nullptr;
+}
+
+// The candidate (mesh markers missing at a frame) with the most present
+// neighbours in `pos`; ties go to the first name, not the first column: the
+// fill must not depend on marker order. Its index in `candidates`, and
+// the count in *count.
+std::size_t best_supported(const std::vector<int>& candidates, const LocalPredictor& pred, const MarkerMesh& mesh,
+                           const double* pos, int* count) {
+    std::size_t best = 0;
+    int best_count = -1;
+    for (std::size_t k = 0; k < candidates.size(); ++k) {
+        const int c = pred.present_neighbors(candidates[k], pos);
+        if (c > best_count || (c == best_count && mesh.names()[static_cast<std::size_t>(candidates[k])] <
+                                                          mesh.names()[static_cast<std::size_t>(candidates[best])]))
+            best_count = c, best = k;
+    }
+    *count = best_count;
+    return best;
+}
+
+// Eq. 3 greedy per frame: the missing mesh markers, most present neighbours
+// first, each estimated with its gap's weights and blended end
+// deformation; filled markers serve as neighbours for the rest. Frames are
+// filled independently of each other: in parallel. Per take column, the
+// samples filled with fewer than min_neighbors captured neighbors (from
+// neighbors that were filled themselves), counted per thread and summed.
+void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std::vector<std::uint8_t>& here,
+                 const MarkerMesh& mesh, const std::vector<int>& cols, const std::vector<std::uint8_t>& blocked,
+                 const std::vector<std::vector<BlendGap>>& blend_of, const GapFillOptions& options, int threads,
+                 ProgressTicker& ticker, std::vector<std::size_t>& from_fills) {
+    const std::size_t nm = take.num_markers(), nf = take.num_frames(), mm = cols.size();
     std::atomic<std::size_t> done{0};
     from_fills.assign(nm, 0);
 #pragma omp parallel num_threads(threads)
@@ -721,28 +885,18 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
         for (std::size_t i = 0; i < mm; ++i)
             if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]]) candidates.push_back(static_cast<int>(i));
         while (!candidates.empty()) {
-            std::size_t best = 0;
-            int best_count = -1;
-            for (std::size_t k = 0; k < candidates.size(); ++k) {
-                const int c = pred.present_neighbors(candidates[k], pos.data());
-                // Ties go to the first name, not the first column: the fill must not depend on marker order.
-                if (c > best_count || (c == best_count && mesh.names()[static_cast<std::size_t>(candidates[k])] <
-                                                                  mesh.names()[static_cast<std::size_t>(candidates[best])]))
-                    best_count = c, best = k;
-            }
+            int best_count = 0;
+            const std::size_t best = best_supported(candidates, est.predictor(), mesh, pos.data(), &best_count);
             // With too few neighbors, "local" still has the estimators that
             // do not need them (the global PCAs, the temporal interpolation),
             // as its calibration weighted them; the other methods stop here.
-            if (best_count < options.min_neighbors && !local) break;
+            if (best_count < options.min_neighbors && !est.local()) break;
             const int i = candidates[best];
             candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
-            const std::vector<BlendGap>& bl = blend_of[i];
-            const auto it = std::upper_bound(bl.begin(), bl.end(), f,
-                                             [](std::size_t frame, const BlendGap& g) { return frame < g.end; });
-            const BlendGap* gap = it != bl.end() && it->first <= f ? &*it : nullptr;
+            const BlendGap* gap = gap_holding(blend_of[static_cast<std::size_t>(i)], f);
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
-            if (!estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
+            if (!est.estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
             if (gap) p += gap->offset(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;
@@ -755,6 +909,28 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
 #pragma omp critical
     for (std::size_t m = 0; m < nm; ++m) from_fills[m] += chained[m];
     }
+}
+
+// The neighbor-based methods (NeighborMethod): each gap calibrated
+// (GapCalibration), then every frame filled from its neighbors
+// (fill_frames). `take` and `out` may be the same take, filled in place:
+// `here` (#F x #M) says which samples were captured, and the fill reads
+// `take` only there, or at the frame it fills.
+void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here,
+                         const MarkerMesh& mesh, const std::vector<int>& cols,
+                         const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
+                         const GapFillOptions& options, const std::string& method_name, ProgressTicker& ticker,
+                         std::vector<std::size_t>& from_fills) {
+    const NeighborMethod method = neighbor_method(method_name);
+    const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
+    const EstimatorSet est(take, here, mesh, cols, options, method, threads);
+    const bool blend = method == NeighborMethod::kLocal || method == NeighborMethod::kLocalNeutral;
+    const GapCalibration calibration(est, take, here, cols, options, blend);
+    std::vector<int> mesh_of(take.num_markers(), -1);
+    for (std::size_t i = 0; i < cols.size(); ++i) mesh_of[cols[i]] = static_cast<int>(i);
+    const std::vector<std::vector<BlendGap>> blend_of =
+            calibrate_gaps(calibration, gaps, mesh_of, cols.size(), threads);
+    fill_frames(est, take, out, here, mesh, cols, blocked, blend_of, options, threads, ticker, from_fills);
 }
 
 void check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
