@@ -50,6 +50,10 @@ Mix only(Estimator k) {
     w[k] = 1.0;
     return w;
 }
+// The longest gap the calibration simulates beside a real one (s): as long
+// as the captured runs there allow, up to the real gap's length. On random
+// gaps in every real take, 5 s did better than 2, 4 or 10 s.
+constexpr double kLongestSimulatedGapS = 5.0;
 // How many donors each marker's rankings keep, and how many of the rigidly
 // attached ones a rigid carry fits (at least 3 of them present).
 constexpr std::size_t kRankedDonors = 8, kRigidDonorsFitted = 5;
@@ -121,14 +125,18 @@ double combination_error(const ErrorMoments& m, const Mix& w) {
 // in the estimators' co-variation that predicts one side best from the
 // other (a few dozen frames measure how estimators co-vary less well than
 // their own errors, and how much that is worth depends on the take). With
-// one side only, inverse-variance weights (no trust), the safe choice.
+// one side only, or for a gap longer than the simulated ones (`longer`),
+// inverse-variance weights (no trust), the safe choice: how estimators
+// co-vary over a few seconds says little about a longer gap, where their
+// errors drift apart (on 8-s gaps in the AnimFace takes, trusting it made
+// the fill 7% worse).
 bool cross_validated_weights(const std::array<SideMoments, 2>& sides, const std::array<bool, kEstimators>& have,
-                             double eps, Mix* w, ErrorMoments* pooled, double* chosen) {
+                             double eps, bool longer, Mix* w, ErrorMoments* pooled, double* chosen) {
     constexpr double kTrusts[] = {0.0, 0.25, 0.5};
     SideMoments both = sides[0];
     both.sum += sides[1].sum, both.count += sides[1].count;
     double trust = 0.0;
-    if (!sides[0].empty() && !sides[1].empty()) {
+    if (!longer && !sides[0].empty() && !sides[1].empty()) {
         const ErrorMoments m0 = sides[0].moments(), m1 = sides[1].moments();
         double best = std::numeric_limits<double>::infinity();
         for (const double t : kTrusts) {
@@ -608,7 +616,7 @@ public:
           nf_(take.num_frames()),
           blend_(blend),
           window_(std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())))),
-          max_sim_(static_cast<std::size_t>(std::lround(2.0 * take.rate()))) {}
+          max_sim_(static_cast<std::size_t>(std::lround(kLongestSimulatedGapS * take.rate()))) {}
 
     // Gap g of mesh marker i, calibrated.
     BlendGap calibrate(const Gap& g, int i) const;
@@ -643,7 +651,7 @@ private:
     const std::size_t nm_, nf_;
     const bool blend_;
     const std::size_t window_;   // the frames an end deformation is measured over
-    const std::size_t max_sim_;  // the longest simulated gap (2 s)
+    const std::size_t max_sim_;  // the longest simulated gap, in frames
 };
 
 // Captured frames of mesh marker i next to a gap end, walking away from it.
@@ -708,7 +716,7 @@ bool GapCalibration::end_deformation(const std::vector<std::size_t>& run, int i,
     return true;
 }
 
-// Calibration: a gap of the real one's length (at most 2 s) simulated in
+// Calibration: a gap of the real one's length (at most kLongestSimulatedGapS) simulated in
 // the captured run just before it, and one just after, filled the way
 // the real one will be (estimate + blended end deformation); per side,
 // the sums of the products of the errors of the estimators available,
@@ -804,7 +812,9 @@ BlendGap GapCalibration::calibrate(const Gap& g, int i) const {
         // gaps; an estimator that cannot be checked there gets no weight.
         Mix w{};
         const std::array<SideMoments, 2> sides = simulated_errors(i, b.first, b.end, &cache);
-        if (cross_validated_weights(sides, est_.available(), est_.eps(), &w, &b.moments, &b.trust)) b.weight = w;
+        const bool longer = b.end - b.first > max_sim_;
+        if (cross_validated_weights(sides, est_.available(), est_.eps(), longer, &w, &b.moments, &b.trust))
+            b.weight = w;
     }
     if (blend_) {
         const Ends ends{b.e0, b.e1};
