@@ -245,15 +245,47 @@ double trajectory_step_across(const Position& position, std::size_t nf, std::siz
             .norm();
 }
 
-// How far the marker's sample at frame f of the run [a, b] is off the line
-// between its samples around the run (-1 where it has none).
+// The velocity (per frame, forward in time) of a trajectory at its present
+// sample `at`, from that sample and those beyond it on the side `dir` (-1:
+// earlier frames, +1: later ones): the slope at `at` of the parabola through
+// it and the next two (exact under constant acceleration), of the line
+// through it and the next with only one, or `chord` with none.
 template <class Position>
-double off_the_line_between_sides(const Position& position, std::size_t a, std::size_t b, std::size_t f) {
+Eigen::Vector3d side_velocity(const Position& position, std::size_t nf, std::size_t at, int dir,
+                              const Eigen::Vector3d& chord) {
+    auto sample = [&](int k) -> const double* {
+        const long g = static_cast<long>(at) + dir * k;
+        return g >= 0 && g < static_cast<long>(nf) ? position(static_cast<std::size_t>(g)) : nullptr;
+    };
+    const double *x1 = sample(1), *x2 = x1 ? sample(2) : nullptr;
+    if (!x1) return chord;
+    const Eigen::Map<const Eigen::Vector3d> p0(position(at)), p1(x1);
+    if (!x2) return -dir * (p0 - p1);
+    return -dir * 0.5 * (3.0 * p0 - 4.0 * p1 + Eigen::Map<const Eigen::Vector3d>(x2));
+}
+
+// How far the marker's sample at frame f of the run [a, b] is off its own
+// smooth motion between its samples around the run (-1 where it has no
+// sample): the cubic that leaves a - 1 and reaches b + 1 at the velocities
+// the trajectory has there (side_velocity; a side without them takes the
+// line between the two samples, which the cubic then is where both lack
+// them). A spike leaves this path and comes back; a fast, smooth motion
+// (a golf club, a hand) bends away from the straight line between the run's
+// sides by tens of millimetres in a few frames, and stays on it.
+template <class Position>
+double off_the_path_between_sides(const Position& position, std::size_t nf, std::size_t a, std::size_t b,
+                                  std::size_t f) {
     const double* p = position(f);
     if (!p) return -1.0;
     const Eigen::Map<const Eigen::Vector3d> p0(position(a - 1)), p1(position(b + 1));
-    const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
-    return (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm();
+    const double span = static_cast<double>(b - a + 2), s = static_cast<double>(f - a + 1) / span;
+    const Eigen::Vector3d chord = (p1 - p0) / span;
+    const Eigen::Vector3d v0 = span * side_velocity(position, nf, a - 1, -1, chord),
+                          v1 = span * side_velocity(position, nf, b + 1, +1, chord);
+    // Cubic Hermite basis on [0, 1].
+    const double s2 = s * s, s3 = s2 * s;
+    const Eigen::Vector3d path = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * v1;
+    return (Eigen::Map<const Eigen::Vector3d>(p) - path).norm();
 }
 
 // The step across (trajectory_step_across) a marker's trajectory usually
@@ -280,8 +312,9 @@ double usual_step_across(const Position& position, std::size_t nf) {
 // more than d steps across it, |d1 - d0|: a change of level, however fast,
 // never leaves the line between its two levels by more than the step, while
 // a spike does during motion too. And the marker's own trajectory
-// (`position(f)`: its sample, or null where missing) must leave the line
-// between its samples around the run by more than half of `limit` (d's
+// (`position(f)`: its sample, or null where missing) must leave its smooth
+// motion between its samples around the run (off_the_path_between_sides)
+// by more than half of `limit` (d's
 // limit: the trajectory carries the noise of one sample where d carries its
 // neighbours' too), and, for the same reason as d, by more than it steps
 // across the run beyond its own motion (trajectory_step_across) where that
@@ -297,7 +330,7 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
         const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
         if (std::isfinite(dc[3 * f]))
             d_excursion = std::max(d_excursion, (d_at_frame(dc, f) - ((1 - t) * d0 + t * d1)).norm());
-        p_excursion = std::max(p_excursion, off_the_line_between_sides(position, a, b, f));
+        p_excursion = std::max(p_excursion, off_the_path_between_sides(position, nf, a, b, f));
     }
     if (!((d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit)) return false;
     const double step = trajectory_step_across(position, nf, a, b);
@@ -334,16 +367,17 @@ bool run_is_wild_at_take_end(const double* dc, const Position& position, std::si
 }
 
 // Of a run [a, b] that comes back (run_returns_between_its_sides), appends
-// to `kept` the frames where the marker's own trajectory is off the line
-// between its samples around the run by more than `off`, and those where it
-// has no sample. The neighbours' estimate can be off at the frames beside a
-// spike too (on a body, where they are poor); where the trajectory runs on
-// its line there, the sample is not part of the excursion.
+// to `kept` the frames where the marker's own trajectory is off its smooth
+// motion between its samples around the run (off_the_path_between_sides)
+// by more than `off`, and those where it has no sample. The neighbours'
+// estimate can be off at the frames beside a spike too (on a body, where
+// they are poor); where the trajectory runs on its path there, the sample
+// is not part of the excursion.
 template <class Position>
-void keep_frames_off_the_line(const Position& position, std::size_t a, std::size_t b, double off,
+void keep_frames_off_the_path(const Position& position, std::size_t nf, std::size_t a, std::size_t b, double off,
                               std::vector<std::size_t>& kept) {
     for (std::size_t f = a; f <= b; ++f) {
-        const double x = off_the_line_between_sides(position, a, b, f);
+        const double x = off_the_path_between_sides(position, nf, a, b, f);
         if (x < 0.0 || x > off) kept.push_back(f);
     }
 }
@@ -370,7 +404,7 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
         if (has_before && has_after) {
             if (!(usual_step >= 0.0)) usual_step = usual_step_across(position, nf);
             if (run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step))
-                keep_frames_off_the_line(position, a, b, 0.5 * limit, kept);
+                keep_frames_off_the_path(position, nf, a, b, 0.5 * limit, kept);
         } else if ((a == 0 && has_after && run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit)) ||
                    (b + 1 == nf && has_before && run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit))) {
             kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),

@@ -446,6 +446,36 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
                             [](const Spike& s) { return s.marker == "L_THIGH_3#2" && s.frame == 300; }));
 }
 
+// c3d.org's golfswing1 (107.5 Hz): Channel805 swings through frames 381-391
+// in a smooth wobble, its velocity turning from (-5, 6, -11) to (-7, -14, 2)
+// and on to (-10, 23, -29) mm a frame, by 6-16 mm a frame that change
+// smoothly from one frame to the next. Over frames 385-388 it
+// bends 39 mm off the straight line between its samples at 384 and 389, and
+// d (its neighbours on the golfer do not wobble) is off as far: that run was
+// "repaired" by up to 74 mm, which put a 60 mm dip into the swing. On its
+// own smooth path (the cubic through 384 and 389 at the velocities there)
+// it stays within 8 mm. No spike, and no captured sample there moves by more
+// than the bound; a 60 mm spike planted into the wobble is still found.
+TEST(Denoising, AFastSmoothSwingIsNoSpike) {
+    const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_13/golfswing1.c3d";
+    FACECAP_REQUIRE_SHARED(path);
+    const Take take = io::read(path);
+    const std::size_t m = take.marker_index("Channel805");
+    const CleanResult r = clean(take);
+    const DenoiseReport& rep = r.report.denoise;
+    for (const Spike& s : rep.spikes)
+        if (s.marker == "Channel805" && s.frame >= 381 && s.frame <= 391) ADD_FAILURE() << "spike at frame " << s.frame;
+    for (std::size_t f = 381; f <= 391; ++f) {
+        ASSERT_TRUE(take.present(f, m));
+        EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
+    }
+    Take planted = take;
+    planted.at(385, m).x() += 60.0;
+    const DenoiseReport prep = clean(planted).report.denoise;
+    EXPECT_TRUE(std::any_of(prep.spikes.begin(), prep.spikes.end(),
+                            [](const Spike& s) { return s.marker == "Channel805" && s.frame == 385; }));
+}
+
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
     const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);

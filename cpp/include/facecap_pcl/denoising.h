@@ -70,8 +70,9 @@ struct DenoiseOptions {
     /// only when its run of frames has captured samples on both sides, d
     /// over the run leaves the line between d on either side by more than
     /// d steps across the run (a change of level never does, however fast),
-    /// and the marker's own trajectory leaves the line between those samples
-    /// by more than half the limit. A sustained change (an eyelid closing, at
+    /// and the marker's own trajectory leaves its smooth motion between those
+    /// samples (the cubic through them at the velocities the trajectory has
+    /// there) by more than half the limit. A sustained change (an eyelid closing, at
     /// the take's first or last frames too) is not a spike; at those frames
     /// a run is one only where both d and the marker's trajectory jump
     /// beyond the limit from the one side there is (a wild sample). A
