@@ -1263,37 +1263,79 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     }
     // The result, written over the captured data; frames are independent.
     // First, do no harm: a correction beyond the bound, and a spike repair
-    // that would take the sample farther from its own trajectory, leave the
-    // sample as captured (kSuspect, kBadRepair), reported below.
+    // that would not bring the sample back onto its own trajectory, leave
+    // the sample as captured (kSuspect, kBadRepair), reported below.
     constexpr std::uint8_t kSuspect = 8, kBadRepair = 16;
     rep.noise_level = measure_noise_level(take, cols);
     rep.max_correction = o.max_correction > 0.0
                                  ? o.max_correction
                                  : o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
     const double bound = rep.max_correction;
-    // Marker i's sample nearest f (within w frames, on the side `step`)
-    // that is present and no spike, or null.
+    // A spike's repair must bring it back to its trajectory: end nearer the
+    // line between the marker's nearest samples around it (within w + 1
+    // frames; at that line's point for the sample's frame), or the one
+    // sample beside it at the take's first or last frames, than it started,
+    // and either take away at least half of its distance from it or end
+    // within three noise levels of it (six times the median distance of a
+    // captured sample from the midpoint of its neighbours, half its second
+    // difference). A "repair" that only trades one wrong value for another,
+    // off the trajectory still (the neighbours' estimate is poor on a body,
+    // on a model's virtual points, on a take's junk first frame), moves the
+    // sample without mending it. The trajectory is the samples that stay as
+    // captured: a spike whose repair fails stays, and the other spikes of
+    // its marker are judged again against it, until none fails. (The line
+    // of two samples, not the spike test's path through their velocities:
+    // a repaired sample is judged within the noise of that reference, and
+    // the path's velocities carry more of it.)
     const std::size_t reach = static_cast<std::size_t>(std::max(k, 2)) + 1;
-    auto trajectory_sample = [&](std::size_t f, std::size_t i, int step) -> const double* {
-        for (std::size_t q = 1; q <= reach; ++q) {
-            const long g = static_cast<long>(f) + step * static_cast<long>(q);
-            if (g < 0 || g >= static_cast<long>(nf)) return nullptr;
-            const std::size_t gf = static_cast<std::size_t>(g);
-            if (!(state[gf * mm + i] & kSpike) && finite3(raw(gf, i))) return raw(gf, i);
+    auto repair_returns = [&](std::size_t f, std::size_t i, const Eigen::Vector3d& repaired) {
+        auto trajectory = [&](std::size_t g) -> const double* {
+            const std::uint8_t st = state[g * mm + i];
+            return (!(st & kSpike) || (st & kBadRepair)) && finite3(raw(g, i)) ? raw(g, i) : nullptr;
+        };
+        // The nearest trajectory sample within `reach` frames on the side `step`, or -1.
+        auto nearest = [&](int step) -> long {
+            for (std::size_t q = 1; q <= reach; ++q) {
+                const long g = static_cast<long>(f) + step * static_cast<long>(q);
+                if (g < 0 || g >= static_cast<long>(nf)) return -1;
+                if (trajectory(static_cast<std::size_t>(g))) return g;
+            }
+            return -1;
+        };
+        long before = nearest(-1), after = nearest(+1);
+        if (before < 0 && after < 0) return false;
+        if (before < 0) before = after;
+        if (after < 0) after = before;
+        const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before) : 0.0;
+        const Eigen::Vector3d line = (1 - t) * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(before), i)) +
+                                     t * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(after), i));
+        const double off = (repaired - line).norm(), off_before = (Eigen::Map<const Eigen::Vector3d>(raw(f, i)) - line).norm();
+        return off < off_before && off <= std::max(0.5 * off_before, 3.0 * rep.noise_level);
+    };
+    {
+        std::vector<std::vector<std::size_t>> repaired_spikes(mm);
+        for (std::size_t f = 0; f < nf; ++f)
+            for (std::size_t i = 0; i < mm; ++i) {
+                const std::uint8_t st = state[f * mm + i];
+                if ((st & kSpike) && (st & kKept) && finite3(raw(f, i))) repaired_spikes[i].push_back(f);
+            }
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const std::size_t m = static_cast<std::size_t>(cols[i]);
+            for (bool failed = true; failed;) {
+                failed = false;
+                for (const std::size_t f : repaired_spikes[i]) {
+                    std::uint8_t& st = state[f * mm + i];
+                    if (st & kBadRepair) continue;
+                    const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
+                    if (!repair_returns(f, i, take.at(f, m) + offset)) {
+                        st = static_cast<std::uint8_t>(st | kBadRepair);
+                        failed = true;
+                    }
+                }
+            }
         }
-        return nullptr;
-    };
-    // A repaired spike must end nearer its trajectory (the midpoint of its
-    // samples around it, or the one sample beside it at the take's ends)
-    // than it started.
-    auto repair_helps = [&](std::size_t f, std::size_t i, const Eigen::Vector3d& repaired) {
-        const double *before = trajectory_sample(f, i, -1), *after = trajectory_sample(f, i, +1);
-        if (!before && !after) return false;
-        if (!before) before = after;
-        if (!after) after = before;
-        const Eigen::Vector3d line = 0.5 * (Eigen::Map<const Eigen::Vector3d>(before) + Eigen::Map<const Eigen::Vector3d>(after));
-        return (repaired - line).norm() < (Eigen::Map<const Eigen::Vector3d>(raw(f, i)) - line).norm();
-    };
+    }
     std::size_t filtered = 0, unfiltered = 0;
 #pragma omp parallel for schedule(static) num_threads(threads) reduction(+ : filtered, unfiltered)
     for (std::size_t f = 0; f < nf; ++f)
@@ -1312,8 +1354,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 continue;
             }
             const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
-            if (is_spike ? !repair_helps(f, i, take.at(f, m) + offset) : offset.norm() > bound) {
-                st = static_cast<std::uint8_t>(st | (is_spike ? kBadRepair : kSuspect));
+            if (is_spike ? (st & kBadRepair) != 0 : offset.norm() > bound) {
+                if (!is_spike) st = static_cast<std::uint8_t>(st | kSuspect);
                 continue;
             }
             take.at(f, m) += offset;

@@ -476,6 +476,55 @@ TEST(Denoising, AFastSmoothSwingIsNoSpike) {
                             [](const Spike& s) { return s.marker == "Channel805" && s.frame == 385; }));
 }
 
+// A spike's repair must mend it, not trade one wrong value for another.
+// c3d.org PlugInC3D (60 Hz) holds Plug-in Gait's virtual points: LFEA and
+// LTIL jitter by 20-47 mm a frame in stance, and the neighbours' estimate
+// of them is poor. Their "repairs" moved LTIL 109 by 59 mm to 39-48 mm
+// from both of its samples beside it, which stayed as captured (the
+// midpoint it was judged by skipped them as spikes, whose own repairs
+// failed), and LTIL 116, LFEA 51, 106 and LTIL 186 by 36-42 mm to 18-22 mm
+// off the line between their samples beside them, where they had been
+// 19-31 mm off. arthuman-sample's frame 0 is junk (every one of its 63
+// markers 118-1250 mm from frame 1, after which they move 0.1-1.1 mm a
+// frame), and so are the neighbours' estimates there: 5 of its samples
+// were moved by 0.3-2.1 cm, hundreds of millimetres off still. Every
+// sample a clean moves beyond the bound ends at most half as far from the
+// line between the nearest samples it leaves as they were (or within three
+// noise levels of it); those five stay as captured.
+TEST(Denoising, ASpikeRepairMustMendTheSample) {
+    const std::string dir = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/";
+    FACECAP_REQUIRE_SHARED(dir);
+    const Take take = io::read(dir + "sample_09/PlugInC3D.c3d");
+    const CleanResult r = clean(take);
+    const DenoiseReport& rep = r.report.denoise;
+    auto unmoved = [&](long f, std::size_t m) {
+        return f >= 0 && f < static_cast<long>(take.num_frames()) && take.present(f, m) && r.take.present(f, m) &&
+               (r.take.at(f, m) - take.at(f, m)).norm() <= rep.max_correction + 1e-9;
+    };
+    std::size_t repairs = 0;
+    for (std::size_t m = 0; m < take.num_markers(); ++m)
+        for (std::size_t f = 0; f < take.num_frames(); ++f) {
+            if (!take.present(f, m) || !r.take.present(f, m) || unmoved(static_cast<long>(f), m)) continue;
+            long before = static_cast<long>(f) - 1, after = static_cast<long>(f) + 1;
+            while (before >= static_cast<long>(f) - 5 && !unmoved(before, m)) --before;
+            while (after <= static_cast<long>(f) + 5 && !unmoved(after, m)) ++after;
+            ASSERT_TRUE(unmoved(before, m) && unmoved(after, m)) << take.names()[m] << " " << f;
+            const double t = static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before);
+            const Eigen::Vector3d line = (1 - t) * take.at(before, m) + t * take.at(after, m);
+            EXPECT_LE((r.take.at(f, m) - line).norm(), std::max(0.5 * (take.at(f, m) - line).norm(), 3.0 * rep.noise_level))
+                    << take.names()[m] << " " << f << " moved by " << (r.take.at(f, m) - take.at(f, m)).norm();
+            ++repairs;
+        }
+    EXPECT_GE(repairs, 1u);  // LFEA 46, 27 mm off the line between 45 and 47, ends 3 mm off it
+    for (const auto& [marker, f] : std::vector<std::pair<std::string, std::size_t>>{
+                 {"LTIL", 116}, {"LFEA", 51}, {"LFEA", 106}, {"LTIL", 186}})
+        EXPECT_EQ(r.take.at(f, take.marker_index(marker)), take.at(f, take.marker_index(marker))) << marker << " " << f;
+    const Take art = io::read(dir + "sample_00/Advanced Realtime Tracking GmbH/arthuman-sample.c3d");
+    const CleanResult ra = clean(art);
+    for (std::size_t m = 0; m < art.num_markers(); ++m)
+        if (art.present(0, m)) EXPECT_EQ(ra.take.at(0, m), art.at(0, m)) << art.names()[m];
+}
+
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
     const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);

@@ -76,8 +76,12 @@ struct DenoiseOptions {
     /// the take's first or last frames too) is not a spike; at those frames
     /// a run is one only where both d and the marker's trajectory jump
     /// beyond the limit from the one side there is (a wild sample). A
-    /// spike's repair must bring it nearer that line; one that would not is
-    /// left as captured and reported as a suspect.
+    /// spike's repair must mend it: take away at least half of its distance
+    /// from the line between the marker's nearest samples that stay as
+    /// captured (the one beside it at the take's ends), or end within three
+    /// noise levels of it; one that would not is left as captured and
+    /// reported as a suspect, and its marker's other repairs are judged
+    /// again with it as part of the trajectory.
     bool reject_spikes = true;
     double spike_z = 5.0;
     double spike_min = 0.12;
