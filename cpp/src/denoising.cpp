@@ -245,15 +245,47 @@ double trajectory_step_across(const Position& position, std::size_t nf, std::siz
             .norm();
 }
 
-// How far the marker's sample at frame f of the run [a, b] is off the line
-// between its samples around the run (-1 where it has none).
+// The velocity (per frame, forward in time) of a trajectory at its present
+// sample `at`, from that sample and those beyond it on the side `dir` (-1:
+// earlier frames, +1: later ones): the slope at `at` of the parabola through
+// it and the next two (exact under constant acceleration), of the line
+// through it and the next with only one, or `chord` with none.
 template <class Position>
-double off_the_line_between_sides(const Position& position, std::size_t a, std::size_t b, std::size_t f) {
+Eigen::Vector3d side_velocity(const Position& position, std::size_t nf, std::size_t at, int dir,
+                              const Eigen::Vector3d& chord) {
+    auto sample = [&](int k) -> const double* {
+        const long g = static_cast<long>(at) + dir * k;
+        return g >= 0 && g < static_cast<long>(nf) ? position(static_cast<std::size_t>(g)) : nullptr;
+    };
+    const double *x1 = sample(1), *x2 = x1 ? sample(2) : nullptr;
+    if (!x1) return chord;
+    const Eigen::Map<const Eigen::Vector3d> p0(position(at)), p1(x1);
+    if (!x2) return -dir * (p0 - p1);
+    return -dir * 0.5 * (3.0 * p0 - 4.0 * p1 + Eigen::Map<const Eigen::Vector3d>(x2));
+}
+
+// How far the marker's sample at frame f of the run [a, b] is off its own
+// smooth motion between its samples around the run (-1 where it has no
+// sample): the cubic that leaves a - 1 and reaches b + 1 at the velocities
+// the trajectory has there (side_velocity; a side without them takes the
+// line between the two samples, which the cubic then is where both lack
+// them). A spike leaves this path and comes back; a fast, smooth motion
+// (a golf club, a hand) bends away from the straight line between the run's
+// sides by tens of millimetres in a few frames, and stays on it.
+template <class Position>
+double off_the_path_between_sides(const Position& position, std::size_t nf, std::size_t a, std::size_t b,
+                                  std::size_t f) {
     const double* p = position(f);
     if (!p) return -1.0;
     const Eigen::Map<const Eigen::Vector3d> p0(position(a - 1)), p1(position(b + 1));
-    const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
-    return (Eigen::Map<const Eigen::Vector3d>(p) - ((1 - t) * p0 + t * p1)).norm();
+    const double span = static_cast<double>(b - a + 2), s = static_cast<double>(f - a + 1) / span;
+    const Eigen::Vector3d chord = (p1 - p0) / span;
+    const Eigen::Vector3d v0 = span * side_velocity(position, nf, a - 1, -1, chord),
+                          v1 = span * side_velocity(position, nf, b + 1, +1, chord);
+    // Cubic Hermite basis on [0, 1].
+    const double s2 = s * s, s3 = s2 * s;
+    const Eigen::Vector3d path = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * v1;
+    return (Eigen::Map<const Eigen::Vector3d>(p) - path).norm();
 }
 
 // The step across (trajectory_step_across) a marker's trajectory usually
@@ -280,8 +312,9 @@ double usual_step_across(const Position& position, std::size_t nf) {
 // more than d steps across it, |d1 - d0|: a change of level, however fast,
 // never leaves the line between its two levels by more than the step, while
 // a spike does during motion too. And the marker's own trajectory
-// (`position(f)`: its sample, or null where missing) must leave the line
-// between its samples around the run by more than half of `limit` (d's
+// (`position(f)`: its sample, or null where missing) must leave its smooth
+// motion between its samples around the run (off_the_path_between_sides)
+// by more than half of `limit` (d's
 // limit: the trajectory carries the noise of one sample where d carries its
 // neighbours' too), and, for the same reason as d, by more than it steps
 // across the run beyond its own motion (trajectory_step_across) where that
@@ -297,7 +330,7 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
         const double t = static_cast<double>(f - a + 1) / static_cast<double>(b - a + 2);
         if (std::isfinite(dc[3 * f]))
             d_excursion = std::max(d_excursion, (d_at_frame(dc, f) - ((1 - t) * d0 + t * d1)).norm());
-        p_excursion = std::max(p_excursion, off_the_line_between_sides(position, a, b, f));
+        p_excursion = std::max(p_excursion, off_the_path_between_sides(position, nf, a, b, f));
     }
     if (!((d1 - d0).norm() < d_excursion && p_excursion > 0.5 * limit)) return false;
     const double step = trajectory_step_across(position, nf, a, b);
@@ -334,16 +367,17 @@ bool run_is_wild_at_take_end(const double* dc, const Position& position, std::si
 }
 
 // Of a run [a, b] that comes back (run_returns_between_its_sides), appends
-// to `kept` the frames where the marker's own trajectory is off the line
-// between its samples around the run by more than `off`, and those where it
-// has no sample. The neighbours' estimate can be off at the frames beside a
-// spike too (on a body, where they are poor); where the trajectory runs on
-// its line there, the sample is not part of the excursion.
+// to `kept` the frames where the marker's own trajectory is off its smooth
+// motion between its samples around the run (off_the_path_between_sides)
+// by more than `off`, and those where it has no sample. The neighbours'
+// estimate can be off at the frames beside a spike too (on a body, where
+// they are poor); where the trajectory runs on its path there, the sample
+// is not part of the excursion.
 template <class Position>
-void keep_frames_off_the_line(const Position& position, std::size_t a, std::size_t b, double off,
+void keep_frames_off_the_path(const Position& position, std::size_t nf, std::size_t a, std::size_t b, double off,
                               std::vector<std::size_t>& kept) {
     for (std::size_t f = a; f <= b; ++f) {
-        const double x = off_the_line_between_sides(position, a, b, f);
+        const double x = off_the_path_between_sides(position, nf, a, b, f);
         if (x < 0.0 || x > off) kept.push_back(f);
     }
 }
@@ -370,7 +404,7 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
         if (has_before && has_after) {
             if (!(usual_step >= 0.0)) usual_step = usual_step_across(position, nf);
             if (run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step))
-                keep_frames_off_the_line(position, a, b, 0.5 * limit, kept);
+                keep_frames_off_the_path(position, nf, a, b, 0.5 * limit, kept);
         } else if ((a == 0 && has_after && run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit)) ||
                    (b + 1 == nf && has_before && run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit))) {
             kept.insert(kept.end(), frames.begin() + static_cast<std::ptrdiff_t>(q),
@@ -1229,37 +1263,79 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     }
     // The result, written over the captured data; frames are independent.
     // First, do no harm: a correction beyond the bound, and a spike repair
-    // that would take the sample farther from its own trajectory, leave the
-    // sample as captured (kSuspect, kBadRepair), reported below.
+    // that would not bring the sample back onto its own trajectory, leave
+    // the sample as captured (kSuspect, kBadRepair), reported below.
     constexpr std::uint8_t kSuspect = 8, kBadRepair = 16;
     rep.noise_level = measure_noise_level(take, cols);
     rep.max_correction = o.max_correction > 0.0
                                  ? o.max_correction
                                  : o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
     const double bound = rep.max_correction;
-    // Marker i's sample nearest f (within w frames, on the side `step`)
-    // that is present and no spike, or null.
+    // A spike's repair must bring it back to its trajectory: end nearer the
+    // line between the marker's nearest samples around it (within w + 1
+    // frames; at that line's point for the sample's frame), or the one
+    // sample beside it at the take's first or last frames, than it started,
+    // and either take away at least half of its distance from it or end
+    // within three noise levels of it (six times the median distance of a
+    // captured sample from the midpoint of its neighbours, half its second
+    // difference). A "repair" that only trades one wrong value for another,
+    // off the trajectory still (the neighbours' estimate is poor on a body,
+    // on a model's virtual points, on a take's junk first frame), moves the
+    // sample without mending it. The trajectory is the samples that stay as
+    // captured: a spike whose repair fails stays, and the other spikes of
+    // its marker are judged again against it, until none fails. (The line
+    // of two samples, not the spike test's path through their velocities:
+    // a repaired sample is judged within the noise of that reference, and
+    // the path's velocities carry more of it.)
     const std::size_t reach = static_cast<std::size_t>(std::max(k, 2)) + 1;
-    auto trajectory_sample = [&](std::size_t f, std::size_t i, int step) -> const double* {
-        for (std::size_t q = 1; q <= reach; ++q) {
-            const long g = static_cast<long>(f) + step * static_cast<long>(q);
-            if (g < 0 || g >= static_cast<long>(nf)) return nullptr;
-            const std::size_t gf = static_cast<std::size_t>(g);
-            if (!(state[gf * mm + i] & kSpike) && finite3(raw(gf, i))) return raw(gf, i);
+    auto repair_returns = [&](std::size_t f, std::size_t i, const Eigen::Vector3d& repaired) {
+        auto trajectory = [&](std::size_t g) -> const double* {
+            const std::uint8_t st = state[g * mm + i];
+            return (!(st & kSpike) || (st & kBadRepair)) && finite3(raw(g, i)) ? raw(g, i) : nullptr;
+        };
+        // The nearest trajectory sample within `reach` frames on the side `step`, or -1.
+        auto nearest = [&](int step) -> long {
+            for (std::size_t q = 1; q <= reach; ++q) {
+                const long g = static_cast<long>(f) + step * static_cast<long>(q);
+                if (g < 0 || g >= static_cast<long>(nf)) return -1;
+                if (trajectory(static_cast<std::size_t>(g))) return g;
+            }
+            return -1;
+        };
+        long before = nearest(-1), after = nearest(+1);
+        if (before < 0 && after < 0) return false;
+        if (before < 0) before = after;
+        if (after < 0) after = before;
+        const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before) : 0.0;
+        const Eigen::Vector3d line = (1 - t) * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(before), i)) +
+                                     t * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(after), i));
+        const double off = (repaired - line).norm(), off_before = (Eigen::Map<const Eigen::Vector3d>(raw(f, i)) - line).norm();
+        return off < off_before && off <= std::max(0.5 * off_before, 3.0 * rep.noise_level);
+    };
+    {
+        std::vector<std::vector<std::size_t>> repaired_spikes(mm);
+        for (std::size_t f = 0; f < nf; ++f)
+            for (std::size_t i = 0; i < mm; ++i) {
+                const std::uint8_t st = state[f * mm + i];
+                if ((st & kSpike) && (st & kKept) && finite3(raw(f, i))) repaired_spikes[i].push_back(f);
+            }
+#pragma omp parallel for schedule(dynamic) num_threads(threads)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const std::size_t m = static_cast<std::size_t>(cols[i]);
+            for (bool failed = true; failed;) {
+                failed = false;
+                for (const std::size_t f : repaired_spikes[i]) {
+                    std::uint8_t& st = state[f * mm + i];
+                    if (st & kBadRepair) continue;
+                    const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
+                    if (!repair_returns(f, i, take.at(f, m) + offset)) {
+                        st = static_cast<std::uint8_t>(st | kBadRepair);
+                        failed = true;
+                    }
+                }
+            }
         }
-        return nullptr;
-    };
-    // A repaired spike must end nearer its trajectory (the midpoint of its
-    // samples around it, or the one sample beside it at the take's ends)
-    // than it started.
-    auto repair_helps = [&](std::size_t f, std::size_t i, const Eigen::Vector3d& repaired) {
-        const double *before = trajectory_sample(f, i, -1), *after = trajectory_sample(f, i, +1);
-        if (!before && !after) return false;
-        if (!before) before = after;
-        if (!after) after = before;
-        const Eigen::Vector3d line = 0.5 * (Eigen::Map<const Eigen::Vector3d>(before) + Eigen::Map<const Eigen::Vector3d>(after));
-        return (repaired - line).norm() < (Eigen::Map<const Eigen::Vector3d>(raw(f, i)) - line).norm();
-    };
+    }
     std::size_t filtered = 0, unfiltered = 0;
 #pragma omp parallel for schedule(static) num_threads(threads) reduction(+ : filtered, unfiltered)
     for (std::size_t f = 0; f < nf; ++f)
@@ -1278,8 +1354,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 continue;
             }
             const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
-            if (is_spike ? !repair_helps(f, i, take.at(f, m) + offset) : offset.norm() > bound) {
-                st = static_cast<std::uint8_t>(st | (is_spike ? kBadRepair : kSuspect));
+            if (is_spike ? (st & kBadRepair) != 0 : offset.norm() > bound) {
+                if (!is_spike) st = static_cast<std::uint8_t>(st | kSuspect);
                 continue;
             }
             take.at(f, m) += offset;
