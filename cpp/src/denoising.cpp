@@ -284,7 +284,8 @@ double off_the_path_between_sides(const Position& position, std::size_t nf, std:
                           v1 = span * side_velocity(position, nf, b + 1, +1, chord);
     // Cubic Hermite basis on [0, 1].
     const double s2 = s * s, s3 = s2 * s;
-    const Eigen::Vector3d path = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * v1;
+    const Eigen::Vector3d path =
+            (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (3 * s2 - 2 * s3) * p1 + (s3 - s2) * v1;
     return (Eigen::Map<const Eigen::Vector3d>(p) - path).norm();
 }
 
@@ -1266,6 +1267,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // that would not bring the sample back onto its own trajectory, leave
     // the sample as captured (kSuspect, kBadRepair), reported below.
     constexpr std::uint8_t kSuspect = 8, kBadRepair = 16;
+    // A repair that ends this many noise levels from the trajectory mends its
+    // sample whatever it started at (3: on the AnimFace takes the repairs
+    // end within 2, the ones refused on c3d.org's virtual points at 7-8).
+    constexpr double kMendedWithinNoiseLevels = 3.0;
     rep.noise_level = measure_noise_level(take, cols);
     rep.max_correction = o.max_correction > 0.0
                                  ? o.max_correction
@@ -1306,11 +1311,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         if (before < 0 && after < 0) return false;
         if (before < 0) before = after;
         if (after < 0) after = before;
-        const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before) : 0.0;
-        const Eigen::Vector3d line = (1 - t) * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(before), i)) +
-                                     t * Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(after), i));
-        const double off = (repaired - line).norm(), off_before = (Eigen::Map<const Eigen::Vector3d>(raw(f, i)) - line).norm();
-        return off < off_before && off <= std::max(0.5 * off_before, 3.0 * rep.noise_level);
+        auto at = [&](long g) { return Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(g), i)); };
+        const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) /
+                                                  static_cast<double>(after - before)
+                                        : 0.0;
+        const Eigen::Vector3d line = (1 - t) * at(before) + t * at(after);
+        const double off = (repaired - line).norm(), off_before = (at(static_cast<long>(f)) - line).norm();
+        return off < off_before && off <= std::max(0.5 * off_before, kMendedWithinNoiseLevels * rep.noise_level);
     };
     {
         std::vector<std::vector<std::size_t>> repaired_spikes(mm);

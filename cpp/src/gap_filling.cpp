@@ -615,7 +615,8 @@ public:
           nm_(take.num_markers()),
           nf_(take.num_frames()),
           blend_(blend),
-          window_(std::max<std::size_t>(1, static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())))),
+          window_(std::max<std::size_t>(1,
+                                        static_cast<std::size_t>(std::lround(options.blend_window_s * take.rate())))),
           max_sim_(static_cast<std::size_t>(std::lround(kLongestSimulatedGapS * take.rate()))) {}
 
     // Gap g of mesh marker i, calibrated.

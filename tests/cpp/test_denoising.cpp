@@ -522,7 +522,9 @@ TEST(Denoising, ASpikeRepairMustMendTheSample) {
     const Take art = io::read(dir + "sample_00/Advanced Realtime Tracking GmbH/arthuman-sample.c3d");
     const CleanResult ra = clean(art);
     for (std::size_t m = 0; m < art.num_markers(); ++m)
-        if (art.present(0, m)) EXPECT_EQ(ra.take.at(0, m), art.at(0, m)) << art.names()[m];
+        if (art.present(0, m)) {
+            EXPECT_EQ(ra.take.at(0, m), art.at(0, m)) << art.names()[m];
+        }
 }
 
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
