@@ -163,8 +163,13 @@ def section_samples(samples) -> List[str]:
            "check. Its mesh joins markers across limbs that do not move rigidly together, so the neighbours' "
            "estimates are poor: the denoiser's corrections exceed the take's noise level almost everywhere, and "
            "those samples stay as captured (suspects); what it does change are the spikes that come back (a "
-           "marker's own trajectory leaves and rejoins its line) and label swaps between neighbours whose undoing "
-           "mends a break in both trajectories, each reported. The largest changes below are those repairs.", ""]
+           "marker's own trajectory leaves its smooth path and rejoins it), where the repair mends the sample, "
+           "and label swaps between neighbours whose undoing mends a break in both trajectories, each reported. "
+           "The largest changes below are those repairs. Checked by hand, sample by sample: the 42 mm repairs of "
+           "Eb015 and TESTxPI (RSK1, frame 153) mend a one-frame spike; PlugInC3D's mend spikes of Plug-in Gait's "
+           "virtual points, whose jitter is of the same order, so they are borderline; Basketball's 36 mm repair "
+           "(pLeftCSI, frame 537) pulls a sample halfway across a 57 mm jump onto another line, which is harm, "
+           "and still open.", ""]
     table = []
     for r in samples:
         if "clean" not in r:
