@@ -362,18 +362,24 @@ def _paper_result(first, means):
                 methods=[dict(method=m, status="ok", stats=dict(mean=v)) for m, v in means.items()])
 
 
-def test_the_moved_paper_windows_are_averaged_per_take_and_counted_per_window():
+def _tool(name):
+    """tools/<name>.py as a module (the tools import their neighbours, such as _docgen)."""
     import importlib.util
     from pathlib import Path
 
-    tool = Path(__file__).resolve().parents[2] / "tools" / "eval_peers.py"
-    spec = importlib.util.spec_from_file_location("eval_peers", tool)
-    peers = importlib.util.module_from_spec(spec)
-    sys.path.insert(0, str(tool.parent))
+    path = Path(__file__).resolve().parents[2] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.path.insert(0, str(path.parent))
     try:
-        spec.loader.exec_module(peers)
+        spec.loader.exec_module(mod)
     finally:
-        sys.path.remove(str(tool.parent))
+        sys.path.remove(str(path.parent))
+    return mod
+
+
+def test_the_moved_paper_windows_are_averaged_per_take_and_counted_per_window():
+    peers = _tool("eval_peers")
     windows = {"Jaw": [_paper_result(100, {"local": 1.0, "rigid": 2.0}), _paper_result(150, {"local": 3.0, "rigid": 2.0})],
                "Nose": [_paper_result(100, {"local": 0.5, "rigid": 1.5})]}
     text, s = peers.section_paper_windows(windows, ["local", "rigid"])
@@ -382,3 +388,16 @@ def test_the_moved_paper_windows_are_averaged_per_take_and_counted_per_window():
     assert s["lowest"] == {"local": 2, "rigid": 1}
     assert s["windows"] == 3 and s["best_other"] == "rigid"
     assert "started at frames 100, 150" in text and "lowest in 2 of 3 windows" in text
+
+
+def test_output_digest_tells_outputs_apart_by_bytes_dtype_and_shape():
+    od = _tool("output_digest")
+    a = np.arange(6.0).reshape(2, 3)
+    assert od.digest(a) == od.digest(a.copy())
+    b = a.copy()
+    b[1, 2] = np.nextafter(b[1, 2], np.inf)  # one bit
+    assert od.digest(b) != od.digest(a)
+    assert od.digest(a.reshape(3, 2)) != od.digest(a)
+    assert od.digest(a.astype(np.float32)) != od.digest(a)
+    assert od.differences({"x": "1", "y": "2"}, {"x": "1", "y": "3", "z": "4"}) == ["y", "z"]
+    assert od.differences({"x": "1"}, {"x": "1"}) == []
