@@ -14,6 +14,8 @@ add_executable(facecap_tests
   test_fill_models.cpp
   test_denoising.cpp
   test_labeling.cpp
+  test_frame_memo.cpp
+  test_pipeline.cpp
   test_deformation.cpp
   test_face_model.cpp
   test_online.cpp

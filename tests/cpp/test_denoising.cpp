@@ -76,19 +76,10 @@ TEST(Denoising, GlobalButterworthBreaksTheShapeUnderRotationButLocalDoesNot) {
     EXPECT_GT(e_global, 1e-3);
 }
 
-// `truth` with 1 mm Gaussian noise on every coordinate.
-Take with_noise(const Take& truth, unsigned seed) {
-    Take noisy = truth;
-    std::mt19937 gen(seed);
-    std::normal_distribution<double> n(0.0, 1.0);
-    for (double& v : noisy.positions()) v += n(gen);
-    return noisy;
-}
-
 TEST(Denoising, RemovesNoiseAndSpikes) {
     const Take truth = testing::make_face_take(600, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = with_noise(truth, 5);
+    Take noisy = testing::with_noise(truth, 5);
     const std::size_t spike_f = 300, spike_m = 14;
     noisy.at(spike_f, spike_m) += Eigen::Vector3d(12.0, 0.0, 0.0);
     const DenoiseResult r = denoise(noisy, &mesh, {});
@@ -117,7 +108,7 @@ TEST(Denoising, SpikesDuringFastLocalMotionAndAtTheFirstFrameAreRemoved) {
         }
         return t;
     }();
-    Take noisy = with_noise(truth, 11);
+    Take noisy = testing::with_noise(truth, 11);
     noisy.at(101, 8) += Eigen::Vector3d(0.0, 12.0, 0.0);
     noisy.at(0, 3) += Eigen::Vector3d(12.0, 0.0, 0.0);
     const DenoiseResult r = denoise(noisy, nullptr);
@@ -138,7 +129,7 @@ TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
     // remove the noise.
     const Take truth = testing::make_face_take(400, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = with_noise(truth, 9);
+    Take noisy = testing::with_noise(truth, 9);
     for (std::size_t f = 50; f < 400; f += 70) noisy.at(f, f % 30) += Eigen::Vector3d(0.0, 11.0, 4.0);
     DenoiseOptions with, without;
     without.target_in_frames = false;
@@ -159,7 +150,7 @@ TEST(Denoising, FramesWithOrWithoutTheMarkerJudgeTheSameSpikes) {
 TEST(Denoising, TheResultDoesNotDependOnTheThreadCount) {
     const Take truth = testing::make_face_take(600, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = with_noise(truth, 11);
+    Take noisy = testing::with_noise(truth, 11);
     for (std::size_t f = 100; f < 600; f += 37) noisy.at(f, f % noisy.num_markers()) += Eigen::Vector3d(0.0, 15.0, 0.0);
     for (std::size_t f = 200; f < 260; ++f) noisy.at(f, 5).setConstant(std::nan(""));
     DenoiseOptions one, four;
@@ -205,7 +196,7 @@ TEST(Denoising, OneRoundFollowsItsDefinition) {
     // one and two samples break the series into runs.
     const Take truth = testing::make_face_take(500, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = with_noise(truth, 21);
+    Take noisy = testing::with_noise(truth, 21);
     for (std::size_t f = 100; f < 130; ++f)
         if (f != 110 && f != 120 && f != 121) noisy.at(f, 7).setConstant(std::nan(""));
     for (std::size_t f = 0; f < 20; ++f) noisy.at(f, 3).setConstant(std::nan(""));
@@ -266,7 +257,7 @@ TEST(Denoising, SpikeSizesFollowTheirDefinition) {
     // window falls among the middle ones.
     const Take truth = testing::make_face_take(400, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take noisy = with_noise(truth, 31);
+    Take noisy = testing::with_noise(truth, 31);
     for (std::size_t f = 30; f < 380; f += 25) noisy.at(f, (f * 7) % 30) += Eigen::Vector3d(9.0, -6.0, 4.0);
     for (std::size_t f = 150; f < 157; ++f) noisy.at(f, 11).setConstant(std::nan(""));
     const std::size_t nf = noisy.num_frames(), nm = noisy.num_markers();
@@ -367,7 +358,7 @@ TEST(Denoising, SpikeSizesFollowTheirDefinition) {
 // come back is no spike, and no captured sample moves by more than the
 // take's noise level.
 TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
-    const Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
+    const Take take = testing::animface_mm("Nose");
     const DenoiseResult r = denoise(take, nullptr);
     for (const Spike& s : r.report.spikes) ADD_FAILURE() << "spike at " << s.marker << " frame " << s.frame;
     EXPECT_GT(r.report.noise_level, 0.0);
@@ -528,7 +519,7 @@ TEST(Denoising, ASpikeRepairMustMendTheSample) {
 }
 
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
-    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/NoseMoCap.csv").to_units("mm");
+    const Take truth = testing::animface_mm("Nose");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     auto noisy_by = [&](double sigma) {
         Take t = truth;

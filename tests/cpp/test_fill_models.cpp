@@ -14,11 +14,10 @@
 #include "detail/fill_models.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
+#include "test_util.h"
 
 namespace facecap_pcl {
 namespace {
-
-Take jaw() { return io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm"); }
 
 // Frame f of `take` in mesh order, with the markers of `missing` set to NaN.
 std::vector<double> frame_without(const Take& take, const std::vector<int>& cols, std::size_t f,
@@ -75,7 +74,7 @@ Eigen::Vector3d global_pca_definition(const detail::GlobalPca& model, bool stabi
 // other frames and for other targets, so that the kept solutions are used,
 // and each must still be the fit to that frame, of that target.
 TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
-    const Take take = jaw();
+    const Take take = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(take);
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     const int mm = static_cast<int>(cols.size());
@@ -117,7 +116,7 @@ TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
 // LocalPca::predict_from written out: the ridge fit of j's components to
 // the observed local coordinates of its other neighbors, in j's frame.
 TEST(FillModels, LocalPcaIsTheRidgeFitOfItsComponents) {
-    const Take take = jaw();
+    const Take take = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(take);
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     const LocalPredictor pred(mesh, FrameMethod::kFit, NeighborWeighting::kResidual);
@@ -175,7 +174,7 @@ TEST(FillModels, LocalPcaIsTheRidgeFitOfItsComponents) {
 // estimate's fits (LocalPredictor::predict with NeighborFits): they must be
 // relative_rotation's bit for bit, and the estimates those without them.
 TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
-    const Take take = jaw();
+    const Take take = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(take);
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     std::mt19937 rng(12);
@@ -222,7 +221,7 @@ TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
 // The donors are ranked by spreads a rigid motion of the whole take leaves
 // as they are: the same lists in any lab's frame.
 TEST(FillModels, DonorRankingDoesNotDependOnTheLabsFrame) {
-    const Take take = jaw();
+    const Take take = testing::animface_mm("Jaw");
     Take moved = take;
     const Eigen::Matrix3d rot =
             Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()).toRotationMatrix();

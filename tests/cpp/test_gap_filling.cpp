@@ -244,7 +244,7 @@ TEST(GapFilling, LocalMethodBlendsTheDeformationAtBothEnds) {
 }
 
 TEST(GapFilling, BeatsLinearInterpolationOnRealData) {
-    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    const Take truth = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
     const std::size_t a = truth.marker_index("Chin_L2"), b = truth.marker_index("Chin_R2");
@@ -265,7 +265,7 @@ TEST(GapFilling, BeatsLinearInterpolationOnRealData) {
 }
 
 TEST(GapFilling, TheResultDoesNotDependOnTheThreadCount) {
-    const Take truth = io::read(std::string(FACECAP_DATA_DIR) + "/animface/CheeksMoCap.csv").to_units("mm");
+    const Take truth = testing::animface_mm("Cheeks");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
     // Many overlapping gaps, so that threads share frames and markers.

@@ -8,10 +8,8 @@
 #include <map>
 #include <random>
 
-#include "detail/frame_memo.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/labeling.h"
-#include "facecap_pcl/pipeline.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -19,23 +17,13 @@ namespace {
 
 // Cuts marker m out of [first, last] and moves its samples after the gap,
 // up to `until`, into a new fragment named `name`.
-void fragment_after_gap(Take& t, std::size_t m, std::size_t first, std::size_t last, std::size_t until,
-                        const std::string& name) {
-    const std::size_t u = t.add_unlabeled(name);
-    for (std::size_t f = first; f <= until; ++f) {
-        if (f > last) t.set_unlabeled_at(f, u, t.at(f, m));
-        t.at(f, m).setConstant(std::nan(""));
-        t.flags()[f * t.num_markers() + m] = 0;
-    }
-}
-
 TEST(Labeling, RecoversGroundTruthOnSyntheticFragments) {
     const Take truth = testing::make_face_take(240, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
-    fragment_after_gap(t, 14, 50, 60, 239, "*1");
-    fragment_after_gap(t, 15, 55, 70, 239, "*2");  // its neighbor, overlapping in time
-    fragment_after_gap(t, 0, 100, 130, 239, "*3");  // a corner
+    testing::fragment_after_gap(t, 14, 50, 60, 239, "*1");
+    testing::fragment_after_gap(t, 15, 55, 70, 239, "*2");  // its neighbor, overlapping in time
+    testing::fragment_after_gap(t, 0, 100, 130, 239, "*3");  // a corner
     // a ghost: a reflection that follows marker 20 at 1.2 mean edge lengths
     const std::size_t g = t.add_unlabeled("*4");
     for (std::size_t f = 80; f < 120; ++f)
@@ -64,7 +52,7 @@ TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
     const Take truth = testing::make_face_take(200);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
-    fragment_after_gap(t, 14, 40, 50, 199, "*1");
+    testing::fragment_after_gap(t, 14, 40, 50, 199, "*1");
     for (std::size_t f = 40; f < 200; ++f) t.at(f, 15).setConstant(std::nan(""));
     LabelOptions o;
     o.threshold_ratio = 1.2;  // wide enough that marker 15 is a candidate too
@@ -135,25 +123,16 @@ TEST(Labeling, AMarkerReappearingBesideAnotherDoesNotHideThatOnesUnbrokenTraject
 }
 
 // The real Jaw take, in millimetres.
-Take jaw_mm() { return io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm"); }
-
-// `t` with Gaussian noise of 1 mm on every coordinate, from `gen`.
-Take with_noise(const Take& t, std::mt19937& gen) {
-    std::normal_distribution<double> noise(0.0, 1.0);
-    Take out = t;
-    for (double& v : out.positions()) v += noise(gen);
-    return out;
-}
 
 // The screened swap check (LabelOptions::swap_check_stride) against the
 // check of every frame, on a real take with 1 mm noise, gaps, and swaps of
 // 1 to 20 frames planted every 60 frames on mesh edges, the shortest ones
 // too: the same swaps undone, the same take, and fewer frames looked at.
 TEST(Labeling, ScreenedSwapCheckUndoesWhatTheCheckOfEveryFrameUndoes) {
-    const Take truth = jaw_mm();
+    const Take truth = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     std::mt19937 gen(11);
-    Take t = with_noise(truth, gen);
+    Take t = testing::with_noise(truth, gen);
     std::vector<std::pair<std::size_t, std::size_t>> edges;
     for (std::size_t i = 0; i < mesh.num_markers(); ++i)
         for (const int j : mesh.neighbors(i))
@@ -244,10 +223,10 @@ TEST(Labeling, IncrementalRoundsEndAsRoundsThatRedoEverything) {
     // walks forward round after round; each round keeps what the joins
     // since cannot have changed, and must end where rounds that search and
     // judge everything again end.
-    const Take truth = jaw_mm();
+    const Take truth = testing::animface_mm("Jaw");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     std::mt19937 gen(2010);
-    Take t = with_noise(truth, gen);
+    Take t = testing::with_noise(truth, gen);
     const std::size_t nf = t.num_frames();
     int n = 0;
     std::size_t longest = 0;
@@ -255,7 +234,7 @@ TEST(Labeling, IncrementalRoundsEndAsRoundsThatRedoEverything) {
         for (std::size_t a = 10 + gen() % 200; a + 2 < nf;) {
             const std::size_t gap = 2 + gen() % 11, stretch = gen() % 4 == 0 ? 300 + gen() % 301 : 20 + gen() % 200;
             const std::size_t until = std::min(nf - 1, a + gap - 1 + stretch);
-            fragment_after_gap(t, m, a, a + gap - 1, until, "*" + std::to_string(++n));
+            testing::fragment_after_gap(t, m, a, a + gap - 1, until, "*" + std::to_string(++n));
             longest = std::max(longest, until - a - gap + 1);
             a = until + 1;
         }
@@ -301,11 +280,11 @@ TEST(Labeling, FragmentsAreAssignedTheSameWithAnyThreadCount) {
     const Take truth = testing::make_face_take(400, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
-    fragment_after_gap(t, 14, 50, 60, 399, "*1");
-    fragment_after_gap(t, 15, 55, 70, 200, "*2");
-    fragment_after_gap(t, 0, 100, 130, 399, "*3");
-    fragment_after_gap(t, 7, 150, 152, 300, "*4");
-    fragment_after_gap(t, 22, 10, 30, 399, "*5");
+    testing::fragment_after_gap(t, 14, 50, 60, 399, "*1");
+    testing::fragment_after_gap(t, 15, 55, 70, 200, "*2");
+    testing::fragment_after_gap(t, 0, 100, 130, 399, "*3");
+    testing::fragment_after_gap(t, 7, 150, 152, 300, "*4");
+    testing::fragment_after_gap(t, 22, 10, 30, 399, "*5");
     const std::size_t g = t.add_unlabeled("*6");
     for (std::size_t f = 80; f < 120; ++f)
         t.set_unlabeled_at(f, g, truth.at(f, 20) + Eigen::Vector3d(0.0, 0.0, 1.2 * mesh.mean_edge_length()));
@@ -337,7 +316,7 @@ TEST(Labeling, JoinsAChainOfFragmentsRoundAfterRound) {
         for (std::size_t a = start; a < 1500; a += 150) {
             const std::size_t until = std::min<std::size_t>(a + 149, 1499);
             const std::string name = "*" + std::to_string(++n);
-            fragment_after_gap(t, m, a, a + 3, until, name);
+            testing::fragment_after_gap(t, m, a, a + 3, until, name);
             expect[name] = t.names()[m];
         }
     }
@@ -371,12 +350,12 @@ TEST(Labeling, ALongFragmentIsJudgedAgainWhenItsNeighboursAreJoinedInItsMiddle) 
     const Take truth = testing::make_face_take(3000, 3.0);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
-    fragment_after_gap(t, 14, 100, 109, 2899, "*long");
+    testing::fragment_after_gap(t, 14, 100, 109, 2899, "*long");
     std::map<std::string, std::string> expect{{"*long", t.names()[14]}};
     for (const int k : mesh.neighbors(14)) {
         const std::size_t m = t.marker_index(mesh.names()[static_cast<std::size_t>(k)]);
         const std::string name = "*" + t.names()[m];
-        fragment_after_gap(t, m, 110, 1199, 2599, name);
+        testing::fragment_after_gap(t, m, 110, 1199, 2599, name);
         expect[name] = t.names()[m];
     }
     for (const bool incremental : {true, false}) {
@@ -390,133 +369,12 @@ TEST(Labeling, ALongFragmentIsJudgedAgainWhenItsNeighboursAreJoinedInItsMiddle) 
     }
 }
 
-TEST(FrameMemo, KeepsAnAnswerUntilItsFrameChanges) {
-    // The labeling keeps the deformation at a gap's ends this way, across
-    // its rounds: a stale answer after a join would change what it finds.
-    detail::FrameMemo<int> memo(4, 3, 2);
-    int made = 0;
-    auto make = [&](int* v) {
-        *v = 100 + ++made;
-        return true;
-    };
-    int v = 0;
-    ASSERT_TRUE(memo.get(0, 1, 2, &v, make));
-    EXPECT_EQ(v, 101);
-    v = 0;
-    EXPECT_TRUE(memo.get(0, 1, 2, &v, make));
-    EXPECT_EQ(v, 101);
-    EXPECT_EQ(made, 1);
-    // Another key of the frame, another frame, another thread: their own.
-    memo.get(0, 1, 0, &v, make);
-    memo.get(0, 2, 2, &v, make);
-    memo.get(1, 1, 2, &v, make);
-    EXPECT_EQ(made, 4);
-    // The frame changes: both threads make its answers again, the other frame's stay.
-    memo.changed(1);
-    EXPECT_TRUE(memo.get(0, 1, 2, &v, make));
-    EXPECT_EQ(v, 105);
-    memo.get(1, 1, 2, &v, make);
-    memo.get(0, 2, 2, &v, make);
-    EXPECT_EQ(made, 6);
-    // No answer is kept too, and leaves the output alone.
-    int none = 0;
-    auto fail = [&](int*) {
-        ++none;
-        return false;
-    };
-    v = -1;
-    EXPECT_FALSE(memo.get(0, 3, 1, &v, fail));
-    EXPECT_FALSE(memo.get(0, 3, 1, &v, fail));
-    EXPECT_EQ(none, 1);
-    EXPECT_EQ(v, -1);
-    // Beyond its capacity a thread starts again, with the same answers.
-    detail::FrameMemo<int> small(4, 1, 1, 1);
-    int k = 0;
-    auto count = [&](int* x) {
-        ++k;
-        *x = 7;
-        return true;
-    };
-    small.get(0, 0, 0, &v, count);
-    small.get(0, 1, 0, &v, count);
-    small.get(0, 2, 0, &v, count);  // over capacity: dropped, made again below
-    EXPECT_TRUE(small.get(0, 0, 0, &v, count));
-    EXPECT_EQ(v, 7);
-    EXPECT_EQ(k, 4);
-}
-
 TEST(Labeling, CleanTakeIsLeftAlone) {
     const Take truth = testing::make_face_take(60, 2.0);
     const LabelResult r = label(truth, nullptr, {});
     EXPECT_TRUE(r.report.assignments.empty());
     EXPECT_TRUE(r.report.swaps.empty());
     EXPECT_EQ(testing::max_abs_diff(r.take, truth), 0.0);
-}
-
-// `truth` with marker 14 back as a fragment after an 11-frame gap, and a
-// 10-frame gap in marker 3 (the pipeline tests' damaged take).
-Take fragmented_take(const Take& truth) {
-    Take t = truth;
-    fragment_after_gap(t, 14, 50, 60, 239, "*1");
-    for (std::size_t f = 100; f < 110; ++f) t.at(f, 3).setConstant(std::nan(""));
-    return t;
-}
-
-TEST(Pipeline, CleansAFragmentedNoisyTake) {
-    const Take truth = testing::make_face_take(240, 3.0);
-    const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    const Take t = fragmented_take(truth);
-    const CleanResult r = clean(t, &mesh, {});
-    EXPECT_TRUE(r.report.labeled && r.report.filled && r.report.denoised);
-    EXPECT_EQ(r.report.missing_after, 0u);
-    EXPECT_EQ(r.report.label.assignments.size(), 1u);
-    EXPECT_EQ(r.report.fill.filled, 11u + 10u);
-    EXPECT_LT(testing::max_abs_diff(r.take, truth), 0.5);
-    EXPECT_EQ(r.take.flag(55, 14), kFilled | kFiltered);
-    EXPECT_EQ(r.take.flag(150, 14), kLabeled | kFiltered);
-    CleanOptions none;
-    none.label = none.fill = none.denoise = false;
-    const CleanResult n = clean(t, &mesh, none);
-    EXPECT_EQ(testing::max_abs_diff(n.take, t), 0.0);
-}
-
-// The preview preset: one smoothing round, the neutral-reference fill, no
-// swap check and no spike test, and fragments still re-attached. The same
-// damaged take through the defaults undoes the swap and drops the spike.
-TEST(Pipeline, FastPresetSkipsTheSwapAndSpikePassesAndStillCleans) {
-    const Take truth = testing::make_face_take(240, 3.0);
-    const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take t = fragmented_take(truth);
-    for (std::size_t f = 30; f <= 45; ++f) {
-        const Eigen::Vector3d a = t.at(f, 20);
-        t.at(f, 20) = t.at(f, 21);
-        t.at(f, 21) = a;
-    }
-    t.at(180, 7) += Eigen::Vector3d(0.0, 0.0, 1.5 * mesh.mean_edge_length());
-    const CleanResult full = clean(t, &mesh, {});
-    EXPECT_EQ(full.report.label.swaps.size(), 1u);
-    EXPECT_GE(full.report.denoise.spikes_removed, 1u);
-    EXPECT_EQ(full.report.denoise.iterations, 5);
-
-    const CleanResult fast = clean(t, &mesh, CleanOptions::fast());
-    EXPECT_TRUE(fast.report.label.swaps.empty());
-    EXPECT_EQ(fast.report.denoise.spikes_removed, 0u);
-    EXPECT_EQ(fast.report.denoise.iterations, 1);
-    EXPECT_EQ(fast.report.label.assignments.size(), 1u);
-    EXPECT_EQ(fast.report.missing_after, 0u);
-    // The filled gap and the fragment's stretch, away from the swap and the spike.
-    for (std::size_t f : {55, 105, 150})
-        for (std::size_t m : {3, 14}) EXPECT_LT((fast.take.at(f, m) - truth.at(f, m)).norm(), 0.5) << f << " " << m;
-    // It is the stages as documented, run one after the other.
-    LabelOptions lo;
-    lo.fix_swaps = false;
-    GapFillOptions fo;
-    fo.method = "local_neutral";
-    DenoiseOptions dn;
-    dn.iterations = 1;
-    dn.reject_spikes = false;
-    const DenoiseResult staged = denoise(fill_gaps(label(t, &mesh, lo).take, &mesh, fo).take, &mesh, dn);
-    EXPECT_EQ(testing::max_abs_diff(fast.take, staged.take), 0.0);
 }
 
 }  // namespace

@@ -422,7 +422,7 @@ namespace {
 
 // The real Jaw take (mm), its marker mesh and the mesh's take columns.
 struct RealFrames {
-    Take take = io::read(std::string(FACECAP_DATA_DIR) + "/animface/JawMoCap.csv").to_units("mm");
+    Take take = testing::animface_mm("Jaw");
     MarkerMesh mesh = MarkerMesh::from_take(take);
     std::vector<int> cols = mesh_to_take_columns(mesh, take);
 };

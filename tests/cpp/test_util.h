@@ -13,6 +13,7 @@
 
 #include <Eigen/Geometry>
 
+#include "facecap_pcl/io/io.h"
 #include "facecap_pcl/take.h"
 
 // In a test body: skips the test when `path` (a file or folder of
@@ -121,6 +122,38 @@ inline Take make_face_take(std::size_t frames = 120, double bend = 0.0) {
     }
     t.mark_present_as_captured();
     return t;
+}
+
+/// One of the four AnimFace takes shipped in data/animface/ ("Jaw",
+/// "Cheeks", "Eyebrows", "Nose"), in mm.
+inline Take animface_mm(const std::string& name) {
+    return io::read(std::string(FACECAP_DATA_DIR) + "/animface/" + name + "MoCap.csv").to_units("mm");
+}
+
+/// `t` with Gaussian noise of `sd` (1 mm by default) on every coordinate, from `gen`.
+inline Take with_noise(const Take& t, std::mt19937& gen, double sd = 1.0) {
+    std::normal_distribution<double> noise(0.0, sd);
+    Take out = t;
+    for (double& v : out.positions()) v += noise(gen);
+    return out;
+}
+
+/// The same from a generator seeded with `seed`.
+inline Take with_noise(const Take& t, unsigned seed) {
+    std::mt19937 gen(seed);
+    return with_noise(t, gen);
+}
+
+/// Marker m of `t` missing over frames [first, until], and back as the
+/// unlabeled fragment `name` after `last` (first <= last <= until).
+inline void fragment_after_gap(Take& t, std::size_t m, std::size_t first, std::size_t last, std::size_t until,
+                               const std::string& name) {
+    const std::size_t u = t.add_unlabeled(name);
+    for (std::size_t f = first; f <= until; ++f) {
+        if (f > last) t.set_unlabeled_at(f, u, t.at(f, m));
+        t.at(f, m).setConstant(std::nan(""));
+        t.flags()[f * t.num_markers() + m] = 0;
+    }
 }
 
 }  // namespace testing

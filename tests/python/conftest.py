@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import facecap_pcl as fc
+
 ROOT = Path(__file__).resolve().parents[2]
 DATA = ROOT / "data"
 SHARED = ROOT.parent / "shared" / "data" / "real"
@@ -25,3 +27,9 @@ def shared_real() -> Path:
             pytest.fail(f"CI run without the shared data folder {SHARED}")
         pytest.skip(f"{SHARED} not present (unlicensed files are not shipped in data/)")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def nose(data_dir):
+    """The real AnimFace Nose take (41 markers, 60 Hz, gap-free), in mm."""
+    return fc.read(data_dir / "animface" / "NoseMoCap.csv").to_units("mm")

@@ -14,11 +14,6 @@ import facecap_pcl as fc
 
 
 @pytest.fixture(scope="module")
-def nose(data_dir):
-    return fc.read(data_dir / "animface" / "NoseMoCap.csv").to_units("mm")
-
-
-@pytest.fixture(scope="module")
 def nose_mesh(nose):
     return fc.MarkerMesh.from_take(nose)
 

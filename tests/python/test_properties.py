@@ -49,14 +49,14 @@ MANY = settings(max_examples=40, **_FAST)
 
 
 @pytest.fixture(scope="module")
-def nose(data_dir):
-    t = fc.read(data_dir / "animface" / "NoseMoCap.csv").to_units("mm")
-    return fc.Take(t.positions[:FRAMES].copy(), list(t.names), t.rate, "mm")
+def nose_start(nose):
+    """The first FRAMES frames of the Nose take (conftest's `nose`)."""
+    return fc.Take(nose.positions[:FRAMES].copy(), list(nose.names), nose.rate, "mm")
 
 
 @pytest.fixture(scope="module")
-def mesh(nose):
-    return fc.MarkerMesh.from_take(nose)
+def mesh(nose_start):
+    return fc.MarkerMesh.from_take(nose_start)
 
 
 def damage(take, mesh, seed):
@@ -67,8 +67,8 @@ def damage(take, mesh, seed):
 
 
 @pytest.fixture(scope="module")
-def damaged(nose, mesh):
-    return damage(nose, mesh, 5)
+def damaged(nose_start, mesh):
+    return damage(nose_start, mesh, 5)
 
 
 @pytest.fixture(scope="module")
@@ -128,13 +128,13 @@ def run_python(code, timeout=120):
 
 @CHEAP
 @given(rot=rotations, shift=shifts, seed=st.integers(0, 2**32 - 1), method=st.sampled_from(["fit", "lipman"]))
-def test_local_coordinates_are_invariant_to_rigid_motion_per_frame(nose, mesh, rot, shift, seed, method):
+def test_local_coordinates_are_invariant_to_rigid_motion_per_frame(nose_start, mesh, rot, shift, seed, method):
     rng = np.random.default_rng(seed)
     turn = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.02, (FRAMES, 3)), axis=0)).as_matrix() @ rot
     drift = shift + np.cumsum(rng.normal(0, 2.0, (FRAMES, 3)), axis=0)
-    motion = fc.Take(np.einsum("fij,fmj->fmi", turn, nose.positions) + drift[:, None, :], list(nose.names),
-                     nose.rate, "mm")
-    a, edges = fc.local_coordinates(nose, mesh, method)
+    motion = fc.Take(np.einsum("fij,fmj->fmi", turn, nose_start.positions) + drift[:, None, :], list(nose_start.names),
+                     nose_start.rate, "mm")
+    a, edges = fc.local_coordinates(nose_start, mesh, method)
     b, edges_b = fc.local_coordinates(motion, mesh, method)
     assert edges == edges_b and np.isfinite(a).all()
     assert np.abs(a - b).max() < 1e-6
@@ -185,7 +185,7 @@ def test_clean_commutes_with_rigid_motion_of_the_capture(damaged, k):
 
 @FEW
 @given(seed=st.integers(0, 2**32 - 1))
-def test_cleaning_a_clean_take_changes_it_by_less_than_the_noise(nose, mesh, seed):
+def test_cleaning_a_clean_take_changes_it_by_less_than_the_noise(nose_start, mesh, seed):
     """The damage has 1 mm noise per coordinate (1.73 mm RMS in 3-D). A
     second clean of the clean take finds nothing to label or fill and moves
     the samples by less than that noise level: 3-D RMS < 1 mm (measured 0.20
@@ -194,7 +194,7 @@ def test_cleaning_a_clean_take_changes_it_by_less_than_the_noise(nose, mesh, see
     Not 0: a low-pass filter applied twice attenuates its transition band
     twice, and the spike test finds new "spikes" next to poor fills, so
     single samples can still move by 5 to 17 mm (see the notes)."""
-    first = fc.clean(damage(nose, mesh, seed), mesh)
+    first = fc.clean(damage(nose_start, mesh, seed), mesh)
     again = fc.clean(first.take, mesh)
     # Nothing is labeled or filled but what the first clean left missing: its
     # edge gaps beyond max_edge_gap_s, and the spikes it took out and could not
@@ -206,26 +206,26 @@ def test_cleaning_a_clean_take_changes_it_by_less_than_the_noise(nose, mesh, see
     # A sample may go missing only as a spike the denoiser could not refill, and says so.
     lost = np.isfinite(first.take.positions).all(axis=2) & np.isnan(again.take.positions).any(axis=2)
     unrefilled = {(s.frame, s.marker) for s in again.report.denoise.spikes if not s.refilled}
-    assert {(f, nose.names[m]) for f, m in zip(*np.nonzero(lost))} == unrefilled
+    assert {(f, nose_start.names[m]) for f, m in zip(*np.nonzero(lost))} == unrefilled
 
 
 @FEW
 @given(seed=st.integers(0, 2**32 - 1))
-def test_clean_loses_no_sample_without_saying_so(nose, mesh, seed):
+def test_clean_loses_no_sample_without_saying_so(nose_start, mesh, seed):
     """Every sample present after labeling and filling is present after the
     clean, unless the denoiser judged it a spike and had no estimate to put
     in its place (reported, refilled=False; 3 of 30 damaged takes here)."""
-    dam = damage(nose, mesh, seed)
+    dam = damage(nose_start, mesh, seed)
     before = fc.clean(dam, mesh, fc.CleanOptions(denoise=False)).take
     r = fc.clean(dam, mesh)
     lost = np.isfinite(before.positions).all(axis=2) & np.isnan(r.take.positions).any(axis=2)
     unrefilled = {(s.frame, s.marker) for s in r.report.denoise.spikes if not s.refilled}
-    assert {(f, nose.names[m]) for f, m in zip(*np.nonzero(lost))} == unrefilled
+    assert {(f, nose_start.names[m]) for f, m in zip(*np.nonzero(lost))} == unrefilled
     assert r.report.missing_after == np.isnan(r.take.positions).any(axis=2).sum()
 
 
-def test_cleaning_undamaged_real_data_twice_barely_moves_it(nose, mesh):
-    first = fc.clean(nose, mesh)
+def test_cleaning_undamaged_real_data_twice_barely_moves_it(nose_start, mesh):
+    first = fc.clean(nose_start, mesh)
     again = fc.clean(first.take, mesh)
     change = np.linalg.norm(again.take.positions - first.take.positions, axis=2)
     assert np.isfinite(change).all() and np.sqrt(np.mean(change**2)) < 0.1 * NOISE_MM
@@ -255,11 +255,11 @@ def test_clean_does_not_depend_on_marker_order(damaged, cleaned_own_mesh, perm):
 
 @CHEAP
 @given(perm=st.permutations(range(41)))
-def test_local_coordinates_do_not_depend_on_marker_order(nose, mesh, perm):
+def test_local_coordinates_do_not_depend_on_marker_order(nose_start, mesh, perm):
     perm = np.array(perm)
-    t = permuted(nose, perm)
+    t = permuted(nose_start, perm)
     m = fc.MarkerMesh.from_take(t)
-    a, edges_a = fc.local_coordinates(nose, mesh, "fit")
+    a, edges_a = fc.local_coordinates(nose_start, mesh, "fit")
     b, edges_b = fc.local_coordinates(t, m, "fit")
     col_a = {(mesh.names[i], mesh.names[j]): k for k, (i, j) in enumerate(edges_a)}
     col_b = {(m.names[i], m.names[j]): k for k, (i, j) in enumerate(edges_b)}
@@ -276,12 +276,12 @@ samples = st.tuples(st.integers(0, FRAMES - 1), st.integers(0, 40))
 @FEW
 @given(hits=st.lists(st.tuples(samples, st.integers(0, 2), st.sampled_from([np.nan, np.inf, -np.inf])),
                      min_size=1, max_size=40))
-def test_nan_and_inf_written_into_the_take_count_as_missing(nose, mesh, hits):
+def test_nan_and_inf_written_into_the_take_count_as_missing(nose_start, mesh, hits):
     """NaN or +-Inf in any coordinate, written through the positions view
     (which bypasses the constructor's Inf -> NaN): the clean treats the sample
     as missing, exactly as if it were NaN, and never returns an Inf."""
-    bad = nose.copy()
-    as_nan = nose.copy()
+    bad = nose_start.copy()
+    as_nan = nose_start.copy()
     for (f, m), c, v in hits:
         bad.positions[f, m, c] = v
         as_nan.positions[f, m] = np.nan
@@ -323,7 +323,7 @@ STAGES = {
 @given(where=samples, axis=st.integers(0, 2), sign=st.sampled_from([-1.0, 1.0]),
        size=st.floats(1.000001e9, 1.7e308), stage=st.sampled_from(sorted(STAGES)),
        units=st.sampled_from(["mm", "cm", "m"]))
-def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(nose, mesh, where, axis, sign, size, stage,
+def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(nose_start, mesh, where, axis, sign, size, stage,
                                                                       units):
     """A coordinate beyond 1e9 mm (1000 km), in any units, is a corrupt
     sample: every stage refuses it with a ValueError naming the stage, the
@@ -333,10 +333,10 @@ def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(nose, mesh, 
     error); 1e20 already moved another sample by 4 mm."""
     f, m = where
     scale = {"mm": 1.0, "cm": 10.0, "m": 1000.0}[units]
-    t = nose.to_units(units)
+    t = nose_start.to_units(units)
     m_mesh = fc.MarkerMesh(list(mesh.names), mesh.reference / scale, mesh.triangles)
     t.positions[f, m, axis] = sign * size / scale
-    name = re.escape(nose.names[m])
+    name = re.escape(nose_start.names[m])
     expect = (rf"^OnlineCleaner\.push \(frame {f}\): marker '{name}' has coordinate" if stage == "OnlineCleaner.push"
               else rf"^{stage}: marker '{name}' at frame {f} has coordinate")
     with pytest.raises(ValueError, match=expect + rf".* {units}, beyond the \+-\d+ {units} \(1000 km\)"):
@@ -363,13 +363,13 @@ def test_huge_unlabeled_point_is_an_error_not_a_crash():
 
 
 @pytest.fixture(scope="module")
-def nose_cleaned(nose, mesh):
-    return fc.clean(nose, mesh)
+def nose_cleaned(nose_start, mesh):
+    return fc.clean(nose_start, mesh)
 
 
 @FEW
 @given(where=samples, offset=st.floats(100.0, 1e8), direction=st.integers(0, 2))
-def test_one_wild_but_legal_sample_does_bounded_damage(nose, mesh, nose_cleaned, where, offset, direction):
+def test_one_wild_but_legal_sample_does_bounded_damage(nose_start, mesh, nose_cleaned, where, offset, direction):
     """A single sample thrown 10 cm to 100 km off (inside the legal range) is
     caught as a spike; every sample the clean leaves out is reported as a
     spike it could not refill; and the damage stays local: every other
@@ -379,31 +379,31 @@ def test_one_wild_but_legal_sample_does_bounded_damage(nose, mesh, nose_cleaned,
     Before the range check, 1e20 moved another sample by 4 mm and 1e154 or
     more spread ~1e299 over the whole trajectory.)"""
     f, m = where
-    t = nose.copy()
+    t = nose_start.copy()
     t.positions[f, m, direction] += offset
     r = fc.clean(t, mesh)
     found = {(s.marker, s.frame): s.refilled for s in r.report.denoise.spikes}
-    assert (nose.names[m], f) in found
+    assert (nose_start.names[m], f) in found
     err = np.linalg.norm(r.take.positions - nose_cleaned.take.positions, axis=2)
-    lost = {(nose.names[j], g) for g, j in zip(*np.nonzero(np.isnan(err)))}
+    lost = {(nose_start.names[j], g) for g, j in zip(*np.nonzero(np.isnan(err)))}
     assert lost == {k for k, refilled in found.items() if not refilled}
     assert np.nanmax(err) < mesh.mean_edge_length
 
 
-def test_one_wild_sample_costs_no_good_sample(nose, mesh):
-    t = nose.copy()
-    t.positions[59, nose.marker_index("ForeHead_M"), 1] += 100.0
+def test_one_wild_sample_costs_no_good_sample(nose_start, mesh):
+    t = nose_start.copy()
+    t.positions[59, nose_start.marker_index("ForeHead_M"), 1] += 100.0
     r = fc.clean(t, mesh)
     lost = np.isnan(r.take.positions).any(axis=2)
-    lost[59, nose.marker_index("ForeHead_M")] = False  # the wild one itself may go
-    assert not lost.any(), [(int(g), nose.names[j]) for g, j in zip(*np.nonzero(lost))]
+    lost[59, nose_start.marker_index("ForeHead_M")] = False  # the wild one itself may go
+    assert not lost.any(), [(int(g), nose_start.names[j]) for g, j in zip(*np.nonzero(lost))]
 
 
 # --- degenerate takes ----------------------------------------------------------------------------------------
 
 
-def test_take_without_frames(nose, mesh):
-    t = fc.Take(np.zeros((0, 41, 3)), list(nose.names), 60.0)
+def test_take_without_frames(nose_start, mesh):
+    t = fc.Take(np.zeros((0, 41, 3)), list(nose_start.names), 60.0)
     r = fc.clean(t, mesh)
     assert r.take.num_frames == 0 and r.report.missing_before == r.report.missing_after == 0
     assert fc.label(t, mesh).take.num_frames == fc.fill_gaps(t, mesh).take.num_frames == 0
@@ -411,19 +411,19 @@ def test_take_without_frames(nose, mesh):
     assert fc.local_coordinates(t, mesh)[0].shape[0] == 0
     with pytest.raises(ValueError, match="the take has no frames"):
         fc.clean(t)  # no frame to build the mesh from
-    assert fc.OnlineCleaner(nose).flush() == []
+    assert fc.OnlineCleaner(nose_start).flush() == []
 
 
-def test_take_with_one_frame_is_returned_as_it_is(nose):
-    t = fc.Take(nose.positions[:1].copy(), list(nose.names), 60.0)
+def test_take_with_one_frame_is_returned_as_it_is(nose_start):
+    t = fc.Take(nose_start.positions[:1].copy(), list(nose_start.names), 60.0)
     r = fc.clean(t)
     np.testing.assert_array_equal(r.take.positions, t.positions)
     assert r.report.missing_after == 0
 
 
 @pytest.mark.parametrize("markers", [0, 1, 2])
-def test_fewer_than_three_markers_is_a_clear_error(nose, markers):
-    t = fc.Take(nose.positions[:, :markers].copy(), list(nose.names[:markers]), 60.0)
+def test_fewer_than_three_markers_is_a_clear_error(nose_start, markers):
+    t = fc.Take(nose_start.positions[:, :markers].copy(), list(nose_start.names[:markers]), 60.0)
     with pytest.raises(ValueError, match=f"at least 3 markers, the take has {markers}"):
         fc.clean(t)
 
@@ -437,14 +437,14 @@ def test_collinear_markers_are_a_clear_error():
 
 @FEW
 @given(frames=st.sets(st.integers(1, FRAMES - 1), min_size=1, max_size=12))
-def test_frames_with_every_marker_missing_are_interpolated_or_reported(nose, mesh, frames):
+def test_frames_with_every_marker_missing_are_interpolated_or_reported(nose_start, mesh, frames):
     """A frame with every marker missing has no neighbour to estimate from: the
     fill interpolates it between the captured frames around it where its
     calibration can check that estimator (a simulated gap in the captured
     run beside it), and otherwise leaves it missing and says so; a run of
     such frames that reaches the take's end, with nothing after it to
     interpolate to, stays missing and is reported."""
-    t = nose.copy()
+    t = nose_start.copy()
     frames = sorted(frames)
     t.positions[frames] = np.nan
     r = fc.clean(t, mesh)
@@ -459,14 +459,14 @@ def test_frames_with_every_marker_missing_are_interpolated_or_reported(nose, mes
     others = np.setdiff1d(np.arange(FRAMES), frames)
     assert np.isfinite(out[others]).all()
     reported = {(g.marker, f) for g in r.report.fill.unfilled for f in range(g.first, g.first + g.length)}
-    missing = {(nose.names[m], int(f)) for f, m in zip(*np.nonzero(np.isnan(out).any(axis=2)))}
-    assert missing == reported >= {(name, f) for name in nose.names for f in tail}
+    missing = {(nose_start.names[m], int(f)) for f, m in zip(*np.nonzero(np.isnan(out).any(axis=2)))}
+    assert missing == reported >= {(name, f) for name in nose_start.names for f in tail}
     filled = np.isfinite(out[frames]).all(axis=2)
     assert (r.take.flags[frames][filled] & fc.FILLED).all()
 
 
-def test_every_sample_missing(nose, mesh):
-    t = nose.copy()
+def test_every_sample_missing(nose_start, mesh):
+    t = nose_start.copy()
     t.positions[:] = np.nan
     r = fc.clean(t, mesh)
     assert np.isnan(r.take.positions).all() and r.report.missing_after == FRAMES * 41
@@ -477,7 +477,7 @@ def test_every_sample_missing(nose, mesh):
 # --- duplicate and unknown names ------------------------------------------------------------------------------
 
 
-def test_duplicate_names_in_memory_are_refused(nose):
+def test_duplicate_names_in_memory_are_refused(nose_start):
     with pytest.raises(ValueError, match="duplicate marker name 'Chin'"):
         fc.Take(np.zeros((2, 2, 3)), ["Chin", "Chin"], 60.0)
     with pytest.raises(ValueError, match="duplicate marker name 'a'"):
@@ -532,13 +532,13 @@ def test_duplicate_c3d_labels_are_renamed_with_a_warning(tmp_path):
     ]
 
 
-def test_topology_file_with_a_repeated_triangle_is_refused(nose, tmp_path):
+def test_topology_file_with_a_repeated_triangle_is_refused(nose_start, tmp_path):
     """Regression: a repeated triangle was accepted; it counted its edges
     twice, so boundary markers passed for interior ones."""
     p = tmp_path / "mesh.txt"
     p.write_text("Chin_L2 Chin_R2 Chin\nChin Chin_L2 Chin_R2\n")
     with pytest.raises(fc.FormatError, match=r"mesh.txt:2: the triangle repeats the one on line 1"):
-        fc.MarkerMesh.load(p, nose)
+        fc.MarkerMesh.load(p, nose_start)
     with pytest.raises(ValueError, match=r"triangle 1 \(.*\) repeats triangle 0"):
         fc.MarkerMesh(["a", "b", "c"], np.eye(3), np.array([[0, 1, 2], [1, 2, 0]]))
 
@@ -553,9 +553,9 @@ def test_topology_file_cannot_be_saved_with_names_it_cannot_carry(tmp_path):
 
 
 @pytest.mark.parametrize("stage", ["clean", "label", "fill_gaps", "denoise", "local_coordinates"])
-def test_mesh_naming_a_marker_the_take_lacks_is_a_clear_error(nose, mesh, stage):
-    keep = [i for i, n in enumerate(nose.names) if n != "NoseTop"]
-    t = fc.Take(nose.positions[:, keep].copy(), [nose.names[i] for i in keep], 60.0)
+def test_mesh_naming_a_marker_the_take_lacks_is_a_clear_error(nose_start, mesh, stage):
+    keep = [i for i, n in enumerate(nose_start.names) if n != "NoseTop"]
+    t = fc.Take(nose_start.positions[:, keep].copy(), [nose_start.names[i] for i in keep], 60.0)
     t.positions[10:20, 0] = np.nan  # fill_gaps looks at the mesh only when there is a gap
     fn = {"clean": fc.clean, "label": fc.label, "fill_gaps": fc.fill_gaps, "denoise": fc.denoise,
           "local_coordinates": fc.local_coordinates}[stage]
