@@ -392,9 +392,31 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
     EXPECT_GT(samples_moved_more_than(u.take, take, r.report.noise_level), take.num_frames() * take.num_markers() / 2);
 }
 
-// Noise added to a real take: the cutoff chosen from the take's own noise
-// removes it better than the mean window's fixed cutoff (both error and
-// shape), measures that noise, and drops as the noise grows.
+// A default clean of `take` reports no spike of `marker` over frames
+// [first, last], all captured, and moves none of them beyond the bound.
+void expect_no_spike_over(const Take& take, const std::string& marker, std::size_t first, std::size_t last) {
+    const std::size_t m = take.marker_index(marker);
+    const CleanResult r = clean(take);
+    const DenoiseReport& rep = r.report.denoise;
+    for (const Spike& s : rep.spikes)
+        if (s.marker == marker && s.frame >= first && s.frame <= last) ADD_FAILURE() << "spike at frame " << s.frame;
+    for (std::size_t f = first; f <= last; ++f) {
+        ASSERT_TRUE(take.present(f, m)) << "frame " << f;
+        EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
+    }
+}
+
+// A spike of `dx` along x planted into `marker` at frame f of `take` is found.
+void expect_planted_spike_found(Take take, const std::string& marker, std::size_t f, double dx) {
+    const std::size_t m = take.marker_index(marker);
+    ASSERT_TRUE(take.present(f, m));
+    take.at(f, m).x() += dx;
+    const DenoiseReport rep = clean(take).report.denoise;
+    EXPECT_TRUE(std::any_of(rep.spikes.begin(), rep.spikes.end(),
+                            [&](const Spike& s) { return s.marker == marker && s.frame == f; }))
+            << marker << " at frame " << f;
+}
+
 // Real body takes (c3d.org), cleaned with the defaults, where the
 // neighbours' estimates are poor and d strays on its own. In
 // Walking_Hybrid_2 the file hands the label L_THIGH_3#2 to another marker
@@ -417,24 +439,9 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
     for (const Case& c : {Case{"sample_26/Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511},
                           Case{"sample_26/Capture0003.c3d", "l_ankle", 0, 2}, Case{"sample_02/pc_real.c3d", "LSK3", 84, 84}}) {
         SCOPED_TRACE(c.file);
-        const Take take = io::read(dir + c.file);
-        const std::size_t m = take.marker_index(c.marker);
-        const CleanResult r = clean(take);
-        const DenoiseReport& rep = r.report.denoise;
-        for (const Spike& s : rep.spikes)
-            if (s.marker == c.marker && s.frame >= c.first && s.frame <= c.last) ADD_FAILURE() << "spike at frame " << s.frame;
-        for (std::size_t f = c.first; f <= c.last; ++f) {
-            ASSERT_TRUE(take.present(f, m));
-            EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
-        }
+        expect_no_spike_over(io::read(dir + c.file), c.marker, c.first, c.last);
     }
-    Take planted = io::read(dir + "sample_26/Walking_Hybrid_2.c3d");
-    const std::size_t m = planted.marker_index("L_THIGH_3#2");
-    ASSERT_TRUE(planted.present(300, m));
-    planted.at(300, m).x() += 60.0;
-    const DenoiseReport rep = clean(planted).report.denoise;
-    EXPECT_TRUE(std::any_of(rep.spikes.begin(), rep.spikes.end(),
-                            [](const Spike& s) { return s.marker == "L_THIGH_3#2" && s.frame == 300; }));
+    expect_planted_spike_found(io::read(dir + "sample_26/Walking_Hybrid_2.c3d"), "L_THIGH_3#2", 300, 60.0);
 }
 
 // c3d.org's golfswing1 (107.5 Hz): Channel805 swings through frames 381-391
@@ -451,20 +458,8 @@ TEST(Denoising, AFastSmoothSwingIsNoSpike) {
     const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_13/golfswing1.c3d";
     FACECAP_REQUIRE_SHARED(path);
     const Take take = io::read(path);
-    const std::size_t m = take.marker_index("Channel805");
-    const CleanResult r = clean(take);
-    const DenoiseReport& rep = r.report.denoise;
-    for (const Spike& s : rep.spikes)
-        if (s.marker == "Channel805" && s.frame >= 381 && s.frame <= 391) ADD_FAILURE() << "spike at frame " << s.frame;
-    for (std::size_t f = 381; f <= 391; ++f) {
-        ASSERT_TRUE(take.present(f, m));
-        EXPECT_LE((r.take.at(f, m) - take.at(f, m)).norm(), rep.max_correction + 1e-9) << "frame " << f;
-    }
-    Take planted = take;
-    planted.at(385, m).x() += 60.0;
-    const DenoiseReport prep = clean(planted).report.denoise;
-    EXPECT_TRUE(std::any_of(prep.spikes.begin(), prep.spikes.end(),
-                            [](const Spike& s) { return s.marker == "Channel805" && s.frame == 385; }));
+    expect_no_spike_over(take, "Channel805", 381, 391);
+    expect_planted_spike_found(take, "Channel805", 385, 60.0);
 }
 
 // A spike's repair must mend it, not trade one wrong value for another.
@@ -518,6 +513,9 @@ TEST(Denoising, ASpikeRepairMustMendTheSample) {
         }
 }
 
+// Noise added to a real take: the cutoff chosen from the take's own noise
+// removes it better than the mean window's fixed cutoff (both error and
+// shape), measures that noise, and drops as the noise grows.
 TEST(Denoising, TheCutoffFromTheNoiseRemovesNoiseAddedToARealTakeBetterThanTheFixedOne) {
     const Take truth = testing::animface_mm("Nose");
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
