@@ -223,9 +223,15 @@ std::vector<SwapFix> fix_swaps(Take& take, const MarkerMesh& mesh, const std::ve
     return runs;
 }
 
+// How the rounds treat what the rounds before them found.
+enum class Rounds {
+    kIncremental,     // each round searches again only where the joins since changed the take
+    kRedoEverything,  // each round searches and judges everything again (detail::label_redoing_rounds)
+};
+
 // label, with the scan of the coordinates where `check`.
 LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o,
-                       const ProgressFn& progress, bool check) {
+                       const ProgressFn& progress, bool check, Rounds rounds = Rounds::kIncremental) {
     if (!(o.threshold_ratio > 0.0)) throw std::invalid_argument("threshold_ratio must be positive");
     if (o.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
     if (o.swap_check_stride < 1) throw std::invalid_argument("swap_check_stride must be at least 1");
@@ -497,7 +503,7 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     };
     for (int round = 0; round < o.max_rounds; ++round) {
         ++rep.rounds;
-        if (!o.incremental) {
+        if (rounds == Rounds::kRedoEverything) {
             // Every window counts as changed since the last round.
             dirty.clear();
             for (std::size_t q = 0; q < probes.size(); ++q) is_dirty[q] = 1, dirty.push_back(q);
@@ -689,6 +695,10 @@ LabelResult label(const Take& take, const MarkerMesh* mesh, const LabelOptions& 
 LabelResult detail::label_unchecked(const Take& take, const MarkerMesh* mesh, const LabelOptions& options,
                                     const ProgressFn& progress) {
     return label_impl(take, mesh, options, progress, false);
+}
+
+LabelResult detail::label_redoing_rounds(const Take& take, const MarkerMesh* mesh, const LabelOptions& options) {
+    return label_impl(take, mesh, options, {}, true, Rounds::kRedoEverything);
 }
 
 }  // namespace facecap_pcl

@@ -4,6 +4,7 @@
 
 #include "bind_util.h"
 #include "bindings.h"
+#include "detail/stages.h"
 #include "facecap_pcl/labeling.h"
 #include "facecap_pcl/pipeline.h"
 
@@ -37,9 +38,6 @@ void bind_labeling(py::module_& m) {
             .def_readwrite("frame_method", &LabelOptions::frame_method)
             .def_readwrite("weighting", &LabelOptions::weighting)
             .def_readwrite("max_rounds", &LabelOptions::max_rounds)
-            .def_readwrite("incremental", &LabelOptions::incremental,
-                           "False: every round searches and judges everything again (the same outcome, "
-                           "slowly; for checking).")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "LabelOptions",
                                    {"threshold_ratio", "max_outlier_fraction", "min_evidence", "fix_swaps"});
@@ -90,6 +88,10 @@ void bind_labeling(py::module_& m) {
     py::class_<LabelResult>(m, "LabelResult")
             .def_readonly("take", &LabelResult::take)
             .def_readonly("report", &LabelResult::report);
+    // Private, for the test that checks the incremental rounds against rounds
+    // that redo everything (detail::label_redoing_rounds).
+    m.def("_label_redoing_rounds", &detail::label_redoing_rounds, py::arg("take"), py::arg("mesh"),
+          py::arg("options") = LabelOptions(), py::call_guard<py::gil_scoped_release>());
     m.def(
             "label",
             [](const Take& take, const MarkerMesh* mesh, const LabelOptions& options) {

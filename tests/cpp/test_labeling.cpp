@@ -8,6 +8,7 @@
 #include <map>
 #include <random>
 
+#include "detail/stages.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/labeling.h"
 #include "test_util.h"
@@ -243,9 +244,7 @@ TEST(Labeling, IncrementalRoundsEndAsRoundsThatRedoEverything) {
         const Eigen::Vector3d at = truth.at(f0, gen() % truth.num_markers()) + Eigen::Vector3d(15.0, -10.0, 5.0);
         for (std::size_t f = f0; f < f0 + 30; ++f) t.set_unlabeled_at(f, u, at + 0.2 * Eigen::Vector3d::Random());
     }
-    LabelOptions redo;
-    redo.incremental = false;
-    const LabelResult a = label(t, &mesh, {}), b = label(t, &mesh, redo);
+    const LabelResult a = label(t, &mesh, {}), b = detail::label_redoing_rounds(t, &mesh, {});
     expect_same_labeling(a, b);
     EXPECT_EQ(a.report.rounds, b.report.rounds);
     // The take is what the test says it is: many rounds, long stretches,
@@ -359,9 +358,7 @@ TEST(Labeling, ALongFragmentIsJudgedAgainWhenItsNeighboursAreJoinedInItsMiddle) 
         expect[name] = t.names()[m];
     }
     for (const bool incremental : {true, false}) {
-        LabelOptions o;
-        o.incremental = incremental;
-        const LabelResult r = label(t, &mesh, o);
+        const LabelResult r = incremental ? label(t, &mesh, {}) : detail::label_redoing_rounds(t, &mesh, {});
         std::map<std::string, std::string> got;
         for (const auto& a : r.report.assignments) got[a.fragment] = a.marker;
         EXPECT_EQ(got, expect) << "incremental " << incremental;

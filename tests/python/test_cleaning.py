@@ -161,17 +161,14 @@ def test_label_recovers_real_fragments_without_wrong_merges(data_dir):
 
 
 def test_incremental_labeling_ends_as_rounds_that_redo_everything(data_dir):
-    """LabelOptions.incremental from Python: on the real Eyebrows take cut
-    into fragments, the rounds that keep what the joins cannot have changed
-    (the default) join, reject and write what rounds that search and judge
-    everything again do."""
+    """On the real Eyebrows take cut into fragments, the labeling's rounds,
+    which keep what the joins cannot have changed, join, reject and write
+    what rounds that search and judge everything again do (the private
+    _core._label_redoing_rounds)."""
     take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
     mesh = fc.MarkerMesh.from_take(take)
     sim = fc.simulate.fragment(take, np.random.default_rng(12), mesh=mesh)
-    redo = fc.LabelOptions()
-    redo.incremental = False
-    assert fc.LabelOptions().incremental is True
-    a, b = fc.label(sim.take, mesh), fc.label(sim.take, mesh, redo)
+    a, b = fc.label(sim.take, mesh), fc._core._label_redoing_rounds(sim.take, mesh)
     key = lambda j: (j.fragment, j.marker, j.first, j.last, j.mean_distance)  # noqa: E731
     assert len(a.report.assignments) > 20
     assert [key(j) for j in a.report.assignments] == [key(j) for j in b.report.assignments]

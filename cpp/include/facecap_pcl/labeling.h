@@ -56,11 +56,6 @@ struct LabelOptions {
     /// take where fragments are joined one after another in time needs a
     /// round per step: about 8 a minute on the benchmark takes.
     int max_rounds = 100000;
-    /// false: every round searches every probe and judges every pair again,
-    /// as if it kept nothing from the rounds before. The outcome is the same
-    /// (a round keeps only what the joins since cannot have changed), at a
-    /// cost that grows with the square of the take's length: for checking.
-    bool incremental = true;
     /// Threads (OpenMP) for the swap check, the probes and the whole-span
     /// checks; 0: as many as the machine has. The result does not depend on it.
     int threads = 0;

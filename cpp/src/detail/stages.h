@@ -15,6 +15,11 @@ namespace detail {
 
 LabelResult label_unchecked(const Take& take, const MarkerMesh* mesh, const LabelOptions& options,
                             const ProgressFn& progress);
+// label() with rounds that search every probe and judge every pair again,
+// as if they kept nothing from the rounds before: the same outcome (a round
+// keeps only what the joins since cannot have changed), at a cost that
+// grows with the square of the take's length. For the tests that check it.
+LabelResult label_redoing_rounds(const Take& take, const MarkerMesh* mesh, const LabelOptions& options);
 GapFillResult fill_gaps_unchecked(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
                                   const ProgressFn& progress);
 DenoiseResult denoise_unchecked(Take&& take, const MarkerMesh* mesh, const DenoiseOptions& options,
