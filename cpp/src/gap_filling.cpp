@@ -946,12 +946,13 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
 
 void check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
     const std::string& method = options.method;
-    static const char* const kMethods[] = {"local", "local_neutral", "park2010", "pca_ph2006", "pca_global", "pattern",
-                                           "rigid", "gloersen2016", "linear", "spline"};
-    if (std::find(std::begin(kMethods), std::end(kMethods), method) == std::end(kMethods))
-        throw std::invalid_argument("unknown gap-fill method '" + method +
-                                    "' (expected local, local_neutral, park2010, pca_ph2006, pca_global, pattern, rigid, "
-                                    "gloersen2016, linear or spline)");
+    const std::vector<std::string>& names = fill_method_names();
+    if (std::find(names.begin(), names.end(), method) == names.end()) {
+        std::string expected;
+        for (std::size_t k = 0; k < names.size(); ++k)
+            expected += (k == 0 ? "" : k + 1 == names.size() ? " or " : ", ") + names[k];
+        throw std::invalid_argument("unknown gap-fill method '" + method + "' (expected " + expected + ")");
+    }
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
     const std::pair<const char*, double> non_negative[] = {{"max_gap_frames", options.max_gap_frames},
@@ -1059,6 +1060,12 @@ GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillO
 }
 
 }  // namespace
+
+const std::vector<std::string>& fill_method_names() {
+    static const std::vector<std::string> names = {"local",   "local_neutral", "park2010",     "pca_ph2006", "pca_global",
+                                                   "pattern", "rigid",         "gloersen2016", "linear",     "spline"};
+    return names;
+}
 
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {

@@ -69,6 +69,7 @@ void bind_gap_filling(py::module_& m) {
                        ", report=" + std::string(py::repr(self.attr("report"))) + ")";
             });
 
+    m.attr("FILL_METHODS") = py::tuple(py::cast(fill_method_names()));
     m.def(
             "fill_gaps",
             [](const Take& take, const MarkerMesh* mesh, const GapFillOptions& options) {

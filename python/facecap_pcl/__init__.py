@@ -8,6 +8,7 @@ pure-Python parts (CLI, statistics).
 
 from ._core import (  # noqa: F401
     CAPTURED,
+    FILL_METHODS,
     FILLED,
     FILTERED,
     LABELED,

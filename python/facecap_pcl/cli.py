@@ -581,8 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-fill", action="store_true", help="skip gap filling")
     p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
     p.add_argument("--threshold", type=positive_float, help="labeling radius, x mean edge length (default 0.5)")
-    p.add_argument("--fill-method", choices=["local", "local_neutral", "park2010", "pca_ph2006", "pca_global",
-                                             "gloersen2016", "pattern", "rigid", "linear", "spline"])
+    p.add_argument("--fill-method", choices=_core.FILL_METHODS)
     p.add_argument("--max-gap", type=positive_float, metavar="S",
                    help="longest gap to fill, seconds (default: no limit)")
     p.add_argument("--kernel", choices=["butterworth", "mean", "gaussian", "savgol", "butterworth_global"])

@@ -459,6 +459,10 @@ def run_fill(method: str, damaged: "_core.Take", mesh) -> Dict[str, Any]:
             lib = "gapfill" if method.startswith("gapfill.") else "kineticstoolkit"
             rec.update(status="unavailable", message=f"{lib} not available ({_short_error(e)})", time_s=0.0)
             return rec
+    elif method not in _core.FILL_METHODS:
+        rec.update(status="unavailable", time_s=0.0,
+                   message=f"not a fill method of this build (it has {', '.join(_core.FILL_METHODS)})")
+        return rec
     t0 = time.perf_counter()
     try:
         if rec["kind"] == "peer":
@@ -469,10 +473,7 @@ def run_fill(method: str, damaged: "_core.Take", mesh) -> Dict[str, Any]:
     except _PeerUnavailable as e:
         rec.update(status="unavailable", message=str(e))
     except ValueError as e:
-        if rec["kind"] != "peer" and "unknown gap-fill method" in str(e):
-            rec.update(status="unavailable", message=f"not available in this build ({e})")
-        else:
-            rec.update(status="error", message=_short_error(e))
+        rec.update(status="error", message=_short_error(e))
     except Exception as e:  # noqa: BLE001 - a peer that cannot run is a row, not a crash
         rec.update(status="error", message=_short_error(e))
     rec["time_s"] = time.perf_counter() - t0

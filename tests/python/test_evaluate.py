@@ -234,8 +234,24 @@ def test_unknown_library_method_is_a_row_not_a_crash(short_take):
     res = ev.fill_paper(short_take, ["local", "no_such_method"], first=100, last=200)
     row = res["methods"][1]
     assert row["status"] == "unavailable"
-    assert "not available in this build" in row["message"]
+    assert "not a fill method of this build" in row["message"] and "local_neutral" in row["message"]
     assert res["methods"][0]["status"] == "ok"
+
+
+def test_the_fill_methods_are_listed_once_and_the_cli_offers_them_all(short_take):
+    assert fc.FILL_METHODS[0] == "local" and len(set(fc.FILL_METHODS)) == len(fc.FILL_METHODS)
+    damaged = short_take.copy()
+    damaged.positions[40:50, 3] = np.nan
+    for m in fc.FILL_METHODS:  # each name is one the library fills with
+        assert fc.fill_gaps(damaged, None, fc.GapFillOptions(method=m)).report.method == m
+    expected = ", ".join(fc.FILL_METHODS[:-1]) + " or " + fc.FILL_METHODS[-1]
+    with pytest.raises(ValueError, match=f"expected {expected}"):
+        fc.fill_gaps(damaged, None, fc.GapFillOptions(method="no_such_method"))
+    from facecap_pcl import cli
+
+    sub = next(a for a in cli.build_parser()._actions if a.choices and "clean" in a.choices)
+    fill = next(a for a in sub.choices["clean"]._actions if a.dest == "fill_method")
+    assert tuple(fill.choices) == fc.FILL_METHODS
 
 
 def test_missing_peers_are_reported_unavailable(short_take, monkeypatch):

@@ -87,6 +87,9 @@ struct GapFillResult {
     GapFillReport report;
 };
 
+/// The names GapFillOptions::method accepts, the default ("local") first.
+const std::vector<std::string>& fill_method_names();
+
 /// Fills missing samples. Filled samples get the kFilled flag; nothing is
 /// invented for a marker without usable neighbors (it is reported instead).
 /// `mesh` may be null for "linear"/"spline", and for the others then is
