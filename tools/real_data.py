@@ -167,9 +167,10 @@ def section_samples(samples) -> List[str]:
            "and label swaps between neighbours whose undoing mends a break in both trajectories, each reported. "
            "The largest changes below are those repairs. Checked by hand, sample by sample: the 42 mm repairs of "
            "Eb015 and TESTxPI (RSK1, frame 153) mend a one-frame spike; PlugInC3D's mend spikes of Plug-in Gait's "
-           "virtual points, whose jitter is of the same order, so they are borderline; Basketball's 36 mm repair "
-           "(pLeftCSI, frame 537) pulls a sample halfway across a 57 mm jump onto another line, which is harm, "
-           "and still open.", ""]
+           "virtual points, whose jitter is of the same order, so they are borderline. Basketball's pLeftCSI, "
+           "whose samples 536-537 go on with its motion before them up to a 57 mm jump at frame 538, is left as "
+           "captured: a run that continues one side's motion within the noise and then jumps far beyond it "
+           "does not come back.", ""]
     table = []
     for r in samples:
         if "clean" not in r:

@@ -338,6 +338,45 @@ bool run_returns_between_its_sides(const double* dc, const Position& position, s
     return !(step > p_excursion && step > usual_step);
 }
 
+// How far the trajectory's first sample in the run [a, b] is from where its
+// motion before the run carries it (`entry`), and its last from where its
+// motion after the run comes from (`exit`): one frame of the side's velocity
+// (side_velocity) from the sample beside the run.
+struct RunCrossings {
+    double entry = 0.0, exit = 0.0;
+};
+
+template <class Position>
+RunCrossings run_crossings(const Position& position, std::size_t nf, std::size_t a, std::size_t b) {
+    const Eigen::Map<const Eigen::Vector3d> before(position(a - 1)), after(position(b + 1));
+    const Eigen::Vector3d chord = (after - before) / static_cast<double>(b - a + 2);
+    const Eigen::Vector3d into = before + side_velocity(position, nf, a - 1, -1, chord);
+    const Eigen::Vector3d out_of = after - side_velocity(position, nf, b + 1, +1, chord);
+    return {(Eigen::Map<const Eigen::Vector3d>(position(a)) - into).norm(),
+            (Eigen::Map<const Eigen::Vector3d>(position(b)) - out_of).norm()};
+}
+
+// A spike leaves its trajectory's motion and comes back onto it, so both its
+// crossings (run_crossings) are off that motion. A run whose one crossing is
+// within the noise of the motion, and whose other is a jump far beyond it,
+// continues one side's motion up to where the trajectory jumps onto another
+// line (a label handed to another marker, a reconstruction that snaps), and
+// does not come back. The bounds are in noise levels (measure_noise_level,
+// the median 3-D second difference): on white noise a side's one-frame
+// extrapolation errs by 1.3 of them at the median, and by more than 3 in
+// fewer than one case in a hundred; no noise makes a 10-noise-level jump. A run with a sample missing
+// at either end is judged by the other tests alone.
+constexpr double kContinuesWithinNoiseLevels = 3.0, kJumpBeyondNoiseLevels = 10.0;
+
+template <class Position>
+bool run_continues_one_side(const Position& position, std::size_t nf, std::size_t a, std::size_t b,
+                            double noise_level) {
+    if (!(noise_level > 0.0) || !position(a) || !position(b)) return false;
+    const RunCrossings c = run_crossings(position, nf, a, b);
+    return std::min(c.entry, c.exit) < kContinuesWithinNoiseLevels * noise_level &&
+           std::max(c.entry, c.exit) > kJumpBeyondNoiseLevels * noise_level;
+}
+
 // A run [a, b] at the take's first or last frames, with one side only
 // (`beyond`, its d `base_d`), where nothing shows that the change comes back:
 // it is a spike (a wild sample) only where, at each of its frames, both d
@@ -390,7 +429,7 @@ void keep_frames_off_the_path(const Position& position, std::size_t nf, std::siz
 // first or last frames that run_is_wild_at_take_end.
 template <class Position>
 void keep_excursions_that_return(const double* dc, std::size_t nf, const Position& position, double limit,
-                                 std::size_t max_run, std::vector<std::size_t>& frames) {
+                                 double noise_level, std::size_t max_run, std::vector<std::size_t>& frames) {
     std::vector<std::size_t> kept;
     double usual_step = -1.0;  // usual_step_across, once a run needs it
     for (std::size_t q = 0; q < frames.size();) {
@@ -404,7 +443,8 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
                 short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
         if (has_before && has_after) {
             if (!(usual_step >= 0.0)) usual_step = usual_step_across(position, nf);
-            if (run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step))
+            if (run_returns_between_its_sides(dc, position, nf, a, b, d0, d1, limit, usual_step) &&
+                !run_continues_one_side(position, nf, a, b, noise_level))
                 keep_frames_off_the_path(position, nf, a, b, 0.5 * limit, kept);
         } else if ((a == 0 && has_after && run_is_wild_at_take_end(dc, position, nf, a, b, b + 1, d1, limit)) ||
                    (b + 1 == nf && has_before && run_is_wild_at_take_end(dc, position, nf, a, b, a - 1, d0, limit))) {
@@ -1007,6 +1047,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // computed again.
     const bool both = o.reject_spikes && o.target_in_frames;
     compute_all(nullptr, both ? Fits::kBoth : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames : Fits::kLeaveOut);
+    // Measured before the spike test, which judges trajectories against it
+    // (the take is still as captured until the result is written).
+    rep.noise_level = measure_noise_level(take, cols);
     if (o.reject_spikes) {
         const int w = std::max(k, 2);
         // d is judged in the reference pose's principal axes: a per-axis
@@ -1062,7 +1105,8 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 const std::size_t c = static_cast<std::size_t>(cols[i]);
                 return finite3(raw(f, i)) && !(take.flags()[f * nm + c] & kFilled) ? raw(f, i) : nullptr;
             };
-            keep_excursions_that_return(dc, nf, captured_sample, limit, static_cast<std::size_t>(w), over);
+            keep_excursions_that_return(dc, nf, captured_sample, limit, rep.noise_level, static_cast<std::size_t>(w),
+                                        over);
             for (const std::size_t f : over)
                 suspects[i].push_back({i, f, r[f], limit, Eigen::Map<const Eigen::Vector3d>(&median[3 * f])});
         };
@@ -1271,7 +1315,6 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // sample whatever it started at (3: on the AnimFace takes the repairs
     // end within 2, the ones refused on c3d.org's virtual points at 7-8).
     constexpr double kMendedWithinNoiseLevels = 3.0;
-    rep.noise_level = measure_noise_level(take, cols);
     rep.max_correction = o.max_correction > 0.0
                                  ? o.max_correction
                                  : o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);

@@ -444,6 +444,22 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
     expect_planted_spike_found(io::read(dir + "sample_26/Walking_Hybrid_2.c3d"), "L_THIGH_3#2", 300, 60.0);
 }
 
+// c3d.org's Basketball: pLeftCSI moves 3-7 mm a frame over frames 530-537,
+// then jumps 57 mm at 538 and goes on from there at 18-33 mm a frame. Its
+// samples at 536-537 continue the motion before them (537 is 2.3 mm from
+// where it carries 536, about one noise level); d and the cubic between 535
+// and 538 are off there because the trajectory jumps after them. Taken for a
+// spike, 537 was "repaired" 36 mm, halfway across the jump. No spike, no
+// captured sample there moves by more than the bound, and a 60 mm spike
+// planted into the same stretch is still found.
+TEST(Denoising, ARunThatGoesOnWithItsMotionUpToAJumpIsNoSpike) {
+    const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_34/Basketball.c3d";
+    FACECAP_REQUIRE_SHARED(path);
+    const Take take = io::read(path);
+    expect_no_spike_over(take, "pLeftCSI", 530, 545);
+    expect_planted_spike_found(take, "pLeftCSI", 533, 60.0);
+}
+
 // c3d.org's golfswing1 (107.5 Hz): Channel805 swings through frames 381-391
 // in a smooth wobble, its velocity turning from (-5, 6, -11) to (-7, -14, 2)
 // and on to (-10, 23, -29) mm a frame, by 6-16 mm a frame that change
