@@ -14,6 +14,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/enum_names.h"
 #include "detail/frame_batch.h"
 #include "detail/rotations.h"
 #include "detail/stages.h"
@@ -730,11 +731,39 @@ std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double ra
     return y;
 }
 
-std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel,
-                                  int half_width, int savgol_order) {
+namespace {
+
+constexpr detail::EnumName<DenoiseKernel> kDenoiseKernelNames[] = {
+        {DenoiseKernel::kButterworth, "butterworth"},
+        {DenoiseKernel::kMean, "mean"},
+        {DenoiseKernel::kGaussian, "gaussian"},
+        {DenoiseKernel::kSavgol, "savgol"},
+        {DenoiseKernel::kButterworthGlobal, "butterworth_global"},
+};
+
+}  // namespace
+
+const std::vector<std::string>& denoise_kernel_names() {
+    static const std::vector<std::string> names = detail::enum_names(kDenoiseKernelNames);
+    return names;
+}
+
+DenoiseKernel parse_denoise_kernel(const std::string& name) {
+    return detail::parse_enum(kDenoiseKernelNames, name, "denoise kernel");
+}
+
+std::string to_string(DenoiseKernel kernel) { return detail::enum_name(kDenoiseKernelNames, kernel); }
+
+std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel, int half_width,
+                                  int savgol_order) {
+    return smooth_series(x, parse_denoise_kernel(kernel), half_width, savgol_order);
+}
+
+std::vector<double> smooth_series(const std::vector<double>& x, DenoiseKernel kernel, int half_width,
+                                  int savgol_order) {
     const std::ptrdiff_t n = static_cast<std::ptrdiff_t>(x.size()), k = half_width;
     std::vector<double> y(x.size(), kNaN);
-    if (kernel == "mean") {
+    if (kernel == DenoiseKernel::kMean) {
         // Prefix sums of the present values and their count: O(n) for any width.
         std::vector<double> sum(x.size() + 1, 0.0);
         std::vector<std::ptrdiff_t> cnt(x.size() + 1, 0);
@@ -750,7 +779,7 @@ std::vector<double> smooth_series(const std::vector<double>& x, const std::strin
         }
         return y;
     }
-    if (kernel == "gaussian") {
+    if (kernel == DenoiseKernel::kGaussian) {
         const double sigma = std::max(0.5, k / 2.0);
         std::vector<double> w(static_cast<std::size_t>(k) + 1);
         for (std::ptrdiff_t t = 0; t <= k; ++t) w[t] = std::exp(-0.5 * (t / sigma) * (t / sigma));
@@ -766,7 +795,7 @@ std::vector<double> smooth_series(const std::vector<double>& x, const std::strin
         }
         return y;
     }
-    if (kernel == "savgol") {
+    if (kernel == DenoiseKernel::kSavgol) {
         const int deg = std::max(0, savgol_order);
         Eigen::MatrixXd a;
         Eigen::VectorXd b;
@@ -793,7 +822,8 @@ std::vector<double> smooth_series(const std::vector<double>& x, const std::strin
         }
         return y;
     }
-    throw std::invalid_argument("unknown smoothing kernel '" + kernel + "'");
+    throw std::invalid_argument("smooth_series smooths over a window (mean, gaussian or savgol), not with '" +
+                                to_string(kernel) + "'");
 }
 
 namespace {
@@ -806,23 +836,19 @@ namespace {
 // computed from them per marker, where it is smoothed or judged.
 DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
                                const ProgressFn& progress, bool check) {
-    const std::string& kernel = o.kernel;
-    if (kernel != "mean" && kernel != "gaussian" && kernel != "savgol" && kernel != "butterworth" &&
-        kernel != "butterworth_global")
-        throw std::invalid_argument("unknown denoise kernel '" + kernel +
-                                    "' (expected mean, gaussian, savgol, butterworth or butterworth_global)");
+    const DenoiseKernel kernel = parse_denoise_kernel(o.kernel);
     if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
     if (!(o.max_correction >= 0.0))
         throw std::invalid_argument("max_correction must be >= 0 (0: from the noise level; inf: no bound)");
     if (!(o.max_correction_noise_ratio > 0.0)) throw std::invalid_argument("max_correction_noise_ratio must be > 0");
     if (check) check_coordinates(take, "denoise");
     DenoiseReport rep;
-    rep.kernel = kernel;
+    rep.kernel = to_string(kernel);
     const std::size_t nf = take.num_frames(), nm = take.num_markers();
     rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
     const int k = rep.half_width_frames;
     rep.cutoff_hz = o.cutoff_hz > 0.0 ? o.cutoff_hz : 0.443 * take.rate() / (2.0 * k + 1.0);
-    const bool butter = kernel == "butterworth" || kernel == "butterworth_global";
+    const bool butter = kernel == DenoiseKernel::kButterworth || kernel == DenoiseKernel::kButterworthGlobal;
     if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
     if (nf == 0 || (k == 0 && !butter)) return rep;
     // Bad filter settings throw here, before any parallel region.
@@ -839,7 +865,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         const std::vector<double> y = smooth_series(work, kernel, k, o.savgol_order);
         std::copy(y.begin(), y.end(), x);
     };
-    if (kernel == "butterworth_global") {
+    if (kernel == DenoiseKernel::kButterworthGlobal) {
         std::vector<double> series(nf), work;
         for (std::size_t m = 0; m < nm; ++m) {
             std::vector<std::uint8_t> here(nf);
@@ -1201,7 +1227,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         std::size_t len = 0, count = 0;
         const std::vector<double> d = sample_first_round_d(&len, &count);
         rep.d_noise = series_noise_sigma(d, len, count);
-        if (kernel == "butterworth" && !(o.cutoff_hz > 0.0) && o.cutoff_choice == CutoffChoice::kFromNoise) {
+        if (kernel == DenoiseKernel::kButterworth && !(o.cutoff_hz > 0.0) && o.cutoff_choice == CutoffChoice::kFromNoise) {
             rep.cutoff_hz = least_risk_cutoff(d, len, count, take.rate(), o.butterworth_order, rep.d_noise, threads);
             if (rep.cutoff_hz > 0.0) sos = butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order);
         }

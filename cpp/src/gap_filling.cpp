@@ -15,6 +15,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/enum_names.h"
 #include "detail/fill_models.h"
 #include "detail/gaps.h"
 #include "detail/rotations.h"
@@ -228,34 +229,44 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
     }
 }
 
-// The neighbor-based methods, parsed once from GapFillOptions::method.
-enum class NeighborMethod {
-    kLocal,         // "local": every Estimator, combined per gap (cross_validated_weights)
-    kLocalNeutral,  // "local_neutral": the neutral-reference estimate with the blended end deformation
-    kPark2010,      // "park2010": Lipman frames, uniform mean, no blending (the paper)
-    kPcaPh2006,     // "pca_ph2006": PCA on local coordinates (Park & Hodgins 2006, ours)
-    kPcaGlobal,     // "pca_global": PCA of the whole marker set in the head's frame
+constexpr detail::EnumName<FillMethod> kFillMethodNames[] = {
+        {FillMethod::kLocal, "local"},         {FillMethod::kLocalNeutral, "local_neutral"},
+        {FillMethod::kPark2010, "park2010"},   {FillMethod::kPcaPh2006, "pca_ph2006"},
+        {FillMethod::kPcaGlobal, "pca_global"}, {FillMethod::kPattern, "pattern"},
+        {FillMethod::kRigid, "rigid"},         {FillMethod::kGloersen2016, "gloersen2016"},
+        {FillMethod::kLinear, "linear"},       {FillMethod::kSpline, "spline"},
 };
 
-NeighborMethod neighbor_method(const std::string& method) {
-    if (method == "local") return NeighborMethod::kLocal;
-    if (method == "local_neutral") return NeighborMethod::kLocalNeutral;
-    if (method == "park2010") return NeighborMethod::kPark2010;
-    if (method == "pca_ph2006") return NeighborMethod::kPcaPh2006;
-    if (method == "pca_global") return NeighborMethod::kPcaGlobal;
-    throw std::logic_error("not a neighbor-based gap-fill method: '" + method + "'");
+// The methods that fill a marker from its mesh neighbours in the same frame
+// (local, local_neutral, park2010, pca_ph2006, pca_global): fill_from_neighbors.
+bool is_neighbor_based(FillMethod method) {
+    switch (method) {
+        case FillMethod::kLocal:
+        case FillMethod::kLocalNeutral:
+        case FillMethod::kPark2010:
+        case FillMethod::kPcaPh2006:
+        case FillMethod::kPcaGlobal:
+            return true;
+        case FillMethod::kPattern:
+        case FillMethod::kRigid:
+        case FillMethod::kGloersen2016:
+        case FillMethod::kLinear:
+        case FillMethod::kSpline:
+            return false;
+    }
+    return false;
 }
 
 // The local frames a method's predictor fits, unless the options say.
-FrameMethod frame_method_for(NeighborMethod method, const GapFillOptions& options) {
+FrameMethod frame_method_for(FillMethod method, const GapFillOptions& options) {
     if (!options.frame_method.empty()) return parse_frame_method(options.frame_method);
-    return method == NeighborMethod::kPark2010 ? FrameMethod::kLipman : FrameMethod::kFit;
+    return method == FillMethod::kPark2010 ? FrameMethod::kLipman : FrameMethod::kFit;
 }
 
 // How a method's predictor weighs the neighbours' estimates, unless the options say.
-NeighborWeighting weighting_for(NeighborMethod method, const GapFillOptions& options) {
+NeighborWeighting weighting_for(FillMethod method, const GapFillOptions& options) {
     if (!options.weighting.empty()) return parse_weighting(options.weighting);
-    return method == NeighborMethod::kPark2010 || method == NeighborMethod::kPcaPh2006 ? NeighborWeighting::kUniform
+    return method == FillMethod::kPark2010 || method == FillMethod::kPcaPh2006 ? NeighborWeighting::kUniform
                                                                                       : NeighborWeighting::kResidual;
 }
 
@@ -276,19 +287,19 @@ using Counts = std::array<std::size_t, kEstimators>;
 class EstimatorSet {
 public:
     EstimatorSet(const Take& take, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
-                 const std::vector<int>& cols, const GapFillOptions& options, NeighborMethod method, int threads);
+                 const std::vector<int>& cols, const GapFillOptions& options, FillMethod method, int threads);
     EstimatorSet(const EstimatorSet&) = delete;  // the PCA on local coordinates points at pred_
     EstimatorSet& operator=(const EstimatorSet&) = delete;
 
     const LocalPredictor& predictor() const { return pred_; }
     // "local", the default method, which weighs every estimator.
-    bool local() const { return method_ == NeighborMethod::kLocal; }
+    bool local() const { return method_ == FillMethod::kLocal; }
     // The estimators this take and method have (those "local" can weigh).
     const Flags& available() const { return have_; }
     // The weights of a method other than "local" (and of "local" before its calibration).
     Mix method_weight() const {
-        return method_ == NeighborMethod::kPcaPh2006   ? only(kLocalPca)
-               : method_ == NeighborMethod::kPcaGlobal ? only(kGlobalPcaHead)
+        return method_ == FillMethod::kPcaPh2006   ? only(kLocalPca)
+               : method_ == FillMethod::kPcaGlobal ? only(kGlobalPcaHead)
                                                        : only(kNeutral);
     }
     // Only guards a zero variance (an estimator exact on the calibration frames).
@@ -321,7 +332,7 @@ private:
     const MarkerMesh& mesh_;
     const std::vector<int>& cols_;
     const GapFillOptions& options_;
-    const NeighborMethod method_;
+    const FillMethod method_;
     const std::size_t nm_, mm_;
     const LocalPredictor pred_;
     std::optional<detail::LocalPca> pca_;
@@ -332,7 +343,7 @@ private:
 };
 
 EstimatorSet::EstimatorSet(const Take& take, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
-                           const std::vector<int>& cols, const GapFillOptions& options, NeighborMethod method,
+                           const std::vector<int>& cols, const GapFillOptions& options, FillMethod method,
                            int threads)
     : take_(take),
       here_(here),
@@ -344,9 +355,9 @@ EstimatorSet::EstimatorSet(const Take& take, const std::vector<std::uint8_t>& he
       mm_(cols.size()),
       pred_(mesh, frame_method_for(method, options), weighting_for(method, options)),
       eps_(std::pow(1e-6 * mesh.mean_edge_length(), 2)) {
-    const bool local = method == NeighborMethod::kLocal;
-    if (local || method == NeighborMethod::kPcaPh2006) pca_.emplace(take, cols, pred_, threads);
-    if (local || method == NeighborMethod::kPcaGlobal)
+    const bool local = method == FillMethod::kLocal;
+    if (local || method == FillMethod::kPcaPh2006) pca_.emplace(take, cols, pred_, threads);
+    if (local || method == FillMethod::kPcaGlobal)
         gpca_.emplace(take, cols, mesh, detail::GlobalPcaFrame::kHead, threads);
     if (local) gpca_plain_.emplace(take, cols, mesh, detail::GlobalPcaFrame::kPrincipalAxes, threads);
     if (local) donors_of_ = detail::rank_donors(take, cols, mesh, here, kRankedDonors, threads);
@@ -922,7 +933,7 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
     }
 }
 
-// The neighbor-based methods (NeighborMethod): each gap calibrated
+// The neighbor-based methods (is_neighbor_based): each gap calibrated
 // (GapCalibration), then every frame filled from its neighbors
 // (fill_frames). `take` and `out` may be the same take, filled in place:
 // `here` (#F x #M) says which samples were captured, and the fill reads
@@ -930,12 +941,11 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
 void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here,
                          const MarkerMesh& mesh, const std::vector<int>& cols,
                          const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
-                         const GapFillOptions& options, const std::string& method_name, ProgressTicker& ticker,
+                         const GapFillOptions& options, FillMethod method, ProgressTicker& ticker,
                          std::vector<std::size_t>& from_fills) {
-    const NeighborMethod method = neighbor_method(method_name);
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     const EstimatorSet est(take, here, mesh, cols, options, method, threads);
-    const bool blend = method == NeighborMethod::kLocal || method == NeighborMethod::kLocalNeutral;
+    const bool blend = method == FillMethod::kLocal || method == FillMethod::kLocalNeutral;
     const GapCalibration calibration(est, take, here, cols, options, blend);
     std::vector<int> mesh_of(take.num_markers(), -1);
     for (std::size_t i = 0; i < cols.size(); ++i) mesh_of[cols[i]] = static_cast<int>(i);
@@ -945,14 +955,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
 }
 
 void check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
-    const std::string& method = options.method;
-    const std::vector<std::string>& names = fill_method_names();
-    if (std::find(names.begin(), names.end(), method) == names.end()) {
-        std::string expected;
-        for (std::size_t k = 0; k < names.size(); ++k)
-            expected += (k == 0 ? "" : k + 1 == names.size() ? " or " : ", ") + names[k];
-        throw std::invalid_argument("unknown gap-fill method '" + method + "' (expected " + expected + ")");
-    }
+    parse_fill_method(options.method);
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
     const std::pair<const char*, double> non_negative[] = {{"max_gap_frames", options.max_gap_frames},
@@ -967,10 +970,7 @@ void check_fill(const Take& take, const GapFillOptions& options, bool coordinate
 
 // The neighbor-based methods fill a frame from that frame alone and from
 // captured samples: they can fill a take in place.
-bool fills_in_place(const std::string& method) {
-    return method == "local" || method == "local_neutral" || method == "park2010" || method == "pca_ph2006" ||
-           method == "pca_global";
-}
+bool fills_in_place(FillMethod method) { return is_neighbor_based(method); }
 
 // take.present(f, m) at [f * #M + m], frames in parallel.
 std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
@@ -987,8 +987,8 @@ std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
 void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options,
                const ProgressFn& progress, GapFillReport& report) {
     ProgressTicker ticker(progress, "fill", take.num_frames());
-    const std::string& method = options.method;
-    report.method = method;
+    const FillMethod method = parse_fill_method(options.method);
+    report.method = to_string(method);
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     // Which samples were captured: `take` may be `out`, filled as it goes.
@@ -1004,17 +1004,18 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
                 blocked[f * nm + gaps[g].marker] = 1;
         }
     std::vector<bool> in_mesh(nm, false);
-    if (method == "linear" || method == "spline") {
-        fill_temporal(take, out, gaps, method == "spline", blocked_gap);
+    const bool temporal = method == FillMethod::kLinear || method == FillMethod::kSpline;
+    if (temporal) {
+        fill_temporal(take, out, gaps, method == FillMethod::kSpline, blocked_gap);
     } else if (!gaps.empty()) {
         std::optional<MarkerMesh> own;
         if (!mesh_in) own = MarkerMesh::from_take(take);
         const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
         const std::vector<int> cols = mesh_to_take_columns(mesh, take);
         for (int c : cols) in_mesh[c] = true;
-        if (method == "pattern") detail::fill_pattern(take, out, cols, gaps, blocked_gap);
-        else if (method == "rigid") detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
-        else if (method == "gloersen2016") detail::fill_gloersen(take, out, mesh, cols, blocked);
+        if (method == FillMethod::kPattern) detail::fill_pattern(take, out, cols, gaps, blocked_gap);
+        else if (method == FillMethod::kRigid) detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
+        else if (method == FillMethod::kGloersen2016) detail::fill_gloersen(take, out, mesh, cols, blocked);
         else
             fill_from_neighbors(take, out, here, mesh, cols, gaps, blocked, options, method, ticker,
                                 report.from_fills_per_marker);
@@ -1027,7 +1028,6 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t m = 0; m < nm; ++m)
             if (!here[f * nm + m] && after[f * nm + m]) ++report.filled_per_marker[m], ++report.filled;
-    const bool temporal = method == "linear" || method == "spline";
     for (const Gap& g : detail::find_gaps(after.data(), nf, nm)) {
         const std::size_t m = g.marker;
         UnfilledGap u;
@@ -1062,10 +1062,15 @@ GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillO
 }  // namespace
 
 const std::vector<std::string>& fill_method_names() {
-    static const std::vector<std::string> names = {"local",   "local_neutral", "park2010",     "pca_ph2006", "pca_global",
-                                                   "pattern", "rigid",         "gloersen2016", "linear",     "spline"};
+    static const std::vector<std::string> names = detail::enum_names(kFillMethodNames);
     return names;
 }
+
+FillMethod parse_fill_method(const std::string& name) {
+    return detail::parse_enum(kFillMethodNames, name, "gap-fill method");
+}
+
+std::string to_string(FillMethod method) { return detail::enum_name(kFillMethodNames, method); }
 
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {
@@ -1077,7 +1082,7 @@ namespace {
 
 GapFillResult fill_moved(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
                          const ProgressFn& progress) {
-    if (!fills_in_place(options.method)) return fill_copy(take, mesh, options, progress);
+    if (!fills_in_place(parse_fill_method(options.method))) return fill_copy(take, mesh, options, progress);
     GapFillResult result{std::move(take), {}};
     fill_into(result.take, result.take, mesh, options, progress, result.report);
     return result;

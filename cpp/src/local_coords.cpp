@@ -10,6 +10,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include "detail/enum_names.h"
 #include "detail/rotations.h"
 
 namespace facecap_pcl {
@@ -722,23 +723,35 @@ bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::
     return true;
 }
 
+namespace {
+
+constexpr detail::EnumName<FrameMethod> kFrameMethodNames[] = {{FrameMethod::kFit, "fit"},
+                                                               {FrameMethod::kLipman, "lipman"}};
+constexpr detail::EnumName<NeighborWeighting> kWeightingNames[] = {{NeighborWeighting::kUniform, "uniform"},
+                                                                   {NeighborWeighting::kResidual, "residual"}};
+
+}  // namespace
+
 FrameMethod parse_frame_method(const std::string& name) {
-    if (name == "fit") return FrameMethod::kFit;
-    if (name == "lipman") return FrameMethod::kLipman;
-    throw std::invalid_argument("unknown frame method '" + name + "' (expected 'fit' or 'lipman')");
+    return detail::parse_enum(kFrameMethodNames, name, "frame method");
 }
 
-std::string to_string(FrameMethod method) { return method == FrameMethod::kFit ? "fit" : "lipman"; }
+std::string to_string(FrameMethod method) { return detail::enum_name(kFrameMethodNames, method); }
+
+const std::vector<std::string>& frame_method_names() {
+    static const std::vector<std::string> names = detail::enum_names(kFrameMethodNames);
+    return names;
+}
 
 NeighborWeighting parse_weighting(const std::string& name) {
-    if (name == "uniform") return NeighborWeighting::kUniform;
-    if (name == "residual") return NeighborWeighting::kResidual;
-    throw std::invalid_argument("unknown neighbor weighting '" + name +
-                                "' (expected 'uniform' or 'residual')");
+    return detail::parse_enum(kWeightingNames, name, "neighbor weighting");
 }
 
-std::string to_string(NeighborWeighting weighting) {
-    return weighting == NeighborWeighting::kUniform ? "uniform" : "residual";
+std::string to_string(NeighborWeighting weighting) { return detail::enum_name(kWeightingNames, weighting); }
+
+const std::vector<std::string>& weighting_names() {
+    static const std::vector<std::string> names = detail::enum_names(kWeightingNames);
+    return names;
 }
 
 void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out) {

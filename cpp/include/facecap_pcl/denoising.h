@@ -25,6 +25,22 @@ enum class CutoffChoice {
     kMeanWindow,
 };
 
+/// How denoise smooths the local deformation over time; DenoiseOptions::kernel
+/// names one (see there).
+enum class DenoiseKernel {
+    kButterworth,        ///< "butterworth", the default
+    kMean,               ///< "mean"
+    kGaussian,           ///< "gaussian"
+    kSavgol,             ///< "savgol"
+    kButterworthGlobal,  ///< "butterworth_global"
+};
+
+/// The names DenoiseOptions::kernel accepts, in DenoiseKernel's order.
+const std::vector<std::string>& denoise_kernel_names();
+/// The kernel named `name`. \throws std::invalid_argument naming them all.
+DenoiseKernel parse_denoise_kernel(const std::string& name);
+std::string to_string(DenoiseKernel kernel);
+
 /// Options for denoise.
 struct DenoiseOptions {
     /// How the local deformation d = p - p^ (Eq. 4) is smoothed over time:
@@ -179,5 +195,9 @@ std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double ra
 /// +-half_width samples (only the present samples of a window count).
 std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel,
                                   int half_width, int savgol_order = 2);
+/// The same, for kMean, kGaussian or kSavgol. \throws std::invalid_argument
+/// for another kernel.
+std::vector<double> smooth_series(const std::vector<double>& x, DenoiseKernel kernel, int half_width,
+                                  int savgol_order = 2);
 
 }  // namespace facecap_pcl

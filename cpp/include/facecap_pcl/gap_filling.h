@@ -87,8 +87,26 @@ struct GapFillResult {
     GapFillReport report;
 };
 
-/// The names GapFillOptions::method accepts, the default ("local") first.
+/// The gap-fill methods; GapFillOptions::method names one (see there).
+enum class FillMethod {
+    kLocal,         ///< "local", the default
+    kLocalNeutral,  ///< "local_neutral"
+    kPark2010,      ///< "park2010"
+    kPcaPh2006,     ///< "pca_ph2006"
+    kPcaGlobal,     ///< "pca_global"
+    kPattern,       ///< "pattern"
+    kRigid,         ///< "rigid"
+    kGloersen2016,  ///< "gloersen2016"
+    kLinear,        ///< "linear"
+    kSpline,        ///< "spline"
+};
+
+/// The names GapFillOptions::method accepts, in FillMethod's order (the
+/// default, "local", first).
 const std::vector<std::string>& fill_method_names();
+/// The method named `name`. \throws std::invalid_argument naming them all.
+FillMethod parse_fill_method(const std::string& name);
+std::string to_string(FillMethod method);
 
 /// Fills missing samples. Filled samples get the kFilled flag; nothing is
 /// invented for a marker without usable neighbors (it is reported instead).

@@ -36,9 +36,13 @@ enum class NeighborWeighting {
 /// "fit" or "lipman". \throws std::invalid_argument otherwise.
 FrameMethod parse_frame_method(const std::string& name);
 std::string to_string(FrameMethod method);
+/// The names parse_frame_method accepts, in FrameMethod's order.
+const std::vector<std::string>& frame_method_names();
 /// "uniform" or "residual". \throws std::invalid_argument otherwise.
 NeighborWeighting parse_weighting(const std::string& name);
 std::string to_string(NeighborWeighting weighting);
+/// The names parse_weighting accepts, in NeighborWeighting's order.
+const std::vector<std::string>& weighting_names();
 
 /// Predicts markers from their present neighbors.
 ///
