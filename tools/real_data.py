@@ -124,7 +124,7 @@ def fill_comparison(take: "fc.Take", seeds: Sequence[int]) -> Dict[str, Any]:
     status: Dict[str, str] = {}
     deleted = 0
     for seed in seeds:
-        res = ev.fill_random(take, ev.ALL_FILL_METHODS + ["local_neutral", "pca_global"], seed=seed)
+        res = ev.fill_random(take, ev.ALL_FILL_METHODS + list(ev.FILL_ABLATIONS), seed=seed)
         deleted += res["deleted_samples"]
         for r in res["methods"]:
             if r["status"] != "ok":

@@ -6,6 +6,7 @@
 #include "bind_util.h"
 #include "bindings.h"
 #include "facecap_pcl/denoising.h"
+#include "facecap_pcl/local_coords.h"
 
 namespace py = pybind11;
 
@@ -17,11 +18,18 @@ void bind_denoising(py::module_& m) {
             .value("FROM_NOISE", CutoffChoice::kFromNoise,
                    "the least expected error for the take's own noise (Stein's unbiased risk of the filtered d)")
             .value("MEAN_WINDOW", CutoffChoice::kMeanWindow, "the mean window's -3 dB cutoff, 0.443 rate / (2k + 1)");
+    bind_named_enum(m, "DenoiseKernel", "DENOISE_KERNELS", denoise_kernel_names(), &parse_denoise_kernel,
+                    "How denoise smooths over time; DenoiseOptions.kernel takes a member or its name.");
     py::class_<DenoiseOptions> opts(m, "DenoiseOptions", "Options for denoise.");
     def_kwargs_init(opts);
-    opts.def_readwrite("kernel", &DenoiseOptions::kernel,
-                       "'butterworth' (default), 'mean' (the paper's Eq. 5), 'gaussian', 'savgol', or 'butterworth_global'.")
-            .def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
+    def_named_option(opts, "kernel", &DenoiseOptions::kernel, &parse_denoise_kernel,
+                     "A DenoiseKernel or its name: 'butterworth' (default), 'mean' (the paper's Eq. 5), 'gaussian', "
+                     "'savgol', or 'butterworth_global' (DENOISE_KERNELS).");
+    def_named_option(opts, "frame_method", &DenoiseOptions::frame_method, &parse_frame_method,
+                     "A FrameMethod or its name: 'fit' or 'lipman'.");
+    def_named_option(opts, "weighting", &DenoiseOptions::weighting, &parse_weighting,
+                     "A NeighborWeighting or its name: 'uniform' or 'residual'.");
+    opts.def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
                            "Window half-width in seconds (paper: 5 frames at 120 Hz).")
             .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,
                            "Butterworth cutoff in Hz (0: chosen by cutoff_choice; butterworth_global: the mean "
@@ -32,8 +40,6 @@ void bind_denoising(py::module_& m) {
             .def_readwrite("savgol_order", &DenoiseOptions::savgol_order)
             .def_readwrite("iterations", &DenoiseOptions::iterations,
                            "Rounds of p <- p^(p) + S(p_captured - p^(p)); 1 is the paper's Eq. 6.")
-            .def_readwrite("frame_method", &DenoiseOptions::frame_method, "'fit' or 'lipman'.")
-            .def_readwrite("weighting", &DenoiseOptions::weighting, "'residual' or 'uniform'.")
             .def_readwrite("min_neighbors", &DenoiseOptions::min_neighbors)
             .def_readwrite("target_in_frames", &DenoiseOptions::target_in_frames,
                            "True (default): in the smoothing rounds, each neighbor's rotation is fitted with the "
@@ -132,8 +138,13 @@ DenoiseResult
           },
           py::arg("x"), py::arg("rate"), py::arg("cutoff_hz"), py::arg("order") = 2,
           "Zero-phase Butterworth low-pass of a series (NaN splits it into runs).");
-    m.def("smooth_series", &smooth_series, py::arg("x"), py::arg("kernel"), py::arg("half_width"),
-          py::arg("savgol_order") = 2, "NaN-aware mean / gaussian / savgol smoothing of a series.");
+    m.def("smooth_series",
+          py::overload_cast<const std::vector<double>&, DenoiseKernel, int, int>(&smooth_series), py::arg("x"),
+          py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2,
+          "NaN-aware mean / gaussian / savgol smoothing of a series (kernel: a DenoiseKernel or its name).");
+    m.def("smooth_series",
+          py::overload_cast<const std::vector<double>&, const std::string&, int, int>(&smooth_series), py::arg("x"),
+          py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2);
 }
 
 }  // namespace bindings

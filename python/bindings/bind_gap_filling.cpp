@@ -5,6 +5,7 @@
 #include "bind_util.h"
 #include "bindings.h"
 #include "facecap_pcl/gap_filling.h"
+#include "facecap_pcl/local_coords.h"
 
 namespace py = pybind11;
 
@@ -12,16 +13,18 @@ namespace facecap_pcl {
 namespace bindings {
 
 void bind_gap_filling(py::module_& m) {
+    bind_named_enum(m, "FillMethod", "FILL_METHODS", fill_method_names(), &parse_fill_method,
+                    "The gap-fill methods; GapFillOptions.method takes a member or its name.");
     py::class_<GapFillOptions> opts(m, "GapFillOptions", "Options for fill_gaps.");
     def_kwargs_init(opts);
-    opts.def_readwrite("method", &GapFillOptions::method,
-                       "'local' (default), 'local_neutral', 'pca_global', 'park2010', 'pca_ph2006', 'pattern', "
-                       "'rigid', 'gloersen2016', 'linear' or 'spline'.")
-            .def_readwrite("frame_method", &GapFillOptions::frame_method,
-                           "'' (the method's own), 'fit' or 'lipman'.")
-            .def_readwrite("weighting", &GapFillOptions::weighting,
-                           "'' (the method's own), 'uniform' or 'residual'.")
-            .def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames,
+    def_named_option(opts, "method", &GapFillOptions::method, &parse_fill_method,
+                     "A FillMethod or its name: 'local' (default), 'local_neutral', 'pca_global', 'park2010', "
+                     "'pca_ph2006', 'pattern', 'rigid', 'gloersen2016', 'linear' or 'spline' (FILL_METHODS).");
+    def_named_option(opts, "frame_method", &GapFillOptions::frame_method, &parse_frame_method,
+                     "'' (the method's own), or a FrameMethod or its name: 'fit' or 'lipman'.", true);
+    def_named_option(opts, "weighting", &GapFillOptions::weighting, &parse_weighting,
+                     "'' (the method's own), or a NeighborWeighting or its name: 'uniform' or 'residual'.", true);
+    opts.def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames,
                            "Longer gaps stay missing (0: no limit).")
             .def_readwrite("max_gap_s", &GapFillOptions::max_gap_s, "The same limit in seconds (0: none).")
             .def_readwrite("max_edge_gap_s", &GapFillOptions::max_edge_gap_s,
@@ -69,7 +72,6 @@ void bind_gap_filling(py::module_& m) {
                        ", report=" + std::string(py::repr(self.attr("report"))) + ")";
             });
 
-    m.attr("FILL_METHODS") = py::tuple(py::cast(fill_method_names()));
     m.def(
             "fill_gaps",
             [](const Take& take, const MarkerMesh* mesh, const GapFillOptions& options) {

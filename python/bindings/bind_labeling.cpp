@@ -6,6 +6,7 @@
 #include "bindings.h"
 #include "detail/stages.h"
 #include "facecap_pcl/labeling.h"
+#include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/pipeline.h"
 
 namespace py = pybind11;
@@ -16,6 +17,10 @@ namespace bindings {
 void bind_labeling(py::module_& m) {
     py::class_<LabelOptions> lo(m, "LabelOptions", "Options for label.");
     def_kwargs_init(lo);
+    def_named_option(lo, "frame_method", &LabelOptions::frame_method, &parse_frame_method,
+                     "A FrameMethod or its name: 'fit' or 'lipman'.");
+    def_named_option(lo, "weighting", &LabelOptions::weighting, &parse_weighting,
+                     "A NeighborWeighting or its name: 'uniform' or 'residual'.");
     lo.def_readwrite("threshold_ratio", &LabelOptions::threshold_ratio,
                      "Candidate radius as a fraction of the mesh's mean edge length (paper: 0.5).")
             .def_readwrite("accept_ratio", &LabelOptions::accept_ratio,
@@ -35,8 +40,6 @@ void bind_labeling(py::module_& m) {
                            "around what it flags (1: every frame).")
             .def_readwrite("threads", &LabelOptions::threads,
                            "threads for the swap check, across frames (0: all cores); the result does not depend on it")
-            .def_readwrite("frame_method", &LabelOptions::frame_method)
-            .def_readwrite("weighting", &LabelOptions::weighting)
             .def_readwrite("max_rounds", &LabelOptions::max_rounds)
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "LabelOptions",

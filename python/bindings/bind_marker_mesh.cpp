@@ -137,12 +137,17 @@ ValueError
                        std::to_string(mesh.mean_edge_length()) + ")";
             });
 
+    bind_named_enum(m, "FrameMethod", "FRAME_METHODS", frame_method_names(), &parse_frame_method,
+                    "How a marker's local frame is built from its present neighbours.");
+    bind_named_enum(m, "NeighborWeighting", "WEIGHTINGS", weighting_names(), &parse_weighting,
+                    "How the neighbours' estimates of a marker are combined.");
     py::class_<LocalPredictor>(m, "LocalPredictor",
                                "Predicts markers from their present neighbors (Park 2010 Eqs. 2-3).")
-            .def(py::init([](const MarkerMesh& mesh, const std::string& frame_method,
-                             const std::string& weighting, double residual_floor) {
-                     return LocalPredictor(mesh, parse_frame_method(frame_method),
-                                           parse_weighting(weighting), residual_floor);
+            .def(py::init([](const MarkerMesh& mesh, const py::object& frame_method, const py::object& weighting,
+                             double residual_floor) {
+                     return LocalPredictor(mesh, parse_frame_method(enum_value_name<FrameMethod>(frame_method)),
+                                           parse_weighting(enum_value_name<NeighborWeighting>(weighting)),
+                                           residual_floor);
                  }),
                  py::arg("mesh"), py::arg("frame_method") = "fit", py::arg("weighting") = "uniform",
                  py::arg("residual_floor") = 0.03, py::keep_alive<1, 2>())

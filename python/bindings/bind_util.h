@@ -4,11 +4,14 @@
 
 #include <pybind11/functional.h>
 #include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
 
 #include "facecap_pcl/progress.h"
 
+#include <cctype>
 #include <sstream>
 #include <string>
+#include <vector>
 
 namespace facecap_pcl {
 namespace bindings {
@@ -34,6 +37,49 @@ template <typename T>
 void def_kwargs_init(py::class_<T>& cls) {
     cls.def(py::init([](const py::kwargs& kwargs) { return with_kwargs(T(), kwargs); }),
             "Every field can be given as a keyword argument.");
+}
+
+/// Binds `Enum` as the Python enum `name`, with a member per documented
+/// name (`names`, each mapped to its value by `parse`), upper-cased as the
+/// other enums' members are ("pca_global": PCA_GLOBAL), and the tuple of
+/// the names as the module attribute `names_attr`.
+template <class Enum>
+void bind_named_enum(py::module_& m, const char* name, const char* names_attr, const std::vector<std::string>& names,
+                     Enum (*parse)(const std::string&), const char* doc) {
+    py::enum_<Enum> e(m, name, doc);
+    for (const std::string& n : names) {
+        std::string member = n;
+        for (char& c : member) c = static_cast<char>(std::toupper(static_cast<unsigned char>(c)));
+        e.value(member.c_str(), parse(n), ("'" + n + "'").c_str());
+    }
+    m.attr(names_attr) = py::tuple(py::cast(names));
+}
+
+/// The name of `value`, an `Enum` member or a name (str), as given.
+template <class Enum>
+std::string enum_value_name(const py::object& value) {
+    if (py::isinstance<Enum>(value)) return to_string(value.cast<Enum>());
+    if (py::isinstance<py::str>(value)) return value.cast<std::string>();
+    const std::string enum_name = py::str(py::type::of(py::cast(Enum{})).attr("__name__"));
+    throw py::type_error("expected a " + enum_name + " or its name, not " +
+                         std::string(py::str(py::type::of(value).attr("__name__"))));
+}
+
+/// Binds the option `field`, the name of an `Enum` value, as a property that
+/// reads the name and takes either the name or the enum member. A name that
+/// `parse` refuses raises ValueError where it is set, naming the ones it
+/// takes; with `empty_ok`, "" (the method's own choice) is taken too.
+template <class Options, class Enum>
+void def_named_option(py::class_<Options>& cls, const char* name, std::string Options::*field,
+                      Enum (*parse)(const std::string&), const char* doc, bool empty_ok = false) {
+    cls.def_property(
+            name, [field](const Options& o) { return o.*field; },
+            [field, parse, empty_ok](Options& o, const py::object& value) {
+                const std::string s = enum_value_name<Enum>(value);
+                if (!(empty_ok && s.empty())) parse(s);
+                o.*field = s;
+            },
+            doc);
 }
 
 /// A __repr__ listing the given fields: "Name(a=1, b='x')".

@@ -584,7 +584,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fill-method", choices=_core.FILL_METHODS)
     p.add_argument("--max-gap", type=positive_float, metavar="S",
                    help="longest gap to fill, seconds (default: no limit)")
-    p.add_argument("--kernel", choices=["butterworth", "mean", "gaussian", "savgol", "butterworth_global"])
+    p.add_argument("--kernel", choices=_core.DENOISE_KERNELS)
     p.add_argument("--half-width", type=non_negative_float, metavar="S", help="denoise window half-width, seconds")
     p.add_argument("--cutoff", type=positive_float, metavar="HZ", help="butterworth cutoff, Hz")
     p.add_argument("--no-spikes", action="store_true", help="keep spikes")

@@ -60,7 +60,10 @@ from .io import check_output_folder, new_output_folder, read
 # --------------------------------------------------------------------------- constants
 
 OURS_FILL = "local"
-LIBRARY_FILL_METHODS = ["local", "park2010", "linear", "spline", "pca_ph2006", "pattern", "rigid", "gloersen2016"]
+# The library's fill methods compared by default: every one of FILL_METHODS
+# but the ablations of ours (tools/real_data.py adds them).
+FILL_ABLATIONS = ("local_neutral", "pca_global")
+LIBRARY_FILL_METHODS = [m for m in _core.FILL_METHODS if m not in FILL_ABLATIONS]
 PEER_FILL_METHODS = ["gapfill.spline", "gapfill.pattern", "gapfill.rigid", "ktk.linear", "ktk.cubic", "ktk.cluster"]
 ALL_FILL_METHODS = LIBRARY_FILL_METHODS + PEER_FILL_METHODS
 METHOD_GROUPS = {"all": ALL_FILL_METHODS, "library": LIBRARY_FILL_METHODS, "peers": PEER_FILL_METHODS}

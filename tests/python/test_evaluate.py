@@ -75,7 +75,13 @@ def test_fill_paper_scores_a_method_off_by_exactly_one_mm(short_take, monkeypatc
         r.take = out
         return r
 
+    real_options = ev._core.GapFillOptions
+
+    def options(method):  # GapFillOptions refuses a name the build lacks
+        return types.SimpleNamespace(method=method) if method == "off_by_one" else real_options(method=method)
+
     monkeypatch.setattr(ev._core, "fill_gaps", fake)
+    monkeypatch.setattr(ev._core, "GapFillOptions", options)
     monkeypatch.setattr(ev._core, "FILL_METHODS", ev._core.FILL_METHODS + ("off_by_one",))
     res = ev.fill_paper(short_take, ["off_by_one", "linear"], markers=["Chin_L2", "Chin_R2"], first=100, last=300)
     off = res["methods"][0]
