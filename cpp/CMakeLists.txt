@@ -13,6 +13,7 @@ add_library(facecap_pcl STATIC
   src/pipeline.cpp
   src/deformation.cpp
   src/face_model.cpp
+  src/face_registration.cpp
   src/online.cpp
   src/io/io.cpp
   src/io/c3d.cpp

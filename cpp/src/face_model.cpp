@@ -3,8 +3,6 @@
 // deformation (Park 2010 §5, Park & Hodgins 2006 §3).
 #include "facecap_pcl/face_model.h"
 
-#include <pcl/point_types.h>
-
 #include <Eigen/Dense>
 #include <algorithm>
 #include <chrono>
@@ -12,96 +10,111 @@
 #include <cstdint>
 #include <iomanip>
 #include <limits>
-#include <queue>
 #include <set>
 #include <sstream>
 #include <stdexcept>
 #include <unordered_map>
 
-#include "detail/kdtree.h"
+#include "detail/face_registration.h"
 
 namespace facecap_pcl {
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
 
-// Closest point of triangle abc to p as barycentric weights (Ericson,
-// Real-Time Collision Detection, §5.1.5).
-Eigen::Vector3d closest_barycentric(const Eigen::Vector3d& p, const Eigen::Vector3d& a, const Eigen::Vector3d& b,
-                                    const Eigen::Vector3d& c) {
-    const Eigen::Vector3d ab = b - a, ac = c - a, ap = p - a;
-    const double d1 = ab.dot(ap), d2 = ac.dot(ap);
-    if (d1 <= 0 && d2 <= 0) return {1, 0, 0};
-    const Eigen::Vector3d bp = p - b;
-    const double d3 = ab.dot(bp), d4 = ac.dot(bp);
-    if (d3 >= 0 && d4 <= d3) return {0, 1, 0};
-    const double vc = d1 * d4 - d3 * d2;
-    if (vc <= 0 && d1 >= 0 && d3 <= 0) {
-        const double v = d1 / (d1 - d3);
-        return {1 - v, v, 0};
-    }
-    const Eigen::Vector3d cp = p - c;
-    const double d5 = ab.dot(cp), d6 = ac.dot(cp);
-    if (d6 >= 0 && d5 <= d6) return {0, 0, 1};
-    const double vb = d5 * d2 - d1 * d6;
-    if (vb <= 0 && d2 >= 0 && d6 <= 0) {
-        const double w = d2 / (d2 - d6);
-        return {1 - w, 0, w};
-    }
-    const double va = d3 * d6 - d5 * d4;
-    if (va <= 0 && (d4 - d3) >= 0 && (d5 - d6) >= 0) {
-        const double w = (d4 - d3) / ((d4 - d3) + (d5 - d6));
-        return {0, 1 - w, w};
-    }
-    const double denom = 1.0 / (va + vb + vc);
-    const double v = vb * denom, w = vc * denom;
-    return {1 - v - w, v, w};
-}
-
-template <typename V>
-Eigen::Vector3d on_triangle(const V& verts, const Triangles& faces, int t, const Eigen::Vector3d& bary) {
-    Eigen::Vector3d x = Eigen::Vector3d::Zero();
-    for (int i = 0; i < 3; ++i) x += bary(i) * verts.row(faces(t, i)).transpose();
-    return x;
-}
-
-double smoothstep(double x) {
-    x = std::clamp(x, 0.0, 1.0);
-    return x * x * (3.0 - 2.0 * x);
-}
-
-// Dijkstra over the mesh edges from a surface point (seeded at its triangle's corners).
-std::vector<double> geodesic_from(const std::vector<std::vector<std::pair<int, double>>>& adj,
-                                  const RowMatrixX3d& verts, const Triangles& faces, const SurfacePoint& s) {
-    std::vector<double> dist(adj.size(), kInf);
-    using Item = std::pair<double, int>;
-    std::priority_queue<Item, std::vector<Item>, std::greater<Item>> queue;
-    for (int i = 0; i < 3; ++i) {
-        const int v = faces(s.triangle, i);
-        const double d = (verts.row(v).transpose() - s.position).norm();
-        if (d < dist[v]) {
-            dist[v] = d;
-            queue.push({d, v});
-        }
-    }
-    while (!queue.empty()) {
-        const auto [d, v] = queue.top();
-        queue.pop();
-        if (d > dist[v]) continue;
-        for (const auto& [u, len] : adj[v]) {
-            if (d + len < dist[u]) {
-                dist[u] = d + len;
-                queue.push({dist[u], u});
-            }
-        }
-    }
-    return dist;
-}
-
 QuadraticDeformation as_deformation(const RigidTransform& rigid) {
     QuadraticDeformation d;
     d.rigid = rigid;
     return d;
+}
+
+// --- the model's markers and reference pose ---------------------------------------
+
+// The region map's markers, in take order.
+std::vector<std::string> model_markers(const Take& take, const RegionMap& regions) {
+    std::vector<std::string> markers;
+    for (const auto& name : take.names())
+        if (regions.weights.count(name)) markers.push_back(name);
+    for (const auto& [name, w] : regions.weights)
+        if (!take.has_marker(name))
+            throw std::invalid_argument("region map marker '" + name + "' is not in the reference take");
+    if (markers.size() < 3) throw std::invalid_argument("the face model needs at least 3 markers");
+    return markers;
+}
+
+// The take's column of each of `markers`.
+std::vector<std::size_t> take_columns(const Take& take, const std::vector<std::string>& markers) {
+    std::vector<std::size_t> take_index(markers.size());
+    for (std::size_t k = 0; k < markers.size(); ++k) {
+        if (!take.has_marker(markers[k]))
+            throw std::invalid_argument("face model marker '" + markers[k] + "' is not in the take");
+        take_index[k] = take.marker_index(markers[k]);
+    }
+    return take_index;
+}
+
+// The frame the options name, or else the first where every marker is present.
+long choose_reference_frame(const Take& take, const std::vector<std::size_t>& take_index,
+                            const FaceModelOptions& options) {
+    if (options.reference_frame) {
+        if (*options.reference_frame >= take.num_frames())
+            throw std::invalid_argument("reference frame " + std::to_string(*options.reference_frame) +
+                                        " is past the take's " + std::to_string(take.num_frames()) + " frames");
+        return static_cast<long>(*options.reference_frame);
+    }
+    long frame = -1;
+    for (std::size_t f = 0; f < take.num_frames() && frame < 0; ++f) {
+        bool all = true;
+        for (std::size_t k = 0; k < take_index.size() && all; ++k) all = take.at(f, take_index[k]).allFinite();
+        if (all) frame = static_cast<long>(f);
+    }
+    if (frame < 0) throw std::invalid_argument("no frame of the reference take has every marker of the face model");
+    return frame;
+}
+
+// #M by 3: the markers in the reference frame.
+RowMatrixX3d reference_pose(const Take& take, const std::vector<std::size_t>& take_index,
+                            const std::vector<std::string>& markers, long frame) {
+    const std::size_t nm = markers.size();
+    RowMatrixX3d reference(static_cast<Eigen::Index>(nm), 3);
+    for (std::size_t k = 0; k < nm; ++k) {
+        const Eigen::Vector3d p = take.at(static_cast<std::size_t>(frame), take_index[k]);
+        if (!p.allFinite())
+            throw std::invalid_argument("marker '" + markers[k] + "' is missing in reference frame " +
+                                        std::to_string(frame));
+        reference.row(static_cast<Eigen::Index>(k)) = p.transpose();
+    }
+    return reference;
+}
+
+// Region weights alpha, #M by #regions, normalized per marker.
+Eigen::MatrixXd region_weights(const RegionMap& regions, const std::vector<std::string>& markers) {
+    const std::size_t nm = markers.size(), nr = regions.regions.size();
+    Eigen::MatrixXd alpha = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(nm), static_cast<Eigen::Index>(nr));
+    for (std::size_t k = 0; k < nm; ++k) {
+        const auto& w = regions.weights.at(markers[k]);
+        for (std::size_t r = 0; r < nr; ++r) {
+            const auto it = w.find(regions.regions[r]);
+            if (it != w.end()) alpha(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(r)) = it->second;
+        }
+        alpha.row(static_cast<Eigen::Index>(k)) /= alpha.row(static_cast<Eigen::Index>(k)).sum();
+    }
+    for (std::size_t r = 0; r < nr; ++r)
+        if ((alpha.col(static_cast<Eigen::Index>(r)).array() > 0.0).count() < 3)
+            throw std::invalid_argument("region '" + regions.regions[r] + "' needs at least 3 markers");
+    return alpha;
+}
+
+// The marker indices of the head's rigid fit.
+std::vector<int> head_fit_markers(const RegionMap& regions, const std::vector<std::string>& markers) {
+    std::vector<int> head;
+    for (std::size_t k = 0; k < markers.size(); ++k)
+        if (regions.head_markers.empty() ||
+            std::find(regions.head_markers.begin(), regions.head_markers.end(), markers[k]) !=
+                    regions.head_markers.end())
+            head.push_back(static_cast<int>(k));
+    if (head.size() < 3) throw std::invalid_argument("the head fit needs at least 3 markers");
+    return head;
 }
 
 }  // namespace
@@ -173,235 +186,33 @@ FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
                      const FaceModelOptions& options)
     : faces_(faces), regions_(std::move(regions)) {
     check_coordinates(reference_take, "FaceModel");
-    const Eigen::Index nv = vertices.rows();
-    if (nv < 3 || faces_.rows() < 1) throw std::invalid_argument("the mesh needs at least 3 vertices and 1 face");
-    if (!vertices.allFinite()) {
-        for (Eigen::Index v = 0; v < nv; ++v)
-            if (!vertices.row(v).allFinite())
-                throw std::invalid_argument("mesh vertex " + std::to_string(v) + " is not finite");
-    }
-    for (Eigen::Index t = 0; t < faces_.rows(); ++t) {
-        for (int i = 0; i < 3; ++i)
-            if (faces_(t, i) < 0 || faces_(t, i) >= nv)
-                throw std::invalid_argument("mesh face " + std::to_string(t) + " uses vertex " +
-                                            std::to_string(faces_(t, i)) + ", out of range [0, " +
-                                            std::to_string(nv) + ")");
-        if (faces_(t, 0) == faces_(t, 1) || faces_(t, 1) == faces_(t, 2) || faces_(t, 0) == faces_(t, 2))
-            throw std::invalid_argument("mesh face " + std::to_string(t) + " repeats a vertex");
-    }
+    detail::check_face_mesh(vertices, faces_);
     if (options.fade_end > options.support || options.fade_start > options.fade_end || options.fade_start < 0.0)
         throw std::invalid_argument("FaceModelOptions: need 0 <= fade_start <= fade_end <= support");
     regions_.validate();
 
-    // Markers in take order.
-    for (const auto& name : reference_take.names())
-        if (regions_.weights.count(name)) markers_.push_back(name);
-    for (const auto& [name, w] : regions_.weights)
-        if (!reference_take.has_marker(name))
-            throw std::invalid_argument("region map marker '" + name + "' is not in the reference take");
-    const std::size_t nm = markers_.size();
-    if (nm < 3) throw std::invalid_argument("the face model needs at least 3 markers");
-    std::vector<std::size_t> take_index(nm);
-    for (std::size_t k = 0; k < nm; ++k) take_index[k] = reference_take.marker_index(markers_[k]);
+    markers_ = model_markers(reference_take, regions_);
+    const std::vector<std::size_t> take_index = take_columns(reference_take, markers_);
+    reference_frame_ = choose_reference_frame(reference_take, take_index, options);
+    reference_ = reference_pose(reference_take, take_index, markers_, reference_frame_);
+    marker_weights_ = region_weights(regions_, markers_);
+    head_ = head_fit_markers(regions_, markers_);
 
-    // Reference pose.
-    if (options.reference_frame) {
-        if (*options.reference_frame >= reference_take.num_frames())
-            throw std::invalid_argument("reference frame " + std::to_string(*options.reference_frame) +
-                                        " is past the take's " + std::to_string(reference_take.num_frames()) +
-                                        " frames");
-        reference_frame_ = static_cast<long>(*options.reference_frame);
-    } else {
-        for (std::size_t f = 0; f < reference_take.num_frames() && reference_frame_ < 0; ++f) {
-            bool all = true;
-            for (std::size_t k = 0; k < nm && all; ++k) all = reference_take.at(f, take_index[k]).allFinite();
-            if (all) reference_frame_ = static_cast<long>(f);
-        }
-        if (reference_frame_ < 0)
-            throw std::invalid_argument("no frame of the reference take has every marker of the face model");
-    }
-    reference_.resize(static_cast<Eigen::Index>(nm), 3);
-    for (std::size_t k = 0; k < nm; ++k) {
-        const Eigen::Vector3d p = reference_take.at(static_cast<std::size_t>(reference_frame_), take_index[k]);
-        if (!p.allFinite())
-            throw std::invalid_argument("marker '" + markers_[k] + "' is missing in reference frame " +
-                                        std::to_string(reference_frame_));
-        reference_.row(static_cast<Eigen::Index>(k)) = p.transpose();
-    }
-
-    // Region weights alpha (normalized per marker) and the head markers.
-    const std::size_t nr = regions_.regions.size();
-    marker_weights_ = Eigen::MatrixXd::Zero(static_cast<Eigen::Index>(nm), static_cast<Eigen::Index>(nr));
-    for (std::size_t k = 0; k < nm; ++k) {
-        const auto& w = regions_.weights.at(markers_[k]);
-        for (std::size_t r = 0; r < nr; ++r) {
-            const auto it = w.find(regions_.regions[r]);
-            if (it != w.end()) marker_weights_(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(r)) = it->second;
-        }
-        marker_weights_.row(static_cast<Eigen::Index>(k)) /= marker_weights_.row(static_cast<Eigen::Index>(k)).sum();
-    }
-    for (std::size_t r = 0; r < nr; ++r)
-        if ((marker_weights_.col(static_cast<Eigen::Index>(r)).array() > 0.0).count() < 3)
-            throw std::invalid_argument("region '" + regions_.regions[r] + "' needs at least 3 markers");
-    for (std::size_t k = 0; k < nm; ++k)
-        if (regions_.head_markers.empty() ||
-            std::find(regions_.head_markers.begin(), regions_.head_markers.end(), markers_[k]) !=
-                    regions_.head_markers.end())
-            head_.push_back(static_cast<int>(k));
-    if (head_.size() < 3) throw std::invalid_argument("the head fit needs at least 3 markers");
-
-    // 1. Similarity from the correspondences.
-    if (correspondences.size() < 3)
-        throw std::invalid_argument("registration needs at least 3 marker-to-vertex correspondences, got " +
-                                    std::to_string(correspondences.size()));
-    RowMatrixX3d src(static_cast<Eigen::Index>(correspondences.size()), 3), dst(src.rows(), 3);
-    std::map<std::size_t, int> bound_vertex;
-    Eigen::Index row = 0;
-    for (const auto& [name, v] : correspondences) {
-        const auto it = std::find(markers_.begin(), markers_.end(), name);
-        if (it == markers_.end())
-            throw std::invalid_argument("correspondence marker '" + name + "' is not a marker of the face model");
-        if (v < 0 || v >= nv)
-            throw std::invalid_argument("correspondence '" + name + "' names vertex " + std::to_string(v) +
-                                        ", out of range [0, " + std::to_string(nv) + ")");
-        const auto k = static_cast<std::size_t>(it - markers_.begin());
-        src.row(row) = vertices.row(v);
-        dst.row(row) = reference_.row(static_cast<Eigen::Index>(k));
-        bound_vertex[k] = v;
-        ++row;
-    }
-    alignment_ = similarity_fit(src, dst);
+    // Registration: the similarity from the correspondences, then the
+    // markers snapped to the surface (and the surface warped to them).
+    const detail::Correspondences pairs =
+            detail::gather_correspondences(vertices, markers_, reference_, correspondences);
+    alignment_ = similarity_fit(pairs.mesh, pairs.markers);
+    const Eigen::Index nv = vertices.rows();
     vertices_.resize(nv, 3);
     for (Eigen::Index v = 0; v < nv; ++v) vertices_.row(v) = alignment_.apply(vertices.row(v).transpose()).transpose();
+    bound_ = detail::snap_and_warp(vertices_, faces_, reference_, markers_, pairs.bound_vertex,
+                                   options.warp_to_markers);
 
-    // Vertex -> faces, and the k-d tree over the vertices.
-    std::vector<std::vector<int>> vertex_faces(static_cast<std::size_t>(nv));
-    for (Eigen::Index t = 0; t < faces_.rows(); ++t)
-        for (int i = 0; i < 3; ++i) vertex_faces[static_cast<std::size_t>(faces_(t, i))].push_back(static_cast<int>(t));
-    // Snap and warp, three passes: each warp moves the surface, so the
-    // markers are snapped again to what it became.
-    bound_.resize(nm);
-    const int passes = options.warp_to_markers ? 3 : 1;
-    for (int pass = 0; pass < passes; ++pass) {
-        pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
-        cloud->resize(static_cast<std::size_t>(nv));
-        for (Eigen::Index v = 0; v < nv; ++v)
-            (*cloud)[static_cast<std::size_t>(v)] = pcl::PointXYZ(static_cast<float>(vertices_(v, 0)),
-                                                                  static_cast<float>(vertices_(v, 1)),
-                                                                  static_cast<float>(vertices_(v, 2)));
-        detail::KdTree tree;
-        tree.set_points(cloud);
-
-        // 2. Snap: a corresponded marker binds to its vertex, the others to the
-        // closest point of the triangles around their nearest vertices.
-        const int candidates = static_cast<int>(std::min<Eigen::Index>(32, nv));
-        std::vector<int> idx(static_cast<std::size_t>(candidates));
-        std::vector<float> d2(static_cast<std::size_t>(candidates));
-        for (std::size_t k = 0; k < nm; ++k) {
-            const Eigen::Vector3d q = reference_.row(static_cast<Eigen::Index>(k)).transpose();
-            SurfacePoint& s = bound_[k];
-            s = SurfacePoint();
-            s.distance = kInf;
-            const auto bv = bound_vertex.find(k);
-            if (bv != bound_vertex.end()) {
-                const auto& around = vertex_faces[static_cast<std::size_t>(bv->second)];
-                if (around.empty())
-                    throw std::invalid_argument("correspondence '" + markers_[k] + "' names vertex " +
-                                                std::to_string(bv->second) + ", which is in no face");
-                s.triangle = around.front();
-                for (int i = 0; i < 3; ++i) s.barycentric(i) = faces_(s.triangle, i) == bv->second ? 1.0 : 0.0;
-            } else {
-                const pcl::PointXYZ query(static_cast<float>(q.x()), static_cast<float>(q.y()), static_cast<float>(q.z()));
-                const int found = tree.nearest_k_search(query, candidates, idx, d2);
-                for (int c = 0; c < found; ++c)
-                    for (int t : vertex_faces[static_cast<std::size_t>(idx[static_cast<std::size_t>(c)])]) {
-                        const Eigen::Vector3d a = vertices_.row(faces_(t, 0)).transpose(),
-                                              b = vertices_.row(faces_(t, 1)).transpose(),
-                                              cc = vertices_.row(faces_(t, 2)).transpose();
-                        const Eigen::Vector3d bary = closest_barycentric(q, a, b, cc);
-                        const double d = (bary(0) * a + bary(1) * b + bary(2) * cc - q).norm();
-                        if (d < s.distance) {
-                            s.distance = d;
-                            s.triangle = t;
-                            s.barycentric = bary;
-                        }
-                    }
-                if (s.triangle < 0) throw std::invalid_argument("marker '" + markers_[k] + "' found no mesh face");
-            }
-            s.position = on_triangle(vertices_, faces_, s.triangle, s.barycentric);
-        }
-
-        // 3. Warp the mesh so that the surface passes through the markers.
-        if (options.warp_to_markers) {
-            RowMatrixX3d centers(static_cast<Eigen::Index>(nm), 3), offsets(static_cast<Eigen::Index>(nm), 3);
-            for (std::size_t k = 0; k < nm; ++k) {
-                centers.row(static_cast<Eigen::Index>(k)) = bound_[k].position.transpose();
-                offsets.row(static_cast<Eigen::Index>(k)) =
-                        reference_.row(static_cast<Eigen::Index>(k)) - bound_[k].position.transpose();
-            }
-            if (offsets.cwiseAbs().maxCoeff() > 0.0) {
-                std::optional<RbfInterpolant> warp;
-                try {
-                    warp.emplace(centers, true);
-                } catch (const std::invalid_argument&) {
-                    warp.emplace(centers, false);
-                }
-                vertices_ += warp->evaluate(vertices_, warp->solve(offsets));
-            }
-        }
-    }
-    for (std::size_t k = 0; k < nm; ++k) {
-        bound_[k].position = on_triangle(vertices_, faces_, bound_[k].triangle, bound_[k].barycentric);
-        bound_[k].distance = (bound_[k].position - reference_.row(static_cast<Eigen::Index>(k)).transpose()).norm();
-    }
-
-    // Geodesic distances (Dijkstra over the edges) from every marker.
-    std::vector<std::vector<std::pair<int, double>>> adj(static_cast<std::size_t>(nv));
-    for (Eigen::Index t = 0; t < faces_.rows(); ++t)
-        for (int i = 0; i < 3; ++i) {
-            const int a = faces_(t, i), b = faces_(t, (i + 1) % 3);
-            const double len = (vertices_.row(a) - vertices_.row(b)).norm();
-            adj[static_cast<std::size_t>(a)].push_back({b, len});
-            adj[static_cast<std::size_t>(b)].push_back({a, len});
-        }
-    std::vector<std::vector<double>> geo(nm);
-    for (std::size_t k = 0; k < nm; ++k) geo[k] = geodesic_from(adj, vertices_, faces_, bound_[k]);
-    std::vector<double> nearest(nm, kInf);
-    for (std::size_t k = 0; k < nm; ++k)
-        for (std::size_t j = 0; j < nm; ++j) {
-            if (j == k) continue;
-            double d = 0.0;
-            for (int i = 0; i < 3; ++i)
-                d += bound_[j].barycentric(i) * geo[k][static_cast<std::size_t>(faces_(bound_[j].triangle, i))];
-            nearest[k] = std::min(nearest[k], d);
-        }
-    std::vector<double> sorted = nearest;
-    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(nm / 2), sorted.end());
-    spacing_ = sorted[nm / 2];
-    if (!std::isfinite(spacing_) || !(spacing_ > 0.0))
-        throw std::invalid_argument("the markers' surface points are not connected on the mesh");
-
-    // Vertex weights beta: compactly supported Shepard weights over the
-    // markers (exact at a marker, zero beyond `support` spacings), faded into
-    // the rigid head motion away from every marker.
-    const double h = options.support * spacing_, r0 = options.fade_start * spacing_, r1 = options.fade_end * spacing_;
-    vertex_weights_ = Eigen::MatrixXd::Zero(nv, static_cast<Eigen::Index>(nr + 1));
-    for (Eigen::Index v = 0; v < nv; ++v) {
-        Eigen::VectorXd acc = Eigen::VectorXd::Zero(static_cast<Eigen::Index>(nr));
-        double total = 0.0, dmin = kInf;
-        for (std::size_t k = 0; k < nm; ++k) {
-            const double d = geo[k][static_cast<std::size_t>(v)];
-            dmin = std::min(dmin, d);
-            if (!(d < h)) continue;
-            const double w = d < 1e-12 * h ? 1e24 : std::pow((h - d) / (h * d), 2);
-            acc += w * marker_weights_.row(static_cast<Eigen::Index>(k)).transpose();
-            total += w;
-        }
-        const double near = r1 > r0 ? 1.0 - smoothstep((dmin - r0) / (r1 - r0)) : (dmin <= r0 ? 1.0 : 0.0);
-        if (total > 0.0) vertex_weights_.row(v).head(static_cast<Eigen::Index>(nr)) = near * acc.transpose() / total;
-        vertex_weights_(v, static_cast<Eigen::Index>(nr)) =
-                1.0 - vertex_weights_.row(v).head(static_cast<Eigen::Index>(nr)).sum();
-    }
+    // Geodesic weights: the vertices' blend of the regions and the head.
+    const std::vector<std::vector<double>> geo = detail::marker_geodesics(vertices_, faces_, bound_);
+    spacing_ = detail::marker_spacing(geo, bound_, faces_);
+    vertex_weights_ = detail::geodesic_vertex_weights(geo, marker_weights_, spacing_, nv, options);
 }
 
 std::string DeformReport::summary() const {
@@ -420,6 +231,7 @@ std::string DeformReport::summary() const {
     s << "frames with flipped triangles: " << frames_with_flips << " of " << frames << "\n";
     return s.str();
 }
+
 
 DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, const ProgressFn& progress) const {
     const auto start = std::chrono::steady_clock::now();
@@ -642,7 +454,7 @@ DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, c
         for (std::size_t v = 0; v < nv; ++v)
             for (int c = 0; c < 3; ++c) out[v * 3 + static_cast<std::size_t>(c)] = static_cast<float>(acc(static_cast<Eigen::Index>(v), c));
         for (std::size_t k = 0; k < nm; ++k) {
-            const Eigen::Vector3d s = on_triangle(acc, faces_, bound_[k].triangle, bound_[k].barycentric);
+            const Eigen::Vector3d s = detail::on_triangle(acc, faces_, bound_[k].triangle, bound_[k].barycentric);
             for (int c = 0; c < 3; ++c) result.marker_surface[(f * nm + k) * 3 + static_cast<std::size_t>(c)] = static_cast<float>(s(c));
         }
         if (options.count_flipped) {
