@@ -10,6 +10,7 @@
 #include <cstdint>
 #include <iomanip>
 #include <limits>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -115,6 +116,373 @@ std::vector<int> head_fit_markers(const RegionMap& regions, const std::vector<st
             head.push_back(static_cast<int>(k));
     if (head.size() < 3) throw std::invalid_argument("the head fit needs at least 3 markers");
     return head;
+}
+
+// --- deformation: set-up ----------------------------------------------------------
+
+// Which stages run besides "rigid", which always does.
+struct Stages {
+    bool quadratic = false, rbf = false;
+};
+
+Stages parse_stages(const std::vector<std::string>& names) {
+    Stages stages;
+    for (const auto& s : names) {
+        if (s == "quadratic") stages.quadratic = true;
+        else if (s == "rbf") stages.rbf = true;
+        else if (s != "rigid")
+            throw std::invalid_argument("unknown deformation stage '" + s + "' (rigid, quadratic, rbf)");
+    }
+    return stages;
+}
+
+// Per model marker: whether the options leave it out of every fit.
+std::vector<bool> excluded_markers(const std::vector<std::string>& markers, const std::vector<std::string>& exclude) {
+    std::vector<bool> excluded(markers.size(), false);
+    for (const auto& name : exclude) {
+        const auto it = std::find(markers.begin(), markers.end(), name);
+        if (it == markers.end())
+            throw std::invalid_argument("excluded marker '" + name + "' is not a marker of the face model");
+        excluded[static_cast<std::size_t>(it - markers.begin())] = true;
+    }
+    return excluded;
+}
+
+// The result with its buffers sized and zeroed, and the report's per-take fields.
+DeformResult empty_result(const Take& take, std::size_t nv, const std::vector<std::string>& markers,
+                          const Triangles& faces, const Stages& stages) {
+    const std::size_t nf = take.num_frames(), nm = markers.size();
+    DeformResult result;
+    result.num_frames = nf;
+    result.num_vertices = nv;
+    result.vertices.assign(nf * nv * 3, 0.0f);
+    result.marker_names = markers;
+    result.marker_surface.assign(nf * nm * 3, 0.0f);
+    result.faces = faces;
+    result.rate = take.rate();
+    result.first_frame = take.first_frame();
+    result.units = take.units();
+    DeformReport& report = result.report;
+    report.stages = {"rigid"};
+    if (stages.quadratic) report.stages.push_back("quadratic");
+    if (stages.rbf) report.stages.push_back("rbf");
+    report.frames = nf;
+    report.flipped_triangles.assign(nf, 0);
+    return result;
+}
+
+// One region over the take: its members, their alpha, the vertices it moves,
+// and what carries from one frame to the next.
+struct DeformRegion {
+    std::vector<int> members;
+    std::vector<double> alpha;
+    std::vector<int> verts;
+    std::vector<double> beta;
+    std::unordered_map<std::uint64_t, RbfInterpolant> rbf;  // by present-members mask
+    double radius = 0.0;                                     // largest marker distance from the reference centroid
+    QuadraticDeformation previous;                           // the last quadratic fit, the warm start
+    bool has_previous = false;
+};
+
+// The largest distance of a member from the members' reference centroid.
+double region_radius(const std::vector<int>& members, const RowMatrixX3d& reference) {
+    Eigen::Vector3d centre = Eigen::Vector3d::Zero();
+    for (int k : members) centre += reference.row(k).transpose() / static_cast<double>(members.size());
+    double radius = 0.0;
+    for (int k : members) radius = std::max(radius, (reference.row(k).transpose() - centre).norm());
+    return radius;
+}
+
+// The regions named in `names`, each with its report (name, members)
+// appended to `report`.
+std::vector<DeformRegion> deform_regions(const std::vector<std::string>& names, const std::vector<std::string>& markers,
+                                         const Eigen::MatrixXd& marker_weights, const Eigen::MatrixXd& vertex_weights,
+                                         const RowMatrixX3d& reference, DeformReport& report) {
+    const std::size_t nm = markers.size(), nr = names.size();
+    const auto nv = static_cast<std::size_t>(vertex_weights.rows());
+    std::vector<DeformRegion> reg(nr);
+    for (std::size_t r = 0; r < nr; ++r) {
+        RegionReport rr;
+        rr.name = names[r];
+        for (std::size_t k = 0; k < nm; ++k) {
+            const double a = marker_weights(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(r));
+            if (a > 0.0) {
+                reg[r].members.push_back(static_cast<int>(k));
+                reg[r].alpha.push_back(a);
+                rr.markers.push_back(markers[k]);
+            }
+        }
+        if (reg[r].members.size() > 64) throw std::invalid_argument("region '" + rr.name + "' has over 64 markers");
+        reg[r].radius = region_radius(reg[r].members, reference);
+        for (std::size_t v = 0; v < nv; ++v) {
+            const double b = vertex_weights(static_cast<Eigen::Index>(v), static_cast<Eigen::Index>(r));
+            if (b > 0.0) {
+                reg[r].verts.push_back(static_cast<int>(v));
+                reg[r].beta.push_back(b);
+            }
+        }
+        rr.status.reserve(report.frames);
+        report.regions.push_back(std::move(rr));
+    }
+    return reg;
+}
+
+// The vertices with a positive weight for the rigid head (the last column).
+std::vector<int> head_vertices(const Eigen::MatrixXd& vertex_weights) {
+    const Eigen::Index head = vertex_weights.cols() - 1;
+    std::vector<int> verts;
+    for (Eigen::Index v = 0; v < vertex_weights.rows(); ++v)
+        if (vertex_weights(v, head) > 0.0) verts.push_back(static_cast<int>(v));
+    return verts;
+}
+
+// Triangle t's normal, not normalized.
+Eigen::Vector3d face_normal(const RowMatrixX3d& verts, const Triangles& faces, Eigen::Index t) {
+    return (verts.row(faces(t, 1)) - verts.row(faces(t, 0))).cross(verts.row(faces(t, 2)) - verts.row(faces(t, 0)))
+            .transpose();
+}
+
+std::vector<Eigen::Vector3d> face_normals(const RowMatrixX3d& verts, const Triangles& faces) {
+    std::vector<Eigen::Vector3d> normals(static_cast<std::size_t>(faces.rows()));
+    for (Eigen::Index t = 0; t < faces.rows(); ++t) normals[static_cast<std::size_t>(t)] = face_normal(verts, faces, t);
+    return normals;
+}
+
+// --- deformation: one frame ---------------------------------------------------------
+
+// One frame of the take as the fits read it: the model's reference pose
+// (#M by 3), the take's column of each model marker, and which are present.
+struct FrameView {
+    const RowMatrixX3d& reference;
+    const Take& take;
+    const std::vector<std::size_t>& take_index;
+    std::size_t f;
+    const std::vector<bool>& present;
+};
+
+// The markers `use`, in the reference pose and in the frame: #use by 3 each.
+struct MarkerPairs {
+    RowMatrixX3d src, dst;
+};
+
+MarkerPairs gather_pairs(const std::vector<int>& use, const FrameView& frame) {
+    MarkerPairs p{RowMatrixX3d(static_cast<Eigen::Index>(use.size()), 3),
+                  RowMatrixX3d(static_cast<Eigen::Index>(use.size()), 3)};
+    for (std::size_t i = 0; i < use.size(); ++i) {
+        p.src.row(static_cast<Eigen::Index>(i)) = frame.reference.row(use[i]);
+        p.dst.row(static_cast<Eigen::Index>(i)) =
+                frame.take.at(frame.f, frame.take_index[static_cast<std::size_t>(use[i])]).transpose();
+    }
+    return p;
+}
+
+// The head's rigid motion; kept from the last frame when too few head
+// markers are present.
+void fit_head(const std::vector<int>& head_markers, const FrameView& frame, RigidTransform& head) {
+    std::vector<int> use;
+    for (int k : head_markers)
+        if (frame.present[static_cast<std::size_t>(k)]) use.push_back(k);
+    if (use.size() >= 3) {
+        const auto [src, dst] = gather_pairs(use, frame);
+        head = horn_fit(src, dst);
+    }
+}
+
+void add_head_motion(const std::vector<int>& head_verts, const Eigen::MatrixXd& vertex_weights,
+                     const RowMatrixX3d& vertices, const RigidTransform& head, RowMatrixX3d& acc) {
+    const Eigen::Index column = vertex_weights.cols() - 1;
+    for (int v : head_verts)
+        acc.row(v) += vertex_weights(v, column) * head.apply(vertices.row(v).transpose()).transpose();
+}
+
+// A region's members present in the frame, their alpha, and the member
+// slots they fill as a bit mask.
+struct PresentMembers {
+    std::vector<int> use;
+    std::vector<double> w;
+    std::uint64_t mask = 0;
+};
+
+PresentMembers present_members(const DeformRegion& R, const std::vector<bool>& present) {
+    PresentMembers p;
+    for (std::size_t i = 0; i < R.members.size(); ++i)
+        if (present[static_cast<std::size_t>(R.members[i])]) {
+            p.use.push_back(R.members[i]);
+            p.w.push_back(R.alpha[i]);
+            p.mask |= std::uint64_t{1} << i;
+        }
+    return p;
+}
+
+// A region's map in one frame, and its RBF stage's coefficients when it ran.
+struct RegionFit {
+    QuadraticDeformation def;
+    std::optional<Eigen::MatrixX3d> coef;
+    const RbfInterpolant* interp = nullptr;
+};
+
+void record_solver(RegionReport& rr, const std::string& status, int iterations, double final_cost) {
+    rr.status.push_back(status);
+    rr.iterations.push_back(iterations);
+    rr.final_cost.push_back(final_cost);
+}
+
+// Too few markers: the region follows the head.
+QuadraticDeformation fallback_fit(DeformRegion& R, const RigidTransform& head, RegionReport& rr) {
+    record_solver(rr, "FALLBACK", 0, 0.0);
+    ++rr.fallback_frames;
+    R.has_previous = false;
+    return as_deformation(head);
+}
+
+// Horn's weighted rigid fit, about the markers' centroid.
+QuadraticDeformation rigid_horn_fit(const RowMatrixX3d& src, const RowMatrixX3d& dst, const Eigen::VectorXd& wv,
+                                    RegionReport& rr) {
+    QuadraticDeformation def = as_deformation(horn_fit(src, dst, wv));
+    def.centroid = src.colwise().mean().transpose();
+    record_solver(rr, "RIGID", 0, 0.0);
+    return def;
+}
+
+// The Ceres fit, its quadratic terms only with enough markers, started from
+// the region's last fit when warm starts are on.
+QuadraticDeformation quadratic_ceres_fit(DeformRegion& R, const RowMatrixX3d& src, const RowMatrixX3d& dst,
+                                         const Eigen::VectorXd& wv, const DeformOptions& options, RegionReport& rr) {
+    const int n = static_cast<int>(src.rows());
+    QuadraticFitOptions qo = options.quadratic;
+    qo.fit_quadratic = qo.fit_quadratic && n >= options.min_markers_quadratic;
+    QuadraticDeformation* warm = options.warm_start && R.has_previous ? &R.previous : nullptr;
+    if (warm && !qo.fit_quadratic) warm->quadratic.setZero();
+    const QuadraticFitResult fit = fit_quadratic(src, dst, wv, warm, qo);
+    record_solver(rr, fit.summary.status, fit.summary.iterations, fit.summary.final_cost);
+    if (fit.summary.status != "CONVERGENCE") ++rr.not_converged;
+    R.previous = fit.deformation;
+    R.has_previous = true;
+    return fit.deformation;
+}
+
+// The markers' residuals after `def`, in the region's rotated frame.
+RowMatrixX3d region_residual(const QuadraticDeformation& def, const RowMatrixX3d& src, const RowMatrixX3d& dst) {
+    RowMatrixX3d resid(src.rows(), 3);
+    for (Eigen::Index i = 0; i < src.rows(); ++i)
+        resid.row(i) =
+                (def.rigid.rotation.transpose() * (dst.row(i).transpose() - def.apply(src.row(i).transpose())))
+                        .transpose();
+    return resid;
+}
+
+// The region's interpolant over the present members `mask`, built at its
+// first use and kept.
+const RbfInterpolant& region_rbf(DeformRegion& R, std::uint64_t mask, const RowMatrixX3d& src,
+                                 const DeformOptions& options) {
+    auto it = R.rbf.find(mask);
+    if (it == R.rbf.end()) {
+        const double smoothing = options.rbf_smoothing * R.radius;
+        std::optional<RbfInterpolant> made;
+        if (options.rbf_affine && src.rows() >= 4) {
+            try {
+                made.emplace(src, true, smoothing);
+            } catch (const std::invalid_argument&) {
+            }
+        }
+        if (!made) made.emplace(src, false, smoothing);
+        it = R.rbf.emplace(mask, std::move(*made)).first;
+    }
+    return it->second;
+}
+
+// The region's fits in one frame, in stage order: rigid (Horn) or quadratic
+// (Ceres), then the radial-basis residual. Records them in `rr`.
+RegionFit solve_region(DeformRegion& R, const FrameView& frame, const RigidTransform& head,
+                       const DeformOptions& options, const Stages& stages, RegionReport& rr) {
+    const PresentMembers p = present_members(R, frame.present);
+    RegionFit out;
+    double rms = 0.0;
+    if (p.use.size() < 3) {
+        out.def = fallback_fit(R, head, rr);
+    } else {
+        const auto [src, dst] = gather_pairs(p.use, frame);
+        const Eigen::VectorXd wv = Eigen::Map<const Eigen::VectorXd>(p.w.data(), static_cast<Eigen::Index>(p.w.size()));
+        const int n = static_cast<int>(p.use.size());
+        if (stages.quadratic && n >= options.min_markers_affine)
+            out.def = quadratic_ceres_fit(R, src, dst, wv, options, rr);
+        else
+            out.def = rigid_horn_fit(src, dst, wv, rr);
+        const RowMatrixX3d resid = region_residual(out.def, src, dst);
+        rms = std::sqrt(resid.squaredNorm() / static_cast<double>(src.rows()));
+        if (stages.rbf) {
+            out.interp = &region_rbf(R, p.mask, src, options);
+            out.coef = out.interp->solve(resid);
+        }
+    }
+    rr.rms_residual.push_back(rms);
+    return out;
+}
+
+// Adds the region's map at its vertices, weighted by beta, to `acc`. The
+// non-rigid part is evaluated at the vertex clamped to the region's extent.
+void blend_region(const DeformRegion& R, const RegionFit& fit, const RowMatrixX3d& vertices,
+                  double extrapolation_radius, RowMatrixX3d& acc) {
+    const QuadraticDeformation& def = fit.def;
+    RowMatrixX3d pts(static_cast<Eigen::Index>(R.verts.size()), 3);
+    for (std::size_t i = 0; i < R.verts.size(); ++i) pts.row(static_cast<Eigen::Index>(i)) = vertices.row(R.verts[i]);
+    const double limit = extrapolation_radius > 0.0 ? extrapolation_radius * R.radius : kInf;
+    RowMatrixX3d clamped(pts.rows(), 3);
+    for (Eigen::Index i = 0; i < pts.rows(); ++i) {
+        const Eigen::Vector3d u = pts.row(i).transpose() - def.centroid;
+        const double n = u.norm();
+        clamped.row(i) = (def.centroid + (n > limit ? u * (limit / n) : u)).transpose();
+    }
+    RowMatrixX3d extra;
+    if (fit.coef) extra = fit.interp->evaluate(clamped, *fit.coef);
+    for (std::size_t i = 0; i < R.verts.size(); ++i) {
+        const auto ii = static_cast<Eigen::Index>(i);
+        const Eigen::Vector3d q = pts.row(ii).transpose(), qc = clamped.row(ii).transpose();
+        // R (q + D(q_c) + rbf(q_c)) + t, with D the linear + quadratic displacement.
+        Eigen::Vector3d local = q + (def.rigid.rotation.transpose() * (def.apply(qc) - def.rigid.translation) - qc);
+        if (fit.coef) local += extra.row(ii).transpose();
+        acc.row(R.verts[i]) += R.beta[i] * def.rigid.apply(local).transpose();
+    }
+}
+
+// Frame f of the result: the blended vertices and each marker's bound surface point on them.
+void write_frame(const RowMatrixX3d& acc, const Triangles& faces, const std::vector<SurfacePoint>& bound,
+                 std::size_t f, DeformResult& result) {
+    const std::size_t nv = result.num_vertices, nm = bound.size();
+    float* out = &result.vertices[f * nv * 3];
+    for (std::size_t v = 0; v < nv; ++v)
+        for (int c = 0; c < 3; ++c)
+            out[v * 3 + static_cast<std::size_t>(c)] = static_cast<float>(acc(static_cast<Eigen::Index>(v), c));
+    for (std::size_t k = 0; k < nm; ++k) {
+        const Eigen::Vector3d s = detail::on_triangle(acc, faces, bound[k].triangle, bound[k].barycentric);
+        for (int c = 0; c < 3; ++c)
+            result.marker_surface[(f * nm + k) * 3 + static_cast<std::size_t>(c)] = static_cast<float>(s(c));
+    }
+}
+
+// The triangles whose normal turns against the reference normal.
+int count_flipped(const RowMatrixX3d& acc, const Triangles& faces, const std::vector<Eigen::Vector3d>& ref_normals) {
+    int flipped = 0;
+    for (Eigen::Index t = 0; t < faces.rows(); ++t)
+        if (face_normal(acc, faces, t).dot(ref_normals[static_cast<std::size_t>(t)]) < 0.0) ++flipped;
+    return flipped;
+}
+
+// Each region's per-take figures from its per-frame records.
+void summarize_regions(std::vector<RegionReport>& regions, std::size_t nf) {
+    for (auto& rr : regions) {
+        double sum = 0.0;
+        for (std::size_t f = 0; f < nf; ++f) {
+            sum += rr.rms_residual[f];
+            if (rr.rms_residual[f] > rr.max_rms_residual || rr.worst_frame < 0) {
+                rr.max_rms_residual = rr.rms_residual[f];
+                rr.worst_frame = static_cast<long>(f);
+            }
+            rr.max_final_cost = std::max(rr.max_final_cost, rr.final_cost[f]);
+            rr.max_iterations = std::max(rr.max_iterations, rr.iterations[f]);
+        }
+        rr.mean_rms_residual = nf ? sum / static_cast<double>(nf) : 0.0;
+    }
 }
 
 }  // namespace
@@ -235,254 +603,43 @@ std::string DeformReport::summary() const {
 
 DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, const ProgressFn& progress) const {
     const auto start = std::chrono::steady_clock::now();
-    bool quadratic = false, rbf = false;
-    for (const auto& s : options.stages) {
-        if (s == "quadratic") quadratic = true;
-        else if (s == "rbf") rbf = true;
-        else if (s != "rigid")
-            throw std::invalid_argument("unknown deformation stage '" + s + "' (rigid, quadratic, rbf)");
-    }
+    const Stages stages = parse_stages(options.stages);
     check_coordinates(take, "deform");
     const std::size_t nm = markers_.size(), nr = regions_.regions.size(), nf = take.num_frames();
-    const auto nv = static_cast<std::size_t>(vertices_.rows());
-    std::vector<std::size_t> take_index(nm);
-    for (std::size_t k = 0; k < nm; ++k) {
-        if (!take.has_marker(markers_[k]))
-            throw std::invalid_argument("face model marker '" + markers_[k] + "' is not in the take");
-        take_index[k] = take.marker_index(markers_[k]);
-    }
-    std::vector<bool> excluded(nm, false);
-    for (const auto& name : options.exclude_markers) {
-        const auto it = std::find(markers_.begin(), markers_.end(), name);
-        if (it == markers_.end())
-            throw std::invalid_argument("excluded marker '" + name + "' is not a marker of the face model");
-        excluded[static_cast<std::size_t>(it - markers_.begin())] = true;
-    }
+    const std::vector<std::size_t> take_index = take_columns(take, markers_);
+    const std::vector<bool> excluded = excluded_markers(markers_, options.exclude_markers);
 
-    DeformResult result;
-    result.num_frames = nf;
-    result.num_vertices = nv;
-    result.vertices.assign(nf * nv * 3, 0.0f);
-    result.marker_names = markers_;
-    result.marker_surface.assign(nf * nm * 3, 0.0f);
-    result.faces = faces_;
-    result.rate = take.rate();
-    result.first_frame = take.first_frame();
-    result.units = take.units();
+    DeformResult result = empty_result(take, static_cast<std::size_t>(vertices_.rows()), markers_, faces_, stages);
     DeformReport& report = result.report;
-    report.stages = {"rigid"};
-    if (quadratic) report.stages.push_back("quadratic");
-    if (rbf) report.stages.push_back("rbf");
-    report.frames = nf;
-    report.flipped_triangles.assign(nf, 0);
-
-    // Per region: members, their alpha, and the vertices it moves.
-    struct Region {
-        std::vector<int> members;
-        std::vector<double> alpha;
-        std::vector<int> verts;
-        std::vector<double> beta;
-        std::unordered_map<std::uint64_t, RbfInterpolant> rbf;  // by present-members mask
-        double radius = 0.0;  // largest marker distance from the reference centroid
-    };
-    std::vector<Region> reg(nr);
-    for (std::size_t r = 0; r < nr; ++r) {
-        RegionReport rr;
-        rr.name = regions_.regions[r];
-        for (std::size_t k = 0; k < nm; ++k) {
-            const double a = marker_weights_(static_cast<Eigen::Index>(k), static_cast<Eigen::Index>(r));
-            if (a > 0.0) {
-                reg[r].members.push_back(static_cast<int>(k));
-                reg[r].alpha.push_back(a);
-                rr.markers.push_back(markers_[k]);
-            }
-        }
-        if (reg[r].members.size() > 64) throw std::invalid_argument("region '" + rr.name + "' has over 64 markers");
-        Eigen::Vector3d centre = Eigen::Vector3d::Zero();
-        for (int k : reg[r].members) centre += reference_.row(k).transpose() / static_cast<double>(reg[r].members.size());
-        for (int k : reg[r].members) reg[r].radius = std::max(reg[r].radius, (reference_.row(k).transpose() - centre).norm());
-        for (std::size_t v = 0; v < nv; ++v) {
-            const double b = vertex_weights_(static_cast<Eigen::Index>(v), static_cast<Eigen::Index>(r));
-            if (b > 0.0) {
-                reg[r].verts.push_back(static_cast<int>(v));
-                reg[r].beta.push_back(b);
-            }
-        }
-        rr.status.reserve(nf);
-        report.regions.push_back(std::move(rr));
-    }
-    std::vector<int> head_verts;
-    for (std::size_t v = 0; v < nv; ++v)
-        if (vertex_weights_(static_cast<Eigen::Index>(v), static_cast<Eigen::Index>(nr)) > 0.0)
-            head_verts.push_back(static_cast<int>(v));
-
-    // Reference normals, for counting flips.
+    std::vector<DeformRegion> reg =
+            deform_regions(regions_.regions, markers_, marker_weights_, vertex_weights_, reference_, report);
+    const std::vector<int> head_verts = head_vertices(vertex_weights_);
     std::vector<Eigen::Vector3d> ref_normals;
-    if (options.count_flipped) {
-        ref_normals.resize(static_cast<std::size_t>(faces_.rows()));
-        for (Eigen::Index t = 0; t < faces_.rows(); ++t)
-            ref_normals[static_cast<std::size_t>(t)] =
-                    (vertices_.row(faces_(t, 1)) - vertices_.row(faces_(t, 0)))
-                            .cross(vertices_.row(faces_(t, 2)) - vertices_.row(faces_(t, 0)))
-                            .transpose();
-    }
+    if (options.count_flipped) ref_normals = face_normals(vertices_, faces_);
 
-    std::vector<QuadraticDeformation> previous(nr);
-    std::vector<bool> has_previous(nr, false);
     RigidTransform head;
     ProgressTicker ticker(progress, "deform", nf);
-    RowMatrixX3d acc(static_cast<Eigen::Index>(nv), 3);
+    RowMatrixX3d acc(vertices_.rows(), 3);
     for (std::size_t f = 0; f < nf; ++f) {
         std::vector<bool> present(nm);
         for (std::size_t k = 0; k < nm; ++k) present[k] = !excluded[k] && take.at(f, take_index[k]).allFinite();
-        // The head's rigid motion (kept from the last frame when too few markers).
-        {
-            std::vector<int> use;
-            for (int k : head_) if (present[static_cast<std::size_t>(k)]) use.push_back(k);
-            if (use.size() >= 3) {
-                RowMatrixX3d src(static_cast<Eigen::Index>(use.size()), 3), dst(src.rows(), 3);
-                for (std::size_t i = 0; i < use.size(); ++i) {
-                    src.row(static_cast<Eigen::Index>(i)) = reference_.row(use[i]);
-                    dst.row(static_cast<Eigen::Index>(i)) = take.at(f, take_index[static_cast<std::size_t>(use[i])]).transpose();
-                }
-                head = horn_fit(src, dst);
-            }
-        }
+        const FrameView frame{reference_, take, take_index, f, present};
+        fit_head(head_, frame, head);
         acc.setZero();
-        for (int v : head_verts)
-            acc.row(v) += vertex_weights_(v, static_cast<Eigen::Index>(nr)) *
-                          head.apply(vertices_.row(v).transpose()).transpose();
+        add_head_motion(head_verts, vertex_weights_, vertices_, head, acc);
         for (std::size_t r = 0; r < nr; ++r) {
-            Region& R = reg[r];
-            RegionReport& rr = report.regions[r];
-            std::vector<int> use;
-            std::vector<double> w;
-            std::uint64_t mask = 0;
-            for (std::size_t i = 0; i < R.members.size(); ++i)
-                if (present[static_cast<std::size_t>(R.members[i])]) {
-                    use.push_back(R.members[i]);
-                    w.push_back(R.alpha[i]);
-                    mask |= std::uint64_t{1} << i;
-                }
-            QuadraticDeformation def;
-            std::optional<Eigen::MatrixX3d> coef;
-            const RbfInterpolant* interp = nullptr;
-            double rms = 0.0;
-            if (use.size() < 3) {
-                def = as_deformation(head);
-                rr.status.push_back("FALLBACK");
-                rr.iterations.push_back(0);
-                rr.final_cost.push_back(0.0);
-                ++rr.fallback_frames;
-                has_previous[r] = false;
-            } else {
-                RowMatrixX3d src(static_cast<Eigen::Index>(use.size()), 3), dst(src.rows(), 3);
-                for (std::size_t i = 0; i < use.size(); ++i) {
-                    src.row(static_cast<Eigen::Index>(i)) = reference_.row(use[i]);
-                    dst.row(static_cast<Eigen::Index>(i)) = take.at(f, take_index[static_cast<std::size_t>(use[i])]).transpose();
-                }
-                const Eigen::VectorXd wv = Eigen::Map<const Eigen::VectorXd>(w.data(), static_cast<Eigen::Index>(w.size()));
-                const int n = static_cast<int>(use.size());
-                if (quadratic && n >= options.min_markers_affine) {
-                    QuadraticFitOptions qo = options.quadratic;
-                    qo.fit_quadratic = qo.fit_quadratic && n >= options.min_markers_quadratic;
-                    QuadraticDeformation* warm = options.warm_start && has_previous[r] ? &previous[r] : nullptr;
-                    if (warm && !qo.fit_quadratic) warm->quadratic.setZero();
-                    const QuadraticFitResult fit = fit_quadratic(src, dst, wv, warm, qo);
-                    def = fit.deformation;
-                    rr.status.push_back(fit.summary.status);
-                    rr.iterations.push_back(fit.summary.iterations);
-                    rr.final_cost.push_back(fit.summary.final_cost);
-                    if (fit.summary.status != "CONVERGENCE") ++rr.not_converged;
-                    previous[r] = def;
-                    has_previous[r] = true;
-                } else {
-                    def = as_deformation(horn_fit(src, dst, wv));
-                    def.centroid = src.colwise().mean().transpose();
-                    rr.status.push_back("RIGID");
-                    rr.iterations.push_back(0);
-                    rr.final_cost.push_back(0.0);
-                }
-                RowMatrixX3d resid(src.rows(), 3);
-                for (Eigen::Index i = 0; i < src.rows(); ++i)
-                    resid.row(i) = (def.rigid.rotation.transpose() *
-                                    (dst.row(i).transpose() - def.apply(src.row(i).transpose())))
-                                           .transpose();
-                rms = std::sqrt(resid.squaredNorm() / static_cast<double>(src.rows()));
-                if (rbf) {
-                    auto it = R.rbf.find(mask);
-                    if (it == R.rbf.end()) {
-                        const double smoothing = options.rbf_smoothing * R.radius;
-                        std::optional<RbfInterpolant> made;
-                        if (options.rbf_affine && src.rows() >= 4) {
-                            try {
-                                made.emplace(src, true, smoothing);
-                            } catch (const std::invalid_argument&) {
-                            }
-                        }
-                        if (!made) made.emplace(src, false, smoothing);
-                        it = R.rbf.emplace(mask, std::move(*made)).first;
-                    }
-                    interp = &it->second;
-                    coef = interp->solve(resid);
-                }
-            }
-            rr.rms_residual.push_back(rms);
-            // The region's map at its vertices.
-            RowMatrixX3d pts(static_cast<Eigen::Index>(R.verts.size()), 3);
-            for (std::size_t i = 0; i < R.verts.size(); ++i) pts.row(static_cast<Eigen::Index>(i)) = vertices_.row(R.verts[i]);
-            // The non-rigid part at u clamped to the region's extent.
-            const double limit = options.extrapolation_radius > 0.0 ? options.extrapolation_radius * R.radius : kInf;
-            RowMatrixX3d clamped(pts.rows(), 3);
-            for (Eigen::Index i = 0; i < pts.rows(); ++i) {
-                const Eigen::Vector3d u = pts.row(i).transpose() - def.centroid;
-                const double n = u.norm();
-                clamped.row(i) = (def.centroid + (n > limit ? u * (limit / n) : u)).transpose();
-            }
-            RowMatrixX3d extra;
-            if (coef) extra = interp->evaluate(clamped, *coef);
-            for (std::size_t i = 0; i < R.verts.size(); ++i) {
-                const auto ii = static_cast<Eigen::Index>(i);
-                const Eigen::Vector3d q = pts.row(ii).transpose(), qc = clamped.row(ii).transpose();
-                // R (q + D(q_c) + rbf(q_c)) + t, with D the linear + quadratic displacement.
-                Eigen::Vector3d local = q + (def.rigid.rotation.transpose() * (def.apply(qc) - def.rigid.translation) - qc);
-                if (coef) local += extra.row(ii).transpose();
-                acc.row(R.verts[i]) += R.beta[i] * def.rigid.apply(local).transpose();
-            }
+            const RegionFit fit = solve_region(reg[r], frame, head, options, stages, report.regions[r]);
+            blend_region(reg[r], fit, vertices_, options.extrapolation_radius, acc);
         }
-        float* out = &result.vertices[f * nv * 3];
-        for (std::size_t v = 0; v < nv; ++v)
-            for (int c = 0; c < 3; ++c) out[v * 3 + static_cast<std::size_t>(c)] = static_cast<float>(acc(static_cast<Eigen::Index>(v), c));
-        for (std::size_t k = 0; k < nm; ++k) {
-            const Eigen::Vector3d s = detail::on_triangle(acc, faces_, bound_[k].triangle, bound_[k].barycentric);
-            for (int c = 0; c < 3; ++c) result.marker_surface[(f * nm + k) * 3 + static_cast<std::size_t>(c)] = static_cast<float>(s(c));
-        }
+        write_frame(acc, faces_, bound_, f, result);
         if (options.count_flipped) {
-            int flipped = 0;
-            for (Eigen::Index t = 0; t < faces_.rows(); ++t) {
-                const Eigen::Vector3d n = (acc.row(faces_(t, 1)) - acc.row(faces_(t, 0)))
-                                                  .cross(acc.row(faces_(t, 2)) - acc.row(faces_(t, 0)))
-                                                  .transpose();
-                if (n.dot(ref_normals[static_cast<std::size_t>(t)]) < 0.0) ++flipped;
-            }
+            const int flipped = count_flipped(acc, faces_, ref_normals);
             report.flipped_triangles[f] = flipped;
             if (flipped) ++report.frames_with_flips;
         }
         ticker.tick(f);
     }
-    for (auto& rr : report.regions) {
-        double sum = 0.0;
-        for (std::size_t f = 0; f < nf; ++f) {
-            sum += rr.rms_residual[f];
-            if (rr.rms_residual[f] > rr.max_rms_residual || rr.worst_frame < 0) {
-                rr.max_rms_residual = rr.rms_residual[f];
-                rr.worst_frame = static_cast<long>(f);
-            }
-            rr.max_final_cost = std::max(rr.max_final_cost, rr.final_cost[f]);
-            rr.max_iterations = std::max(rr.max_iterations, rr.iterations[f]);
-        }
-        rr.mean_rms_residual = nf ? sum / static_cast<double>(nf) : 0.0;
-    }
+    summarize_regions(report.regions, nf);
     report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     return result;
 }
