@@ -16,9 +16,28 @@
 #include <stdexcept>
 #include <unordered_map>
 
+#include "detail/enum_names.h"
 #include "detail/face_registration.h"
 
 namespace facecap_pcl {
+namespace {
+
+constexpr detail::EnumName<DeformStage> kDeformStageNames[] = {
+        {DeformStage::kRigid, "rigid"}, {DeformStage::kQuadratic, "quadratic"}, {DeformStage::kRbf, "rbf"}};
+
+}  // namespace
+
+const std::vector<std::string>& deform_stage_names() {
+    static const std::vector<std::string> names = detail::enum_names(kDeformStageNames);
+    return names;
+}
+
+DeformStage parse_deform_stage(const std::string& name) {
+    return detail::parse_enum(kDeformStageNames, name, "deformation stage");
+}
+
+std::string to_string(DeformStage stage) { return detail::enum_name(kDeformStageNames, stage); }
+
 namespace {
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
@@ -128,10 +147,9 @@ struct Stages {
 Stages parse_stages(const std::vector<std::string>& names) {
     Stages stages;
     for (const auto& s : names) {
-        if (s == "quadratic") stages.quadratic = true;
-        else if (s == "rbf") stages.rbf = true;
-        else if (s != "rigid")
-            throw std::invalid_argument("unknown deformation stage '" + s + "' (rigid, quadratic, rbf)");
+        const DeformStage stage = parse_deform_stage(s);
+        stages.quadratic |= stage == DeformStage::kQuadratic;
+        stages.rbf |= stage == DeformStage::kRbf;
     }
     return stages;
 }
@@ -163,9 +181,9 @@ DeformResult empty_result(const Take& take, std::size_t nv, const std::vector<st
     result.first_frame = take.first_frame();
     result.units = take.units();
     DeformReport& report = result.report;
-    report.stages = {"rigid"};
-    if (stages.quadratic) report.stages.push_back("quadratic");
-    if (stages.rbf) report.stages.push_back("rbf");
+    report.stages = {to_string(DeformStage::kRigid)};
+    if (stages.quadratic) report.stages.push_back(to_string(DeformStage::kQuadratic));
+    if (stages.rbf) report.stages.push_back(to_string(DeformStage::kRbf));
     report.frames = nf;
     report.flipped_triangles.assign(nf, 0);
     return result;

@@ -60,14 +60,30 @@ void bind_face_model(py::module_& m) {
             .def_readwrite("fade_start", &FaceModelOptions::fade_start)
             .def_readwrite("fade_end", &FaceModelOptions::fade_end);
 
+    bind_named_enum(m, "DeformStage", "DEFORM_STAGES", deform_stage_names(), &parse_deform_stage,
+                    "The deformation stages; DeformOptions.stages takes members or their names.");
+    // Each of `stages`, a DeformStage or its name, as its name.
+    const auto stage_names = [](const py::iterable& stages) {
+        std::vector<std::string> names;
+        for (const py::handle s : stages) {
+            names.push_back(enum_value_name<DeformStage>(py::reinterpret_borrow<py::object>(s)));
+            parse_deform_stage(names.back());
+        }
+        return names;
+    };
     py::class_<DeformOptions> dopt(m, "DeformOptions");
-    dopt.def(py::init([](const py::object& stages, const py::kwargs& kwargs) {
+    dopt.def(py::init([stage_names](const py::object& stages, const py::kwargs& kwargs) {
                  DeformOptions o;
-                 if (!stages.is_none()) o.stages = stages.cast<std::vector<std::string>>();
+                 if (!stages.is_none()) o.stages = stage_names(stages);
                  return with_kwargs(o, kwargs);
              }),
-             py::arg("stages") = py::none(), "DeformOptions(stages=('rigid', 'quadratic', 'rbf'), **fields)");
-    dopt.def_readwrite("stages", &DeformOptions::stages)
+             py::arg("stages") = py::none(),
+             "DeformOptions(stages=('rigid', 'quadratic', 'rbf'), **fields); stages: DeformStage members or their "
+             "names (DEFORM_STAGES).");
+    dopt.def_property(
+                "stages", [](const DeformOptions& o) { return o.stages; },
+                [stage_names](DeformOptions& o, const py::iterable& stages) { o.stages = stage_names(stages); },
+                "DeformStage members or their names, applied in DEFORM_STAGES' order ('rigid' always is).")
             .def_readwrite("quadratic", &DeformOptions::quadratic)
             .def_readwrite("warm_start", &DeformOptions::warm_start)
             .def_readwrite("exclude_markers", &DeformOptions::exclude_markers)

@@ -69,9 +69,11 @@ from ._core import (  # noqa: F401
     label,
 )
 from ._core import (  # noqa: F401
+    DEFORM_STAGES,
     DeformOptions,
     DeformReport,
     DeformResult,
+    DeformStage,
     FaceModelOptions,
     RegionMap,
     RegionReport,
@@ -169,9 +171,11 @@ __all__ = [
     "write",
     "write_text_atomic",
     "take_stats",
+    "DEFORM_STAGES",
     "DeformOptions",
     "DeformReport",
     "DeformResult",
+    "DeformStage",
     "FaceModelOptions",
     "RegionMap",
     "RegionReport",

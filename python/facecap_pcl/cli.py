@@ -239,7 +239,7 @@ def cmd_clean(args) -> int:
     return 0
 
 
-def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, stages=("rigid", "quadratic", "rbf"),
+def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, stages=_core.DEFORM_STAGES,
                  obj: bool = False, progress: bool = True, quiet: bool = False) -> dict:
     """Drive `mesh` with `take` and write into `folder`: animation.glb,
     animation.pc2, previews.png (mesh beside the markers), the registered
@@ -617,8 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      "else an automatic segmentation, saved as regions.json)")
     p.add_argument("--landmarks", help="correspondence JSON: markers to mesh vertices or landmark names "
                                        "(default: AnimFace to the shipped ICT mesh)")
-    p.add_argument("--stages", nargs="+", choices=["rigid", "quadratic", "rbf"],
-                   default=["rigid", "quadratic", "rbf"])
+    p.add_argument("--stages", nargs="+", choices=_core.DEFORM_STAGES, default=list(_core.DEFORM_STAGES))
     p.add_argument("--clean", action="store_true", help="clean the take first (label, fill, denoise)")
     p.add_argument("--obj", action="store_true", help="also write one OBJ per frame (obj/)")
     p.add_argument("-o", "--output", required=True, help="output folder (new)")

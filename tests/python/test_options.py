@@ -70,3 +70,21 @@ def test_the_cli_offers_the_kernels_the_library_has():
     sub = next(a for a in cli.build_parser()._actions if a.choices and "clean" in a.choices)
     kernel = next(a for a in sub.choices["clean"]._actions if a.dest == "kernel")
     assert tuple(kernel.choices) == fc.DENOISE_KERNELS
+
+
+def test_the_deformation_stages_take_members_or_names():
+    assert fc.DEFORM_STAGES == ("rigid", "quadratic", "rbf")
+    o = fc.DeformOptions(stages=[fc.DeformStage.RIGID, "rbf"])
+    assert o.stages == ["rigid", "rbf"]
+    o.stages = (fc.DeformStage.QUADRATIC,)
+    assert o.stages == ["quadratic"]
+    with pytest.raises(ValueError, match="'warp' \\(expected rigid, quadratic or rbf\\)"):
+        fc.DeformOptions(stages=["rigid", "warp"])
+    with pytest.raises(TypeError):
+        o.stages = [1]
+    assert o.stages == ["quadratic"]
+    from facecap_pcl import cli
+
+    sub = next(a for a in cli.build_parser()._actions if a.choices and "animate" in a.choices)
+    stages = next(a for a in sub.choices["animate"]._actions if a.dest == "stages")
+    assert tuple(stages.choices) == fc.DEFORM_STAGES and tuple(stages.default) == fc.DEFORM_STAGES

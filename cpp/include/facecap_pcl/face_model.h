@@ -76,6 +76,20 @@ struct FaceModelOptions {
     double fade_end = 4.0;
 };
 
+/// The deformation stages, applied in this order; DeformOptions::stages
+/// names them.
+enum class DeformStage {
+    kRigid,      ///< "rigid": Horn's fit per region (always applied)
+    kQuadratic,  ///< "quadratic": the Ceres quadratic fit of what the rigid leaves
+    kRbf,        ///< "rbf": the radial-basis residual at the markers
+};
+
+/// The names DeformOptions::stages accepts, in DeformStage's order.
+const std::vector<std::string>& deform_stage_names();
+/// The stage named `name`. \throws std::invalid_argument naming them all.
+DeformStage parse_deform_stage(const std::string& name);
+std::string to_string(DeformStage stage);
+
 struct DeformOptions {
     /// Any of "rigid", "quadratic", "rbf", applied in that order; "rigid" is
     /// always there.
