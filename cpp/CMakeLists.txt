@@ -10,6 +10,8 @@ add_library(facecap_pcl STATIC
   src/fill_models.cpp
   src/denoising.cpp
   src/labeling.cpp
+  src/labeling_rounds.cpp
+  src/labeling_swaps.cpp
   src/pipeline.cpp
   src/deformation.cpp
   src/face_model.cpp
