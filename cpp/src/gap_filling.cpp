@@ -15,6 +15,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/carried_offset.h"
 #include "detail/enum_names.h"
 #include "detail/fill_models.h"
 #include "detail/gaps.h"
@@ -154,26 +155,14 @@ bool cross_validated_weights(const std::array<SideMoments, 2>& sides, const std:
 
 struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
-    Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
-    bool has0 = false, has1 = false;
     long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
+    // The local deformation d at the ends where it could be measured.
+    detail::CarriedOffset carry;
     Mix weight = only(kNeutral);  // by Estimator
     // "local": the calibration the weights come from (cross_validated_weights;
     // NaN for the other methods).
     ErrorMoments moments = ErrorMoments::Constant(std::numeric_limits<double>::quiet_NaN());
     double trust = 0.0;
-
-    // The local deformation d interpolated across the gap from its ends
-    // (constant from the one end an edge gap has; zero with neither).
-    Eigen::Vector3d offset(std::size_t f) const {
-        if (has0 && has1) {
-            const double t = static_cast<double>(f - first + 1) / static_cast<double>(end - first + 1);
-            return (1.0 - t) * d0 + t * d1;
-        }
-        if (has0) return d0;
-        if (has1) return d1;
-        return Eigen::Vector3d::Zero();
-    }
 };
 
 std::size_t gap_limit(const Take& take, const GapFillOptions& o) {
@@ -830,10 +819,12 @@ BlendGap GapCalibration::calibrate(const Gap& g, int i) const {
     }
     if (blend_) {
         const Ends ends{b.e0, b.e1};
-        b.has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window_), i, ends,
-                                               b.weight, &cache, &b.d0);
-        b.has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window_), i, ends,
-                                               b.weight, &cache, &b.d1);
+        const bool has0 = b.e0 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e0), -1, i, window_), i,
+                                                       ends, b.weight, &cache, &b.carry.d0);
+        const bool has1 = b.e1 >= 0 && end_deformation(run_from(static_cast<std::size_t>(b.e1), +1, i, window_), i,
+                                                       ends, b.weight, &cache, &b.carry.d1);
+        b.carry.f0 = has0 ? b.e0 : -1;
+        b.carry.f1 = has1 ? b.e1 : -1;
     }
     return b;
 }
@@ -919,7 +910,7 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
             Eigen::Vector3d p;
             const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
             if (!est.estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
-            if (gap) p += gap->offset(f);
+            if (gap) p += gap->carry.at(f);
             for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
             out.at(f, cols[i]) = p;
             out.flags()[f * nm + cols[i]] = kFilled;

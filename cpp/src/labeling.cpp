@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <utility>
 
+#include "detail/carried_offset.h"
 #include "detail/frame_memo.h"
 #include "detail/kdtree.h"
 #include "detail/labeling_rounds.h"
@@ -156,22 +157,7 @@ private:
     std::vector<std::vector<int>> ring2_;
 };
 
-// The expected offset of a marker over a span from its labeled samples just
-// before and after (the gap-filling blend, §4.3): d0 at frame f0 and d1 at
-// f1 (-1: none).
-struct CarriedOffset {
-    Eigen::Vector3d d0 = Eigen::Vector3d::Zero(), d1 = Eigen::Vector3d::Zero();
-    long f0 = -1, f1 = -1;
-    Eigen::Vector3d at(std::size_t g) const {
-        if (f0 >= 0 && f1 >= 0) {
-            const double t = static_cast<double>(static_cast<long>(g) - f0) / static_cast<double>(f1 - f0);
-            return (1.0 - t) * d0 + t * d1;
-        }
-        if (f0 >= 0) return d0;
-        if (f1 >= 0) return d1;
-        return Eigen::Vector3d::Zero();
-    }
-};
+using detail::CarriedOffset;
 
 // A marker's local deformation d = p - p^ carried across a gap from its
 // labeled samples next to it, at most `horizon` frames away
