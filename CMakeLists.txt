@@ -16,6 +16,7 @@ endif()
 option(FACECAP_BUILD_PYTHON "Build the pybind11 module facecap_pcl._core" ${SKBUILD})
 option(FACECAP_BUILD_TESTS "Build the GoogleTest suite (run by ctest)" OFF)
 option(FACECAP_WARNINGS_AS_ERRORS "Treat compiler warnings as errors" OFF)
+option(FACECAP_COUNT_FITS "Profiling only: count the rotation fits (tools/perf/clean_stages reports them)" OFF)
 set(FACECAP_SANITIZE "" CACHE STRING
   "Sanitizers for every target, e.g. address,undefined (a separate build folder; see tools/run_tests.sh)")
 if(FACECAP_SANITIZE)

@@ -43,7 +43,7 @@ target_link_libraries(facecap_pcl PUBLIC Eigen3::Eigen ${PCL_LIBRARIES} PRIVATE 
 target_compile_features(facecap_pcl PUBLIC cxx_std_17)
 # Threads come from our own OpenMP loops over gaps, frames and markers; Eigen's
 # nested parallel products would only spin on the same cores.
-target_compile_definitions(facecap_pcl PRIVATE EIGEN_DONT_PARALLELIZE)
+target_compile_definitions(facecap_pcl PRIVATE EIGEN_DONT_PARALLELIZE $<$<BOOL:${FACECAP_COUNT_FITS}>:FACECAP_COUNT_FITS>)
 target_compile_options(facecap_pcl PRIVATE -Wall -Wextra -Wpedantic
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)
 # FLANN opens an OpenMP parallel region for every query; its k-d tree is

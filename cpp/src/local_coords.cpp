@@ -13,8 +13,30 @@
 #include "detail/enum_names.h"
 #include "detail/rotations.h"
 
+#ifdef FACECAP_COUNT_FITS
+#include <omp.h>
+
+// A profiling build (-DFACECAP_COUNT_FITS=ON) counts the rotation fits, per
+// thread in a cache line of its own; tools/perf/clean_stages reports them.
+extern "C" {
+unsigned long long facecap_fits_of_thread[64 * 8];
+unsigned long long facecap_fit_count() {
+    unsigned long long sum = 0;
+    for (int t = 0; t < 64; ++t) sum += facecap_fits_of_thread[8 * t];
+    return sum;
+}
+}
+#endif
+
 namespace facecap_pcl {
 namespace {
+
+// Counts `n` rotation fits in a profiling build; nothing otherwise.
+[[gnu::always_inline]] inline void count_rotation_fits([[maybe_unused]] unsigned n) {
+#ifdef FACECAP_COUNT_FITS
+    facecap_fits_of_thread[8 * (omp_get_thread_num() & 63)] += n;
+#endif
+}
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
@@ -254,6 +276,7 @@ template <class T>
 // The rotation that best maps reference offsets onto current ones, from
 // their cross-covariance h (see kabsch_general), from `bound` when given.
 bool kabsch(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double bound = 0.0) {
+    count_rotation_fits(1);
     double hl[9], rl[9];
     for (int k = 0; k < 9; ++k) hl[k] = h(k / 3, k % 3);
     if (!qcp_fast<double>(hl, bound, rl)) return kabsch_general(h, rotation, bound);
@@ -286,6 +309,9 @@ struct FitSums {
 // kabsch's: QCP's common case in the lanes, kabsch_general lane by lane
 // elsewhere; lanes whose fit fails leave `valid`.
 [[gnu::always_inline]] inline void fit4(const V4 (&h)[9], V4 bound, V4 (&r)[9], M4& valid) {
+#ifdef FACECAP_COUNT_FITS
+    for (int l = 0; l < 4; ++l) count_rotation_fits(valid[l] != 0);
+#endif
     const M4 fast = qcp_fast<V4>(h, bound, r);
     for (int l = 0; l < 4; ++l) {
         if (!valid[l] || fast[l]) continue;

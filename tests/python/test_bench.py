@@ -115,14 +115,28 @@ def test_presets_on_the_real_takes_trade_accuracy_for_time(data_dir):
     assert "| Jaw | fast preset |" in bench.presets_table(rows)
 
 
-def test_the_fit_counting_patch_still_applies():
-    """tools/perf/count_fits.patch (the fit counts of docs/performance.md)
-    must apply to the sources as they are, or its numbers could not be made
-    again."""
+def test_the_fit_counting_build_counts_and_the_default_one_does_not(tmp_path):
+    """-DFACECAP_COUNT_FITS=ON (the fit counts of docs/performance.md) must
+    still build, and give the library the counter that
+    tools/perf/clean_stages reads; without it the library has none."""
+    import shutil
     import subprocess
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
-    r = subprocess.run(["git", "apply", "--check", "tools/perf/count_fits.patch"], cwd=root,
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    cxx = shutil.which("g++")
+    assert cxx, "g++ (build-essential) builds the library; it must be on PATH"
+    symbols = {}
+    for counting in (True, False):
+        obj = tmp_path / f"local_coords_{counting}.o"
+        cmd = [cxx, "-std=c++17", "-O0", "-fopenmp", "-Wall", "-Wextra", "-Werror", "-Wno-psabi", "-c",
+               "-I", str(root / "cpp" / "include"), "-I", str(root / "cpp" / "src"), "-isystem", "/usr/include/eigen3",
+               str(root / "cpp" / "src" / "local_coords.cpp"), "-o", str(obj)]
+        if counting:
+            cmd.insert(1, "-DFACECAP_COUNT_FITS")
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr[-3000:]
+        symbols[counting] = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+    assert " T facecap_fit_count" in symbols[True]
+    assert "facecap_fit_count" not in symbols[False]
+

@@ -6,7 +6,7 @@
 // the marker mesh of TRUTH (as tools/bench.py does), and prints each stage's
 // wall and CPU seconds, the RMS error against TRUTH and the samples left
 // missing; and each stage's rotation fits, in a library built with
-// tools/perf/count_fits.patch applied. OUT.bin, when given, receives the
+// -DFACECAP_COUNT_FITS=ON. OUT.bin, when given, receives the
 // cleaned positions (frames x markers x 3 doubles), to compare two builds
 // byte for byte. The takes come
 // from tools/make_long_take.py (with and without --clean). Timings belong to
@@ -21,7 +21,7 @@
 #include <exception>
 #include <string>
 
-// Defined only by a library with tools/perf/count_fits.patch applied.
+// Defined only by a library built with -DFACECAP_COUNT_FITS=ON.
 extern "C" unsigned long long facecap_fit_count() __attribute__((weak));
 
 namespace {

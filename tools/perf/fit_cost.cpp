@@ -6,7 +6,7 @@
 // STRIDE-th frame (default 7) of TAKE, then times the fits of all of them,
 // batched four at a time as the stages run them (detail::fit_rotations) and
 // one by one (fit_rotation), best of five passes. With the fit count of a
-// clean (tools/perf/count_fits.patch), this gives the floor that the
+// clean (a library built with -DFACECAP_COUNT_FITS=ON), this gives the floor that the
 // rotation fits set under its time (docs/performance.md).
 #include <facecap_pcl/facecap_pcl.h>
 
