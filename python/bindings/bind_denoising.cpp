@@ -85,8 +85,9 @@ void bind_denoising(py::module_& m) {
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "Spike", {"marker", "frame", "size", "refilled"});
             });
-    py::class_<DenoiseReport>(m, "DenoiseReport")
-            .def_readonly("kernel", &DenoiseReport::kernel)
+    py::class_<DenoiseReport> denoise_report(m, "DenoiseReport");
+    def_serialization(denoise_report);
+    denoise_report.def_readonly("kernel", &DenoiseReport::kernel)
             .def_readonly("half_width_frames", &DenoiseReport::half_width_frames)
             .def_readonly("iterations", &DenoiseReport::iterations, "Rounds actually used.")
             .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz, "The cutoff used (butterworth kernels), Hz.")

@@ -97,8 +97,9 @@ void bind_face_model(py::module_& m) {
                 return repr_fields(self, "DeformOptions", {"stages", "warm_start", "exclude_markers"});
             });
 
-    py::class_<RegionReport>(m, "RegionReport", "One region's solver record over the take.")
-            .def_readonly("name", &RegionReport::name)
+    py::class_<RegionReport> region_report(m, "RegionReport", "One region's solver record over the take.");
+    def_serialization(region_report);
+    region_report.def_readonly("name", &RegionReport::name)
             .def_readonly("markers", &RegionReport::markers)
             .def_readonly("status", &RegionReport::status)
             .def_readonly("iterations", &RegionReport::iterations)
@@ -115,8 +116,9 @@ void bind_face_model(py::module_& m) {
                 return repr_fields(self, "RegionReport",
                                    {"name", "not_converged", "max_iterations", "max_rms_residual", "worst_frame"});
             });
-    py::class_<DeformReport>(m, "DeformReport")
-            .def_readonly("stages", &DeformReport::stages)
+    py::class_<DeformReport> deform_report(m, "DeformReport");
+    def_serialization(deform_report);
+    deform_report.def_readonly("stages", &DeformReport::stages)
             .def_readonly("regions", &DeformReport::regions)
             .def_readonly("flipped_triangles", &DeformReport::flipped_triangles)
             .def_readonly("frames_with_flips", &DeformReport::frames_with_flips)

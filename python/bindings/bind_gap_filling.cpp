@@ -51,8 +51,9 @@ void bind_gap_filling(py::module_& m) {
                 return repr_fields(self, "UnfilledGap", {"marker", "first", "length", "reason"});
             });
 
-    py::class_<GapFillReport>(m, "GapFillReport")
-            .def_readonly("method", &GapFillReport::method)
+    py::class_<GapFillReport> gap_fill_report(m, "GapFillReport");
+    def_serialization(gap_fill_report);
+    gap_fill_report.def_readonly("method", &GapFillReport::method)
             .def_readonly("filled", &GapFillReport::filled)
             .def_readonly("still_missing", &GapFillReport::still_missing)
             .def_readonly("unfilled", &GapFillReport::unfilled)

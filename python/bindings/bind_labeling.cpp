@@ -74,8 +74,9 @@ void bind_labeling(py::module_& m) {
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "SwapFix", {"marker_a", "marker_b", "first", "last"});
             });
-    py::class_<LabelReport>(m, "LabelReport")
-            .def_readonly("threshold", &LabelReport::threshold)
+    py::class_<LabelReport> label_report(m, "LabelReport");
+    def_serialization(label_report);
+    label_report.def_readonly("threshold", &LabelReport::threshold)
             .def_readonly("labeled_samples", &LabelReport::labeled_samples)
             .def_readonly("rounds", &LabelReport::rounds)
             .def_readonly("assignments", &LabelReport::assignments)
@@ -141,8 +142,9 @@ LabelResult
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "CleanOptions", {"label", "fill", "denoise"});
             });
-    py::class_<CleanReport>(m, "CleanReport")
-            .def_readonly("labeled", &CleanReport::labeled)
+    py::class_<CleanReport> clean_report(m, "CleanReport");
+    def_serialization(clean_report);
+    clean_report.def_readonly("labeled", &CleanReport::labeled)
             .def_readonly("filled", &CleanReport::filled)
             .def_readonly("denoised", &CleanReport::denoised)
             .def_readonly("left_out", &CleanReport::left_out,

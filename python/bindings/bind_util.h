@@ -82,6 +82,22 @@ void def_named_option(py::class_<Options>& cls, const char* name, std::string Op
             doc);
 }
 
+/// The report's to_dict() (plain data, NaN as None) and to_json(**kwargs),
+/// both from facecap_pcl.report, so that every report serializes the same way.
+template <typename T>
+void def_serialization(py::class_<T>& cls) {
+    cls.def(
+               "to_dict",
+               [](const py::object& self) { return py::module_::import("facecap_pcl.report").attr("to_dict")(self); },
+               "The report as plain data (dicts, lists, numbers, strings; NaN as None).")
+            .def(
+                    "to_json",
+                    [](const py::object& self, const py::kwargs& kwargs) {
+                        return py::module_::import("facecap_pcl.report").attr("to_json")(self, **kwargs);
+                    },
+                    "The report as JSON text (keywords go to json.dumps; indent=2 by default).");
+}
+
 /// A __repr__ listing the given fields: "Name(a=1, b='x')".
 inline std::string repr_fields(const py::object& obj, const char* name,
                                std::initializer_list<const char*> fields) {

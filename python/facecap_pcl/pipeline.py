@@ -6,7 +6,6 @@ from __future__ import annotations
 from typing import Callable, Optional
 
 from . import _core
-from .report import to_dict, to_json
 
 
 def clean(
@@ -49,14 +48,3 @@ def clean(
             raise ValueError("pass mesh or neutral, not both: the mesh already holds a reference pose")
         mesh = _core.MarkerMesh.from_pose(_core.neutral_pose(neutral, take, options.mesh_options), options.mesh_options)
     return _core._clean(take, mesh, options, progress)
-
-
-# Every report type serializes the same way.
-for _cls in (
-    _core.CleanReport,
-    _core.LabelReport,
-    _core.GapFillReport,
-    _core.DenoiseReport,
-):
-    _cls.to_dict = to_dict
-    _cls.to_json = to_json

@@ -88,3 +88,21 @@ def test_the_deformation_stages_take_members_or_names():
     sub = next(a for a in cli.build_parser()._actions if a.choices and "animate" in a.choices)
     stages = next(a for a in sub.choices["animate"]._actions if a.dest == "stages")
     assert tuple(stages.choices) == fc.DEFORM_STAGES and tuple(stages.default) == fc.DEFORM_STAGES
+
+
+def test_every_report_serializes_the_same_way(nose):
+    import json
+
+    take = nose.copy()
+    take.positions[40:60, 3] = np.nan
+    r = fc.clean(take)
+    reports = [r.report, r.report.label, r.report.fill, r.report.denoise]
+    for rep in reports:
+        d = rep.to_dict()
+        assert isinstance(d, dict) and d == json.loads(rep.to_json())
+    assert r.report.fill.to_dict()["filled"] == r.report.fill.filled == 20
+    assert json.loads(r.report.to_json(indent=None))["fill"]["method"] == "local"
+    deform = fc.FaceModel(fc.sample_mesh_path(), nose).deform(nose[:5]).report
+    d = json.loads(deform.to_json())
+    assert d["frames"] == 5 and d["stages"] == list(fc.DEFORM_STAGES)
+    assert [g["name"] for g in d["regions"]] == [g.name for g in deform.regions] and len(d["regions"]) > 1
