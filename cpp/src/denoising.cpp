@@ -828,496 +828,620 @@ std::vector<double> smooth_series(const std::vector<double>& x, DenoiseKernel ke
 
 namespace {
 
-// The whole of denoise, in place: `take` is read as the captured data until
-// the last loop, which writes the result into it (the spikes are kept in a
-// mask until then). Working memory: two position arrays in mesh order (the
-// current positions and the estimates, which each round overwrites with the
-// next positions), the head's rotation per frame and byte masks; d is
-// computed from them per marker, where it is smoothed or judged.
-DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
-                               const ProgressFn& progress, bool check) {
-    const DenoiseKernel kernel = parse_denoise_kernel(o.kernel);
-    if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
-    if (!(o.max_correction >= 0.0))
-        throw std::invalid_argument("max_correction must be >= 0 (0: from the noise level; inf: no bound)");
-    if (!(o.max_correction_noise_ratio > 0.0)) throw std::invalid_argument("max_correction_noise_ratio must be > 0");
-    if (check) check_coordinates(take, "denoise");
-    DenoiseReport rep;
-    rep.kernel = to_string(kernel);
-    const std::size_t nf = take.num_frames(), nm = take.num_markers();
-    rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
-    const int k = rep.half_width_frames;
-    rep.cutoff_hz = o.cutoff_hz > 0.0 ? o.cutoff_hz : 0.443 * take.rate() / (2.0 * k + 1.0);
-    const bool butter = kernel == DenoiseKernel::kButterworth || kernel == DenoiseKernel::kButterworthGlobal;
-    if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
-    if (nf == 0 || (k == 0 && !butter)) return rep;
-    // Bad filter settings throw here, before any parallel region.
-    if (butter) check_butterworth(take.rate(), rep.cutoff_hz, o.butterworth_order);
-    std::vector<Biquad> sos =
-            butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order) : std::vector<Biquad>{};
+// The temporal filter of d: the kernel and its settings, and for the
+// butterworth kernels the filter's sections (replaced where the cutoff is
+// chosen from the noise).
+struct TemporalFilter {
+    DenoiseKernel kernel = DenoiseKernel::kButterworth;
+    bool butter = false;
+    int k = 0, savgol_order = 0;
+    std::size_t nf = 0;
+    std::vector<Biquad> sos;
+
     // x[0, nf) smoothed in place; work: scratch.
-    auto smooth = [&](double* x, std::vector<double>& work) {
+    void smooth(double* x, std::vector<double>& work) const {
         if (butter) {
             double* const series[1] = {x};
-            return filtfilt_runs<1>(sos, series, nf, series, work);
+            filtfilt_runs<1>(sos, series, nf, series, work);
+            return;
         }
         work.assign(x, x + nf);
-        const std::vector<double> y = smooth_series(work, kernel, k, o.savgol_order);
+        const std::vector<double> y = smooth_series(work, kernel, k, savgol_order);
         std::copy(y.begin(), y.end(), x);
-    };
-    if (kernel == DenoiseKernel::kButterworthGlobal) {
-        std::vector<double> series(nf), work;
-        for (std::size_t m = 0; m < nm; ++m) {
-            std::vector<std::uint8_t> here(nf);
-            for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m);
-            for (int c = 0; c < 3; ++c) {
-                for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
-                smooth(series.data(), work);
-                for (std::size_t f = 0; f < nf; ++f)
-                    if (here[f]) take.at(f, m)(c) = series[f];
-            }
-            for (std::size_t f = 0; f < nf; ++f)
-                if (here[f]) take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
-        }
-        return rep;
     }
-    if (o.iterations < 1) throw std::invalid_argument("iterations must be at least 1");
-    std::optional<MarkerMesh> own;
-    if (!mesh_in) own = MarkerMesh::from_take(take);
-    const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
-    const std::vector<int> cols = mesh_to_take_columns(mesh, take);
-    const std::size_t mm = cols.size();
-    const LocalPredictor pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting));
-    const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
-    // Per sample (mesh order), bits: kSpike, judged a spike (the captured
-    // value then counts as missing); kUpdated, changed by this round; kKept,
-    // changed by the last round accepted. raw(f, i): the take's sample in
-    // mesh order (it is not written until the end); cap(f, i): the captured
-    // position, or null where missing or a spike.
-    constexpr std::uint8_t kSpike = 1, kUpdated = 2, kKept = 4;
-    std::vector<std::uint8_t> state(nf * mm, 0);
-    auto raw = [&](std::size_t f, std::size_t i) -> const double* {
-        return take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
-    };
-    auto cap = [&](std::size_t f, std::size_t i) -> const double* {
-        const double* p = raw(f, i);
-        return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
-    };
-    // The spike test and the rounds work on markers in blocks of at most
-    // kMaxBlock (markers [b block, min(mm, (b + 1) block))), so that a
-    // block's samples, which are stored together (below), are read and
-    // written in one pass over the take; as many blocks for each thread,
-    // and of equal size where possible. The result does not depend on the
-    // blocks. Each thread keeps its buffers from one pass to the next.
-    constexpr std::size_t kMaxBlock = 8;
-    const std::size_t nth = static_cast<std::size_t>(threads);
-    const std::size_t blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
-    const std::size_t block = (mm + blocks - 1) / blocks;
-    // cur and est (below) hold block b's samples together, frame after
-    // frame and marker after marker: sample (f, i) of the block of markers
-    // [i0, i1) at (i0 nf + f (i1 - i0) + i - i0) 3.
-    auto block_slot = [&](std::size_t i0, std::size_t i1, std::size_t f, std::size_t i) {
-        return (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
-    };
+};
+
+// butterworth_global: each coordinate of each marker filtered over time as
+// it is, without the neighbors' estimate.
+void denoise_globally(Take& take, const TemporalFilter& filter, DenoiseReport& rep) {
+    const std::size_t nf = take.num_frames(), nm = take.num_markers();
+    std::vector<double> series(nf), work;
+    for (std::size_t m = 0; m < nm; ++m) {
+        std::vector<std::uint8_t> here(nf);
+        for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m);
+        for (int c = 0; c < 3; ++c) {
+            for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
+            filter.smooth(series.data(), work);
+            for (std::size_t f = 0; f < nf; ++f)
+                if (here[f]) take.at(f, m)(c) = series[f];
+        }
+        for (std::size_t f = 0; f < nf; ++f)
+            if (here[f]) take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
+    }
+}
+
+// Per sample (mesh order), bits: kSpike, judged a spike (the captured
+// value then counts as missing); kUpdated, changed by this round; kKept,
+// changed by the last round accepted; kSuspect and kBadRepair, left as
+// captured by the write-back (a correction beyond the bound, a spike
+// repair that does not mend it).
+constexpr std::uint8_t kSpike = 1, kUpdated = 2, kKept = 4, kSuspect = 8, kBadRepair = 16;
+constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
+
+// The block layout. The spike test and the rounds work on markers in
+// blocks of at most kMaxBlock (markers [b block, min(mm, (b + 1) block))),
+// so that a block's samples, which are stored together, are read and
+// written in one pass over the take; as many blocks for each thread, and
+// of equal size where possible. The result does not depend on the blocks.
+// The position arrays hold block b's samples together, frame after frame
+// and marker after marker: sample (f, i) of the block of markers [i0, i1)
+// at (i0 nf + f (i1 - i0) + i - i0) 3.
+constexpr std::size_t kMaxBlock = 8;
+
+struct BlockLayout {
+    std::size_t nf = 0, mm = 0, blocks = 1, block = 0;
     // slot(f, i) = block_slot(i's block, f, i) = slot_base[i] + f slot_step[i],
     // without a division per sample.
-    std::vector<std::size_t> slot_base(mm), slot_step(mm);
-    for (std::size_t i = 0; i < mm; ++i) {
-        const std::size_t i0 = i / block * block, i1 = std::min(mm, i0 + block);
-        slot_base[i] = block_slot(i0, i1, 0, i);
-        slot_step[i] = block_slot(i0, i1, 1, i) - slot_base[i];
+    std::vector<std::size_t> slot_base, slot_step;
+
+    BlockLayout(std::size_t frames, std::size_t markers, std::size_t nth) : nf(frames), mm(markers) {
+        blocks = std::max<std::size_t>(1, nth * ((mm + nth * kMaxBlock - 1) / (nth * kMaxBlock)));
+        block = (mm + blocks - 1) / blocks;
+        slot_base.resize(mm);
+        slot_step.resize(mm);
+        for (std::size_t i = 0; i < mm; ++i) {
+            const std::size_t i0 = i / block * block, i1 = std::min(mm, i0 + block);
+            slot_base[i] = block_slot(i0, i1, 0, i);
+            slot_step[i] = block_slot(i0, i1, 1, i) - slot_base[i];
+        }
     }
-    auto slot = [&](std::size_t f, std::size_t i) { return slot_base[i] + f * slot_step[i]; };
+    std::size_t block_slot(std::size_t i0, std::size_t i1, std::size_t f, std::size_t i) const {
+        return (i0 * nf + f * (i1 - i0) + (i - i0)) * 3;
+    }
+    std::size_t slot(std::size_t f, std::size_t i) const { return slot_base[i] + f * slot_step[i]; }
+    // The markers [*i0, *i1) of block blk.
+    void markers_of(std::size_t blk, std::size_t* i0, std::size_t* i1) const {
+        *i0 = std::min(mm, blk * block);
+        *i1 = std::min(mm, *i0 + block);
+    }
+};
+
+// A thread's buffers, kept from one pass over the blocks to the next.
+struct BlockBuffers {
+    std::vector<double> d, work;
+    std::vector<std::pair<double*, double>> bridge;
+};
+
+// The working memory of denoise_in_place: `take` is read as the captured
+// data until the write-back, which writes the result into it (the spikes
+// are kept in a mask until then). Two position arrays in mesh order (the
+// current positions and the estimates, which each round overwrites with
+// the next positions), the head's rotation per frame and byte masks; d is
+// computed from them per marker, where it is smoothed or judged.
+struct DenoiseState {
+    Take& take;
+    const DenoiseOptions& o;
+    const MarkerMesh& mesh;
+    TemporalFilter filter;
+    std::size_t nf, nm;
+    const std::vector<int> cols;  // mesh index -> take column
+    const std::size_t mm;
+    const LocalPredictor pred;
+    const int threads;
+    std::vector<std::uint8_t> state;  // the bits above, at f mm + i
+    const BlockLayout layout;
     // cur: the positions the neighbors' estimates are taken from in this
     // round; est: the estimates p^, then the round's next positions. Both
     // are kept as float offsets from the take's sample (NaN: none), which
     // is finite wherever they are: the offsets are local deformations of a
     // few millimetres, kept to about 1e-7 of that, and the two arrays cost
     // one position array between them instead of two.
-    // Allocated uninitialized and first written in parallel: the kernel
-    // clears a fresh page where it is first touched, and for a long take
-    // that clearing (hundreds of MB) would otherwise run on one core.
-    constexpr float kNaNf = std::numeric_limits<float>::quiet_NaN();
-    std::unique_ptr<float[]> cur(new float[nf * mm * 3]), est(new float[nf * mm * 3]);
-#pragma omp parallel for schedule(static) num_threads(threads)
-    for (std::size_t f = 0; f < nf; ++f)
-        for (std::size_t i = 0; i < mm; ++i) {
-            const bool here = finite3(raw(f, i));
-            const std::size_t at = slot(f, i);
-            for (std::size_t c = 0; c < 3; ++c) {
-                cur[at + c] = here ? 0.0f : kNaNf;
-                est[at + c] = kNaNf;
-            }
-        }
+    // Allocated uninitialized and first written in parallel (clear_positions):
+    // the kernel clears a fresh page where it is first touched, and for a
+    // long take that clearing (hundreds of MB) would otherwise run on one core.
+    std::unique_ptr<float[]> cur, est;
     // The head's rotation per frame (all present markers onto the reference).
     // d is smoothed, and spikes are judged, in the head's axes: averaging d
     // in global axes while the head turns would shrink it, and the clean
     // would depend on how the head moved.
-    std::vector<Eigen::Matrix3d> head(nf, Eigen::Matrix3d::Identity());
-#pragma omp parallel for schedule(static) num_threads(threads)
+    std::vector<Eigen::Matrix3d> head;
+    std::vector<BlockBuffers> block_buffers;  // per thread
+
+    DenoiseState(Take& take_in, const DenoiseOptions& options, const MarkerMesh& mesh_in, TemporalFilter&& f)
+        : take(take_in),
+          o(options),
+          mesh(mesh_in),
+          filter(std::move(f)),
+          nf(take.num_frames()),
+          nm(take.num_markers()),
+          cols(mesh_to_take_columns(mesh, take)),
+          mm(cols.size()),
+          pred(mesh, parse_frame_method(o.frame_method), parse_weighting(o.weighting)),
+          threads(o.threads > 0 ? o.threads : omp_get_max_threads()),
+          state(nf * mm, 0),
+          layout(nf, mm, static_cast<std::size_t>(threads)),
+          cur(new float[nf * mm * 3]),
+          est(new float[nf * mm * 3]),
+          head(nf, Eigen::Matrix3d::Identity()),
+          block_buffers(static_cast<std::size_t>(threads)) {}
+
+    // The take's sample (f, i) in mesh order (it is not written until the end).
+    const double* raw(std::size_t f, std::size_t i) const {
+        return take.positions_data() + (f * nm + static_cast<std::size_t>(cols[i])) * 3;
+    }
+    // The captured position, or null where missing or a spike.
+    const double* cap(std::size_t f, std::size_t i) const {
+        const double* p = raw(f, i);
+        return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
+    }
+    std::size_t slot(std::size_t f, std::size_t i) const { return layout.slot(f, i); }
+    // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
+    // sample), in the head's axes; false where either is missing. An
+    // estimate is finite only where the take's sample is (compute_frames),
+    // so cap(f, i) is the spike bit here. `at`: the sample's slot(f, i).
+    bool local_d(std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) const {
+        const float* ph = &est[at];
+        if ((state[f * mm + i] & kSpike) || !std::isfinite(ph[0])) return false;
+        *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
+        return true;
+    }
+};
+
+// cur: 0 where the take has a sample, NaN elsewhere; est: NaN.
+void clear_positions(DenoiseState& s) {
+    const std::size_t nf = s.nf, mm = s.mm;
+#pragma omp parallel for schedule(static) num_threads(s.threads)
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = 0; i < mm; ++i) {
+            const bool here = finite3(s.raw(f, i));
+            const std::size_t at = s.slot(f, i);
+            for (std::size_t c = 0; c < 3; ++c) {
+                s.cur[at + c] = here ? 0.0f : kNaNf;
+                s.est[at + c] = kNaNf;
+            }
+        }
+}
+
+void fit_head_rotations(DenoiseState& s) {
+    const std::size_t nf = s.nf, mm = s.mm;
+#pragma omp parallel for schedule(static) num_threads(s.threads)
     for (std::size_t f = 0; f < nf; ++f) {
         // Kept per thread: a frame usually has as many markers as the last.
         thread_local std::vector<int> ids_tls;
         std::vector<int>& ids = ids_tls;  // (one lookup of the thread's storage)
         ids.clear();
         for (std::size_t i = 0; i < mm; ++i)
-            if (cap(f, i)) ids.push_back(static_cast<int>(i));
+            if (s.cap(f, i)) ids.push_back(static_cast<int>(i));
         Eigen::Matrix3d r;
         Eigen::Vector3d t;
         if (detail::fit_rigid_pairs(
-                    ids.size(), [&](std::size_t q) { return Eigen::Vector3d(mesh.reference().row(ids[q]).transpose()); },
+                    ids.size(),
+                    [&](std::size_t q) { return Eigen::Vector3d(s.mesh.reference().row(ids[q]).transpose()); },
                     [&](std::size_t q) {
-                        return Eigen::Vector3d(Eigen::Map<const Eigen::Vector3d>(cap(f, static_cast<std::size_t>(ids[q]))));
+                        return Eigen::Vector3d(
+                                Eigen::Map<const Eigen::Vector3d>(s.cap(f, static_cast<std::size_t>(ids[q]))));
                     },
                     &r, &t))
-            head[f] = r;
+            s.head[f] = r;
     }
-    // Eq. 4 for every present sample of the frames fr[0, n) (n <= 4): p^
-    // from the neighbors only (NaN where it has too few), into est. kInFrames:
-    // the neighbors' rotations fitted with the marker itself among their
-    // neighbors (DenoiseOptions::target_in_frames); spikes are always judged
-    // without it (kLeaveOut), where a spike cannot pull its own estimate.
-    // kBoth: both, from one gathering of each neighborhood's sums: the first
-    // into est, the second into cur (each frame's cur is read before it is
-    // written). The neighbors' positions are the take's plus cur, or where
-    // `captured` (cur holding something else) the captured data, spikes out.
-    enum class Fits { kLeaveOut, kInFrames, kBoth };
-    auto compute_frames = [&](const std::size_t* fr, std::size_t n, Fits fits, bool captured) {
-        thread_local detail::FrameBatch batch_tls;
-        detail::FrameBatch& batch = batch_tls;  // (one lookup of the thread's storage)
-        batch.resize(mm);
-        for (std::size_t k = 0; k < n; ++k) {
-            const std::size_t f = fr[k];
-            double* const pk = batch.positions(k);
-            std::uint8_t* const wk = batch.want(k);
-            for (std::size_t i = 0; i < mm; ++i) {
-                const double* r = raw(f, i);
-                wk[i] = finite3(r);
-                const bool spike = captured && (state[f * mm + i] & kSpike);
-                for (std::size_t q = 0; q < 3; ++q)
-                    pk[3 * i + q] = wk[i] && !spike ? r[q] + (captured ? 0.0 : static_cast<double>(cur[slot(f, i) + q]))
-                                                    : kNaN;
-            }
+}
+
+// The neighbour estimator. Eq. 4 for every present sample of the frames
+// fr[0, n) (n <= 4): p^ from the neighbors only (NaN where it has too few),
+// into est. kInFrames: the neighbors' rotations fitted with the marker
+// itself among their neighbors (DenoiseOptions::target_in_frames); spikes
+// are always judged without it (kLeaveOut), where a spike cannot pull its
+// own estimate. kBoth: both, from one gathering of each neighborhood's
+// sums: the first into est, the second into cur (each frame's cur is read
+// before it is written). The neighbors' positions are the take's plus cur,
+// or where `captured` (cur holding something else) the captured data,
+// spikes out.
+enum class Fits { kLeaveOut, kInFrames, kBoth };
+
+void compute_frames(DenoiseState& s, const std::size_t* fr, std::size_t n, Fits fits, bool captured) {
+    const std::size_t mm = s.mm;
+    thread_local detail::FrameBatch batch_tls;
+    detail::FrameBatch& batch = batch_tls;  // (one lookup of the thread's storage)
+    batch.resize(mm);
+    for (std::size_t k = 0; k < n; ++k) {
+        const std::size_t f = fr[k];
+        double* const pk = batch.positions(k);
+        std::uint8_t* const wk = batch.want(k);
+        for (std::size_t i = 0; i < mm; ++i) {
+            const double* r = s.raw(f, i);
+            wk[i] = finite3(r);
+            const bool spike = captured && (s.state[f * mm + i] & kSpike);
+            for (std::size_t q = 0; q < 3; ++q)
+                pk[3 * i + q] = wk[i] && !spike
+                                        ? r[q] + (captured ? 0.0 : static_cast<double>(s.cur[s.slot(f, i) + q]))
+                                        : kNaN;
         }
-        if (fits == Fits::kBoth) batch.predict_both(pred, n);
-        else batch.predict(pred, n, fits == Fits::kInFrames);
-        // The estimates as offsets from the take's samples, NaN where none.
-        auto put = [&](float* to, std::size_t k, const double* ek, const int* ck) {
-            const std::size_t f = fr[k];
-            const std::uint8_t* const wk = batch.want(k);
-            for (std::size_t i = 0; i < mm; ++i) {
-                float* ph = to + slot(f, i);
-                const bool ok = wk[i] && ck[i] >= o.min_neighbors;
-                const double* r = raw(f, i);
-                for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(ek[3 * i + q] - r[q]) : kNaNf;
-            }
-        };
-        for (std::size_t k = 0; k < n; ++k) {
-            put(est.get(), k, batch.estimates(k), batch.counts(k));
-            if (fits == Fits::kBoth) put(cur.get(), k, batch.estimates_in_frames(k), batch.counts_in_frames(k));
-        }
-    };
-    // Every frame (or those listed in `only`), four frames at a time (the
-    // SIMD lanes of predict_all for several frames; each frame's estimates
-    // are the same whichever frames share its lanes).
-    auto compute_all = [&](const std::vector<std::size_t>* only, Fits fits) {
-        const std::size_t count = only ? only->size() : nf, groups = (count + 3) / 4;
-#pragma omp parallel for schedule(static) num_threads(threads)
-        for (std::size_t q = 0; q < groups; ++q) {
-            std::size_t fr[4];
-            const std::size_t n = std::min<std::size_t>(4, count - 4 * q);
-            for (std::size_t k = 0; k < n; ++k) fr[k] = only ? (*only)[4 * q + k] : 4 * q + k;
-            compute_frames(fr, n, fits, false);
+    }
+    if (fits == Fits::kBoth) batch.predict_both(s.pred, n);
+    else batch.predict(s.pred, n, fits == Fits::kInFrames);
+    // The estimates as offsets from the take's samples, NaN where none.
+    auto put = [&](float* to, std::size_t k, const double* ek, const int* ck) {
+        const std::size_t f = fr[k];
+        const std::uint8_t* const wk = batch.want(k);
+        for (std::size_t i = 0; i < mm; ++i) {
+            float* ph = to + s.slot(f, i);
+            const bool ok = wk[i] && ck[i] >= s.o.min_neighbors;
+            const double* r = s.raw(f, i);
+            for (std::size_t q = 0; q < 3; ++q) ph[q] = ok ? static_cast<float>(ek[3 * i + q] - r[q]) : kNaNf;
         }
     };
-    // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
-    // sample), in the head's axes; false where either is missing. An
-    // estimate is finite only where the take's sample is (compute_frame),
-    // so cap(f, i) is the spike bit here. `at`: the sample's slot(f, i).
-    auto local_d = [&](std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) {
-        const float* ph = &est[at];
-        if ((state[f * mm + i] & kSpike) || !std::isfinite(ph[0])) return false;
-        *out = -(head[f].transpose() * Eigen::Map<const Eigen::Vector3f>(ph).cast<double>());
+    for (std::size_t k = 0; k < n; ++k) {
+        put(s.est.get(), k, batch.estimates(k), batch.counts(k));
+        if (fits == Fits::kBoth) put(s.cur.get(), k, batch.estimates_in_frames(k), batch.counts_in_frames(k));
+    }
+}
+
+// Every frame (or those listed in `only`), four frames at a time (the
+// SIMD lanes of predict_all for several frames; each frame's estimates
+// are the same whichever frames share its lanes).
+void compute_all(DenoiseState& s, const std::vector<std::size_t>* only, Fits fits) {
+    const std::size_t count = only ? only->size() : s.nf, groups = (count + 3) / 4;
+#pragma omp parallel for schedule(static) num_threads(s.threads)
+    for (std::size_t q = 0; q < groups; ++q) {
+        std::size_t fr[4];
+        const std::size_t n = std::min<std::size_t>(4, count - 4 * q);
+        for (std::size_t k = 0; k < n; ++k) fr[k] = only ? (*only)[4 * q + k] : 4 * q + k;
+        compute_frames(s, fr, n, fits, false);
+    }
+}
+
+// d of every marker as the first round sees it, where the cutoff is
+// chosen: series of `len` frames (3 per marker and chunk, NaN where
+// missing), the whole take or, for a long one, chunks of it spread
+// evenly over it.
+std::vector<double> sample_first_round_d(const DenoiseState& s, std::size_t* len, std::size_t* count) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    // At most about kCutoffValues values (16 MB), in chunks of kChunkFrames.
+    constexpr std::size_t kCutoffValues = std::size_t{1} << 21, kChunkFrames = 1024;
+    const std::size_t frames_held = std::max(kChunkFrames, kCutoffValues / (3 * std::max<std::size_t>(mm, 1)));
+    const std::size_t chunks = nf > frames_held ? frames_held / kChunkFrames : 1;
+    *len = chunks == 1 ? nf : kChunkFrames;
+    *count = chunks * mm * 3;
+    std::vector<double> x(*count * *len, kNaN);
+    Eigen::Vector3d v;
+    for (std::size_t q = 0; q < chunks; ++q) {
+        const std::size_t first = chunks == 1 ? 0 : q * (nf - *len) / (chunks - 1);
+        for (std::size_t i = 0; i < mm; ++i)
+            for (std::size_t t = 0; t < *len; ++t)
+                if (s.local_d(first + t, i, s.slot(first + t, i), &v))
+                    for (std::size_t c = 0; c < 3; ++c)
+                        x[((q * mm + i) * 3 + c) * *len + t] = v(static_cast<Eigen::Index>(c));
+    }
+    return x;
+}
+
+// Spike rejection. A suspect: |d - temporal median of d| (the sample
+// itself left out) beyond the marker's robust limit.
+struct SpikeSuspect {
+    std::size_t i = 0, f = 0;
+    double size = 0.0, limit = 0.0;
+    Eigen::Vector3d median = Eigen::Vector3d::Zero();
+};
+
+// The spike test's view of d. d is judged in the reference pose's
+// principal axes: a per-axis median is not rotation-equivariant, and in
+// these axes (which turn with the capture, up to a sign per axis, which
+// the median keeps) the verdict does not depend on how the capture was
+// oriented.
+struct SpikeTest {
+    const DenoiseState& s;
+    const int w;               // the median's half window
+    const double noise_level;  // the take's (DenoiseReport::noise_level)
+    Eigen::Matrix3d canon = Eigen::Matrix3d::Identity();
+
+    SpikeTest(const DenoiseState& state, int half_window, double noise)
+        : s(state), w(half_window), noise_level(noise) {
+        const RowMatrixX3d& ref = s.mesh.reference();
+        const Eigen::RowVector3d mean = ref.colwise().mean();
+        const Eigen::Matrix3d cov = (ref.rowwise() - mean).transpose() * (ref.rowwise() - mean);
+        const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+        if (eig.info() == Eigen::Success) canon = eig.eigenvectors().transpose();
+    }
+    bool canonical_at(std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) const {
+        if (!s.local_d(f, i, at, out)) return false;
+        *out = canon * *out;
         return true;
-    };
-    // d of every marker as the first round sees it, where the cutoff is
-    // chosen: series of `len` frames (3 per marker and chunk, NaN where
-    // missing), the whole take or, for a long one, chunks of it spread
-    // evenly over it.
-    auto sample_first_round_d = [&](std::size_t* len, std::size_t* count) {
-        // At most about kCutoffValues values (16 MB), in chunks of kChunkFrames.
-        constexpr std::size_t kCutoffValues = std::size_t{1} << 21, kChunkFrames = 1024;
-        const std::size_t frames_held = std::max(kChunkFrames, kCutoffValues / (3 * std::max<std::size_t>(mm, 1)));
-        const std::size_t chunks = nf > frames_held ? frames_held / kChunkFrames : 1;
-        *len = chunks == 1 ? nf : kChunkFrames;
-        *count = chunks * mm * 3;
-        std::vector<double> x(*count * *len, kNaN);
-        Eigen::Vector3d v;
-        for (std::size_t q = 0; q < chunks; ++q) {
-            const std::size_t first = chunks == 1 ? 0 : q * (nf - *len) / (chunks - 1);
-            for (std::size_t i = 0; i < mm; ++i)
-                for (std::size_t t = 0; t < *len; ++t)
-                    if (local_d(first + t, i, slot(first + t, i), &v))
-                        for (std::size_t c = 0; c < 3; ++c) x[((q * mm + i) * 3 + c) * *len + t] = v(static_cast<Eigen::Index>(c));
-        }
-        return x;
-    };
-    struct BlockBuffers {
-        std::vector<double> d, work;
-        std::vector<std::pair<double*, double>> bridge;
-    };
-    std::vector<BlockBuffers> block_buffers(static_cast<std::size_t>(threads));
-    // With the spike test and the target in the frames, the first rounds'
-    // estimates come with the spike test's, into cur (where no frame reads
-    // them until the spikes are judged); only the frames with a spike are
-    // computed again.
-    const bool both = o.reject_spikes && o.target_in_frames;
-    compute_all(nullptr, both ? Fits::kBoth : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames : Fits::kLeaveOut);
-    // Measured before the spike test, which judges trajectories against it
-    // (the take is still as captured until the result is written).
-    rep.noise_level = measure_noise_level(take, cols);
-    if (o.reject_spikes) {
-        const int w = std::max(k, 2);
-        // d is judged in the reference pose's principal axes: a per-axis
-        // median is not rotation-equivariant, and in these axes (which turn
-        // with the capture, up to a sign per axis, which the median keeps)
-        // the verdict does not depend on how the capture was oriented.
-        Eigen::Matrix3d canon = Eigen::Matrix3d::Identity();
-        {
-            const RowMatrixX3d& ref = mesh.reference();
-            const Eigen::RowVector3d mean = ref.colwise().mean();
-            const Eigen::Matrix3d cov = (ref.rowwise() - mean).transpose() * (ref.rowwise() - mean);
-            const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
-            if (eig.info() == Eigen::Success) canon = eig.eigenvectors().transpose();
-        }
-        auto canonical_at = [&](std::size_t f, std::size_t i, std::size_t at, Eigen::Vector3d* out) {
-            if (!local_d(f, i, at, out)) return false;
-            *out = canon * *out;
-            return true;
-        };
-        auto canonical = [&](std::size_t f, std::size_t i, Eigen::Vector3d* out) {
-            return canonical_at(f, i, slot(f, i), out);
-        };
-        // A suspect: |d - temporal median of d| (the sample itself left out)
-        // beyond the marker's robust limit.
-        struct SpikeSuspect {
-            std::size_t i = 0, f = 0;
-            double size = 0.0, limit = 0.0;
-            Eigen::Vector3d median = Eigen::Vector3d::Zero();
-        };
-        std::vector<std::vector<SpikeSuspect>> suspects(mm);
-        // Marker i's suspects from its d in canonical axes, dc[3 f + c]
-        // (NaN where missing); r, median, valid: scratch.
-        auto find_suspects = [&](std::size_t i, const double* dc, std::vector<double>& r,
-                                 std::vector<double>& median, std::vector<double>& valid) {
-            r.resize(nf);
-            median.resize(3 * nf);
-            window_medians(dc, nf, w, r.data(), median.data());
-            valid.clear();
-            for (const double x : r)
-                if (std::isfinite(x)) valid.push_back(x);
-            if (valid.size() < 10) return;
-            std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(valid.size() / 2), valid.end());
-            // The median of a 3-D Gaussian's norm (Maxwell) is 1.5382 sigma.
-            const double sigma = valid[valid.size() / 2] / 1.5382;
-            const double limit = std::max(o.spike_z * sigma, o.spike_min * mesh.mean_edge_length());
-            std::vector<std::size_t> over;
-            for (std::size_t f = 0; f < nf; ++f)
-                if (std::isfinite(r[f]) && r[f] > limit) over.push_back(f);
-            // The marker's own trajectory is its captured samples: a fill's
-            // estimate beside a sample (an edge gap extrapolated on a body)
-            // says nothing of whether the sample came back.
-            const auto captured_sample = [&](std::size_t f) -> const double* {
-                const std::size_t c = static_cast<std::size_t>(cols[i]);
-                return finite3(raw(f, i)) && !(take.flags()[f * nm + c] & kFilled) ? raw(f, i) : nullptr;
-            };
-            keep_excursions_that_return(dc, nf, captured_sample, limit, rep.noise_level, static_cast<std::size_t>(w),
-                                        over);
-            for (const std::size_t f : over)
-                suspects[i].push_back({i, f, r[f], limit, Eigen::Map<const Eigen::Vector3d>(&median[3 * f])});
-        };
-#pragma omp parallel num_threads(threads)
-        {
-            BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
-            buf.d.resize(block * 3 * nf);
-            std::vector<double> r, median, valid;
-#pragma omp for schedule(dynamic)
-            for (std::size_t blk = 0; blk < blocks; ++blk) {
-                const std::size_t i0 = std::min(mm, blk * block), i1 = std::min(mm, i0 + block);
-                // The block's d in canonical axes, NaN where missing: marker
-                // i0 + q's at frame f is buf.d[3 (q nf + f), + 3).
-                Eigen::Vector3d v;
-                for (std::size_t f = 0; f < nf; ++f)
-                    for (std::size_t i = i0; i < i1; ++i) {
-                        double* const at = buf.d.data() + 3 * ((i - i0) * nf + f);
-                        if (!canonical_at(f, i, block_slot(i0, i1, f, i), &v)) v.setConstant(kNaN);
-                        for (int c = 0; c < 3; ++c) at[c] = v(c);
-                    }
-                for (std::size_t i = i0; i < i1; ++i)
-                    find_suspects(i, buf.d.data() + 3 * (i - i0) * nf, r, median, valid);
-            }
-        }
-        // A spike also throws off its neighbors' estimates, and so their d:
-        // per frame, the worst suspect (relative to its limit) is a spike; it
-        // is taken out, the frame recomputed, and the other suspects judged
-        // again, until none is left. Frames are independent: in parallel.
-        std::vector<std::vector<SpikeSuspect>> in_frame(nf);
-        for (std::size_t i = 0; i < mm; ++i)
-            for (const SpikeSuspect& sp : suspects[i]) in_frame[sp.f].push_back(sp);
-        std::vector<std::size_t> frames;
+    }
+    bool canonical(std::size_t f, std::size_t i, Eigen::Vector3d* out) const {
+        return canonical_at(f, i, s.slot(f, i), out);
+    }
+
+    // Marker i's suspects, into out, from its d in canonical axes, dc[3 f + c]
+    // (NaN where missing); r, median, valid: scratch.
+    void find_suspects(std::size_t i, const double* dc, std::vector<double>& r, std::vector<double>& median,
+                       std::vector<double>& valid, std::vector<SpikeSuspect>& out) const {
+        const std::size_t nf = s.nf;
+        r.resize(nf);
+        median.resize(3 * nf);
+        window_medians(dc, nf, w, r.data(), median.data());
+        valid.clear();
+        for (const double x : r)
+            if (std::isfinite(x)) valid.push_back(x);
+        if (valid.size() < 10) return;
+        std::nth_element(valid.begin(), valid.begin() + static_cast<std::ptrdiff_t>(valid.size() / 2), valid.end());
+        // The median of a 3-D Gaussian's norm (Maxwell) is 1.5382 sigma.
+        const double sigma = valid[valid.size() / 2] / 1.5382;
+        const double limit = std::max(s.o.spike_z * sigma, s.o.spike_min * s.mesh.mean_edge_length());
+        std::vector<std::size_t> over;
         for (std::size_t f = 0; f < nf; ++f)
-            if (!in_frame[f].empty()) frames.push_back(f);
-        std::vector<std::vector<SpikeSuspect>> accepted(frames.size());
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
-        for (std::size_t q = 0; q < frames.size(); ++q) {
-            const std::size_t f = frames[q];
-            std::vector<SpikeSuspect> left = in_frame[f];
-            while (!left.empty()) {
-                const auto worst = std::max_element(left.begin(), left.end(), [](const SpikeSuspect& a, const SpikeSuspect& b) {
-                    return a.size / a.limit < b.size / b.limit || (a.size / a.limit == b.size / b.limit && a.i > b.i);
-                });
-                const SpikeSuspect sp = *worst;
-                left.erase(worst);
-                accepted[q].push_back(sp);
-                // Only this thread touches frame f.
-                state[f * mm + sp.i] |= kSpike;
-                if (left.empty()) break;
-                compute_frames(&f, 1, Fits::kLeaveOut, true);
-                std::vector<SpikeSuspect> still;
-                Eigen::Vector3d dc;
-                for (SpikeSuspect s2 : left) {
-                    if (!canonical(f, s2.i, &dc)) continue;
-                    s2.size = (dc - s2.median).norm();
-                    if (s2.size > s2.limit) still.push_back(s2);
-                }
-                left.swap(still);
-            }
-        }
-        std::vector<std::vector<Spike>> found(mm);
-        for (std::size_t q = 0; q < frames.size(); ++q)
-            for (const SpikeSuspect& sp : accepted[q])
-                found[sp.i].push_back({take.names()[static_cast<std::size_t>(cols[sp.i])], sp.f, sp.size, false});
-        // Reported in marker order, then frame order.
-        for (std::size_t i = 0; i < mm; ++i)
-            for (const Spike& sp : found[i]) rep.spikes.push_back(sp);
-        // Without the spikes, the neighbors' estimates at those frames (each
-        // of `frames` has one) change. The rounds' estimates of the other
-        // frames are in cur: they become est, and cur the current positions
-        // again (the captured data, spikes out).
-        if (both) {
-            cur.swap(est);
-#pragma omp parallel for schedule(static) num_threads(threads)
-            for (std::size_t f = 0; f < nf; ++f)
-                for (std::size_t i = 0; i < mm; ++i) {
-                    const bool here = cap(f, i) != nullptr;
-                    const std::size_t at = slot(f, i);
-                    for (std::size_t c = 0; c < 3; ++c) cur[at + c] = here ? 0.0f : kNaNf;
-                }
-        } else {
-#pragma omp parallel for schedule(static) num_threads(threads)
-            for (std::size_t q = 0; q < frames.size(); ++q)
-                for (const SpikeSuspect& sp : accepted[q])
-                    for (std::size_t c = 0; c < 3; ++c) cur[slot(sp.f, sp.i) + c] = kNaNf;
-        }
-        compute_all(&frames, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
+            if (std::isfinite(r[f]) && r[f] > limit) over.push_back(f);
+        // The marker's own trajectory is its captured samples: a fill's
+        // estimate beside a sample (an edge gap extrapolated on a body)
+        // says nothing of whether the sample came back.
+        const auto captured_sample = [&](std::size_t f) -> const double* {
+            const std::size_t c = static_cast<std::size_t>(s.cols[i]);
+            return finite3(s.raw(f, i)) && !(s.take.flags()[f * s.nm + c] & kFilled) ? s.raw(f, i) : nullptr;
+        };
+        keep_excursions_that_return(dc, nf, captured_sample, limit, noise_level, static_cast<std::size_t>(w), over);
+        for (const std::size_t f : over)
+            out.push_back({i, f, r[f], limit, Eigen::Map<const Eigen::Vector3d>(&median[3 * f])});
     }
-    // The noise of d chooses the cutoff, and bounds the corrections from below
-    // by what removing it takes (below, with the take's noise level).
+};
+
+// Every marker's suspects, block by block in parallel.
+std::vector<std::vector<SpikeSuspect>> find_all_suspects(DenoiseState& s, const SpikeTest& test) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    const BlockLayout& layout = s.layout;
+    std::vector<std::vector<SpikeSuspect>> suspects(mm);
+#pragma omp parallel num_threads(s.threads)
     {
-        std::size_t len = 0, count = 0;
-        const std::vector<double> d = sample_first_round_d(&len, &count);
-        rep.d_noise = series_noise_sigma(d, len, count);
-        if (kernel == DenoiseKernel::kButterworth && !(o.cutoff_hz > 0.0) && o.cutoff_choice == CutoffChoice::kFromNoise) {
-            rep.cutoff_hz = least_risk_cutoff(d, len, count, take.rate(), o.butterworth_order, rep.d_noise, threads);
-            if (rep.cutoff_hz > 0.0) sos = butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order);
+        BlockBuffers& buf = s.block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
+        buf.d.resize(layout.block * 3 * nf);
+        std::vector<double> r, median, valid;
+#pragma omp for schedule(dynamic)
+        for (std::size_t blk = 0; blk < layout.blocks; ++blk) {
+            std::size_t i0 = 0, i1 = 0;
+            layout.markers_of(blk, &i0, &i1);
+            // The block's d in canonical axes, NaN where missing: marker
+            // i0 + q's at frame f is buf.d[3 (q nf + f), + 3).
+            Eigen::Vector3d v;
+            for (std::size_t f = 0; f < nf; ++f)
+                for (std::size_t i = i0; i < i1; ++i) {
+                    double* const at = buf.d.data() + 3 * ((i - i0) * nf + f);
+                    if (!test.canonical_at(f, i, layout.block_slot(i0, i1, f, i), &v)) v.setConstant(kNaN);
+                    for (int c = 0; c < 3; ++c) at[c] = v(c);
+                }
+            for (std::size_t i = i0; i < i1; ++i)
+                test.find_suspects(i, buf.d.data() + 3 * (i - i0) * nf, r, median, valid, suspects[i]);
         }
-        NoiseResponse response;
-        if (butter && rep.cutoff_hz == 0.0) {
-            response = NoiseResponse{1.0, 0.0};
-        } else if (butter) {
-            response = zero_phase_noise_response(sos);
-        } else {
-            const std::vector<double> h = smooth_series(unit_impulse(), kernel, k, o.savgol_order);
-            response = noise_response(h, kImpulseHalf);
-        }
-        rep.noise_correction = kNoiseCorrectionTail * rep.d_noise * std::sqrt(response.removed);
     }
-    // Eqs. 5-6, repeated: smooth d over time and put it back on the estimate.
-    // Per marker (in parallel), the next positions p^ + S(d) overwrite the
-    // estimates.
-    // Per marker, sum over its frames (in frame order) of the squared change,
-    // and the count of changed samples.
+    return suspects;
+}
+
+// A spike also throws off its neighbors' estimates, and so their d: per
+// frame, the worst suspect (relative to its limit) is a spike; it is taken
+// out, the frame recomputed, and the other suspects judged again, until
+// none is left. Frames are independent: in parallel. `frames`: those with
+// a suspect; accepted[q]: the spikes of frames[q].
+void judge_suspects_per_frame(DenoiseState& s, const SpikeTest& test,
+                              const std::vector<std::vector<SpikeSuspect>>& suspects,
+                              std::vector<std::size_t>& frames, std::vector<std::vector<SpikeSuspect>>& accepted) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    std::vector<std::vector<SpikeSuspect>> in_frame(nf);
+    for (std::size_t i = 0; i < mm; ++i)
+        for (const SpikeSuspect& sp : suspects[i]) in_frame[sp.f].push_back(sp);
+    for (std::size_t f = 0; f < nf; ++f)
+        if (!in_frame[f].empty()) frames.push_back(f);
+    accepted.resize(frames.size());
+#pragma omp parallel for schedule(dynamic) num_threads(s.threads)
+    for (std::size_t q = 0; q < frames.size(); ++q) {
+        const std::size_t f = frames[q];
+        std::vector<SpikeSuspect> left = in_frame[f];
+        while (!left.empty()) {
+            const auto worst =
+                    std::max_element(left.begin(), left.end(), [](const SpikeSuspect& a, const SpikeSuspect& b) {
+                        return a.size / a.limit < b.size / b.limit ||
+                               (a.size / a.limit == b.size / b.limit && a.i > b.i);
+                    });
+            const SpikeSuspect sp = *worst;
+            left.erase(worst);
+            accepted[q].push_back(sp);
+            // Only this thread touches frame f.
+            s.state[f * mm + sp.i] |= kSpike;
+            if (left.empty()) break;
+            compute_frames(s, &f, 1, Fits::kLeaveOut, true);
+            std::vector<SpikeSuspect> still;
+            Eigen::Vector3d dc;
+            for (SpikeSuspect s2 : left) {
+                if (!test.canonical(f, s2.i, &dc)) continue;
+                s2.size = (dc - s2.median).norm();
+                if (s2.size > s2.limit) still.push_back(s2);
+            }
+            left.swap(still);
+        }
+    }
+}
+
+// Without the spikes, the neighbors' estimates at those frames (each of
+// `frames` has one) change. With `both`, the rounds' estimates of the other
+// frames are in cur: they become est, and cur the current positions again
+// (the captured data, spikes out).
+void take_spikes_out(DenoiseState& s, bool both, const std::vector<std::vector<SpikeSuspect>>& accepted) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    if (both) {
+        s.cur.swap(s.est);
+#pragma omp parallel for schedule(static) num_threads(s.threads)
+        for (std::size_t f = 0; f < nf; ++f)
+            for (std::size_t i = 0; i < mm; ++i) {
+                const bool here = s.cap(f, i) != nullptr;
+                const std::size_t at = s.slot(f, i);
+                for (std::size_t c = 0; c < 3; ++c) s.cur[at + c] = here ? 0.0f : kNaNf;
+            }
+    } else {
+#pragma omp parallel for schedule(static) num_threads(s.threads)
+        for (std::size_t q = 0; q < accepted.size(); ++q)
+            for (const SpikeSuspect& sp : accepted[q])
+                for (std::size_t c = 0; c < 3; ++c) s.cur[s.slot(sp.f, sp.i) + c] = kNaNf;
+    }
+}
+
+// The spike test: marks the spikes in s.state, reports them, and leaves est
+// holding the first round's estimates without them. `both`: the first
+// estimates were computed with Fits::kBoth.
+void reject_spikes(DenoiseState& s, bool both, DenoiseReport& rep) {
+    const SpikeTest test(s, std::max(s.filter.k, 2), rep.noise_level);
+    const std::vector<std::vector<SpikeSuspect>> suspects = find_all_suspects(s, test);
+    std::vector<std::size_t> frames;
+    std::vector<std::vector<SpikeSuspect>> accepted;
+    judge_suspects_per_frame(s, test, suspects, frames, accepted);
+    std::vector<std::vector<Spike>> found(s.mm);
+    for (std::size_t q = 0; q < frames.size(); ++q)
+        for (const SpikeSuspect& sp : accepted[q])
+            found[sp.i].push_back({s.take.names()[static_cast<std::size_t>(s.cols[sp.i])], sp.f, sp.size, false});
+    // Reported in marker order, then frame order.
+    for (std::size_t i = 0; i < s.mm; ++i)
+        for (const Spike& sp : found[i]) rep.spikes.push_back(sp);
+    take_spikes_out(s, both, accepted);
+    compute_all(s, &frames, s.o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
+}
+
+// The noise of d chooses the cutoff, and bounds the corrections from below
+// by what removing it takes (in the write-back, with the take's noise level).
+void choose_cutoff_from_d_noise(DenoiseState& s, DenoiseReport& rep) {
+    const DenoiseOptions& o = s.o;
+    TemporalFilter& filter = s.filter;
+    const double rate = s.take.rate();
+    std::size_t len = 0, count = 0;
+    const std::vector<double> d = sample_first_round_d(s, &len, &count);
+    rep.d_noise = series_noise_sigma(d, len, count);
+    if (filter.kernel == DenoiseKernel::kButterworth && !(o.cutoff_hz > 0.0) &&
+        o.cutoff_choice == CutoffChoice::kFromNoise) {
+        rep.cutoff_hz = least_risk_cutoff(d, len, count, rate, o.butterworth_order, rep.d_noise, s.threads);
+        if (rep.cutoff_hz > 0.0) filter.sos = butterworth_sections(rate, rep.cutoff_hz, o.butterworth_order);
+    }
+    NoiseResponse response;
+    if (filter.butter && rep.cutoff_hz == 0.0) {
+        response = NoiseResponse{1.0, 0.0};
+    } else if (filter.butter) {
+        response = zero_phase_noise_response(filter.sos);
+    } else {
+        const std::vector<double> h = smooth_series(unit_impulse(), filter.kernel, filter.k, o.savgol_order);
+        response = noise_response(h, kImpulseHalf);
+    }
+    rep.noise_correction = kNoiseCorrectionTail * rep.d_noise * std::sqrt(response.removed);
+}
+
+// d of the block of markers [i0, i1): marker i0 + q, axis c at
+// d[(3 q + c) nf, + nf), NaN where missing.
+void gather_block_d(const DenoiseState& s, std::size_t i0, std::size_t i1, double* d) {
+    const std::size_t nf = s.nf;
+    Eigen::Vector3d di;
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = i0; i < i1; ++i) {
+            double* const di_f = d + 3 * (i - i0) * nf + f;
+            if (s.local_d(f, i, s.layout.block_slot(i0, i1, f, i), &di))
+                for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = di(static_cast<Eigen::Index>(c));
+            else
+                for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = kNaN;
+        }
+}
+
+// The block's d (gather_block_d) smoothed in its place.
+void smooth_block_d(const DenoiseState& s, std::size_t markers, double cutoff_hz, BlockBuffers& buf) {
+    const std::size_t nf = s.nf;
+    const TemporalFilter& filter = s.filter;
+    double* const d = buf.d.data();
+    for (std::size_t q = 0; q < markers; ++q) {
+        double* const x[3] = {d + 3 * q * nf, d + (3 * q + 1) * nf, d + (3 * q + 2) * nf};
+        if (!filter.butter) {
+            for (double* xc : x) filter.smooth(xc, buf.work);
+            continue;
+        }
+        // filtfilt leaves the frames without d (spikes) empty:
+        // they are bridged from the unsmoothed d around them.
+        buf.bridge.clear();
+        for (int c = 0; c < 3; ++c)
+            for (std::size_t f = 0; f < nf; ++f)
+                if (!std::isfinite(x[c][f]))
+                    buf.bridge.push_back({x[c] + f, window_mean(x[c], nf, f, std::max(filter.k, 2))});
+        if (cutoff_hz > 0.0) filtfilt_runs<3>(filter.sos, x, nf, x, buf.work);
+        for (const auto& [at, v] : buf.bridge) *at = v;
+    }
+}
+
+// Eq. 6 for the block: the next positions p^ + S(d) over est (cur where
+// there is none), marked kUpdated; per marker, the sum over its frames (in
+// frame order) of the squared change, and the count of changed samples.
+void put_block_d_back(DenoiseState& s, std::size_t i0, std::size_t i1, const double* d,
+                      std::vector<double>& change_of, std::vector<double>& changed_of) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    // Summed here, not in change_of, which the other threads' blocks share cache lines with.
+    std::array<double, kMaxBlock> change{}, changed{};
+    for (std::size_t f = 0; f < nf; ++f)
+        for (std::size_t i = i0; i < i1; ++i) {
+            const double* const db_f = d + 3 * (i - i0) * nf + f;
+            const std::size_t at = s.layout.block_slot(i0, i1, f, i);
+            float* nx = &s.est[at];
+            const float* cu = &s.cur[at];
+            const Eigen::Vector3d db(db_f[0], db_f[nf], db_f[2 * nf]);
+            // The estimate is finite only where the take's sample is present.
+            const bool ok = std::isfinite(nx[0]) && std::isfinite(db(0));
+            std::uint8_t& st = s.state[f * mm + i];
+            st = static_cast<std::uint8_t>(ok ? (st | kUpdated) : (st & ~kUpdated));
+            if (!ok) {
+                std::copy_n(cu, 3, nx);
+                continue;
+            }
+            const Eigen::Vector3d back = s.head[f] * db;
+            for (int c = 0; c < 3; ++c) {
+                nx[c] = static_cast<float>(static_cast<double>(nx[c]) + back(c));
+                if (std::isfinite(cu[c])) {
+                    const double dc = static_cast<double>(nx[c]) - static_cast<double>(cu[c]);
+                    change[i - i0] += dc * dc;
+                }
+            }
+            changed[i - i0] += 1.0;
+        }
+    for (std::size_t i = i0; i < i1; ++i) change_of[i] = change[i - i0], changed_of[i] = changed[i - i0];
+}
+
+// One smoothing round over every block, in parallel: per marker, the next
+// positions overwrite the estimates.
+void smooth_round(DenoiseState& s, double cutoff_hz, std::vector<double>& change_of, std::vector<double>& changed_of) {
+    const BlockLayout& layout = s.layout;
+#pragma omp parallel num_threads(s.threads)
+    {
+        BlockBuffers& buf = s.block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
+        buf.d.resize(layout.block * 3 * s.nf);
+#pragma omp for schedule(dynamic)
+        for (std::size_t blk = 0; blk < layout.blocks; ++blk) {
+            std::size_t i0 = 0, i1 = 0;
+            layout.markers_of(blk, &i0, &i1);
+            gather_block_d(s, i0, i1, buf.d.data());
+            smooth_block_d(s, i1 - i0, cutoff_hz, buf);
+            put_block_d_back(s, i0, i1, buf.d.data(), change_of, changed_of);
+        }
+    }
+}
+
+// The smoothing rounds, Eqs. 5-6 repeated: smooth d over time and put it
+// back on the estimate. After them, cur holds the result's offsets and
+// kKept marks the samples the last accepted round changed.
+void smoothing_rounds(DenoiseState& s, DenoiseReport& rep, const ProgressFn& progress) {
+    const DenoiseOptions& o = s.o;
+    const std::size_t nf = s.nf, mm = s.mm;
     std::vector<double> change_of(mm), changed_of(mm);
     double last_change = std::numeric_limits<double>::infinity();
     ProgressTicker ticker(progress, "denoise", static_cast<std::size_t>(o.iterations) * nf);
     for (int round = 0; round < o.iterations; ++round) {
         ticker.tick(static_cast<std::size_t>(round) * nf);
-        if (round > 0) compute_all(nullptr, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
-#pragma omp parallel num_threads(threads)
-        {
-            BlockBuffers& buf = block_buffers[static_cast<std::size_t>(omp_get_thread_num())];
-            buf.d.resize(block * 3 * nf);
-#pragma omp for schedule(dynamic)
-            for (std::size_t blk = 0; blk < blocks; ++blk) {
-                const std::size_t i0 = std::min(mm, blk * block), i1 = std::min(mm, i0 + block);
-                // d of marker i0 + q, axis c: buf.d[(3 q + c) nf, + nf), NaN where
-                // missing; then smoothed in its place.
-                double* const d = buf.d.data();
-                Eigen::Vector3d di;
-                for (std::size_t f = 0; f < nf; ++f)
-                    for (std::size_t i = i0; i < i1; ++i) {
-                        double* const di_f = d + 3 * (i - i0) * nf + f;
-                        if (local_d(f, i, block_slot(i0, i1, f, i), &di))
-                            for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = di(static_cast<Eigen::Index>(c));
-                        else
-                            for (std::size_t c = 0; c < 3; ++c) di_f[c * nf] = kNaN;
-                    }
-                for (std::size_t q = 0; q < i1 - i0; ++q) {
-                    double* const x[3] = {d + 3 * q * nf, d + (3 * q + 1) * nf, d + (3 * q + 2) * nf};
-                    if (!butter) {
-                        for (double* xc : x) smooth(xc, buf.work);
-                        continue;
-                    }
-                    // filtfilt leaves the frames without d (spikes) empty:
-                    // they are bridged from the unsmoothed d around them.
-                    buf.bridge.clear();
-                    for (int c = 0; c < 3; ++c)
-                        for (std::size_t f = 0; f < nf; ++f)
-                            if (!std::isfinite(x[c][f]))
-                                buf.bridge.push_back({x[c] + f, window_mean(x[c], nf, f, std::max(k, 2))});
-                    if (rep.cutoff_hz > 0.0) filtfilt_runs<3>(sos, x, nf, x, buf.work);
-                    for (const auto& [at, v] : buf.bridge) *at = v;
-                }
-                // Summed here, not in change_of, which the other threads' blocks share cache lines with.
-                std::array<double, kMaxBlock> change{}, changed{};
-                for (std::size_t f = 0; f < nf; ++f)
-                    for (std::size_t i = i0; i < i1; ++i) {
-                        const double* const db_f = d + 3 * (i - i0) * nf + f;
-                        const std::size_t at = block_slot(i0, i1, f, i);
-                        float* nx = &est[at];
-                        const float* cu = &cur[at];
-                        const Eigen::Vector3d db(db_f[0], db_f[nf], db_f[2 * nf]);
-                        // The estimate is finite only where the take's sample is present.
-                        const bool ok = std::isfinite(nx[0]) && std::isfinite(db(0));
-                        std::uint8_t& st = state[f * mm + i];
-                        st = static_cast<std::uint8_t>(ok ? (st | kUpdated) : (st & ~kUpdated));
-                        if (!ok) {
-                            std::copy_n(cu, 3, nx);
-                            continue;
-                        }
-                        const Eigen::Vector3d back = head[f] * db;
-                        for (int c = 0; c < 3; ++c) {
-                            nx[c] = static_cast<float>(static_cast<double>(nx[c]) + back(c));
-                            if (std::isfinite(cu[c])) {
-                                const double dc = static_cast<double>(nx[c]) - static_cast<double>(cu[c]);
-                                change[i - i0] += dc * dc;
-                            }
-                        }
-                        changed[i - i0] += 1.0;
-                    }
-                for (std::size_t i = i0; i < i1; ++i) change_of[i] = change[i - i0], changed_of[i] = changed[i - i0];
-            }
-        }
+        if (round > 0) compute_all(s, nullptr, o.target_in_frames ? Fits::kInFrames : Fits::kLeaveOut);
+        smooth_round(s, rep.cutoff_hz, change_of, changed_of);
         // Sums added in marker order: the same for any thread count.
         double change = 0.0, changed = 0.0;
         for (std::size_t i = 0; i < mm; ++i) change += change_of[i], changed += changed_of[i];
@@ -1327,98 +1451,105 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         change = changed > 0.0 ? std::sqrt(change / changed) : 0.0;
         if (round >= 2 && change > last_change) break;
         last_change = change;
-        cur.swap(est);
-        for (std::uint8_t& st : state)
+        s.cur.swap(s.est);
+        for (std::uint8_t& st : s.state)
             st = static_cast<std::uint8_t>((st & kUpdated) ? (st | kKept) : (st & ~kKept));
         rep.iterations = round + 1;
     }
-    // The result, written over the captured data; frames are independent.
-    // First, do no harm: a correction beyond the bound, and a spike repair
-    // that would not bring the sample back onto its own trajectory, leave
-    // the sample as captured (kSuspect, kBadRepair), reported below.
-    constexpr std::uint8_t kSuspect = 8, kBadRepair = 16;
-    // A repair that ends this many noise levels from the trajectory mends its
-    // sample whatever it started at (3: on the AnimFace takes the repairs
-    // end within 2, the ones refused on c3d.org's virtual points at 7-8).
-    constexpr double kMendedWithinNoiseLevels = 3.0;
-    rep.max_correction = o.max_correction > 0.0
-                                 ? o.max_correction
-                                 : o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
-    const double bound = rep.max_correction;
-    // A spike's repair must bring it back to its trajectory: end nearer the
-    // line between the marker's nearest samples around it (within w + 1
-    // frames; at that line's point for the sample's frame), or the one
-    // sample beside it at the take's first or last frames, than it started,
-    // and either take away at least half of its distance from it or end
-    // within three noise levels of it (six times the median distance of a
-    // captured sample from the midpoint of its neighbours, half its second
-    // difference). A "repair" that only trades one wrong value for another,
-    // off the trajectory still (the neighbours' estimate is poor on a body,
-    // on a model's virtual points, on a take's junk first frame), moves the
-    // sample without mending it. The trajectory is the samples that stay as
-    // captured: a spike whose repair fails stays, and the other spikes of
-    // its marker are judged again against it, until none fails. (The line
-    // of two samples, not the spike test's path through their velocities:
-    // a repaired sample is judged within the noise of that reference, and
-    // the path's velocities carry more of it.)
-    const std::size_t reach = static_cast<std::size_t>(std::max(k, 2)) + 1;
-    auto repair_returns = [&](std::size_t f, std::size_t i, const Eigen::Vector3d& repaired) {
-        auto trajectory = [&](std::size_t g) -> const double* {
-            const std::uint8_t st = state[g * mm + i];
-            return (!(st & kSpike) || (st & kBadRepair)) && finite3(raw(g, i)) ? raw(g, i) : nullptr;
-        };
-        // The nearest trajectory sample within `reach` frames on the side `step`, or -1.
-        auto nearest = [&](int step) -> long {
-            for (std::size_t q = 1; q <= reach; ++q) {
-                const long g = static_cast<long>(f) + step * static_cast<long>(q);
-                if (g < 0 || g >= static_cast<long>(nf)) return -1;
-                if (trajectory(static_cast<std::size_t>(g))) return g;
-            }
-            return -1;
-        };
-        long before = nearest(-1), after = nearest(+1);
-        if (before < 0 && after < 0) return false;
-        if (before < 0) before = after;
-        if (after < 0) after = before;
-        auto at = [&](long g) { return Eigen::Map<const Eigen::Vector3d>(raw(static_cast<std::size_t>(g), i)); };
-        const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) /
-                                                  static_cast<double>(after - before)
-                                        : 0.0;
-        const Eigen::Vector3d line = (1 - t) * at(before) + t * at(after);
-        const double off = (repaired - line).norm(), off_before = (at(static_cast<long>(f)) - line).norm();
-        return off < off_before && off <= std::max(0.5 * off_before, kMendedWithinNoiseLevels * rep.noise_level);
+}
+
+// A repair that ends this many noise levels from the trajectory mends its
+// sample whatever it started at (3: on the AnimFace takes the repairs
+// end within 2, the ones refused on c3d.org's virtual points at 7-8).
+constexpr double kMendedWithinNoiseLevels = 3.0;
+
+// A spike's repair must bring it back to its trajectory: end nearer the
+// line between the marker's nearest samples around it (within `reach` =
+// w + 1 frames; at that line's point for the sample's frame), or the one
+// sample beside it at the take's first or last frames, than it started,
+// and either take away at least half of its distance from it or end
+// within three noise levels of it (six times the median distance of a
+// captured sample from the midpoint of its neighbours, half its second
+// difference). A "repair" that only trades one wrong value for another,
+// off the trajectory still (the neighbours' estimate is poor on a body,
+// on a model's virtual points, on a take's junk first frame), moves the
+// sample without mending it. The trajectory is the samples that stay as
+// captured: a spike whose repair fails stays, and the other spikes of
+// its marker are judged again against it, until none fails. (The line
+// of two samples, not the spike test's path through their velocities:
+// a repaired sample is judged within the noise of that reference, and
+// the path's velocities carry more of it.)
+bool repair_returns(const DenoiseState& s, std::size_t reach, double noise_level, std::size_t f, std::size_t i,
+                    const Eigen::Vector3d& repaired) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    auto trajectory = [&](std::size_t g) -> const double* {
+        const std::uint8_t st = s.state[g * mm + i];
+        return (!(st & kSpike) || (st & kBadRepair)) && finite3(s.raw(g, i)) ? s.raw(g, i) : nullptr;
     };
-    {
-        std::vector<std::vector<std::size_t>> repaired_spikes(mm);
-        for (std::size_t f = 0; f < nf; ++f)
-            for (std::size_t i = 0; i < mm; ++i) {
-                const std::uint8_t st = state[f * mm + i];
-                if ((st & kSpike) && (st & kKept) && finite3(raw(f, i))) repaired_spikes[i].push_back(f);
-            }
-#pragma omp parallel for schedule(dynamic) num_threads(threads)
+    // The nearest trajectory sample within `reach` frames on the side `step`, or -1.
+    auto nearest = [&](int step) -> long {
+        for (std::size_t q = 1; q <= reach; ++q) {
+            const long g = static_cast<long>(f) + step * static_cast<long>(q);
+            if (g < 0 || g >= static_cast<long>(nf)) return -1;
+            if (trajectory(static_cast<std::size_t>(g))) return g;
+        }
+        return -1;
+    };
+    long before = nearest(-1), after = nearest(+1);
+    if (before < 0 && after < 0) return false;
+    if (before < 0) before = after;
+    if (after < 0) after = before;
+    auto at = [&](long g) { return Eigen::Map<const Eigen::Vector3d>(s.raw(static_cast<std::size_t>(g), i)); };
+    const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) /
+                                              static_cast<double>(after - before)
+                                    : 0.0;
+    const Eigen::Vector3d line = (1 - t) * at(before) + t * at(after);
+    const double off = (repaired - line).norm(), off_before = (at(static_cast<long>(f)) - line).norm();
+    return off < off_before && off <= std::max(0.5 * off_before, kMendedWithinNoiseLevels * noise_level);
+}
+
+// Do no harm, for the spikes: kBadRepair on each repaired spike whose
+// repair does not return (repair_returns), marker by marker in parallel.
+void mark_bad_repairs(DenoiseState& s, double noise_level) {
+    const std::size_t nf = s.nf, mm = s.mm;
+    const std::size_t reach = static_cast<std::size_t>(std::max(s.filter.k, 2)) + 1;
+    std::vector<std::vector<std::size_t>> repaired_spikes(mm);
+    for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
-            const std::size_t m = static_cast<std::size_t>(cols[i]);
-            for (bool failed = true; failed;) {
-                failed = false;
-                for (const std::size_t f : repaired_spikes[i]) {
-                    std::uint8_t& st = state[f * mm + i];
-                    if (st & kBadRepair) continue;
-                    const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
-                    if (!repair_returns(f, i, take.at(f, m) + offset)) {
-                        st = static_cast<std::uint8_t>(st | kBadRepair);
-                        failed = true;
-                    }
+            const std::uint8_t st = s.state[f * mm + i];
+            if ((st & kSpike) && (st & kKept) && finite3(s.raw(f, i))) repaired_spikes[i].push_back(f);
+        }
+#pragma omp parallel for schedule(dynamic) num_threads(s.threads)
+    for (std::size_t i = 0; i < mm; ++i) {
+        const std::size_t m = static_cast<std::size_t>(s.cols[i]);
+        for (bool failed = true; failed;) {
+            failed = false;
+            for (const std::size_t f : repaired_spikes[i]) {
+                std::uint8_t& st = s.state[f * mm + i];
+                if (st & kBadRepair) continue;
+                const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&s.cur[s.slot(f, i)]).cast<double>();
+                if (!repair_returns(s, reach, noise_level, f, i, s.take.at(f, m) + offset)) {
+                    st = static_cast<std::uint8_t>(st | kBadRepair);
+                    failed = true;
                 }
             }
         }
     }
+}
+
+// The result, written over the captured data; frames are independent. A
+// correction beyond `bound` (kSuspect) and a bad repair leave the sample
+// as captured.
+void write_back(DenoiseState& s, double bound, DenoiseReport& rep) {
+    Take& take = s.take;
+    const std::size_t nf = s.nf, nm = s.nm, mm = s.mm;
     std::size_t filtered = 0, unfiltered = 0;
-#pragma omp parallel for schedule(static) num_threads(threads) reduction(+ : filtered, unfiltered)
+#pragma omp parallel for schedule(static) num_threads(s.threads) reduction(+ : filtered, unfiltered)
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
-            const std::size_t m = static_cast<std::size_t>(cols[i]);
+            const std::size_t m = static_cast<std::size_t>(s.cols[i]);
             if (!take.present(f, m)) continue;
-            std::uint8_t& st = state[f * mm + i];
+            std::uint8_t& st = s.state[f * mm + i];
             const bool is_spike = st & kSpike;
             if (!(st & kKept)) {
                 if (is_spike) {
@@ -1429,7 +1560,7 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
                 }
                 continue;
             }
-            const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>();
+            const Eigen::Vector3d offset = Eigen::Map<const Eigen::Vector3f>(&s.cur[s.slot(f, i)]).cast<double>();
             if (is_spike ? (st & kBadRepair) != 0 : offset.norm() > bound) {
                 if (!is_spike) st = static_cast<std::uint8_t>(st | kSuspect);
                 continue;
@@ -1441,27 +1572,96 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
         }
     rep.filtered += filtered;
     rep.unfiltered += unfiltered;
+}
+
+// The samples left as captured, reported as suspects; a spike left as
+// captured is a suspect, not a spike.
+void report_suspects(const DenoiseState& s, DenoiseReport& rep) {
+    const Take& take = s.take;
+    const std::size_t nf = s.nf, mm = s.mm;
     for (std::size_t i = 0; i < mm; ++i) {
-        const std::string& name = take.names()[static_cast<std::size_t>(cols[i])];
+        const std::string& name = take.names()[static_cast<std::size_t>(s.cols[i])];
         for (std::size_t f = 0; f < nf; ++f) {
-            const std::uint8_t st = state[f * mm + i];
+            const std::uint8_t st = s.state[f * mm + i];
             if (!(st & (kSuspect | kBadRepair))) continue;
-            const double correction = Eigen::Map<const Eigen::Vector3f>(&cur[slot(f, i)]).cast<double>().norm();
+            const double correction = Eigen::Map<const Eigen::Vector3f>(&s.cur[s.slot(f, i)]).cast<double>().norm();
             add_suspect_sample(rep.suspects, name, f, correction,
                                st & kBadRepair ? SuspectKind::kSpikeRepair : SuspectKind::kLargeCorrection);
             ++rep.suspect_samples;
         }
     }
-    // A spike left as captured is a suspect, not a spike.
     std::vector<Spike> removed;
     for (Spike& sp : rep.spikes) {
-        const std::size_t i = mesh_of_take_column(cols, take.marker_index(sp.marker));
-        if (state[sp.frame * mm + i] & kBadRepair) continue;
+        const std::size_t i = mesh_of_take_column(s.cols, take.marker_index(sp.marker));
+        if (s.state[sp.frame * mm + i] & kBadRepair) continue;
         sp.refilled = take.present(sp.frame, take.marker_index(sp.marker));
         removed.push_back(sp);
     }
     rep.spikes.swap(removed);
     rep.spikes_removed = rep.spikes.size();
+}
+
+// The write-back. First, do no harm: a correction beyond the bound, and a
+// spike repair that would not bring the sample back onto its own
+// trajectory, leave the sample as captured (kSuspect, kBadRepair), reported.
+void write_result(DenoiseState& s, DenoiseReport& rep) {
+    rep.max_correction = s.o.max_correction > 0.0
+                                 ? s.o.max_correction
+                                 : s.o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
+    mark_bad_repairs(s, rep.noise_level);
+    write_back(s, rep.max_correction, rep);
+    report_suspects(s, rep);
+}
+
+// The whole of denoise, in place (DenoiseState): the settings checked, the
+// first estimates, the spike test, the cutoff, the smoothing rounds and
+// the write-back.
+DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const DenoiseOptions& o,
+                               const ProgressFn& progress, bool check) {
+    const DenoiseKernel kernel = parse_denoise_kernel(o.kernel);
+    if (!(o.half_width_s >= 0.0)) throw std::invalid_argument("half_width_s must be >= 0");
+    if (!(o.max_correction >= 0.0))
+        throw std::invalid_argument("max_correction must be >= 0 (0: from the noise level; inf: no bound)");
+    if (!(o.max_correction_noise_ratio > 0.0)) throw std::invalid_argument("max_correction_noise_ratio must be > 0");
+    if (check) check_coordinates(take, "denoise");
+    DenoiseReport rep;
+    rep.kernel = to_string(kernel);
+    const std::size_t nf = take.num_frames();
+    rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
+    const int k = rep.half_width_frames;
+    rep.cutoff_hz = o.cutoff_hz > 0.0 ? o.cutoff_hz : 0.443 * take.rate() / (2.0 * k + 1.0);
+    const bool butter = kernel == DenoiseKernel::kButterworth || kernel == DenoiseKernel::kButterworthGlobal;
+    if (!butter) rep.cutoff_hz = 0.443 * take.rate() / (2.0 * k + 1.0);
+    if (nf == 0 || (k == 0 && !butter)) return rep;
+    // Bad filter settings throw here, before any parallel region.
+    if (butter) check_butterworth(take.rate(), rep.cutoff_hz, o.butterworth_order);
+    TemporalFilter filter{kernel, butter, k, o.savgol_order, nf,
+                          butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order)
+                                 : std::vector<Biquad>{}};
+    if (kernel == DenoiseKernel::kButterworthGlobal) {
+        denoise_globally(take, filter, rep);
+        return rep;
+    }
+    if (o.iterations < 1) throw std::invalid_argument("iterations must be at least 1");
+    std::optional<MarkerMesh> own;
+    if (!mesh_in) own = MarkerMesh::from_take(take);
+    DenoiseState s(take, o, mesh_in ? *mesh_in : *own, std::move(filter));
+    clear_positions(s);
+    fit_head_rotations(s);
+    // With the spike test and the target in the frames, the first rounds'
+    // estimates come with the spike test's, into cur (where no frame reads
+    // them until the spikes are judged); only the frames with a spike are
+    // computed again.
+    const bool both = o.reject_spikes && o.target_in_frames;
+    compute_all(s, nullptr,
+                both ? Fits::kBoth : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames : Fits::kLeaveOut);
+    // Measured before the spike test, which judges trajectories against it
+    // (the take is still as captured until the result is written).
+    rep.noise_level = measure_noise_level(take, s.cols);
+    if (o.reject_spikes) reject_spikes(s, both, rep);
+    choose_cutoff_from_d_noise(s, rep);
+    smoothing_rounds(s, rep, progress);
+    write_result(s, rep);
     return rep;
 }
 
