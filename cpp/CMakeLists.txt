@@ -9,6 +9,7 @@ add_library(facecap_pcl STATIC
   src/gap_filling.cpp
   src/fill_models.cpp
   src/denoising.cpp
+  src/butterworth.cpp
   src/labeling.cpp
   src/labeling_rounds.cpp
   src/labeling_swaps.cpp

@@ -14,6 +14,7 @@
 #include <optional>
 #include <stdexcept>
 
+#include "detail/butterworth.h"
 #include "detail/enum_names.h"
 #include "detail/frame_batch.h"
 #include "detail/rotations.h"
@@ -22,6 +23,11 @@
 
 namespace facecap_pcl {
 namespace {
+
+using detail::Biquad;
+using detail::butterworth_sections;
+using detail::check_butterworth;
+using detail::filtfilt_runs;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
@@ -477,108 +483,6 @@ void add_suspect_sample(std::vector<Suspect>& out, const std::string& marker, st
     out.push_back({marker, f, 1, correction, kind});
 }
 
-struct Biquad {
-    double b0, b1, b2, a1, a2;
-};
-
-// Butterworth low-pass as cascaded biquads (bilinear transform with
-// pre-warping; the same poles as scipy.signal.butter).
-std::vector<Biquad> butterworth_sections(double rate, double cutoff, int order) {
-    std::vector<Biquad> sos;
-    const double w0 = 2.0 * M_PI * cutoff / rate;
-    const double cw = std::cos(w0), sw = std::sin(w0);
-    for (int k = 0; k < order / 2; ++k) {
-        const double q = 1.0 / (2.0 * std::cos(M_PI * (2.0 * k + 1.0) / (2.0 * order)));
-        const double alpha = sw / (2.0 * q), a0 = 1.0 + alpha;
-        sos.push_back({(1.0 - cw) / 2.0 / a0, (1.0 - cw) / a0, (1.0 - cw) / 2.0 / a0,
-                       -2.0 * cw / a0, (1.0 - alpha) / a0});
-    }
-    return sos;
-}
-
-// One pass of the cascade over L series interleaved in x (x[L t + c]:
-// series c at t, t < n), in place, forward or backward (the backward pass
-// is the forward pass of the reversed series), each section started in its
-// steady state for a constant input at the pass's first sample (scipy's
-// sosfilt_zi times that sample). The series are independent: with L > 1,
-// L recurrences are in flight instead of one, each with the same arithmetic.
-template <int L>
-void sos_pass(const std::vector<Biquad>& sos, double* x, std::size_t n, bool backward) {
-    if (n == 0) return;
-    const std::ptrdiff_t step = backward ? -L : L;
-    double* const first = backward ? x + L * (n - 1) : x;
-    for (const Biquad& s : sos) {
-        // Transposed direct form II; low-pass DC gain is 1, so y = x0 at rest.
-        double z1[L], z2[L];
-        for (int c = 0; c < L; ++c) {
-            z2[c] = (s.b2 - s.a2) * first[c];
-            z1[c] = (s.b1 - s.a1) * first[c] + z2[c];
-        }
-        double* v = first;
-        for (std::size_t q = 0; q < n; ++q, v += step)
-            for (int c = 0; c < L; ++c) {
-                const double in = v[c], y = s.b0 * in + z1[c];
-                z1[c] = s.b1 * in - s.a1 * y + z2[c];
-                z2[c] = s.b2 * in - s.a2 * y;
-                v[c] = y;
-            }
-    }
-}
-
-// Zero-phase filtering of L runs of finite values x[c][0, n), n >= 2, into
-// y[c] (which may be x[c]), filtered side by side. work: scratch, resized
-// as needed.
-template <int L>
-void filtfilt_run(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
-                  double* const (&y)[L], std::vector<double>& work) {
-    // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1), with
-    // odd extension at both ends.
-    const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1), total = n + 2 * pad;
-    work.resize(L * total);
-    double* e = work.data();
-    for (int c = 0; c < L; ++c) {
-        const double* r = x[c];
-        for (std::size_t t = 0; t < pad; ++t) {
-            e[L * t + c] = 2.0 * r[0] - r[pad - t];
-            e[L * (pad + n + t) + c] = 2.0 * r[n - 1] - r[n - 2 - t];
-        }
-        for (std::size_t t = 0; t < n; ++t) e[L * (pad + t) + c] = r[t];
-    }
-    sos_pass<L>(sos, e, total, false);
-    sos_pass<L>(sos, e, total, true);
-    for (int c = 0; c < L; ++c)
-        for (std::size_t t = 0; t < n; ++t) y[c][t] = e[L * (pad + t) + c];
-}
-
-// filtfilt over each run of finite values of L series x[c][0, n), into y[c]
-// (which may be x[c]); a run of one value is kept, and NaN stays NaN. The
-// series must be finite at the same samples (the axes of one marker's d):
-// the runs are x[0]'s. Filtered together, they come out the same bit for
-// bit as one by one.
-template <int L>
-void filtfilt_runs(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
-                   double* const (&y)[L], std::vector<double>& work) {
-    std::size_t i = 0;
-    while (i < n) {
-        if (!std::isfinite(x[0][i])) {
-            for (int c = 0; c < L; ++c) y[c][i] = kNaN;
-            ++i;
-            continue;
-        }
-        std::size_t j = i;
-        while (j < n && std::isfinite(x[0][j])) ++j;
-        if (j - i >= 2) {
-            const double* xr[L];
-            double* yr[L];
-            for (int c = 0; c < L; ++c) xr[c] = x[c] + i, yr[c] = y[c] + i;
-            filtfilt_run<L>(sos, xr, j - i, yr, work);
-        } else {
-            for (int c = 0; c < L; ++c) y[c][i] = x[c][i];
-        }
-        i = j;
-    }
-}
-
 // The mean of the present values of x in [f - k, f + k] (NaN with none):
 // smooth_series(x, "mean", k)[f], for a few f.
 double window_mean(const double* x, std::size_t n, std::size_t f, int k) {
@@ -589,14 +493,6 @@ double window_mean(const double* x, std::size_t n, std::size_t f, int k) {
     for (std::size_t g = a; g < b; ++g)
         if (std::isfinite(x[g])) sum += x[g], ++c;
     return c ? sum / static_cast<double>(c) : kNaN;
-}
-
-void check_butterworth(double rate, double cutoff_hz, int order) {
-    if (!(cutoff_hz > 0.0) || !(cutoff_hz < rate / 2.0))
-        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " +
-                                    std::to_string(rate / 2.0) + ") Hz, got " + std::to_string(cutoff_hz));
-    if (order < 2 || order > 8 || order % 2 != 0)
-        throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
 }
 
 // The median 3-D norm of a Gaussian's second difference, in standard
@@ -718,20 +614,6 @@ double least_risk_cutoff(const std::vector<double>& x, std::size_t len, std::siz
         if (risks[q] < best_risk) best_risk = risks[q], best = cutoffs[q];
     return best;
 }
-
-}  // namespace
-
-std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
-                                         int order) {
-    check_butterworth(rate, cutoff_hz, order);
-    std::vector<double> y(x.size()), work;
-    const double* const in[1] = {x.data()};
-    double* const out[1] = {y.data()};
-    filtfilt_runs<1>(butterworth_sections(rate, cutoff_hz, order), in, x.size(), out, work);
-    return y;
-}
-
-namespace {
 
 constexpr detail::EnumName<DenoiseKernel> kDenoiseKernelNames[] = {
         {DenoiseKernel::kButterworth, "butterworth"},
