@@ -625,10 +625,7 @@ constexpr detail::EnumName<DenoiseKernel> kDenoiseKernelNames[] = {
 
 }  // namespace
 
-const std::vector<std::string>& denoise_kernel_names() {
-    static const std::vector<std::string> names = detail::enum_names(kDenoiseKernelNames);
-    return names;
-}
+const std::vector<std::string>& denoise_kernel_names() { return detail::enum_names_of<kDenoiseKernelNames>(); }
 
 DenoiseKernel parse_denoise_kernel(const std::string& name) {
     return detail::parse_enum(kDenoiseKernelNames, name, "denoise kernel");

@@ -27,10 +27,7 @@ constexpr detail::EnumName<DeformStage> kDeformStageNames[] = {
 
 }  // namespace
 
-const std::vector<std::string>& deform_stage_names() {
-    static const std::vector<std::string> names = detail::enum_names(kDeformStageNames);
-    return names;
-}
+const std::vector<std::string>& deform_stage_names() { return detail::enum_names_of<kDeformStageNames>(); }
 
 DeformStage parse_deform_stage(const std::string& name) {
     return detail::parse_enum(kDeformStageNames, name, "deformation stage");

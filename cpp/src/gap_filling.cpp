@@ -1052,10 +1052,7 @@ GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillO
 
 }  // namespace
 
-const std::vector<std::string>& fill_method_names() {
-    static const std::vector<std::string> names = detail::enum_names(kFillMethodNames);
-    return names;
-}
+const std::vector<std::string>& fill_method_names() { return detail::enum_names_of<kFillMethodNames>(); }
 
 FillMethod parse_fill_method(const std::string& name) {
     return detail::parse_enum(kFillMethodNames, name, "gap-fill method");

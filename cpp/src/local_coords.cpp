@@ -764,10 +764,7 @@ FrameMethod parse_frame_method(const std::string& name) {
 
 std::string to_string(FrameMethod method) { return detail::enum_name(kFrameMethodNames, method); }
 
-const std::vector<std::string>& frame_method_names() {
-    static const std::vector<std::string> names = detail::enum_names(kFrameMethodNames);
-    return names;
-}
+const std::vector<std::string>& frame_method_names() { return detail::enum_names_of<kFrameMethodNames>(); }
 
 NeighborWeighting parse_weighting(const std::string& name) {
     return detail::parse_enum(kWeightingNames, name, "neighbor weighting");
@@ -775,10 +772,7 @@ NeighborWeighting parse_weighting(const std::string& name) {
 
 std::string to_string(NeighborWeighting weighting) { return detail::enum_name(kWeightingNames, weighting); }
 
-const std::vector<std::string>& weighting_names() {
-    static const std::vector<std::string> names = detail::enum_names(kWeightingNames);
-    return names;
-}
+const std::vector<std::string>& weighting_names() { return detail::enum_names_of<kWeightingNames>(); }
 
 void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out) {
     const double* src = take.positions_data() + f * take.num_markers() * 3;

@@ -417,6 +417,14 @@ void expect_planted_spike_found(Take take, const std::string& marker, std::size_
             << marker << " at frame " << f;
 }
 
+// No spike of `marker` over [first, last] of `take` (expect_no_spike_over),
+// while a 60 mm spike planted there at frame `planted` is found.
+void expect_no_spike_yet_a_planted_one_found(const Take& take, const std::string& marker, std::size_t first,
+                                             std::size_t last, std::size_t planted) {
+    expect_no_spike_over(take, marker, first, last);
+    expect_planted_spike_found(take, marker, planted, 60.0);
+}
+
 // Real body takes (c3d.org), cleaned with the defaults, where the
 // neighbours' estimates are poor and d strays on its own. In
 // Walking_Hybrid_2 the file hands the label L_THIGH_3#2 to another marker
@@ -455,9 +463,7 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
 TEST(Denoising, ARunThatGoesOnWithItsMotionUpToAJumpIsNoSpike) {
     const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_34/Basketball.c3d";
     FACECAP_REQUIRE_SHARED(path);
-    const Take take = io::read(path);
-    expect_no_spike_over(take, "pLeftCSI", 530, 545);
-    expect_planted_spike_found(take, "pLeftCSI", 533, 60.0);
+    expect_no_spike_yet_a_planted_one_found(io::read(path), "pLeftCSI", 530, 545, 533);
 }
 
 // c3d.org's golfswing1 (107.5 Hz): Channel805 swings through frames 381-391
@@ -473,9 +479,7 @@ TEST(Denoising, ARunThatGoesOnWithItsMotionUpToAJumpIsNoSpike) {
 TEST(Denoising, AFastSmoothSwingIsNoSpike) {
     const std::string path = std::string(FACECAP_SHARED_DIR) + "/data/c3d-org-samples/sample_13/golfswing1.c3d";
     FACECAP_REQUIRE_SHARED(path);
-    const Take take = io::read(path);
-    expect_no_spike_over(take, "Channel805", 381, 391);
-    expect_planted_spike_found(take, "Channel805", 385, 60.0);
+    expect_no_spike_yet_a_planted_one_found(io::read(path), "Channel805", 381, 391, 385);
 }
 
 // A spike's repair must mend it, not trade one wrong value for another.

@@ -24,6 +24,13 @@ std::vector<std::string> enum_names(const EnumName<Enum> (&table)[N]) {
     return names;
 }
 
+/// enum_names(Table), built once.
+template <const auto& Table>
+const std::vector<std::string>& enum_names_of() {
+    static const std::vector<std::string> names = enum_names(Table);
+    return names;
+}
+
 /// The value named `name`. \throws std::invalid_argument "unknown <what>
 /// 'name' (expected a, b or c)", listing every name of `table`.
 template <class Enum, std::size_t N>
