@@ -228,6 +228,8 @@ constexpr detail::EnumName<FillMethod> kFillMethodNames[] = {
 
 // The methods that fill a marker from its mesh neighbours in the same frame
 // (local, local_neutral, park2010, pca_ph2006, pca_global): fill_from_neighbors.
+// They fill a frame from that frame alone and from captured samples, so they
+// can fill a take in place.
 bool is_neighbor_based(FillMethod method) {
     switch (method) {
         case FillMethod::kLocal:
@@ -945,8 +947,9 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     fill_frames(est, take, out, here, mesh, cols, blocked, blend_of, options, threads, ticker, from_fills);
 }
 
-void check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
-    parse_fill_method(options.method);
+// The options' method, once the options and (where `coordinates`) the take are checked.
+FillMethod check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
+    const FillMethod method = parse_fill_method(options.method);
     if (options.min_neighbors < 1)
         throw std::invalid_argument("min_neighbors must be at least 1");
     const std::pair<const char*, double> non_negative[] = {{"max_gap_frames", options.max_gap_frames},
@@ -957,11 +960,8 @@ void check_fill(const Take& take, const GapFillOptions& options, bool coordinate
         if (!(value >= 0.0))
             throw std::invalid_argument(std::string(name) + " must be >= 0 (0: no limit), not " + std::to_string(value));
     if (coordinates) check_coordinates(take, "fill_gaps");
+    return method;
 }
-
-// The neighbor-based methods fill a frame from that frame alone and from
-// captured samples: they can fill a take in place.
-bool fills_in_place(FillMethod method) { return is_neighbor_based(method); }
 
 // take.present(f, m) at [f * #M + m], frames in parallel.
 std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
@@ -974,11 +974,10 @@ std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
 }
 
 // Fills `take` into `out`, a copy of it, or `take` itself when `out` is
-// `take` (fills_in_place methods only).
+// `take` (is_neighbor_based methods only).
 void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options,
-               const ProgressFn& progress, GapFillReport& report) {
+               FillMethod method, const ProgressFn& progress, GapFillReport& report) {
     ProgressTicker ticker(progress, "fill", take.num_frames());
-    const FillMethod method = parse_fill_method(options.method);
     report.method = to_string(method);
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
@@ -1043,10 +1042,10 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
 }
 
 // The fill into a copy of `take` (checked by the caller).
-GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
+GapFillResult fill_copy(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options, FillMethod method,
                         const ProgressFn& progress) {
     GapFillResult result{take, {}};
-    fill_into(take, result.take, mesh, options, progress, result.report);
+    fill_into(take, result.take, mesh, options, method, progress, result.report);
     return result;
 }
 
@@ -1062,17 +1061,16 @@ std::string to_string(FillMethod method) { return detail::enum_name(kFillMethodN
 
 GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {
-    check_fill(take, options);
-    return fill_copy(take, mesh, options, progress);
+    return fill_copy(take, mesh, options, check_fill(take, options), progress);
 }
 
 namespace {
 
-GapFillResult fill_moved(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
+GapFillResult fill_moved(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options, FillMethod method,
                          const ProgressFn& progress) {
-    if (!fills_in_place(parse_fill_method(options.method))) return fill_copy(take, mesh, options, progress);
+    if (!is_neighbor_based(method)) return fill_copy(take, mesh, options, method, progress);
     GapFillResult result{std::move(take), {}};
-    fill_into(result.take, result.take, mesh, options, progress, result.report);
+    fill_into(result.take, result.take, mesh, options, method, progress, result.report);
     return result;
 }
 
@@ -1080,14 +1078,14 @@ GapFillResult fill_moved(Take&& take, const MarkerMesh* mesh, const GapFillOptio
 
 GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
                         const ProgressFn& progress) {
-    check_fill(take, options);
-    return fill_moved(std::move(take), mesh, options, progress);
+    const FillMethod method = check_fill(take, options);
+    return fill_moved(std::move(take), mesh, options, method, progress);
 }
 
 GapFillResult detail::fill_gaps_unchecked(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options,
                                           const ProgressFn& progress) {
-    check_fill(take, options, false);
-    return fill_moved(std::move(take), mesh, options, progress);
+    const FillMethod method = check_fill(take, options, false);
+    return fill_moved(std::move(take), mesh, options, method, progress);
 }
 
 }  // namespace facecap_pcl

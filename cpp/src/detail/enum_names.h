@@ -16,18 +16,14 @@ struct EnumName {
     const char* name;
 };
 
-/// The names of `table`, in its order.
-template <class Enum, std::size_t N>
-std::vector<std::string> enum_names(const EnumName<Enum> (&table)[N]) {
-    std::vector<std::string> names;
-    for (const EnumName<Enum>& e : table) names.emplace_back(e.name);
-    return names;
-}
-
-/// enum_names(Table), built once.
+/// The names of `Table`, in its order, built once.
 template <const auto& Table>
 const std::vector<std::string>& enum_names_of() {
-    static const std::vector<std::string> names = enum_names(Table);
+    static const std::vector<std::string> names = [] {
+        std::vector<std::string> v;
+        for (const auto& e : Table) v.emplace_back(e.name);
+        return v;
+    }();
     return names;
 }
 
