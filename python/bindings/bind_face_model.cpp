@@ -65,10 +65,8 @@ void bind_face_model(py::module_& m) {
     // Each of `stages`, a DeformStage or its name, as its name.
     const auto stage_names = [](const py::iterable& stages) {
         std::vector<std::string> names;
-        for (const py::handle s : stages) {
-            names.push_back(enum_value_name<DeformStage>(py::reinterpret_borrow<py::object>(s)));
-            parse_deform_stage(names.back());
-        }
+        for (const py::handle s : stages)
+            names.push_back(checked_value_name(py::reinterpret_borrow<py::object>(s), &parse_deform_stage));
         return names;
     };
     py::class_<DeformOptions> dopt(m, "DeformOptions");

@@ -65,6 +65,15 @@ std::string enum_value_name(const py::object& value) {
                          std::string(py::str(py::type::of(value).attr("__name__"))));
 }
 
+/// enum_value_name, checked: a name that `parse` refuses raises ValueError
+/// naming the ones it takes ("" too, unless `empty_ok`).
+template <class Enum>
+std::string checked_value_name(const py::object& value, Enum (*parse)(const std::string&), bool empty_ok = false) {
+    std::string s = enum_value_name<Enum>(value);
+    if (!(empty_ok && s.empty())) parse(s);
+    return s;
+}
+
 /// Binds the option `field`, the name of an `Enum` value, as a property that
 /// reads the name and takes either the name or the enum member. A name that
 /// `parse` refuses raises ValueError where it is set, naming the ones it
@@ -75,9 +84,7 @@ void def_named_option(py::class_<Options>& cls, const char* name, std::string Op
     cls.def_property(
             name, [field](const Options& o) { return o.*field; },
             [field, parse, empty_ok](Options& o, const py::object& value) {
-                const std::string s = enum_value_name<Enum>(value);
-                if (!(empty_ok && s.empty())) parse(s);
-                o.*field = s;
+                o.*field = checked_value_name(value, parse, empty_ok);
             },
             doc);
 }
