@@ -78,7 +78,7 @@ ProbeIndex build_probe_index(const Take& take, const std::vector<Fragment>& frag
 // pairs it lists and the fragments it changed cost in proportion to what
 // it joined (and a byte per probe), not a pass over every probe's and
 // fragment's records: a long take needs a round per few seconds of it,
-// which made those passes quadratic in its length.
+// so such passes would cost the square of its length.
 //  - dirty: the probes whose window changed since their last search
 //    (all, at first);
 //  - holds: the probes that some unassigned fragment owns and whose last

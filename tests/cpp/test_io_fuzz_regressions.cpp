@@ -1,7 +1,7 @@
 // SPDX-License-Identifier: MIT
 // facecap_pcl tests: inputs found by fuzzing the readers (tools/fuzz.sh,
 // fuzz/REPORT.md). Each input is committed as fuzz/corpus/<reader>/regress_*
-// and must now give the documented outcome: a FormatError naming the file and
+// and must give the documented outcome: a FormatError naming the file and
 // where it failed, or a take the library can write and read back.
 #include <gtest/gtest.h>
 
@@ -243,7 +243,7 @@ TEST(FuzzRegressionCsv, WriterRefusesNamesItCannotReadBack) {
 // Found by the output tests (tests/python/test_outputs.py), which write what
 // a writer may be handed: a take without frames was written as a file its
 // reader refuses, and a C3D label with a leading space came back trimmed.
-// The writers now refuse both, before creating any file.
+// The writers refuse both, before creating any file.
 TEST(FuzzRegressionWrite, RefusesTakesItsReaderWouldNotReadBack) {
     TempDir dir;
     const Take empty(0, {"A", "B"}, 60.0);

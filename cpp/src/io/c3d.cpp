@@ -6,15 +6,14 @@
 // with a non-negative residual, and ezc3d alone reports no gap there.
 //
 // Long takes: ezc3d holds every sample as objects of its own (a Point in a
-// Points in a Frame), which made the 1-hour 56-marker take (432,000 frames,
-// 581 MB of positions) take 18 s to write and 25 s to read, with peaks of
-// 6.6x and 9.1x its raw size. So ezc3d reads and writes the header and
-// parameters only, and the 3-D point data section is decoded and encoded
-// here in blocks of about 8 MB, with ezc3d's own arithmetic and frame
-// counting (read_blocks, write_point_data): 0.4 s to write, with no memory
-// beyond one block, and 0.7 s to read, into the take itself (1.3x raw with
-// its residuals and flags). The takes and the files are the same as through
-// ezc3d's objects, a path kept as the reference (c3d_private.h,
+// Points in a Frame), several times the take's raw size in memory and tens
+// of seconds for an hour of face markers. So ezc3d reads and writes the
+// header and parameters only, and the 3-D point data section is decoded and
+// encoded here in blocks of about 8 MB, with ezc3d's own arithmetic and
+// frame counting (read_blocks, write_point_data): writing needs no memory
+// beyond one block, and reading goes into the take itself (docs/performance.md
+// has the figures). The takes and the files are the same as through ezc3d's
+// objects, a path kept as the reference (c3d_private.h,
 // tests/cpp/test_c3d_blocks.cpp) and for files with rotation data.
 #include <ezc3d/Analogs.h>
 #include <ezc3d/AnalogsInfo.h>
