@@ -22,7 +22,26 @@ from facecap_pcl import bench
 from _docgen import command_line, core_build
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-NOTES = "## Where the time goes"
+
+# How to reproduce and read this page; the page is written whole by this tool.
+REPRODUCE = [
+    "## How to reproduce", "",
+    "- This page and `docs/performance.json` (every number on it): the command at the top, from the repository's "
+    "root, after `bash tools/setup.sh`. It takes a few minutes on 2 cores.",
+    "- The 1-hour clean alone: `.venv/bin/facecap bench --minutes 60 --clean-only`, and with `--fast`.",
+    "- The stages one by one, in C++: build with `-DFACECAP_BUILD_TESTS=ON`, then "
+    "`build/release/tools/perf/facecap_clean_stages DAMAGED.c3d CLEAN.c3d THREADS`, on the takes of "
+    "`tools/make_long_take.py --minutes 60 --markers 56` (without and with `--clean`). Configured with "
+    "`-DFACECAP_COUNT_FITS=ON`, the library also counts its rotation fits (which costs time: take timings from a "
+    "build without it).",
+    "- Two builds compared: run each build's clean of the same take in turn, several times, and compare the "
+    "medians as a ratio. Timings of different runs of this page are not comparable.", "",
+    "## Reading the timings", "",
+    "Timings on a 2-core virtual machine vary by up to about 30% between runs of one build, with the host's load. "
+    "Compare rows of one run, not rows of different runs. CPU seconds come from `time.process_time`; a stage's peak "
+    "memory is its own high-water mark (VmHWM, reset before it) over what was resident before it. "
+    "`docs/performance-history.md` is the notebook of what each change to the speed measured, and why.", "",
+]
 
 
 def main() -> int:
@@ -85,7 +104,7 @@ def main() -> int:
     if args.clean_minutes:
         print("== presets on the AnimFace captures", flush=True)
         rows = bench.presets_on_real_takes()
-        results.append({"presets_on_real_takes": rows})
+        results.append({"kind": "presets", "presets_on_real_takes": rows})
         sections += ["## The defaults and the fast preset on the AnimFace captures (real data)", "",
                      "The four AnimFace takes (41 markers, 60 Hz), damaged as `facecap demo` damages its sample "
                      "(occlusions that come back as unlabeled fragments, ghosts, 1 mm noise, 0.5% spikes of 10 mm), "
@@ -98,14 +117,8 @@ def main() -> int:
             f"in {time.time() - t0:.0f} s. Takes from `facecap_pcl.longtake` (the AnimFace captures at 120 Hz, "
             "chained; occlusions, 1 mm noise, spikes). Labeling, gap filling and denoising run on every core unless a "
             "row says 1 thread.", ""]
-    # The hand-written analysis after the tables is kept from the last version.
-    notes = []
-    if os.path.exists(args.out):
-        with open(args.out, encoding="utf-8") as f:
-            old = f.read()
-        if NOTES in old:
-            notes = [NOTES + old.split(NOTES, 1)[1].rstrip("\n"), ""]
-    fc.write_text_atomic(args.out, "\n".join(head + sections + notes), make_parents=True)
+    targets = ["## Against the targets", "", bench.targets_table(results)]
+    fc.write_text_atomic(args.out, "\n".join(head + targets + sections + REPRODUCE), make_parents=True)
     fc.write_text_atomic(os.path.splitext(args.out)[0] + ".json", json.dumps(results, indent=1) + "\n")
     print("\n".join(sections))
     return 0

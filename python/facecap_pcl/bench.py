@@ -132,7 +132,7 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
         progress(f"  fill {method}: {row['seconds']:.2f} s, {row.get('rms_mm', float('nan')):.2f} mm")
     for s in stages:
         s.pop("_out", None)
-    return {"take": info, "stages": stages, "fill": fills}
+    return {"kind": "stages", "take": info, "stages": stages, "fill": fills}
 
 
 def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
@@ -151,7 +151,7 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
         r = measure("read C3D", lambda: read(path), mf)
     for x in (w, r):
         x.pop("_out", None)
-    return {"take": info, "stages": [w, r]}
+    return {"kind": "io", "take": info, "stages": [w, r]}
 
 
 def _clean_options(fast: bool, threads: int) -> "_core.CleanOptions":
@@ -190,7 +190,7 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     info["left_missing_at_edges"] = missing_at_edges(res.report)
     # Samples the fill built mostly from filled neighbors (GapFillReport.from_fills).
     info["from_fills"] = int(res.report.fill.from_fills)
-    return {"take": info, "stages": [c]}
+    return {"kind": "clean", "take": info, "stages": [c]}
 
 
 def missing_at_edges(report) -> int:
@@ -284,3 +284,105 @@ def table(result: Dict[str, Any]) -> str:
         lines.append(f"| {f['method']} | {f['seconds']:.2f} | {speed:.2f}x | {f['rms_mm']:.2f} | "
                      f"{f['unfilled_pct']:.1f} |")
     return "\n".join(lines) + "\n"
+
+
+# The targets of the performance work, checked against one run's results.
+CLEAN_TARGET_S = 10.0  # the default clean of a 1-hour 56-marker take
+IO_TARGET_S = 2.0  # C3D write, and read, of that take
+PEAK_TARGET_X_RAW = 3.0  # a stage's own peak memory over the take's raw positions
+PEER_SPEEDUP_TARGET = 10.0  # over the fastest peer fill at least as accurate
+ONLINE_TARGET_US = 100.0  # OnlineCleaner.push per frame, 56 markers
+PEER_PREFIXES = ("gapfill.", "ktk.")
+
+
+def _of_kind(results: Sequence[Dict[str, Any]], kind: str) -> List[Dict[str, Any]]:
+    return [r for r in results if r.get("kind") == kind]
+
+
+def _status(met: Optional[bool]) -> str:
+    return "not measured" if met is None else ("met" if met else "not met")
+
+
+def _clean_target(results) -> tuple:
+    rows = [r for r in _of_kind(results, "clean") if r["take"]["minutes"] >= 60 and not r["take"]["fragments"]]
+    default = [r for r in rows if r["take"]["preset"] == "default"]
+    if not default:
+        return "no 1-hour clean in this run", None
+    parts = []
+    for r in rows:
+        t, c = r["take"], r["stages"][0]
+        parts.append(f"{'fast preset' if t['preset'] == 'fast' else 'defaults'}: {c['seconds']:.1f} s wall, "
+                     f"{c['cpu_seconds']:.1f} CPU s, RMS error {t['clean_rms_mm']:.3f} mm")
+    seconds = default[0]["stages"][0]["seconds"]
+    return "; ".join(parts) + f" ({seconds / CLEAN_TARGET_S:.1f}x the target with the defaults)", \
+        seconds <= CLEAN_TARGET_S
+
+
+def _io_target(results) -> tuple:
+    io = _of_kind(results, "io")
+    if not io:
+        return "no C3D I/O run", None
+    stages = io[0]["stages"]
+    text = ", ".join(f"{s['stage']} {s['seconds']:.2f} s" for s in stages)
+    return f"{io[0]['take']['minutes']:g} min: {text}", all(s["seconds"] <= IO_TARGET_S for s in stages)
+
+
+def _peak_target(results) -> tuple:
+    ratios = [(r["stages"][0]["peak_mb"] / r["take"]["raw_mb"], r) for r in _of_kind(results, "clean")]
+    if not ratios:
+        return "no long clean in this run", None
+    worst, r = max(ratios, key=lambda x: x[0])
+    t = r["take"]
+    return (f"the clean's own peak at most {worst:.2f}x the raw positions ({t['minutes']:g} min, "
+            f"{t['fragments']} fragments, {t['preset']} options)"), worst <= PEAK_TARGET_X_RAW
+
+
+def _peer_target(results) -> tuple:
+    runs = [r for r in _of_kind(results, "stages") if r["take"]["markers"] == 56]
+    if not runs:
+        return "no 56-marker stage run", None
+    ok = [f for f in runs[0]["fill"] if f["status"] == "ok" and f["seconds"] > 0]
+    peers = [f for f in ok if f["method"].startswith(PEER_PREFIXES)]
+    if not peers:
+        return "no peer fill ran (install the eval extra)", None
+    fastest = min(peers, key=lambda f: f["seconds"])
+    ours = [f for f in ok if not f["method"].startswith(PEER_PREFIXES) and f["rms_mm"] <= fastest["rms_mm"]]
+    parts = [f"fastest peer {fastest['method']}: {fastest['seconds']:.3f} s, {fastest['rms_mm']:.2f} mm"]
+    parts += [f"{f['method']} {f['rms_mm']:.2f} mm, {fastest['seconds'] / f['seconds']:.1f}x faster" for f in ours]
+    return "; ".join(parts), any(fastest["seconds"] / f["seconds"] >= PEER_SPEEDUP_TARGET for f in ours)
+
+
+def _threads_target(results) -> tuple:
+    runs = _of_kind(results, "stages")
+    if not runs:
+        return "no stage run", None
+    same = [r["take"]["threads_identical"] for r in runs]
+    return f"all threads against one: identical in {sum(same)} of {len(same)} takes", all(same)
+
+
+def _online_target(results) -> tuple:
+    runs = [r for r in _of_kind(results, "stages") if r["take"]["markers"] == 56]
+    pushes = [s for r in runs for s in r["stages"] if "us_per_frame" in s]
+    if not pushes:
+        return "no online run", None
+    us = pushes[0]["us_per_frame"]
+    return f"{us:.0f} us per frame", us <= ONLINE_TARGET_US
+
+
+TARGETS = [
+    (f"the default clean of a 1-hour 56-marker take in at most {CLEAN_TARGET_S:g} s", _clean_target),
+    (f"C3D write and read of the 1-hour take in at most {IO_TARGET_S:g} s each", _io_target),
+    (f"peak memory at most {PEAK_TARGET_X_RAW:g}x the take's raw positions", _peak_target),
+    (f"a fill at least {PEER_SPEEDUP_TARGET:g}x faster than the fastest peer, and as accurate", _peer_target),
+    ("the same result on every thread count", _threads_target),
+    (f"OnlineCleaner at most {ONLINE_TARGET_US:g} us per frame for 56 markers", _online_target),
+]
+
+
+def targets_table(results: Sequence[Dict[str, Any]]) -> str:
+    """Markdown: each target, what this run measured for it, and whether it is met."""
+    lines = ["| target | measured in this run | status |", "| --- | --- | --- |"]
+    for name, check in TARGETS:
+        measured, met = check(results)
+        lines.append(f"| {name} | {measured} | {_status(met)} |")
+    return "\n".join(lines + [""])

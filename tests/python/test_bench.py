@@ -78,9 +78,10 @@ def test_cli_bench_clean_only(tmp_path, capsys):
     assert saved["take"]["fragments"] > 0 and saved["take"]["clean_rms_mm"] < 1.5
 
 
-def test_bench_tool_writes_the_page_and_keeps_its_notes(tmp_path):
-    """tools/bench.py, as docs/performance.md is made: tables from this run,
-    the hand-written notes kept from the page it replaces, and the JSON."""
+def test_bench_tool_writes_the_whole_page_with_its_targets(tmp_path):
+    """tools/bench.py, as docs/performance.md is made: the page is written
+    whole from this run (nothing of the page it replaces is kept), with the
+    targets checked against this run, and the JSON beside it."""
     import json
     import subprocess
     import sys
@@ -93,12 +94,37 @@ def test_bench_tool_writes_the_page_and_keeps_its_notes(tmp_path):
                         "--fragment-minutes", "0.05", "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     page = out.read_text()
-    assert page.startswith("# Performance") and "# old page" not in page
+    assert page.startswith("# Performance") and "old page" not in page and "kept note" not in page
     assert "## 0.05 min, 56 markers" in page and "| filled from fills |" in page
-    assert page.rstrip().endswith("kept note")
+    assert "## How to reproduce" in page
+    targets = page.split("## Against the targets", 1)[1].split("\n## ", 1)[0]
+    # This run has no 1-hour clean and no C3D I/O run: those targets are not measured, and not claimed.
+    assert "| the default clean of a 1-hour 56-marker take in at most 10 s | no 1-hour clean in this run | " \
+           "not measured |" in targets
+    assert "| OnlineCleaner at most 100 us per frame for 56 markers | " in targets
+    assert targets.count("| met |") + targets.count("| not met |") + targets.count("| not measured |") == \
+        len(bench.TARGETS)
     results = json.loads((tmp_path / "perf.json").read_text())
     last = results[-1]["take"]
+    assert results[-1]["kind"] == "clean"
     assert last["fragments"] > 0 and last["left_missing"] == last["left_missing_at_edges"]
+
+
+def test_targets_are_judged_from_the_measured_numbers():
+    """A target is met or not by the run's own numbers."""
+    def clean(seconds, peak_mb):
+        return {"kind": "clean", "take": {"minutes": 60, "fragments": 0, "preset": "default", "raw_mb": 100.0,
+                                          "clean_rms_mm": 0.9},
+                "stages": [{"seconds": seconds, "cpu_seconds": 2 * seconds, "peak_mb": peak_mb}]}
+
+    def status(results, name):
+        line = next(x for x in bench.targets_table(results).splitlines() if x.startswith(f"| {name}"))
+        return line.rsplit("|", 2)[1].strip()
+
+    assert status([clean(9.5, 250.0)], "the default clean") == "met"
+    assert status([clean(10.5, 250.0)], "the default clean") == "not met"
+    assert status([clean(9.5, 310.0)], "peak memory") == "not met"
+    assert status([clean(9.5, 310.0)], "C3D write") == "not measured"
 
 
 def test_presets_on_the_real_takes_trade_accuracy_for_time(data_dir):
