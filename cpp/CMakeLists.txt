@@ -14,6 +14,7 @@ add_library(facecap_pcl STATIC
   src/labeling_rounds.cpp
   src/labeling_swaps.cpp
   src/pipeline.cpp
+  src/rigid_fit.cpp
   src/deformation.cpp
   src/face_model.cpp
   src/face_registration.cpp

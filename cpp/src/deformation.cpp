@@ -1,5 +1,5 @@
 // SPDX-License-Identifier: MIT
-// facecap_pcl: Horn fit, quadratic deformation (Ceres) and RBF interpolation.
+// facecap_pcl: quadratic deformation (Ceres) and RBF interpolation.
 #include "facecap_pcl/deformation.h"
 
 #include <ceres/ceres.h>
@@ -10,16 +10,10 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "detail/point_weights.h"
+
 namespace facecap_pcl {
 namespace {
-
-Eigen::VectorXd normalized_weights(const Eigen::VectorXd& w, Eigen::Index n) {
-    if (w.size() == 0) return Eigen::VectorXd::Ones(n);
-    if (w.size() != n) throw std::invalid_argument("weights must have one entry per point");
-    if (!(w.minCoeff() >= 0.0) || !(w.sum() > 0.0))
-        throw std::invalid_argument("weights must be non-negative with a positive sum");
-    return w;
-}
 
 template <typename T>
 void quad_features(const T* u, T* f) {
@@ -66,32 +60,6 @@ struct IdentityCost {
 
 }  // namespace
 
-RigidTransform horn_fit(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::Ref<const RowMatrixX3d>& dst,
-                        const Eigen::VectorXd& weights) {
-    if (src.rows() != dst.rows()) throw std::invalid_argument("horn_fit: src and dst differ in size");
-    if (src.rows() < 3) throw std::invalid_argument("horn_fit needs at least 3 points");
-    const Eigen::VectorXd w = normalized_weights(weights, src.rows());
-    const double ws = w.sum();
-    const Eigen::RowVector3d cs = (w.transpose() * src) / ws, cd = (w.transpose() * dst) / ws;
-    Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
-    for (Eigen::Index k = 0; k < src.rows(); ++k)
-        m += w(k) * (src.row(k) - cs).transpose() * (dst.row(k) - cd);
-    // Horn's symmetric 4x4 matrix; its top eigenvector is the unit quaternion.
-    const double sxx = m(0, 0), sxy = m(0, 1), sxz = m(0, 2), syx = m(1, 0), syy = m(1, 1), syz = m(1, 2),
-                 szx = m(2, 0), szy = m(2, 1), szz = m(2, 2);
-    Eigen::Matrix4d n;
-    n << sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,
-         syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,
-         szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,
-         sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz;
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> eig(n);
-    const Eigen::Vector4d q = eig.eigenvectors().col(3);
-    RigidTransform out;
-    out.rotation = Eigen::Quaterniond(q(0), q(1), q(2), q(3)).normalized().toRotationMatrix();
-    out.translation = cd.transpose() - out.rotation * cs.transpose();
-    return out;
-}
-
 Eigen::Vector3d QuadraticDeformation::apply(const Eigen::Vector3d& q) const {
     const Eigen::Vector3d u = q - centroid;
     double f[6];
@@ -105,7 +73,7 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
                                  const QuadraticFitOptions& options) {
     if (ref.rows() != cur.rows()) throw std::invalid_argument("fit_quadratic: ref and cur differ in size");
     if (ref.rows() < 3) throw std::invalid_argument("fit_quadratic needs at least 3 points");
-    const Eigen::VectorXd w = normalized_weights(weights, ref.rows());
+    const Eigen::VectorXd w = detail::normalized_weights(weights, ref.rows());
     QuadraticFitResult result;
     QuadraticDeformation& d = result.deformation;
     d.centroid = ((w.transpose() * ref) / w.sum()).transpose();

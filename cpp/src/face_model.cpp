@@ -541,27 +541,6 @@ void RegionMap::validate() const {
         if (!weights.count(h)) throw std::invalid_argument("head marker '" + h + "' is in no region");
 }
 
-// --- similarity -----------------------------------------------------------------
-
-SimilarityTransform similarity_fit(const Eigen::Ref<const RowMatrixX3d>& src,
-                                   const Eigen::Ref<const RowMatrixX3d>& dst) {
-    const RigidTransform r = horn_fit(src, dst);
-    const Eigen::RowVector3d cs = src.colwise().mean(), cd = dst.colwise().mean();
-    double num = 0.0, den = 0.0;
-    for (Eigen::Index k = 0; k < src.rows(); ++k) {
-        const Eigen::Vector3d a = (src.row(k) - cs).transpose(), b = (dst.row(k) - cd).transpose();
-        num += b.dot(r.rotation * a);
-        den += a.squaredNorm();
-    }
-    if (!(den > 0.0) || !(num > 0.0))
-        throw std::invalid_argument("similarity_fit: the points are coincident or mirrored");
-    SimilarityTransform s;
-    s.rotation = r.rotation;
-    s.scale = num / den;
-    s.translation = cd.transpose() - s.scale * (r.rotation * cs.transpose());
-    return s;
-}
-
 // --- FaceModel -----------------------------------------------------------------
 
 FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Triangles& faces,

@@ -12,6 +12,7 @@
 
 #include "detail/enum_names.h"
 #include "detail/rotations.h"
+#include "facecap_pcl/rigid_fit.h"
 
 #ifdef FACECAP_COUNT_FITS
 #include <omp.h>
@@ -736,18 +737,6 @@ void LocalPredictor::predict_lanes(std::size_t n, const double* const* positions
 }
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
-
-bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::Matrix3d* rotation,
-               Eigen::Vector3d* translation) {
-    if (src.cols() < 3 || src.cols() != dst.cols() || !src.allFinite() || !dst.allFinite()) return false;
-    const Eigen::Vector3d cs = src.rowwise().mean(), cd = dst.rowwise().mean();
-    const Eigen::Matrix3Xd a = src.colwise() - cs, b = dst.colwise() - cd;
-    Eigen::Matrix3d r;
-    if (!kabsch(a * b.transpose(), &r, 0.5 * (a.squaredNorm() + b.squaredNorm()))) return false;
-    *rotation = r;
-    *translation = cd - r * cs;
-    return true;
-}
 
 namespace {
 

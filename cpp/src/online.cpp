@@ -11,7 +11,7 @@
 #include <tuple>
 
 #include "detail/kdtree.h"
-#include "facecap_pcl/deformation.h"
+#include "facecap_pcl/rigid_fit.h"
 
 namespace facecap_pcl {
 namespace {

@@ -6,6 +6,7 @@
 #include "bind_util.h"
 #include "bindings.h"
 #include "facecap_pcl/deformation.h"
+#include "facecap_pcl/rigid_fit.h"
 #include "numpy_take.h"
 
 namespace py = pybind11;

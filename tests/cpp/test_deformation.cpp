@@ -6,6 +6,7 @@
 #include <random>
 
 #include "facecap_pcl/deformation.h"
+#include "facecap_pcl/rigid_fit.h"
 
 namespace facecap_pcl {
 namespace {

@@ -14,6 +14,7 @@
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/pipeline.h"
+#include "facecap_pcl/rigid_fit.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -179,10 +180,10 @@ bool head_rotation(const Take& take, const MarkerMesh& mesh, std::size_t f, Eige
     std::vector<int> ids;
     for (std::size_t m = 0; m < take.num_markers(); ++m)
         if (take.present(f, m)) ids.push_back(static_cast<int>(m));
-    Eigen::Matrix3Xd src(3, ids.size()), dst(3, ids.size());
+    RowMatrixX3d src(ids.size(), 3), dst(ids.size(), 3);
     for (std::size_t q = 0; q < ids.size(); ++q) {
-        src.col(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]).transpose();
-        dst.col(static_cast<Eigen::Index>(q)) = take.at(f, static_cast<std::size_t>(ids[q]));
+        src.row(static_cast<Eigen::Index>(q)) = mesh.reference().row(ids[q]);
+        dst.row(static_cast<Eigen::Index>(q)) = take.at(f, static_cast<std::size_t>(ids[q])).transpose();
     }
     Eigen::Vector3d t;
     return fit_rigid(src, dst, rotation, &t);

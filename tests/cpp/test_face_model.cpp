@@ -8,6 +8,7 @@
 #include <random>
 
 #include "facecap_pcl/face_model.h"
+#include "facecap_pcl/rigid_fit.h"
 
 namespace facecap_pcl {
 namespace {

@@ -14,6 +14,7 @@
 #include "detail/fill_models.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
+#include "facecap_pcl/rigid_fit.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -41,10 +42,10 @@ Eigen::Vector3d global_pca_definition(const detail::GlobalPca& model, bool stabi
     for (Eigen::Index k = 0; k < mm; ++k)
         if (k != i && std::isfinite(p[3 * k])) obs.push_back(k);
     if (stabilize) {
-        Eigen::Matrix3Xd src(3, obs.size()), dst(3, obs.size());
+        RowMatrixX3d src(obs.size(), 3), dst(obs.size(), 3);
         for (std::size_t q = 0; q < obs.size(); ++q) {
-            src.col(q) = Eigen::Map<const Eigen::Vector3d>(p + 3 * obs[q]);
-            dst.col(q) = model.mean_pose().col(obs[q]);
+            src.row(q) = Eigen::Map<const Eigen::RowVector3d>(p + 3 * obs[q]);
+            dst.row(q) = model.mean_pose().col(obs[q]).transpose();
         }
         EXPECT_TRUE(fit_rigid(src, dst, &rot, &tr));
     }

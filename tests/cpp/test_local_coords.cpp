@@ -10,6 +10,7 @@
 #include "detail/rotations.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
+#include "facecap_pcl/rigid_fit.h"
 #include "test_util.h"
 
 namespace facecap_pcl {
@@ -211,11 +212,11 @@ TEST(FitRigid, MatchesUmeyama) {
         const Eigen::Matrix4d ref = Eigen::umeyama(src, dst, false);
         Eigen::Matrix3d r;
         Eigen::Vector3d tr;
-        ASSERT_TRUE(fit_rigid(src, dst, &r, &tr));
+        ASSERT_TRUE(fit_rigid(src.transpose(), dst.transpose(), &r, &tr));
         EXPECT_LT((r - ref.topLeftCorner<3, 3>()).norm(), 1e-9) << "case " << t;
         EXPECT_LT((tr - ref.topRightCorner<3, 1>()).norm(), 1e-7) << "case " << t;
     }
-    Eigen::Matrix3Xd two(3, 2);
+    RowMatrixX3d two(2, 3);
     two.setRandom();
     Eigen::Matrix3d r;
     Eigen::Vector3d tr;

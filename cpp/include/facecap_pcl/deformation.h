@@ -8,24 +8,10 @@
 #include <Eigen/LU>
 #include <string>
 
+#include "facecap_pcl/rigid_fit.h"  // RigidTransform, horn_fit
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
-
-/// x -> rotation * x + translation.
-struct RigidTransform {
-    Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
-    Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-    Eigen::Vector3d apply(const Eigen::Vector3d& x) const { return rotation * x + translation; }
-};
-
-/// Horn's closed-form absolute orientation with unit quaternions (JOSA A
-/// 4(4), 1987): the rotation and translation minimizing
-/// sum_k w_k |R src_k + t - dst_k|^2. `weights` (#N) may be empty.
-/// \throws std::invalid_argument for mismatched sizes, fewer than 3 points
-///         or non-positive total weight.
-RigidTransform horn_fit(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::Ref<const RowMatrixX3d>& dst,
-                        const Eigen::VectorXd& weights = Eigen::VectorXd());
 
 /// A region's rigid + quadratic deformation of reference positions q:
 /// x = R (c + u + L u + Q f(u)) + t, with u = q - c, c the region's

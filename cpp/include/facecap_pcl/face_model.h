@@ -13,6 +13,7 @@
 #include "facecap_pcl/deformation.h"
 #include "facecap_pcl/marker_mesh.h"
 #include "facecap_pcl/progress.h"
+#include "facecap_pcl/rigid_fit.h"  // SimilarityTransform, similarity_fit
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
@@ -45,19 +46,6 @@ struct SurfacePoint {
     Eigen::Vector3d position = Eigen::Vector3d::Zero();  ///< on the registered mesh
     double distance = 0.0;                               ///< marker to surface, take units
 };
-
-/// x -> scale * rotation * x + translation.
-struct SimilarityTransform {
-    double scale = 1.0;
-    Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
-    Eigen::Vector3d translation = Eigen::Vector3d::Zero();
-    Eigen::Vector3d apply(const Eigen::Vector3d& x) const { return scale * (rotation * x) + translation; }
-};
-
-/// Horn 1987 with scale: the similarity minimizing sum |s R src + t - dst|^2.
-/// \throws std::invalid_argument for fewer than 3 points or mismatched sizes.
-SimilarityTransform similarity_fit(const Eigen::Ref<const RowMatrixX3d>& src,
-                                   const Eigen::Ref<const RowMatrixX3d>& dst);
 
 struct FaceModelOptions {
     /// The reference take frame; unset: the first frame where every marker

@@ -14,4 +14,5 @@
 #include "facecap_pcl/online.h"
 #include "facecap_pcl/pipeline.h"
 #include "facecap_pcl/point_cloud.h"
+#include "facecap_pcl/rigid_fit.h"
 #include "facecap_pcl/take.h"

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "facecap_pcl/marker_mesh.h"
+#include "facecap_pcl/rigid_fit.h"  // fit_rotation, fit_rigid
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
@@ -180,19 +181,6 @@ struct LocalCoordinates {
 /// \throws std::invalid_argument when the mesh names a marker the take lacks.
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
                                    FrameMethod method = FrameMethod::kFit);
-
-/// The rotation R minimizing sum |b_k - R a_k|^2, from h = sum a_k b_k^T
-/// (Kabsch / Horn; by the quaternion characteristic polynomial, Theobald
-/// 2005, with a closed-form eigen solve for nearly collinear sets).
-/// \return false for a collinear set (s2 <= 1e-9 s1), where R is not unique.
-bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation);
-
-/// The rigid motion (R, t) minimizing sum |dst_k - (R src_k + t)|^2 over
-/// the columns of two 3 x N sets (Horn / Umeyama without scaling, solved by
-/// fit_rotation about the centroids). \return false for fewer than 3
-/// points, a collinear set or non-finite input.
-bool fit_rigid(const Eigen::Matrix3Xd& src, const Eigen::Matrix3Xd& dst, Eigen::Matrix3d* rotation,
-               Eigen::Vector3d* translation);
 
 /// True when all three coordinates are finite.
 inline bool finite3(const double* p) {
