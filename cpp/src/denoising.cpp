@@ -17,6 +17,7 @@
 #include "detail/butterworth.h"
 #include "detail/enum_names.h"
 #include "detail/frame_batch.h"
+#include "detail/frame_gather.h"
 #include "detail/rotations.h"
 #include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
@@ -861,7 +862,7 @@ struct DenoiseState {
     // The captured position, or null where missing or a spike.
     const double* cap(std::size_t f, std::size_t i) const {
         const double* p = raw(f, i);
-        return (state[f * mm + i] & kSpike) || !finite3(p) ? nullptr : p;
+        return (state[f * mm + i] & kSpike) || !detail::finite3(p) ? nullptr : p;
     }
     std::size_t slot(std::size_t f, std::size_t i) const { return layout.slot(f, i); }
     // Eq. 4: d = p - p^ (minus the estimate's offset from the captured
@@ -882,7 +883,7 @@ void clear_positions(DenoiseState& s) {
 #pragma omp parallel for schedule(static) num_threads(s.threads)
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
-            const bool here = finite3(s.raw(f, i));
+            const bool here = detail::finite3(s.raw(f, i));
             const std::size_t at = s.slot(f, i);
             for (std::size_t c = 0; c < 3; ++c) {
                 s.cur[at + c] = here ? 0.0f : kNaNf;
@@ -938,7 +939,7 @@ void compute_frames(DenoiseState& s, const std::size_t* fr, std::size_t n, Fits 
         std::uint8_t* const wk = batch.want(k);
         for (std::size_t i = 0; i < mm; ++i) {
             const double* r = s.raw(f, i);
-            wk[i] = finite3(r);
+            wk[i] = detail::finite3(r);
             const bool spike = captured && (s.state[f * mm + i] & kSpike);
             for (std::size_t q = 0; q < 3; ++q)
                 pk[3 * i + q] = wk[i] && !spike
@@ -1064,7 +1065,7 @@ struct SpikeTest {
         // says nothing of whether the sample came back.
         const auto captured_sample = [&](std::size_t f) -> const double* {
             const std::size_t c = static_cast<std::size_t>(s.cols[i]);
-            return finite3(s.raw(f, i)) && !(s.take.flags()[f * s.nm + c] & kFilled) ? s.raw(f, i) : nullptr;
+            return detail::finite3(s.raw(f, i)) && !(s.take.flags()[f * s.nm + c] & kFilled) ? s.raw(f, i) : nullptr;
         };
         keep_excursions_that_return(dc, nf, captured_sample, limit, noise_level, static_cast<std::size_t>(w), over);
         for (const std::size_t f : over)
@@ -1363,7 +1364,7 @@ bool repair_returns(const DenoiseState& s, std::size_t reach, double noise_level
     const std::size_t nf = s.nf, mm = s.mm;
     auto trajectory = [&](std::size_t g) -> const double* {
         const std::uint8_t st = s.state[g * mm + i];
-        return (!(st & kSpike) || (st & kBadRepair)) && finite3(s.raw(g, i)) ? s.raw(g, i) : nullptr;
+        return (!(st & kSpike) || (st & kBadRepair)) && detail::finite3(s.raw(g, i)) ? s.raw(g, i) : nullptr;
     };
     // The nearest trajectory sample within `reach` frames on the side `step`, or -1.
     auto nearest = [&](int step) -> long {
@@ -1396,7 +1397,7 @@ void mark_bad_repairs(DenoiseState& s, double noise_level) {
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t i = 0; i < mm; ++i) {
             const std::uint8_t st = s.state[f * mm + i];
-            if ((st & kSpike) && (st & kKept) && finite3(s.raw(f, i))) repaired_spikes[i].push_back(f);
+            if ((st & kSpike) && (st & kKept) && detail::finite3(s.raw(f, i))) repaired_spikes[i].push_back(f);
         }
 #pragma omp parallel for schedule(dynamic) num_threads(s.threads)
     for (std::size_t i = 0; i < mm; ++i) {

@@ -11,6 +11,7 @@
 #include <numeric>
 #include <unordered_map>
 
+#include "detail/frame_gather.h"
 #include "detail/rotations.h"
 
 namespace facecap_pcl {
@@ -103,7 +104,7 @@ LocalPca::LocalPca(const Take& take, const std::vector<int>& cols, const LocalPr
         Eigen::MatrixXd z(frames.size(), dims);
         std::size_t rows = 0;
         for (std::size_t f : frames) {
-            gather_frame(take, cols, f, pos);
+            detail::gather_frame(take, cols, f, pos);
             Eigen::Matrix3d r;
             if (!pred.relative_rotation(static_cast<int>(j), pos.data(), &r)) continue;
             for (std::size_t k = 0; k < nb.size(); ++k)
@@ -152,7 +153,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     std::uint64_t mask = 0;
     for (std::size_t k = 0; k < nb.size(); ++k) {
         if (nb[k] == i) target = static_cast<Eigen::Index>(k);
-        else if (nb[k] != exclude && finite3(positions + 3 * nb[k])) {
+        else if (nb[k] != exclude && detail::finite3(positions + 3 * nb[k])) {
             obs.push_back(static_cast<Eigen::Index>(k));
             if (k < 32) mask |= std::uint64_t{1} << k;
         }
@@ -207,7 +208,7 @@ int LocalPca::predict(int i, const double* positions, Eigen::Vector3d* out,
     const std::vector<int>& nbs = pred_->mesh().neighbors(i);
     for (std::size_t q = 0; q < nbs.size(); ++q) {
         const int j = nbs[q];
-        if (!finite3(positions + 3 * j)) continue;
+        if (!detail::finite3(positions + 3 * j)) continue;
         // Without a fit j has no rotation, and predict_from would find none either.
         if (fits && !fits->ok[q]) continue;
         if (predict_from(j, i, positions, &one, -1, fits ? &fits->rotation[q] : nullptr)) sum += one, ++n;
@@ -391,7 +392,7 @@ bool fit_to_pose(const double* p, const Eigen::Matrix3Xd& pose, Eigen::Matrix3d*
     std::vector<Eigen::Index>& ids = ids_tls;  // (one lookup of the thread's storage)
     ids.clear();
     for (Eigen::Index k = 0; k < pose.cols(); ++k)
-        if (k != skip && finite3(p + 3 * k)) ids.push_back(k);
+        if (k != skip && detail::finite3(p + 3 * k)) ids.push_back(k);
     return fit_rigid_pairs(
             ids.size(), [&](std::size_t k) { return Eigen::Vector3d(at3(p, static_cast<int>(ids[k]))); },
             [&](std::size_t k) { return Eigen::Vector3d(pose.col(ids[k])); }, r, t);
@@ -457,7 +458,7 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     if (complete.size() < 10) return;
     const Eigen::Index dims = static_cast<Eigen::Index>(3 * mm);
     std::vector<std::vector<double>> frames(complete.size());
-    for (std::size_t r = 0; r < complete.size(); ++r) gather_frame(take, cols, complete[r], frames[r]);
+    for (std::size_t r = 0; r < complete.size(); ++r) detail::gather_frame(take, cols, complete[r], frames[r]);
     // The stabilized model brings frames onto the reference pose, the plain
     // one takes them as they are, both in the pose's principal axes (or the lab's).
     if (frame != GlobalPcaFrame::kLab) principal_frame(mesh.reference().transpose(), &frame_rot_, &frame_tr_);
@@ -540,7 +541,7 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     miss.clear();
     Eigen::Index at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
-        if (k != i && finite3(p + 3 * k)) {
+        if (k != i && detail::finite3(p + 3 * k)) {
             x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
             continue;
         }
@@ -698,7 +699,7 @@ void fill_gloersen(const Take& in, Take& out, const MarkerMesh& mesh, const std:
     const std::size_t nm = in.num_markers();
     std::vector<double> pos;
     for (std::size_t f = 0; f < in.num_frames(); ++f) {
-        gather_frame(in, cols, f, pos);
+        detail::gather_frame(in, cols, f, pos);
         for (std::size_t i = 0; i < cols.size(); ++i) {
             if (in.present(f, cols[i]) || blocked_sample[f * nm + cols[i]]) continue;
             Eigen::Vector3d p;

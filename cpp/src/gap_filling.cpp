@@ -18,6 +18,7 @@
 #include "detail/carried_offset.h"
 #include "detail/enum_names.h"
 #include "detail/fill_models.h"
+#include "detail/frame_gather.h"
 #include "detail/gaps.h"
 #include "detail/rotations.h"
 #include "detail/stages.h"
@@ -382,7 +383,7 @@ bool EstimatorSet::carry_from_ends(std::size_t f, const Ends& ends, const Move& 
 
 // Donor k at positions p (frame f) and captured at frame e.
 bool EstimatorSet::usable_at(int k, const double* p, long e) const {
-    return finite3(p + 3 * k) && (e < 0 || here_[static_cast<std::size_t>(e) * nm_ + cols_[k]]);
+    return detail::finite3(p + 3 * k) && (e < 0 || here_[static_cast<std::size_t>(e) * nm_ + cols_[k]]);
 }
 
 // Marker i's sample at frame e moved rigidly by the fit of `donors` from e to p.
@@ -561,7 +562,7 @@ void EstimatorSet::errors_at(std::size_t f, int i, const Ends& ends, const Flags
     thread_local ErrorBuffers tls;
     ErrorBuffers& buf = tls;
     std::vector<double>& pos = buf.pos;
-    gather_frame(take_, cols_, f, pos);
+    detail::gather_frame(take_, cols_, f, pos);
     const Eigen::Vector3d truth = Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * i);
     for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
     // The estimators that see captured markers only (sees_captured_only)
@@ -896,9 +897,10 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
         if (omp_get_thread_num() == 0) ticker.tick(done.load());
         ++done;
         candidates.clear();
-        gather_frame(take, cols, f, pos);
+        detail::gather_frame(take, cols, f, pos);
         for (std::size_t i = 0; i < mm; ++i)
-            if (!finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]]) candidates.push_back(static_cast<int>(i));
+            if (!detail::finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]])
+                candidates.push_back(static_cast<int>(i));
         while (!candidates.empty()) {
             int best_count = 0;
             const std::size_t best = best_supported(candidates, est.predictor(), mesh, pos.data(), &best_count);

@@ -14,6 +14,8 @@
 #include <utility>
 
 #include "detail/carried_offset.h"
+#include "detail/frame_batch.h"
+#include "detail/frame_gather.h"
 #include "detail/frame_memo.h"
 #include "detail/kdtree.h"
 #include "detail/labeling_rounds.h"
@@ -76,7 +78,7 @@ std::vector<Fragment> collect_fragments(const Take& take) {
         fr.column = u;
         const Take::Span sp = take.unlabeled_span(u);
         for (std::size_t f = sp.first; f < sp.end(); ++f)
-            if (finite3(sp.xyz + 3 * (f - sp.first))) fr.frames.push_back(f);
+            if (detail::finite3(sp.xyz + 3 * (f - sp.first))) fr.frames.push_back(f);
         if (!fr.frames.empty()) frags.push_back(std::move(fr));
     }
     return frags;
@@ -265,7 +267,7 @@ private:
             Eigen::Vector3d p[4];
             int count[4];
             for (std::size_t k = 0; k < n; ++k) ring_.gather(i, fr.frames[q0 + k], pos[k]), at[k] = pos[k].data();
-            cx_.pred.predict_many(n, targets, at, p, count);
+            detail::PredictorBatches::predict_many(cx_.pred, n, targets, at, p, count);
             for (std::size_t k = 0; k < n; ++k) {
                 if (count[k] < cx_.o.min_neighbors) continue;
                 const std::size_t g = fr.frames[q0 + k];
@@ -407,7 +409,7 @@ private:
             buf.ids.push_back(k);
         }
         if (buf.ids.empty()) return;
-        gather_frame(cx_.out, cx_.cols, f, buf.frame_pos);
+        detail::gather_frame(cx_.out, cx_.cols, f, buf.frame_pos);
         estimate_missing(buf);
         bool built = false;
         for (std::size_t q = 0; q < buf.missing.size(); ++q) {
@@ -435,15 +437,15 @@ private:
         buf.missing.clear();
         for (std::size_t i = 0; i < cx_.cols.size(); ++i) {
             const int mi = static_cast<int>(i);
-            if (finite3(&buf.frame_pos[3 * i])) continue;
+            if (detail::finite3(&buf.frame_pos[3 * i])) continue;
             if (cx_.pred.present_neighbors(mi, buf.frame_pos.data()) < cx_.o.min_neighbors) continue;
             buf.missing.push_back(mi);
         }
         buf.estimates.resize(buf.missing.size());
         buf.counts.resize(buf.missing.size());
         buf.frame_of.assign(buf.missing.size(), buf.frame_pos.data());
-        cx_.pred.predict_many(buf.missing.size(), buf.missing.data(), buf.frame_of.data(), buf.estimates.data(),
-                              buf.counts.data());
+        detail::PredictorBatches::predict_many(cx_.pred, buf.missing.size(), buf.missing.data(),
+                                               buf.frame_of.data(), buf.estimates.data(), buf.counts.data());
     }
 
     // The pairs judged (FragmentJudge), in parallel; then, in their order,

@@ -9,6 +9,7 @@
 #include <utility>
 
 #include "detail/frame_batch.h"
+#include "detail/frame_gather.h"
 
 namespace facecap_pcl {
 namespace {
@@ -148,8 +149,8 @@ void check_frames(const SwapVerdict& verdict, const std::vector<std::size_t>& to
         batch.resize(mm);
         for (std::size_t l = 0; l < n; ++l) {
             double* const pos = batch.positions(l);
-            gather_frame(verdict.take, verdict.cols, todo[q0 + l], pos);
-            for (std::size_t i = 0; i < mm; ++i) batch.want(l)[i] = finite3(&pos[3 * i]);
+            detail::gather_frame(verdict.take, verdict.cols, todo[q0 + l], pos);
+            for (std::size_t i = 0; i < mm; ++i) batch.want(l)[i] = detail::finite3(&pos[3 * i]);
         }
         batch.predict(verdict.pred, n, false);
         for (std::size_t l = 0; l < n; ++l) {

@@ -11,6 +11,7 @@
 #include <stdexcept>
 
 #include "detail/enum_names.h"
+#include "detail/frame_gather.h"
 #include "detail/rotations.h"
 #include "facecap_pcl/rigid_fit.h"
 
@@ -382,7 +383,7 @@ struct FlatMesh {
 bool gather_sums(const FlatMesh& g, std::size_t j, const double* positions, const std::uint8_t* want, double* cur,
                  std::uint8_t* present, FitSums* out) {
     const double* pj = positions + 3 * j;
-    if (!finite3(pj)) return false;
+    if (!detail::finite3(pj)) return false;
     const int* nb = g.flat + g.first[j];
     const double* ref = g.offsets + 3 * static_cast<std::size_t>(g.first[j]);
     const int deg = g.first[j + 1] - g.first[j];
@@ -395,7 +396,7 @@ bool gather_sums(const FlatMesh& g, std::size_t j, const double* positions, cons
     for (int t = 0; t < deg; ++t) {
         const double* pq = positions + 3 * nb[t];
         std::uint8_t& here = present[static_cast<std::size_t>(g.first[j] + t)];
-        here = finite3(pq);
+        here = detail::finite3(pq);
         if (!here) continue;
         double* b = cur + 3 * static_cast<std::size_t>(g.first[j] + t);
         for (int c = 0; c < 3; ++c) b[c] = pq[c] - pj[c];
@@ -417,7 +418,7 @@ FitSums sums_without(const FlatMesh& g, std::size_t j, const double* positions, 
     for (int t = 0; t < deg; ++t) {
         const int k = nb[t];
         const double* pk = positions + 3 * k;
-        if (k == a || k == b || !finite3(pk)) continue;
+        if (k == a || k == b || !detail::finite3(pk)) continue;
         const double d[3] = {pk[0] - pj[0], pk[1] - pj[1], pk[2] - pj[2]};
         fs.add(ref + 3 * t, d);
     }
@@ -763,16 +764,16 @@ std::string to_string(NeighborWeighting weighting) { return detail::enum_name(kW
 
 const std::vector<std::string>& weighting_names() { return detail::enum_names_of<kWeightingNames>(); }
 
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out) {
+void detail::gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out) {
     const double* src = take.positions_data() + f * take.num_markers() * 3;
     for (std::size_t i = 0; i < columns.size(); ++i)
         for (int c = 0; c < 3; ++c) out[i * 3 + c] = src[columns[i] * 3 + c];
 }
 
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
+void detail::gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
                   std::vector<double>& out) {
     out.resize(columns.size() * 3);
-    gather_frame(take, columns, f, out.data());
+    detail::gather_frame(take, columns, f, out.data());
 }
 
 LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
@@ -809,7 +810,7 @@ LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
 
 int LocalPredictor::present_neighbors(int i, const double* positions) const {
     int n = 0;
-    for (int k : mesh_->neighbors(i)) n += finite3(positions + 3 * k);
+    for (int k : mesh_->neighbors(i)) n += detail::finite3(positions + 3 * k);
     return n;
 }
 
@@ -852,7 +853,7 @@ bool LocalPredictor::lipman_frame(int j, const std::vector<int>& subset, const d
 
 bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation,
                                        int exclude_a, int exclude_b) const {
-    if (!finite3(positions + 3 * j)) return false;
+    if (!detail::finite3(positions + 3 * j)) return false;
     const std::vector<int>& nbrs = mesh_->neighbors(j);
     if (method_ == FrameMethod::kFit) {
         // The sums and the fit of predict's (predict_fits): the same rotation bit for bit.
@@ -862,7 +863,7 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
     std::vector<int> subset;
     subset.reserve(nbrs.size());
     for (int k : nbrs)
-        if (k != exclude_a && k != exclude_b && finite3(positions + 3 * k)) subset.push_back(k);
+        if (k != exclude_a && k != exclude_b && detail::finite3(positions + 3 * k)) subset.push_back(k);
     if (subset.size() < 2) return false;
     Eigen::Matrix3d cur, refr;
     if (!lipman_frame(j, subset, positions, false, &cur) || !lipman_frame(j, subset, positions, true, &refr))
@@ -884,7 +885,7 @@ bool LocalPredictor::predict_from(int j, int i, const double* positions, Eigen::
     Eigen::Vector3d cp = row(positions, j), cq = ref.row(j).transpose();
     int n = 1;
     for (int k : mesh_->neighbors(j))
-        if (k != i && k != exclude && finite3(positions + 3 * k)) {
+        if (k != i && k != exclude && detail::finite3(positions + 3 * k)) {
             cp += row(positions, k);
             cq += ref.row(k).transpose();
             ++n;
@@ -895,7 +896,7 @@ bool LocalPredictor::predict_from(int j, int i, const double* positions, Eigen::
     if (residual) {
         double sum = (row(positions, j) - cp - r * (ref.row(j).transpose() - cq)).squaredNorm();
         for (int k : mesh_->neighbors(j))
-            if (k != i && k != exclude && finite3(positions + 3 * k))
+            if (k != i && k != exclude && detail::finite3(positions + 3 * k))
                 sum += (row(positions, k) - cp - r * (ref.row(k).transpose() - cq)).squaredNorm();
         *residual = sum / n;
     }
@@ -909,7 +910,7 @@ int LocalPredictor::predict(int i, const double* positions, Eigen::Vector3d* out
     const bool weighted = weighting_ == NeighborWeighting::kResidual;
     int n = 0;
     for (int j : mesh_->neighbors(i)) {
-        if (j == exclude || !finite3(positions + 3 * j)) continue;
+        if (j == exclude || !detail::finite3(positions + 3 * j)) continue;
         if (predict_from(j, i, positions, &one, exclude, weighted ? &res : nullptr)) {
             const double w = weighted ? 1.0 / (floor2_ + res) : 1.0;
             sum += w * one;
@@ -988,11 +989,11 @@ void LocalPredictor::predict_fits(std::size_t n, const int* targets, const doubl
         const int i = targets[k];
         const double* const p = positions[k];
         if (k == 0 || positions[k - 1] != p) same_positions = used;
-        const bool shared = !finite3(p + 3 * i);
+        const bool shared = !detail::finite3(p + 3 * i);
         const std::vector<int>& nbs = mesh_->neighbors(static_cast<std::size_t>(i));
         for (std::size_t q = 0; q < nbs.size(); ++q) {
             const int j = nbs[q];
-            if (j == exclude || !finite3(p + 3 * j)) continue;
+            if (j == exclude || !detail::finite3(p + 3 * j)) continue;
             Entry& e = entries[used];
             std::size_t same = used;
             if (shared)
@@ -1309,7 +1310,7 @@ LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, Fra
     out.values.assign(take.num_frames() * e * 3, kNaN);
     std::vector<double> pos;
     for (std::size_t f = 0; f < take.num_frames(); ++f) {
-        gather_frame(take, cols, f, pos);
+        detail::gather_frame(take, cols, f, pos);
         int last_i = -1;
         bool ok = false;
         Eigen::Matrix3d to_local;
@@ -1321,7 +1322,7 @@ LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, Fra
                 ok = pred.relative_rotation(i, pos.data(), &r);
                 to_local = r.transpose();
             }
-            if (!ok || !finite3(pos.data() + 3 * j)) continue;
+            if (!ok || !detail::finite3(pos.data() + 3 * j)) continue;
             const Eigen::Vector3d v = to_local * (row(pos.data(), j) - row(pos.data(), i));
             for (int c = 0; c < 3; ++c) out.values[(f * e + k) * 3 + c] = v(c);
         }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "detail/fill_models.h"
+#include "detail/frame_gather.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/rigid_fit.h"
@@ -24,7 +25,7 @@ namespace {
 std::vector<double> frame_without(const Take& take, const std::vector<int>& cols, std::size_t f,
                                   const std::vector<int>& missing) {
     std::vector<double> pos;
-    gather_frame(take, cols, f, pos);
+    detail::gather_frame(take, cols, f, pos);
     for (const int k : missing)
         for (int c = 0; c < 3; ++c) pos[3 * static_cast<std::size_t>(k) + c] = std::nan("");
     return pos;

@@ -7,6 +7,8 @@
 #include <cmath>
 #include <random>
 
+#include "detail/frame_batch.h"
+#include "detail/frame_gather.h"
 #include "detail/rotations.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/local_coords.h"
@@ -40,7 +42,7 @@ TEST_P(BothFrames, RigidMotionIsPredictedExactlyFromAnySubset) {
     const LocalPredictor pred(mesh, GetParam());
     std::vector<double> pos;
     for (std::size_t f : {5u, 17u, 39u}) {
-        gather_frame(t, cols, f, pos);
+        detail::gather_frame(t, cols, f, pos);
         // drop the target and one of its neighbors: the subset still predicts exactly
         for (int i = 0; i < 30; ++i) {
             std::vector<double> p = pos;
@@ -61,7 +63,7 @@ TEST(LocalPredictor, NeedsTwoNeighborsForAFrame) {
     const MarkerMesh mesh = MarkerMesh::from_take(t);
     const LocalPredictor pred(mesh);
     std::vector<double> pos;
-    gather_frame(t, mesh_to_take_columns(mesh, t), 1, pos);
+    detail::gather_frame(t, mesh_to_take_columns(mesh, t), 1, pos);
     // Marker 0 (a corner) with all its neighbors' own neighbors gone.
     const int j = mesh.neighbors(0).front();
     std::vector<double> p = pos;
@@ -81,7 +83,7 @@ TEST(LocalPredictor, ResidualWeightingFavorsTheRigidNeighborhood) {
     const MarkerMesh mesh = MarkerMesh::from_take(t);
     std::vector<double> pos;
     const auto cols = mesh_to_take_columns(mesh, t);
-    gather_frame(t, cols, 1, pos);
+    detail::gather_frame(t, cols, 1, pos);
     const int i = 14;
     const Eigen::Vector3d truth(pos[3 * i], pos[3 * i + 1], pos[3 * i + 2]);
     for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
@@ -247,7 +249,7 @@ struct NoisyFace {
         std::normal_distribution<double> noise(0.0, 0.8);
         std::vector<double> pos;
         for (std::size_t f = 0; f < 30; f += 3) {
-            gather_frame(t, cols, f, pos);
+            detail::gather_frame(t, cols, f, pos);
             for (double& v : pos) v += noise(rng);
             for (std::size_t i = f % stride; i < mesh.num_markers(); i += stride)
                 for (int c = 0; c < 3; ++c) pos[3 * i + c] = std::nan("");
@@ -315,7 +317,7 @@ TEST(LocalPredictor, PredictIsTheWeightedMeanOfPredictFrom) {
                     double wsum = 0.0, res = 0.0;
                     int n = 0;
                     for (int j : nb) {
-                        if (j == exclude || !finite3(&pos[3 * static_cast<std::size_t>(j)])) continue;
+                        if (j == exclude || !detail::finite3(&pos[3 * static_cast<std::size_t>(j)])) continue;
                         if (!pred.predict_from(j, static_cast<int>(i), pos.data(), &one, exclude, &res)) continue;
                         const double w = weighting == NeighborWeighting::kResidual ? 1.0 / (face.floor2 + res) : 1.0;
                         sum += w * one;
@@ -351,7 +353,7 @@ TEST(LocalPredictor, PredictAllWithTheTargetInTheFramesFollowsItsDefinition) {
         const LocalPredictor pred(mesh, FrameMethod::kFit, weighting, face.floor);
         face.each_frame(rng, 5, [&](std::size_t f, std::vector<double>& pos) {
             auto at = [&](int k) { return Eigen::Vector3d(pos[3 * k], pos[3 * k + 1], pos[3 * k + 2]); };
-            auto here = [&](int k) { return finite3(&pos[3 * static_cast<std::size_t>(k)]); };
+            auto here = [&](int k) { return detail::finite3(&pos[3 * static_cast<std::size_t>(k)]); };
             std::vector<double> all(pos.size());
             std::vector<int> counts(mesh.num_markers());
             std::vector<std::uint8_t> want(mesh.num_markers());
@@ -452,7 +454,7 @@ TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
             std::vector<const double*> at(n);
             for (std::size_t k = 0; k < n; ++k) {
                 if (!one_frame || k == 0) {
-                    gather_frame(take, cols, frame(rng), pos[k]);
+                    detail::gather_frame(take, cols, frame(rng), pos[k]);
                     for (std::size_t i = 0; i < m; ++i)
                         if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
                 }
@@ -461,7 +463,8 @@ TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
             }
             std::vector<Eigen::Vector3d> many(n, Eigen::Vector3d::Constant(-1.0));
             std::vector<int> counts(n, -1);
-            pred.predict_many(n, targets.data(), at.data(), many.data(), counts.data(), exclude);
+            detail::PredictorBatches::predict_many(pred, n, targets.data(), at.data(), many.data(), counts.data(),
+                                                   exclude);
             for (std::size_t k = 0; k < n; ++k) {
                 Eigen::Vector3d one = Eigen::Vector3d::Constant(-1.0);
                 const int count = pred.predict(targets[k], at[k], &one, exclude);
@@ -504,7 +507,7 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
             int* c[4];
             const std::uint8_t* w[4];
             for (std::size_t k = 0; k < n; ++k) {
-                gather_frame(take, cols, frame(rng), pos[k]);
+                detail::gather_frame(take, cols, frame(rng), pos[k]);
                 for (std::size_t i = 0; i < m; ++i)
                     if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
                 if (k == 1)
@@ -537,7 +540,7 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
                     compared += m;
                 }
             };
-            pred.predict_all(n, p, o, c, w, in_frames);
+            detail::PredictorBatches::predict_all(pred, n, p, o, c, w, in_frames);
             expect_same(many, c_many, "predict_all");
             for (std::size_t k = 1; k < n; ++k) lanes_differ += one[k] != one[0];
             // Both at once: each half is its own predict_all.
@@ -547,7 +550,7 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
             int *clo[4], *cin[4];
             for (std::size_t k = 0; k < n; ++k)
                 olo[k] = out_lo[k].data(), oin[k] = out_in[k].data(), clo[k] = c_lo[k].data(), cin[k] = c_in[k].data();
-            pred.predict_all_both(n, p, olo, clo, oin, cin, w);
+            detail::PredictorBatches::predict_all_both(pred, n, p, olo, clo, oin, cin, w);
             if (in_frames) expect_same(out_in, c_in, "predict_all_both, in the frames");
             else expect_same(out_lo, c_lo, "predict_all_both, left out");
         }
@@ -562,8 +565,8 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
     double* o[5] = {est.data(), est.data(), est.data(), est.data(), est.data()};
     int* c[5] = {count.data(), count.data(), count.data(), count.data(), count.data()};
     const std::uint8_t* w[5] = {nullptr, nullptr, nullptr, nullptr, nullptr};
-    EXPECT_THROW(pred.predict_all(5, p, o, c, w, true), std::invalid_argument);
-    EXPECT_THROW(pred.predict_all_both(5, p, o, c, o, c, w), std::invalid_argument);
+    EXPECT_THROW(detail::PredictorBatches::predict_all(pred, 5, p, o, c, w, true), std::invalid_argument);
+    EXPECT_THROW(detail::PredictorBatches::predict_all_both(pred, 5, p, o, c, o, c, w), std::invalid_argument);
 }
 
 }  // namespace

@@ -4,7 +4,6 @@
 #pragma once
 
 #include <Eigen/Core>
-#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -14,6 +13,10 @@
 #include "facecap_pcl/take.h"
 
 namespace facecap_pcl {
+
+namespace detail {
+struct PredictorBatches;
+}  // namespace detail
 
 /// How the frame of a marker is built from its present neighbors.
 enum class FrameMethod {
@@ -95,14 +98,6 @@ public:
     /// "lipman" frames every ok is false.
     int predict(int i, const double* positions, Eigen::Vector3d* out, NeighborFits* fits) const;
 
-    /// predict(targets[k], positions[k], &out[k], exclude) for the n
-    /// estimates k < n (counts[k]: what it returns; out[k] is left as it was
-    /// where that is 0): the same results bit for bit. With "fit" frames the
-    /// fits of all n run four at a time, which pays for several estimates
-    /// (markers of one frame, or one marker at several frames).
-    void predict_many(std::size_t n, const int* targets, const double* const* positions, Eigen::Vector3d* out,
-                      int* counts, int exclude = -1) const;
-
     /// predict(i, positions) for every marker i at once (those with want[i]
     /// set; all when `want` is null): `out` (#M by 3) gets the estimates, NaN
     /// where none, `counts` (#M) how many neighbors contributed. Each
@@ -115,27 +110,21 @@ public:
     void predict_all(const double* positions, double* out, int* counts, const std::uint8_t* want = nullptr,
                      bool target_in_frames = false) const;
 
-    /// predict_all(positions[k], out[k], counts[k], want[k],
-    /// target_in_frames) for the n frames k < n (n <= 4; want[k] may be
-    /// null): the same results bit for bit, faster. With "fit" frames the n
-    /// frames run side by side in SIMD lanes (with the target in the frames,
-    /// for uniform weights only); otherwise one after the other.
-    /// \throws std::invalid_argument when n > 4.
-    void predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
-                     const std::uint8_t* const* want, bool target_in_frames) const;
-
-    /// predict_all(n, positions, out, counts, want, false) and
-    /// predict_all(n, positions, out_in, counts_in, want, true) at once, the
-    /// same results bit for bit: with "fit" frames and uniform weights, each
-    /// neighborhood's sums are gathered once for both (n >= 2).
-    /// \throws std::invalid_argument when n > 4.
-    void predict_all_both(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
-                          double* const* out_in, int* const* counts_in, const std::uint8_t* const* want) const;
-
     /// Number of i's neighbors present in `positions`.
     int present_neighbors(int i, const double* positions) const;
 
 private:
+    // The batched predictions (several estimates, or up to four frames in
+    // SIMD lanes) serve the stages through detail::PredictorBatches
+    // (src/detail/frame_batch.h), which documents them.
+    friend struct detail::PredictorBatches;
+    void predict_many(std::size_t n, const int* targets, const double* const* positions, Eigen::Vector3d* out,
+                      int* counts, int exclude) const;
+    void predict_all(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                     const std::uint8_t* const* want, bool target_in_frames) const;
+    void predict_all_both(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
+                          double* const* out_in, int* const* counts_in, const std::uint8_t* const* want) const;
+
     bool lipman_frame(int j, const std::vector<int>& subset, const double* positions,
                       bool reference, Eigen::Matrix3d* frame) const;
 
@@ -181,16 +170,5 @@ struct LocalCoordinates {
 /// \throws std::invalid_argument when the mesh names a marker the take lacks.
 LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
                                    FrameMethod method = FrameMethod::kFit);
-
-/// True when all three coordinates are finite.
-inline bool finite3(const double* p) {
-    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
-}
-
-/// Copies frame f of `take` into #M by 3 mesh order (`out` is resized).
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
-                  std::vector<double>& out);
-/// The same into `out`, which holds #M x 3 values.
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out);
 
 }  // namespace facecap_pcl
