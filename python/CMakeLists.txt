@@ -16,7 +16,7 @@ pybind11_add_module(_core
   bindings/bind_online.cpp
 )
 target_link_libraries(_core PRIVATE facecap_pcl::facecap_pcl ezc3d)
-# The private entry points bound for the tests (detail/stages.h).
+# The private entry points bound for the tests (detail/labeling.h).
 target_include_directories(_core PRIVATE ${PROJECT_SOURCE_DIR}/cpp/src)
 target_compile_options(_core PRIVATE -Wall -Wextra
   $<$<BOOL:${FACECAP_WARNINGS_AS_ERRORS}>:-Werror>)

@@ -6,7 +6,6 @@
 #include <ceres/rotation.h>
 
 #include <Eigen/Dense>
-#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <stdexcept>
 

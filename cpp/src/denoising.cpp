@@ -15,11 +15,11 @@
 #include <stdexcept>
 
 #include "detail/butterworth.h"
+#include "detail/denoising.h"
 #include "detail/enum_names.h"
 #include "detail/frame_batch.h"
 #include "detail/frame_gather.h"
 #include "detail/rotations.h"
-#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {

@@ -19,9 +19,9 @@
 #include "detail/enum_names.h"
 #include "detail/fill_models.h"
 #include "detail/frame_gather.h"
+#include "detail/gap_filling.h"
 #include "detail/gaps.h"
 #include "detail/rotations.h"
-#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 
 namespace facecap_pcl {

@@ -18,9 +18,9 @@
 #include "detail/frame_gather.h"
 #include "detail/frame_memo.h"
 #include "detail/kdtree.h"
+#include "detail/labeling.h"
 #include "detail/labeling_rounds.h"
 #include "detail/labeling_swaps.h"
-#include "detail/stages.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/point_cloud.h"
 

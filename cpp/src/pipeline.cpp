@@ -7,7 +7,9 @@
 #include <string>
 #include <utility>
 
-#include "detail/stages.h"
+#include "detail/denoising.h"
+#include "detail/gap_filling.h"
+#include "detail/labeling.h"
 
 namespace facecap_pcl {
 
@@ -98,7 +100,10 @@ CleanResult clean_with(const Take& take, MarkerMesh mesh, const CleanOptions& op
 
 CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
                   const ProgressFn& progress) {
-    // Once, for every stage (detail/stages.h).
+    // Once, for every stage: each sample a later stage sees comes from this
+    // input (a fragment's, a fill's or a smoothing's), so the stages' own
+    // scans of the whole take (each a pass over its memory) are left out
+    // (detail::label_unchecked, fill_gaps_unchecked, denoise_unchecked).
     check_coordinates(take, "clean");
     MarkerMesh used = mesh ? *mesh : MarkerMesh::from_take(take, options.reference_frame, options.mesh_options);
     if (options.drop_unseen && !used.left_out().empty()) {

@@ -4,7 +4,7 @@
 
 #include "bind_util.h"
 #include "bindings.h"
-#include "detail/stages.h"
+#include "detail/labeling.h"
 #include "facecap_pcl/labeling.h"
 #include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/pipeline.h"

@@ -8,7 +8,7 @@
 #include <map>
 #include <random>
 
-#include "detail/stages.h"
+#include "detail/labeling.h"
 #include "facecap_pcl/io/io.h"
 #include "facecap_pcl/labeling.h"
 #include "test_util.h"
