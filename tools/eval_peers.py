@@ -32,7 +32,7 @@ import numpy as np
 
 import facecap_pcl as fc
 from _docgen import command_line, core_build
-from facecap_pcl import evaluate as ev
+from facecap_pcl import evaluation as ev
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = REPO / "data" / "animface"
@@ -82,10 +82,10 @@ def pooled(results: Sequence[Dict[str, Any]], method: str):
         r = ok_rec(res, method)
         if r is None:
             return None
-        errs.append(r["_errors"])
-        if "_sample_bin" in res:
-            bins.append(res["_sample_bin"])
-            bnd.append(res["_sample_boundary"])
+        errs.append(r.errors)
+        if res.protocol == "random":
+            bins.append(res.sample_bin)
+            bnd.append(res.sample_boundary)
     e = np.concatenate(errs)
     return dict(errors=e, bins=np.concatenate(bins) if bins else None, boundary=np.concatenate(bnd) if bnd else None)
 
@@ -610,7 +610,7 @@ def identical_methods(random_runs, paper, methods) -> List[str]:
                 if ra is None or rb is None:
                     ok = False
                     break
-                ea, eb = ra["_errors"], rb["_errors"]
+                ea, eb = ra.errors, rb.errors
                 if ea.shape != eb.shape or not np.allclose(ea, eb, atol=1e-6, equal_nan=True):
                     ok = False
                     break

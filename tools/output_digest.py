@@ -31,7 +31,7 @@ import numpy as np
 
 import facecap_pcl as fc
 from facecap_pcl import _core
-from facecap_pcl import evaluate as ev
+from facecap_pcl import evaluation as ev
 from facecap_pcl import longtake, simulate
 from facecap_pcl.face import FaceModel, sample_mesh_path
 

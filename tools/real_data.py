@@ -25,7 +25,7 @@ from typing import Any, Dict, List, Sequence
 import numpy as np
 
 import facecap_pcl as fc
-from facecap_pcl import evaluate as ev
+from facecap_pcl import evaluation as ev
 from _docgen import REPO, command_line, core_build
 
 REAL = os.path.normpath(os.path.join(REPO, "..", "shared", "data", "real"))
@@ -125,12 +125,12 @@ def fill_comparison(take: "fc.Take", seeds: Sequence[int]) -> Dict[str, Any]:
     deleted = 0
     for seed in seeds:
         res = ev.fill_random(take, ev.ALL_FILL_METHODS + list(ev.FILL_ABLATIONS), seed=seed)
-        deleted += res["deleted_samples"]
-        for r in res["methods"]:
-            if r["status"] != "ok":
-                status[r["method"]] = ev.status_cell(r)
+        deleted += res.deleted_samples
+        for r in res.methods:
+            if r.status != "ok":
+                status[r.method] = ev.status_cell(r)
                 continue
-            errors.setdefault(r["method"], []).append(r["_errors"])
+            errors.setdefault(r.method, []).append(r.errors)
     stats = {m: ev.error_stats(np.concatenate(e)) for m, e in errors.items() if m not in status}
     return dict(deleted=deleted, stats=stats, failed=status)
 

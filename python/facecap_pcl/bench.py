@@ -61,7 +61,8 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     """Benchmark every stage on a `minutes`-long take of `markers` markers
     (facecap_pcl.longtake), the clean with `threads` threads (0: all cores)
     and, beside it, single-threaded. Returns {"take", "stages", "fill"}."""
-    from . import evaluate, longtake
+    from . import longtake
+    from .evaluation import run_fill
     from .face import FaceModel, sample_mesh_path
 
     clean_take, damaged = longtake.long_take(minutes, markers, seed)
@@ -122,10 +123,10 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     fills = []
     missing = ~np.isfinite(damaged.positions).all(axis=2)
     for method in fill_methods or FILL_COMPARE:
-        rec = evaluate.run_fill(method, damaged, mesh)
-        row = {"method": method, "status": rec["status"], "seconds": rec["time_s"], "message": rec["message"]}
-        if rec["_positions"] is not None:
-            e = np.linalg.norm(rec["_positions"] - truth, axis=2)[missing]
+        rec = run_fill(method, damaged, mesh)
+        row = {"method": method, "status": rec.status, "seconds": rec.time_s, "message": rec.message}
+        if rec.positions is not None:
+            e = np.linalg.norm(rec.positions - truth, axis=2)[missing]
             row["rms_mm"] = float(np.sqrt(np.nanmean(e ** 2)))
             row["unfilled_pct"] = 100.0 * float(np.isnan(e).mean())
         fills.append(row)

@@ -381,7 +381,7 @@ def cmd_demo(args) -> int:
 def cmd_evaluate(args) -> int:
     import shlex
 
-    from . import evaluate
+    from . import evaluation
 
     words = ["facecap", "evaluate", str(args.take), "--task", args.task, "--protocol", args.protocol,
              "--seed", str(args.seed), "--out", str(args.out)]
@@ -392,17 +392,17 @@ def cmd_evaluate(args) -> int:
     if args.task == "fill" and args.protocol == "random":
         words += ["--events", str(args.events)]
     command = shlex.join(words)
-    result = evaluate.run(
+    result = evaluation.run(
         args.take, args.task, args.protocol, args.methods, args.seed, args.out,
         markers=args.markers, events=args.events, force=args.force,
         read_options=_read_options(args), command=command,
     )
     print(f"facecap evaluate: {args.take}, task {args.task}"
-          + (f", {args.protocol} protocol" if args.task == "fill" else "") + f" ({result['run_time_s']:.1f} s)")
-    for line in evaluate.summary_lines(result):
+          + (f", {args.protocol} protocol" if args.task == "fill" else "") + f" ({result.run_time_s:.1f} s)")
+    for line in evaluation.summary_lines(result):
         print(line)
     print(f"outputs in {args.out}/ (results.md, results.json"
-          + (", " + ", ".join(result["plots"]) if result.get("plots") else "") + ")")
+          + (", " + ", ".join(result.plots) if result.plots else "") + ")")
     return 0
 
 

@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: MIT
-"""facecap_pcl.evaluate and `facecap evaluate`: metrics with known answers,
-the protocols' rules, peers that are missing or fail, and the command end to end."""
+"""facecap_pcl.evaluation and `facecap evaluate`: metrics with known answers,
+the protocols' rules, peers that are missing or fail, the result records'
+JSON, the old module's names, and the command end to end."""
 
 import json
 import subprocess
@@ -11,7 +12,9 @@ import numpy as np
 import pytest
 
 import facecap_pcl as fc
-from facecap_pcl import evaluate as ev
+from facecap_pcl import _core
+from facecap_pcl import evaluation as ev
+from facecap_pcl.evaluation.protocols import _fragment_identity
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +61,7 @@ def test_fill_paper_scores_a_method_off_by_exactly_one_mm(short_take, monkeypatc
     """A fake fill that puts every deleted sample 1 mm off along x: mean 1, sd 0, in mm from a cm take."""
     mm = short_take.to_units("mm")
     truth = np.array(mm.positions)
-    real = ev._core.fill_gaps
+    real = _core.fill_gaps
 
     class Result:
         pass
@@ -75,14 +78,14 @@ def test_fill_paper_scores_a_method_off_by_exactly_one_mm(short_take, monkeypatc
         r.take = out
         return r
 
-    real_options = ev._core.GapFillOptions
+    real_options = _core.GapFillOptions
 
     def options(method):  # GapFillOptions refuses a name the build lacks
         return types.SimpleNamespace(method=method) if method == "off_by_one" else real_options(method=method)
 
-    monkeypatch.setattr(ev._core, "fill_gaps", fake)
-    monkeypatch.setattr(ev._core, "GapFillOptions", options)
-    monkeypatch.setattr(ev._core, "FILL_METHODS", ev._core.FILL_METHODS + ("off_by_one",))
+    monkeypatch.setattr(_core, "fill_gaps", fake)
+    monkeypatch.setattr(_core, "GapFillOptions", options)
+    monkeypatch.setattr(_core, "FILL_METHODS", _core.FILL_METHODS + ("off_by_one",))
     res = ev.fill_paper(short_take, ["off_by_one", "linear"], markers=["Chin_L2", "Chin_R2"], first=100, last=300)
     off = res["methods"][0]
     assert off["status"] == "ok"
@@ -201,7 +204,7 @@ def test_naive_labeler_uses_the_last_known_position():
     assign, out = ev.naive_label(take, threshold=10.0)
     assert assign == {"*1": "B"}
     assert np.allclose(out[22:, 1], pos[22:, 1]) and np.isnan(out[20:22, 1]).all()
-    ident = ev._fragment_identity(take, pos)
+    ident = _fragment_identity(take, pos)
     sc = ev.score_labeling(assign, ident, ["A", "B", "C"], out, pos)
     assert sc["precision_samples"] == 1.0 and sc["recall_samples"] == 1.0
     assert sc["true_fragments"] == 1 and sc["ghosts"] == 1 and sc["wrong_merges"] == 0
@@ -288,6 +291,83 @@ def test_a_peer_that_raises_is_an_error_row(short_take, monkeypatch):
     for r in res["methods"]:
         assert r["status"] == "error" and "boom inside the peer" in r["message"]
     assert "ERROR: RuntimeError: boom inside the peer" in ev.fill_table_md(res)
+
+
+# --------------------------------------------------------------------------- result records
+
+BASE_KEYS = ["method", "kind", "status", "message", "time_s"]
+
+
+def _round_trip(record):
+    """The record rebuilt from its to_dict() (arrays passed again) and that copy's to_dict()."""
+    import dataclasses
+
+    d = record.to_dict()
+    init = {f.name for f in dataclasses.fields(record) if f.init}
+    arrays = {f.name: getattr(record, f.name) for f in dataclasses.fields(record) if f.metadata.get("array")}
+    nested = {"methods": ev.MethodScore, "variants": ev.DenoiseVariant}
+    kwargs = {k: ([nested[k](**x) for x in v] if k in nested else v) for k, v in d.items() if k in init}
+    return d, type(record)(**kwargs, **arrays).to_dict()
+
+
+def test_paper_record_writes_the_keys_it_wrote_as_a_dict(short_take):
+    res = ev.fill_paper(short_take, ["linear", "no_such_method"], first=100, last=300)
+    assert isinstance(res, ev.PaperFillEvaluation) and isinstance(res.methods[0], ev.MethodScore)
+    d, again = _round_trip(res)
+    assert d == again
+    assert list(d) == ["task", "protocol", "markers", "first", "last", "clipped", "asked_frames", "frames", "rate",
+                       "deleted_samples", "take_frames", "methods"]
+    assert list(d["methods"][0]) == BASE_KEYS + ["stats", "per_marker", "error_over_frames"]
+    assert list(d["methods"][1]) == BASE_KEYS  # unavailable: no scores
+    # the raw errors are an attribute, never JSON
+    assert res.methods[0].errors.shape == (res.deleted_samples,)
+    assert "errors" not in d["methods"][0] and "errors" not in res.methods[0]
+    # read as the dict it was
+    assert res["methods"][0]["stats"] is res.methods[0].stats and res.get("nope", 7) == 7
+    with pytest.raises(KeyError):
+        res.methods[1]["stats"]
+
+
+def test_random_record_keeps_its_arrays_out_of_the_json(short_take):
+    res = ev.fill_random(short_take, ["linear"], seed=2, events=6)
+    d, again = _round_trip(res)
+    assert d == again
+    assert list(d) == ["task", "protocol", "seed", "events", "n_events", "rate", "take_frames", "gaps",
+                       "deleted_samples", "max_simultaneous", "mean_simultaneous", "bins", "boundary_markers",
+                       "rules", "methods"]
+    assert list(d["methods"][0]) == BASE_KEYS + ["stats", "bins", "boundary", "interior", "per_gap_mean"]
+    assert res.sample_bin.shape == res.sample_boundary.shape == res.methods[0].errors.shape
+    assert json.loads(json.dumps(ev.to_jsonable(res))) == ev.to_jsonable(d)
+
+
+def test_denoise_and_label_records_round_trip(short_take):
+    den = ev.denoise_eval(short_take, seed=1)
+    d, again = _round_trip(den)
+    assert d == again and "clean" not in d and "noisy" not in d
+    assert list(d["variants"][1]) == ["variant", "description", "status", "message", "rms_mm", "edge_distortion_mm",
+                                      "time_s", "lag_frames", "lag_frames_fine", "lag_ms", "peak_corr"]
+    failed = ev.DenoiseVariant(variant="x", description="y", status="error", message="boom", time_s=0.5)
+    assert list(failed.to_dict()) == ["variant", "description", "status", "message", "time_s"]
+    lab = ev.label_eval(short_take, seed=1)
+    d, again = _round_trip(lab)
+    assert d == again
+    assert list(d) == ["task", "seed", "swap", "threshold_mm", "rate", "take_frames", "labelers", "fragments"]
+
+
+def test_run_fill_is_a_record_with_the_positions_as_an_attribute(short_take):
+    damaged = fc.simulate.cut_gaps(short_take.to_units("mm"), ["Chin_L2"], 100, 120)
+    rec = ev.run_fill("linear", damaged, fc.MarkerMesh.from_take(damaged))
+    assert isinstance(rec, ev.FillRun) and rec.status == "ok"
+    assert list(rec.to_dict()) == BASE_KEYS and rec.positions.shape == np.asarray(damaged.positions).shape
+
+
+def test_the_old_module_keeps_every_name():
+    from facecap_pcl import evaluate as old
+
+    assert all(getattr(old, n) is getattr(ev, n) for n in ev.__all__)
+    for name in ("md_table", "fill_paper", "to_jsonable", "OURS_FILL", "random_gaps", "run", "summary_lines"):
+        assert name in ev.__all__
+    assert old._core is _core and old._fragment_identity is _fragment_identity
 
 
 # --------------------------------------------------------------------------- the command
