@@ -11,6 +11,7 @@ import shlex
 import sys
 
 import facecap_pcl as fc
+from facecap_pcl.evaluation.report import command_output
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -33,3 +34,13 @@ def command_line() -> str:
     if not rel.startswith(".."):
         exe = rel
     return shlex.join([exe] + sys.argv)
+
+
+def git_head() -> str:
+    """The repository's short HEAD, "unknown" outside a git checkout."""
+    return command_output(["git", "-C", REPO, "rev-parse", "--short", "HEAD"]) or "unknown"
+
+
+def git_dirty() -> bool:
+    """Whether tracked files have uncommitted changes."""
+    return bool(command_output(["git", "-C", REPO, "status", "--porcelain", "--untracked-files=no"]))

@@ -28,6 +28,7 @@ import numpy as np
 
 import facecap_pcl as fc
 from facecap_pcl import _core, simulate
+from facecap_pcl.evaluation import rms_error
 from facecap_pcl.face import find_data_dir
 
 
@@ -55,11 +56,6 @@ def options_for(variant: str, threads: int) -> "fc.CleanOptions":
     return options
 
 
-def rms_to(result: "_core.Take", truth: "_core.Take") -> float:
-    err = np.linalg.norm(result.positions - truth.positions, axis=2)
-    return float(np.sqrt(np.nanmean(err ** 2)))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--methods", nargs="+", default=["local", "local_neutral"], help="variants (see above)")
@@ -81,7 +77,7 @@ def main() -> None:
             _, damaged = simulate.damage_like_demo(take, np.random.default_rng(seed), mesh=mesh)
             row = []
             for v, options in variants.items():
-                totals[v].append(rms_to(fc.clean(damaged, mesh, options).take, take))
+                totals[v].append(rms_error(fc.clean(damaged, mesh, options).take.positions, take.positions))
                 row.append(f"{totals[v][-1]:.3f}")
             print(f"| {name} | {seed} | " + " | ".join(row) + " |")
     print("| mean | | " + " | ".join(f"{np.mean(totals[v]):.3f}" for v in variants) + " |")
@@ -95,7 +91,8 @@ def main() -> None:
             wall, cpu = time.perf_counter(), time.process_time()
             result = fc.clean(damaged, mesh, options)
             wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-            print(f"| {v} | {wall:.1f} | {cpu:.1f} | {rms_to(result.take, truth):.3f} |", flush=True)
+            rms = rms_error(result.take.positions, truth.positions)
+            print(f"| {v} | {wall:.1f} | {cpu:.1f} | {rms:.3f} |", flush=True)
 
 
 if __name__ == "__main__":

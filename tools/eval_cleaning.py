@@ -30,7 +30,6 @@ import argparse
 import datetime as _dt
 import os
 import platform
-import subprocess
 import sys
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
@@ -38,7 +37,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 
 import facecap_pcl as fc
-from _docgen import command_line, core_build
+from _docgen import command_line, core_build, git_head
+from facecap_pcl.evaluation import edge_distortion, fmt, machine_info, md_table, rms_error
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(REPO, "data", "animface")
@@ -72,42 +72,9 @@ def load_take(name: str) -> "fc.Take":
     return fc.read(os.path.join(DATA, f"{name}MoCap.csv")).to_units("mm")
 
 
-def md_table(headers: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
-    out = ["| " + " | ".join(headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
-    for r in rows:
-        out.append("| " + " | ".join(str(c) for c in r) + " |")
-    return "\n".join(out)
-
-
-def f2(x: float) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.2f}"
-
-
-def f3(x: float) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.3f}"
-
-
 def pct(x: Optional[float], digits: int = 2) -> str:
+    """A value already in percent (fpct takes a fraction)."""
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}%"
-
-
-def rms_error(est: np.ndarray, ref: np.ndarray) -> float:
-    """sqrt(mean over samples of the squared 3-D error); samples missing in either are skipped."""
-    d2 = np.sum((est - ref) ** 2, axis=2)
-    ok = np.isfinite(d2)
-    return float(np.sqrt(d2[ok].mean())) if ok.any() else float("nan")
-
-
-def edge_lengths(pos: np.ndarray, edges: np.ndarray) -> np.ndarray:
-    """(frames, edges) lengths."""
-    return np.linalg.norm(pos[:, edges[:, 0]] - pos[:, edges[:, 1]], axis=2)
-
-
-def edge_distortion(est: np.ndarray, ref: np.ndarray, edges: np.ndarray) -> float:
-    """RMS over frames and mesh edges of (edge length - reference edge length)."""
-    d = edge_lengths(est, edges) - edge_lengths(ref, edges)
-    ok = np.isfinite(d)
-    return float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else float("nan")
 
 
 def error_above(est: np.ndarray, ref: np.ndarray, rate: float, cutoff_hz: float) -> float:
@@ -148,32 +115,6 @@ def rotate_take(take: "fc.Take", freq_hz: float, amplitude_deg: float, centre: n
     p[..., 0] = c[:, None] * x + s[:, None] * z + centre[0]
     p[..., 2] = -s[:, None] * x + c[:, None] * z + centre[2]
     return out
-
-
-def machine_info() -> Tuple[str, str]:
-    try:
-        uname = subprocess.run(["uname", "-a"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        uname = " ".join(platform.uname())
-    try:
-        nproc = subprocess.run(["nproc"], capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        nproc = str(os.cpu_count())
-    return uname, nproc
-
-
-def git_head() -> str:
-    try:
-        head = subprocess.run(
-            ["git", "-C", REPO, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-        return head
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-
-
 
 
 # --------------------------------------------------------------------------- section 1
@@ -224,7 +165,7 @@ def section_gap_filling(takes: Dict[str, "fc.Take"], meshes) -> Tuple[str, dict]
         "`local` is ours, `park2010` the paper's Eq. 3, `linear` and `spline` are per-marker temporal "
         "interpolation. The bar is the numpy prototype's mean error for `local`; `local` must be lower.",
         "",
-        md_table(headers, rows),
+        md_table(headers, rows, escape=False),
         "",
         f"Result: `local` beats the prototype bar on {n_pass} of {len(summary)} takes. "
         "Lowest mean error per take: " + ", ".join(f"{n} `{best[n]}`" for n in summary) + ".",
@@ -364,7 +305,7 @@ def section_labeling(takes, meshes, seeds: Sequence[int]) -> Tuple[str, dict]:
         "original take; mean `fc.label` time per run. "
         f"Bar (standard scenario): ≥ {LABEL_BAR_PCT}% right on every seed and 0 wrong merges.",
         "",
-        md_table(headers, rows),
+        md_table(headers, rows, escape=False),
         "",
         f"Result: the standard-scenario bar is met on {n_ok} of {len(verdicts)} takes"
         + ("." if n_ok == len(verdicts) else ": missed on " + ", ".join(f"{v[0]} ({v[2]})" for v in verdicts if not v[1]) + "."),
@@ -444,7 +385,7 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         for lab in labels:
             r = res[lab]
             rows.append([
-                name, lab, f3(r["rms"]), f3(r["edge"]), pct(100 * r["hf"], 0),
+                name, lab, fmt(r["rms"], 3), fmt(r["edge"], 3), pct(100 * r["hf"], 0),
                 "—" if r["recall"] is None else pct(100 * r["recall"], 1),
                 "—" if r["precision"] is None else pct(100 * r["precision"], 1),
                 "—" if r["n_det"] is None else f"{r['n_det']} / {r['n_spikes']}",
@@ -452,8 +393,8 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
                 "—" if r["cutoff"] is None else f"{r['time']:.2f}",
             ])
     for lab in labels:
-        rows.append(["**mean**", lab, f3(np.mean([summary[n][lab]["rms"] for n in summary])),
-                     f3(np.mean([summary[n][lab]["edge"] for n in summary])),
+        rows.append(["**mean**", lab, fmt(np.mean([summary[n][lab]["rms"] for n in summary]), 3),
+                     fmt(np.mean([summary[n][lab]["edge"] for n in summary]), 3),
                      pct(100 * np.mean([summary[n][lab]["hf"] for n in summary]), 0), "", "", "", "", ""])
 
     # By name: a variant added to the list must not shift what the bars compare.
@@ -497,12 +438,13 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         f"`butterworth_global` runs at the cutoff our filter reported (`report.cutoff_hz`: {cut_txt}). "
         "The marker mesh of every section is `MarkerMesh.from_take` of the clean take (its first frame).",
         "",
-        md_table(headers, rows),
+        md_table(headers, rows, escape=False),
         "",
         "Bars: (a) our RMS error at most half the noisy input's; (b) our edge distortion lower than "
         "`butterworth_global`'s.",
         "",
-        md_table(["take", "RMS noisy → ours", "bar (a)", "edge distortion ours vs global", "bar (b)"], bar_rows),
+        md_table(["take", "RMS noisy → ours", "bar (a)", "edge distortion ours vs global", "bar (b)"], bar_rows,
+                 escape=False),
         "",
         f"Result: bar (a) met on {n1} of {len(bar_rows)} takes, bar (b) met on {n2} of {len(bar_rows)} takes. "
         f"Without head motion the global low-pass has the lower RMS error (mean {m_rms_g:.3f} vs ours "
@@ -593,7 +535,7 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
         "our reported cutoff. This is the paper's argument: a global low-pass lags and flattens fast rigid "
         "motion, a filter on local coordinates does not.",
         "",
-        md_table(headers, rows),
+        md_table(headers, rows, escape=False),
         "",
         "Result:",
         "",

@@ -21,8 +21,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -31,7 +29,7 @@ from typing import Any, Dict, List, Sequence, Tuple
 import numpy as np
 
 import facecap_pcl as fc
-from _docgen import command_line, core_build
+from _docgen import command_line, core_build, git_dirty, git_head
 from facecap_pcl import evaluation as ev
 
 REPO = Path(__file__).resolve().parents[1]
@@ -41,19 +39,6 @@ GOAL_RATIO = 0.5
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def run_cmd(args: List[str]) -> str:
-    try:
-        return subprocess.run(args, capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return ""
-
-
-
-
-
-
 
 
 f2 = ev.fmt
@@ -705,10 +690,8 @@ def main(argv=None) -> int:
     prose = summary_prose(paper_s, windows_s, random_s, label_s, den_s, env["peers"], same)
     total = time.perf_counter() - t_start
 
-    uname = run_cmd(["uname", "-a"]) or " ".join(platform.uname())
-    nproc = run_cmd(["nproc"]) or str(os.cpu_count())
-    head = run_cmd(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"]) or "unknown"
-    dirty = run_cmd(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"])
+    uname, nproc = ev.machine_info()
+    head, dirty = git_head(), git_dirty()
     data = ", ".join(f"{t} ({takes[t].num_frames} frames, {takes[t].num_markers} markers, {takes[t].rate:g} Hz, "
                      f"{meshes[t].mean_edge_length:.1f} mm mean edge, "
                      f"{sum(meshes[t].on_boundary(i) for i in range(takes[t].num_markers))} boundary markers)"

@@ -214,7 +214,8 @@ def run(seeds: Sequence[int], quick: bool) -> List[Dict[str, Any]]:
 
 
 def f2(x: float) -> str:
-    return "—" if x is None or not np.isfinite(x) else f"{x:.2f}"
+    """Two decimals; a dash where there is no number (this document's convention)."""
+    return ev.fmt(x, missing="—")
 
 
 def section_clean(rows) -> List[str]:

@@ -370,6 +370,12 @@ def test_the_old_module_keeps_every_name():
     assert old._core is _core and old._fragment_identity is _fragment_identity
 
 
+def test_md_table_escapes_cells_unless_told_not_to():
+    assert ev.md_table(["a", "b"], [["x|y", "1\n2"]]) == "| a | b |\n| --- | --- |\n| x\\|y | 1 2 |"
+    assert ev.md_table(["a"], [["x|y"]], escape=False) == "| a |\n| --- |\n| x|y |"
+    assert ev.fmt(float("nan")) == "n/a" and ev.fmt(None, missing="—") == "—" and ev.fmt(1.234, 1) == "1.2"
+
+
 # --------------------------------------------------------------------------- the command
 
 

@@ -27,7 +27,7 @@ from .protocols import (LABEL_THRESHOLD_RATIO, NOISE, PAPER_FIRST, PAPER_LAST, P
                         ProtocolResult, RandomFillEvaluation, denoise_eval, fill_paper, fill_random, label_eval, random_gaps)
 from .records import Record, to_jsonable
 from .report import (denoise_table_md, environment, fill_bins_md, fill_table_md, fmt, fpct, label_table_md,
-                     make_plots, md_table, plot_denoise, plot_fill_paper, plot_fill_random, plot_label,
+                     machine_info, make_plots, md_table, plot_denoise, plot_fill_paper, plot_fill_random, plot_label,
                      plots_unavailable, results_md, status_cell, summary_lines)
 
 __all__ = [
@@ -47,6 +47,6 @@ __all__ = [
     "fill_random", "label_eval", "random_gaps",
     # reports and the driver
     "denoise_table_md", "environment", "fill_bins_md", "fill_table_md", "fmt", "fpct", "label_table_md",
-    "make_plots", "md_table", "plot_denoise", "plot_fill_paper", "plot_fill_random", "plot_label",
+    "machine_info", "make_plots", "md_table", "plot_denoise", "plot_fill_paper", "plot_fill_random", "plot_label",
     "plots_unavailable", "results_md", "run", "status_cell", "summary_lines",
 ]

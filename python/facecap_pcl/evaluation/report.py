@@ -7,8 +7,9 @@ import datetime as _dt
 import math
 import os
 import platform
+import subprocess
 from pathlib import Path
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -23,23 +24,29 @@ from .protocols import LABEL_THRESHOLD_RATIO
 # --------------------------------------------------------------------------- Markdown
 
 
-def md_table(headers: Sequence[Any], rows: Sequence[Sequence[Any]]) -> str:
-    """A Markdown table; a cell's '|' is escaped and a newline becomes a space (a message can hold both)."""
+def _cell(c: Any, escape: bool) -> str:
+    return str(c).replace("|", "\\|").replace("\n", " ") if escape else str(c)
+
+
+def md_table(headers: Sequence[Any], rows: Sequence[Sequence[Any]], escape: bool = True) -> str:
+    """A Markdown table. With ``escape``, a cell's '|' is escaped and a newline
+    becomes a space (a message can hold both); without, cells are written as
+    they are, for tables whose cells hold Markdown of their own."""
     out = ["| " + " | ".join(str(h) for h in headers) + " |", "| " + " | ".join("---" for _ in headers) + " |"]
     for r in rows:
-        out.append("| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ") for c in r) + " |")
+        out.append("| " + " | ".join(_cell(c, escape) for c in r) + " |")
     return "\n".join(out)
 
 
-def fmt(x: Any, digits: int = 2) -> str:
-    """A number with ``digits`` decimals; "n/a" for None, NaN and inf; anything else as str()."""
+def fmt(x: Any, digits: int = 2, missing: str = "n/a") -> str:
+    """A number with ``digits`` decimals; ``missing`` for None, NaN and inf; anything else as str()."""
     if x is None:
-        return "n/a"
+        return missing
     try:
         v = float(x)
     except (TypeError, ValueError):
         return str(x)
-    return f"{v:.{digits}f}" if math.isfinite(v) else "n/a"
+    return f"{v:.{digits}f}" if math.isfinite(v) else missing
 
 
 def fpct(x: Any, digits: int = 1) -> str:
@@ -398,3 +405,17 @@ def environment() -> Dict[str, Any]:
     return dict(date=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
                 machine=" ".join(platform.uname()), cpus=os.cpu_count(), python=platform.python_version(),
                 numpy=np.__version__, facecap_pcl=__version__, peers=peer_versions())
+
+
+def command_output(args: Sequence[str]) -> str:
+    """A command's stripped output, "" if it cannot run or fails."""
+    try:
+        return subprocess.run(list(args), capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return ""
+
+
+def machine_info() -> Tuple[str, str]:
+    """(``uname -a``, ``nproc``) of this machine, from Python where the commands are missing."""
+    return (command_output(["uname", "-a"]) or " ".join(platform.uname()),
+            command_output(["nproc"]) or str(os.cpu_count()))
