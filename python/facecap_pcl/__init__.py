@@ -85,6 +85,7 @@ from ._core import (  # noqa: F401
     OnlineOptions,
 )
 from .export import obj_text, preview_frames, read_pc2, render_previews, write_glb, write_mesh_animation, write_obj_sequence, write_pc2  # noqa: F401
+from .animate import animate_into  # noqa: F401
 from .face import (  # noqa: F401
     FaceModel,
     default_correspondences,
@@ -186,6 +187,7 @@ __all__ = [
     "OnlineFrame",
     "OnlineOptions",
     "FaceModel",
+    "animate_into",
     "default_correspondences",
     "default_regions",
     "find_data_dir",

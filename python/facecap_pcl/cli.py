@@ -14,6 +14,7 @@ from typing import List, Optional
 import numpy as np
 
 from . import __version__, _core, simulate
+from .animate import animate_into
 from .face import find_data_dir
 from .io import check_output_folder, new_output_folder, prepare_outputs, read, write, write_text_atomic
 from .pipeline import clean
@@ -237,50 +238,6 @@ def cmd_clean(args) -> int:
         print(f"cleaned {args.input} -> {args.output}")
         print_clean_summary(take, result)
     return 0
-
-
-def animate_into(folder: Path, take, mesh, regions=None, correspondences=None, stages=_core.DEFORM_STAGES,
-                 obj: bool = False, progress: bool = True, quiet: bool = False) -> dict:
-    """Drive `mesh` with `take` and write into `folder`: animation.glb,
-    animation.pc2, previews.png (mesh beside the markers), the registered
-    reference mesh (reference.obj), the region map used (regions.json), the
-    deformation report (deform_report.json) and, with `obj`, an OBJ per
-    frame (obj/). Returns the report as a dict."""
-    from .export import obj_text, preview_frames, render_previews, write_glb, write_obj_sequence, write_pc2
-    from .face import FaceModel, regions_to_json
-
-    model = FaceModel(mesh, take, regions=regions, correspondences=correspondences)
-    result = model.deform(take, _core.DeformOptions(stages=tuple(stages)), progress=progress)
-    glb = write_glb(result, folder / "animation.glb")
-    write_pc2(result, folder / "animation.pc2")
-    if obj:
-        write_obj_sequence(result, folder / "obj")
-    frames = preview_frames(result)
-    render_previews(result, folder / "previews.png", frames, markers=take.positions,
-                    title="deformed mesh (shaded) and captured markers (dots)")
-    write_text_atomic(folder / "regions.json", regions_to_json(model.regions))
-    write_text_atomic(folder / "reference.obj", obj_text(model.reference_vertices, model.faces,
-                                                         "facecap_pcl: the mesh registered to the markers' reference pose"))
-    rep = result.report
-    out = {
-        "stages": list(rep.stages), "frames": rep.frames, "seconds": rep.seconds,
-        "frames_with_flipped_triangles": rep.frames_with_flips,
-        "max_flipped_triangles": int(max(rep.flipped_triangles, default=0)),
-        "registration": {"scale": model.alignment.scale, "reference_frame": model.reference_frame,
-                         "max_marker_to_surface": float(max(s.distance for s in model.surface_points))},
-        "glb": glb, "preview_frames": frames,
-        "segmentation": model.segmentation,
-        "regions": [{"name": r.name, "markers": list(r.markers), "not_converged": r.not_converged,
-                     "fallback_frames": r.fallback_frames, "max_iterations": r.max_iterations,
-                     "max_final_cost": r.max_final_cost, "mean_rms_residual": r.mean_rms_residual,
-                     "max_rms_residual": r.max_rms_residual, "worst_frame": r.worst_frame}
-                    for r in rep.regions],
-    }
-    write_text_atomic(folder / "deform_report.json", json.dumps(out, indent=2) + "\n")
-    if not quiet:
-        print(rep.summary(), end="")
-        print(f"  glb: {glb['targets']} morph targets, worst vertex error {glb['max_error']:.4g} {take.units}")
-    return out
 
 
 def cmd_animate(args) -> int:

@@ -245,3 +245,19 @@ def test_cli_animate(jaw, tmp_path, monkeypatch, capsys):
     assert cli.main(["animate", str(tmp_path / "short.csv"), "-o", str(tmp_path / "x"), "--regions", str(bad),
                      "-q"]) == 2
     assert "bad.json:1" in capsys.readouterr().err
+
+
+def test_animate_into_is_the_library_s_and_the_cli_calls_it(jaw, tmp_path, monkeypatch):
+    from facecap_pcl import animate
+
+    assert fc.animate_into is animate.animate_into is cli.animate_into
+    short = fc.Take(jaw.positions[:10].copy(), list(jaw.names), jaw.rate, jaw.units)
+    (tmp_path / "lib").mkdir()
+    report = fc.animate_into(tmp_path / "lib", short, MESH, stages=("rigid",), progress=False, quiet=True)
+    assert report["frames"] == 10 and report["stages"] == ["rigid"]
+    assert json.loads((tmp_path / "lib" / "deform_report.json").read_text()) == json.loads(json.dumps(report))
+    calls = []
+    monkeypatch.setattr(cli, "animate_into", lambda folder, take, mesh, **kw: calls.append((take.num_frames, kw)))
+    fc.write(short, tmp_path / "short.csv")
+    assert cli.main(["animate", str(tmp_path / "short.csv"), "-o", str(tmp_path / "anim"), "-q"]) == 0
+    assert len(calls) == 1 and calls[0][0] == 10 and calls[0][1]["quiet"]
