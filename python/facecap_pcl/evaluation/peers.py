@@ -194,6 +194,7 @@ def _gapfill_windowed(kind: str):
 
 
 _GAPFILL = {"spline": _gapfill_spline, "pattern": _gapfill_windowed("pattern"), "rigid": _gapfill_windowed("rigid")}
+_KTK_KINDS = ("linear", "cubic", "cluster")
 
 
 def _import_peer(lib: str):
@@ -205,7 +206,7 @@ def _import_peer(lib: str):
         raise _PeerUnavailable(f"{name} not available ({short_error(e)})") from e
 
 
-def _ktk_interpolate(ktk, kind, pos, est, missing, markers, names, t) -> None:
+def _ktk_interpolate(ktk, kind, pos, est, markers, names, t) -> None:
     ts = ktk.TimeSeries(time=t)
     for m in markers:
         ts.data[names[m]] = pos[:, m].copy()
@@ -236,7 +237,7 @@ def _ktk_cluster(ktk, pos, est, missing, markers, names, t, mesh) -> None:
 
 def _peer_fill(method: str, damaged: "_core.Take", mesh) -> np.ndarray:
     lib, kind = method.split(".", 1)
-    if (lib, kind) not in {("gapfill", k) for k in _GAPFILL} | {("ktk", k) for k in ("linear", "cubic", "cluster")}:
+    if kind not in {"gapfill": _GAPFILL, "ktk": _KTK_KINDS}.get(lib, ()):
         raise ValueError(f"unknown peer method '{method}'")
     pos = np.array(damaged.positions, dtype=float)
     est = pos.copy()
@@ -252,7 +253,7 @@ def _peer_fill(method: str, damaged: "_core.Take", mesh) -> np.ndarray:
     if kind == "cluster":
         _ktk_cluster(module, pos, est, missing, markers, names, t, mesh)
     else:
-        _ktk_interpolate(module, kind, pos, est, missing, markers, names, t)
+        _ktk_interpolate(module, kind, pos, est, markers, names, t)
     return est
 
 
