@@ -227,21 +227,44 @@ std::uintmax_t writer_analog_samples(const unsigned char* h, double ratio, std::
     return measurements == channels * per_frame ? per_frame : 0;
 }
 
-// Checks a C3D file before ezc3d reads it, so that a truncated or hostile
-// file is refused with a clear message instead of being read past its end or
-// driving ezc3d into huge allocations, out-of-range indexing or undefined
-// float-to-integer casts. ezc3d takes the frame, point and analog counts
-// from the parameters where they disagree with the header, so the checks use
-// the counts it will use. What does not stop the points from being read (a
-// frame short of the count, analog parameters that do not fit) is returned.
-C3dFileCheck check_c3d_file(const std::string& path) {
+// One C3D file as check_c3d_file sees it: its header, its parameters as
+// ezc3d will read them, and the rates and counts ezc3d will use, each step
+// of the check adding what the next ones need.
+struct C3dCheck {
+    explicit C3dCheck(const std::string& p) : path(p) {}
+
+    const std::string& path;
+    std::uintmax_t size = 0;
+    unsigned char h[512];
+    unsigned proc = 0;
+    C3dParams prm;
+    double header_rate = 0.0, point_rate = 0.0, analog_rate = 0.0;
+    std::uintmax_t points = 0, analogs = 0;
+    std::uintmax_t sub = 0;  // analog samples per frame
+    bool rotations = false;
+    bool counted = false;  // false: ezc3d reads to the end of the file
+    std::uintmax_t frames = 0;
+    std::uintmax_t data_at = 0, per_frame = 0;  // the point data's first byte, a frame's fewest bytes
     C3dFileCheck out;
+
+    [[noreturn]] void bad(const std::string& what) const { throw FormatError(path + ": " + what); }
+    double value(const char* group, const char* name, double fallback) const {
+        const C3dParam* q = prm.find(group, name);
+        return q ? q->first : fallback;
+    }
+};
+
+// The header, the processor type and the parameter section: what tells a
+// C3D file from another, and one truncated before its parameters end.
+void read_c3d_header_and_parameters(C3dCheck& c) {
+    const std::string& path = c.path;
     std::ifstream in(path, std::ios::binary);
     if (!in) throw IoError("cannot open '" + path + "' for reading");
     std::error_code ec;
     const std::uintmax_t size = std::filesystem::file_size(path, ec);
     if (ec) throw IoError("cannot stat '" + path + "': " + ec.message());
-    unsigned char h[512];
+    c.size = size;
+    unsigned char* const h = c.h;
     if (size < 512 || !in.read(reinterpret_cast<char*>(h), 512))
         throw FormatError(path + ": not a C3D file (shorter than its 512-byte header)");
     if (h[1] != 0x50)
@@ -262,60 +285,67 @@ C3dFileCheck check_c3d_file(const std::string& path) {
     if (proc != 84 && proc != 85)
         throw FormatError(path + ": not a C3D file (processor type " + std::to_string(proc) +
                           " in the parameter section; 84 Intel, 85 DEC or 86 MIPS expected)");
-    const C3dParams prm = walk_c3d_parameters(
-            in, path, size, static_cast<std::uintmax_t>(param_block - 1) * 512, proc);
-    auto bad = [&](const std::string& what) { throw FormatError(path + ": " + what); };
+    c.proc = proc;
+    c.prm = walk_c3d_parameters(in, path, size, static_cast<std::uintmax_t>(param_block - 1) * 512, proc);
+}
 
-    // Parameters ezc3d reads as value [0]: present means at least one value.
-    // ANALOG:GEN_SCALE only scales the analog samples, which the points do
-    // not need.
+// Parameters ezc3d reads as value [0]: present means at least one value.
+// ANALOG:GEN_SCALE only scales the analog samples, which the points do not
+// need.
+void check_single_values(C3dCheck& c) {
     for (const char* key : {"POINT:USED", "POINT:FRAMES", "POINT:RATE", "POINT:SCALE",
                             "ANALOG:USED", "ANALOG:RATE", "ANALOG:GEN_SCALE",
                             "ROTATION:DATA_START", "ROTATION:USED", "ROTATION:RATIO",
                             "ROTATION:RATE"}) {
         const std::string k(key);
         const std::size_t colon = k.find(':');
-        const C3dParam* q = prm.find(k.substr(0, colon), k.substr(colon + 1));
+        const C3dParam* q = c.prm.find(k.substr(0, colon), k.substr(colon + 1));
         std::string what;
         if (q && q->count == 0) what = "C3D parameter " + k + " has no value";
         else if (q && q->type == -1) what = "C3D parameter " + k + " is text, not a number";
         else if (q && !std::isfinite(q->first)) what = "C3D parameter " + k + " is not a finite number";
         if (what.empty()) continue;
-        if (k != "ANALOG:GEN_SCALE") bad(what);
-        if (out.analog_misfit.empty()) out.analog_misfit = what;
+        if (k != "ANALOG:GEN_SCALE") c.bad(what);
+        if (c.out.analog_misfit.empty()) c.out.analog_misfit = what;
     }
-    auto value = [&](const char* group, const char* name, double fallback) {
-        const C3dParam* q = prm.find(group, name);
-        return q ? q->first : fallback;
-    };
-    // Rates: ezc3d casts rate * 10000 to int and rate ratios to size_t.
-    const double header_rate = c3d_float(h + 20, proc);
-    const double point_rate = value("POINT", "RATE", 0.0);
-    const double analog_rate = value("ANALOG", "RATE", 0.0);
+}
+
+// Rates: ezc3d casts rate * 10000 to int and rate ratios to size_t.
+void check_c3d_rates(C3dCheck& c) {
+    c.header_rate = c3d_float(c.h + 20, c.proc);
+    c.point_rate = c.value("POINT", "RATE", 0.0);
+    c.analog_rate = c.value("ANALOG", "RATE", 0.0);
+    const double header_rate = c.header_rate, point_rate = c.point_rate, analog_rate = c.analog_rate;
     constexpr double kMaxRate = 200000.0;
     if (!(header_rate >= 0.0 && header_rate <= kMaxRate))
-        bad("C3D header frame rate " + std::to_string(header_rate) + " is not in 0.." +
-            std::to_string(static_cast<int>(kMaxRate)) + " Hz");
+        c.bad("C3D header frame rate " + std::to_string(header_rate) + " is not in 0.." +
+              std::to_string(static_cast<int>(kMaxRate)) + " Hz");
     if (!(point_rate >= 0.0 && point_rate <= kMaxRate))
-        bad("C3D POINT:RATE " + std::to_string(point_rate) + " is not in 0..200000 Hz");
+        c.bad("C3D POINT:RATE " + std::to_string(point_rate) + " is not in 0..200000 Hz");
     if (!(analog_rate >= 0.0 && analog_rate <= 1e6 * kMaxRate))
-        bad("C3D ANALOG:RATE " + std::to_string(analog_rate) + " is out of range");
+        c.bad("C3D ANALOG:RATE " + std::to_string(analog_rate) + " is out of range");
+}
 
-    // The counts ezc3d will use (ezc3d::c3d::updateHeader).
-    const double used = value("POINT", "USED", 0.0);
-    const double analog_used = value("ANALOG", "USED", 0.0);
-    if (used < 0) bad("C3D POINT:USED is negative");
-    if (analog_used < 0) bad("C3D ANALOG:USED is negative");
-    const auto points = static_cast<std::uintmax_t>(used);
-    const auto analogs = static_cast<std::uintmax_t>(analog_used);
-    if (points == 0) bad("C3D file has no 3D points (POINT:USED is 0)");
-    std::uintmax_t sub = word_le(h + 18);  // analog samples per frame
+// The point and analog channel counts and the analog samples per frame
+// ezc3d will use (ezc3d::c3d::updateHeader), or the writer's count where
+// ezc3d's would misread the frames.
+void count_points_and_analogs(C3dCheck& c) {
+    const double used = c.value("POINT", "USED", 0.0);
+    const double analog_used = c.value("ANALOG", "USED", 0.0);
+    if (used < 0) c.bad("C3D POINT:USED is negative");
+    if (analog_used < 0) c.bad("C3D ANALOG:USED is negative");
+    c.points = static_cast<std::uintmax_t>(used);
+    c.analogs = static_cast<std::uintmax_t>(analog_used);
+    if (c.points == 0) c.bad("C3D file has no 3D points (POINT:USED is 0)");
+    std::uintmax_t sub = word_le(c.h + 18);  // analog samples per frame
+    const double point_rate = c.point_rate, analog_rate = c.analog_rate;
+    C3dFileCheck& out = c.out;
     if (point_rate >= 1.0) {
         const double ratio = analog_rate / point_rate;
-        if (ratio > 65535.0) bad("C3D ANALOG:RATE / POINT:RATE is over 65535");
-        const bool shadow = prm.group_id("SHADOW") != 0;
+        if (ratio > 65535.0) c.bad("C3D ANALOG:RATE / POINT:RATE is over 65535");
+        const bool shadow = c.prm.group_id("SHADOW") != 0;
         if (!(sub == 1 && shadow)) sub = static_cast<std::uintmax_t>(ratio);
-        out.analog_samples_per_frame = writer_analog_samples(h, ratio, analogs, sub);
+        out.analog_samples_per_frame = writer_analog_samples(c.h, ratio, c.analogs, sub);
         if (out.analog_samples_per_frame != 0) {
             std::ostringstream w;
             w << "ANALOG:RATE " << analog_rate << " Hz is not a whole multiple of POINT:RATE " << point_rate
@@ -325,17 +355,23 @@ C3dFileCheck check_c3d_file(const std::string& path) {
             sub = out.analog_samples_per_frame;
         }
     }
-    std::uintmax_t first = word_le(h + 6), last = word_le(h + 8);
+    c.sub = sub;
+}
+
+// The frame count ezc3d will use: POINT:FRAMES where it is set, else the
+// header's first and last frames.
+void count_c3d_frames(C3dCheck& c) {
+    std::uintmax_t first = word_le(c.h + 6), last = word_le(c.h + 8);
     if (first != 0) {
         --first;
         if (last != 0) --last;
     }
-    const bool rotations = prm.group_id("ROTATION") != 0;
-    const C3dParam* fr = prm.find("POINT", "FRAMES");
+    c.rotations = c.prm.group_id("ROTATION") != 0;
+    const C3dParam* fr = c.prm.find("POINT", "FRAMES");
     std::uintmax_t frames_param = 0;
     if (fr) {
         if (fr->type == 4 && !(fr->first >= 0.0 && fr->first < 2147483647.0))
-            bad("C3D POINT:FRAMES " + std::to_string(fr->first) + " is out of range");
+            c.bad("C3D POINT:FRAMES " + std::to_string(fr->first) + " is out of range");
         const long v = static_cast<long>(fr->first);
         frames_param = v < 0 || fr->count > 1 ? static_cast<std::uint16_t>(v)
                                               : static_cast<std::uintmax_t>(v);
@@ -349,24 +385,35 @@ C3dFileCheck check_c3d_file(const std::string& path) {
         frames = frames_param;
         counted = true;
     }
-    if (counted && frames == 0xFFFF && !rotations) counted = false;
-    if (!counted && rotations)
-        bad("C3D header and POINT:FRAMES give no frame count, which rotation data need");
+    if (counted && frames == 0xFFFF && !c.rotations) counted = false;
+    if (!counted && c.rotations)
+        c.bad("C3D header and POINT:FRAMES give no frame count, which rotation data need");
+    c.counted = counted;
+    c.frames = frames;
+}
 
-    const std::uintmax_t data_block = word_le(h + 16);
-    if (data_block == 0) bad("C3D header has no data start block");
-    const std::uintmax_t data_at = (data_block - 1) * 512;
-    // The fewest bytes a frame takes: integer points (8 bytes), or float (16)
-    // when the one POINT:SCALE says so; 2-byte analog samples.
-    const double scale = value("POINT", "SCALE", -1.0);
+// Where the point data start, and the fewest bytes a frame takes: integer
+// points (8 bytes), or float (16) when the one POINT:SCALE says so; 2-byte
+// analog samples.
+void locate_point_data(C3dCheck& c) {
+    const std::uintmax_t data_block = word_le(c.h + 16);
+    if (data_block == 0) c.bad("C3D header has no data start block");
+    c.data_at = (data_block - 1) * 512;
+    const double scale = c.value("POINT", "SCALE", -1.0);
     const std::uintmax_t per_point =
-            prm.chained_count("POINT", "SCALE") <= 1 && scale < 0 ? 16 : 8;
-    const std::uintmax_t per_frame = points * per_point + analogs * sub * 2;
-    if (analogs > 0 && sub > 0) {
-        // ezc3d indexes the scale and offset lists by channel.
-        const bool shadow = prm.group_id("SHADOW") != 0;
-        const std::uintmax_t scales = prm.chained_count("ANALOG", "SCALE");
-        const std::uintmax_t offsets = prm.chained_count("ANALOG", "OFFSET");
+            c.prm.chained_count("POINT", "SCALE") <= 1 && scale < 0 ? 16 : 8;
+    c.per_frame = c.points * per_point + c.analogs * c.sub * 2;
+}
+
+// ezc3d indexes the analog scale and offset lists by channel; lists too
+// short for the channels keep the file readable, with a warning.
+void check_analog_lists(C3dCheck& c) {
+    const std::uintmax_t analogs = c.analogs;
+    C3dFileCheck& out = c.out;
+    if (analogs > 0 && c.sub > 0) {
+        const bool shadow = c.prm.group_id("SHADOW") != 0;
+        const std::uintmax_t scales = c.prm.chained_count("ANALOG", "SCALE");
+        const std::uintmax_t offsets = c.prm.chained_count("ANALOG", "OFFSET");
         auto misfit = [&](const char* name, std::uintmax_t n) {
             if (out.analog_misfit.empty())
                 out.analog_misfit = std::string("C3D ANALOG:") + name + " has " + std::to_string(n) +
@@ -378,40 +425,68 @@ C3dFileCheck check_c3d_file(const std::string& path) {
     if (!out.analog_misfit.empty())
         out.warnings.push_back(out.analog_misfit +
                                "; the points are read (the analog samples are skipped)");
-    // One frame short of the count is read (check_whole_frames); the exact
-    // count is known only once ezc3d has read the parameters.
-    const std::uintmax_t shown = counted ? frames : 1;
+}
+
+// One frame short of the count is read (check_whole_frames); the exact
+// count is known only once ezc3d has read the parameters.
+void check_point_data_length(const C3dCheck& c) {
+    const std::uintmax_t size = c.size, data_at = c.data_at, per_frame = c.per_frame;
+    const std::uintmax_t shown = c.counted ? c.frames : 1;
     const std::uintmax_t needed = shown > 1 ? shown - 1 : shown;
     if (data_at > size || (size - data_at) / per_frame < needed)
-        bad("truncated C3D: " + std::to_string(shown) + " frames of " + std::to_string(points) +
-            " points and " + std::to_string(analogs) + "x" + std::to_string(sub) +
-            " analog samples need at least " + std::to_string(data_at + needed * per_frame) +
-            " bytes but the file has " + std::to_string(size) + " bytes");
-    if (rotations) {
-        const std::uintmax_t rot_block = static_cast<std::uintmax_t>(
-                std::max(0.0, value("ROTATION", "DATA_START", 0.0)));
-        const double rot_used = value("ROTATION", "USED", 0.0);
-        double ratio = value("ROTATION", "RATIO", -1.0);
-        if (!prm.find("ROTATION", "RATIO")) {
-            // ezc3d divides by the header rate after taking POINT:RATE into it.
-            const double frame_rate =
-                    point_rate != 0.0 && static_cast<int>(point_rate * 10000) !=
-                                                 static_cast<int>(header_rate * 10000)
-                            ? point_rate
-                            : header_rate;
-            const double rate = value("ROTATION", "RATE", 0.0);
-            ratio = frame_rate > 0.0 ? rate / frame_rate : -1.0;
-        }
-        if (!(rot_used >= 0.0 && rot_used <= 65535.0 && ratio >= 0.0 && ratio <= 65535.0))
-            bad("C3D ROTATION:USED or its rate ratio is out of range");
-        const std::uintmax_t per_rot_frame = static_cast<std::uintmax_t>(rot_used) *
-                                             static_cast<std::uintmax_t>(ratio) * 64;
-        const std::uintmax_t rot_at = rot_block > 0 ? (rot_block - 1) * 512 : 0;
-        if (per_rot_frame > 0 && (rot_at > size || (size - rot_at) / per_rot_frame < frames))
-            bad("truncated C3D: the rotation data of " + std::to_string(frames) +
-                " frames lie past the end of the file");
+        c.bad("truncated C3D: " + std::to_string(shown) + " frames of " + std::to_string(c.points) +
+              " points and " + std::to_string(c.analogs) + "x" + std::to_string(c.sub) +
+              " analog samples need at least " + std::to_string(data_at + needed * per_frame) +
+              " bytes but the file has " + std::to_string(size) + " bytes");
+}
+
+// The rotation data: their channels and rate ratio in range, and every
+// frame of them in the file.
+void check_rotation_data(const C3dCheck& c) {
+    const std::uintmax_t size = c.size, frames = c.frames;
+    const std::uintmax_t rot_block = static_cast<std::uintmax_t>(
+            std::max(0.0, c.value("ROTATION", "DATA_START", 0.0)));
+    const double rot_used = c.value("ROTATION", "USED", 0.0);
+    double ratio = c.value("ROTATION", "RATIO", -1.0);
+    if (!c.prm.find("ROTATION", "RATIO")) {
+        // ezc3d divides by the header rate after taking POINT:RATE into it.
+        const double frame_rate =
+                c.point_rate != 0.0 && static_cast<int>(c.point_rate * 10000) !=
+                                               static_cast<int>(c.header_rate * 10000)
+                        ? c.point_rate
+                        : c.header_rate;
+        const double rate = c.value("ROTATION", "RATE", 0.0);
+        ratio = frame_rate > 0.0 ? rate / frame_rate : -1.0;
     }
-    return out;
+    if (!(rot_used >= 0.0 && rot_used <= 65535.0 && ratio >= 0.0 && ratio <= 65535.0))
+        c.bad("C3D ROTATION:USED or its rate ratio is out of range");
+    const std::uintmax_t per_rot_frame = static_cast<std::uintmax_t>(rot_used) *
+                                         static_cast<std::uintmax_t>(ratio) * 64;
+    const std::uintmax_t rot_at = rot_block > 0 ? (rot_block - 1) * 512 : 0;
+    if (per_rot_frame > 0 && (rot_at > size || (size - rot_at) / per_rot_frame < frames))
+        c.bad("truncated C3D: the rotation data of " + std::to_string(frames) +
+              " frames lie past the end of the file");
+}
+
+// Checks a C3D file before ezc3d reads it, so that a truncated or hostile
+// file is refused with a clear message instead of being read past its end or
+// driving ezc3d into huge allocations, out-of-range indexing or undefined
+// float-to-integer casts. ezc3d takes the frame, point and analog counts
+// from the parameters where they disagree with the header, so the checks use
+// the counts it will use. What does not stop the points from being read (a
+// frame short of the count, analog parameters that do not fit) is returned.
+C3dFileCheck check_c3d_file(const std::string& path) {
+    C3dCheck c(path);
+    read_c3d_header_and_parameters(c);
+    check_single_values(c);
+    check_c3d_rates(c);
+    count_points_and_analogs(c);
+    count_c3d_frames(c);
+    locate_point_data(c);
+    check_analog_lists(c);
+    check_point_data_length(c);
+    if (c.rotations) check_rotation_data(c);
+    return std::move(c.out);
 }
 
 // The POINT parameters that list the labels of points that are model
