@@ -884,19 +884,12 @@ inline void decode_point(const unsigned char* b, const PointSlot& s, double* xyz
     res = gap ? -1.0 : r;
 }
 
-// The fast path for Intel and DEC files without rotation data: ezc3d reads the
-// header and parameters (C3dLayout), the data section is read here in
-// blocks of frames straight into the take. Gives what read_objects gives.
-Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount& count,
-                 const C3dFileCheck& checked, bool computed_points) {
-    const ezc3d::Header& header = layout.header();
-    const std::size_t npts = header.nb3dPoints();
-    const unsigned proc = layout.parameters().processorType() == ezc3d::PROCESSOR_TYPE::DEC ? 85 : 84;
+// The POINT:SCALE values, from what ezc3d::DataNS::Data builds before it
+// reads (and throws where it throws), but for the analogs' parameters,
+// which the points do not need and which ezc3d would index past their end.
+std::vector<double> point_scale_factors(C3dLayout& layout, const std::string& path, const C3dFileCheck& checked) {
     std::vector<double> scales;
     try {
-        // What ezc3d::DataNS::Data builds before it reads (and throws where
-        // it throws), but for the analogs' parameters, which the points
-        // do not need and which ezc3d would index past their end.
         scales = ezc3d::DataNS::Points3dNS::Info(layout).scaleFactors();
         if (checked.analog_misfit.empty()) {
             const ezc3d::DataNS::AnalogsNS::Info analogs(layout);
@@ -906,46 +899,58 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
         throw FormatError(path + ": cannot read C3D: " + e.what());
     }
     if (scales.empty()) throw FormatError(path + ": C3D parameter POINT:SCALE has no value");
-    // A frame: each point (its own POINT:SCALE value if the list is long
-    // enough, else the first), then the analog subframes: channels of
-    // float or int16 samples as the header's scale factor is negative or not.
-    std::vector<std::size_t> offsets(npts);
+    return scales;
+}
+
+// Where each point starts in a frame of the data section, and the frame's
+// length in bytes.
+struct C3dFrameBytes {
+    std::vector<std::size_t> offsets;
+    std::size_t stride = 0;
+};
+
+// A frame: each point (its own POINT:SCALE value if the list is long
+// enough, else the first), then the analog subframes: channels of float or
+// int16 samples as the header's scale factor is negative or not.
+C3dFrameBytes c3d_frame_bytes(const ezc3d::Header& header, const std::vector<double>& scales,
+                              const C3dFileCheck& checked) {
+    const std::size_t npts = header.nb3dPoints();
+    C3dFrameBytes out;
+    out.offsets.resize(npts);
     std::size_t stride = 0;
     for (std::size_t i = 0; i < npts; ++i) {
-        offsets[i] = stride;
+        out.offsets[i] = stride;
         stride += (scales.size() < i + 1 ? scales[0] : scales[i]) < 0 ? 16 : 8;
     }
     const std::size_t analog_samples = checked.analog_samples_per_frame != 0
                                                ? static_cast<std::size_t>(checked.analog_samples_per_frame)
                                                : header.nbAnalogByFrame();
     stride += analog_samples * header.nbAnalogs() * (header.scaleFactor() < 0 ? 4 : 2);
-    // ezc3d starts at the header's data-start block (POINT:DATA_START is
-    // only written, never read) and reads whole frames to its count or to
-    // the end of the file, whichever comes first.
-    const std::uintmax_t data_at = static_cast<std::uintmax_t>(header.dataStart() - 1) * 512;
-    std::ifstream in(path, std::ios::binary);
+    out.stride = stride;
+    return out;
+}
+
+// The frames read, with `in` opened on the file: ezc3d starts at the
+// header's data-start block (POINT:DATA_START is only written, never read)
+// and reads whole frames to its count or to the end of the file, whichever
+// comes first.
+std::size_t frames_to_read(const std::string& path, const ezc3d::Header& header, std::size_t stride,
+                           const C3dFrameCount& count, std::ifstream& in, std::uintmax_t& data_at) {
+    data_at = static_cast<std::uintmax_t>(header.dataStart() - 1) * 512;
+    in.open(path, std::ios::binary);
     if (!in) throw IoError("cannot open '" + path + "' for reading");
     std::error_code ec;
     const std::uintmax_t size = std::filesystem::file_size(path, ec);
     if (ec) throw IoError("cannot stat '" + path + "': " + ec.message());
     const std::uintmax_t whole = size > data_at ? (size - data_at) / stride : 0;
-    const std::size_t frames = static_cast<std::size_t>(
-            count.to_end ? whole : std::min<std::uintmax_t>(whole, count.frames));
-    try {
-        layout.finish(frames);
-    } catch (const std::exception& e) {
-        throw FormatError(path + ": cannot read C3D: " + e.what());
-    }
-    std::vector<std::string> short_count;
-    check_whole_frames(path, count, frames, short_count);
-    C3dLabels lab = c3d_labels(layout, path, npts, computed_points);
-    check_frames_read(frames, path);
-    const detail::TakeBuilder name_check(lab.names, path);  // duplicate names, as read_objects
-    const std::string units = check_rate_and_units(lab, path);
+    return static_cast<std::size_t>(count.to_end ? whole : std::min<std::uintmax_t>(whole, count.frames));
+}
 
-    // The take as TakeBuilder::build makes it: unlabeled points ("*12" or
-    // no name) become fragments; residuals for every marker.
-    std::vector<std::string> markers, fragments;
+// The kept points as TakeBuilder::build makes them: unlabeled points ("*12"
+// or no name) become fragments, named in `fragments`, the others markers.
+std::vector<PointSlot> point_slots(const C3dLabels& lab, const std::vector<std::size_t>& offsets,
+                                   const std::vector<double>& scales, unsigned proc,
+                                   std::vector<std::string>& markers, std::vector<std::string>& fragments) {
     std::vector<PointSlot> slots;
     for (std::size_t j = 0; j < lab.keep.size(); ++j) {
         PointSlot s;
@@ -960,20 +965,18 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
         (s.labeled ? markers : fragments).push_back(n);
         slots.push_back(s);
     }
-    Take take;
-    try {
-        take = Take(frames, markers, lab.rate, units, static_cast<long>(header.firstFrame()));
-    } catch (const std::invalid_argument& e) {
-        throw FormatError(path + ": " + e.what());
-    }
-    const std::size_t m = markers.size(), u = fragments.size();
-    take.residuals().assign(frames * m, 0.0);
-    detail::FragmentCollector frag(u);
+    return slots;
+}
+
+// Reads the data section in blocks of about 8 MB and decodes each frame's
+// points: markers straight into the take (residuals for every marker),
+// fragments into `frag`.
+void decode_point_blocks(std::ifstream& in, const std::string& path, std::uintmax_t data_at, std::size_t stride,
+                         std::size_t frames, const std::vector<PointSlot>& slots, std::size_t m, Take& take,
+                         detail::FragmentCollector& frag) {
     double* pos = take.positions_data();
     double* res = take.residuals().data();
     std::uint8_t* flags = take.flags().data();
-
-    // Blocks of about 8 MB.
     const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
     std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
     in.seekg(static_cast<std::streamoff>(data_at));
@@ -1001,6 +1004,46 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
             }
         }
     }
+}
+
+// The fast path for Intel and DEC files without rotation data: ezc3d reads the
+// header and parameters (C3dLayout), the data section is read here in
+// blocks of frames straight into the take. Gives what read_objects gives.
+Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount& count,
+                 const C3dFileCheck& checked, bool computed_points) {
+    const ezc3d::Header& header = layout.header();
+    const std::size_t npts = header.nb3dPoints();
+    const unsigned proc = layout.parameters().processorType() == ezc3d::PROCESSOR_TYPE::DEC ? 85 : 84;
+    const std::vector<double> scales = point_scale_factors(layout, path, checked);
+    const C3dFrameBytes bytes = c3d_frame_bytes(header, scales, checked);
+    const std::size_t stride = bytes.stride;
+    std::ifstream in;
+    std::uintmax_t data_at = 0;
+    const std::size_t frames = frames_to_read(path, header, stride, count, in, data_at);
+    try {
+        layout.finish(frames);
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
+    }
+    std::vector<std::string> short_count;
+    check_whole_frames(path, count, frames, short_count);
+    C3dLabels lab = c3d_labels(layout, path, npts, computed_points);
+    check_frames_read(frames, path);
+    const detail::TakeBuilder name_check(lab.names, path);  // duplicate names, as read_objects
+    const std::string units = check_rate_and_units(lab, path);
+
+    std::vector<std::string> markers, fragments;
+    const std::vector<PointSlot> slots = point_slots(lab, bytes.offsets, scales, proc, markers, fragments);
+    Take take;
+    try {
+        take = Take(frames, markers, lab.rate, units, static_cast<long>(header.firstFrame()));
+    } catch (const std::invalid_argument& e) {
+        throw FormatError(path + ": " + e.what());
+    }
+    const std::size_t m = markers.size(), u = fragments.size();
+    take.residuals().assign(frames * m, 0.0);
+    detail::FragmentCollector frag(u);
+    decode_point_blocks(in, path, data_at, stride, frames, slots, m, take, frag);
     try {
         frag.finish(take, fragments);
     } catch (const std::invalid_argument& e) {
