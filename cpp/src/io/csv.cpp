@@ -167,15 +167,10 @@ Take read_headerless_csv(detail::LineReader& reader, std::string_view first, Met
     return take;
 }
 
-}  // namespace
-
-Take read_csv(const std::string& path, double rate_override,
-              const std::string& units_override, const std::vector<std::string>& column_names) {
-    detail::LineReader reader(path);
-    Meta meta;
-    std::string_view line;
-    std::vector<std::string_view> cells;
-    bool have_header = false;
+// The "# key: value" lines before the header into `meta` (keys in lower
+// case); true with the first other non-blank line in `line`, false when the
+// file has none.
+bool read_csv_meta(detail::LineReader& reader, Meta& meta, std::string_view& line) {
     while (reader.next(line)) {
         if (detail::trim(line).empty()) continue;
         if (line[0] == '#') {
@@ -186,27 +181,35 @@ Take read_csv(const std::string& path, double rate_override,
                         std::string(detail::trim(body.substr(colon + 1)));
             continue;
         }
-        have_header = true;
-        break;
+        return true;
     }
-    if (!have_header) reader.fail("no header line (expected 'frame,time_s,<name>_x,...')");
-    if (starts_with_number(line))
-        return read_headerless_csv(reader, line, std::move(meta), rate_override, units_override, column_names);
-    if (!column_names.empty())
-        throw ReadOptionError(path + ": the header names the markers; names are for the columns "
-                                     "of a headerless CSV",
-                              {ReadOption::kNames}, ReadOptionError::Advice::kDrop);
+    return false;
+}
+
+// What the header line says of the columns.
+struct CsvColumns {
+    std::vector<std::string> header;   // its cells, trimmed
+    int time_col = -1;                 // the time_s column (-1: none)
+    std::vector<std::string> names;    // the markers
+    std::vector<std::size_t> xyz_col;  // each marker's <name>_x column
+    std::vector<std::size_t> flag_of;  // each marker's <name>_flags column (SIZE_MAX: none)
+    bool with_flags = false;           // any flags column
+};
+
+// frame[,time_s], then <name>_x,<name>_y,<name>_z per marker, with
+// <name>_flags columns anywhere after them.
+CsvColumns csv_columns(std::string_view line, const detail::LineReader& reader) {
+    std::vector<std::string_view> cells;
     detail::split(line, ',', cells);
     const std::size_t ncol = cells.size();
-    std::vector<std::string> header;
+    CsvColumns out;
+    std::vector<std::string>& header = out.header;
     for (auto c : cells) header.emplace_back(detail::trim(c));
     if (header.empty() || ascii_lower(header[0]) != "frame")
         reader.fail("header must start with 'frame', found '" + header[0] + "'");
     std::size_t col = 1;
-    int time_col = -1;
-    if (ncol > 1 && ascii_lower(header[1]) == "time_s") time_col = static_cast<int>(col++);
-    std::vector<std::string> names;
-    std::vector<std::size_t> xyz_col;
+    if (ncol > 1 && ascii_lower(header[1]) == "time_s") out.time_col = static_cast<int>(col++);
+    std::vector<std::string>& names = out.names;
     std::vector<std::size_t> flag_col;
     std::vector<std::string> flag_names;
     while (col < ncol) {
@@ -222,23 +225,60 @@ Take read_csv(const std::string& path, double rate_override,
             reader.fail("header column " + std::to_string(col + 1) + " ('" + h +
                         "'): expected three columns <name>_x,<name>_y,<name>_z");
         names.push_back(h.substr(0, h.size() - 2));
-        xyz_col.push_back(col);
+        out.xyz_col.push_back(col);
         col += 3;
     }
     if (names.empty()) reader.fail("header names no marker columns");
-    std::vector<std::size_t> flag_of(names.size(), SIZE_MAX);
+    out.flag_of.assign(names.size(), SIZE_MAX);
     for (std::size_t k = 0; k < flag_names.size(); ++k) {
         auto it = std::find(names.begin(), names.end(), flag_names[k]);
         if (it == names.end())
             reader.fail("flags column '" + flag_names[k] + "_flags' names no marker");
-        flag_of[it - names.begin()] = flag_col[k];
+        out.flag_of[it - names.begin()] = flag_col[k];
     }
-    const bool with_flags = !flag_col.empty();
-    detail::TakeBuilder builder(names, path);
-    std::vector<double> row(names.size() * 3), times;
-    std::vector<std::uint8_t> frow(names.size(), 0);
-    long first_frame = 0, prev_frame = 0;
+    out.with_flags = !flag_col.empty();
+    return out;
+}
+
+// One row's markers: x, y, z into `row`, and their flags (0 for an empty
+// cell) into `frow` when the file has flags columns.
+void parse_csv_markers(const std::vector<std::string_view>& cells, const detail::LineReader& reader,
+                       const CsvColumns& cols, std::vector<double>& row, std::vector<std::uint8_t>& frow) {
+    const std::vector<std::string>& header = cols.header;
+    const std::vector<std::size_t>& xyz_col = cols.xyz_col;
+    const std::vector<std::size_t>& flag_of = cols.flag_of;
+    for (std::size_t m = 0; m < cols.names.size(); ++m) {
+        for (int c = 0; c < 3; ++c)
+            row[m * 3 + c] = detail::parse_cell(cells[xyz_col[m] + c], reader,
+                                                xyz_col[m] + c, header[xyz_col[m] + c]);
+        check_whole_sample(&row[m * 3], reader, cols.names[m]);
+        if (cols.with_flags) {
+            frow[m] = 0;
+            if (flag_of[m] != SIZE_MAX && !detail::trim(cells[flag_of[m]]).empty()) {
+                const long v = detail::parse_integer(cells[flag_of[m]], reader,
+                                                     flag_of[m], header[flag_of[m]]);
+                if (v < 0 || v > 255)
+                    reader.fail("flags value " + std::to_string(v) + " out of 0..255");
+                frow[m] = static_cast<std::uint8_t>(v);
+            }
+        }
+    }
+}
+
+// The data rows into `builder`, their times into `times` (with a time_s
+// column) and the first row's frame number into `first_frame`; frames must
+// be consecutive. Returns the number of rows.
+std::size_t read_csv_rows(detail::LineReader& reader, const CsvColumns& cols, detail::TakeBuilder& builder,
+                          std::vector<double>& times, long& first_frame) {
+    const std::vector<std::string>& header = cols.header;
+    const std::size_t ncol = header.size();
+    const int time_col = cols.time_col;
+    std::vector<std::string_view> cells;
+    std::vector<double> row(cols.names.size() * 3);
+    std::vector<std::uint8_t> frow(cols.names.size(), 0);
+    long prev_frame = 0;
     std::size_t frames = 0;
+    std::string_view line;
     while (reader.next(line)) {
         if (detail::trim(line).empty()) continue;
         if (line[0] == '#') continue;
@@ -254,27 +294,20 @@ Take read_csv(const std::string& path, double rate_override,
         prev_frame = fr;
         if (time_col >= 0)
             times.push_back(detail::parse_cell(cells[time_col], reader, time_col, header[time_col]));
-        for (std::size_t m = 0; m < names.size(); ++m) {
-            for (int c = 0; c < 3; ++c)
-                row[m * 3 + c] = detail::parse_cell(cells[xyz_col[m] + c], reader,
-                                                    xyz_col[m] + c, header[xyz_col[m] + c]);
-            check_whole_sample(&row[m * 3], reader, names[m]);
-            if (with_flags) {
-                frow[m] = 0;
-                if (flag_of[m] != SIZE_MAX && !detail::trim(cells[flag_of[m]]).empty()) {
-                    const long v = detail::parse_integer(cells[flag_of[m]], reader,
-                                                         flag_of[m], header[flag_of[m]]);
-                    if (v < 0 || v > 255)
-                        reader.fail("flags value " + std::to_string(v) + " out of 0..255");
-                    frow[m] = static_cast<std::uint8_t>(v);
-                }
-            }
-        }
+        parse_csv_markers(cells, reader, cols, row, frow);
         builder.add_frame(row.data());
-        if (with_flags) builder.add_flags(frow.data());
+        if (cols.with_flags) builder.add_flags(frow.data());
         ++frames;
     }
-    if (frames == 0) throw FormatError(path + ": no data rows after the header");
+    return frames;
+}
+
+// The take of the rows read: the rate given, else '# rate:', else the time
+// column's; '# first_frame:' over the first row's frame number; the units
+// given, else '# units:'.
+Take csv_take(const std::string& path, const detail::LineReader& reader, detail::TakeBuilder& builder, Meta& meta,
+              const std::vector<double>& times, long first_frame, double rate_override,
+              const std::string& units_override) {
     const double rate = rate_override > 0.0 ? rate_override : rate_from_meta_or_times(meta, times, path);
     if (!(rate > 0.0))
         throw ReadOptionError(path + ": no frame rate: the file has no '# rate:' line and no usable "
@@ -298,6 +331,29 @@ Take read_csv(const std::string& path, double rate_override,
     }
     add_reader_warnings(take, reader);
     return take;
+}
+
+}  // namespace
+
+Take read_csv(const std::string& path, double rate_override,
+              const std::string& units_override, const std::vector<std::string>& column_names) {
+    detail::LineReader reader(path);
+    Meta meta;
+    std::string_view line;
+    if (!read_csv_meta(reader, meta, line)) reader.fail("no header line (expected 'frame,time_s,<name>_x,...')");
+    if (starts_with_number(line))
+        return read_headerless_csv(reader, line, std::move(meta), rate_override, units_override, column_names);
+    if (!column_names.empty())
+        throw ReadOptionError(path + ": the header names the markers; names are for the columns "
+                                     "of a headerless CSV",
+                              {ReadOption::kNames}, ReadOptionError::Advice::kDrop);
+    const CsvColumns cols = csv_columns(line, reader);
+    detail::TakeBuilder builder(cols.names, path);
+    std::vector<double> times;
+    long first_frame = 0;
+    const std::size_t frames = read_csv_rows(reader, cols, builder, times, first_frame);
+    if (frames == 0) throw FormatError(path + ": no data rows after the header");
+    return csv_take(path, reader, builder, meta, times, first_frame, rate_override, units_override);
 }
 
 void write_csv(const Take& take, const std::string& path) {
