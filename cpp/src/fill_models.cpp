@@ -513,32 +513,66 @@ GlobalPca::GlobalPca(const Take& take, const std::vector<int>& cols, const Marke
     ok_ = true;
 }
 
-bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
-    if (!ok_) return false;
-    const Eigen::Index mm = mean_pose_.cols();
-    Eigen::Matrix3d rot = frame_rot_;
-    Eigen::Vector3d tr = frame_tr_;
-    if (stabilize_ && !fit_to_pose(p, mean_pose_, &rot, &tr, i)) return false;
-    const Eigen::MatrixXd& vt = basis_[i];  // K by 3M
-    const Eigen::RowVectorXd& w = weight_[i];
-    // x: the observed markers in the mean pose's frame (0 where unobserved);
-    // miss: the unobserved coordinates, the target's among them.
-    // The thread's buffers, looked up once (in a shared library each lookup is a call).
-    struct Buffers {
-        Eigen::VectorXd x, y, z, sol;
-        Eigen::MatrixXd g, u;
-        std::vector<Eigen::Index> miss, obs;
-        Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
-        std::vector<const double*> p_rows;
-    };
-    thread_local Buffers tls;
-    Buffers& buf = tls;
-    Eigen::VectorXd &x = buf.x, &y = buf.y, &z = buf.z, &sol = buf.sol;
-    Eigen::MatrixXd &g = buf.g, &u = buf.u;
-    std::vector<Eigen::Index> &miss = buf.miss, &obs = buf.obs;
+namespace {
+
+// GlobalPca::predict's per-thread buffers. x: the observed markers in the
+// mean pose's frame (0 where unobserved); miss: the unobserved coordinates,
+// the target's among them; obs: the observed coordinates, listed where a
+// path needs them.
+struct PcaBuffers {
+    Eigen::VectorXd x, y, z, sol;
+    Eigen::MatrixXd g, u;
+    std::vector<Eigen::Index> miss, obs;
+    Eigen::LLT<Eigen::MatrixXd, Eigen::Lower> llt;
+    std::vector<const double*> p_rows;
+};
+
+// Where the solution is linear in x, xi = A x + b, kept per thread (see
+// estimate_affine).
+struct PcaAffine {
+    std::uint64_t model = 0;  // with target and miss: what the entry is of, checked on a hit
+    int target = -1;
+    std::vector<Eigen::Index> miss;
+    bool ok = false;  // false: the QR path
+    Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> a;  // rows contiguous: three dot products
+    Eigen::Vector3d b;
+};
+
+// One estimate of marker i from a frame: marker i's basis and column
+// weights, the model's means and scales, the thread's buffers, and what the
+// steps of the solve pass on.
+struct PcaEstimate {
+    PcaEstimate(const Eigen::MatrixXd& basis, const Eigen::RowVectorXd& weight, const Eigen::RowVectorXd& mean_in,
+                const Eigen::RowVectorXd& sd_in, int target, Eigen::Index markers, PcaBuffers& buffers)
+        : vt(basis), w(weight), mean(mean_in), sd(sd_in), i(target), mm(markers), buf(buffers) {}
+
+    const Eigen::MatrixXd& vt;  // K by 3M
+    const Eigen::RowVectorXd& w;
+    const Eigen::RowVectorXd& mean;
+    const Eigen::RowVectorXd& sd;
+    const int i;
+    const Eigen::Index mm;
+    PcaBuffers& buf;
+    Eigen::Index at_target = 0;  // the target's first coordinate in miss
+    Eigen::Index kk = 0;         // the components solved for
+    Eigen::Index nmiss = 0;
+    Eigen::Vector3d yi;  // the target's standardized, weighted coordinates
+
+    void observe(const double* p, const Eigen::Matrix3d& rot, const Eigen::Vector3d& tr);
+    void list_observed();
+    void standardize();
+    void by_qr();
+    Eigen::Vector3d unscaled(const Eigen::Vector3d& v) const;
+    bool factorized();
+};
+
+// x and miss from the frame `p`, brought into the mean pose's frame.
+void PcaEstimate::observe(const double* p, const Eigen::Matrix3d& rot, const Eigen::Vector3d& tr) {
+    Eigen::VectorXd& x = buf.x;
+    std::vector<Eigen::Index>& miss = buf.miss;
     x.resize(3 * mm);
     miss.clear();
-    Eigen::Index at_target = 0;
+    at_target = 0;
     for (Eigen::Index k = 0; k < mm; ++k) {
         if (k != i && finite3(p + 3 * k)) {
             x.segment<3>(3 * k) = rot * at3(p, static_cast<int>(k)) + tr;
@@ -548,23 +582,169 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
         x.segment<3>(3 * k).setZero();
         for (int c = 0; c < 3; ++c) miss.push_back(3 * k + c);
     }
-    // obs: the observed coordinates, listed where a path needs them.
-    const Eigen::Index n_obs = 3 * mm - static_cast<Eigen::Index>(miss.size());
-    auto list_observed = [&] {
-        obs.clear();
-        for (Eigen::Index k = 0, q = 0; k < 3 * mm; ++k) {
-            if (q < static_cast<Eigen::Index>(miss.size()) && miss[static_cast<std::size_t>(q)] == k) ++q;
-            else obs.push_back(k);
-        }
-    };
-    const Eigen::Index kk = std::min<Eigen::Index>(vt.rows(), n_obs - 1);
-    if (kk < 1) return false;
-    // The standardized, weighted coordinates y (0 where unobserved).
-    auto standardized = [&] {
-        list_observed();
-        y.setZero(3 * mm);
-        for (const Eigen::Index r : obs) y(r) = (x(r) - mean_(r)) / sd_(r) * w(r);
-    };
+}
+
+void PcaEstimate::list_observed() {
+    std::vector<Eigen::Index> &miss = buf.miss, &obs = buf.obs;
+    obs.clear();
+    for (Eigen::Index k = 0, q = 0; k < 3 * mm; ++k) {
+        if (q < static_cast<Eigen::Index>(miss.size()) && miss[static_cast<std::size_t>(q)] == k) ++q;
+        else obs.push_back(k);
+    }
+}
+
+// The standardized, weighted coordinates y (0 where unobserved).
+void PcaEstimate::standardize() {
+    list_observed();
+    Eigen::VectorXd &x = buf.x, &y = buf.y;
+    y.setZero(3 * mm);
+    for (const Eigen::Index r : buf.obs) y(r) = (x(r) - mean(r)) / sd(r) * w(r);
+}
+
+// yi from the pivoted QR of the observed rows of the basis.
+void PcaEstimate::by_qr() {
+    const std::vector<Eigen::Index>& obs = buf.obs;
+    const Eigen::VectorXd& y = buf.y;
+    Eigen::MatrixXd vo(obs.size(), kk);
+    Eigen::VectorXd yo(obs.size());
+    for (std::size_t r = 0; r < obs.size(); ++r) {
+        vo.row(static_cast<Eigen::Index>(r)) = vt.col(obs[r]).head(kk).transpose();
+        yo(static_cast<Eigen::Index>(r)) = y(obs[r]);
+    }
+    const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
+    for (int c = 0; c < 3; ++c) yi(c) = vt.col(3 * i + c).head(kk).dot(coef);
+}
+
+// Back from standardized, weighted coordinates to the mean pose's frame.
+Eigen::Vector3d PcaEstimate::unscaled(const Eigen::Vector3d& v) const {
+    Eigen::Vector3d xi;
+    for (int c = 0; c < 3; ++c) {
+        const Eigen::Index col = 3 * i + c;
+        xi(c) = v(c) / w(col) * sd(col) + mean(col);
+    }
+    return xi;
+}
+
+// g <- I + g, factorized; false where that system is ill-conditioned.
+bool PcaEstimate::factorized() {
+    Eigen::MatrixXd& g = buf.g;
+    Eigen::LLT<Eigen::MatrixXd, Eigen::Lower>& llt = buf.llt;
+    g.diagonal().array() += 1.0;
+    llt.compute(g);
+    return llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3;
+}
+
+// A and b for the unobserved set in miss: `pr` the projection P of marker
+// i, `col_scale` its weights over the scales.
+void fit_affine(PcaEstimate& est, PcaAffine& fit, const Eigen::MatrixXd& pr, const Eigen::RowVectorXd& col_scale) {
+    const std::vector<Eigen::Index>& miss = est.buf.miss;
+    Eigen::MatrixXd& g = est.buf.g;
+    const Eigen::Index nmiss = est.nmiss, mm = est.mm;
+    const int i = est.i;
+    // P's unobserved rows are its columns (P is symmetric), contiguous.
+    g.resize(nmiss, nmiss);
+    for (Eigen::Index r = 0; r < nmiss; ++r)
+        for (Eigen::Index q = 0; q < nmiss; ++q)
+            g(q, r) = -pr(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
+    fit.ok = est.factorized();
+    if (!fit.ok) return;
+    // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.
+    Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
+    for (int c = 0; c < 3; ++c) e(est.at_target + c, c) = 1.0;
+    const Eigen::MatrixXd rows = est.buf.llt.solve(e);  // nmiss by 3
+    // A = rows^T P[miss, :], one row of P at a time (a handful of rows: no
+    // product kernel's packing), in the order of the sum (combine_rows).
+    fit.a.resize(3, 3 * mm);
+    std::vector<const double*>& p_rows = est.buf.p_rows;
+    p_rows.resize(static_cast<std::size_t>(nmiss));
+    for (Eigen::Index r = 0; r < nmiss; ++r)
+        p_rows[static_cast<std::size_t>(r)] = pr.col(miss[static_cast<std::size_t>(r)]).data();
+    combine_rows(static_cast<std::size_t>(3 * mm), static_cast<std::size_t>(nmiss), rows.data(), p_rows.data(),
+                 fit.a.row(0).data(), fit.a.row(1).data(), fit.a.row(2).data());
+    for (const Eigen::Index r : miss) fit.a.col(r).setZero();
+    for (int c = 0; c < 3; ++c) {
+        fit.a.row(c).array() *= col_scale.array();
+        fit.a.row(c) *= est.sd(3 * i + c) / est.w(3 * i + c);
+    }
+    fit.b = est.mean.segment<3>(3 * i).transpose() - fit.a * est.mean.transpose();
+}
+
+// With every component solved for, the solution is linear in x: xi = A x + b,
+// where A = D_i [(I - P[miss, miss])^-1]_target P[miss, obs] D_obs^-1
+// (3 by 3M, 0 at the unobserved columns; D the standardization and
+// weighting) depends only on which markers are unobserved. A gap fills
+// frame after frame with the same ones, so A and b are kept per thread
+// (keyed by model, marker and unobserved set), and each estimate is three
+// dot products. `model` is the model's id.
+Eigen::Vector3d estimate_affine(PcaEstimate& est, std::uint64_t model, const Eigen::MatrixXd& pr,
+                                const Eigen::RowVectorXd& col_scale) {
+    const std::vector<Eigen::Index>& miss = est.buf.miss;
+    const int i = est.i;
+    std::uint64_t key = model * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(i);
+    for (const Eigen::Index r : miss) key = (key ^ static_cast<std::uint64_t>(r)) * 0x100000001B3ull;
+    // One cache for every model (owner 0: the stabilized and the plain
+    // model are asked in turn, and an owner's cache is emptied when
+    // another asks); the model is in the key instead.
+    auto& cache = factor_cache<PcaAffine>(
+            0, std::clamp<std::size_t>((8u << 20) / (72 * static_cast<std::size_t>(est.mm)), 64, 4096));
+    PcaAffine* fit = nullptr;
+    if (const auto it = cache.find(key);
+        it != cache.end() && it->second.model == model && it->second.target == i && it->second.miss == miss)
+        fit = &it->second;
+    if (!fit) {
+        fit = &cache[key];
+        fit->model = model;
+        fit->target = i;
+        fit->miss = miss;
+        fit_affine(est, *fit, pr, col_scale);
+    }
+    Eigen::Vector3d xi;
+    if (fit->ok) {
+        for (int c = 0; c < 3; ++c) xi(c) = fit->a.row(c).dot(est.buf.x) + fit->b(c);
+    } else {
+        est.standardize();
+        est.by_qr();
+        xi = est.unscaled(est.yi);
+    }
+    return xi;
+}
+
+// Where fewer coordinates are observed than the basis has components: the
+// m by m solve on the first kk of them, or the QR where it is ill-conditioned.
+Eigen::Vector3d estimate_by_projection(PcaEstimate& est) {
+    PcaBuffers& buf = est.buf;
+    const Eigen::MatrixXd& vt = est.vt;
+    const Eigen::Index kk = est.kk, nmiss = est.nmiss;
+    Eigen::MatrixXd &g = buf.g, &u = buf.u;
+    est.standardize();
+    u.resize(kk, nmiss);
+    for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(buf.miss[static_cast<std::size_t>(r)]).head(kk);
+    buf.z.noalias() = u.transpose() * (vt.topRows(kk) * buf.y);
+    g.noalias() = -u.transpose() * u;
+    if (est.factorized()) {
+        buf.sol = buf.llt.solve(buf.z);
+        est.yi = buf.sol.segment<3>(est.at_target);
+    } else {
+        est.by_qr();
+    }
+    return est.unscaled(est.yi);
+}
+
+}  // namespace
+
+bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
+    if (!ok_) return false;
+    const Eigen::Index mm = mean_pose_.cols();
+    Eigen::Matrix3d rot = frame_rot_;
+    Eigen::Vector3d tr = frame_tr_;
+    if (stabilize_ && !fit_to_pose(p, mean_pose_, &rot, &tr, i)) return false;
+    // The thread's buffers, looked up once (in a shared library each lookup is a call).
+    thread_local PcaBuffers tls;
+    PcaEstimate est(basis_[i], weight_[i], mean_, sd_, i, mm, tls);
+    est.observe(p, rot, tr);
+    const Eigen::Index n_obs = 3 * mm - static_cast<Eigen::Index>(est.buf.miss.size());
+    est.kk = std::min<Eigen::Index>(est.vt.rows(), n_obs - 1);
+    if (est.kk < 1) return false;
     // Least squares for the coefficients c on the observed rows of the
     // basis V (kk by 3M), then y = V^T c at the target's rows. V's rows are
     // orthonormal, so the normal matrix is I - U U^T, U = V at the m
@@ -575,118 +755,9 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     // the rest of the frame holds. Unless the unobserved rows carry a
     // component that system is well conditioned; where they do, the
     // pivoted QR of the observed rows decides.
-    const Eigen::Index nmiss = static_cast<Eigen::Index>(miss.size());
-    Eigen::Vector3d yi;  // the target's standardized, weighted coordinates
-    auto by_qr = [&] {
-        Eigen::MatrixXd vo(obs.size(), kk);
-        Eigen::VectorXd yo(obs.size());
-        for (std::size_t r = 0; r < obs.size(); ++r) {
-            vo.row(static_cast<Eigen::Index>(r)) = vt.col(obs[r]).head(kk).transpose();
-            yo(static_cast<Eigen::Index>(r)) = y(obs[r]);
-        }
-        const Eigen::VectorXd coef = vo.colPivHouseholderQr().solve(yo);
-        for (int c = 0; c < 3; ++c) yi(c) = vt.col(3 * i + c).head(kk).dot(coef);
-    };
-    // Back from standardized, weighted coordinates to the mean pose's frame.
-    auto unscaled = [&](const Eigen::Vector3d& v) {
-        Eigen::Vector3d xi;
-        for (int c = 0; c < 3; ++c) {
-            const Eigen::Index col = 3 * i + c;
-            xi(c) = v(c) / w(col) * sd_(col) + mean_(col);
-        }
-        return xi;
-    };
-    // g <- I + g, factorized; false where that system is ill-conditioned.
-    Eigen::LLT<Eigen::MatrixXd, Eigen::Lower>& llt = buf.llt;
-    auto factorized = [&] {
-        g.diagonal().array() += 1.0;
-        llt.compute(g);
-        return llt.info() == Eigen::Success && llt.matrixLLT().diagonal().minCoeff() > 1e-3;
-    };
-    Eigen::Vector3d xi;
-    if (kk == vt.rows()) {
-        // That solution is linear in x: xi = A x + b, where
-        // A = D_i [(I - P[miss, miss])^-1]_target P[miss, obs] D_obs^-1
-        // (3 by 3M, 0 at the unobserved columns; D the standardization and
-        // weighting) depends only on which markers are unobserved. A gap
-        // fills frame after frame with the same ones, so A and b are kept
-        // per thread (keyed by model, marker and unobserved set), and each
-        // estimate is three dot products.
-        struct Affine {
-            std::uint64_t model = 0;  // with target and miss: what the entry is of, checked on a hit
-            int target = -1;
-            std::vector<Eigen::Index> miss;
-            bool ok = false;  // false: the QR path
-            Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> a;  // rows contiguous: three dot products
-            Eigen::Vector3d b;
-        };
-        std::uint64_t key = id_ * 0x9E3779B97F4A7C15ull ^ static_cast<std::uint64_t>(i);
-        for (const Eigen::Index r : miss) key = (key ^ static_cast<std::uint64_t>(r)) * 0x100000001B3ull;
-        // One cache for every model (owner 0: the stabilized and the plain
-        // model are asked in turn, and an owner's cache is emptied when
-        // another asks); the model is in the key instead.
-        auto& cache = factor_cache<Affine>(0, std::clamp<std::size_t>((8u << 20) / (72 * static_cast<std::size_t>(mm)),
-                                                                       64, 4096));
-        Affine* fit = nullptr;
-        if (const auto it = cache.find(key);
-            it != cache.end() && it->second.model == id_ && it->second.target == i && it->second.miss == miss)
-            fit = &it->second;
-        if (!fit) {
-            fit = &cache[key];
-            fit->model = id_;
-            fit->target = i;
-            fit->miss = miss;
-            // P's unobserved rows are its columns (P is symmetric), contiguous.
-            const Eigen::MatrixXd& pr = proj_[i];
-            g.resize(nmiss, nmiss);
-            for (Eigen::Index r = 0; r < nmiss; ++r)
-                for (Eigen::Index q = 0; q < nmiss; ++q)
-                    g(q, r) = -pr(miss[static_cast<std::size_t>(q)], miss[static_cast<std::size_t>(r)]);
-            fit->ok = factorized();
-            if (fit->ok) {
-                // G is symmetric: the target's rows of G^-1 are the columns G^-1 E.
-                Eigen::MatrixXd e = Eigen::MatrixXd::Zero(nmiss, 3);
-                for (int c = 0; c < 3; ++c) e(at_target + c, c) = 1.0;
-                const Eigen::MatrixXd rows = llt.solve(e);  // nmiss by 3
-                // A = rows^T P[miss, :], one row of P at a time (a handful of
-                // rows: no product kernel's packing), in the order of the sum
-                // (combine_rows).
-                fit->a.resize(3, 3 * mm);
-                std::vector<const double*>& p_rows = buf.p_rows;
-                p_rows.resize(static_cast<std::size_t>(nmiss));
-                for (Eigen::Index r = 0; r < nmiss; ++r)
-                    p_rows[static_cast<std::size_t>(r)] = pr.col(miss[static_cast<std::size_t>(r)]).data();
-                combine_rows(static_cast<std::size_t>(3 * mm), static_cast<std::size_t>(nmiss), rows.data(),
-                             p_rows.data(), fit->a.row(0).data(), fit->a.row(1).data(), fit->a.row(2).data());
-                for (const Eigen::Index r : miss) fit->a.col(r).setZero();
-                for (int c = 0; c < 3; ++c) {
-                    fit->a.row(c).array() *= col_scale_[i].array();
-                    fit->a.row(c) *= sd_(3 * i + c) / w(3 * i + c);
-                }
-                fit->b = mean_.segment<3>(3 * i).transpose() - fit->a * mean_.transpose();
-            }
-        }
-        if (fit->ok) {
-            for (int c = 0; c < 3; ++c) xi(c) = fit->a.row(c).dot(x) + fit->b(c);
-        } else {
-            standardized();
-            by_qr();
-            xi = unscaled(yi);
-        }
-    } else {
-        standardized();
-        u.resize(kk, nmiss);
-        for (Eigen::Index r = 0; r < nmiss; ++r) u.col(r) = vt.col(miss[static_cast<std::size_t>(r)]).head(kk);
-        z.noalias() = u.transpose() * (vt.topRows(kk) * y);
-        g.noalias() = -u.transpose() * u;
-        if (factorized()) {
-            sol = llt.solve(z);
-            yi = sol.segment<3>(at_target);
-        } else {
-            by_qr();
-        }
-        xi = unscaled(yi);
-    }
+    est.nmiss = static_cast<Eigen::Index>(est.buf.miss.size());
+    const Eigen::Vector3d xi = est.kk == est.vt.rows() ? estimate_affine(est, id_, proj_[i], col_scale_[i])
+                                                       : estimate_by_projection(est);
     *out = rot.transpose() * (xi - tr);
     return true;
 }
