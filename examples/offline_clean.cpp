@@ -16,9 +16,10 @@ int main(int argc, char** argv) {
     try {
         const facecap_pcl::Take take = facecap_pcl::io::read(argv[1]);
         facecap_pcl::CleanOptions options;
-        const facecap_pcl::CleanResult r = facecap_pcl::clean(take, nullptr, options, [](const std::string& stage, double f) {
-            if (f >= 1.0) std::printf("  %s done\n", stage.c_str());
-        });
+        const facecap_pcl::CleanResult r =
+                facecap_pcl::clean(take, nullptr, options, [](const std::string& stage, double f) {
+                    if (f >= 1.0) std::printf("  %s done\n", stage.c_str());
+                });
         facecap_pcl::io::write(r.take, argv[2]);
         std::printf("%s: %zu frames x %zu markers; %zu fragments joined; missing samples %zu -> %zu\n", argv[1],
                     r.report.frames, r.report.markers, r.report.label.assignments.size(), r.report.missing_before,

@@ -44,9 +44,10 @@ int main(int argc, char** argv) {
         }
         for (const auto& f : cleaner.flush()) count(f);
         const double us = std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - start).count();
-        std::printf("%s: %zu frames in, %zu out, latency %d frames, %.0f us per frame; %zu samples labeled, %zu filled\n",
-                    argv[1], take.num_frames(), out_frames, options.lookahead, us / static_cast<double>(take.num_frames()),
-                    labeled, filled);
+        std::printf(
+                "%s: %zu frames in, %zu out, latency %d frames, %.0f us per frame; %zu samples labeled, %zu filled\n",
+                argv[1], take.num_frames(), out_frames, options.lookahead, us / static_cast<double>(take.num_frames()),
+                labeled, filled);
         return out_frames == take.num_frames() ? 0 : 1;
     } catch (const std::exception& e) {
         std::fprintf(stderr, "streaming: %s\n", e.what());

@@ -38,8 +38,8 @@ using facecap_pcl::Take;
     std::abort();
 }
 
-#define FUZZ_CHECK(cond, what)                                              \
-    do {                                                                    \
+#define FUZZ_CHECK(cond, what)                                                    \
+    do {                                                                          \
         if (!(cond)) ::facecap_fuzz::finding(std::string(what) + " [" #cond "]"); \
     } while (0)
 
@@ -48,8 +48,7 @@ inline std::string temp_path(const std::string& stem, const std::string& suffix)
     const char* dir = access("/dev/shm", W_OK) == 0 ? "/dev/shm" : nullptr;
     if (!dir) dir = std::getenv("TMPDIR");
     if (!dir) dir = "/tmp";
-    return std::string(dir) + "/facecap-fuzz-" + std::to_string(getpid()) + "-" + stem +
-           suffix;
+    return std::string(dir) + "/facecap-fuzz-" + std::to_string(getpid()) + "-" + stem + suffix;
 }
 
 inline void write_bytes(const std::string& path, const uint8_t* data, size_t size) {
@@ -59,37 +58,30 @@ inline void write_bytes(const std::string& path, const uint8_t* data, size_t siz
     if (!out) finding("cannot write the fuzz input to " + path);
 }
 
-inline bool same_double(double a, double b) {
-    return (std::isnan(a) && std::isnan(b)) || a == b;
-}
+inline bool same_double(double a, double b) { return (std::isnan(a) && std::isnan(b)) || a == b; }
 
 // The invariants of a Take as a reader returns it.
 inline void check_take(const Take& t, bool need_frames) {
     const std::size_t f = t.num_frames(), m = t.num_markers(), u = t.num_unlabeled();
     if (need_frames) FUZZ_CHECK(f > 0, "a text reader returned a take without frames");
     FUZZ_CHECK(std::isfinite(t.rate()) && t.rate() > 0.0, "rate not finite and positive");
-    FUZZ_CHECK(t.units() == "mm" || t.units() == "cm" || t.units() == "m",
-               "units not normalized: '" + t.units() + "'");
+    FUZZ_CHECK(t.units() == "mm" || t.units() == "cm" || t.units() == "m", "units not normalized: '" + t.units() + "'");
     FUZZ_CHECK(t.positions().size() == f * m * 3, "positions size != frames*markers*3");
     FUZZ_CHECK(t.flags().size() == f * m, "flags size != frames*markers");
-    FUZZ_CHECK(!t.has_residuals() || t.residuals().size() == f * m,
-               "residuals size != frames*markers");
+    FUZZ_CHECK(!t.has_residuals() || t.residuals().size() == f * m, "residuals size != frames*markers");
     FUZZ_CHECK(t.unlabeled_samples() <= f * u, "more fragment samples than frames*fragments");
     FUZZ_CHECK(t.unlabeled_names().size() == u, "unlabeled names size");
     FUZZ_CHECK(m + u > 0, "a take without any point");
     std::set<std::string> seen;
     for (const auto& n : t.unlabeled_names())
         FUZZ_CHECK(facecap_pcl::detail::is_valid_utf8(n), "a fragment name that is not UTF-8");
-    for (const auto& w : t.warnings())
-        FUZZ_CHECK(facecap_pcl::detail::is_valid_utf8(w), "a warning that is not UTF-8");
+    for (const auto& w : t.warnings()) FUZZ_CHECK(facecap_pcl::detail::is_valid_utf8(w), "a warning that is not UTF-8");
     for (const auto& n : t.names()) {
         FUZZ_CHECK(!n.empty(), "empty marker name");
-        FUZZ_CHECK(facecap_pcl::detail::is_valid_utf8(n),
-                   "marker name not UTF-8 (Python could not decode it)");
+        FUZZ_CHECK(facecap_pcl::detail::is_valid_utf8(n), "marker name not UTF-8 (Python could not decode it)");
         FUZZ_CHECK(n[0] != '*', "unlabeled name '" + n + "' among the markers");
         FUZZ_CHECK(seen.insert(n).second, "duplicate marker name '" + n + "'");
-        FUZZ_CHECK(n.front() != ' ' && n.back() != ' ' && n.front() != '\t' &&
-                           n.back() != '\t',
+        FUZZ_CHECK(n.front() != ' ' && n.back() != ' ' && n.front() != '\t' && n.back() != '\t',
                    "marker name '" + n + "' not trimmed");
         FUZZ_CHECK(t.marker_index(n) < m, "marker_index");
     }
@@ -98,9 +90,8 @@ inline void check_take(const Take& t, bool need_frames) {
         const int finite = std::isfinite(p[0]) + std::isfinite(p[1]) + std::isfinite(p[2]);
         const int nan = std::isnan(p[0]) + std::isnan(p[1]) + std::isnan(p[2]);
         FUZZ_CHECK(finite + nan == 3, "an infinite coordinate in a take");
-        FUZZ_CHECK(finite == 0 || finite == 3,
-                   "a sample with some coordinates missing (frame " + std::to_string(i / m) +
-                           ", marker '" + t.names()[i % m] + "')");
+        FUZZ_CHECK(finite == 0 || finite == 3, "a sample with some coordinates missing (frame " +
+                                                       std::to_string(i / m) + ", marker '" + t.names()[i % m] + "')");
         const bool present = finite == 3;
         FUZZ_CHECK(present || t.flags()[i] == 0, "a missing sample carries flags");
         if (t.has_residuals() && present)
@@ -168,8 +159,8 @@ inline void check_round_trip(const Take& t, const std::string& format) {
 
 // Reads `data` as `format` through io::read (with `options`, e.g. the rate
 // and units a headerless file needs) and checks the outcome.
-inline int run_reader(const uint8_t* data, size_t size, const std::string& format,
-                      const std::string& suffix, facecap_pcl::io::ReadOptions options = {}) {
+inline int run_reader(const uint8_t* data, size_t size, const std::string& format, const std::string& suffix,
+                      facecap_pcl::io::ReadOptions options = {}) {
     static const std::string path = temp_path("input", suffix);
     write_bytes(path, data, size);
     options.format = format;

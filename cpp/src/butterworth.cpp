@@ -17,24 +17,23 @@ std::vector<Biquad> butterworth_sections(double rate, double cutoff, int order) 
     for (int k = 0; k < order / 2; ++k) {
         const double q = 1.0 / (2.0 * std::cos(M_PI * (2.0 * k + 1.0) / (2.0 * order)));
         const double alpha = sw / (2.0 * q), a0 = 1.0 + alpha;
-        sos.push_back({(1.0 - cw) / 2.0 / a0, (1.0 - cw) / a0, (1.0 - cw) / 2.0 / a0,
-                       -2.0 * cw / a0, (1.0 - alpha) / a0});
+        sos.push_back(
+                {(1.0 - cw) / 2.0 / a0, (1.0 - cw) / a0, (1.0 - cw) / 2.0 / a0, -2.0 * cw / a0, (1.0 - alpha) / a0});
     }
     return sos;
 }
 
 void check_butterworth(double rate, double cutoff_hz, int order) {
     if (!(cutoff_hz > 0.0) || !(cutoff_hz < rate / 2.0))
-        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " +
-                                    std::to_string(rate / 2.0) + ") Hz, got " + std::to_string(cutoff_hz));
+        throw std::invalid_argument("butterworth cutoff must lie in (0, rate/2) = (0, " + std::to_string(rate / 2.0) +
+                                    ") Hz, got " + std::to_string(cutoff_hz));
     if (order < 2 || order > 8 || order % 2 != 0)
         throw std::invalid_argument("butterworth order must be 2, 4, 6 or 8, got " + std::to_string(order));
 }
 
 }  // namespace detail
 
-std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
-                                         int order) {
+std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz, int order) {
     detail::check_butterworth(rate, cutoff_hz, order);
     std::vector<double> y(x.size()), work;
     const double* const in[1] = {x.data()};

@@ -63,7 +63,8 @@ Eigen::Vector3d QuadraticDeformation::apply(const Eigen::Vector3d& q) const {
     const Eigen::Vector3d u = q - centroid;
     double f[6];
     quad_features(u.data(), f);
-    const Eigen::Vector3d local = centroid + u + linear * u + quadratic * Eigen::Map<const Eigen::Matrix<double, 6, 1>>(f);
+    const Eigen::Vector3d local =
+            centroid + u + linear * u + quadratic * Eigen::Map<const Eigen::Matrix<double, 6, 1>>(f);
     return rigid.apply(local);
 }
 
@@ -99,16 +100,15 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
     ceres::Problem problem;
     for (Eigen::Index k = 0; k < ref.rows(); ++k) {
         if (!(w(k) > 0.0)) continue;
-        auto* cost = new ceres::AutoDiffCostFunction<MarkerCost, 3, 3, 3, 9, 18>(
-                new MarkerCost{ref.row(k).transpose() - d.centroid, d.centroid, cur.row(k).transpose(), std::sqrt(w(k))});
+        auto* cost = new ceres::AutoDiffCostFunction<MarkerCost, 3, 3, 3, 9, 18>(new MarkerCost{
+                ref.row(k).transpose() - d.centroid, d.centroid, cur.row(k).transpose(), std::sqrt(w(k))});
         ceres::LossFunction* loss =
                 options.robust_scale > 0.0 ? new ceres::CauchyLoss(options.robust_scale * size) : nullptr;
         problem.AddResidualBlock(cost, loss, aa, t, l, q);
     }
     const double s_l = std::sqrt(options.regularization * w.sum()) * size;
-    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<IdentityCost, 27, 9, 18>(
-                                     new IdentityCost{s_l, s_l * size}),
-                             nullptr, l, q);
+    problem.AddResidualBlock(
+            new ceres::AutoDiffCostFunction<IdentityCost, 27, 9, 18>(new IdentityCost{s_l, s_l * size}), nullptr, l, q);
     if (!options.fit_quadratic) problem.SetParameterBlockConstant(q);
     ceres::Solver::Options so;
     so.linear_solver_type = ceres::DENSE_QR;
@@ -132,7 +132,8 @@ QuadraticFitResult fit_quadratic(const Eigen::Ref<const RowMatrixX3d>& ref, cons
     s.initial_cost = summary.initial_cost;
     s.final_cost = summary.final_cost;
     double ss = 0.0;
-    for (Eigen::Index k = 0; k < ref.rows(); ++k) ss += (d.apply(ref.row(k).transpose()) - cur.row(k).transpose()).squaredNorm();
+    for (Eigen::Index k = 0; k < ref.rows(); ++k)
+        ss += (d.apply(ref.row(k).transpose()) - cur.row(k).transpose()).squaredNorm();
     s.rms_residual = std::sqrt(ss / static_cast<double>(ref.rows()));
     return result;
 }

@@ -56,7 +56,7 @@ typedef long long I4 __attribute__((vector_size(32)));
 // the same vector operations whatever the values are (they are noise, and
 // branches on them would be mispredicted).
 __attribute__((target_clones("avx2", "default"))) void window_medians(const double* dc, std::size_t nf, int w,
-                                                                       double* r, double* med) {
+                                                                      double* r, double* med) {
     constexpr double kInf = std::numeric_limits<double>::infinity();
     // Room for the 2w + 1 values of a window and one +inf at least, in whole
     // vectors; one vector of padding before (read, never chosen, by the
@@ -78,8 +78,7 @@ __attribute__((target_clones("avx2", "default"))) void window_medians(const doub
     // The window moves on: the value of frame g_out leaves it, that of g_in
     // enters (each where present); returns, per axis, the rank of frame
     // g_self's value in the new window.
-    auto advance = [&](std::ptrdiff_t g_out, std::ptrdiff_t g_in, std::ptrdiff_t g_self,
-                       std::size_t (&self_rank)[3]) {
+    auto advance = [&](std::ptrdiff_t g_out, std::ptrdiff_t g_in, std::ptrdiff_t g_self, std::size_t(&self_rank)[3]) {
         const bool out = here(g_out), in = here(g_in), judged = here(g_self);
         for (std::size_t c = 0; c < 3; ++c) {
             double* const v = buf[c].data() + 4;
@@ -314,7 +313,6 @@ double usual_step_across(const Position& position, std::size_t nf) {
     return 3.0 * steps[steps.size() / 2];
 }
 
-
 // A run [a, b] of spike suspects inside the take comes back when d over it
 // leaves the line between d on either side (d0 before, d1 after: the medians
 // of up to `max_run` frames, so that one noisy sample does not decide) by
@@ -396,14 +394,14 @@ bool run_continues_one_side(const Position& position, std::size_t nf, std::size_
 // after `beyond` is present too, the trajectory must also leave the line
 // through the two by more than the limit.
 template <class Position>
-bool run_is_wild_at_take_end(const double* dc, const Position& position, std::size_t nf, std::size_t a,
-                             std::size_t b, std::size_t beyond, const Eigen::Vector3d& base_d, double limit) {
+bool run_is_wild_at_take_end(const double* dc, const Position& position, std::size_t nf, std::size_t a, std::size_t b,
+                             std::size_t beyond, const Eigen::Vector3d& base_d, double limit) {
     const Eigen::Vector3d base_p = Eigen::Map<const Eigen::Vector3d>(position(beyond));
     const bool after = beyond > b;
     const std::size_t next = after ? beyond + 1 : beyond - 1;  // beyond - 1 wraps past 0, caught below
     const double* next_p = next < nf ? position(next) : nullptr;
-    const Eigen::Vector3d step = next_p ? Eigen::Vector3d(base_p - Eigen::Map<const Eigen::Vector3d>(next_p))
-                                        : Eigen::Vector3d::Zero();
+    const Eigen::Vector3d step =
+            next_p ? Eigen::Vector3d(base_p - Eigen::Map<const Eigen::Vector3d>(next_p)) : Eigen::Vector3d::Zero();
     for (std::size_t f = a; f <= b; ++f) {
         const double* p = position(f);
         if (!p || !std::isfinite(dc[3 * f]) || !((d_at_frame(dc, f) - base_d).norm() > limit)) return false;
@@ -446,7 +444,8 @@ void keep_excursions_that_return(const double* dc, std::size_t nf, const Positio
         const std::size_t a = frames[q], b = frames[end - 1];
         const bool short_run = end - q <= max_run;
         Eigen::Vector3d d0, d1;
-        const bool has_before = short_run && a > 0 && position(a - 1) && side_median(dc, nf, a - 1, -1, max_run, frames, &d0);
+        const bool has_before =
+                short_run && a > 0 && position(a - 1) && side_median(dc, nf, a - 1, -1, max_run, frames, &d0);
         const bool has_after =
                 short_run && b + 1 < nf && position(b + 1) && side_median(dc, nf, b + 1, +1, max_run, frames, &d1);
         if (has_before && has_after) {
@@ -572,7 +571,8 @@ constexpr int kCutoffSteps = 32;
 std::vector<double> candidate_cutoffs(double rate) {
     const double lo = std::min(kLowestCutoffHz, 0.25 * rate), hi = kHighestCutoffShare * rate;
     std::vector<double> out;
-    for (int q = 0; q <= kCutoffSteps; ++q) out.push_back(lo * std::pow(hi / lo, static_cast<double>(q) / kCutoffSteps));
+    for (int q = 0; q <= kCutoffSteps; ++q)
+        out.push_back(lo * std::pow(hi / lo, static_cast<double>(q) / kCutoffSteps));
     return out;
 }
 
@@ -942,13 +942,14 @@ void compute_frames(DenoiseState& s, const std::size_t* fr, std::size_t n, Fits 
             wk[i] = detail::finite3(r);
             const bool spike = captured && (s.state[f * mm + i] & kSpike);
             for (std::size_t q = 0; q < 3; ++q)
-                pk[3 * i + q] = wk[i] && !spike
-                                        ? r[q] + (captured ? 0.0 : static_cast<double>(s.cur[s.slot(f, i) + q]))
-                                        : kNaN;
+                pk[3 * i + q] =
+                        wk[i] && !spike ? r[q] + (captured ? 0.0 : static_cast<double>(s.cur[s.slot(f, i) + q])) : kNaN;
         }
     }
-    if (fits == Fits::kBoth) batch.predict_both(s.pred, n);
-    else batch.predict(s.pred, n, fits == Fits::kInFrames);
+    if (fits == Fits::kBoth)
+        batch.predict_both(s.pred, n);
+    else
+        batch.predict(s.pred, n, fits == Fits::kInFrames);
     // The estimates as offsets from the take's samples, NaN where none.
     auto put = [&](float* to, std::size_t k, const double* ek, const int* ck) {
         const std::size_t f = fr[k];
@@ -1024,8 +1025,7 @@ struct SpikeTest {
     const double noise_level;  // the take's (DenoiseReport::noise_level)
     Eigen::Matrix3d canon = Eigen::Matrix3d::Identity();
 
-    SpikeTest(const DenoiseState& state, int half_window, double noise)
-        : s(state), w(half_window), noise_level(noise) {
+    SpikeTest(const DenoiseState& state, int half_window, double noise) : s(state), w(half_window), noise_level(noise) {
         const RowMatrixX3d& ref = s.mesh.reference();
         const Eigen::RowVector3d mean = ref.colwise().mean();
         const Eigen::Matrix3d cov = (ref.rowwise() - mean).transpose() * (ref.rowwise() - mean);
@@ -1109,8 +1109,8 @@ std::vector<std::vector<SpikeSuspect>> find_all_suspects(DenoiseState& s, const 
 // none is left. Frames are independent: in parallel. `frames`: those with
 // a suspect; accepted[q]: the spikes of frames[q].
 void judge_suspects_per_frame(DenoiseState& s, const SpikeTest& test,
-                              const std::vector<std::vector<SpikeSuspect>>& suspects,
-                              std::vector<std::size_t>& frames, std::vector<std::vector<SpikeSuspect>>& accepted) {
+                              const std::vector<std::vector<SpikeSuspect>>& suspects, std::vector<std::size_t>& frames,
+                              std::vector<std::vector<SpikeSuspect>>& accepted) {
     const std::size_t nf = s.nf, mm = s.mm;
     std::vector<std::vector<SpikeSuspect>> in_frame(nf);
     for (std::size_t i = 0; i < mm; ++i)
@@ -1257,8 +1257,8 @@ void smooth_block_d(const DenoiseState& s, std::size_t markers, double cutoff_hz
 // Eq. 6 for the block: the next positions p^ + S(d) over est (cur where
 // there is none), marked kUpdated; per marker, the sum over its frames (in
 // frame order) of the squared change, and the count of changed samples.
-void put_block_d_back(DenoiseState& s, std::size_t i0, std::size_t i1, const double* d,
-                      std::vector<double>& change_of, std::vector<double>& changed_of) {
+void put_block_d_back(DenoiseState& s, std::size_t i0, std::size_t i1, const double* d, std::vector<double>& change_of,
+                      std::vector<double>& changed_of) {
     const std::size_t nf = s.nf, mm = s.mm;
     // Summed here, not in change_of, which the other threads' blocks share cache lines with.
     std::array<double, kMaxBlock> change{}, changed{};
@@ -1332,8 +1332,7 @@ void smoothing_rounds(DenoiseState& s, DenoiseReport& rep, const ProgressFn& pro
         if (round >= 2 && change > last_change) break;
         last_change = change;
         s.cur.swap(s.est);
-        for (std::uint8_t& st : s.state)
-            st = static_cast<std::uint8_t>((st & kUpdated) ? (st | kKept) : (st & ~kKept));
+        for (std::uint8_t& st : s.state) st = static_cast<std::uint8_t>((st & kUpdated) ? (st | kKept) : (st & ~kKept));
         rep.iterations = round + 1;
     }
 }
@@ -1380,9 +1379,9 @@ bool repair_returns(const DenoiseState& s, std::size_t reach, double noise_level
     if (before < 0) before = after;
     if (after < 0) after = before;
     auto at = [&](long g) { return Eigen::Map<const Eigen::Vector3d>(s.raw(static_cast<std::size_t>(g), i)); };
-    const double t = after > before ? static_cast<double>(static_cast<long>(f) - before) /
-                                              static_cast<double>(after - before)
-                                    : 0.0;
+    const double t = after > before
+                             ? static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before)
+                             : 0.0;
     const Eigen::Vector3d line = (1 - t) * at(before) + t * at(after);
     const double off = (repaired - line).norm(), off_before = (at(static_cast<long>(f)) - line).norm();
     return off < off_before && off <= std::max(0.5 * off_before, kMendedWithinNoiseLevels * noise_level);
@@ -1515,9 +1514,13 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     if (nf == 0 || (k == 0 && !butter)) return rep;
     // Bad filter settings throw here, before any parallel region.
     if (butter) check_butterworth(take.rate(), rep.cutoff_hz, o.butterworth_order);
-    TemporalFilter filter{kernel, butter, k, o.savgol_order, nf,
-                          butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order)
-                                 : std::vector<Biquad>{}};
+    TemporalFilter filter{
+            kernel,
+            butter,
+            k,
+            o.savgol_order,
+            nf,
+            butter ? butterworth_sections(take.rate(), rep.cutoff_hz, o.butterworth_order) : std::vector<Biquad>{}};
     if (kernel == DenoiseKernel::kButterworthGlobal) {
         denoise_globally(take, filter, rep);
         return rep;
@@ -1534,7 +1537,9 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     // computed again.
     const bool both = o.reject_spikes && o.target_in_frames;
     compute_all(s, nullptr,
-                both ? Fits::kBoth : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames : Fits::kLeaveOut);
+                both                                     ? Fits::kBoth
+                : o.target_in_frames && !o.reject_spikes ? Fits::kInFrames
+                                                         : Fits::kLeaveOut);
     // Measured before the spike test, which judges trajectories against it
     // (the take is still as captured until the result is written).
     rep.noise_level = measure_noise_level(take, s.cols);

@@ -126,9 +126,8 @@ Eigen::MatrixXd region_weights(const RegionMap& regions, const std::vector<std::
 std::vector<int> head_fit_markers(const RegionMap& regions, const std::vector<std::string>& markers) {
     std::vector<int> head;
     for (std::size_t k = 0; k < markers.size(); ++k)
-        if (regions.head_markers.empty() ||
-            std::find(regions.head_markers.begin(), regions.head_markers.end(), markers[k]) !=
-                    regions.head_markers.end())
+        if (regions.head_markers.empty() || std::find(regions.head_markers.begin(), regions.head_markers.end(),
+                                                      markers[k]) != regions.head_markers.end())
             head.push_back(static_cast<int>(k));
     if (head.size() < 3) throw std::invalid_argument("the head fit needs at least 3 markers");
     return head;
@@ -194,8 +193,8 @@ struct DeformRegion {
     std::vector<int> verts;
     std::vector<double> beta;
     std::unordered_map<std::uint64_t, RbfInterpolant> rbf;  // by present-members mask
-    double radius = 0.0;                                     // largest marker distance from the reference centroid
-    QuadraticDeformation previous;                           // the last quadratic fit, the warm start
+    double radius = 0.0;                                    // largest marker distance from the reference centroid
+    QuadraticDeformation previous;                          // the last quadratic fit, the warm start
     bool has_previous = false;
 };
 
@@ -253,7 +252,8 @@ std::vector<int> head_vertices(const Eigen::MatrixXd& vertex_weights) {
 
 // Triangle t's normal, not normalized.
 Eigen::Vector3d face_normal(const RowMatrixX3d& verts, const Triangles& faces, Eigen::Index t) {
-    return (verts.row(faces(t, 1)) - verts.row(faces(t, 0))).cross(verts.row(faces(t, 2)) - verts.row(faces(t, 0)))
+    return (verts.row(faces(t, 1)) - verts.row(faces(t, 0)))
+            .cross(verts.row(faces(t, 2)) - verts.row(faces(t, 0)))
             .transpose();
 }
 
@@ -380,9 +380,8 @@ QuadraticDeformation quadratic_ceres_fit(DeformRegion& R, const RowMatrixX3d& sr
 RowMatrixX3d region_residual(const QuadraticDeformation& def, const RowMatrixX3d& src, const RowMatrixX3d& dst) {
     RowMatrixX3d resid(src.rows(), 3);
     for (Eigen::Index i = 0; i < src.rows(); ++i)
-        resid.row(i) =
-                (def.rigid.rotation.transpose() * (dst.row(i).transpose() - def.apply(src.row(i).transpose())))
-                        .transpose();
+        resid.row(i) = (def.rigid.rotation.transpose() * (dst.row(i).transpose() - def.apply(src.row(i).transpose())))
+                               .transpose();
     return resid;
 }
 
@@ -397,8 +396,7 @@ const RbfInterpolant& region_rbf(DeformRegion& R, std::uint64_t mask, const RowM
         if (options.rbf_affine && src.rows() >= 4) {
             try {
                 made.emplace(src, true, smoothing);
-            } catch (const std::invalid_argument&) {
-            }
+            } catch (const std::invalid_argument&) {}
         }
         if (!made) made.emplace(src, false, smoothing);
         it = R.rbf.emplace(mask, std::move(*made)).first;
@@ -461,8 +459,8 @@ void blend_region(const DeformRegion& R, const RegionFit& fit, const RowMatrixX3
 }
 
 // Frame f of the result: the blended vertices and each marker's bound surface point on them.
-void write_frame(const RowMatrixX3d& acc, const Triangles& faces, const std::vector<SurfacePoint>& bound,
-                 std::size_t f, DeformResult& result) {
+void write_frame(const RowMatrixX3d& acc, const Triangles& faces, const std::vector<SurfacePoint>& bound, std::size_t f,
+                 DeformResult& result) {
     const std::size_t nv = result.num_vertices, nm = bound.size();
     float* out = &result.vertices[f * nv * 3];
     for (std::size_t v = 0; v < nv; ++v)
@@ -543,8 +541,8 @@ void RegionMap::validate() const {
 
 // --- FaceModel -----------------------------------------------------------------
 
-FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Triangles& faces,
-                     const Take& reference_take, RegionMap regions, const std::map<std::string, int>& correspondences,
+FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Triangles& faces, const Take& reference_take,
+                     RegionMap regions, const std::map<std::string, int>& correspondences,
                      const FaceModelOptions& options)
     : faces_(faces), regions_(std::move(regions)) {
     check_coordinates(reference_take, "FaceModel");
@@ -568,8 +566,8 @@ FaceModel::FaceModel(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
     const Eigen::Index nv = vertices.rows();
     vertices_.resize(nv, 3);
     for (Eigen::Index v = 0; v < nv; ++v) vertices_.row(v) = alignment_.apply(vertices.row(v).transpose()).transpose();
-    bound_ = detail::snap_and_warp(vertices_, faces_, reference_, markers_, pairs.bound_vertex,
-                                   options.warp_to_markers);
+    bound_ =
+            detail::snap_and_warp(vertices_, faces_, reference_, markers_, pairs.bound_vertex, options.warp_to_markers);
 
     // Geodesic weights: the vertices' blend of the regions and the head.
     const std::vector<std::vector<double>> geo = detail::marker_geodesics(vertices_, faces_, bound_);
@@ -593,7 +591,6 @@ std::string DeformReport::summary() const {
     s << "frames with flipped triangles: " << frames_with_flips << " of " << frames << "\n";
     return s.str();
 }
-
 
 DeformResult FaceModel::deform(const Take& take, const DeformOptions& options, const ProgressFn& progress) const {
     const auto start = std::chrono::steady_clock::now();

@@ -123,9 +123,9 @@ void set_tree_points(KdTree& tree, const RowMatrixX3d& vertices) {
     pcl::PointCloud<pcl::PointXYZ>::Ptr cloud(new pcl::PointCloud<pcl::PointXYZ>);
     cloud->resize(static_cast<std::size_t>(nv));
     for (Eigen::Index v = 0; v < nv; ++v)
-        (*cloud)[static_cast<std::size_t>(v)] = pcl::PointXYZ(static_cast<float>(vertices(v, 0)),
-                                                              static_cast<float>(vertices(v, 1)),
-                                                              static_cast<float>(vertices(v, 2)));
+        (*cloud)[static_cast<std::size_t>(v)] =
+                pcl::PointXYZ(static_cast<float>(vertices(v, 0)), static_cast<float>(vertices(v, 1)),
+                              static_cast<float>(vertices(v, 2)));
     tree.set_points(cloud);
 }
 
@@ -175,8 +175,10 @@ void snap_markers(const SnapSurface& mesh, const RowMatrixX3d& reference, const 
         s = SurfacePoint();
         s.distance = kInf;
         const auto bv = bound_vertex.find(k);
-        if (bv != bound_vertex.end()) snap_to_vertex(mesh, bv->second, markers[k], s);
-        else snap_to_surface(mesh, q, markers[k], candidates, idx, d2, s);
+        if (bv != bound_vertex.end())
+            snap_to_vertex(mesh, bv->second, markers[k], s);
+        else
+            snap_to_surface(mesh, q, markers[k], candidates, idx, d2, s);
         s.position = on_triangle(mesh.vertices, mesh.faces, s.triangle, s.barycentric);
     }
 }
@@ -216,8 +218,8 @@ void check_face_mesh(const Eigen::Ref<const RowMatrixX3d>& vertices, const Trian
         for (int i = 0; i < 3; ++i)
             if (faces(t, i) < 0 || faces(t, i) >= nv)
                 throw std::invalid_argument("mesh face " + std::to_string(t) + " uses vertex " +
-                                            std::to_string(faces(t, i)) + ", out of range [0, " +
-                                            std::to_string(nv) + ")");
+                                            std::to_string(faces(t, i)) + ", out of range [0, " + std::to_string(nv) +
+                                            ")");
         if (faces(t, 0) == faces(t, 1) || faces(t, 1) == faces(t, 2) || faces(t, 0) == faces(t, 2))
             throw std::invalid_argument("mesh face " + std::to_string(t) + " repeats a vertex");
     }
@@ -250,8 +252,8 @@ Correspondences gather_correspondences(const Eigen::Ref<const RowMatrixX3d>& ver
     return out;
 }
 
-std::vector<SurfacePoint> snap_and_warp(RowMatrixX3d& vertices, const Triangles& faces,
-                                        const RowMatrixX3d& reference, const std::vector<std::string>& markers,
+std::vector<SurfacePoint> snap_and_warp(RowMatrixX3d& vertices, const Triangles& faces, const RowMatrixX3d& reference,
+                                        const std::vector<std::string>& markers,
                                         const std::map<std::size_t, int>& bound_vertex, bool warp) {
     const std::size_t nm = markers.size();
     const std::vector<std::vector<int>> vertex_faces = faces_around_vertices(faces, vertices.rows());

@@ -137,8 +137,10 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     const Model& md = models_[j];
     if (!md.ok) return false;
     Eigen::Matrix3d r;
-    if (rotation) r = *rotation;
-    else if (!pred_->relative_rotation(j, positions, &r, i, exclude)) return false;
+    if (rotation)
+        r = *rotation;
+    else if (!pred_->relative_rotation(j, positions, &r, i, exclude))
+        return false;
     const std::vector<int>& nb = pred_->mesh().neighbors(j);
     // The thread's buffers, looked up once (in a shared library each lookup is a call).
     struct Buffers {
@@ -152,7 +154,8 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     Eigen::Index target = -1;
     std::uint64_t mask = 0;
     for (std::size_t k = 0; k < nb.size(); ++k) {
-        if (nb[k] == i) target = static_cast<Eigen::Index>(k);
+        if (nb[k] == i)
+            target = static_cast<Eigen::Index>(k);
         else if (nb[k] != exclude && detail::finite3(positions + 3 * nb[k])) {
             obs.push_back(static_cast<Eigen::Index>(k));
             if (k < 32) mask |= std::uint64_t{1} << k;
@@ -173,8 +176,7 @@ bool LocalPca::predict_from(int j, int i, const double* positions, Eigen::Vector
     };
     auto& cache = factor_cache<Factor>(id_, 1024);
     const bool cacheable = nb.size() <= 32 && j < (1 << 24);
-    const std::uint64_t key =
-            (static_cast<std::uint64_t>(target) << 56) | (static_cast<std::uint64_t>(j) << 32) | mask;
+    const std::uint64_t key = (static_cast<std::uint64_t>(target) << 56) | (static_cast<std::uint64_t>(j) << 32) | mask;
     Factor local;
     Factor* fac = nullptr;
     if (cacheable) {
@@ -245,8 +247,7 @@ std::vector<int> lowest(std::vector<std::pair<double, int>> scored, const Marker
 }  // namespace
 
 DonorRanking rank_donors(const Take& take, const std::vector<int>& cols, const MarkerMesh& mesh,
-                         const std::vector<std::uint8_t>& here, std::size_t keep, int threads,
-                         std::size_t max_frames) {
+                         const std::vector<std::uint8_t>& here, std::size_t keep, int threads, std::size_t max_frames) {
     constexpr std::size_t kMinTogether = 10;
     const std::size_t nm = take.num_markers(), mm = cols.size();
     // The take's frames, evenly thinned as the PCAs thin theirs.
@@ -287,8 +288,8 @@ DonorRanking rank_donors(const Take& take, const std::vector<int>& cols, const M
     return out;
 }
 
-void fill_pattern(const Take& in, Take& out, const std::vector<int>& cols,
-                  const std::vector<Gap>& gaps, const std::vector<bool>& blocked) {
+void fill_pattern(const Take& in, Take& out, const std::vector<int>& cols, const std::vector<Gap>& gaps,
+                  const std::vector<bool>& blocked) {
     const std::size_t nf = in.num_frames();
     const std::size_t window = static_cast<std::size_t>(std::lround(in.rate()));  // 1 s each side
     std::vector<int> mesh_of(in.num_markers(), -1);
@@ -375,7 +376,8 @@ void fill_rigid(const Take& in, Take& out, const MarkerMesh& mesh, const std::ve
                 const Eigen::Matrix4d t = Eigen::umeyama(cb, cf, false);
                 pb = t.topLeftCorner<3, 3>() * in.at(b, gap.marker) + t.topRightCorner<3, 1>();
             }
-            const double w = has_a && has_b ? static_cast<double>(f - a) / static_cast<double>(b - a) : (has_a ? 0.0 : 1.0);
+            const double w =
+                    has_a && has_b ? static_cast<double>(f - a) / static_cast<double>(b - a) : (has_a ? 0.0 : 1.0);
             out.at(f, gap.marker) = (1.0 - w) * pa + w * pb;
             out.flags()[f * out.num_markers() + gap.marker] = kFilled;
         }
@@ -534,7 +536,7 @@ struct PcaAffine {
     std::uint64_t model = 0;  // with target and miss: what the entry is of, checked on a hit
     int target = -1;
     std::vector<Eigen::Index> miss;
-    bool ok = false;  // false: the QR path
+    bool ok = false;                                              // false: the QR path
     Eigen::Matrix<double, 3, Eigen::Dynamic, Eigen::RowMajor> a;  // rows contiguous: three dot products
     Eigen::Vector3d b;
 };
@@ -586,11 +588,13 @@ void PcaEstimate::observe(const double* p, const Eigen::Matrix3d& rot, const Eig
 }
 
 void PcaEstimate::list_observed() {
-    std::vector<Eigen::Index> &miss = buf.miss, &obs = buf.obs;
+    std::vector<Eigen::Index>&miss = buf.miss, &obs = buf.obs;
     obs.clear();
     for (Eigen::Index k = 0, q = 0; k < 3 * mm; ++k) {
-        if (q < static_cast<Eigen::Index>(miss.size()) && miss[static_cast<std::size_t>(q)] == k) ++q;
-        else obs.push_back(k);
+        if (q < static_cast<Eigen::Index>(miss.size()) && miss[static_cast<std::size_t>(q)] == k)
+            ++q;
+        else
+            obs.push_back(k);
     }
 }
 
@@ -757,8 +761,8 @@ bool GlobalPca::predict(int i, const double* p, Eigen::Vector3d* out) const {
     // component that system is well conditioned; where they do, the
     // pivoted QR of the observed rows decides.
     est.nmiss = static_cast<Eigen::Index>(est.buf.miss.size());
-    const Eigen::Vector3d xi = est.kk == est.vt.rows() ? estimate_affine(est, id_, proj_[i], col_scale_[i])
-                                                       : estimate_by_projection(est);
+    const Eigen::Vector3d xi =
+            est.kk == est.vt.rows() ? estimate_affine(est, id_, proj_[i], col_scale_[i]) : estimate_by_projection(est);
     *out = rot.transpose() * (xi - tr);
     return true;
 }

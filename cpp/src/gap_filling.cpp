@@ -156,7 +156,7 @@ bool cross_validated_weights(const std::array<SideMoments, 2>& sides, const std:
 
 struct BlendGap {
     std::size_t first = 0, end = 0;  // [first, end)
-    long e0 = -1, e1 = -1;  // the captured frames at its ends (-1: none)
+    long e0 = -1, e1 = -1;           // the captured frames at its ends (-1: none)
     // The local deformation d at the ends where it could be measured.
     detail::CarriedOffset carry;
     Mix weight = only(kNeutral);  // by Estimator
@@ -193,8 +193,8 @@ bool too_long_at_edge(const Gap& g, std::size_t edge_limit) {
 // beyond a and b (the chord where those are missing).
 // `here` (#F x #M, optional): which samples were captured, where `take` is
 // being filled in place.
-Eigen::Vector3d interpolate(const Take& take, std::size_t m, std::size_t a, std::size_t b, std::size_t f,
-                            bool spline, const std::uint8_t* here = nullptr) {
+Eigen::Vector3d interpolate(const Take& take, std::size_t m, std::size_t a, std::size_t b, std::size_t f, bool spline,
+                            const std::uint8_t* here = nullptr) {
     const Eigen::Vector3d p0 = take.at(a, m), p1 = take.at(b, m);
     const double h = static_cast<double>(b - a), t = (static_cast<double>(f) - static_cast<double>(a)) / h;
     if (!spline) return (1.0 - t) * p0 + t * p1;
@@ -220,11 +220,11 @@ void fill_temporal(const Take& in, Take& out, const std::vector<Gap>& gaps, bool
 }
 
 constexpr detail::EnumName<FillMethod> kFillMethodNames[] = {
-        {FillMethod::kLocal, "local"},         {FillMethod::kLocalNeutral, "local_neutral"},
-        {FillMethod::kPark2010, "park2010"},   {FillMethod::kPcaPh2006, "pca_ph2006"},
+        {FillMethod::kLocal, "local"},          {FillMethod::kLocalNeutral, "local_neutral"},
+        {FillMethod::kPark2010, "park2010"},    {FillMethod::kPcaPh2006, "pca_ph2006"},
         {FillMethod::kPcaGlobal, "pca_global"}, {FillMethod::kPattern, "pattern"},
-        {FillMethod::kRigid, "rigid"},         {FillMethod::kGloersen2016, "gloersen2016"},
-        {FillMethod::kLinear, "linear"},       {FillMethod::kSpline, "spline"},
+        {FillMethod::kRigid, "rigid"},          {FillMethod::kGloersen2016, "gloersen2016"},
+        {FillMethod::kLinear, "linear"},        {FillMethod::kSpline, "spline"},
 };
 
 // The methods that fill a marker from its mesh neighbours in the same frame
@@ -259,7 +259,7 @@ FrameMethod frame_method_for(FillMethod method, const GapFillOptions& options) {
 NeighborWeighting weighting_for(FillMethod method, const GapFillOptions& options) {
     if (!options.weighting.empty()) return parse_weighting(options.weighting);
     return method == FillMethod::kPark2010 || method == FillMethod::kPcaPh2006 ? NeighborWeighting::kUniform
-                                                                                      : NeighborWeighting::kResidual;
+                                                                               : NeighborWeighting::kResidual;
 }
 
 // A gap's ends (-1: none): the captured frames next to it.
@@ -292,7 +292,7 @@ public:
     Mix method_weight() const {
         return method_ == FillMethod::kPcaPh2006   ? only(kLocalPca)
                : method_ == FillMethod::kPcaGlobal ? only(kGlobalPcaHead)
-                                                       : only(kNeutral);
+                                                   : only(kNeutral);
     }
     // Only guards a zero variance (an estimator exact on the calibration frames).
     double eps() const { return eps_; }
@@ -303,8 +303,8 @@ public:
                   Eigen::Vector3d* out_p) const;
     // truth - estimate at a captured frame f, with marker i taken out, for
     // each estimator of `want` alone; see the definition.
-    void errors_at(std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden,
-                   Errors* d, Flags* ok) const;
+    void errors_at(std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden, Errors* d,
+                   Flags* ok) const;
 
 private:
     template <typename Move>
@@ -335,8 +335,7 @@ private:
 };
 
 EstimatorSet::EstimatorSet(const Take& take, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
-                           const std::vector<int>& cols, const GapFillOptions& options, FillMethod method,
-                           int threads)
+                           const std::vector<int>& cols, const GapFillOptions& options, FillMethod method, int threads)
     : take_(take),
       here_(here),
       mesh_(mesh),
@@ -429,8 +428,7 @@ bool EstimatorSet::captured_donor(int k, const double* p, std::size_t f, const E
 // The markers whose distance to i varies least over the take (wherever
 // the mesh puts them: on a body, those of i's segment), captured at f and
 // at both ends, carry i's end samples rigidly.
-bool EstimatorSet::rigid_donors(int i, const double* p, std::size_t f, const Ends& ends,
-                                Eigen::Vector3d* out_p) const {
+bool EstimatorSet::rigid_donors(int i, const double* p, std::size_t f, const Ends& ends, Eigen::Vector3d* out_p) const {
     thread_local std::vector<int> donors_tls;
     std::vector<int>& donors = donors_tls;  // (one lookup of the thread's storage)
     donors.clear();
@@ -471,15 +469,23 @@ bool EstimatorSet::temporal(int i, std::size_t f, const Ends& ends, Eigen::Vecto
 bool EstimatorSet::from_frame(Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
                               const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) const {
     switch (k) {
-        case kLocalPca: return pca_ && pca_->predict(i, p, out_p, fits) >= options_.min_neighbors;
-        case kGlobalPcaHead: return gpca_ && gpca_->predict(i, p, out_p);
-        case kGlobalPcaPlain: return gpca_plain_ && gpca_plain_->predict(i, p, out_p);
-        case kRigidCarry: return rigid_carry(i, p, f, ends, out_p);
-        case kTemporal: return temporal(i, f, ends, out_p);
-        case kDonorPattern: return donors_of_ && donor_pattern(i, p, f, ends, out_p);
-        case kRigidDonors: return donors_of_ && rigid_donors(i, p, f, ends, out_p);
+        case kLocalPca:
+            return pca_ && pca_->predict(i, p, out_p, fits) >= options_.min_neighbors;
+        case kGlobalPcaHead:
+            return gpca_ && gpca_->predict(i, p, out_p);
+        case kGlobalPcaPlain:
+            return gpca_plain_ && gpca_plain_->predict(i, p, out_p);
+        case kRigidCarry:
+            return rigid_carry(i, p, f, ends, out_p);
+        case kTemporal:
+            return temporal(i, f, ends, out_p);
+        case kDonorPattern:
+            return donors_of_ && donor_pattern(i, p, f, ends, out_p);
+        case kRigidDonors:
+            return donors_of_ && rigid_donors(i, p, f, ends, out_p);
         case kNeutral:
-        case kEstimators: break;
+        case kEstimators:
+            break;
     }
     return false;
 }
@@ -552,8 +558,8 @@ bool EstimatorSet::estimate(int i, const double* p, std::size_t f, const Ends& e
 // each estimator k of `want` alone (unit weight), from one gather of the
 // frame: what estimate() gives with that estimator only, falling back on
 // the neutral-reference estimate (computed once) as it does.
-void EstimatorSet::errors_at(std::size_t f, int i, const Ends& ends, const Flags& want,
-                             const std::vector<int>& hidden, Errors* d, Flags* ok) const {
+void EstimatorSet::errors_at(std::size_t f, int i, const Ends& ends, const Flags& want, const std::vector<int>& hidden,
+                             Errors* d, Flags* ok) const {
     // The thread's buffers, looked up once a call (in a shared library each lookup is a call).
     struct ErrorBuffers {
         std::vector<double> pos, captured;
@@ -644,8 +650,8 @@ private:
     std::vector<std::size_t> run_from(std::size_t start, int step, int i, std::size_t count) const;
     void window_errors(const std::vector<std::size_t>& run, int i, const Ends& ends, const Flags& want,
                        WindowCache* cache, Errors* sum, Counts* count) const;
-    bool end_deformation(const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w,
-                         WindowCache* cache, Eigen::Vector3d* d) const;
+    bool end_deformation(const std::vector<std::size_t>& run, int i, const Ends& ends, const Mix& w, WindowCache* cache,
+                         Eigen::Vector3d* d) const;
     std::array<SideMoments, 2> simulated_errors(int i, std::size_t first, std::size_t end, WindowCache* cache) const;
     std::vector<int> co_missing(int i, std::size_t first, std::size_t end) const;
 
@@ -734,8 +740,7 @@ std::array<SideMoments, 2> GapCalibration::simulated_errors(int i, std::size_t f
     for (int side = 0; side < 2; ++side) {
         // The captured run next to the real gap: [lo, hi] inclusive.
         std::vector<std::size_t> run =
-                side == 0 ? (first > 0 ? run_from(first - 1, -1, i, len + 2 * window_ + 2)
-                                       : std::vector<std::size_t>{})
+                side == 0 ? (first > 0 ? run_from(first - 1, -1, i, len + 2 * window_ + 2) : std::vector<std::size_t>{})
                           : (end < nf_ ? run_from(end, +1, i, len + 2 * window_ + 2) : std::vector<std::size_t>{});
         if (run.size() < 2 * window_ + 3) continue;
         std::sort(run.begin(), run.end());
@@ -763,9 +768,12 @@ std::array<SideMoments, 2> GapCalibration::simulated_errors(int i, std::size_t f
             window_errors(frames, i, ends, need, cache, &sum, &cnt);
             for (int k = 0; k < kEstimators; ++k) {
                 if (!use[k]) continue;
-                if (anchored(k)) (*d)[k].setZero();
-                else if (cnt[k] == 0) use[k] = false;
-                else (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
+                if (anchored(k))
+                    (*d)[k].setZero();
+                else if (cnt[k] == 0)
+                    use[k] = false;
+                else
+                    (*d)[k] = sum[k] / static_cast<double>(cnt[k]);
             }
         };
         end_of(before, &d0);
@@ -889,42 +897,42 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
     from_fills.assign(nm, 0);
 #pragma omp parallel num_threads(threads)
     {
-    std::vector<std::size_t> chained(nm, 0);
-    std::vector<double> pos;  // the frame at hand, in mesh order
-    std::vector<int> candidates;
+        std::vector<std::size_t> chained(nm, 0);
+        std::vector<double> pos;  // the frame at hand, in mesh order
+        std::vector<int> candidates;
 #pragma omp for schedule(static)
-    for (std::size_t f = 0; f < nf; ++f) {
-        if (omp_get_thread_num() == 0) ticker.tick(done.load());
-        ++done;
-        candidates.clear();
-        detail::gather_frame(take, cols, f, pos);
-        for (std::size_t i = 0; i < mm; ++i)
-            if (!detail::finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]])
-                candidates.push_back(static_cast<int>(i));
-        while (!candidates.empty()) {
-            int best_count = 0;
-            const std::size_t best = best_supported(candidates, est.predictor(), mesh, pos.data(), &best_count);
-            // With too few neighbors, "local" still has the estimators that
-            // do not need them (the global PCAs, the temporal interpolation),
-            // as its calibration weighted them; the other methods stop here.
-            if (best_count < options.min_neighbors && !est.local()) break;
-            const int i = candidates[best];
-            candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
-            const BlendGap* gap = gap_holding(blend_of[static_cast<std::size_t>(i)], f);
-            Eigen::Vector3d p;
-            const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
-            if (!est.estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
-            if (gap) p += gap->carry.at(f);
-            for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
-            out.at(f, cols[i]) = p;
-            out.flags()[f * nm + cols[i]] = kFilled;
-            int captured = 0;
-            for (int k : mesh.neighbors(static_cast<std::size_t>(i))) captured += here[f * nm + cols[k]];
-            if (captured < options.min_neighbors) ++chained[cols[i]];
+        for (std::size_t f = 0; f < nf; ++f) {
+            if (omp_get_thread_num() == 0) ticker.tick(done.load());
+            ++done;
+            candidates.clear();
+            detail::gather_frame(take, cols, f, pos);
+            for (std::size_t i = 0; i < mm; ++i)
+                if (!detail::finite3(pos.data() + 3 * i) && !blocked[f * nm + cols[i]])
+                    candidates.push_back(static_cast<int>(i));
+            while (!candidates.empty()) {
+                int best_count = 0;
+                const std::size_t best = best_supported(candidates, est.predictor(), mesh, pos.data(), &best_count);
+                // With too few neighbors, "local" still has the estimators that
+                // do not need them (the global PCAs, the temporal interpolation),
+                // as its calibration weighted them; the other methods stop here.
+                if (best_count < options.min_neighbors && !est.local()) break;
+                const int i = candidates[best];
+                candidates.erase(candidates.begin() + static_cast<std::ptrdiff_t>(best));
+                const BlendGap* gap = gap_holding(blend_of[static_cast<std::size_t>(i)], f);
+                Eigen::Vector3d p;
+                const Ends ends = gap ? Ends{gap->e0, gap->e1} : Ends{};
+                if (!est.estimate(i, pos.data(), f, ends, gap ? gap->weight : only(kNeutral), gap, &p)) continue;
+                if (gap) p += gap->carry.at(f);
+                for (int c = 0; c < 3; ++c) pos[3 * i + c] = p(c);
+                out.at(f, cols[i]) = p;
+                out.flags()[f * nm + cols[i]] = kFilled;
+                int captured = 0;
+                for (int k : mesh.neighbors(static_cast<std::size_t>(i))) captured += here[f * nm + cols[k]];
+                if (captured < options.min_neighbors) ++chained[cols[i]];
+            }
         }
-    }
 #pragma omp critical
-    for (std::size_t m = 0; m < nm; ++m) from_fills[m] += chained[m];
+        for (std::size_t m = 0; m < nm; ++m) from_fills[m] += chained[m];
     }
 }
 
@@ -933,11 +941,10 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
 // (fill_frames). `take` and `out` may be the same take, filled in place:
 // `here` (#F x #M) says which samples were captured, and the fill reads
 // `take` only there, or at the frame it fills.
-void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here,
-                         const MarkerMesh& mesh, const std::vector<int>& cols,
-                         const std::vector<Gap>& gaps, const std::vector<std::uint8_t>& blocked,
-                         const GapFillOptions& options, FillMethod method, ProgressTicker& ticker,
-                         std::vector<std::size_t>& from_fills) {
+void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
+                         const std::vector<int>& cols, const std::vector<Gap>& gaps,
+                         const std::vector<std::uint8_t>& blocked, const GapFillOptions& options, FillMethod method,
+                         ProgressTicker& ticker, std::vector<std::size_t>& from_fills) {
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     const EstimatorSet est(take, here, mesh, cols, options, method, threads);
     const bool blend = method == FillMethod::kLocal || method == FillMethod::kLocalNeutral;
@@ -952,15 +959,15 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
 // The options' method, once the options and (where `coordinates`) the take are checked.
 FillMethod check_fill(const Take& take, const GapFillOptions& options, bool coordinates = true) {
     const FillMethod method = parse_fill_method(options.method);
-    if (options.min_neighbors < 1)
-        throw std::invalid_argument("min_neighbors must be at least 1");
+    if (options.min_neighbors < 1) throw std::invalid_argument("min_neighbors must be at least 1");
     const std::pair<const char*, double> non_negative[] = {{"max_gap_frames", options.max_gap_frames},
                                                            {"max_gap_s", options.max_gap_s},
                                                            {"max_edge_gap_s", options.max_edge_gap_s},
                                                            {"blend_window_s", options.blend_window_s}};
     for (const auto& [name, value] : non_negative)
         if (!(value >= 0.0))
-            throw std::invalid_argument(std::string(name) + " must be >= 0 (0: no limit), not " + std::to_string(value));
+            throw std::invalid_argument(std::string(name) + " must be >= 0 (0: no limit), not " +
+                                        std::to_string(value));
     if (coordinates) check_coordinates(take, "fill_gaps");
     return method;
 }
@@ -977,8 +984,8 @@ std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
 
 // Fills `take` into `out`, a copy of it, or `take` itself when `out` is
 // `take` (is_neighbor_based methods only).
-void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options,
-               FillMethod method, const ProgressFn& progress, GapFillReport& report) {
+void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options, FillMethod method,
+               const ProgressFn& progress, GapFillReport& report) {
     ProgressTicker ticker(progress, "fill", take.num_frames());
     report.method = to_string(method);
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
@@ -1005,9 +1012,12 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
         const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
         const std::vector<int> cols = mesh_to_take_columns(mesh, take);
         for (int c : cols) in_mesh[c] = true;
-        if (method == FillMethod::kPattern) detail::fill_pattern(take, out, cols, gaps, blocked_gap);
-        else if (method == FillMethod::kRigid) detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
-        else if (method == FillMethod::kGloersen2016) detail::fill_gloersen(take, out, mesh, cols, blocked);
+        if (method == FillMethod::kPattern)
+            detail::fill_pattern(take, out, cols, gaps, blocked_gap);
+        else if (method == FillMethod::kRigid)
+            detail::fill_rigid(take, out, mesh, cols, gaps, blocked_gap);
+        else if (method == FillMethod::kGloersen2016)
+            detail::fill_gloersen(take, out, mesh, cols, blocked);
         else
             fill_from_neighbors(take, out, here, mesh, cols, gaps, blocked, options, method, ticker,
                                 report.from_fills_per_marker);
@@ -1036,8 +1046,7 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
         else if (!in_mesh[m])
             u.reason = "marker is not in the marker mesh";
         else
-            u.reason = "no usable neighbors (fewer than " + std::to_string(options.min_neighbors) +
-                       " present)";
+            u.reason = "no usable neighbors (fewer than " + std::to_string(options.min_neighbors) + " present)";
         report.still_missing += g.length;
         report.unfilled.push_back(u);
     }

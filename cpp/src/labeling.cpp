@@ -94,8 +94,10 @@ public:
         for (std::size_t i = 0; i < mm; ++i)
             for (std::size_t f = 0; f < nf; ++f)
                 if (out.present(f, cols[i])) {
-                    if (!runs_[i].empty() && runs_[i].back().second + 1 == f) runs_[i].back().second = f;
-                    else runs_[i].emplace_back(f, f);
+                    if (!runs_[i].empty() && runs_[i].back().second + 1 == f)
+                        runs_[i].back().second = f;
+                    else
+                        runs_[i].emplace_back(f, f);
                 }
     }
 
@@ -291,8 +293,8 @@ private:
         Evaluation ev;
         const int h = fit.sum[1] < fit.sum[0] ? 1 : 0;
         ev.mean = fit.n_eval ? fit.sum[h] / static_cast<double>(fit.n_eval) : kNaN;
-        const double need = std::max(std::min<double>(o.min_evidence_frames, fr.frames.size()),
-                                     o.min_evidence * fr.frames.size());
+        const double need =
+                std::max(std::min<double>(o.min_evidence_frames, fr.frames.size()), o.min_evidence * fr.frames.size());
         if (fit.n_eval == 0 || static_cast<double>(fit.n_eval) < need) {
             ev.reason = "too few frames where its nearest marker could be estimated";
             return ev;
@@ -344,13 +346,12 @@ public:
         : cx_(cx),
           frags_(frags),
           rep_(rep),
-          stride_(std::max<std::size_t>(
-                  1, static_cast<std::size_t>(std::lround(cx.o.probe_interval_s * cx.take.rate())))),
+          stride_(std::max<std::size_t>(1,
+                                        static_cast<std::size_t>(std::lround(cx.o.probe_interval_s * cx.take.rate())))),
           horizon_(std::lround(cx.o.continuity_s * cx.take.rate())),
           runs_(cx.out, cx.cols, cx.threads),
           ring_(cx.mesh, cx.out, cx.cols),
-          carry_(runs_, ring_, cx.pred, cx.take.num_frames(), cx.cols.size(), cx.threads, horizon_,
-                 cx.o.min_neighbors),
+          carry_(runs_, ring_, cx.pred, cx.take.num_frames(), cx.cols.size(), cx.threads, horizon_, cx.o.min_neighbors),
           judge_(cx, ring_, carry_),
           index_(detail::build_probe_index(cx.take, frags, stride_)),
           incremental_(index_.probes.size(), frags.size(), cx.cols.size()) {}
@@ -404,8 +405,8 @@ private:
         for (std::size_t k : pr.present) {
             if (frags_[k].assigned) continue;
             const Eigen::Vector3d v = cx_.take.unlabeled_at(f, frags_[k].column);
-            buf.cloud->push_back(pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()),
-                                               static_cast<float>(v.z())));
+            buf.cloud->push_back(
+                    pcl::PointXYZ(static_cast<float>(v.x()), static_cast<float>(v.y()), static_cast<float>(v.z())));
             buf.ids.push_back(k);
         }
         if (buf.ids.empty()) return;
@@ -422,8 +423,7 @@ private:
             const Eigen::Vector3d& p = buf.estimates[q];
             const CarriedOffset off = carry_.offset_for(mi, f, f);
             for (const Eigen::Vector3d& e : {Eigen::Vector3d(p), Eigen::Vector3d(p + off.at(f))}) {
-                const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()),
-                                       static_cast<float>(e.z()));
+                const pcl::PointXYZ pt(static_cast<float>(e.x()), static_cast<float>(e.y()), static_cast<float>(e.z()));
                 if (buf.tree.radius_search(pt, cx_.thr, buf.hits, buf.sqd) > 0)
                     for (int h : buf.hits) found.emplace_back(buf.ids[static_cast<std::size_t>(h)], mi);
                 if (off.f0 < 0 && off.f1 < 0) break;
@@ -444,8 +444,8 @@ private:
         buf.estimates.resize(buf.missing.size());
         buf.counts.resize(buf.missing.size());
         buf.frame_of.assign(buf.missing.size(), buf.frame_pos.data());
-        detail::PredictorBatches::predict_many(cx_.pred, buf.missing.size(), buf.missing.data(),
-                                               buf.frame_of.data(), buf.estimates.data(), buf.counts.data());
+        detail::PredictorBatches::predict_many(cx_.pred, buf.missing.size(), buf.missing.data(), buf.frame_of.data(),
+                                               buf.estimates.data(), buf.counts.data());
     }
 
     // The pairs judged (FragmentJudge), in parallel; then, in their order,
@@ -540,8 +540,8 @@ void return_unassigned(const LabelContext& cx, const std::vector<Fragment>& frag
 
 // label, with the scan of the coordinates where `check`: swaps undone
 // (detail::fix_swaps), then the fragments joined round by round (Labeler).
-LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o,
-                       const ProgressFn& progress, bool check, Rounds rounds = Rounds::kIncremental) {
+LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelOptions& o, const ProgressFn& progress,
+                       bool check, Rounds rounds = Rounds::kIncremental) {
     check_label_options(o);
     if (check) check_coordinates(take, "label");
     // The fragments are read from `take`; `out` gets back the ones nobody took.
@@ -569,8 +569,7 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
 
 }  // namespace
 
-LabelResult label(const Take& take, const MarkerMesh* mesh, const LabelOptions& options,
-                  const ProgressFn& progress) {
+LabelResult label(const Take& take, const MarkerMesh* mesh, const LabelOptions& options, const ProgressFn& progress) {
     return label_impl(take, mesh, options, progress, true);
 }
 

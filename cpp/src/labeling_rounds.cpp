@@ -15,9 +15,8 @@ void order_by_first(const std::vector<Fragment>& frags, ProbeIndex& index) {
         index.by_first[k] = k;
         index.longest = std::max(index.longest, frags[k].frames.back() - frags[k].frames.front());
     }
-    std::stable_sort(index.by_first.begin(), index.by_first.end(), [&](std::size_t a, std::size_t b) {
-        return frags[a].frames.front() < frags[b].frames.front();
-    });
+    std::stable_sort(index.by_first.begin(), index.by_first.end(),
+                     [&](std::size_t a, std::size_t b) { return frags[a].frames.front() < frags[b].frames.front(); });
 }
 
 // Probe frames: each fragment's every `stride`-th frame and its last, one

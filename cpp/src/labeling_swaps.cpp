@@ -71,8 +71,7 @@ std::vector<std::uint8_t> frames_to_check_first(const Take& take, const std::vec
                 const std::size_t c = static_cast<std::size_t>(cols[i]);
                 if (!take.present(f, c)) continue;
                 for (const std::size_t g : {f - 1, f + 1}) {
-                    if (g >= nf || !take.present(g, c) ||
-                        (take.at(f, c) - take.at(g, c)).squaredNorm() > step2) {
+                    if (g >= nf || !take.present(g, c) || (take.at(f, c) - take.at(g, c)).squaredNorm() > step2) {
                         at = true;
                         break;
                     }

@@ -5,9 +5,9 @@
 #include <Eigen/Dense>
 #include <Eigen/SVD>
 #include <algorithm>
-#include <memory>
 #include <cmath>
 #include <limits>
+#include <memory>
 #include <stdexcept>
 
 #include "detail/enum_names.h"
@@ -171,8 +171,8 @@ template <class T, class M>
 template <class T>
 [[gnu::always_inline]] inline void quaternion_rotation(T w, T xq, T yq, T zq, T qq, T (&r)[9]) {
     const T s = 2.0 / qq;
-    const T xx = s * xq * xq, yy = s * yq * yq, zz = s * zq * zq, xy = s * xq * yq, xz = s * xq * zq,
-            yz = s * yq * zq, wx = s * w * xq, wy = s * w * yq, wz = s * w * zq;
+    const T xx = s * xq * xq, yy = s * yq * yq, zz = s * zq * zq, xy = s * xq * yq, xz = s * xq * zq, yz = s * yq * zq,
+            wx = s * w * xq, wy = s * w * yq, wz = s * w * zq;
     r[0] = 1.0 - (yy + zz), r[1] = xy - wz, r[2] = xz + wy;
     r[3] = xy + wz, r[4] = 1.0 - (xx + zz), r[5] = yz - wx;
     r[6] = xz - wy, r[7] = yz + wx, r[8] = 1.0 - (xx + yy);
@@ -203,12 +203,13 @@ bool kabsch_general(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation, double 
             if (k != r) rows[a++] = k;
             if (k != c) cols[d++] = k;
         }
-        const double det = m[rows[0]][cols[0]] * (m[rows[1]][cols[1]] * m[rows[2]][cols[2]] -
-                                                  m[rows[1]][cols[2]] * m[rows[2]][cols[1]]) -
-                           m[rows[0]][cols[1]] * (m[rows[1]][cols[0]] * m[rows[2]][cols[2]] -
-                                                  m[rows[1]][cols[2]] * m[rows[2]][cols[0]]) +
-                           m[rows[0]][cols[2]] * (m[rows[1]][cols[0]] * m[rows[2]][cols[1]] -
-                                                  m[rows[1]][cols[1]] * m[rows[2]][cols[0]]);
+        const double det =
+                m[rows[0]][cols[0]] *
+                        (m[rows[1]][cols[1]] * m[rows[2]][cols[2]] - m[rows[1]][cols[2]] * m[rows[2]][cols[1]]) -
+                m[rows[0]][cols[1]] *
+                        (m[rows[1]][cols[0]] * m[rows[2]][cols[2]] - m[rows[1]][cols[2]] * m[rows[2]][cols[0]]) +
+                m[rows[0]][cols[2]] *
+                        (m[rows[1]][cols[0]] * m[rows[2]][cols[1]] - m[rows[1]][cols[1]] * m[rows[2]][cols[0]]);
         return (r + c) % 2 ? -det : det;
     };
     // adj = prod (x_k - x) q q^T over the other three eigenvalues: next to
@@ -331,8 +332,8 @@ struct FitSums {
 namespace detail {
 
 __attribute__((target_clones("avx2", "default"))) void fit_rotations(std::size_t n, const Eigen::Matrix3d* h,
-                                                                      const double* bound, Eigen::Matrix3d* r,
-                                                                      std::uint8_t* ok) {
+                                                                     const double* bound, Eigen::Matrix3d* r,
+                                                                     std::uint8_t* ok) {
     constexpr int kLanes = 4;
     for (std::size_t k0 = 0; k0 < n; k0 += kLanes) {
         const int lanes = static_cast<int>(std::min<std::size_t>(kLanes, n - k0));
@@ -450,8 +451,7 @@ struct Sums4 {
 // lane lacks leaves the sums as they were, by selection rather than by
 // adding zero), so the results are the scalar loop's bit for bit.
 [[gnu::always_inline]] inline void gather_sums4(const FlatMesh& g, std::size_t j, const double* const (&positions)[4],
-                                                const std::uint8_t* const (&want)[4], Sums4& fs, V4* cur,
-                                                M4* present) {
+                                                const std::uint8_t* const (&want)[4], Sums4& fs, V4* cur, M4* present) {
     const M4 none{0, 0, 0, 0};
     for (int c = 0; c < 3; ++c) fs.pj[c] = lanes_of(positions, 3 * j + static_cast<std::size_t>(c));
     const M4 pj_here = finite(fs.pj[0]) & finite(fs.pj[1]) & finite(fs.pj[2]);
@@ -473,7 +473,8 @@ struct Sums4 {
         const double* a = g.offsets + 3 * at;
         for (int c = 0; c < 3; ++c)
             for (int r = 0; r < 3; ++r) h[3 * r + c] = select(here, h[3 * r + c] + a[r] * b[c], h[3 * r + c]);
-        for (int c = 0; c < 3; ++c) sa[c] = select(here, sa[c] + a[c], sa[c]), sb[c] = select(here, sb[c] + b[c], sb[c]);
+        for (int c = 0; c < 3; ++c)
+            sa[c] = select(here, sa[c] + a[c], sa[c]), sb[c] = select(here, sb[c] + b[c], sb[c]);
         aa = select(here, aa + (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]), aa);
         bb = select(here, bb + (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), bb);
         used = select(here, used + 1.0, used);
@@ -500,7 +501,8 @@ struct Estimate4 {
         e.cb[c] = select(here, fs.sb[c] - b[c], fs.sb[c]) * e.inv;
         v[c] = a[c] - e.ca[c];
     }
-    for (int c = 0; c < 3; ++c) e.est[c] = fs.pj[c] + e.cb[c] + (r[3 * c] * v[0] + r[3 * c + 1] * v[1] + r[3 * c + 2] * v[2]);
+    for (int c = 0; c < 3; ++c)
+        e.est[c] = fs.pj[c] + e.cb[c] + (r[3 * c] * v[0] + r[3 * c + 1] * v[1] + r[3 * c + 2] * v[2]);
     return e;
 }
 
@@ -565,9 +567,8 @@ struct Frames4 {
 // The estimates of neighborhood j's markers with the target in its frame
 // (one fit of all of them, only the centroids without the target), from
 // its sums fs, added to acc: predict_frames4's work for one neighborhood.
-[[gnu::always_inline]] inline void add_in_frames4(const FlatMesh& g, std::size_t j, const Sums4& fs,
-                                                  const V4* cur, const M4* present,
-                                                  const std::uint8_t* const (&want)[4], Acc4* acc) {
+[[gnu::always_inline]] inline void add_in_frames4(const FlatMesh& g, std::size_t j, const Sums4& fs, const V4* cur,
+                                                  const M4* present, const std::uint8_t* const (&want)[4], Acc4* acc) {
     if (!any(fs.active)) return;  // (then the sums were not gathered)
     M4 valid = fs.active & (fs.used >= 2.0);
     if (!any(valid)) return;
@@ -586,10 +587,9 @@ struct Frames4 {
 // predict_all with the target in the frames and uniform weights, for four
 // frames side by side: lane l of every vector is frame l.
 __attribute__((target_clones("avx2", "default"))) void predict_frames4(const FlatMesh& g,
-                                                                        const double* const (&positions)[4],
-                                                                        double* const (&out)[4],
-                                                                        int* const (&counts)[4],
-                                                                        const std::uint8_t* const (&want)[4]) {
+                                                                       const double* const (&positions)[4],
+                                                                       double* const (&out)[4], int* const (&counts)[4],
+                                                                       const std::uint8_t* const (&want)[4]) {
     thread_local Frames4 frames;
     const Frames4::View buf = frames.start(g);
     for (std::size_t j = 0; j < g.m; ++j) {
@@ -653,7 +653,8 @@ __attribute__((target_clones("avx2", "default"))) void predict_frames4_leave_out
                 const V4 bbi = select(here, fs.bb - (b[0] * b[0] + b[1] * b[1] + b[2] * b[2]), fs.bb);
                 V4 e2 = {};
                 for (int c = 0; c < 3; ++c) {
-                    const V4 d = est.cb[c] - (r[3 * c] * est.ca[0] + r[3 * c + 1] * est.ca[1] + r[3 * c + 2] * est.ca[2]);
+                    const V4 d =
+                            est.cb[c] - (r[3 * c] * est.ca[0] + r[3 * c + 1] * est.ca[1] + r[3 * c + 2] * est.ca[2]);
                     e2 = c == 0 ? d * d : e2 + d * d;
                 }
                 const V4 ss = bbi + aai - 2.0 * trace_hr - (est.n + 1.0) * e2;
@@ -733,8 +734,10 @@ void LocalPredictor::predict_lanes(std::size_t n, const double* const* positions
         w4[l] = want[real ? l : 0];
     }
     const FlatMesh g{m, first_.data(), flat_.data(), offsets_.data()};
-    if (target_in_frames) predict_frames4(g, p4, o4, c4, w4);
-    else predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_, both ? oi4 : nullptr, both ? ci4 : nullptr);
+    if (target_in_frames)
+        predict_frames4(g, p4, o4, c4, w4);
+    else
+        predict_frames4_leave_out(g, p4, o4, c4, w4, weighted, floor2_, both ? oi4 : nullptr, both ? ci4 : nullptr);
 }
 
 bool fit_rotation(const Eigen::Matrix3d& h, Eigen::Matrix3d* rotation) { return kabsch(h, rotation); }
@@ -770,14 +773,13 @@ void detail::gather_frame(const Take& take, const std::vector<int>& columns, std
         for (int c = 0; c < 3; ++c) out[i * 3 + c] = src[columns[i] * 3 + c];
 }
 
-void detail::gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
-                  std::vector<double>& out) {
+void detail::gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, std::vector<double>& out) {
     out.resize(columns.size() * 3);
     detail::gather_frame(take, columns, f, out.data());
 }
 
-LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
-                               NeighborWeighting weighting, double residual_floor)
+LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method, NeighborWeighting weighting,
+                               double residual_floor)
     : mesh_(&mesh),
       method_(method),
       weighting_(method == FrameMethod::kFit ? weighting : NeighborWeighting::kUniform),
@@ -787,8 +789,7 @@ LocalPredictor::LocalPredictor(const MarkerMesh& mesh, FrameMethod method,
     for (std::size_t j = 0; j < mesh.num_markers(); ++j) {
         for (int k : mesh.neighbors(j)) {
             flat_.push_back(k);
-            for (int c = 0; c < 3; ++c)
-                offsets_.push_back(ref(k, c) - ref(static_cast<Eigen::Index>(j), c));
+            for (int c = 0; c < 3; ++c) offsets_.push_back(ref(k, c) - ref(static_cast<Eigen::Index>(j), c));
         }
         first_.push_back(static_cast<int>(flat_.size()));
     }
@@ -814,8 +815,8 @@ int LocalPredictor::present_neighbors(int i, const double* positions) const {
     return n;
 }
 
-bool LocalPredictor::lipman_frame(int j, const std::vector<int>& subset, const double* positions,
-                                  bool reference, Eigen::Matrix3d* frame) const {
+bool LocalPredictor::lipman_frame(int j, const std::vector<int>& subset, const double* positions, bool reference,
+                                  Eigen::Matrix3d* frame) const {
     const RowMatrixX3d& ref = mesh_->reference();
     auto p = [&](int k) -> Eigen::Vector3d {
         return reference ? Eigen::Vector3d(ref.row(k).transpose()) : Eigen::Vector3d(row(positions, k));
@@ -851,8 +852,8 @@ bool LocalPredictor::lipman_frame(int j, const std::vector<int>& subset, const d
     return true;
 }
 
-bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation,
-                                       int exclude_a, int exclude_b) const {
+bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation, int exclude_a,
+                                       int exclude_b) const {
     if (!detail::finite3(positions + 3 * j)) return false;
     const std::vector<int>& nbrs = mesh_->neighbors(j);
     if (method_ == FrameMethod::kFit) {
@@ -872,8 +873,8 @@ bool LocalPredictor::relative_rotation(int j, const double* positions, Eigen::Ma
     return true;
 }
 
-bool LocalPredictor::predict_from(int j, int i, const double* positions, Eigen::Vector3d* out,
-                                  int exclude, double* residual) const {
+bool LocalPredictor::predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude,
+                                  double* residual) const {
     Eigen::Matrix3d r;
     if (!relative_rotation(j, positions, &r, i, exclude)) return false;
     const RowMatrixX3d& ref = mesh_->reference();

@@ -36,8 +36,7 @@ std::vector<std::array<int, 3>> delaunay_2d(const Eigen::MatrixX2d& uv) {
     FILE* err = std::tmpfile();
     qh_zero(qh, err);
     char flags[] = "qhull d Qt Qbb Qc Qz Q12";
-    const int code = qh_new_qhull(qh, 2, static_cast<int>(uv.rows()), pts.data(), False, flags,
-                                  nullptr, err);
+    const int code = qh_new_qhull(qh, 2, static_cast<int>(uv.rows()), pts.data(), False, flags, nullptr, err);
     std::vector<std::array<int, 3>> tris;
     if (code == 0) {
         facetT* facet;
@@ -50,8 +49,8 @@ std::vector<std::array<int, 3>> delaunay_2d(const Eigen::MatrixX2d& uv) {
                 if (k < 3) t[k] = qh_pointid(qh, vertex->point);
                 ++k;
             }
-            if (k == 3 && t[0] >= 0 && t[1] >= 0 && t[2] >= 0 && t[0] < uv.rows() &&
-                t[1] < uv.rows() && t[2] < uv.rows())
+            if (k == 3 && t[0] >= 0 && t[1] >= 0 && t[2] >= 0 && t[0] < uv.rows() && t[1] < uv.rows() &&
+                t[2] < uv.rows())
                 tris.push_back(t);
         }
     }
@@ -60,8 +59,9 @@ std::vector<std::array<int, 3>> delaunay_2d(const Eigen::MatrixX2d& uv) {
     qh_memfreeshort(qh, &curlong, &totlong);
     if (err) std::fclose(err);
     if (code != 0)
-        throw std::invalid_argument("Delaunay triangulation of the reference pose failed "
-                                    "(markers collinear or coincident?)");
+        throw std::invalid_argument(
+                "Delaunay triangulation of the reference pose failed "
+                "(markers collinear or coincident?)");
     return tris;
 }
 
@@ -93,29 +93,27 @@ std::vector<int> mesh_to_take_columns(const MarkerMesh& mesh, const Take& take) 
     return cols;
 }
 
-MarkerMesh::MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference,
-                       Triangles triangles, long reference_frame)
+MarkerMesh::MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference, Triangles triangles,
+                       long reference_frame)
     : names_(std::move(names)),
       reference_(std::move(reference)),
       triangles_(std::move(triangles)),
       reference_frame_(reference_frame) {
     if (static_cast<std::size_t>(reference_.rows()) != names_.size())
-        throw std::invalid_argument("reference has " + std::to_string(reference_.rows()) +
-                                    " rows for " + std::to_string(names_.size()) + " markers");
+        throw std::invalid_argument("reference has " + std::to_string(reference_.rows()) + " rows for " +
+                                    std::to_string(names_.size()) + " markers");
     std::set<std::string> seen;
     for (const auto& n : names_)
         if (!seen.insert(n).second) throw std::invalid_argument("duplicate marker name '" + n + "'");
     for (Eigen::Index i = 0; i < reference_.rows(); ++i)
         if (!reference_.row(i).allFinite())
-            throw std::invalid_argument("reference position of marker '" + names_[i] +
-                                        "' is not finite");
+            throw std::invalid_argument("reference position of marker '" + names_[i] + "' is not finite");
     const int m = static_cast<int>(names_.size());
     for (Eigen::Index t = 0; t < triangles_.rows(); ++t) {
         for (int c = 0; c < 3; ++c)
             if (triangles_(t, c) < 0 || triangles_(t, c) >= m)
                 throw std::invalid_argument("triangle " + std::to_string(t) + " has marker index " +
-                                            std::to_string(triangles_(t, c)) + " outside 0.." +
-                                            std::to_string(m - 1));
+                                            std::to_string(triangles_(t, c)) + " outside 0.." + std::to_string(m - 1));
         if (triangles_(t, 0) == triangles_(t, 1) || triangles_(t, 1) == triangles_(t, 2) ||
             triangles_(t, 0) == triangles_(t, 2))
             throw std::invalid_argument("triangle " + std::to_string(t) + " repeats a marker");
@@ -128,9 +126,8 @@ MarkerMesh::MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference,
         std::sort(key.begin(), key.end());
         const auto [it, fresh] = seen_triangles.emplace(key, t);
         if (!fresh)
-            throw std::invalid_argument("triangle " + std::to_string(t) + " (" + names_[key[0]] + " " +
-                                        names_[key[1]] + " " + names_[key[2]] + ") repeats triangle " +
-                                        std::to_string(it->second));
+            throw std::invalid_argument("triangle " + std::to_string(t) + " (" + names_[key[0]] + " " + names_[key[1]] +
+                                        " " + names_[key[2]] + ") repeats triangle " + std::to_string(it->second));
     }
     build_adjacency();
 }
@@ -191,8 +188,9 @@ MarkerMesh MarkerMesh::from_pose(const ReferencePose& pose, const MarkerMeshOpti
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(c.transpose() * c);
     const Eigen::Vector3d ev = eig.eigenvalues();  // ascending
     if (!(ev(1) > 1e-12 * std::max(ev(2), 1e-300)))
-        throw std::invalid_argument("the reference markers are collinear (or coincident); "
-                                    "they cannot be triangulated");
+        throw std::invalid_argument(
+                "the reference markers are collinear (or coincident); "
+                "they cannot be triangulated");
     const Eigen::Vector3d e_u = eig.eigenvectors().col(2), e_v = eig.eigenvectors().col(1);
     Eigen::Vector3d normal = eig.eigenvectors().col(0);
     Eigen::MatrixX2d uv(p.rows(), 2);
@@ -211,8 +209,7 @@ MarkerMesh MarkerMesh::from_pose(const ReferencePose& pose, const MarkerMeshOpti
         if (q(0) + q(2) > 0.0) normal = -normal;
     }
     std::vector<std::array<int, 3>> tris = delaunay_2d(uv);
-    if (tris.empty())
-        throw std::invalid_argument("the reference markers give no triangle (collinear?)");
+    if (tris.empty()) throw std::invalid_argument("the reference markers give no triangle (collinear?)");
     auto pt = [&](int i) { return Eigen::Vector3d(p.row(i).transpose()); };
     std::vector<double> lengths;
     for (const auto& t : tris)
@@ -245,8 +242,7 @@ MarkerMesh MarkerMesh::from_pose(const ReferencePose& pose, const MarkerMeshOpti
                 longest = std::max(longest, (pt(a0) - pt(b0)).norm());
             }
             if (!on_boundary) continue;
-            if (per_vertex[tris[t][0]] < 2 || per_vertex[tris[t][1]] < 2 || per_vertex[tris[t][2]] < 2)
-                continue;
+            if (per_vertex[tris[t][0]] < 2 || per_vertex[tris[t][1]] < 2 || per_vertex[tris[t][2]] < 2) continue;
             const double angle = min_angle_deg(pt(tris[t][0]), pt(tris[t][1]), pt(tris[t][2]));
             const double badness = std::max(longest / (options.max_edge_ratio * median),
                                             options.min_angle_deg / std::max(angle, 1e-9));
@@ -268,14 +264,14 @@ MarkerMesh MarkerMesh::from_pose(const ReferencePose& pose, const MarkerMeshOpti
     Triangles out(static_cast<Eigen::Index>(kept.size()), 3);
     for (std::size_t t = 0; t < kept.size(); ++t)
         for (int k = 0; k < 3; ++k)
-            out(static_cast<Eigen::Index>(t), k) = order[static_cast<std::size_t>(kept[t][static_cast<std::size_t>(k)])];
+            out(static_cast<Eigen::Index>(t), k) =
+                    order[static_cast<std::size_t>(kept[t][static_cast<std::size_t>(k)])];
     MarkerMesh mesh(pose.names, p_take, out, pose.frame);
     mesh.left_out_ = pose.left_out;
     return mesh;
 }
 
-MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
-                            std::optional<std::size_t> reference_frame) {
+MarkerMesh MarkerMesh::load(const std::string& path, const Take& take, std::optional<std::size_t> reference_frame) {
     detail::LineReader reader(path);
     check_coordinates(take, "marker mesh");
     const ReferencePose pose = reference_pose(take, reference_frame);
@@ -308,7 +304,8 @@ MarkerMesh MarkerMesh::load(const std::string& path, const Take& take,
             if (it == index.end()) {
                 const auto out = left_out.find(fields[k]);
                 if (out != left_out.end())
-                    reader.fail("marker '" + fields[k] + "' has no place in the reference pose (" + out->second->reason + ")");
+                    reader.fail("marker '" + fields[k] + "' has no place in the reference pose (" +
+                                out->second->reason + ")");
                 reader.fail("unknown marker '" + fields[k] + "' (not in the take)");
             }
             t[k] = it->second;
@@ -341,8 +338,7 @@ void MarkerMesh::save(const std::string& path) const {
     out << "# facecap_pcl marker mesh: " << triangles_.rows() << " triangles over " << names_.size()
         << " markers, one triangle per line as marker names\n";
     for (Eigen::Index t = 0; t < triangles_.rows(); ++t)
-        out << names_[triangles_(t, 0)] << ' ' << names_[triangles_(t, 1)] << ' '
-            << names_[triangles_(t, 2)] << '\n';
+        out << names_[triangles_(t, 0)] << ' ' << names_[triangles_(t, 1)] << ' ' << names_[triangles_(t, 2)] << '\n';
     file.commit();
 }
 

@@ -173,7 +173,7 @@ void fill_missing(const LocalPredictor& predictor, const std::vector<double>& he
             Eigen::Vector3d out;
             if (predictor.predict(static_cast<int>(i), p.data(), &out) > 0)
                 filled.emplace_back(static_cast<int>(i), out + head * Eigen::Map<const Eigen::Vector3d>(
-                                                                           &held[3 * static_cast<std::size_t>(i)]));
+                                                                              &held[3 * static_cast<std::size_t>(i)]));
         }
         for (const auto& [i, x] : filled) {
             for (int c = 0; c < 3; ++c) p[3 * static_cast<std::size_t>(i) + static_cast<std::size_t>(c)] = x(c);
@@ -233,11 +233,16 @@ std::optional<OnlineFrame> OnlineCleaner::push(const double* labeled, const doub
 
     // 1. Label: unlabeled points near a missing marker's prediction, nearest first.
     const Pending* last = window_.empty() ? nullptr : &window_.back();
-    ExpectedPositions expected{predictor_, f.p, last ? &last->p : nullptr, last ? &last->flags : nullptr,
-                               last ? &last->head : nullptr, held_, std::vector<double>(nm * 3, kNaN)};
+    ExpectedPositions expected{predictor_,
+                               f.p,
+                               last ? &last->p : nullptr,
+                               last ? &last->flags : nullptr,
+                               last ? &last->head : nullptr,
+                               held_,
+                               std::vector<double>(nm * 3, kNaN)};
     if (options_.label && num_unlabeled > 0 && !missing.empty())
-        label_points(expected, unlabeled, num_unlabeled, missing, options_.label_radius * mesh_.mean_edge_length(),
-                     f.p, f.flags);
+        label_points(expected, unlabeled, num_unlabeled, missing, options_.label_radius * mesh_.mean_edge_length(), f.p,
+                     f.flags);
 
     if (!fit_head(mesh_, f.p, f.flags, f.head, f.head_t) && last) {
         f.head = last->head;

@@ -64,7 +64,8 @@ CleanResult clean_with(const Take& take, MarkerMesh mesh, const CleanOptions& op
     CleanReport& rep = result.report;
     rep.left_out = result.mesh.left_out();
     rep.warnings = take.warnings();
-    if (std::string w = face_likeness_warning(result.mesh, take.units()); !w.empty()) rep.warnings.push_back(std::move(w));
+    if (std::string w = face_likeness_warning(result.mesh, take.units()); !w.empty())
+        rep.warnings.push_back(std::move(w));
     rep.frames = take.num_frames();
     rep.markers = take.num_markers();
     rep.missing_before = take.num_frames() * take.num_markers() - take.count_present();
@@ -98,8 +99,7 @@ CleanResult clean_with(const Take& take, MarkerMesh mesh, const CleanOptions& op
 
 }  // namespace
 
-CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options,
-                  const ProgressFn& progress) {
+CleanResult clean(const Take& take, const MarkerMesh* mesh, const CleanOptions& options, const ProgressFn& progress) {
     // Once, for every stage: each sample a later stage sees comes from this
     // input (a fragment's, a fill's or a smoothing's), so the stages' own
     // scans of the whole take (each a pass over its memory) are left out

@@ -10,15 +10,13 @@ namespace {
 
 void check_frame(const Take& take, std::size_t f) {
     if (f >= take.num_frames())
-        throw std::out_of_range("frame " + std::to_string(f) +
-                                " is outside the take (" +
+        throw std::out_of_range("frame " + std::to_string(f) + " is outside the take (" +
                                 std::to_string(take.num_frames()) + " frames)");
 }
 
 void push(FrameCloud& out, const Eigen::Vector3d& p, int id) {
-    out.cloud->push_back(pcl::PointXYZ(static_cast<float>(p.x()),
-                                       static_cast<float>(p.y()),
-                                       static_cast<float>(p.z())));
+    out.cloud->push_back(
+            pcl::PointXYZ(static_cast<float>(p.x()), static_cast<float>(p.y()), static_cast<float>(p.z())));
     out.ids.push_back(id);
 }
 

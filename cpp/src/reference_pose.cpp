@@ -105,11 +105,13 @@ bool fit_frame_to_pose(const Take& take, std::size_t f, const std::vector<int>& 
                        Eigen::Matrix3d* rot, Eigen::Vector3d* tr) {
     std::vector<int> shared;
     for (std::size_t r = 0; r < markers.size(); ++r)
-        if (pose.placed[r] && take.present(f, static_cast<std::size_t>(markers[r]))) shared.push_back(static_cast<int>(r));
+        if (pose.placed[r] && take.present(f, static_cast<std::size_t>(markers[r])))
+            shared.push_back(static_cast<int>(r));
     return detail::fit_rigid_pairs(
             shared.size(),
             [&](std::size_t k) {
-                return Eigen::Vector3d(take.at(f, static_cast<std::size_t>(markers[static_cast<std::size_t>(shared[k])])));
+                return Eigen::Vector3d(
+                        take.at(f, static_cast<std::size_t>(markers[static_cast<std::size_t>(shared[k])])));
             },
             [&](std::size_t k) { return Eigen::Vector3d(pose.positions.row(shared[k]).transpose()); }, rot, tr);
 }
@@ -134,7 +136,8 @@ PartialPose robust_pose(const Take& take, const std::vector<int>& markers, int m
                      std::vector<std::uint8_t>(markers.size(), 0)};
     for (std::size_t r = 0; r < markers.size(); ++r)
         if (take.present(base, static_cast<std::size_t>(markers[r]))) {
-            pose.positions.row(static_cast<Eigen::Index>(r)) = take.at(base, static_cast<std::size_t>(markers[r])).transpose();
+            pose.positions.row(static_cast<Eigen::Index>(r)) =
+                    take.at(base, static_cast<std::size_t>(markers[r])).transpose();
             pose.placed[r] = 1;
         }
     for (int round = 0; round < kPoseRounds; ++round) {
@@ -152,11 +155,13 @@ PartialPose robust_pose(const Take& take, const std::vector<int>& markers, int m
 }
 
 // `pose` (over `markers`) rigidly aligned onto frame f's samples of them.
-RowMatrixX3d aligned_to_frame(const Take& take, std::size_t f, const std::vector<int>& markers, const PartialPose& pose) {
+RowMatrixX3d aligned_to_frame(const Take& take, std::size_t f, const std::vector<int>& markers,
+                              const PartialPose& pose) {
     Eigen::Matrix3d rot;
     Eigen::Vector3d tr;
     if (!fit_frame_to_pose(take, f, markers, pose, &rot, &tr))
-        throw std::invalid_argument("reference frame " + std::to_string(f) + " has fewer than 3 of the markers "
+        throw std::invalid_argument("reference frame " + std::to_string(f) +
+                                    " has fewer than 3 of the markers "
                                     "that can be placed: the ones it lacks cannot be placed around them");
     // The inverse motion: from the pose onto the frame.
     RowMatrixX3d out(pose.positions.rows(), 3);
@@ -176,7 +181,8 @@ void check_enough_placed(const ReferencePose& pose) {
 }
 
 bool complete_at(const Take& take, const std::vector<int>& markers, std::size_t f) {
-    return std::all_of(markers.begin(), markers.end(), [&](int m) { return take.present(f, static_cast<std::size_t>(m)); });
+    return std::all_of(markers.begin(), markers.end(),
+                       [&](int m) { return take.present(f, static_cast<std::size_t>(m)); });
 }
 
 // Frame f's samples of `markers` (all present there) as the pose.
@@ -217,18 +223,20 @@ ReferencePose reference_pose(const Take& take, std::optional<std::size_t> frame,
     ReferencePose pose;
     std::vector<int> candidates;
     // A take shorter than min_present_frames asks for all its frames.
-    const std::size_t needed = std::min(static_cast<std::size_t>(std::max(options.min_present_frames, 1)), take.num_frames());
+    const std::size_t needed =
+            std::min(static_cast<std::size_t>(std::max(options.min_present_frames, 1)), take.num_frames());
     for (std::size_t m = 0; m < take.num_markers(); ++m) {
         // A marker of the given frame is placed there, however rare it is.
-        if (count[m] >= needed ||
-            (frame && take.present(*frame, m)))
+        if (count[m] >= needed || (frame && take.present(*frame, m)))
             candidates.push_back(static_cast<int>(m));
         else
             pose.left_out.push_back({take.names()[m], count[m], too_rare_reason(count[m], needed)});
     }
     std::optional<std::size_t> whole;
-    if (!frame) whole = first_complete_frame(take, candidates);
-    else if (complete_at(take, candidates, *frame)) whole = frame;
+    if (!frame)
+        whole = first_complete_frame(take, candidates);
+    else if (complete_at(take, candidates, *frame))
+        whole = frame;
     if (whole) {
         ReferencePose at_frame = frame_pose(take, candidates, *whole);
         at_frame.left_out = std::move(pose.left_out);
@@ -241,7 +249,8 @@ ReferencePose reference_pose(const Take& take, std::optional<std::size_t> frame,
         RowMatrixX3d around = aligned_to_frame(take, *frame, candidates, robust);
         for (std::size_t r = 0; r < candidates.size(); ++r)
             if (take.present(*frame, static_cast<std::size_t>(candidates[r]))) {
-                around.row(static_cast<Eigen::Index>(r)) = take.at(*frame, static_cast<std::size_t>(candidates[r])).transpose();
+                around.row(static_cast<Eigen::Index>(r)) =
+                        take.at(*frame, static_cast<std::size_t>(candidates[r])).transpose();
                 robust.placed[r] = 1;
             }
         robust.positions = std::move(around);
@@ -254,15 +263,16 @@ ReferencePose reference_pose(const Take& take, std::optional<std::size_t> frame,
             pose.names.push_back(take.names()[m]);
             rows.push_back(static_cast<Eigen::Index>(r));
         } else {
-            pose.left_out.push_back({take.names()[m], count[m],
-                                     "never present in a frame with 3 other markers that can be placed"});
+            pose.left_out.push_back(
+                    {take.names()[m], count[m], "never present in a frame with 3 other markers that can be placed"});
         }
     }
     std::sort(pose.left_out.begin(), pose.left_out.end(), [&](const LeftOutMarker& a, const LeftOutMarker& b) {
         return take.marker_index(a.name) < take.marker_index(b.name);
     });
     pose.positions.resize(static_cast<Eigen::Index>(rows.size()), 3);
-    for (std::size_t k = 0; k < rows.size(); ++k) pose.positions.row(static_cast<Eigen::Index>(k)) = robust.positions.row(rows[k]);
+    for (std::size_t k = 0; k < rows.size(); ++k)
+        pose.positions.row(static_cast<Eigen::Index>(k)) = robust.positions.row(rows[k]);
     check_enough_placed(pose);
     return pose;
 }
@@ -286,8 +296,9 @@ ReferencePose neutral_pose(const Take& neutral, const Take& take, const MarkerMe
         std::size_t present = 0;
         for (std::size_t f = 0; f < take.num_frames(); ++f) present += take.present(f, m);
         pose.left_out.push_back({name, present,
-                                 out == own.left_out.end() ? "not in the neutral take"
-                                                           : "cannot be placed in the neutral take (" + out->reason + ")"});
+                                 out == own.left_out.end()
+                                         ? "not in the neutral take"
+                                         : "cannot be placed in the neutral take (" + out->reason + ")"});
     }
     pose.positions.resize(static_cast<Eigen::Index>(rows.size()), 3);
     for (std::size_t k = 0; k < rows.size(); ++k)

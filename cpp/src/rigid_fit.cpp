@@ -38,16 +38,17 @@ RigidTransform horn_fit(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::
     const double ws = w.sum();
     const Eigen::RowVector3d cs = (w.transpose() * src) / ws, cd = (w.transpose() * dst) / ws;
     Eigen::Matrix3d m = Eigen::Matrix3d::Zero();
-    for (Eigen::Index k = 0; k < src.rows(); ++k)
-        m += w(k) * (src.row(k) - cs).transpose() * (dst.row(k) - cd);
+    for (Eigen::Index k = 0; k < src.rows(); ++k) m += w(k) * (src.row(k) - cs).transpose() * (dst.row(k) - cd);
     // Horn's symmetric 4x4 matrix; its top eigenvector is the unit quaternion.
     const double sxx = m(0, 0), sxy = m(0, 1), sxz = m(0, 2), syx = m(1, 0), syy = m(1, 1), syz = m(1, 2),
                  szx = m(2, 0), szy = m(2, 1), szz = m(2, 2);
     Eigen::Matrix4d n;
+    // clang-format off: one row of Horn's N a line
     n << sxx + syy + szz, syz - szy, szx - sxz, sxy - syx,
          syz - szy, sxx - syy - szz, sxy + syx, szx + sxz,
          szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy,
          sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz;
+    // clang-format on
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix4d> eig(n);
     const Eigen::Vector4d q = eig.eigenvectors().col(3);
     RigidTransform out;

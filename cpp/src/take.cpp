@@ -26,15 +26,13 @@ void check_names(const std::vector<std::string>& names, const char* what) {
     std::unordered_set<std::string> seen;
     for (std::size_t i = 0; i < names.size(); ++i) {
         if (names[i].empty() && std::string(what) == "marker")
-            throw std::invalid_argument("marker " + std::to_string(i) +
-                                        " has an empty name");
+            throw std::invalid_argument("marker " + std::to_string(i) + " has an empty name");
         if (names[i][0] == '*' && std::string(what) == "marker")
             throw std::invalid_argument("marker name '" + names[i] +
                                         "' starts with '*', which marks an unlabeled "
                                         "fragment in every take file; rename it");
         if (!names[i].empty() && !seen.insert(names[i]).second)
-            throw std::invalid_argument("duplicate " + std::string(what) +
-                                        " name '" + names[i] + "'");
+            throw std::invalid_argument("duplicate " + std::string(what) + " name '" + names[i] + "'");
     }
 }
 
@@ -49,17 +47,12 @@ std::string normalize_units(const std::string& units) {
         }
         word += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
     }
-    if (word == "mm" || word == "millimeter" || word == "millimeters" ||
-        word == "millimetre" || word == "millimetres")
+    if (word == "mm" || word == "millimeter" || word == "millimeters" || word == "millimetre" || word == "millimetres")
         return "mm";
-    if (word == "cm" || word == "centimeter" || word == "centimeters" ||
-        word == "centimetre" || word == "centimetres")
+    if (word == "cm" || word == "centimeter" || word == "centimeters" || word == "centimetre" || word == "centimetres")
         return "cm";
-    if (word == "m" || word == "meter" || word == "meters" || word == "metre" ||
-        word == "metres")
-        return "m";
-    throw std::invalid_argument("unknown units '" + units +
-                                "' (expected mm, cm or m)");
+    if (word == "m" || word == "meter" || word == "meters" || word == "metre" || word == "metres") return "m";
+    throw std::invalid_argument("unknown units '" + units + "' (expected mm, cm or m)");
 }
 
 double millimetres_per_unit(const std::string& units) {
@@ -69,15 +62,8 @@ double millimetres_per_unit(const std::string& units) {
     return 1000.0;
 }
 
-Take::Take(std::size_t frames,
-           std::vector<std::string> names,
-           double rate,
-           const std::string& units,
-           long first_frame)
-    : frames_(frames),
-      names_(std::move(names)),
-      units_(normalize_units(units)),
-      first_frame_(first_frame) {
+Take::Take(std::size_t frames, std::vector<std::string> names, double rate, const std::string& units, long first_frame)
+    : frames_(frames), names_(std::move(names)), units_(normalize_units(units)), first_frame_(first_frame) {
     check_names(names_, "marker");
     set_rate(rate);
     detail::assign_prefaulted(positions_, frames_ * names_.size() * 3, kNaN);
@@ -86,16 +72,14 @@ Take::Take(std::size_t frames,
 
 void Take::set_rate(double rate) {
     if (!(rate > 0.0) || !std::isfinite(rate))
-        throw std::invalid_argument("frame rate must be positive and finite, got " +
-                                    std::to_string(rate));
+        throw std::invalid_argument("frame rate must be positive and finite, got " + std::to_string(rate));
     rate_ = rate;
 }
 
 void Take::set_units(const std::string& units) { units_ = normalize_units(units); }
 
 void Take::rename_marker(std::size_t marker, const std::string& name) {
-    if (marker >= names_.size())
-        throw std::out_of_range("no marker " + std::to_string(marker));
+    if (marker >= names_.size()) throw std::out_of_range("no marker " + std::to_string(marker));
     std::vector<std::string> renamed = names_;
     renamed[marker] = name;
     check_names(renamed, "marker");
@@ -104,8 +88,7 @@ void Take::rename_marker(std::size_t marker, const std::string& name) {
 
 std::size_t Take::marker_index(const std::string& name) const {
     auto it = std::find(names_.begin(), names_.end(), name);
-    if (it == names_.end())
-        throw std::invalid_argument("unknown marker '" + name + "'");
+    if (it == names_.end()) throw std::invalid_argument("unknown marker '" + name + "'");
     return static_cast<std::size_t>(it - names_.begin());
 }
 
@@ -115,14 +98,12 @@ bool Take::has_marker(const std::string& name) const {
 
 Eigen::Map<RowMatrixX3d> Take::frame(std::size_t f) {
     if (f >= frames_) throw std::out_of_range("no frame " + std::to_string(f));
-    return Eigen::Map<RowMatrixX3d>(&positions_[f * num_markers() * 3],
-                                    static_cast<Eigen::Index>(num_markers()), 3);
+    return Eigen::Map<RowMatrixX3d>(&positions_[f * num_markers() * 3], static_cast<Eigen::Index>(num_markers()), 3);
 }
 
 Eigen::Map<const RowMatrixX3d> Take::frame(std::size_t f) const {
     if (f >= frames_) throw std::out_of_range("no frame " + std::to_string(f));
-    return Eigen::Map<const RowMatrixX3d>(&positions_[f * num_markers() * 3],
-                                          static_cast<Eigen::Index>(num_markers()),
+    return Eigen::Map<const RowMatrixX3d>(&positions_[f * num_markers() * 3], static_cast<Eigen::Index>(num_markers()),
                                           3);
 }
 
@@ -168,8 +149,8 @@ std::size_t Take::add_unlabeled(const std::string& name, std::size_t first, std:
                                     " values, not a multiple of 3 (length x 3)");
     const std::size_t length = xyz.size() / 3;
     if (length > 0 && (first >= frames_ || length > frames_ - first))
-        throw std::invalid_argument("unlabeled fragment '" + name + "' spans frames " + std::to_string(first) +
-                                    " to " + std::to_string(first + length - 1) + ", past the take's " +
+        throw std::invalid_argument("unlabeled fragment '" + name + "' spans frames " + std::to_string(first) + " to " +
+                                    std::to_string(first + length - 1) + ", past the take's " +
                                     std::to_string(frames_) + " frames");
     // One name against the others: a reader adds thousands of fragments.
     if (!name.empty() && std::find(unlabeled_names_.begin(), unlabeled_names_.end(), name) != unlabeled_names_.end())
@@ -184,10 +165,8 @@ std::size_t Take::add_unlabeled(const std::string& name, std::size_t first, std:
 void Take::set_unlabeled(const std::vector<double>& data, std::vector<std::string> names) {
     const std::size_t nu = names.size();
     if (data.size() != frames_ * nu * 3)
-        throw std::invalid_argument(
-                "unlabeled data has " + std::to_string(data.size()) +
-                " values, expected frames x fragments x 3 = " +
-                std::to_string(frames_ * nu * 3));
+        throw std::invalid_argument("unlabeled data has " + std::to_string(data.size()) +
+                                    " values, expected frames x fragments x 3 = " + std::to_string(frames_ * nu * 3));
     check_names(names, "unlabeled");
     std::vector<Fragment> frags(nu);
     std::vector<double> column(frames_ * 3);
@@ -274,8 +253,7 @@ namespace {
 
 // Rows [first, last) of `src`, a buffer of rows of `width` values, into `dst`.
 template <class T>
-void copy_rows(std::vector<T>& dst, const std::vector<T>& src, std::size_t first, std::size_t last,
-               std::size_t width) {
+void copy_rows(std::vector<T>& dst, const std::vector<T>& src, std::size_t first, std::size_t last, std::size_t width) {
     detail::reserve_prefaulted(dst, (last - first) * width);
     dst.assign(src.begin() + static_cast<std::ptrdiff_t>(first * width),
                src.begin() + static_cast<std::ptrdiff_t>(last * width));
@@ -300,8 +278,7 @@ void copy_columns(std::vector<T>& dst, const std::vector<T>& src, std::size_t ro
 Take Take::slice_frames(std::size_t first, std::size_t last) const {
     if (first > last || last > frames_)
         throw std::out_of_range("frames " + std::to_string(first) + " to " + std::to_string(last) +
-                                " (end excluded) are not a range of the take's " + std::to_string(frames_) +
-                                " frames");
+                                " (end excluded) are not a range of the take's " + std::to_string(frames_) + " frames");
     const std::size_t nm = num_markers();
     Take out = with_metadata(last - first, names_, first_frame_ + static_cast<long>(first));
     copy_rows(out.positions_, positions_, first, last, nm * 3);
@@ -386,8 +363,9 @@ std::size_t first_out_of_range(const double* xyz, std::size_t count, double limi
 [[noreturn]] void out_of_range(const std::string& what, const std::string& point, const std::string& where,
                                double value, const std::string& units) {
     throw std::invalid_argument(what + ": " + point + where + " has coordinate " + number(value) + " " + units +
-                                ", beyond the +-" + number(kMaxCoordinateMm / millimetres_per_unit(units)) +
-                                " " + units + " (1000 km) a capture can hold: a corrupt sample; set it to "
+                                ", beyond the +-" + number(kMaxCoordinateMm / millimetres_per_unit(units)) + " " +
+                                units +
+                                " (1000 km) a capture can hold: a corrupt sample; set it to "
                                 "NaN to mark it missing");
 }
 
@@ -422,8 +400,7 @@ void check_coordinates(const double* xyz, std::size_t count, const std::string& 
     double v = 0.0;
     const std::size_t i = first_out_of_range(xyz, count, kMaxCoordinateMm / millimetres_per_unit(units), &v);
     if (i < count)
-        out_of_range(what, i < names.size() ? "marker '" + names[i] + "'" : "point " + std::to_string(i), "", v,
-                     units);
+        out_of_range(what, i < names.size() ? "marker '" + names[i] + "'" : "point " + std::to_string(i), "", v, units);
 }
 
 namespace {
@@ -441,8 +418,7 @@ Gap make_gap(std::size_t marker, std::size_t first, std::size_t end, std::size_t
 }  // namespace
 
 std::vector<Gap> find_gaps(const Take& take, std::size_t marker) {
-    if (marker >= take.num_markers())
-        throw std::out_of_range("no marker " + std::to_string(marker));
+    if (marker >= take.num_markers()) throw std::out_of_range("no marker " + std::to_string(marker));
     std::vector<Gap> gaps;
     const std::size_t n = take.num_frames();
     std::size_t f = 0;
@@ -477,8 +453,10 @@ std::vector<Gap> find_gaps_where(std::size_t n, std::size_t nm, Present present)
     for (std::size_t f = 0; f < n; ++f)
         for (std::size_t m = 0; m < nm; ++m) {
             const bool here = present(f, m);
-            if (!here && open[m] == kNone) open[m] = f;
-            else if (here && open[m] != kNone) close(m, f);
+            if (!here && open[m] == kNone)
+                open[m] = f;
+            else if (here && open[m] != kNone)
+                close(m, f);
         }
     std::size_t total = 0;
     for (std::size_t m = 0; m < nm; ++m) {

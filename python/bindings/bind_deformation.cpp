@@ -29,11 +29,14 @@ void bind_deformation(py::module_& m) {
             .def(py::init<>())
             .def_readwrite("rotation", &RigidTransform::rotation)
             .def_readwrite("translation", &RigidTransform::translation)
-            .def("apply", [](const RigidTransform& t, const py::object& x) {
-                const RowMatrixX3d p = points(x, "points");
-                RowMatrixX3d out = (p * t.rotation.transpose()).rowwise() + t.translation.transpose();
-                return out;
-            }, py::arg("points"), "Transform (n, 3) points.");
+            .def(
+                    "apply",
+                    [](const RigidTransform& t, const py::object& x) {
+                        const RowMatrixX3d p = points(x, "points");
+                        RowMatrixX3d out = (p * t.rotation.transpose()).rowwise() + t.translation.transpose();
+                        return out;
+                    },
+                    py::arg("points"), "Transform (n, 3) points.");
     m.def(
             "horn_fit",
             [](const py::object& src, const py::object& dst, const py::object& weights) {
@@ -51,12 +54,16 @@ void bind_deformation(py::module_& m) {
             .def_readwrite("centroid", &QuadraticDeformation::centroid)
             .def_readwrite("linear", &QuadraticDeformation::linear)
             .def_readwrite("quadratic", &QuadraticDeformation::quadratic)
-            .def("apply", [](const QuadraticDeformation& d, const py::object& q) {
-                const RowMatrixX3d p = points(q, "points");
-                RowMatrixX3d out(p.rows(), 3);
-                for (Eigen::Index k = 0; k < p.rows(); ++k) out.row(k) = d.apply(p.row(k).transpose()).transpose();
-                return out;
-            }, py::arg("points"));
+            .def(
+                    "apply",
+                    [](const QuadraticDeformation& d, const py::object& q) {
+                        const RowMatrixX3d p = points(q, "points");
+                        RowMatrixX3d out(p.rows(), 3);
+                        for (Eigen::Index k = 0; k < p.rows(); ++k)
+                            out.row(k) = d.apply(p.row(k).transpose()).transpose();
+                        return out;
+                    },
+                    py::arg("points"));
     py::class_<QuadraticFitOptions> qo(m, "QuadraticFitOptions");
     def_kwargs_init(qo);
     qo.def_readwrite("regularization", &QuadraticFitOptions::regularization)
@@ -88,18 +95,21 @@ void bind_deformation(py::module_& m) {
             py::arg("ref"), py::arg("cur"), py::arg("weights") = py::none(), py::arg("init") = nullptr,
             py::arg("options") = QuadraticFitOptions(),
             "Rigid + quadratic deformation of a region refined with Ceres (robust loss, pull to identity).");
-    py::class_<RbfInterpolant>(m, "RbfInterpolant", "Biharmonic RBF (phi = r), with an affine term unless affine=False; factored once.")
+    py::class_<RbfInterpolant>(m, "RbfInterpolant",
+                               "Biharmonic RBF (phi = r), with an affine term unless affine=False; factored once.")
             .def(py::init([](const py::object& centers, bool affine, double smoothing) {
                      return RbfInterpolant(points(centers, "centers"), affine, smoothing);
                  }),
                  py::arg("centers"), py::arg("affine") = true, py::arg("smoothing") = 0.0)
-            .def("solve", [](const RbfInterpolant& r, const py::object& v) { return r.solve(points(v, "values")); },
-                 py::arg("values"))
-            .def("evaluate",
-                 [](const RbfInterpolant& r, const py::object& p, const Eigen::MatrixX3d& coef) {
-                     return r.evaluate(points(p, "points"), coef);
-                 },
-                 py::arg("points"), py::arg("coefficients"))
+            .def(
+                    "solve", [](const RbfInterpolant& r, const py::object& v) { return r.solve(points(v, "values")); },
+                    py::arg("values"))
+            .def(
+                    "evaluate",
+                    [](const RbfInterpolant& r, const py::object& p, const Eigen::MatrixX3d& coef) {
+                        return r.evaluate(points(p, "points"), coef);
+                    },
+                    py::arg("points"), py::arg("coefficients"))
             .def_property_readonly("num_centers", &RbfInterpolant::num_centers)
             .def_property_readonly("affine", &RbfInterpolant::affine);
 }

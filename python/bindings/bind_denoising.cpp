@@ -30,7 +30,7 @@ void bind_denoising(py::module_& m) {
     def_named_option(opts, "weighting", &DenoiseOptions::weighting, &parse_weighting,
                      "A NeighborWeighting or its name: 'uniform' or 'residual'.");
     opts.def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
-                           "Window half-width in seconds (paper: 5 frames at 120 Hz).")
+                       "Window half-width in seconds (paper: 5 frames at 120 Hz).")
             .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,
                            "Butterworth cutoff in Hz (0: chosen by cutoff_choice; butterworth_global: the mean "
                            "window's -3 dB cutoff).")
@@ -82,9 +82,8 @@ void bind_denoising(py::module_& m) {
             .def_readonly("frame", &Spike::frame)
             .def_readonly("size", &Spike::size)
             .def_readonly("refilled", &Spike::refilled)
-            .def("__repr__", [](py::object self) {
-                return repr_fields(self, "Spike", {"marker", "frame", "size", "refilled"});
-            });
+            .def("__repr__",
+                 [](py::object self) { return repr_fields(self, "Spike", {"marker", "frame", "size", "refilled"}); });
     py::class_<DenoiseReport> denoise_report(m, "DenoiseReport");
     def_serialization(denoise_report);
     denoise_report.def_readonly("kernel", &DenoiseReport::kernel)
@@ -133,19 +132,18 @@ DenoiseResult
     ``result.take`` (changed samples carry FILTERED; refilled spikes also
     FILLED) and ``result.report``.
 )doc");
-    m.def("butterworth_filtfilt",
-          [](const std::vector<double>& x, double rate, double cutoff_hz, int order) {
-              return butterworth_filtfilt(x, rate, cutoff_hz, order);
-          },
-          py::arg("x"), py::arg("rate"), py::arg("cutoff_hz"), py::arg("order") = 2,
-          "Zero-phase Butterworth low-pass of a series (NaN splits it into runs).");
-    m.def("smooth_series",
-          py::overload_cast<const std::vector<double>&, DenoiseKernel, int, int>(&smooth_series), py::arg("x"),
-          py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2,
+    m.def(
+            "butterworth_filtfilt",
+            [](const std::vector<double>& x, double rate, double cutoff_hz, int order) {
+                return butterworth_filtfilt(x, rate, cutoff_hz, order);
+            },
+            py::arg("x"), py::arg("rate"), py::arg("cutoff_hz"), py::arg("order") = 2,
+            "Zero-phase Butterworth low-pass of a series (NaN splits it into runs).");
+    m.def("smooth_series", py::overload_cast<const std::vector<double>&, DenoiseKernel, int, int>(&smooth_series),
+          py::arg("x"), py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2,
           "NaN-aware mean / gaussian / savgol smoothing of a series (kernel: a DenoiseKernel or its name).");
-    m.def("smooth_series",
-          py::overload_cast<const std::vector<double>&, const std::string&, int, int>(&smooth_series), py::arg("x"),
-          py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2);
+    m.def("smooth_series", py::overload_cast<const std::vector<double>&, const std::string&, int, int>(&smooth_series),
+          py::arg("x"), py::arg("kernel"), py::arg("half_width"), py::arg("savgol_order") = 2);
 }
 
 }  // namespace bindings

@@ -18,18 +18,17 @@ namespace bindings {
 namespace {
 
 // A frames x (vertices or markers) x 3 view of one of a DeformResult's buffers, kept alive by it.
-py::array_t<float> frames_view(const py::object& self, std::vector<float> DeformResult::*member, bool markers) {
+py::array_t<float> frames_view(const py::object& self, std::vector<float> DeformResult::* member, bool markers) {
     auto& r = self.cast<DeformResult&>();
     const std::size_t cols = markers ? r.marker_names.size() : r.num_vertices;
-    return view<float>((r.*member).data(),
-                       {static_cast<py::ssize_t>(r.num_frames), static_cast<py::ssize_t>(cols), 3}, self);
+    return view<float>((r.*member).data(), {static_cast<py::ssize_t>(r.num_frames), static_cast<py::ssize_t>(cols), 3},
+                       self);
 }
 
 }  // namespace
 
 void bind_face_model(py::module_& m) {
-    py::class_<RegionMap>(m, "RegionMap",
-                          "Markers grouped into regions; a border marker may have weights in several.")
+    py::class_<RegionMap>(m, "RegionMap", "Markers grouped into regions; a border marker may have weights in several.")
             .def(py::init<>())
             .def_readwrite("regions", &RegionMap::regions)
             .def_readwrite("weights", &RegionMap::weights)
@@ -50,8 +49,9 @@ void bind_face_model(py::module_& m) {
             .def_readonly("scale", &SimilarityTransform::scale)
             .def_readonly("rotation", &SimilarityTransform::rotation)
             .def_readonly("translation", &SimilarityTransform::translation);
-    m.def("similarity_fit", [](const RowMatrixX3d& src, const RowMatrixX3d& dst) { return similarity_fit(src, dst); },
-          py::arg("src"), py::arg("dst"), "Horn 1987 with scale: the similarity taking src onto dst.");
+    m.def(
+            "similarity_fit", [](const RowMatrixX3d& src, const RowMatrixX3d& dst) { return similarity_fit(src, dst); },
+            py::arg("src"), py::arg("dst"), "Horn 1987 with scale: the similarity taking src onto dst.");
 
     py::class_<FaceModelOptions> fo(m, "FaceModelOptions");
     def_kwargs_init(fo);

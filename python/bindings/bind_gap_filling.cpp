@@ -24,22 +24,20 @@ void bind_gap_filling(py::module_& m) {
                      "'' (the method's own), or a FrameMethod or its name: 'fit' or 'lipman'.", true);
     def_named_option(opts, "weighting", &GapFillOptions::weighting, &parse_weighting,
                      "'' (the method's own), or a NeighborWeighting or its name: 'uniform' or 'residual'.", true);
-    opts.def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames,
-                           "Longer gaps stay missing (0: no limit).")
+    opts.def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames, "Longer gaps stay missing (0: no limit).")
             .def_readwrite("max_gap_s", &GapFillOptions::max_gap_s, "The same limit in seconds (0: none).")
             .def_readwrite("max_edge_gap_s", &GapFillOptions::max_edge_gap_s,
                            "Edge gaps (before a marker's first sample or after its last) longer than this (s) "
                            "stay missing and are reported (0: no limit).")
-            .def_readwrite("min_neighbors", &GapFillOptions::min_neighbors,
-                           "Neighbors needed to estimate a marker.")
+            .def_readwrite("min_neighbors", &GapFillOptions::min_neighbors, "Neighbors needed to estimate a marker.")
             .def_readwrite("blend_window_s", &GapFillOptions::blend_window_s,
                            "'local': d at a gap end is averaged over this many seconds.")
             .def_readwrite("threads", &GapFillOptions::threads,
                            "threads across gaps and frames (0: all cores); the result does not depend on it")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "GapFillOptions",
-                                   {"method", "frame_method", "weighting", "max_gap_frames", "max_gap_s", "max_edge_gap_s",
-                                    "min_neighbors"});
+                                   {"method", "frame_method", "weighting", "max_gap_frames", "max_gap_s",
+                                    "max_edge_gap_s", "min_neighbors"});
             });
 
     py::class_<UnfilledGap>(m, "UnfilledGap", "A run of samples that stayed missing.")

@@ -56,14 +56,12 @@ void translate_io_errors(std::exception_ptr p, const py::module_& m) {
 
 void bind_io(py::module_& m) {
     // Registered after module.cpp's register_exception, so tried first.
-    py::register_exception_translator([](std::exception_ptr p) {
-        translate_io_errors(p, py::module_::import("facecap_pcl._core"));
-    });
+    py::register_exception_translator(
+            [](std::exception_ptr p) { translate_io_errors(p, py::module_::import("facecap_pcl._core")); });
     m.def(
             "_read",
-            [](const std::filesystem::path& path, const std::string& format, double rate,
-               const std::string& units, const std::vector<std::string>& names,
-               bool computed_points) {
+            [](const std::filesystem::path& path, const std::string& format, double rate, const std::string& units,
+               const std::vector<std::string>& names, bool computed_points) {
                 io::ReadOptions o;
                 o.format = format;
                 o.rate = rate;
@@ -72,10 +70,9 @@ void bind_io(py::module_& m) {
                 o.computed_points = computed_points;
                 return io::read(path.string(), o);
             },
-            py::arg("path"), py::arg("format") = "", py::arg("rate") = 0.0,
-            py::arg("units") = "", py::arg("names") = std::vector<std::string>{},
-            py::arg("computed_points") = false, py::call_guard<py::gil_scoped_release>(),
-            "Low-level reader; use facecap_pcl.read.");
+            py::arg("path"), py::arg("format") = "", py::arg("rate") = 0.0, py::arg("units") = "",
+            py::arg("names") = std::vector<std::string>{}, py::arg("computed_points") = false,
+            py::call_guard<py::gil_scoped_release>(), "Low-level reader; use facecap_pcl.read.");
     m.def(
             "_write",
             [](const Take& take, const std::filesystem::path& path, const std::string& format) {
@@ -83,13 +80,11 @@ void bind_io(py::module_& m) {
                 o.format = format;
                 io::write(take, path.string(), o);
             },
-            py::arg("take"), py::arg("path"), py::arg("format") = "",
-            py::call_guard<py::gil_scoped_release>(), "Low-level writer; use facecap_pcl.write.");
+            py::arg("take"), py::arg("path"), py::arg("format") = "", py::call_guard<py::gil_scoped_release>(),
+            "Low-level writer; use facecap_pcl.write.");
     m.def(
-            "detect_format",
-            [](const std::filesystem::path& path) { return io::detect_format(path.string()); },
-            py::arg("path"),
-          "The format of a file: 'c3d', 'trc', 'csv', 'vicon_csv', 'optitrack_csv' or 'qtm_tsv'.");
+            "detect_format", [](const std::filesystem::path& path) { return io::detect_format(path.string()); },
+            py::arg("path"), "The format of a file: 'c3d', 'trc', 'csv', 'vicon_csv', 'optitrack_csv' or 'qtm_tsv'.");
 }
 
 }  // namespace bindings

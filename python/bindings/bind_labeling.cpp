@@ -82,8 +82,7 @@ void bind_labeling(py::module_& m) {
             .def_readonly("assignments", &LabelReport::assignments)
             .def_readonly("rejections", &LabelReport::rejections)
             .def_readonly("swaps", &LabelReport::swaps)
-            .def_readonly("swap_check_frames", &LabelReport::swap_check_frames,
-                          "frames the swap check looked at")
+            .def_readonly("swap_check_frames", &LabelReport::swap_check_frames, "frames the swap check looked at")
             .def("__repr__", [](const LabelReport& r) {
                 return "LabelReport(assignments=" + std::to_string(r.assignments.size()) +
                        ", rejections=" + std::to_string(r.rejections.size()) +
@@ -139,9 +138,8 @@ LabelResult
                         "A preset for previews of long takes: 2-6x less CPU time, less accurate "
                         "(docs/performance.md). The fill's local_neutral estimate, one smoothing round, "
                         "no swap check and no spike test; fragments are still re-attached.")
-            .def("__repr__", [](py::object self) {
-                return repr_fields(self, "CleanOptions", {"label", "fill", "denoise"});
-            });
+            .def("__repr__",
+                 [](py::object self) { return repr_fields(self, "CleanOptions", {"label", "fill", "denoise"}); });
     py::class_<CleanReport> clean_report(m, "CleanReport");
     def_serialization(clean_report);
     clean_report.def_readonly("labeled", &CleanReport::labeled)

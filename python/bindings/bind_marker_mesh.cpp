@@ -29,7 +29,8 @@ void bind_marker_mesh(py::module_& m) {
                            "A marker present in fewer frames cannot be placed in the reference pose: "
                            "it is left out of the mesh (and reported).")
             .def("__repr__", [](py::object self) {
-                return repr_fields(self, "MarkerMeshOptions", {"max_edge_ratio", "min_angle_deg", "min_present_frames"});
+                return repr_fields(self, "MarkerMeshOptions",
+                                   {"max_edge_ratio", "min_angle_deg", "min_present_frames"});
             });
 
     py::class_<LeftOutMarker>(m, "LeftOutMarker", "A marker the reference pose (and so the mesh) leaves out, and why.")
@@ -46,8 +47,8 @@ void bind_marker_mesh(py::module_& m) {
             .def_readonly("frame", &ReferencePose::frame, "The take frame it is; -1: the robust pose of many frames.")
             .def_readonly("left_out", &ReferencePose::left_out)
             .def("__repr__", [](const ReferencePose& p) {
-                return "ReferencePose(markers=" + std::to_string(p.names.size()) + ", frame=" +
-                       std::to_string(p.frame) + ", left_out=" + std::to_string(p.left_out.size()) + ")";
+                return "ReferencePose(markers=" + std::to_string(p.names.size()) +
+                       ", frame=" + std::to_string(p.frame) + ", left_out=" + std::to_string(p.left_out.size()) + ")";
             });
     m.def("neutral_pose", &neutral_pose, py::arg("neutral"), py::arg("take"), py::arg("options") = MarkerMeshOptions(),
           R"doc(The reference pose of `take` from another take of the same actor (its
@@ -72,8 +73,7 @@ Triangle mesh over the markers of a reference (neutral) pose.
 Build it with MarkerMesh.from_take(take) or MarkerMesh.load(path, take), or
 from arrays: MarkerMesh(names, reference, triangles).
 )doc")
-            .def(py::init([](std::vector<std::string> names, const py::object& reference,
-                             const Triangles& triangles) {
+            .def(py::init([](std::vector<std::string> names, const py::object& reference, const Triangles& triangles) {
                      auto ref = as_points(reference, 2, 3, "reference", "(markers, 3)");
                      RowMatrixX3d r(ref.shape(0), 3);
                      std::copy_n(ref.data(), ref.size(), r.data());
@@ -82,12 +82,10 @@ from arrays: MarkerMesh(names, reference, triangles).
                  py::arg("names"), py::arg("reference"), py::arg("triangles"))
             .def_static(
                     "from_take",
-                    [](const Take& take, std::optional<std::size_t> reference_frame,
-                       const MarkerMeshOptions& options) {
+                    [](const Take& take, std::optional<std::size_t> reference_frame, const MarkerMeshOptions& options) {
                         return MarkerMesh::from_take(take, reference_frame, options);
                     },
-                    py::arg("take"), py::arg("reference_frame") = py::none(),
-                    py::arg("options") = MarkerMeshOptions(),
+                    py::arg("take"), py::arg("reference_frame") = py::none(), py::arg("options") = MarkerMeshOptions(),
                     R"doc(Triangulate the reference pose of a take.
 
 Parameters
@@ -115,8 +113,7 @@ ValueError
                     py::arg("path"), py::arg("take"), py::arg("reference_frame") = py::none(),
                     "Read a topology file (triangles of marker names); positions from `take`.")
             .def(
-                    "save",
-                    [](const MarkerMesh& mesh, const std::filesystem::path& path) { mesh.save(path.string()); },
+                    "save", [](const MarkerMesh& mesh, const std::filesystem::path& path) { mesh.save(path.string()); },
                     py::arg("path"), "Write the topology as triangles of marker names (atomically).")
             .def_property_readonly("names", &MarkerMesh::names)
             .def_property_readonly("reference", &MarkerMesh::reference, "(markers, 3) reference pose.")
@@ -124,17 +121,19 @@ ValueError
             .def_property_readonly("edges", &MarkerMesh::edges)
             .def_property_readonly("mean_edge_length", &MarkerMesh::mean_edge_length,
                                    "Mean edge length in the reference pose (take units).")
-            .def_property_readonly("reference_frame", &MarkerMesh::reference_frame,
-                                   "The take frame of the reference pose; -1: given, or the robust pose of many frames.")
-            .def_property_readonly("left_out", &MarkerMesh::left_out,
-                                   "The take's markers the mesh leaves out (LeftOutMarker: name, present_frames, reason).")
+            .def_property_readonly(
+                    "reference_frame", &MarkerMesh::reference_frame,
+                    "The take frame of the reference pose; -1: given, or the robust pose of many frames.")
+            .def_property_readonly(
+                    "left_out", &MarkerMesh::left_out,
+                    "The take's markers the mesh leaves out (LeftOutMarker: name, present_frames, reason).")
             .def_property_readonly("num_markers", &MarkerMesh::num_markers)
             .def("neighbors", &MarkerMesh::neighbors, py::arg("i"), "Sorted 1-ring neighbors of marker i.")
             .def("on_boundary", &MarkerMesh::on_boundary, py::arg("i"))
             .def("__repr__", [](const MarkerMesh& mesh) {
-                return "MarkerMesh(markers=" + std::to_string(mesh.num_markers()) + ", triangles=" +
-                       std::to_string(mesh.triangles().rows()) + ", mean_edge_length=" +
-                       std::to_string(mesh.mean_edge_length()) + ")";
+                return "MarkerMesh(markers=" + std::to_string(mesh.num_markers()) +
+                       ", triangles=" + std::to_string(mesh.triangles().rows()) +
+                       ", mean_edge_length=" + std::to_string(mesh.mean_edge_length()) + ")";
             });
 
     bind_named_enum(m, "FrameMethod", "FRAME_METHODS", frame_method_names(), &parse_frame_method,

@@ -71,8 +71,7 @@ void bind_online(py::module_& m) {
                         return out;
                     },
                     "The frames still held back, in order.")
-            .def_property_readonly("last", &OnlineCleaner::last,
-                                   "The last frame returned, with its index and flags.")
+            .def_property_readonly("last", &OnlineCleaner::last, "The last frame returned, with its index and flags.")
             .def_property_readonly("names", &OnlineCleaner::names)
             .def_property_readonly("num_markers", &OnlineCleaner::num_markers)
             .def_property_readonly("mesh", &OnlineCleaner::mesh, py::return_value_policy::reference_internal);

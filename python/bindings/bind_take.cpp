@@ -24,14 +24,12 @@ void infinite_as_missing(std::vector<double>& xyz) {
         if (!std::isfinite(v)) v = std::nan("");
 }
 
-Take make_take(const py::object& positions, std::vector<std::string> names, double rate,
-               const std::string& units, const py::object& unlabeled,
-               py::object unlabeled_names, long first_frame) {
+Take make_take(const py::object& positions, std::vector<std::string> names, double rate, const std::string& units,
+               const py::object& unlabeled, py::object unlabeled_names, long first_frame) {
     auto pos = as_points(positions, 3, 3, "positions", "(frames, markers, 3)");
     if (static_cast<std::size_t>(pos.shape(1)) != names.size())
-        throw py::value_error("positions has " + std::to_string(pos.shape(1)) +
-                              " marker columns but " + std::to_string(names.size()) +
-                              " names were given");
+        throw py::value_error("positions has " + std::to_string(pos.shape(1)) + " marker columns but " +
+                              std::to_string(names.size()) + " names were given");
     const std::size_t frames = static_cast<std::size_t>(pos.shape(0));
     Take take(frames, std::move(names), rate, units, first_frame);
     std::copy_n(pos.data(), pos.size(), take.positions_data());
@@ -44,8 +42,8 @@ Take make_take(const py::object& positions, std::vector<std::string> names, doub
     if (!unlabeled.is_none()) {
         auto un = as_points(unlabeled, 3, 3, "unlabeled", "(frames, fragments, 3)");
         if (static_cast<std::size_t>(un.shape(0)) != frames)
-            throw py::value_error("unlabeled has " + std::to_string(un.shape(0)) +
-                                  " frames but positions has " + std::to_string(frames));
+            throw py::value_error("unlabeled has " + std::to_string(un.shape(0)) + " frames but positions has " +
+                                  std::to_string(frames));
         std::vector<std::string> un_names;
         if (unlabeled_names.is_none()) {
             for (py::ssize_t u = 0; u < un.shape(1); ++u) un_names.push_back("*" + std::to_string(u));
@@ -53,9 +51,8 @@ Take make_take(const py::object& positions, std::vector<std::string> names, doub
             un_names = unlabeled_names.cast<std::vector<std::string>>();
         }
         if (static_cast<py::ssize_t>(un_names.size()) != un.shape(1))
-            throw py::value_error("unlabeled has " + std::to_string(un.shape(1)) +
-                                  " fragment columns but " + std::to_string(un_names.size()) +
-                                  " unlabeled_names were given");
+            throw py::value_error("unlabeled has " + std::to_string(un.shape(1)) + " fragment columns but " +
+                                  std::to_string(un_names.size()) + " unlabeled_names were given");
         std::vector<double> data(un.data(), un.data() + un.size());
         infinite_as_missing(data);
         take.set_unlabeled(data, std::move(un_names));
@@ -111,9 +108,8 @@ ValueError
     Wrong shape or dtype, names that do not match the columns, duplicate
     names, a non-positive rate or unknown units.
 )doc")
-            .def(py::init(&make_take), py::arg("positions"), py::arg("names"), py::arg("rate"),
-                 py::arg("units") = "mm", py::arg("unlabeled") = py::none(),
-                 py::arg("unlabeled_names") = py::none(), py::arg("first_frame") = 0)
+            .def(py::init(&make_take), py::arg("positions"), py::arg("names"), py::arg("rate"), py::arg("units") = "mm",
+                 py::arg("unlabeled") = py::none(), py::arg("unlabeled_names") = py::none(), py::arg("first_frame") = 0)
             .def_property(
                     "positions",
                     [](py::object self) {
@@ -127,9 +123,8 @@ ValueError
                         auto a = as_points(value, 3, 3, "positions", "(frames, markers, 3)");
                         if (static_cast<std::size_t>(a.shape(0)) != t.num_frames() ||
                             static_cast<std::size_t>(a.shape(1)) != t.num_markers())
-                            throw py::value_error("positions must keep the shape (" +
-                                                  std::to_string(t.num_frames()) + ", " +
-                                                  std::to_string(t.num_markers()) + ", 3)");
+                            throw py::value_error("positions must keep the shape (" + std::to_string(t.num_frames()) +
+                                                  ", " + std::to_string(t.num_markers()) + ", 3)");
                         std::copy_n(a.data(), a.size(), t.positions_data());
                     },
                     "frames x markers x 3 view of the take's memory (no copy); NaN = missing.")
@@ -137,10 +132,10 @@ ValueError
                     "flags",
                     [](py::object self) {
                         Take& t = self.cast<Take&>();
-                        return view(t.flags().data(),
-                                    {static_cast<py::ssize_t>(t.num_frames()),
-                                     static_cast<py::ssize_t>(t.num_markers())},
-                                    self);
+                        return view(
+                                t.flags().data(),
+                                {static_cast<py::ssize_t>(t.num_frames()), static_cast<py::ssize_t>(t.num_markers())},
+                                self);
                     },
                     "frames x markers uint8 provenance bits (CAPTURED, LABELED, FILLED, FILTERED).")
             .def_property_readonly(
@@ -197,10 +192,10 @@ for a duplicate name or a span past the take's last frame.)doc")
                     [](py::object self) -> py::object {
                         Take& t = self.cast<Take&>();
                         if (!t.has_residuals()) return py::none();
-                        return view(t.residuals().data(),
-                                    {static_cast<py::ssize_t>(t.num_frames()),
-                                     static_cast<py::ssize_t>(t.num_markers())},
-                                    self);
+                        return view(
+                                t.residuals().data(),
+                                {static_cast<py::ssize_t>(t.num_frames()), static_cast<py::ssize_t>(t.num_markers())},
+                                self);
                     },
                     "frames x markers residuals from the source (C3D), -1 at gaps; None if absent.")
             .def_property_readonly("names", &Take::names)
@@ -223,8 +218,7 @@ for a duplicate name or a span past the take's last frame.)doc")
                     "__getitem__",
                     [](const Take& t, const py::slice& frames) {
                         py::ssize_t start = 0, stop = 0, step = 0, length = 0;
-                        if (!frames.compute(static_cast<py::ssize_t>(t.num_frames()), &start, &stop, &step,
-                                            &length))
+                        if (!frames.compute(static_cast<py::ssize_t>(t.num_frames()), &start, &stop, &step, &length))
                             throw py::error_already_set();
                         if (step != 1)
                             throw py::value_error("take[a:b] slices frames with step 1 only, got step " +
@@ -248,11 +242,14 @@ sample in it is left out).)doc")
 fragments and everything else are kept. Raises ValueError naming an unknown or repeated marker.)doc")
             .def("to_units", &Take::to_units, py::arg("units"),
                  "A copy with positions scaled to `units` ('mm', 'cm' or 'm').")
-            .def("copy", [](const Take& t) { return Take(t); }, "A deep copy.")
+            .def(
+                    "copy", [](const Take& t) { return Take(t); }, "A deep copy.")
             .def("__copy__", [](const Take& t) { return Take(t); })
-            .def("__deepcopy__", [](const Take& t, py::dict) { return Take(t); }, py::arg("memo"))
-            .def("gaps", [](const Take& t) { return find_gaps(t); },
-                 "Every gap of every marker, in marker then frame order.")
+            .def(
+                    "__deepcopy__", [](const Take& t, py::dict) { return Take(t); }, py::arg("memo"))
+            .def(
+                    "gaps", [](const Take& t) { return find_gaps(t); },
+                    "Every gap of every marker, in marker then frame order.")
             .def(
                     "frame_cloud",
                     [](const Take& t, std::size_t f, bool unlabeled) {
@@ -278,9 +275,8 @@ ids : ndarray of int, shape (n,)
 )doc")
             .def("__repr__", [](const Take& t) {
                 std::ostringstream s;
-                s << "Take(frames=" << t.num_frames() << ", markers=" << t.num_markers()
-                  << ", rate=" << t.rate() << ", units='" << t.units() << "', unlabeled="
-                  << t.num_unlabeled() << ")";
+                s << "Take(frames=" << t.num_frames() << ", markers=" << t.num_markers() << ", rate=" << t.rate()
+                  << ", units='" << t.units() << "', unlabeled=" << t.num_unlabeled() << ")";
                 return s.str();
             });
 }

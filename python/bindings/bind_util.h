@@ -79,7 +79,7 @@ std::string checked_value_name(const py::object& value, Enum (*parse)(const std:
 /// `parse` refuses raises ValueError where it is set, naming the ones it
 /// takes; with `empty_ok`, "" (the method's own choice) is taken too.
 template <class Options, class Enum>
-void def_named_option(py::class_<Options>& cls, const char* name, std::string Options::*field,
+void def_named_option(py::class_<Options>& cls, const char* name, std::string Options::* field,
                       Enum (*parse)(const std::string&), const char* doc, bool empty_ok = false) {
     cls.def_property(
             name, [field](const Options& o) { return o.*field; },
@@ -106,8 +106,7 @@ void def_serialization(py::class_<T>& cls) {
 }
 
 /// A __repr__ listing the given fields: "Name(a=1, b='x')".
-inline std::string repr_fields(const py::object& obj, const char* name,
-                               std::initializer_list<const char*> fields) {
+inline std::string repr_fields(const py::object& obj, const char* name, std::initializer_list<const char*> fields) {
     std::ostringstream s;
     s << name << "(";
     bool first = true;

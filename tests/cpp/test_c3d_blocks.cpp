@@ -76,8 +76,7 @@ Outcome outcome(const std::function<Take(const std::string&)>& reader, const std
 Outcome expect_same_reading(const std::string& path, bool computed_points = false) {
     SCOPED_TRACE(path);
     const Outcome fast = outcome([&](const std::string& p) { return io::read_c3d(p, computed_points); }, path);
-    const Outcome slow =
-            outcome([&](const std::string& p) { return io::read_c3d_objects(p, computed_points); }, path);
+    const Outcome slow = outcome([&](const std::string& p) { return io::read_c3d_objects(p, computed_points); }, path);
     EXPECT_EQ(fast.error, slow.error);
     EXPECT_EQ(fast.take.has_value(), slow.take.has_value());
     if (fast.take && slow.take) expect_same_take(*fast.take, *slow.take);
@@ -90,8 +89,7 @@ Outcome expect_same_reading(const std::string& path, bool computed_points = fals
 // samples, must read it. `misfit` (if given) says whether it was one.
 Outcome expect_same_points(const std::string& path, bool* misfit = nullptr) {
     const Outcome slow = outcome([](const std::string& p) { return io::read_c3d_objects(p); }, path);
-    const bool analogs = slow.error.find("cannot read C3D through ezc3d's objects: C3D ANALOG:") !=
-                         std::string::npos;
+    const bool analogs = slow.error.find("cannot read C3D through ezc3d's objects: C3D ANALOG:") != std::string::npos;
     if (misfit) *misfit = analogs;
     if (!analogs) return expect_same_reading(path);
     const Outcome fast = outcome([](const std::string& p) { return io::read_c3d(p); }, path);
@@ -192,18 +190,18 @@ struct Spec {
     std::vector<std::string> labels = {"A", "B", "C"};
     std::size_t points = 0;  // POINT:USED; 0: one per label
     std::size_t frames = 10;
-    int header_first = 1;                       // 1-based, as written
-    std::optional<int> header_last;             // default: first - 1 + frames, capped at 65535
-    std::optional<int> frames_param;            // POINT:FRAMES (int16); default: as ezc3d writes it
-    bool frames_param_float = false;            // POINT:FRAMES as a float
-    std::vector<float> point_scale = {-1.0f};   // POINT:SCALE (one value: a scalar)
-    float header_scale = -1.0f;                 // decides the analog format
+    int header_first = 1;                      // 1-based, as written
+    std::optional<int> header_last;            // default: first - 1 + frames, capped at 65535
+    std::optional<int> frames_param;           // POINT:FRAMES (int16); default: as ezc3d writes it
+    bool frames_param_float = false;           // POINT:FRAMES as a float
+    std::vector<float> point_scale = {-1.0f};  // POINT:SCALE (one value: a scalar)
+    float header_scale = -1.0f;                // decides the analog format
     float rate = 120.0f;
-    std::size_t analogs = 0, analog_sub = 0;    // ANALOG:USED, samples per frame
-    std::optional<float> analog_rate;           // ANALOG:RATE; default: rate x analog_sub
+    std::size_t analogs = 0, analog_sub = 0;  // ANALOG:USED, samples per frame
+    std::optional<float> analog_rate;         // ANALOG:RATE; default: rate x analog_sub
     std::string units = "mm";
-    std::vector<std::string> angles;            // POINT:ANGLES
-    bool vicon = false;                         // MANUFACTURER:COMPANY Vicon, TRIAL:ACTUAL_*_FIELD
+    std::vector<std::string> angles;  // POINT:ANGLES
+    bool vicon = false;               // MANUFACTURER:COMPANY Vicon, TRIAL:ACTUAL_*_FIELD
     // One point's 16 (float) or 8 (int16) bytes.
     std::function<void(std::size_t f, std::size_t p, bool is_float, std::string& out)> point;
     std::size_t trailing = 0;  // zero bytes after the data
@@ -224,9 +222,10 @@ std::string make_c3d(const Spec& s) {
     point.push_back(text("LABELS", s.labels));
     point.push_back(text("UNITS", {s.units}));
     if (!s.angles.empty()) point.push_back(text("ANGLES", s.angles));
-    std::vector<Param> analog = {ints("USED", {static_cast<int>(s.analogs)}, true),
-                                 floats("RATE", {s.analog_rate.value_or(s.rate * static_cast<float>(s.analog_sub))}, true),
-                                 floats("GEN_SCALE", {1.0f}, true)};
+    std::vector<Param> analog = {
+            ints("USED", {static_cast<int>(s.analogs)}, true),
+            floats("RATE", {s.analog_rate.value_or(s.rate * static_cast<float>(s.analog_sub))}, true),
+            floats("GEN_SCALE", {1.0f}, true)};
     if (s.analogs > 0) {
         analog.push_back(floats("SCALE", std::vector<float>(s.analogs, 0.5f)));
         analog.push_back(ints("OFFSET", std::vector<int>(s.analogs, 3)));
@@ -237,10 +236,10 @@ std::string make_c3d(const Spec& s) {
     std::vector<Group> groups = {{"POINT", point}, {"ANALOG", analog}};
     if (s.vicon) {
         groups.push_back({"MANUFACTURER", {text("COMPANY", {"Vicon"})}});
-        groups.push_back({"TRIAL",
-                          {ints("ACTUAL_START_FIELD", {1, 0}),
-                           ints("ACTUAL_END_FIELD", {static_cast<int>(s.frames & 0xFFFF),
-                                                     static_cast<int>(s.frames >> 16)})}});
+        groups.push_back(
+                {"TRIAL",
+                 {ints("ACTUAL_START_FIELD", {1, 0}),
+                  ints("ACTUAL_END_FIELD", {static_cast<int>(s.frames & 0xFFFF), static_cast<int>(s.frames >> 16)})}});
     }
     std::string params = parameter_section(groups);
     const int data_block = static_cast<int>(2 + params.size() / 512);
@@ -254,8 +253,7 @@ std::string make_c3d(const Spec& s) {
     put16(h, 2, static_cast<int>(npts));
     put16(h, 4, static_cast<int>(s.analogs * s.analog_sub));
     put16(h, 6, s.header_first);
-    put16(h, 8, s.header_last.value_or(static_cast<int>(
-                        std::min<std::size_t>(s.header_first - 1 + s.frames, 0xFFFF))));
+    put16(h, 8, s.header_last.value_or(static_cast<int>(std::min<std::size_t>(s.header_first - 1 + s.frames, 0xFFFF))));
     put16(h, 10, 10);
     putf(h, 12, s.header_scale);
     put16(h, 16, data_block);
@@ -369,17 +367,17 @@ TEST(C3dBlocks, FloatDataWithGapsNegativeResidualsAndZeros) {
     s.point = [](std::size_t f, std::size_t p, bool, std::string& out) {
         float x = 10.0f * p + 0.37f * f, y = -2.0f + 0.11f * f, z = 600.0f - p, w = 5 * 256.0f + 7;
         const std::size_t k = f * 7 + p;
-        if (k % 17 == 0) w = -1.0f;                         // invalid point
-        if (k % 19 == 0) w = -0.5f;                         // any negative word is invalid
-        if (k % 13 == 0) x = y = z = 0.0f, w = 0.0f;        // (0,0,0): a gap for us
+        if (k % 17 == 0) w = -1.0f;                   // invalid point
+        if (k % 19 == 0) w = -0.5f;                   // any negative word is invalid
+        if (k % 13 == 0) x = y = z = 0.0f, w = 0.0f;  // (0,0,0): a gap for us
         if (k % 23 == 0) y = std::numeric_limits<float>::quiet_NaN();
         if (k % 29 == 0) z = std::numeric_limits<float>::infinity();
-        if (k % 31 == 0) w = 0.7f;                          // rounds to 1: residual 0
-        if (k % 37 == 0) w = 1e30f;                         // out of range for the packing
+        if (k % 31 == 0) w = 0.7f;   // rounds to 1: residual 0
+        if (k % 37 == 0) w = 1e30f;  // out of range for the packing
         if (k % 41 == 0) w = std::numeric_limits<float>::quiet_NaN();
         if (k % 43 == 0) x = -0.0f, y = 0.0f, z = 0.0f, w = 256.0f;
-        if (k % 47 == 0) w = 255 * 256.0f + 255;            // residual 255
-        if (k % 53 == 0) w = 511.5f;                        // rounds up to residual 2
+        if (k % 47 == 0) w = 255 * 256.0f + 255;  // residual 255
+        if (k % 53 == 0) w = 511.5f;              // rounds up to residual 2
         addf(out, x);
         addf(out, y);
         addf(out, z);
@@ -390,8 +388,8 @@ TEST(C3dBlocks, FloatDataWithGapsNegativeResidualsAndZeros) {
     ASSERT_TRUE(o.take);
     const Take& t = *o.take;
     EXPECT_EQ(t.num_frames(), 300u);
-    EXPECT_FALSE(t.present(0, 0));   // k = 0: w -1
-    EXPECT_FALSE(t.present(2, 3));   // k = 17
+    EXPECT_FALSE(t.present(0, 0));  // k = 0: w -1
+    EXPECT_FALSE(t.present(2, 3));  // k = 17
     EXPECT_TRUE(t.present(0, 1));
     EXPECT_DOUBLE_EQ(t.at(0, 1).x(), 10.0);
     EXPECT_DOUBLE_EQ(t.residuals()[1], 5.0);
@@ -561,8 +559,7 @@ TEST(C3dBlocks, ReadsOneFrameShortOfTheCountAndRefusesFewer) {
     EXPECT_NE(o.error.find("cut.c3d: truncated C3D"), std::string::npos) << o.error;
     // Frames of 3 float points (48 bytes): the last one cut short or
     // missing reads the 99 whole ones; more is refused.
-    for (std::size_t cut : {std::size_t{1}, std::size_t{17}, std::size_t{48}, std::size_t{49},
-                            std::size_t{3000}}) {
+    for (std::size_t cut : {std::size_t{1}, std::size_t{17}, std::size_t{48}, std::size_t{49}, std::size_t{3000}}) {
         s = Spec();
         s.frames = 100;
         s.cut = cut;
@@ -572,8 +569,7 @@ TEST(C3dBlocks, ReadsOneFrameShortOfTheCountAndRefusesFewer) {
             ASSERT_TRUE(o.take) << o.error;
             EXPECT_EQ(o.take->num_frames(), 99u);
             ASSERT_EQ(o.take->warnings().size(), 1u);
-            EXPECT_NE(o.take->warnings()[0].find("give 100 frames but the data section holds 99"),
-                      std::string::npos);
+            EXPECT_NE(o.take->warnings()[0].find("give 100 frames but the data section holds 99"), std::string::npos);
             continue;
         }
         EXPECT_FALSE(o.take);
@@ -598,11 +594,10 @@ TEST(C3dBlocks, LabelsModelOutputsAndFragments) {
     EXPECT_EQ(o.take->units(), "cm");
     EXPECT_DOUBLE_EQ(o.take->unlabeled_at(4, 2).x(), 50.0 + 0.25 * 4);
     EXPECT_EQ(o.take->warnings(),
-              (std::vector<std::string>{
-                      "POINT:USED gives 8 points but POINT:LABELS names 6; the 2 points without a "
-                      "label are left out",
-                      "1 points are model outputs, not markers (POINT:ANGLES 1): left out; read with "
-                      "computed_points=True to keep them"}));
+              (std::vector<std::string>{"POINT:USED gives 8 points but POINT:LABELS names 6; the 2 points without a "
+                                        "label are left out",
+                                        "1 points are model outputs, not markers (POINT:ANGLES 1): left out; read with "
+                                        "computed_points=True to keep them"}));
     const Outcome kept = expect_same_reading(dir.file("l.c3d"), true);
     ASSERT_TRUE(kept.take) << kept.error;
     EXPECT_EQ(kept.take->names(), (std::vector<std::string>{"Chin", "LAngle", "Nose"}));
@@ -667,9 +662,10 @@ TEST(C3dBlocks, WritesTheBytesEzc3dWrites) {
     expect_same_file(long_take(1, 5, 0), "one frame");
     Take r = testing::make_face_take(40);
     r.residuals().assign(r.num_frames() * r.num_markers(), 0.0);
-    const double values[] = {0.0, 0.4, 1.0, 1.6, 37.9, 255.0, 255.9, 256.0, 300.25, 1e6,
-                             -3.0, std::nan(""), 4294967295.0, 4294967296.5, 1e10 + 77.0, 5e15 + 13.0,
-                             1e19, std::numeric_limits<double>::infinity()};
+    const double values[] = {
+            0.0,          0.4,          1.0,         1.6,         37.9, 255.0,
+            255.9,        256.0,        300.25,      1e6,         -3.0, std::nan(""),
+            4294967295.0, 4294967296.5, 1e10 + 77.0, 5e15 + 13.0, 1e19, std::numeric_limits<double>::infinity()};
     for (std::size_t i = 0; i < r.residuals().size(); ++i)
         r.residuals()[i] = values[i % (sizeof values / sizeof values[0])];
     expect_same_file(r, "residuals");

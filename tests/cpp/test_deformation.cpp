@@ -110,7 +110,8 @@ TEST(Rbf, InterpolatesTheResidualsExactly) {
     EXPECT_LT((rbf.evaluate(centers, coef) - values).cwiseAbs().maxCoeff(), 1e-9);
     // an affine field is reproduced everywhere (the affine term)
     RowMatrixX3d affine(20, 3);
-    for (int k = 0; k < 20; ++k) affine.row(k) = Eigen::RowVector3d(1.0 + 0.1 * centers(k, 0), 2.0, -0.2 * centers(k, 2));
+    for (int k = 0; k < 20; ++k)
+        affine.row(k) = Eigen::RowVector3d(1.0 + 0.1 * centers(k, 0), 2.0, -0.2 * centers(k, 2));
     const RowMatrixX3d probe = random_points(5, gen);
     const RowMatrixX3d got = rbf.evaluate(probe, rbf.solve(affine));
     for (int p = 0; p < 5; ++p)

@@ -225,11 +225,13 @@ TEST(Denoising, OneRoundFollowsItsDefinition) {
         std::vector<std::vector<double>> d(3, std::vector<double>(nf, std::nan("")));
         for (std::size_t f = 0; f < nf; ++f) {
             if (!noisy.present(f, m) || !std::isfinite(ph[(f * nm + m) * 3])) continue;
-            const Eigen::Vector3d dl = head[f].transpose() * (noisy.at(f, m) - Eigen::Map<const Eigen::Vector3d>(&ph[(f * nm + m) * 3]));
+            const Eigen::Vector3d dl =
+                    head[f].transpose() * (noisy.at(f, m) - Eigen::Map<const Eigen::Vector3d>(&ph[(f * nm + m) * 3]));
             for (int c = 0; c < 3; ++c) d[c][f] = dl(c);
         }
         std::vector<std::vector<double>> s(3);
-        for (int c = 0; c < 3; ++c) s[c] = butterworth_filtfilt(d[c], noisy.rate(), r.report.cutoff_hz, o.butterworth_order);
+        for (int c = 0; c < 3; ++c)
+            s[c] = butterworth_filtfilt(d[c], noisy.rate(), r.report.cutoff_hz, o.butterworth_order);
         for (std::size_t f = 0; f < nf; ++f) {
             if (!std::isfinite(d[0][f])) {
                 EXPECT_EQ(r.take.present(f, m), noisy.present(f, m)) << m << " " << f;
@@ -302,7 +304,8 @@ TEST(Denoising, SpikeSizesFollowTheirDefinition) {
                 std::size_t n = 0;
                 for (int c = 0; c < 3; ++c) {
                     std::vector<double> win;
-                    for (std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) - w; g <= static_cast<std::ptrdiff_t>(f) + w; ++g)
+                    for (std::ptrdiff_t g = static_cast<std::ptrdiff_t>(f) - w; g <= static_cast<std::ptrdiff_t>(f) + w;
+                         ++g)
                         if (g >= 0 && g < static_cast<std::ptrdiff_t>(nf) && g != static_cast<std::ptrdiff_t>(f) &&
                             std::isfinite(dc[static_cast<std::size_t>(g) * nm + m](0)))
                             win.push_back(dc[static_cast<std::size_t>(g) * nm + m](c));
@@ -372,7 +375,8 @@ TEST(Denoising, AnEyelidClosingAtTheTakesEndStaysWhereItIs) {
     }
     double worst = 0.0;
     for (std::size_t f = 0; f < take.num_frames(); ++f)
-        for (std::size_t m = 0; m < take.num_markers(); ++m) worst = std::max(worst, (r.take.at(f, m) - take.at(f, m)).norm());
+        for (std::size_t m = 0; m < take.num_markers(); ++m)
+            worst = std::max(worst, (r.take.at(f, m) - take.at(f, m)).norm());
     EXPECT_LE(worst, r.report.max_correction);
     // The cutoff chosen from the noise filters the take's real motion hardly
     // at all: even without the bound, almost no sample would move by more
@@ -445,8 +449,9 @@ TEST(Denoising, AJumpOntoAnotherLineOrAFastStartIsNoSpike) {
         const char* marker;
         std::size_t first, last;
     };
-    for (const Case& c : {Case{"sample_26/Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511},
-                          Case{"sample_26/Capture0003.c3d", "l_ankle", 0, 2}, Case{"sample_02/pc_real.c3d", "LSK3", 84, 84}}) {
+    for (const Case& c :
+         {Case{"sample_26/Walking_Hybrid_2.c3d", "L_THIGH_3#2", 503, 511},
+          Case{"sample_26/Capture0003.c3d", "l_ankle", 0, 2}, Case{"sample_02/pc_real.c3d", "LSK3", 84, 84}}) {
         SCOPED_TRACE(c.file);
         expect_no_spike_over(io::read(dir + c.file), c.marker, c.first, c.last);
     }
@@ -518,13 +523,14 @@ TEST(Denoising, ASpikeRepairMustMendTheSample) {
             ASSERT_TRUE(unmoved(before, m) && unmoved(after, m)) << take.names()[m] << " " << f;
             const double t = static_cast<double>(static_cast<long>(f) - before) / static_cast<double>(after - before);
             const Eigen::Vector3d line = (1 - t) * take.at(before, m) + t * take.at(after, m);
-            EXPECT_LE((r.take.at(f, m) - line).norm(), std::max(0.5 * (take.at(f, m) - line).norm(), 3.0 * rep.noise_level))
+            EXPECT_LE((r.take.at(f, m) - line).norm(),
+                      std::max(0.5 * (take.at(f, m) - line).norm(), 3.0 * rep.noise_level))
                     << take.names()[m] << " " << f << " moved by " << (r.take.at(f, m) - take.at(f, m)).norm();
             ++repairs;
         }
     EXPECT_GE(repairs, 1u);  // LFEA 46, 27 mm off the line between 45 and 47, ends 3 mm off it
-    for (const auto& [marker, f] : std::vector<std::pair<std::string, std::size_t>>{
-                 {"LTIL", 116}, {"LFEA", 51}, {"LFEA", 106}, {"LTIL", 186}})
+    for (const auto& [marker, f] :
+         std::vector<std::pair<std::string, std::size_t>>{{"LTIL", 116}, {"LFEA", 51}, {"LFEA", 106}, {"LTIL", 186}})
         EXPECT_EQ(r.take.at(f, take.marker_index(marker)), take.at(f, take.marker_index(marker))) << marker << " " << f;
     const Take art = io::read(dir + "sample_00/Advanced Realtime Tracking GmbH/arthuman-sample.c3d");
     const CleanResult ra = clean(art);
@@ -578,7 +584,8 @@ TEST(Denoising, LargeCorrectionsAreSuspectsLeftAsCaptured) {
         for (std::size_t m = 0; m < t.num_markers(); ++m)
             for (int c = 0; c < 3; ++c) t.at(f, m)(c) += noise(rng);
     // A slow bump of 3 mm over 12 frames: no spike, but far beyond the noise.
-    for (std::size_t f = 100; f < 112; ++f) t.at(f, 8).z() += 3.0 * std::sin(M_PI * static_cast<double>(f - 100) / 12.0);
+    for (std::size_t f = 100; f < 112; ++f)
+        t.at(f, 8).z() += 3.0 * std::sin(M_PI * static_cast<double>(f - 100) / 12.0);
     const DenoiseResult r = denoise(t, nullptr);
     EXPECT_GT(r.report.noise_level, 0.5);  // the 3-D second difference of 0.2 mm noise: about 3.77 x 0.2
     EXPECT_LT(r.report.noise_level, 1.0);
@@ -587,7 +594,8 @@ TEST(Denoising, LargeCorrectionsAreSuspectsLeftAsCaptured) {
         EXPECT_EQ(s.kind, SuspectKind::kLargeCorrection);
         EXPECT_GT(s.largest, r.report.max_correction);
         for (std::size_t f = s.first; f < s.first + s.length; ++f)
-            EXPECT_EQ(r.take.at(f, t.marker_index(s.marker)), t.at(f, t.marker_index(s.marker))) << s.marker << " " << f;
+            EXPECT_EQ(r.take.at(f, t.marker_index(s.marker)), t.at(f, t.marker_index(s.marker)))
+                    << s.marker << " " << f;
         found |= s.marker == "M12" && s.first >= 100 && s.first < 112;
     }
     EXPECT_TRUE(found);

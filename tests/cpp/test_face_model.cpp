@@ -143,8 +143,8 @@ TEST(FaceModel, ARegionMovedRigidlyMovesItsVerticesExactly) {
         if (s.regions.weights.at("m" + std::to_string(k)).count("left"))
             for (std::size_t f = 1; f < 3; ++f) s.take.at(f, k) = r * s.take.at(f, k) + t;
     const FaceModel m = make_model(s);
-    for (const auto& stages : std::vector<std::vector<std::string>>{
-                 {"rigid"}, {"rigid", "quadratic"}, {"rigid", "quadratic", "rbf"}}) {
+    for (const auto& stages :
+         std::vector<std::vector<std::string>>{{"rigid"}, {"rigid", "quadratic"}, {"rigid", "quadratic", "rbf"}}) {
         DeformOptions o;
         o.stages = stages;
         const DeformResult res = m.deform(s.take, o);

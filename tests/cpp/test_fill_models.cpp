@@ -81,8 +81,8 @@ TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
     const std::vector<int> cols = mesh_to_take_columns(mesh, take);
     const int mm = static_cast<int>(cols.size());
     std::mt19937 rng(7);
-    for (const auto space : {detail::GlobalPcaFrame::kLab, detail::GlobalPcaFrame::kPrincipalAxes,
-                             detail::GlobalPcaFrame::kHead}) {
+    for (const auto space :
+         {detail::GlobalPcaFrame::kLab, detail::GlobalPcaFrame::kPrincipalAxes, detail::GlobalPcaFrame::kHead}) {
         const bool stabilize = space == detail::GlobalPcaFrame::kHead;
         const detail::GlobalPca model(take, cols, mesh, space, 2);
         ASSERT_TRUE(model.ok());
@@ -101,7 +101,8 @@ TEST(FillModels, GlobalPcaIsTheLeastSquaresFitOfItsComponents) {
         for (int rep = 0; rep < 3; ++rep)
             for (const std::vector<int>& missing : sets)
                 for (int t = 0; t < 4; ++t) {
-                    const int i = t < 2 || missing.empty() ? marker(rng) : missing[static_cast<std::size_t>(t) % missing.size()];
+                    const int i = t < 2 || missing.empty() ? marker(rng)
+                                                           : missing[static_cast<std::size_t>(t) % missing.size()];
                     const std::size_t f = frame(rng);
                     const std::vector<double> pos = frame_without(take, cols, f, missing);
                     Eigen::Vector3d got;
@@ -147,18 +148,22 @@ TEST(FillModels, LocalPcaIsTheRidgeFitOfItsComponents) {
                 std::vector<std::size_t> obs;
                 std::size_t target = 0;
                 for (std::size_t k = 0; k < nb.size(); ++k) {
-                    if (nb[k] == i) target = k;
-                    else if (std::isfinite(pos[3 * static_cast<std::size_t>(nb[k])])) obs.push_back(k);
+                    if (nb[k] == i)
+                        target = k;
+                    else if (std::isfinite(pos[3 * static_cast<std::size_t>(nb[k])]))
+                        obs.push_back(k);
                 }
-                const Eigen::Index kk = std::min<Eigen::Index>(md.basis.cols(), 3 * static_cast<Eigen::Index>(obs.size()) - 1);
+                const Eigen::Index kk =
+                        std::min<Eigen::Index>(md.basis.cols(), 3 * static_cast<Eigen::Index>(obs.size()) - 1);
                 Eigen::MatrixXd u(3 * obs.size(), kk);
                 Eigen::VectorXd y(3 * obs.size());
                 const Eigen::Map<const Eigen::Vector3d> pj(pos.data() + 3 * j);
                 for (std::size_t q = 0; q < obs.size(); ++q) {
                     const Eigen::Index at = 3 * static_cast<Eigen::Index>(q), k = 3 * static_cast<Eigen::Index>(obs[q]);
                     u.middleRows(at, 3) = md.basis.block(k, 0, 3, kk);
-                    y.segment<3>(at) = r.transpose() * (Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * nb[obs[q]]) - pj) -
-                                       md.mean.segment<3>(k);
+                    y.segment<3>(at) =
+                            r.transpose() * (Eigen::Map<const Eigen::Vector3d>(pos.data() + 3 * nb[obs[q]]) - pj) -
+                            md.mean.segment<3>(k);
                 }
                 const Eigen::MatrixXd normal = u.transpose() * u + md.lambda * Eigen::MatrixXd::Identity(kk, kk);
                 const Eigen::VectorXd coef = normal.llt().solve(u.transpose() * y);
@@ -191,7 +196,8 @@ TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
             // The target and up to three more markers missing (its neighbors among them at times).
             std::vector<int> gone{i};
             const std::vector<int>& nb = mesh.neighbors(static_cast<std::size_t>(i));
-            for (int q = 0; q < rep % 4; ++q) gone.push_back(rep % 2 ? nb[static_cast<std::size_t>(q) % nb.size()] : marker(rng));
+            for (int q = 0; q < rep % 4; ++q)
+                gone.push_back(rep % 2 ? nb[static_cast<std::size_t>(q) % nb.size()] : marker(rng));
             const std::vector<double> pos = frame_without(take, cols, frame(rng), gone);
             LocalPredictor::NeighborFits fits;
             Eigen::Vector3d with = Eigen::Vector3d::Constant(-1.0), without = with;
@@ -225,8 +231,7 @@ TEST(FillModels, LocalPcaWithThePredictorsRotationsIsLocalPcaWithoutThem) {
 TEST(FillModels, DonorRankingDoesNotDependOnTheLabsFrame) {
     const Take take = testing::animface_mm("Jaw");
     Take moved = take;
-    const Eigen::Matrix3d rot =
-            Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()).toRotationMatrix();
+    const Eigen::Matrix3d rot = Eigen::AngleAxisd(1.1, Eigen::Vector3d(0.3, -0.8, 0.5).normalized()).toRotationMatrix();
     for (std::size_t f = 0; f < take.num_frames(); ++f)
         for (std::size_t m = 0; m < take.num_markers(); ++m)
             moved.at(f, m) = rot * take.at(f, m) + Eigen::Vector3d(-2500.0, 800.0, 1200.0);

@@ -130,7 +130,8 @@ Take two_segments(std::size_t frames) {
     const Eigen::Vector3d pivot_b(20, 20, -20);
     for (std::size_t f = 0; f < frames; ++f) {
         const double s = static_cast<double>(f) / 100.0;
-        const Eigen::Matrix3d ra = Eigen::AngleAxisd(0.4 * std::sin(1.1 * s), Eigen::Vector3d::UnitX()).toRotationMatrix();
+        const Eigen::Matrix3d ra =
+                Eigen::AngleAxisd(0.4 * std::sin(1.1 * s), Eigen::Vector3d::UnitX()).toRotationMatrix();
         const Eigen::Matrix3d rb =
                 Eigen::AngleAxisd(0.5 * std::sin(0.7 * s + 1.0), Eigen::Vector3d::UnitZ()).toRotationMatrix();
         const Eigen::Vector3d shift(30.0 * std::sin(0.5 * s), 10.0 * s, 800.0);
@@ -289,8 +290,8 @@ TEST(GapFilling, TheResultDoesNotDependOnTheThreadCount) {
 TEST(GapFilling, MaxGapLeavesLongGapsAndReportsThem) {
     const Take truth = testing::make_face_take(120);
     Take t = truth;
-    cut(t, 3, 10, 19);   // 10 frames
-    cut(t, 5, 30, 89);   // 60 frames = 0.5 s
+    cut(t, 3, 10, 19);  // 10 frames
+    cut(t, 5, 30, 89);  // 60 frames = 0.5 s
     GapFillOptions o;
     o.max_gap_s = 0.25;  // 30 frames
     const GapFillResult r = fill_gaps(t, nullptr, o);

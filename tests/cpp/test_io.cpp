@@ -24,8 +24,7 @@ void expect_error(Fn fn, std::initializer_list<const char*> parts) {
         ADD_FAILURE() << "no exception";
     } catch (const E& e) {
         for (const char* p : parts)
-            EXPECT_NE(std::string(e.what()).find(p), std::string::npos)
-                    << "'" << p << "' not in: " << e.what();
+            EXPECT_NE(std::string(e.what()).find(p), std::string::npos) << "'" << p << "' not in: " << e.what();
     }
 }
 
@@ -133,8 +132,7 @@ TEST(Trc, DetectsTruncatedFileByFrameCount) {
     std::ifstream in(dir.file("t.trc"));
     std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     write_text(dir.file("cut.trc"), text.substr(0, text.rfind('\n', text.size() - 2) + 1));
-    expect_error<FormatError>([&] { io::read(dir.file("cut.trc")); },
-                              {"cut.trc", "NumFrames says 50", "49 data rows"});
+    expect_error<FormatError>([&] { io::read(dir.file("cut.trc")); }, {"cut.trc", "NumFrames says 50", "49 data rows"});
 }
 
 TEST(C3d, RejectsTruncatedFile) {

@@ -32,8 +32,7 @@ std::string corpus(const std::string& reader, const std::string& name) {
 
 // Reads `path` as `format` and expects a FormatError whose message holds the
 // file name and every one of `parts`.
-void expect_format_error(const std::string& path, const std::string& format,
-                         std::initializer_list<const char*> parts) {
+void expect_format_error(const std::string& path, const std::string& format, std::initializer_list<const char*> parts) {
     io::ReadOptions options;
     options.format = format;
     try {
@@ -42,8 +41,7 @@ void expect_format_error(const std::string& path, const std::string& format,
     } catch (const FormatError& e) {
         const std::string what = e.what();
         EXPECT_NE(what.find(path), std::string::npos) << what;
-        for (const char* p : parts)
-            EXPECT_NE(what.find(p), std::string::npos) << "'" << p << "' not in: " << what;
+        for (const char* p : parts) EXPECT_NE(what.find(p), std::string::npos) << "'" << p << "' not in: " << what;
     }
 }
 
@@ -109,8 +107,7 @@ TEST(FuzzRegressionC3d, RefusesParameterLargerThanTheFile) {
 
 // A NaN header frame rate: ezc3d casts rate * 10000 to int (undefined).
 TEST(FuzzRegressionC3d, RefusesNonFiniteHeaderRate) {
-    expect_format_error(corpus("c3d", "regress_header_rate_nan.c3d"), "c3d",
-                        {"header frame rate nan"});
+    expect_format_error(corpus("c3d", "regress_header_rate_nan.c3d"), "c3d", {"header frame rate nan"});
 }
 
 // Points but no labels: the reader returned a take without any marker.
@@ -122,8 +119,7 @@ TEST(FuzzRegressionC3d, RefusesPointsWithoutLabels) {
 // reader returned a take of 0 frames, which the CSV writer wrote as a file
 // its reader refuses ("no data rows"). Found by the smoke run.
 TEST(FuzzRegressionC3d, RefusesFileWithoutFrames) {
-    expect_format_error(corpus("c3d", "regress_no_frames.c3d"), "c3d",
-                        {"no frames of point data"});
+    expect_format_error(corpus("c3d", "regress_no_frames.c3d"), "c3d", {"no frames of point data"});
 }
 
 // A label with a tab at its end was kept as is (only spaces were trimmed),
@@ -214,8 +210,7 @@ TEST(FuzzRegressionText, RefusesSamplesWithSomeCoordinatesMissing) {
 }
 
 TEST(FuzzRegressionTrc, RefusesNegativeNumFrames) {
-    expect_format_error(corpus("trc", "regress_negative_numframes.trc"), "trc",
-                        {":3:", "NumFrames is -3"});
+    expect_format_error(corpus("trc", "regress_negative_numframes.trc"), "trc", {":3:", "NumFrames is -3"});
 }
 
 // Bare "frame<TAB>time" rows under a header naming 2000 markers: each row

@@ -64,11 +64,10 @@ TEST(TextEncoding, ReadsUtf8BomUtf16AndLatin1Alike) {
     const std::string utf8 = kCsv;
     std::string latin1 = utf8;
     for (std::size_t at; (at = latin1.find("\xC3\xA8")) != std::string::npos;) latin1.replace(at, 2, "\xE8");
-    const std::pair<const char*, std::string> files[] = {
-            {"bom.csv", "\xEF\xBB\xBF" + utf8},
-            {"utf16le.csv", "\xFF\xFE" + utf16le(latin1)},
-            {"utf16le_nobom.csv", utf16le(latin1)},
-            {"latin1.csv", latin1}};
+    const std::pair<const char*, std::string> files[] = {{"bom.csv", "\xEF\xBB\xBF" + utf8},
+                                                         {"utf16le.csv", "\xFF\xFE" + utf16le(latin1)},
+                                                         {"utf16le_nobom.csv", utf16le(latin1)},
+                                                         {"latin1.csv", latin1}};
     for (const auto& [name, bytes] : files) {
         write_text(dir.file(name), bytes);
         const Take t = io::read(dir.file(name));
@@ -144,9 +143,10 @@ TEST(Motive, RefusesPartialSampleAndFileWithoutMarkers) {
             "Frame,Time (Seconds),X,Y,Z\n";
     write_text(p, head + "0,0,1,,3\n");
     EXPECT_TRUE(contains(format_error([&] { io::read(p); }), p + ":8: marker 'A' has 2 of its 3"));
-    write_text(p, "Format Version,1.23,Export Frame Rate,120,Length Units,Meters\n\n"
-                  ",Type,Rigid Body,Rigid Body,Rigid Body\n,Name,B,B,B\n,ID,1,1,1\n"
-                  ",,Position,Position,Position\nFrame,Time (Seconds),X,Y,Z\n0,0,1,2,3\n");
+    write_text(p,
+               "Format Version,1.23,Export Frame Rate,120,Length Units,Meters\n\n"
+               ",Type,Rigid Body,Rigid Body,Rigid Body\n,Name,B,B,B\n,ID,1,1,1\n"
+               ",,Position,Position,Position\nFrame,Time (Seconds),X,Y,Z\n0,0,1,2,3\n");
     EXPECT_TRUE(contains(format_error([&] { io::read(p); }), "no marker columns"));
 }
 
@@ -212,12 +212,18 @@ TEST(Headerless, NamesAreRefusedWhereTheFileNamesItsMarkers) {
 TEST(Read, C3dLabelsThatAreNotUtf8BecomeUtf8) {
     TempDir dir;
     const std::string p = dir.file("latin1.c3d");
-    Take t(3, {"M\xE2" "choire", "Nez"}, 100.0);
+    Take t(3,
+           {"M\xE2"
+            "choire",
+            "Nez"},
+           100.0);
     for (std::size_t f = 0; f < 3; ++f)
         for (std::size_t m = 0; m < 2; ++m) t.at(f, m) = Eigen::Vector3d(1.0 + f, 2.0, 3.0 + m);
     io::write(t, p);
     const Take b = io::read(p);
-    EXPECT_EQ(b.names()[0], "M\xC3\xA2" "choire");
+    EXPECT_EQ(b.names()[0],
+              "M\xC3\xA2"
+              "choire");
     EXPECT_FALSE(b.warnings().empty());
 }
 

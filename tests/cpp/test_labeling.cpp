@@ -23,7 +23,7 @@ TEST(Labeling, RecoversGroundTruthOnSyntheticFragments) {
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
     Take t = truth;
     testing::fragment_after_gap(t, 14, 50, 60, 239, "*1");
-    testing::fragment_after_gap(t, 15, 55, 70, 239, "*2");  // its neighbor, overlapping in time
+    testing::fragment_after_gap(t, 15, 55, 70, 239, "*2");   // its neighbor, overlapping in time
     testing::fragment_after_gap(t, 0, 100, 130, 239, "*3");  // a corner
     // a ghost: a reflection that follows marker 20 at 1.2 mean edge lengths
     const std::size_t g = t.add_unlabeled("*4");
@@ -142,7 +142,8 @@ TEST(Labeling, ScreenedSwapCheckUndoesWhatTheCheckOfEveryFrameUndoes) {
     std::vector<std::pair<std::size_t, std::size_t>> shortest = edges;
     auto length = [&](const std::pair<std::size_t, std::size_t>& e) {
         return (mesh.reference().row(static_cast<Eigen::Index>(e.first)) -
-                mesh.reference().row(static_cast<Eigen::Index>(e.second))).norm();
+                mesh.reference().row(static_cast<Eigen::Index>(e.second)))
+                .norm();
     };
     std::sort(shortest.begin(), shortest.end(), [&](const auto& a, const auto& b) { return length(a) < length(b); });
     shortest.resize(edges.size() / 4);

@@ -110,9 +110,10 @@ TEST(FitRotation, MatchesTheSvdSolution) {
         Eigen::Matrix3Xd a(3, n);
         for (int k = 0; k < n; ++k) {
             a.col(k) = 30.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
-            if (kind == 1) a(2, k) = 0.0;                                    // planar
-            if (kind == 2) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) +
-                                      1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));  // nearly collinear
+            if (kind == 1) a(2, k) = 0.0;  // planar
+            if (kind == 2)
+                a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) +
+                           1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));  // nearly collinear
         }
         const Eigen::Matrix3d truth =
                 Eigen::AngleAxisd(M_PI * (0.5 + 0.5 * u(rng)), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized())
@@ -162,7 +163,8 @@ TEST(FitRotation, BatchedFitsAreTheSingleFitsBitForBit) {
         for (int k = 0; k < n; ++k) {
             a.col(k) = 30.0 * Eigen::Vector3d(u(rng), u(rng), u(rng));
             if (kind == 1) a(2, k) = 0.0;
-            if (kind == 2) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) + 1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));
+            if (kind == 2)
+                a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25) + 1e-3 * Eigen::Vector3d(u(rng), u(rng), u(rng));
             if (kind == 3) a.col(k) = a(0, k) * Eigen::Vector3d(1.0, 0.5, 0.25);
         }
         const Eigen::Matrix3d truth =
@@ -185,10 +187,9 @@ TEST(FitRotation, BatchedFitsAreTheSingleFitsBitForBit) {
         failed += !one_ok;
         if (!one_ok) continue;
         beyond += one.trace() < 0.0;  // beyond 120 degrees
-        for (int e = 0; e < 9; ++e)
-            ASSERT_EQ(r[t](e / 3, e % 3), one(e / 3, e % 3)) << "case " << t << " entry " << e;
+        for (int e = 0; e < 9; ++e) ASSERT_EQ(r[t](e / 3, e % 3), one(e / 3, e % 3)) << "case " << t << " entry " << e;
     }
-    EXPECT_GE(failed, 3u);   // the zero, the non-finite and the collinear sets
+    EXPECT_GE(failed, 3u);  // the zero, the non-finite and the collinear sets
     EXPECT_GE(beyond, 100u);
     // With the bound, Newton's method starts lower and ends on the same root.
     std::vector<Eigen::Matrix3d> rb(count);
@@ -208,7 +209,8 @@ TEST(FitRigid, MatchesUmeyama) {
         const int n = 3 + t % 40;
         const Eigen::Matrix3Xd src = 50.0 * Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return u(rng); });
         const Eigen::Matrix3d rot =
-                Eigen::AngleAxisd(M_PI * u(rng), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized()).toRotationMatrix();
+                Eigen::AngleAxisd(M_PI * u(rng), Eigen::Vector3d(u(rng), u(rng), u(rng)).normalized())
+                        .toRotationMatrix();
         Eigen::Matrix3Xd dst = (rot * src).colwise() + Eigen::Vector3d(100.0 * u(rng), 20.0, -5.0);
         dst += Eigen::Matrix3Xd::NullaryExpr(3, n, [&]() { return u(rng); });
         const Eigen::Matrix4d ref = Eigen::umeyama(src, dst, false);
@@ -443,38 +445,38 @@ TEST(LocalPredictor, PredictManyIsEachEstimatesOwnPredict) {
     std::bernoulli_distribution hole(0.2);
     std::size_t compared = 0, estimated = 0;
     for (const FrameMethod method : {FrameMethod::kFit, FrameMethod::kLipman})
-    for (const NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
-        const LocalPredictor pred(mesh, method, weighting);
-        for (int rep = 0; rep < 30; ++rep) {
-            const bool one_frame = rep % 2 == 0;
-            const int exclude = rep % 3 == 0 ? marker(rng) : -1;
-            const std::size_t n = 1 + static_cast<std::size_t>(rep % 9);
-            std::vector<std::vector<double>> pos(n);
-            std::vector<int> targets(n);
-            std::vector<const double*> at(n);
-            for (std::size_t k = 0; k < n; ++k) {
-                if (!one_frame || k == 0) {
-                    detail::gather_frame(take, cols, frame(rng), pos[k]);
-                    for (std::size_t i = 0; i < m; ++i)
-                        if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
+        for (const NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual}) {
+            const LocalPredictor pred(mesh, method, weighting);
+            for (int rep = 0; rep < 30; ++rep) {
+                const bool one_frame = rep % 2 == 0;
+                const int exclude = rep % 3 == 0 ? marker(rng) : -1;
+                const std::size_t n = 1 + static_cast<std::size_t>(rep % 9);
+                std::vector<std::vector<double>> pos(n);
+                std::vector<int> targets(n);
+                std::vector<const double*> at(n);
+                for (std::size_t k = 0; k < n; ++k) {
+                    if (!one_frame || k == 0) {
+                        detail::gather_frame(take, cols, frame(rng), pos[k]);
+                        for (std::size_t i = 0; i < m; ++i)
+                            if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
+                    }
+                    at[k] = one_frame ? pos[0].data() : pos[k].data();
+                    targets[k] = one_frame || k == 0 ? marker(rng) : targets[0];
                 }
-                at[k] = one_frame ? pos[0].data() : pos[k].data();
-                targets[k] = one_frame || k == 0 ? marker(rng) : targets[0];
-            }
-            std::vector<Eigen::Vector3d> many(n, Eigen::Vector3d::Constant(-1.0));
-            std::vector<int> counts(n, -1);
-            detail::PredictorBatches::predict_many(pred, n, targets.data(), at.data(), many.data(), counts.data(),
-                                                   exclude);
-            for (std::size_t k = 0; k < n; ++k) {
-                Eigen::Vector3d one = Eigen::Vector3d::Constant(-1.0);
-                const int count = pred.predict(targets[k], at[k], &one, exclude);
-                EXPECT_EQ(count, counts[k]) << "rep " << rep << " estimate " << k;
-                for (int c = 0; c < 3; ++c) EXPECT_EQ(one(c), many[k](c)) << "rep " << rep << " estimate " << k;
-                ++compared;
-                estimated += count > 0;
+                std::vector<Eigen::Vector3d> many(n, Eigen::Vector3d::Constant(-1.0));
+                std::vector<int> counts(n, -1);
+                detail::PredictorBatches::predict_many(pred, n, targets.data(), at.data(), many.data(), counts.data(),
+                                                       exclude);
+                for (std::size_t k = 0; k < n; ++k) {
+                    Eigen::Vector3d one = Eigen::Vector3d::Constant(-1.0);
+                    const int count = pred.predict(targets[k], at[k], &one, exclude);
+                    EXPECT_EQ(count, counts[k]) << "rep " << rep << " estimate " << k;
+                    for (int c = 0; c < 3; ++c) EXPECT_EQ(one(c), many[k](c)) << "rep " << rep << " estimate " << k;
+                    ++compared;
+                    estimated += count > 0;
+                }
             }
         }
-    }
     EXPECT_GT(compared, 400u);
     EXPECT_GT(estimated, 300u);
 }
@@ -494,67 +496,72 @@ TEST(LocalPredictor, PredictAllForSeveralFramesIsEachFramesOwn) {
     std::bernoulli_distribution hole(0.15), wanted(0.7);
     std::size_t compared = 0, lanes_differ = 0;
     for (NeighborWeighting weighting : {NeighborWeighting::kUniform, NeighborWeighting::kResidual})
-    for (const bool in_frames : {true, false}) {
-        const LocalPredictor pred(mesh, FrameMethod::kFit, weighting);
-        for (int rep = 0; rep < 40; ++rep) {
-            const std::size_t n = 1 + static_cast<std::size_t>(rep % 4);
-            const bool masked = rep % 3 == 0;
-            std::vector<std::vector<double>> pos(n), one(n), many(n);
-            std::vector<std::vector<int>> c_one(n), c_many(n);
-            std::vector<std::vector<std::uint8_t>> want(n);
-            const double* p[4];
-            double* o[4];
-            int* c[4];
-            const std::uint8_t* w[4];
-            for (std::size_t k = 0; k < n; ++k) {
-                detail::gather_frame(take, cols, frame(rng), pos[k]);
-                for (std::size_t i = 0; i < m; ++i)
-                    if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
-                if (k == 1)
-                    for (int q : mesh.neighbors(marker(rng))) pos[k][3 * static_cast<std::size_t>(q)] = std::nan("");
-                if (k == 2) pos[k][3 * marker(rng) + 2] = std::nan("");
-                want[k].resize(m);
-                for (std::size_t i = 0; i < m; ++i) want[k][i] = wanted(rng);
-                one[k].assign(3 * m, -1.0);
-                many[k].assign(3 * m, -1.0);
-                c_one[k].assign(m, 0);
-                c_many[k].assign(m, 0);
-                pred.predict_all(pos[k].data(), one[k].data(), c_one[k].data(), masked ? want[k].data() : nullptr,
-                                 in_frames);
-                p[k] = pos[k].data();
-                o[k] = many[k].data();
-                c[k] = c_many[k].data();
-                w[k] = masked ? want[k].data() : nullptr;
-            }
-            // Bit for bit, or both NaN.
-            auto expect_same = [&](const std::vector<std::vector<double>>& got,
-                                   const std::vector<std::vector<int>>& got_counts, const char* how) {
+        for (const bool in_frames : {true, false}) {
+            const LocalPredictor pred(mesh, FrameMethod::kFit, weighting);
+            for (int rep = 0; rep < 40; ++rep) {
+                const std::size_t n = 1 + static_cast<std::size_t>(rep % 4);
+                const bool masked = rep % 3 == 0;
+                std::vector<std::vector<double>> pos(n), one(n), many(n);
+                std::vector<std::vector<int>> c_one(n), c_many(n);
+                std::vector<std::vector<std::uint8_t>> want(n);
+                const double* p[4];
+                double* o[4];
+                int* c[4];
+                const std::uint8_t* w[4];
                 for (std::size_t k = 0; k < n; ++k) {
-                    EXPECT_EQ(c_one[k], got_counts[k]) << how << " rep " << rep << " frame " << k << " in_frames " << in_frames;
-                    for (std::size_t e = 0; e < 3 * m; ++e) {
-                        if (std::isnan(one[k][e]) && std::isnan(got[k][e])) continue;
-                        EXPECT_EQ(one[k][e], got[k][e]) << how << " rep " << rep << " frame " << k << " entry " << e
-                                                        << " in_frames " << in_frames << " residual "
-                                                        << (weighting == NeighborWeighting::kResidual);
-                    }
-                    compared += m;
+                    detail::gather_frame(take, cols, frame(rng), pos[k]);
+                    for (std::size_t i = 0; i < m; ++i)
+                        if (hole(rng)) pos[k][3 * i] = pos[k][3 * i + 1] = pos[k][3 * i + 2] = std::nan("");
+                    if (k == 1)
+                        for (int q : mesh.neighbors(marker(rng)))
+                            pos[k][3 * static_cast<std::size_t>(q)] = std::nan("");
+                    if (k == 2) pos[k][3 * marker(rng) + 2] = std::nan("");
+                    want[k].resize(m);
+                    for (std::size_t i = 0; i < m; ++i) want[k][i] = wanted(rng);
+                    one[k].assign(3 * m, -1.0);
+                    many[k].assign(3 * m, -1.0);
+                    c_one[k].assign(m, 0);
+                    c_many[k].assign(m, 0);
+                    pred.predict_all(pos[k].data(), one[k].data(), c_one[k].data(), masked ? want[k].data() : nullptr,
+                                     in_frames);
+                    p[k] = pos[k].data();
+                    o[k] = many[k].data();
+                    c[k] = c_many[k].data();
+                    w[k] = masked ? want[k].data() : nullptr;
                 }
-            };
-            detail::PredictorBatches::predict_all(pred, n, p, o, c, w, in_frames);
-            expect_same(many, c_many, "predict_all");
-            for (std::size_t k = 1; k < n; ++k) lanes_differ += one[k] != one[0];
-            // Both at once: each half is its own predict_all.
-            std::vector<std::vector<double>> out_lo(n, std::vector<double>(3 * m, -1.0)), out_in = out_lo;
-            std::vector<std::vector<int>> c_lo(n, std::vector<int>(m, 0)), c_in = c_lo;
-            double *olo[4], *oin[4];
-            int *clo[4], *cin[4];
-            for (std::size_t k = 0; k < n; ++k)
-                olo[k] = out_lo[k].data(), oin[k] = out_in[k].data(), clo[k] = c_lo[k].data(), cin[k] = c_in[k].data();
-            detail::PredictorBatches::predict_all_both(pred, n, p, olo, clo, oin, cin, w);
-            if (in_frames) expect_same(out_in, c_in, "predict_all_both, in the frames");
-            else expect_same(out_lo, c_lo, "predict_all_both, left out");
+                // Bit for bit, or both NaN.
+                auto expect_same = [&](const std::vector<std::vector<double>>& got,
+                                       const std::vector<std::vector<int>>& got_counts, const char* how) {
+                    for (std::size_t k = 0; k < n; ++k) {
+                        EXPECT_EQ(c_one[k], got_counts[k])
+                                << how << " rep " << rep << " frame " << k << " in_frames " << in_frames;
+                        for (std::size_t e = 0; e < 3 * m; ++e) {
+                            if (std::isnan(one[k][e]) && std::isnan(got[k][e])) continue;
+                            EXPECT_EQ(one[k][e], got[k][e])
+                                    << how << " rep " << rep << " frame " << k << " entry " << e << " in_frames "
+                                    << in_frames << " residual " << (weighting == NeighborWeighting::kResidual);
+                        }
+                        compared += m;
+                    }
+                };
+                detail::PredictorBatches::predict_all(pred, n, p, o, c, w, in_frames);
+                expect_same(many, c_many, "predict_all");
+                for (std::size_t k = 1; k < n; ++k) lanes_differ += one[k] != one[0];
+                // Both at once: each half is its own predict_all.
+                std::vector<std::vector<double>> out_lo(n, std::vector<double>(3 * m, -1.0)), out_in = out_lo;
+                std::vector<std::vector<int>> c_lo(n, std::vector<int>(m, 0)), c_in = c_lo;
+                double *olo[4], *oin[4];
+                int *clo[4], *cin[4];
+                for (std::size_t k = 0; k < n; ++k)
+                    olo[k] = out_lo[k].data(), oin[k] = out_in[k].data(), clo[k] = c_lo[k].data(),
+                    cin[k] = c_in[k].data();
+                detail::PredictorBatches::predict_all_both(pred, n, p, olo, clo, oin, cin, w);
+                if (in_frames)
+                    expect_same(out_in, c_in, "predict_all_both, in the frames");
+                else
+                    expect_same(out_lo, c_lo, "predict_all_both, left out");
+            }
         }
-    }
     EXPECT_GT(compared, 16000u);
     EXPECT_GT(lanes_differ, 80u);
     // At most four frames at once.

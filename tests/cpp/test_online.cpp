@@ -18,8 +18,8 @@ Take reference_take(std::size_t frames) {
     for (std::size_t f = 0; f < frames; ++f)
         for (int i = 0; i < 12; ++i) {
             const double a = 0.5 * i;
-            t.at(f, static_cast<std::size_t>(i)) = Eigen::Vector3d(40 * std::cos(a), 30 * std::sin(a) + (i % 3) * 10,
-                                                                   10 * std::cos(2 * a));
+            t.at(f, static_cast<std::size_t>(i)) =
+                    Eigen::Vector3d(40 * std::cos(a), 30 * std::sin(a) + (i % 3) * 10, 10 * std::cos(2 * a));
         }
     return t;
 }

@@ -312,7 +312,7 @@ TEST(Take, SliceFramesKeepsTheRangeAndWhatDescribesIt) {
     EXPECT_DOUBLE_EQ(s.at(4, 0).x(), 700.0);
     EXPECT_EQ(s.flag(4, 1), 2);
     ASSERT_TRUE(s.has_residuals());
-    EXPECT_DOUBLE_EQ(s.residuals()[0], 9.0);  // frame 3, marker A
+    EXPECT_DOUBLE_EQ(s.residuals()[0], 9.0);       // frame 3, marker A
     EXPECT_DOUBLE_EQ(s.residuals().back(), 23.0);  // frame 7, marker C
     // *1 (frames 2-4) is cut to frames 3-4, *2 (7-9) to 7, *3 (8) falls outside.
     ASSERT_EQ(s.unlabeled_names(), (std::vector<std::string>{"*1", "*2"}));

@@ -19,12 +19,12 @@
 // In a test body: skips the test when `path` (a file or folder of
 // ../shared, which a clone without it lacks) does not exist, and fails it in
 // CI, which always has it.
-#define FACECAP_REQUIRE_SHARED(path)                                          \
-    do {                                                                      \
-        if (!std::filesystem::exists(path)) {                                 \
-            if (std::getenv("CI")) FAIL() << "CI run without " << (path);     \
-            GTEST_SKIP() << (path) << " not present";                         \
-        }                                                                     \
+#define FACECAP_REQUIRE_SHARED(path)                                      \
+    do {                                                                  \
+        if (!std::filesystem::exists(path)) {                             \
+            if (std::getenv("CI")) FAIL() << "CI run without " << (path); \
+            GTEST_SKIP() << (path) << " not present";                     \
+        }                                                                 \
     } while (0)
 
 namespace facecap_pcl {
@@ -59,14 +59,12 @@ inline Take make_gappy_take(std::size_t frames = 50) {
     Take t(frames, {"A", "B", "C", "D"}, 120.0, "mm", 7);
     for (std::size_t f = 0; f < frames; ++f)
         for (std::size_t m = 0; m < 4; ++m)
-            t.at(f, m) = Eigen::Vector3d(10.0 * m + std::sin(0.1 * f), 3.25 * m - 0.5 * f,
-                                         100.0 + 0.01 * f * m);
+            t.at(f, m) = Eigen::Vector3d(10.0 * m + std::sin(0.1 * f), 3.25 * m - 0.5 * f, 100.0 + 0.01 * f * m);
     for (std::size_t f = 10; f < 15; ++f) t.at(f, 1).setConstant(std::nan(""));
     for (std::size_t f = 0; f < 3; ++f) t.at(f, 3).setConstant(std::nan(""));
     t.mark_present_as_captured();
     const std::size_t u = t.add_unlabeled("*1");
-    for (std::size_t f = 10; f < 15; ++f)
-        t.set_unlabeled_at(f, u, Eigen::Vector3d(10.5, 3.0 - 0.5 * f, 100.0));
+    for (std::size_t f = 10; f < 15; ++f) t.set_unlabeled_at(f, u, Eigen::Vector3d(10.5, 3.0 - 0.5 * f, 100.0));
     return t;
 }
 
@@ -81,8 +79,7 @@ inline bool same_missing(const Take& a, const Take& b) {
 inline double max_abs_diff(const Take& a, const Take& b) {
     double d = 0.0;
     for (std::size_t i = 0; i < a.positions().size(); ++i)
-        if (std::isfinite(a.positions()[i]))
-            d = std::max(d, std::abs(a.positions()[i] - b.positions()[i]));
+        if (std::isfinite(a.positions()[i])) d = std::max(d, std::abs(a.positions()[i] - b.positions()[i]));
     return d;
 }
 
@@ -108,11 +105,10 @@ inline Take make_face_take(std::size_t frames = 120, double bend = 0.0) {
     Take t(frames, names, 120.0, "mm");
     for (std::size_t f = 0; f < frames; ++f) {
         const double s = static_cast<double>(f) / 120.0;
-        const Eigen::Matrix3d rot =
-                (Eigen::AngleAxisd(0.6 * std::sin(2.1 * s), Eigen::Vector3d::UnitY()) *
-                 Eigen::AngleAxisd(0.3 * std::sin(1.3 * s + 0.4), Eigen::Vector3d::UnitX()) *
-                 Eigen::AngleAxisd(0.2 * std::cos(0.7 * s), Eigen::Vector3d::UnitZ()))
-                        .toRotationMatrix();
+        const Eigen::Matrix3d rot = (Eigen::AngleAxisd(0.6 * std::sin(2.1 * s), Eigen::Vector3d::UnitY()) *
+                                     Eigen::AngleAxisd(0.3 * std::sin(1.3 * s + 0.4), Eigen::Vector3d::UnitX()) *
+                                     Eigen::AngleAxisd(0.2 * std::cos(0.7 * s), Eigen::Vector3d::UnitZ()))
+                                            .toRotationMatrix();
         const Eigen::Vector3d shift(40.0 * std::sin(s), 15.0 * s, 1000.0 + 10.0 * std::cos(3.0 * s));
         for (int m = 0; m < 30; ++m) {
             Eigen::Vector3d p = ref.row(m).transpose();

@@ -26,9 +26,7 @@ extern "C" unsigned long long facecap_fit_count() __attribute__((weak));
 
 namespace {
 
-double wall() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double wall() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 // The process's CPU seconds, all threads.
 double cpu() { return static_cast<double>(std::clock()) / CLOCKS_PER_SEC; }
 
@@ -84,8 +82,8 @@ int main(int argc, char** argv) {
                     ++n;
                 }
             }
-        std::printf("RMS error %.6f mm over %zu samples, %zu left missing\n", n ? std::sqrt(se / static_cast<double>(n)) : 0.0,
-                    n, missing);
+        std::printf("RMS error %.6f mm over %zu samples, %zu left missing\n",
+                    n ? std::sqrt(se / static_cast<double>(n)) : 0.0, n, missing);
         if (argc == 5) {
             std::FILE* f = std::fopen(argv[4], "wb");
             const std::size_t count = out.take.num_frames() * out.take.num_markers() * 3;

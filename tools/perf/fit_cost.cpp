@@ -22,9 +22,7 @@
 #include "detail/rotations.h"
 
 namespace {
-double wall() {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double wall() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 // Prints the cost of a fit on the neighbourhoods of one frame in `stride` of
 // the take at `path`. \throws on a take it cannot read or fit.
@@ -43,7 +41,8 @@ void report_fit_cost(const char* path, std::size_t stride) {
             int used = 0;
             for (const int k : mesh.neighbors(j)) {
                 if (!take.present(f, static_cast<std::size_t>(cols[static_cast<std::size_t>(k)]))) continue;
-                const Eigen::Vector3d a = (mesh.reference().row(k) - mesh.reference().row(static_cast<Eigen::Index>(j))).transpose();
+                const Eigen::Vector3d a =
+                        (mesh.reference().row(k) - mesh.reference().row(static_cast<Eigen::Index>(j))).transpose();
                 const Eigen::Vector3d b = take.at(f, static_cast<std::size_t>(cols[static_cast<std::size_t>(k)])) -
                                           take.at(f, static_cast<std::size_t>(cols[j]));
                 h += a * b.transpose();

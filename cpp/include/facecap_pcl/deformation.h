@@ -20,7 +20,7 @@ namespace facecap_pcl {
 struct QuadraticDeformation {
     RigidTransform rigid;
     Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
-    Eigen::Matrix3d linear = Eigen::Matrix3d::Zero();                    ///< L (identity at 0)
+    Eigen::Matrix3d linear = Eigen::Matrix3d::Zero();                             ///< L (identity at 0)
     Eigen::Matrix<double, 3, 6> quadratic = Eigen::Matrix<double, 3, 6>::Zero();  ///< Q
     Eigen::Vector3d apply(const Eigen::Vector3d& q) const;
 };

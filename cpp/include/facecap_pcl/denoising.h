@@ -163,7 +163,7 @@ struct DenoiseReport {
     /// this filter, 5.54 standard deviations of it (a 3-D norm Gaussian
     /// noise exceeds once in a million samples), take units.
     double noise_correction = 0.0;
-    double max_correction = 0.0;  ///< the bound that was applied (take units)
+    double max_correction = 0.0;      ///< the bound that was applied (take units)
     std::size_t suspect_samples = 0;  ///< samples left as captured (all suspects)
     std::vector<Suspect> suspects;    ///< in marker, then frame order
 };
@@ -188,13 +188,12 @@ DenoiseResult denoise(Take&& take, const MarkerMesh* mesh, const DenoiseOptions&
 /// Zero-phase Butterworth low-pass of one series (scipy's sosfiltfilt with
 /// odd padding); NaN splits the series into runs filtered separately.
 /// \throws std::invalid_argument for a cutoff outside (0, rate/2) or an odd order.
-std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz,
-                                         int order = 2);
+std::vector<double> butterworth_filtfilt(const std::vector<double>& x, double rate, double cutoff_hz, int order = 2);
 
 /// NaN-aware smoothing of one series: "mean", "gaussian" or "savgol" over
 /// +-half_width samples (only the present samples of a window count).
-std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel,
-                                  int half_width, int savgol_order = 2);
+std::vector<double> smooth_series(const std::vector<double>& x, const std::string& kernel, int half_width,
+                                  int savgol_order = 2);
 /// The same, for kMean, kGaussian or kSavgol. \throws std::invalid_argument
 /// for another kernel.
 std::vector<double> smooth_series(const std::vector<double>& x, DenoiseKernel kernel, int half_width,

@@ -118,13 +118,13 @@ struct DeformOptions {
 struct RegionReport {
     std::string name;
     std::vector<std::string> markers;
-    std::vector<std::string> status;    ///< per frame: Ceres termination, "RIGID" or "FALLBACK"
-    std::vector<int> iterations;        ///< per frame
-    std::vector<double> final_cost;     ///< per frame (0 without the quadratic stage)
-    std::vector<double> rms_residual;   ///< per frame, after the last stage's fit at the markers
-    std::size_t fallback_frames = 0;    ///< frames with < 3 present markers: head motion used
-    std::size_t not_converged = 0;      ///< frames whose Ceres status is not CONVERGENCE
-    long worst_frame = -1;              ///< the frame of the largest rms_residual
+    std::vector<std::string> status;   ///< per frame: Ceres termination, "RIGID" or "FALLBACK"
+    std::vector<int> iterations;       ///< per frame
+    std::vector<double> final_cost;    ///< per frame (0 without the quadratic stage)
+    std::vector<double> rms_residual;  ///< per frame, after the last stage's fit at the markers
+    std::size_t fallback_frames = 0;   ///< frames with < 3 present markers: head motion used
+    std::size_t not_converged = 0;     ///< frames whose Ceres status is not CONVERGENCE
+    long worst_frame = -1;             ///< the frame of the largest rms_residual
     double max_rms_residual = 0.0, mean_rms_residual = 0.0, max_final_cost = 0.0;
     int max_iterations = 0;
 };
@@ -142,7 +142,7 @@ struct DeformReport {
 /// The deformed mesh over a take, in the take's coordinates and units.
 struct DeformResult {
     std::size_t num_frames = 0, num_vertices = 0;
-    std::vector<float> vertices;        ///< #F by #V by 3
+    std::vector<float> vertices;  ///< #F by #V by 3
     std::vector<std::string> marker_names;
     std::vector<float> marker_surface;  ///< #F by #M by 3: each marker's bound surface point
     Triangles faces;

@@ -114,14 +114,14 @@ std::string to_string(FillMethod method);
 /// built from the take's first complete frame.
 /// \throws std::invalid_argument for an unknown method or a mesh naming a
 ///         marker the take lacks.
-GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh,
-                        const GapFillOptions& options = {}, const ProgressFn& progress = {});
+GapFillResult fill_gaps(const Take& take, const MarkerMesh* mesh, const GapFillOptions& options = {},
+                        const ProgressFn& progress = {});
 
 /// The same, filling `take` itself where the method allows (the
 /// neighbor-based ones: local, local_neutral, park2010, pca_ph2006 and
 /// pca_global), without the copy: for long takes the caller no longer needs.
 /// The result is the same as the copying overload's, bit for bit.
-GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh,
-                        const GapFillOptions& options = {}, const ProgressFn& progress = {});
+GapFillResult fill_gaps(Take&& take, const MarkerMesh* mesh, const GapFillOptions& options = {},
+                        const ProgressFn& progress = {});
 
 }  // namespace facecap_pcl

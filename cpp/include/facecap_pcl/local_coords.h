@@ -30,7 +30,7 @@ enum class FrameMethod {
 
 /// How Eq. 3 combines the neighbors' estimates.
 enum class NeighborWeighting {
-    kUniform,   ///< the paper's plain mean
+    kUniform,  ///< the paper's plain mean
     /// Each estimate weighted by 1 / (floor^2 + the mean squared residual of
     /// its neighborhood fit): a neighbor whose own neighborhood deforms (so
     /// that its frame is uncertain) counts less. "fit" frames only.
@@ -59,8 +59,7 @@ public:
     /// `residual_floor` is the floor of kResidual weights, as a fraction of
     /// the mesh's mean edge length (0.03: about 1 mm on a face).
     explicit LocalPredictor(const MarkerMesh& mesh, FrameMethod method = FrameMethod::kFit,
-                            NeighborWeighting weighting = NeighborWeighting::kUniform,
-                            double residual_floor = 0.03);
+                            NeighborWeighting weighting = NeighborWeighting::kUniform, double residual_floor = 0.03);
 
     const MarkerMesh& mesh() const { return *mesh_; }
     FrameMethod method() const { return method_; }
@@ -70,16 +69,16 @@ public:
     /// one, built from j's neighbors present in `positions` other than
     /// `exclude_a` and `exclude_b`: current offset ~= R * reference offset.
     /// \return false when fewer than two usable, non-collinear neighbors.
-    bool relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation,
-                           int exclude_a = -1, int exclude_b = -1) const;
+    bool relative_rotation(int j, const double* positions, Eigen::Matrix3d* rotation, int exclude_a = -1,
+                           int exclude_b = -1) const;
 
     /// Eq. 2: neighbor j's estimate of marker i. With "lipman" frames it is
     /// the paper's p_j + R (q_i - q_j); with "fit" frames the rotation is
     /// fitted about the centroid c of j and its usable neighbors, giving
     /// c_p + R (q_i - c_q), which no single marker's own motion dominates.
     /// `residual` (optional) receives the fit's mean squared residual.
-    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out,
-                      int exclude = -1, double* residual = nullptr) const;
+    bool predict_from(int j, int i, const double* positions, Eigen::Vector3d* out, int exclude = -1,
+                      double* residual = nullptr) const;
 
     /// Eq. 3: the (weighted) mean of the estimates of marker i from its
     /// present neighbors (i's own position is never used). `exclude` is one
@@ -125,8 +124,8 @@ private:
     void predict_all_both(std::size_t n, const double* const* positions, double* const* out, int* const* counts,
                           double* const* out_in, int* const* counts_in, const std::uint8_t* const* want) const;
 
-    bool lipman_frame(int j, const std::vector<int>& subset, const double* positions,
-                      bool reference, Eigen::Matrix3d* frame) const;
+    bool lipman_frame(int j, const std::vector<int>& subset, const double* positions, bool reference,
+                      Eigen::Matrix3d* frame) const;
 
     // predict for "fit" frames, from the flat arrays below.
     int predict_fit(int i, const double* positions, Eigen::Vector3d* out, int exclude) const;
@@ -168,7 +167,6 @@ struct LocalCoordinates {
 };
 
 /// \throws std::invalid_argument when the mesh names a marker the take lacks.
-LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh,
-                                   FrameMethod method = FrameMethod::kFit);
+LocalCoordinates local_coordinates(const Take& take, const MarkerMesh& mesh, FrameMethod method = FrameMethod::kFit);
 
 }  // namespace facecap_pcl

@@ -74,8 +74,7 @@ public:
     /// A mesh from explicit triangles. `reference` is #M by 3 (no NaN).
     /// \throws std::invalid_argument for an index out of range, a repeated
     ///         vertex in a triangle, a NaN in the reference or a name clash.
-    MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference, Triangles triangles,
-               long reference_frame = -1);
+    MarkerMesh(std::vector<std::string> names, RowMatrixX3d reference, Triangles triangles, long reference_frame = -1);
 
     /// Triangulates the reference pose of `take` (reference_pose: the given
     /// frame, by default the first frame in which every marker that can be
@@ -97,8 +96,7 @@ public:
     /// a marker that cannot be placed.
     /// \throws IoError / FormatError naming the file and line (unknown marker,
     ///         wrong field count).
-    static MarkerMesh load(const std::string& path, const Take& take,
-                           std::optional<std::size_t> reference_frame = {});
+    static MarkerMesh load(const std::string& path, const Take& take, std::optional<std::size_t> reference_frame = {});
 
     /// Writes the topology (atomically) as triangles of marker names.
     void save(const std::string& path) const;

@@ -32,8 +32,8 @@ struct OnlineOptions {
 
 /// One cleaned frame.
 struct OnlineFrame {
-    long index = 0;                 ///< 0-based count of pushed frames
-    std::vector<double> positions;  ///< #M by 3, NaN where still missing
+    long index = 0;                   ///< 0-based count of pushed frames
+    std::vector<double> positions;    ///< #M by 3, NaN where still missing
     std::vector<std::uint8_t> flags;  ///< #M: kCaptured | kLabeled | kFilled | kFiltered
 };
 
@@ -77,8 +77,8 @@ public:
 private:
     struct Pending {
         long index;
-        std::vector<double> p;             // labeled + filled, #M x 3 (mesh order)
-        std::vector<double> s;             // p in the head's frame, #M x 3 (NaN: missing)
+        std::vector<double> p;  // labeled + filled, #M x 3 (mesh order)
+        std::vector<double> s;  // p in the head's frame, #M x 3 (NaN: missing)
         Eigen::Matrix3d head = Eigen::Matrix3d::Identity();
         Eigen::Vector3d head_t = Eigen::Vector3d::Zero();
         std::vector<std::uint8_t> flags;

@@ -3,8 +3,8 @@
 #pragma once
 
 #include <Eigen/Core>
-#include <cstddef>
 #include <cmath>
+#include <cstddef>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -40,10 +40,7 @@ public:
     /// A take of `frames` frames with every sample missing.
     /// \throws std::invalid_argument for duplicate or empty marker names, a
     ///         rate that is not positive and finite, or unknown units.
-    Take(std::size_t frames,
-         std::vector<std::string> names,
-         double rate,
-         const std::string& units = "mm",
+    Take(std::size_t frames, std::vector<std::string> names, double rate, const std::string& units = "mm",
          long first_frame = 0);
 
     std::size_t num_frames() const { return frames_; }
@@ -79,8 +76,7 @@ public:
         return Eigen::Map<Eigen::Vector3d>(&positions_[(f * num_markers() + m) * 3]);
     }
     Eigen::Map<const Eigen::Vector3d> at(std::size_t f, std::size_t m) const {
-        return Eigen::Map<const Eigen::Vector3d>(
-                &positions_[(f * num_markers() + m) * 3]);
+        return Eigen::Map<const Eigen::Vector3d>(&positions_[(f * num_markers() + m) * 3]);
     }
     /// True when the sample has three finite coordinates.
     bool present(std::size_t f, std::size_t m) const {
@@ -92,9 +88,7 @@ public:
     // --- per-sample provenance, #F by #M SampleFlag bits ----------------------
     std::vector<std::uint8_t>& flags() { return flags_; }
     const std::vector<std::uint8_t>& flags() const { return flags_; }
-    std::uint8_t flag(std::size_t f, std::size_t m) const {
-        return flags_[f * num_markers() + m];
-    }
+    std::uint8_t flag(std::size_t f, std::size_t m) const { return flags_[f * num_markers() + m]; }
     /// Sets kCaptured on every present sample that has no flag yet.
     void mark_present_as_captured();
 
@@ -108,9 +102,7 @@ public:
     // first to its last present sample, #length by 3 (NaN allowed inside).
     // A take with thousands of short fragments costs what they hold, not
     // #F by #U by 3.
-    const std::vector<std::string>& unlabeled_names() const {
-        return unlabeled_names_;
-    }
+    const std::vector<std::string>& unlabeled_names() const { return unlabeled_names_; }
     /// Appends one empty fragment and returns its index.
     std::size_t add_unlabeled(const std::string& name);
     /// Appends fragment `name` with the samples of frames [first, first +

@@ -39,22 +39,18 @@ void refuse_overwriting_source(const std::string& path, const std::string& sourc
                       "new path instead");
 }
 
-AtomicFile::AtomicFile(const std::string& path, const std::string& source_path)
-    : path_(path) {
+AtomicFile::AtomicFile(const std::string& path, const std::string& source_path) : path_(path) {
     refuse_overwriting_source(path, source_path);
     static std::atomic<unsigned> counter{0};
     const fs::path target(path);
-    if (target.filename().empty())
-        throw IoError("cannot write '" + path + "': not a file name");
+    if (target.filename().empty()) throw IoError("cannot write '" + path + "': not a file name");
     const fs::path dir = target.parent_path().empty() ? fs::path(".") : target.parent_path();
     std::error_code ec;
     if (!fs::is_directory(dir, ec))
-        throw IoError("cannot write '" + path + "': folder '" + dir.string() +
-                      "' does not exist");
-    if (fs::is_directory(target, ec))
-        throw IoError("cannot write '" + path + "': it is a folder");
-    temp_ = (dir / ("." + target.filename().string() + ".tmp-" +
-                    std::to_string(::getpid()) + "-" + std::to_string(counter++)))
+        throw IoError("cannot write '" + path + "': folder '" + dir.string() + "' does not exist");
+    if (fs::is_directory(target, ec)) throw IoError("cannot write '" + path + "': it is a folder");
+    temp_ = (dir / ("." + target.filename().string() + ".tmp-" + std::to_string(::getpid()) + "-" +
+                    std::to_string(counter++)))
                     .string();
 }
 
@@ -78,12 +74,12 @@ void AtomicFile::commit() {
         out_.flush();
         const bool ok = static_cast<bool>(out_);
         out_.close();
-        if (!ok || out_.fail())
-            throw IoError("write error while writing '" + path_ + "' (disk full?)");
+        if (!ok || out_.fail()) throw IoError("write error while writing '" + path_ + "' (disk full?)");
     }
     std::error_code ec;
     if (!fs::exists(temp_, ec)) throw IoError("nothing was written to '" + path_ + "'");
-    if (!sync_path(temp_, false)) throw IoError("cannot flush '" + temp_ + "' to the disk while writing '" + path_ + "'");
+    if (!sync_path(temp_, false))
+        throw IoError("cannot flush '" + temp_ + "' to the disk while writing '" + path_ + "'");
     fs::rename(temp_, path_, ec);
     if (ec) throw IoError("cannot move the new file onto '" + path_ + "': " + ec.message());
     committed_ = true;

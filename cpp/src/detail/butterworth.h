@@ -56,8 +56,8 @@ void sos_pass(const std::vector<Biquad>& sos, double* x, std::size_t n, bool bac
 // y[c] (which may be x[c]), filtered side by side. work: scratch, resized
 // as needed.
 template <int L>
-void filtfilt_run(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
-                  double* const (&y)[L], std::vector<double>& work) {
+void filtfilt_run(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n, double* const (&y)[L],
+                  std::vector<double>& work) {
     // scipy's default padlen for sosfiltfilt: 3 * (2 * sections + 1), with
     // odd extension at both ends.
     const std::size_t pad = std::min<std::size_t>(3 * (2 * sos.size() + 1), n - 1), total = n + 2 * pad;
@@ -83,8 +83,8 @@ void filtfilt_run(const std::vector<Biquad>& sos, const double* const (&x)[L], s
 // the runs are x[0]'s. Filtered together, they come out the same bit for
 // bit as one by one.
 template <int L>
-void filtfilt_runs(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n,
-                   double* const (&y)[L], std::vector<double>& work) {
+void filtfilt_runs(const std::vector<Biquad>& sos, const double* const (&x)[L], std::size_t n, double* const (&y)[L],
+                   std::vector<double>& work) {
     std::size_t i = 0;
     while (i < n) {
         if (!std::isfinite(x[0][i])) {

@@ -34,7 +34,8 @@ Enum parse_enum(const EnumName<Enum> (&table)[N], const std::string& name, const
     for (const EnumName<Enum>& e : table)
         if (name == e.name) return e.value;
     std::string expected;
-    for (std::size_t k = 0; k < N; ++k) expected += (k == 0 ? "" : k + 1 == N ? " or " : ", ") + std::string(table[k].name);
+    for (std::size_t k = 0; k < N; ++k)
+        expected += (k == 0 ? "" : k + 1 == N ? " or " : ", ") + std::string(table[k].name);
     throw std::invalid_argument("unknown " + std::string(what) + " '" + name + "' (expected " + expected + ")");
 }
 

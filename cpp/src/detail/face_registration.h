@@ -46,8 +46,8 @@ Correspondences gather_correspondences(const Eigen::Ref<const RowMatrixX3d>& ver
 /// surface point. With `warp`, three passes each warp `vertices` so that
 /// the surface passes through the markers, and snap again to what it became.
 /// \throws std::invalid_argument naming a marker that finds no face.
-std::vector<SurfacePoint> snap_and_warp(RowMatrixX3d& vertices, const Triangles& faces,
-                                        const RowMatrixX3d& reference, const std::vector<std::string>& markers,
+std::vector<SurfacePoint> snap_and_warp(RowMatrixX3d& vertices, const Triangles& faces, const RowMatrixX3d& reference,
+                                        const std::vector<std::string>& markers,
                                         const std::map<std::size_t, int>& bound_vertex, bool warp);
 
 /// Geodesic distances (Dijkstra over the mesh edges) from every marker's

@@ -43,8 +43,8 @@ public:
 
     struct Model {
         bool ok = false;
-        Eigen::VectorXd mean;  // 3 |N_j|
-        Eigen::MatrixXd basis; // 3 |N_j| by K
+        Eigen::VectorXd mean;   // 3 |N_j|
+        Eigen::MatrixXd basis;  // 3 |N_j| by K
         double lambda = 0.0;
     };
     /// Marker j's model (for tests).
@@ -140,8 +140,8 @@ DonorRanking rank_donors(const Take& take, const std::vector<int>& columns, cons
 /// Vicon's pattern fill: F(t) = V(F)(t) - V(D)(t) + D(t), V the linear
 /// interpolation across the gap, D the donor: the neighbor present over the
 /// whole gap whose motion correlates best with the target's around it.
-void fill_pattern(const Take& in, Take& out, const std::vector<int>& columns,
-                  const std::vector<Gap>& gaps, const std::vector<bool>& blocked);
+void fill_pattern(const Take& in, Take& out, const std::vector<int>& columns, const std::vector<Gap>& gaps,
+                  const std::vector<bool>& blocked);
 
 /// The rigid-body fill of Vicon / QTM: a rigid transform of 3+ neighbors
 /// (present over the whole gap) carries the target from each gap end; the

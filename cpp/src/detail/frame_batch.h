@@ -43,8 +43,8 @@ struct PredictorBatches {
     /// are gathered once for both (n >= 2).
     /// \throws std::invalid_argument when n > 4.
     static void predict_all_both(const LocalPredictor& pred, std::size_t n, const double* const* positions,
-                                 double* const* out, int* const* counts, double* const* out_in,
-                                 int* const* counts_in, const std::uint8_t* const* want) {
+                                 double* const* out, int* const* counts, double* const* out_in, int* const* counts_in,
+                                 const std::uint8_t* const* want) {
         pred.predict_all_both(n, positions, out, counts, out_in, counts_in, want);
     }
 };

@@ -12,13 +12,10 @@ namespace facecap_pcl {
 namespace detail {
 
 /// True when all three coordinates are finite.
-inline bool finite3(const double* p) {
-    return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]);
-}
+inline bool finite3(const double* p) { return std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2]); }
 
 /// Copies frame f of `take` into #M by 3 mesh order (`out` is resized).
-void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f,
-                  std::vector<double>& out);
+void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, std::vector<double>& out);
 /// The same into `out`, which holds #M x 3 values.
 void gather_frame(const Take& take, const std::vector<int>& columns, std::size_t f, double* out);
 

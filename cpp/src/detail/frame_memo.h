@@ -20,7 +20,9 @@ template <class T>
 class FrameMemo {
 public:
     FrameMemo(std::size_t frames, std::size_t keys_per_frame, int threads, std::size_t capacity = std::size_t{1} << 20)
-        : keys_(keys_per_frame), capacity_(capacity), version_(frames, 0),
+        : keys_(keys_per_frame),
+          capacity_(capacity),
+          version_(frames, 0),
           known_(static_cast<std::size_t>(threads > 0 ? threads : 1)) {}
 
     /// The answer for (frame, key): the one made since the frame last

@@ -3,8 +3,8 @@
 // cpp/CMakeLists.txt): FLANN's per-query parallel regions compile away.
 #include "detail/kdtree.h"
 
-#include <flann/flann.hpp>
 #include <pcl/kdtree/kdtree_flann.h>
+#include <flann/flann.hpp>
 #include <pcl/kdtree/impl/kdtree_flann.hpp>
 
 namespace facecap_pcl {

@@ -15,8 +15,7 @@ namespace detail {
 /// ok[k] are what fit_rotation's QCP gives for h[k] and bound[k], bit for
 /// bit; four fits run side by side, in AVX2 registers where the processor
 /// has them (chosen at run time).
-void fit_rotations(std::size_t n, const Eigen::Matrix3d* h, const double* bound, Eigen::Matrix3d* r,
-                   std::uint8_t* ok);
+void fit_rotations(std::size_t n, const Eigen::Matrix3d* h, const double* bound, Eigen::Matrix3d* r, std::uint8_t* ok);
 
 /// fit_rigid (facecap_pcl/rigid_fit.h) for the n point pairs src(k) -> dst(k)
 /// (k < n; finite), without copying them into a #N by 3 set: the rotation and

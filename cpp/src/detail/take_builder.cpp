@@ -20,35 +20,30 @@ TakeBuilder::TakeBuilder(std::vector<std::string> point_names, std::string path)
         if (names_[i].empty()) continue;
         auto [it, fresh] = seen.emplace(names_[i], i);
         if (!fresh)
-            throw FormatError(path_ + ": duplicate marker name '" + names_[i] +
-                              "' (points " + std::to_string(it->second + 1) + " and " +
-                              std::to_string(i + 1) + ")");
+            throw FormatError(path_ + ": duplicate marker name '" + names_[i] + "' (points " +
+                              std::to_string(it->second + 1) + " and " + std::to_string(i + 1) + ")");
     }
 }
 
 void TakeBuilder::reserve(std::size_t frames) { data_.reserve(frames * names_.size() * 3); }
 
-void TakeBuilder::add_frame(const double* xyz) {
-    data_.insert(data_.end(), xyz, xyz + names_.size() * 3);
-}
+void TakeBuilder::add_frame(const double* xyz) { data_.insert(data_.end(), xyz, xyz + names_.size() * 3); }
 
-void TakeBuilder::add_flags(const std::uint8_t* flags) {
-    flags_.insert(flags_.end(), flags, flags + names_.size());
-}
+void TakeBuilder::add_flags(const std::uint8_t* flags) { flags_.insert(flags_.end(), flags, flags + names_.size()); }
 
 void TakeBuilder::add_residuals(const double* residuals) {
     residuals_.insert(residuals_.end(), residuals, residuals + names_.size());
 }
 
-std::size_t TakeBuilder::num_frames() const {
-    return names_.empty() ? 0 : data_.size() / (names_.size() * 3);
-}
+std::size_t TakeBuilder::num_frames() const { return names_.empty() ? 0 : data_.size() / (names_.size() * 3); }
 
 void FragmentCollector::add(std::size_t f, std::size_t j, const double* xyz) {
     if (!(std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2]))) return;
     Column& c = cols_[j];
-    if (c.xyz.empty()) c.first = f;
-    else c.xyz.resize(3 * (f - c.first), std::numeric_limits<double>::quiet_NaN());  // the missing frames between
+    if (c.xyz.empty())
+        c.first = f;
+    else
+        c.xyz.resize(3 * (f - c.first), std::numeric_limits<double>::quiet_NaN());  // the missing frames between
     c.xyz.insert(c.xyz.end(), xyz, xyz + 3);
 }
 

@@ -7,14 +7,11 @@ namespace detail {
 
 EncodingSniff sniff_encoding(std::string_view head) {
     auto byte = [&](std::size_t i) { return static_cast<unsigned char>(head[i]); };
-    if (head.size() >= 3 && byte(0) == 0xEF && byte(1) == 0xBB && byte(2) == 0xBF)
-        return {TextEncoding::kUtf8, 3};
+    if (head.size() >= 3 && byte(0) == 0xEF && byte(1) == 0xBB && byte(2) == 0xBF) return {TextEncoding::kUtf8, 3};
     if (head.size() >= 2 && byte(0) == 0xFF && byte(1) == 0xFE) return {TextEncoding::kUtf16Le, 2};
     if (head.size() >= 2 && byte(0) == 0xFE && byte(1) == 0xFF) return {TextEncoding::kUtf16Be, 2};
-    if (head.size() >= 2 && byte(0) != 0 && byte(0) < 0x80 && byte(1) == 0)
-        return {TextEncoding::kUtf16Le, 0};
-    if (head.size() >= 2 && byte(0) == 0 && byte(1) != 0 && byte(1) < 0x80)
-        return {TextEncoding::kUtf16Be, 0};
+    if (head.size() >= 2 && byte(0) != 0 && byte(0) < 0x80 && byte(1) == 0) return {TextEncoding::kUtf16Le, 0};
+    if (head.size() >= 2 && byte(0) == 0 && byte(1) != 0 && byte(1) < 0x80) return {TextEncoding::kUtf16Be, 0};
     return {};
 }
 
@@ -30,15 +27,20 @@ std::size_t find_invalid_utf8(std::string_view s) {
         }
         std::size_t len = 0;
         unsigned char lo = 0x80, hi = 0xBF;  // the range of the second byte
-        if (c >= 0xC2 && c <= 0xDF) len = 2;
+        if (c >= 0xC2 && c <= 0xDF)
+            len = 2;
         else if (c >= 0xE0 && c <= 0xEF) {
             len = 3;
-            if (c == 0xE0) lo = 0xA0;       // no overlong forms
-            else if (c == 0xED) hi = 0x9F;  // no surrogates
+            if (c == 0xE0)
+                lo = 0xA0;  // no overlong forms
+            else if (c == 0xED)
+                hi = 0x9F;  // no surrogates
         } else if (c >= 0xF0 && c <= 0xF4) {
             len = 4;
-            if (c == 0xF0) lo = 0x90;
-            else if (c == 0xF4) hi = 0x8F;  // not past U+10FFFF
+            if (c == 0xF0)
+                lo = 0x90;
+            else if (c == 0xF4)
+                hi = 0x8F;  // not past U+10FFFF
         } else {
             return i;
         }
@@ -94,11 +96,10 @@ std::size_t utf16_to_utf8(std::string_view raw, bool big_endian, std::string& ou
 
 char32_t windows_1252_code_point(unsigned char byte) {
     // 0x80..0x9F; 0 where Windows-1252 defines nothing.
-    static constexpr char16_t kHigh[32] = {
-            0x20AC, 0,      0x201A, 0x0192, 0x201E, 0x2026, 0x2020, 0x2021,
-            0x02C6, 0x2030, 0x0160, 0x2039, 0x0152, 0,      0x017D, 0,
-            0,      0x2018, 0x2019, 0x201C, 0x201D, 0x2022, 0x2013, 0x2014,
-            0x02DC, 0x2122, 0x0161, 0x203A, 0x0153, 0,      0x017E, 0x0178};
+    static constexpr char16_t kHigh[32] = {0x20AC, 0,      0x201A, 0x0192, 0x201E, 0x2026, 0x2020, 0x2021,
+                                           0x02C6, 0x2030, 0x0160, 0x2039, 0x0152, 0,      0x017D, 0,
+                                           0,      0x2018, 0x2019, 0x201C, 0x201D, 0x2022, 0x2013, 0x2014,
+                                           0x02DC, 0x2122, 0x0161, 0x203A, 0x0153, 0,      0x017E, 0x0178};
     if (byte >= 0x80 && byte <= 0x9F && kHigh[byte - 0x80] != 0) return kHigh[byte - 0x80];
     return byte;
 }
@@ -110,9 +111,7 @@ std::string windows_1252_to_utf8(std::string_view s) {
     return out;
 }
 
-std::string to_utf8_name(std::string_view s) {
-    return is_valid_utf8(s) ? std::string(s) : windows_1252_to_utf8(s);
-}
+std::string to_utf8_name(std::string_view s) { return is_valid_utf8(s) ? std::string(s) : windows_1252_to_utf8(s); }
 
 std::size_t find_non_text_byte(std::string_view line, bool windows_1252) {
     for (std::size_t i = 0; i < line.size(); ++i) {

@@ -3,8 +3,8 @@
 #include "detail/text_table.h"
 
 #include <charconv>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 
 #include "facecap_pcl/errors.h"
@@ -62,8 +62,7 @@ bool LineReader::read_raw_line() {
 void LineReader::fail_at_byte(std::size_t offset_in_line, unsigned byte, const std::string& why) const {
     char hex[8];
     std::snprintf(hex, sizeof(hex), "0x%02X", byte & 0xFFFFu);
-    fail("byte " + std::string(hex) + " at byte offset " +
-         std::to_string(line_offset_ + offset_in_line) + " (column " +
+    fail("byte " + std::string(hex) + " at byte offset " + std::to_string(line_offset_ + offset_in_line) + " (column " +
          std::to_string(offset_in_line + 1) + " of the line) " + why);
 }
 
@@ -114,8 +113,10 @@ bool LineReader::next(std::string_view& line) {
     }
     if (!read_raw_line()) return false;
     ++line_no_;
-    if (encoding_ == TextEncoding::kUtf8) decode_utf8_line();
-    else decode_utf16_line();
+    if (encoding_ == TextEncoding::kUtf8)
+        decode_utf8_line();
+    else
+        decode_utf16_line();
     line = line_;
     return true;
 }
@@ -146,34 +147,30 @@ std::string_view trim(std::string_view s) {
 
 namespace {
 
-[[noreturn]] void bad_cell(const LineReader& reader, std::size_t column,
-                           std::string_view column_name, std::string_view cell,
-                           const char* what) {
+[[noreturn]] void bad_cell(const LineReader& reader, std::size_t column, std::string_view column_name,
+                           std::string_view cell, const char* what) {
     std::string text(utf8_prefix(cell, 40));
-    reader.fail("column " + std::to_string(column + 1) + " ('" +
-                std::string(column_name) + "'): " + what + ": '" + text + "'");
+    reader.fail("column " + std::to_string(column + 1) + " ('" + std::string(column_name) + "'): " + what + ": '" +
+                text + "'");
 }
 
 }  // namespace
 
-double parse_cell(std::string_view cell, const LineReader& reader,
-                  std::size_t column, std::string_view column_name) {
+double parse_cell(std::string_view cell, const LineReader& reader, std::size_t column, std::string_view column_name) {
     cell = trim(cell);
     if (cell.empty() || cell == "nan" || cell == "NaN" || cell == "NAN")
         return std::numeric_limits<double>::quiet_NaN();
     if (cell.front() == '+') cell.remove_prefix(1);
     double v = 0.0;
     const auto [ptr, ec] = std::from_chars(cell.data(), cell.data() + cell.size(), v);
-    if (ec == std::errc::result_out_of_range)
-        bad_cell(reader, column, column_name, cell, "number out of range");
+    if (ec == std::errc::result_out_of_range) bad_cell(reader, column, column_name, cell, "number out of range");
     if (ec != std::errc() || ptr != cell.data() + cell.size())
         bad_cell(reader, column, column_name, cell, "not a number");
     if (!std::isfinite(v)) bad_cell(reader, column, column_name, cell, "not a finite number");
     return v;
 }
 
-long parse_integer(std::string_view cell, const LineReader& reader,
-                   std::size_t column, std::string_view column_name) {
+long parse_integer(std::string_view cell, const LineReader& reader, std::size_t column, std::string_view column_name) {
     cell = trim(cell);
     long v = 0;
     const auto [ptr, ec] = std::from_chars(cell.data(), cell.data() + cell.size(), v);

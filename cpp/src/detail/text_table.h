@@ -47,8 +47,7 @@ private:
     bool read_raw_line();  // the next line's bytes into raw_, without '\n'
     void decode_utf8_line();
     void decode_utf16_line();
-    [[noreturn]] void fail_at_byte(std::size_t offset_in_line, unsigned byte,
-                                   const std::string& why) const;
+    [[noreturn]] void fail_at_byte(std::size_t offset_in_line, unsigned byte, const std::string& why) const;
 
     std::string path_;
     std::ifstream in_;
@@ -72,20 +71,16 @@ std::string_view trim(std::string_view s);
 /// Parses one coordinate cell: empty, "nan" or "NaN" give NaN (missing);
 /// otherwise the cell must be one finite decimal number.
 /// \throws FormatError naming the file, line, column and the bad text.
-double parse_cell(std::string_view cell, const LineReader& reader,
-                  std::size_t column, std::string_view column_name);
+double parse_cell(std::string_view cell, const LineReader& reader, std::size_t column, std::string_view column_name);
 
 /// Parses an integer cell. \throws FormatError like parse_cell.
-long parse_integer(std::string_view cell, const LineReader& reader,
-                   std::size_t column, std::string_view column_name);
+long parse_integer(std::string_view cell, const LineReader& reader, std::size_t column, std::string_view column_name);
 
 /// Appends `v` in its shortest round-trip form ("" for NaN) to `out`.
 void append_number(std::string& out, double v);
 
 /// True when the name marks an unlabeled fragment (Vicon style "*12").
-inline bool is_unlabeled_name(const std::string& name) {
-    return !name.empty() && name[0] == '*';
-}
+inline bool is_unlabeled_name(const std::string& name) { return !name.empty() && name[0] == '*'; }
 
 }  // namespace detail
 }  // namespace facecap_pcl

@@ -43,12 +43,12 @@
 #include <stdexcept>
 #include <utility>
 
+#include "c3d_private.h"
 #include "detail/atomic_file.h"
-#include "detail/text_encoding.h"
 #include "detail/take_builder.h"
+#include "detail/text_encoding.h"
 #include "detail/text_table.h"
 #include "facecap_pcl/io/io.h"
-#include "c3d_private.h"
 #include "io_private.h"
 
 namespace facecap_pcl {
@@ -57,9 +57,7 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-std::uint16_t word_le(const unsigned char* b) {
-    return static_cast<std::uint16_t>(b[0] | (b[1] << 8));
-}
+std::uint16_t word_le(const unsigned char* b) { return static_cast<std::uint16_t>(b[0] | (b[1] << 8)); }
 
 // What the parameter walk keeps of one parameter: its group id, type
 // (-1 char, 1 byte, 2 int, 4 float), number of values and first value.
@@ -121,23 +119,21 @@ double c3d_float(const unsigned char* b, unsigned proc) {
 // dimensions whose data are not in the file, or a next-record offset that
 // does not point where the record ends. `start` is the parameter section's
 // first byte; records begin 4 bytes later.
-C3dParams walk_c3d_parameters(std::ifstream& in, const std::string& path, std::uintmax_t size,
-                              std::uintmax_t start, unsigned proc) {
+C3dParams walk_c3d_parameters(std::ifstream& in, const std::string& path, std::uintmax_t size, std::uintmax_t start,
+                              unsigned proc) {
     C3dParams out;
     std::uintmax_t pos = start + 4;
     int record = 1;
     auto fail = [&](const std::string& what) {
-        throw FormatError(path + ": malformed C3D parameter section: record " +
-                          std::to_string(record) + " (at byte " + std::to_string(pos) +
-                          "): " + what);
+        throw FormatError(path + ": malformed C3D parameter section: record " + std::to_string(record) + " (at byte " +
+                          std::to_string(pos) + "): " + what);
     };
     unsigned char b[256];
     auto read_at = [&](std::uintmax_t at, std::size_t n) {
         if (at + n > size) fail("runs past the end of the file");
         in.clear();
         in.seekg(static_cast<std::streamoff>(at));
-        if (!in.read(reinterpret_cast<char*>(b), static_cast<std::streamsize>(n)))
-            fail("cannot be read");
+        if (!in.read(reinterpret_cast<char*>(b), static_cast<std::streamsize>(n))) fail("cannot be read");
     };
     auto s8 = [&](std::uintmax_t at) {
         read_at(at, 1);
@@ -165,23 +161,23 @@ C3dParams walk_c3d_parameters(std::ifstream& in, const std::string& path, std::u
                 fail("parameter '" + name + "' has unknown type " + std::to_string(prm.type));
             const int dims = s8(p++);
             if (dims < 0 || dims > 7)
-                fail("parameter '" + name + "' has " + std::to_string(dims) +
-                     " dimensions (0 to 7 allowed)");
-            if (dims == 0 && prm.type == -1)
-                fail("character parameter '" + name + "' has no dimensions");
+                fail("parameter '" + name + "' has " + std::to_string(dims) + " dimensions (0 to 7 allowed)");
+            if (dims == 0 && prm.type == -1) fail("character parameter '" + name + "' has no dimensions");
             prm.count = 1;
             for (int d = 0; d < dims; ++d) {
                 read_at(p++, 1);
                 prm.count *= b[0];
-                if (prm.count > size)
-                    fail("parameter '" + name + "' needs more bytes than the file has");
+                if (prm.count > size) fail("parameter '" + name + "' needs more bytes than the file has");
             }
             const std::uintmax_t width = static_cast<std::uintmax_t>(std::abs(prm.type));
             if (prm.count > 0 && prm.type != -1) {
                 read_at(p, width);
-                if (prm.type == 1) prm.first = static_cast<signed char>(b[0]);
-                else if (prm.type == 2) prm.first = static_cast<std::int16_t>(word_le(b));
-                else prm.first = c3d_float(b, proc);
+                if (prm.type == 1)
+                    prm.first = static_cast<signed char>(b[0]);
+                else if (prm.type == 2)
+                    prm.first = static_cast<std::int16_t>(word_le(b));
+                else
+                    prm.first = c3d_float(b, proc);
             }
             p += prm.count * width;
             out.params[{id, name}] = prm;
@@ -266,21 +262,20 @@ void read_c3d_header_and_parameters(C3dCheck& c) {
     unsigned char* const h = c.h;
     if (size < 512 || !in.read(reinterpret_cast<char*>(h), 512))
         throw FormatError(path + ": not a C3D file (shorter than its 512-byte header)");
-    if (h[1] != 0x50)
-        throw FormatError(path + ": not a C3D file (header byte 2 is not 0x50)");
+    if (h[1] != 0x50) throw FormatError(path + ": not a C3D file (header byte 2 is not 0x50)");
     const unsigned param_block = h[0];
     if (param_block == 0 || static_cast<std::uintmax_t>(param_block) * 512 > size)
-        throw FormatError(path + ": truncated C3D (the parameter section at block " +
-                          std::to_string(param_block) + " lies past the end of the file)");
+        throw FormatError(path + ": truncated C3D (the parameter section at block " + std::to_string(param_block) +
+                          " lies past the end of the file)");
     unsigned char p[4];
     in.seekg((param_block - 1) * 512);
-    if (!in.read(reinterpret_cast<char*>(p), 4))
-        throw FormatError(path + ": truncated C3D (no parameter section)");
+    if (!in.read(reinterpret_cast<char*>(p), 4)) throw FormatError(path + ": truncated C3D (no parameter section)");
     const unsigned proc = p[3];
     if (proc == 86)
-        throw FormatError(path + ": C3D file in the MIPS (SGI, big-endian) processor format "
-                                 "(type 86), which is not supported (nor by ezc3d); save it "
-                                 "as Intel or DEC");
+        throw FormatError(path +
+                          ": C3D file in the MIPS (SGI, big-endian) processor format "
+                          "(type 86), which is not supported (nor by ezc3d); save it "
+                          "as Intel or DEC");
     if (proc != 84 && proc != 85)
         throw FormatError(path + ": not a C3D file (processor type " + std::to_string(proc) +
                           " in the parameter section; 84 Intel, 85 DEC or 86 MIPS expected)");
@@ -292,17 +287,19 @@ void read_c3d_header_and_parameters(C3dCheck& c) {
 // ANALOG:GEN_SCALE only scales the analog samples, which the points do not
 // need.
 void check_single_values(C3dCheck& c) {
-    for (const char* key : {"POINT:USED", "POINT:FRAMES", "POINT:RATE", "POINT:SCALE",
-                            "ANALOG:USED", "ANALOG:RATE", "ANALOG:GEN_SCALE",
-                            "ROTATION:DATA_START", "ROTATION:USED", "ROTATION:RATIO",
-                            "ROTATION:RATE"}) {
+    for (const char* key :
+         {"POINT:USED", "POINT:FRAMES", "POINT:RATE", "POINT:SCALE", "ANALOG:USED", "ANALOG:RATE", "ANALOG:GEN_SCALE",
+          "ROTATION:DATA_START", "ROTATION:USED", "ROTATION:RATIO", "ROTATION:RATE"}) {
         const std::string k(key);
         const std::size_t colon = k.find(':');
         const C3dParam* q = c.prm.find(k.substr(0, colon), k.substr(colon + 1));
         std::string what;
-        if (q && q->count == 0) what = "C3D parameter " + k + " has no value";
-        else if (q && q->type == -1) what = "C3D parameter " + k + " is text, not a number";
-        else if (q && !std::isfinite(q->first)) what = "C3D parameter " + k + " is not a finite number";
+        if (q && q->count == 0)
+            what = "C3D parameter " + k + " has no value";
+        else if (q && q->type == -1)
+            what = "C3D parameter " + k + " is text, not a number";
+        else if (q && !std::isfinite(q->first))
+            what = "C3D parameter " + k + " is not a finite number";
         if (what.empty()) continue;
         if (k != "ANALOG:GEN_SCALE") c.bad(what);
         if (c.out.analog_misfit.empty()) c.out.analog_misfit = what;
@@ -372,8 +369,7 @@ void count_c3d_frames(C3dCheck& c) {
         if (fr->type == 4 && !(fr->first >= 0.0 && fr->first < 2147483647.0))
             c.bad("C3D POINT:FRAMES " + std::to_string(fr->first) + " is out of range");
         const long v = static_cast<long>(fr->first);
-        frames_param = v < 0 || fr->count > 1 ? static_cast<std::uint16_t>(v)
-                                              : static_cast<std::uintmax_t>(v);
+        frames_param = v < 0 || fr->count > 1 ? static_cast<std::uint16_t>(v) : static_cast<std::uintmax_t>(v);
     }
     // Unset header frames (last before first) make ezc3d read to the end of
     // the file, as does 65535 frames without rotations; both are bounded by
@@ -385,8 +381,7 @@ void count_c3d_frames(C3dCheck& c) {
         counted = true;
     }
     if (counted && frames == 0xFFFF && !c.rotations) counted = false;
-    if (!counted && c.rotations)
-        c.bad("C3D header and POINT:FRAMES give no frame count, which rotation data need");
+    if (!counted && c.rotations) c.bad("C3D header and POINT:FRAMES give no frame count, which rotation data need");
     c.counted = counted;
     c.frames = frames;
 }
@@ -399,8 +394,7 @@ void locate_point_data(C3dCheck& c) {
     if (data_block == 0) c.bad("C3D header has no data start block");
     c.data_at = (data_block - 1) * 512;
     const double scale = c.value("POINT", "SCALE", -1.0);
-    const std::uintmax_t per_point =
-            c.prm.chained_count("POINT", "SCALE") <= 1 && scale < 0 ? 16 : 8;
+    const std::uintmax_t per_point = c.prm.chained_count("POINT", "SCALE") <= 1 && scale < 0 ? 16 : 8;
     c.per_frame = c.points * per_point + c.analogs * c.sub * 2;
 }
 
@@ -415,15 +409,14 @@ void check_analog_lists(C3dCheck& c) {
         const std::uintmax_t offsets = c.prm.chained_count("ANALOG", "OFFSET");
         auto misfit = [&](const char* name, std::uintmax_t n) {
             if (out.analog_misfit.empty())
-                out.analog_misfit = std::string("C3D ANALOG:") + name + " has " + std::to_string(n) +
-                                    " values for " + std::to_string(analogs) + " analog channels";
+                out.analog_misfit = std::string("C3D ANALOG:") + name + " has " + std::to_string(n) + " values for " +
+                                    std::to_string(analogs) + " analog channels";
         };
         if (!(shadow && scales == 0) && scales < analogs) misfit("SCALE", scales);
         if (!(shadow && offsets == 0) && offsets < analogs) misfit("OFFSET", offsets);
     }
     if (!out.analog_misfit.empty())
-        out.warnings.push_back(out.analog_misfit +
-                               "; the points are read (the analog samples are skipped)");
+        out.warnings.push_back(out.analog_misfit + "; the points are read (the analog samples are skipped)");
 }
 
 // One frame short of the count is read (check_whole_frames); the exact
@@ -433,25 +426,23 @@ void check_point_data_length(const C3dCheck& c) {
     const std::uintmax_t shown = c.counted ? c.frames : 1;
     const std::uintmax_t needed = shown > 1 ? shown - 1 : shown;
     if (data_at > size || (size - data_at) / per_frame < needed)
-        c.bad("truncated C3D: " + std::to_string(shown) + " frames of " + std::to_string(c.points) +
-              " points and " + std::to_string(c.analogs) + "x" + std::to_string(c.sub) +
-              " analog samples need at least " + std::to_string(data_at + needed * per_frame) +
-              " bytes but the file has " + std::to_string(size) + " bytes");
+        c.bad("truncated C3D: " + std::to_string(shown) + " frames of " + std::to_string(c.points) + " points and " +
+              std::to_string(c.analogs) + "x" + std::to_string(c.sub) + " analog samples need at least " +
+              std::to_string(data_at + needed * per_frame) + " bytes but the file has " + std::to_string(size) +
+              " bytes");
 }
 
 // The rotation data: their channels and rate ratio in range, and every
 // frame of them in the file.
 void check_rotation_data(const C3dCheck& c) {
     const std::uintmax_t size = c.size, frames = c.frames;
-    const std::uintmax_t rot_block = static_cast<std::uintmax_t>(
-            std::max(0.0, c.value("ROTATION", "DATA_START", 0.0)));
+    const std::uintmax_t rot_block = static_cast<std::uintmax_t>(std::max(0.0, c.value("ROTATION", "DATA_START", 0.0)));
     const double rot_used = c.value("ROTATION", "USED", 0.0);
     double ratio = c.value("ROTATION", "RATIO", -1.0);
     if (!c.prm.find("ROTATION", "RATIO")) {
         // ezc3d divides by the header rate after taking POINT:RATE into it.
         const double frame_rate =
-                c.point_rate != 0.0 && static_cast<int>(c.point_rate * 10000) !=
-                                               static_cast<int>(c.header_rate * 10000)
+                c.point_rate != 0.0 && static_cast<int>(c.point_rate * 10000) != static_cast<int>(c.header_rate * 10000)
                         ? c.point_rate
                         : c.header_rate;
         const double rate = c.value("ROTATION", "RATE", 0.0);
@@ -459,12 +450,11 @@ void check_rotation_data(const C3dCheck& c) {
     }
     if (!(rot_used >= 0.0 && rot_used <= 65535.0 && ratio >= 0.0 && ratio <= 65535.0))
         c.bad("C3D ROTATION:USED or its rate ratio is out of range");
-    const std::uintmax_t per_rot_frame = static_cast<std::uintmax_t>(rot_used) *
-                                         static_cast<std::uintmax_t>(ratio) * 64;
+    const std::uintmax_t per_rot_frame =
+            static_cast<std::uintmax_t>(rot_used) * static_cast<std::uintmax_t>(ratio) * 64;
     const std::uintmax_t rot_at = rot_block > 0 ? (rot_block - 1) * 512 : 0;
     if (per_rot_frame > 0 && (rot_at > size || (size - rot_at) / per_rot_frame < frames))
-        c.bad("truncated C3D: the rotation data of " + std::to_string(frames) +
-              " frames lie past the end of the file");
+        c.bad("truncated C3D: the rotation data of " + std::to_string(frames) + " frames lie past the end of the file");
 }
 
 // Checks a C3D file before ezc3d reads it, so that a truncated or hostile
@@ -491,8 +481,7 @@ C3dFileCheck check_c3d_file(const std::string& path) {
 // The POINT parameters that list the labels of points that are model
 // outputs, not markers (Vicon's models store their angles, forces, moments
 // and powers as points).
-constexpr const char* kComputedPointLists[] = {"ANGLES", "FORCES", "MOMENTS", "POWERS",
-                                               "SCALARS", "REACTIONS"};
+constexpr const char* kComputedPointLists[] = {"ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS"};
 
 // The labels of computed points, each with the first list that names it.
 std::map<std::string, std::string> computed_point_labels(const ezc3d::c3d& c3d) {
@@ -524,8 +513,7 @@ std::string point_units(const ezc3d::c3d& c3d) {
 // ("mete" for meters): a missing one is mm, and 3 or 4 letters that begin
 // a unit's spelled-out name are that unit, each with a warning.
 // \throws FormatError naming the file when it names no unit.
-std::string c3d_units(const std::string& raw, const std::string& path,
-                      std::vector<std::string>& warnings) {
+std::string c3d_units(const std::string& raw, const std::string& path, std::vector<std::string>& warnings) {
     if (raw.empty()) {
         warnings.push_back("no POINT:UNITS; read as mm, the C3D default");
         return "mm";
@@ -535,13 +523,12 @@ std::string c3d_units(const std::string& raw, const std::string& path,
     } catch (const std::invalid_argument& e) {
         std::string word;
         for (char c : raw) word += static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-        const std::pair<const char*, const char*> spelled[] = {
-                {"millimeters", "mm"}, {"millimetres", "mm"}, {"centimeters", "cm"},
-                {"centimetres", "cm"}, {"meters", "m"},       {"metres", "m"}};
+        const std::pair<const char*, const char*> spelled[] = {{"millimeters", "mm"}, {"millimetres", "mm"},
+                                                               {"centimeters", "cm"}, {"centimetres", "cm"},
+                                                               {"meters", "m"},       {"metres", "m"}};
         for (const auto& [name, unit] : spelled) {
             if (word.size() >= 3 && word.size() <= 4 && std::string(name).rfind(word, 0) == 0) {
-                warnings.push_back("POINT:UNITS '" + raw + "' read as " + unit + " ('" + name +
-                                   "' cut short)");
+                warnings.push_back("POINT:UNITS '" + raw + "' read as " + unit + " ('" + name + "' cut short)");
                 return unit;
             }
         }
@@ -555,12 +542,10 @@ std::string c3d_units(const std::string& raw, const std::string& path,
 // capped at 0xFFFF as the C3D standard asks (POINT:FRAMES then holds the count).
 void fix_last_frame(const std::string& path, long first_frame, std::size_t frames) {
     if (frames == 0) return;
-    const std::size_t last = std::min<std::size_t>(
-            static_cast<std::size_t>(first_frame) + frames, 0xFFFF);
+    const std::size_t last = std::min<std::size_t>(static_cast<std::size_t>(first_frame) + frames, 0xFFFF);
     std::fstream f(path, std::ios::binary | std::ios::in | std::ios::out);
     if (!f) throw IoError("cannot reopen '" + path + "' to finish its header");
-    const unsigned char w[2] = {static_cast<unsigned char>(last & 0xFF),
-                                static_cast<unsigned char>(last >> 8)};
+    const unsigned char w[2] = {static_cast<unsigned char>(last & 0xFF), static_cast<unsigned char>(last >> 8)};
     f.seekp(8);
     f.write(reinterpret_cast<const char*>(w), 2);
     if (!f) throw IoError("cannot finish the header of '" + path + "'");
@@ -577,8 +562,7 @@ public:
     explicit C3dLayout(const std::string& path) {
         _filePath = path;
         std::fstream stream(path, std::ios::in | std::ios::binary);
-        if (!stream.is_open())
-            throw std::ios_base::failure("The c3d file could not be opened, please verify the path");
+        if (!stream.is_open()) throw std::ios_base::failure("The c3d file could not be opened, please verify the path");
         _header = std::make_shared<ezc3d::Header>(*this, stream);
         _parameters = std::make_shared<ezc3d::ParametersNS::Parameters>(*this, stream);
         updateHeader();
@@ -636,11 +620,9 @@ void check_whole_frames(const std::string& path, const C3dFrameCount& count, std
                         std::vector<std::string>& warnings) {
     if (count.to_end || frames >= count.frames) return;
     const std::string what = "the header and POINT:FRAMES give " + std::to_string(count.frames) +
-                             " frames but the data section holds " + std::to_string(frames) +
-                             " whole frames";
+                             " frames but the data section holds " + std::to_string(frames) + " whole frames";
     if (frames + 1 < count.frames) throw FormatError(path + ": truncated C3D: " + what);
-    warnings.push_back(what + " (its last frame is missing or cut short); read " +
-                       std::to_string(frames));
+    warnings.push_back(what + " (its last frame is missing or cut short); read " + std::to_string(frames));
 }
 
 // The point labels both paths keep (trimmed, model outputs dropped unless
@@ -705,8 +687,8 @@ void rename_duplicate_labels(C3dLabels& lab) {
         const std::string unique = n + "#" + std::to_string(k);
         taken.insert(unique);
         if (++n_renamed <= kListed)
-            renamed += (renamed.empty() ? "" : ", ") + ("'" + n + "' (point " +
-                       std::to_string(lab.keep[j] + 1) + ") as '" + unique + "'");
+            renamed += (renamed.empty() ? "" : ", ") +
+                       ("'" + n + "' (point " + std::to_string(lab.keep[j] + 1) + ") as '" + unique + "'");
         n = unique;
     }
     if (n_renamed == 0) return;
@@ -714,8 +696,7 @@ void rename_duplicate_labels(C3dLabels& lab) {
     lab.warnings.push_back("POINT:LABELS names several points the same; renamed " + renamed);
 }
 
-C3dLabels c3d_labels(const ezc3d::c3d& c3d, const std::string& path, std::size_t npts,
-                     bool computed_points) {
+C3dLabels c3d_labels(const ezc3d::c3d& c3d, const std::string& path, std::size_t npts, bool computed_points) {
     C3dLabels out;
     try {
         out.labels = c3d.pointNames();
@@ -727,15 +708,12 @@ C3dLabels c3d_labels(const ezc3d::c3d& c3d, const std::string& path, std::size_t
     // POINT:USED counts the points in a frame; labels past them name no
     // data, and points past the labels have no name.
     if (out.labels.size() > npts)
-        out.warnings.push_back("POINT:LABELS has " + std::to_string(out.labels.size()) +
-                               " labels for the " + std::to_string(npts) +
-                               " points of POINT:USED; the last " +
+        out.warnings.push_back("POINT:LABELS has " + std::to_string(out.labels.size()) + " labels for the " +
+                               std::to_string(npts) + " points of POINT:USED; the last " +
                                std::to_string(out.labels.size() - npts) + " are ignored");
     else if (out.labels.size() < npts)
-        out.warnings.push_back("POINT:USED gives " + std::to_string(npts) +
-                               " points but POINT:LABELS names " +
-                               std::to_string(out.labels.size()) + "; the " +
-                               std::to_string(npts - out.labels.size()) +
+        out.warnings.push_back("POINT:USED gives " + std::to_string(npts) + " points but POINT:LABELS names " +
+                               std::to_string(out.labels.size()) + "; the " + std::to_string(npts - out.labels.size()) +
                                " points without a label are left out");
     // Labels are made UTF-8 before duplicates are renamed: two labels whose
     // bytes differ can read as the same name.
@@ -745,10 +723,12 @@ C3dLabels c3d_labels(const ezc3d::c3d& c3d, const std::string& path, std::size_t
         converted |= !detail::is_valid_utf8(out.labels[i]);
         out.names.emplace_back(detail::trim(detail::to_utf8_name(out.labels[i])));  // as the text readers trim names
     }
-    if (converted) out.warnings.push_back("POINT:LABELS holds labels that are not UTF-8; read as Windows-1252 (Latin-1)");
+    if (converted)
+        out.warnings.push_back("POINT:LABELS holds labels that are not UTF-8; read as Windows-1252 (Latin-1)");
     leave_out_computed_points(c3d, computed_points, out);
     if (out.names.empty())
-        throw FormatError(path + ": C3D file has no point labels (POINT:LABELS is empty or "
+        throw FormatError(path +
+                          ": C3D file has no point labels (POINT:LABELS is empty or "
                           "names only model outputs such as angles; computed_points keeps those)");
     rename_duplicate_labels(out);
     return out;
@@ -804,14 +784,13 @@ Take read_objects(const std::string& path, const C3dFileCheck& checked, bool com
     for (std::size_t f = 0; f < frames; ++f) {
         const auto& pts = c3d->data().frame(f).points();
         if (pts.nbPoints() < npts)
-            throw FormatError(path + ": frame " + std::to_string(f) + " has " +
-                              std::to_string(pts.nbPoints()) + " points, expected " +
-                              std::to_string(npts));
+            throw FormatError(path + ": frame " + std::to_string(f) + " has " + std::to_string(pts.nbPoints()) +
+                              " points, expected " + std::to_string(npts));
         for (std::size_t j = 0; j < keep.size(); ++j) {
             const auto& p = pts.point(keep[j]);
             const double x = p.x(), y = p.y(), z = p.z(), r = p.residual();
-            const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) ||
-                             !std::isfinite(x) || !std::isfinite(y) || !std::isfinite(z);
+            const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) ||
+                             !std::isfinite(y) || !std::isfinite(z);
             row[j * 3] = gap ? kNaN : x;
             row[j * 3 + 1] = gap ? kNaN : y;
             row[j * 3 + 2] = gap ? kNaN : z;
@@ -875,8 +854,8 @@ inline void decode_point(const unsigned char* b, const PointSlot& s, double* xyz
         r = int_byte(b[7]) * s.scale;
     }
     // ezc3d makes a negative-residual point NaN; the rule below covers it.
-    const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) ||
-                     !std::isfinite(y) || !std::isfinite(z);
+    const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) || !std::isfinite(y) ||
+                     !std::isfinite(z);
     xyz[0] = gap ? kNaN : x;
     xyz[1] = gap ? kNaN : y;
     xyz[2] = gap ? kNaN : z;
@@ -948,8 +927,8 @@ std::size_t frames_to_read(const std::string& path, const ezc3d::Header& header,
 // The kept points as TakeBuilder::build makes them: unlabeled points ("*12"
 // or no name) become fragments, named in `fragments`, the others markers.
 std::vector<PointSlot> point_slots(const C3dLabels& lab, const std::vector<std::size_t>& offsets,
-                                   const std::vector<double>& scales, unsigned proc,
-                                   std::vector<std::string>& markers, std::vector<std::string>& fragments) {
+                                   const std::vector<double>& scales, unsigned proc, std::vector<std::string>& markers,
+                                   std::vector<std::string>& fragments) {
     std::vector<PointSlot> slots;
     for (std::size_t j = 0; j < lab.keep.size(); ++j) {
         PointSlot s;
@@ -1008,8 +987,8 @@ void decode_point_blocks(std::ifstream& in, const std::string& path, std::uintma
 // The fast path for Intel and DEC files without rotation data: ezc3d reads the
 // header and parameters (C3dLayout), the data section is read here in
 // blocks of frames straight into the take. Gives what read_objects gives.
-Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount& count,
-                 const C3dFileCheck& checked, bool computed_points) {
+Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount& count, const C3dFileCheck& checked,
+                 bool computed_points) {
     const ezc3d::Header& header = layout.header();
     const std::size_t npts = header.nb3dPoints();
     const unsigned proc = layout.parameters().processorType() == ezc3d::PROCESSOR_TYPE::DEC ? 85 : 84;
@@ -1089,14 +1068,13 @@ void write_point_data(const Take& take, const std::string& temp) {
     std::fstream f(temp, std::ios::binary | std::ios::in | std::ios::out);
     if (!f) throw IoError("cannot reopen '" + temp + "' to write its data");
     unsigned char h[18];
-    if (!f.read(reinterpret_cast<char*>(h), sizeof h))
-        throw IoError("cannot read back the header of '" + temp + "'");
+    if (!f.read(reinterpret_cast<char*>(h), sizeof h)) throw IoError("cannot read back the header of '" + temp + "'");
     const std::uintmax_t data_at = static_cast<std::uintmax_t>(word_le(h + 16) - 1) * 512;
     f.seekg(0, std::ios::end);
     const auto written = static_cast<std::uintmax_t>(f.tellg());
     if (word_le(h + 16) == 0 || written != data_at)
-        throw IoError("ezc3d wrote " + std::to_string(written) + " bytes before the data of '" +
-                      temp + "', which should start at byte " + std::to_string(data_at));
+        throw IoError("ezc3d wrote " + std::to_string(written) + " bytes before the data of '" + temp +
+                      "', which should start at byte " + std::to_string(data_at));
     const std::size_t frames = take.num_frames(), m = take.num_markers(), u = take.num_unlabeled();
     const std::size_t stride = (m + u) * 16;
     const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
@@ -1187,8 +1165,7 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
         if (blocks) {
             // The data are ours; ezc3d encodes them with POINT:SCALE -1.
             const auto& scale = c3d.parameters().group("POINT").parameter("SCALE").valuesAsDouble();
-            if (scale.size() != 1 || scale[0] != -1.0)
-                throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
+            if (scale.size() != 1 || scale[0] != -1.0) throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
         }
         c3d.write(file.temp_path());
         if (blocks) write_point_data(take, file.temp_path());
@@ -1203,17 +1180,13 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
 
 }  // namespace
 
-Take read_c3d(const std::string& path, bool computed_points) {
-    return read_c3d_impl(path, true, computed_points);
-}
+Take read_c3d(const std::string& path, bool computed_points) { return read_c3d_impl(path, true, computed_points); }
 Take read_c3d_objects(const std::string& path, bool computed_points) {
     return read_c3d_impl(path, false, computed_points);
 }
 
 void write_c3d(const Take& take, const std::string& path) { write_c3d_impl(take, path, true); }
-void write_c3d_objects(const Take& take, const std::string& path) {
-    write_c3d_impl(take, path, false);
-}
+void write_c3d_objects(const Take& take, const std::string& path) { write_c3d_impl(take, path, false); }
 
 }  // namespace io
 }  // namespace facecap_pcl

@@ -36,8 +36,7 @@ bool ends_with(std::string_view s, std::string_view suffix) {
 using Meta = std::map<std::string, std::string>;
 
 // The '# rate:' value, else the rate the time column implies; 0 when neither.
-double rate_from_meta_or_times(const Meta& meta, const std::vector<double>& times,
-                               const std::string& path) {
+double rate_from_meta_or_times(const Meta& meta, const std::vector<double>& times, const std::string& path) {
     const auto it = meta.find("rate");
     if (it == meta.end()) return rate_from_times(times);
     const std::string& r = it->second;
@@ -95,31 +94,27 @@ HeaderlessLayout headerless_layout(std::size_t fields, const std::vector<std::st
                                   const HeaderlessLayout& layout, std::vector<ReadOption> missing) {
     const std::string seen(detail::utf8_prefix(first, 60));
     const std::size_t n = layout.names.size();
-    std::string problem =
-            reader.path() + ":" + std::to_string(reader.line_number()) +
-            ": no header: the first line '" + seen + (seen.size() < first.size() ? "..." : "") +
-            "' is data (" + (layout.frame_and_time ? "frame, time and " : "") + std::to_string(n) +
-            " markers x (x, y, z)" +
-            (layout.generated_names ? ", named M1..M" + std::to_string(n) : "") +
-            "); a header looks like '# rate: 120', '# units: mm', then "
-            "'frame,time_s,<name>_x,<name>_y,<name>_z,...'; without one the file needs "
-            "its frame rate and units given";
-    throw ReadOptionError(std::move(problem), std::move(missing), ReadOptionError::Advice::kPass,
-                          layout.generated_names ? std::vector<ReadOption>{ReadOption::kNames}
-                                                 : std::vector<ReadOption>{});
+    std::string problem = reader.path() + ":" + std::to_string(reader.line_number()) + ": no header: the first line '" +
+                          seen + (seen.size() < first.size() ? "..." : "") + "' is data (" +
+                          (layout.frame_and_time ? "frame, time and " : "") + std::to_string(n) +
+                          " markers x (x, y, z)" + (layout.generated_names ? ", named M1..M" + std::to_string(n) : "") +
+                          "); a header looks like '# rate: 120', '# units: mm', then "
+                          "'frame,time_s,<name>_x,<name>_y,<name>_z,...'; without one the file needs "
+                          "its frame rate and units given";
+    throw ReadOptionError(
+            std::move(problem), std::move(missing), ReadOptionError::Advice::kPass,
+            layout.generated_names ? std::vector<ReadOption>{ReadOption::kNames} : std::vector<ReadOption>{});
 }
 
-Take read_headerless_csv(detail::LineReader& reader, std::string_view first, Meta meta,
-                         double rate_override, const std::string& units_override,
-                         const std::vector<std::string>& names) {
+Take read_headerless_csv(detail::LineReader& reader, std::string_view first, Meta meta, double rate_override,
+                         const std::string& units_override, const std::vector<std::string>& names) {
     const std::string& path = reader.path();
     std::vector<std::string_view> cells;
     detail::split(first, ',', cells);
     const HeaderlessLayout layout = headerless_layout(cells.size(), names, reader);
     if (!units_override.empty()) meta["units"] = units_override;
     std::vector<ReadOption> missing;
-    if (!(rate_override > 0.0) && !meta.count("rate") && !layout.frame_and_time)
-        missing.push_back(ReadOption::kRate);
+    if (!(rate_override > 0.0) && !meta.count("rate") && !layout.frame_and_time) missing.push_back(ReadOption::kRate);
     if (!meta.count("units")) missing.push_back(ReadOption::kUnits);
     if (!missing.empty()) fail_headerless(reader, first, layout, std::move(missing));
     reader.unread();
@@ -142,8 +137,7 @@ Take read_headerless_csv(detail::LineReader& reader, std::string_view first, Met
         }
         for (std::size_t m = 0; m < n; ++m) {
             for (int c = 0; c < 3; ++c)
-                row[m * 3 + c] = detail::parse_cell(cells[off + m * 3 + c], reader, off + m * 3 + c,
-                                                    layout.names[m]);
+                row[m * 3 + c] = detail::parse_cell(cells[off + m * 3 + c], reader, off + m * 3 + c, layout.names[m]);
             check_whole_sample(&row[m * 3], reader, layout.names[m]);
         }
         builder.add_frame(row.data());
@@ -219,8 +213,7 @@ CsvColumns csv_columns(std::string_view line, const detail::LineReader& reader) 
             flag_col.push_back(col++);
             continue;
         }
-        if (!ends_with(h, "_x") || col + 2 >= ncol ||
-            header[col + 1] != h.substr(0, h.size() - 2) + "_y" ||
+        if (!ends_with(h, "_x") || col + 2 >= ncol || header[col + 1] != h.substr(0, h.size() - 2) + "_y" ||
             header[col + 2] != h.substr(0, h.size() - 2) + "_z")
             reader.fail("header column " + std::to_string(col + 1) + " ('" + h +
                         "'): expected three columns <name>_x,<name>_y,<name>_z");
@@ -232,8 +225,7 @@ CsvColumns csv_columns(std::string_view line, const detail::LineReader& reader) 
     out.flag_of.assign(names.size(), SIZE_MAX);
     for (std::size_t k = 0; k < flag_names.size(); ++k) {
         auto it = std::find(names.begin(), names.end(), flag_names[k]);
-        if (it == names.end())
-            reader.fail("flags column '" + flag_names[k] + "_flags' names no marker");
+        if (it == names.end()) reader.fail("flags column '" + flag_names[k] + "_flags' names no marker");
         out.flag_of[it - names.begin()] = flag_col[k];
     }
     out.with_flags = !flag_col.empty();
@@ -249,16 +241,13 @@ void parse_csv_markers(const std::vector<std::string_view>& cells, const detail:
     const std::vector<std::size_t>& flag_of = cols.flag_of;
     for (std::size_t m = 0; m < cols.names.size(); ++m) {
         for (int c = 0; c < 3; ++c)
-            row[m * 3 + c] = detail::parse_cell(cells[xyz_col[m] + c], reader,
-                                                xyz_col[m] + c, header[xyz_col[m] + c]);
+            row[m * 3 + c] = detail::parse_cell(cells[xyz_col[m] + c], reader, xyz_col[m] + c, header[xyz_col[m] + c]);
         check_whole_sample(&row[m * 3], reader, cols.names[m]);
         if (cols.with_flags) {
             frow[m] = 0;
             if (flag_of[m] != SIZE_MAX && !detail::trim(cells[flag_of[m]]).empty()) {
-                const long v = detail::parse_integer(cells[flag_of[m]], reader,
-                                                     flag_of[m], header[flag_of[m]]);
-                if (v < 0 || v > 255)
-                    reader.fail("flags value " + std::to_string(v) + " out of 0..255");
+                const long v = detail::parse_integer(cells[flag_of[m]], reader, flag_of[m], header[flag_of[m]]);
+                if (v < 0 || v > 255) reader.fail("flags value " + std::to_string(v) + " out of 0..255");
                 frow[m] = static_cast<std::uint8_t>(v);
             }
         }
@@ -284,16 +273,16 @@ std::size_t read_csv_rows(detail::LineReader& reader, const CsvColumns& cols, de
         if (line[0] == '#') continue;
         detail::split(line, ',', cells);
         if (cells.size() != ncol)
-            reader.fail("row has " + std::to_string(cells.size()) +
-                        " fields but the header has " + std::to_string(ncol));
+            reader.fail("row has " + std::to_string(cells.size()) + " fields but the header has " +
+                        std::to_string(ncol));
         const long fr = detail::parse_integer(cells[0], reader, 0, header[0]);
-        if (frames == 0) first_frame = fr;
+        if (frames == 0)
+            first_frame = fr;
         else if (fr != prev_frame + 1)
-            reader.fail("frame " + std::to_string(fr) + " follows frame " +
-                        std::to_string(prev_frame) + " (frames must be consecutive)");
+            reader.fail("frame " + std::to_string(fr) + " follows frame " + std::to_string(prev_frame) +
+                        " (frames must be consecutive)");
         prev_frame = fr;
-        if (time_col >= 0)
-            times.push_back(detail::parse_cell(cells[time_col], reader, time_col, header[time_col]));
+        if (time_col >= 0) times.push_back(detail::parse_cell(cells[time_col], reader, time_col, header[time_col]));
         parse_csv_markers(cells, reader, cols, row, frow);
         builder.add_frame(row.data());
         if (cols.with_flags) builder.add_flags(frow.data());
@@ -321,8 +310,7 @@ Take csv_take(const std::string& path, const detail::LineReader& reader, detail:
         }
     }
     if (!units_override.empty()) meta["units"] = units_override;
-    if (!meta.count("units"))
-        throw ReadOptionError(path + ": no '# units:' line", {ReadOption::kUnits});
+    if (!meta.count("units")) throw ReadOptionError(path + ": no '# units:' line", {ReadOption::kUnits});
     Take take;
     try {
         take = builder.build(rate, normalize_units(meta["units"]), first_frame);
@@ -335,8 +323,8 @@ Take csv_take(const std::string& path, const detail::LineReader& reader, detail:
 
 }  // namespace
 
-Take read_csv(const std::string& path, double rate_override,
-              const std::string& units_override, const std::vector<std::string>& column_names) {
+Take read_csv(const std::string& path, double rate_override, const std::string& units_override,
+              const std::vector<std::string>& column_names) {
     detail::LineReader reader(path);
     Meta meta;
     std::string_view line;

@@ -22,10 +22,12 @@ struct FormatName {
     Format format;
     const char* name;
 };
-constexpr FormatName kFormats[] = {
-        {Format::kC3d, "c3d"},          {Format::kTrc, "trc"},
-        {Format::kCsv, "csv"},          {Format::kViconCsv, "vicon_csv"},
-        {Format::kOptitrackCsv, "optitrack_csv"}, {Format::kQtmTsv, "qtm_tsv"}};
+constexpr FormatName kFormats[] = {{Format::kC3d, "c3d"},
+                                   {Format::kTrc, "trc"},
+                                   {Format::kCsv, "csv"},
+                                   {Format::kViconCsv, "vicon_csv"},
+                                   {Format::kOptitrackCsv, "optitrack_csv"},
+                                   {Format::kQtmTsv, "qtm_tsv"}};
 
 const char* format_name(Format f) {
     for (const auto& fn : kFormats)
@@ -62,9 +64,9 @@ Format detect(const std::string& path) {
     if (ext == ".trc") return Format::kTrc;
     if (ext == ".tsv") return Format::kQtmTsv;
     if (ext == ".csv") return detect_csv_flavour(path);
-    throw ReadOptionError(path + ": cannot tell the format from the suffix '" + ext +
-                                  "' (expected .c3d, .trc, .csv or .tsv)",
-                          {ReadOption::kFormat});
+    throw ReadOptionError(
+            path + ": cannot tell the format from the suffix '" + ext + "' (expected .c3d, .trc, .csv or .tsv)",
+            {ReadOption::kFormat});
 }
 
 // Names reach Python as str, which needs UTF-8; the text readers decode
@@ -87,18 +89,21 @@ void make_names_utf8(Take& take) {
         take = std::move(copy);
         renamed = true;
     }
-    if (renamed)
-        take.add_warning("names that were not UTF-8 were read as Windows-1252 (Latin-1)");
+    if (renamed) take.add_warning("names that were not UTF-8 were read as Windows-1252 (Latin-1)");
 }
 
 }  // namespace
 
 const char* read_option_name(ReadOption option) {
     switch (option) {
-        case ReadOption::kFormat: return "format";
-        case ReadOption::kRate: return "rate";
-        case ReadOption::kUnits: return "units";
-        case ReadOption::kNames: return "names";
+        case ReadOption::kFormat:
+            return "format";
+        case ReadOption::kRate:
+            return "rate";
+        case ReadOption::kUnits:
+            return "units";
+        case ReadOption::kNames:
+            return "names";
     }
     return "?";
 }
@@ -108,10 +113,14 @@ namespace {
 // "rate=<Hz>", as a C++ or Python caller writes the option.
 std::string option_example(ReadOption option) {
     switch (option) {
-        case ReadOption::kFormat: return "format=\"...\"";
-        case ReadOption::kRate: return "rate=<Hz>";
-        case ReadOption::kUnits: return "units=\"mm\" (or \"cm\", \"m\")";
-        case ReadOption::kNames: return "names=[...]";
+        case ReadOption::kFormat:
+            return "format=\"...\"";
+        case ReadOption::kRate:
+            return "rate=<Hz>";
+        case ReadOption::kUnits:
+            return "units=\"mm\" (or \"cm\", \"m\")";
+        case ReadOption::kNames:
+            return "names=[...]";
     }
     return "?";
 }
@@ -119,10 +128,8 @@ std::string option_example(ReadOption option) {
 std::string advice_text(const std::vector<ReadOption>& options, ReadOptionError::Advice advice,
                         const std::vector<ReadOption>& optional) {
     std::string out = advice == ReadOptionError::Advice::kPass ? "; pass " : "; leave out ";
-    for (std::size_t i = 0; i < options.size(); ++i)
-        out += (i ? ", " : "") + option_example(options[i]);
-    for (std::size_t i = 0; i < optional.size(); ++i)
-        out += (i ? ", " : " (optional: ") + option_example(optional[i]);
+    for (std::size_t i = 0; i < options.size(); ++i) out += (i ? ", " : "") + option_example(options[i]);
+    for (std::size_t i = 0; i < optional.size(); ++i) out += (i ? ", " : " (optional: ") + option_example(optional[i]);
     if (!optional.empty()) out += ")";
     return out;
 }
@@ -142,8 +149,7 @@ std::string detect_format(const std::string& path) { return format_name(detect(p
 Take read(const std::string& path, const ReadOptions& options) {
     std::error_code ec;
     if (!std::filesystem::exists(path, ec)) throw IoError("no such file: '" + path + "'");
-    if (std::filesystem::is_directory(path, ec))
-        throw IoError("'" + path + "' is a folder, not a take file");
+    if (std::filesystem::is_directory(path, ec)) throw IoError("'" + path + "' is a folder, not a take file");
     const Format format = options.format.empty() ? detect(path) : parse_format(options.format);
     if (!options.names.empty() && format != Format::kCsv)
         throw ReadOptionError(path + ": a " + format_name(format) +
@@ -152,12 +158,24 @@ Take read(const std::string& path, const ReadOptions& options) {
                               {ReadOption::kNames}, ReadOptionError::Advice::kDrop);
     Take take;
     switch (format) {
-        case Format::kC3d: take = read_c3d(path, options.computed_points); break;
-        case Format::kTrc: take = read_trc(path); break;
-        case Format::kViconCsv: take = read_vicon_csv(path); break;
-        case Format::kOptitrackCsv: take = read_optitrack_csv(path, options); break;
-        case Format::kQtmTsv: take = read_qtm_tsv(path, options); break;
-        case Format::kCsv: take = read_csv(path, options.rate, options.units, options.names); break;
+        case Format::kC3d:
+            take = read_c3d(path, options.computed_points);
+            break;
+        case Format::kTrc:
+            take = read_trc(path);
+            break;
+        case Format::kViconCsv:
+            take = read_vicon_csv(path);
+            break;
+        case Format::kOptitrackCsv:
+            take = read_optitrack_csv(path, options);
+            break;
+        case Format::kQtmTsv:
+            take = read_qtm_tsv(path, options);
+            break;
+        case Format::kCsv:
+            take = read_csv(path, options.rate, options.units, options.names);
+            break;
     }
     if (options.rate > 0.0) take.set_rate(options.rate);
     if (!options.units.empty()) take.set_units(options.units);
@@ -171,17 +189,25 @@ void write(const Take& take, const std::string& path, const WriteOptions& option
         format = parse_format(options.format);
     } else {
         const std::string ext = lower_suffix(path);
-        if (ext == ".c3d") format = Format::kC3d;
-        else if (ext == ".trc") format = Format::kTrc;
-        else if (ext == ".csv") format = Format::kCsv;
+        if (ext == ".c3d")
+            format = Format::kC3d;
+        else if (ext == ".trc")
+            format = Format::kTrc;
+        else if (ext == ".csv")
+            format = Format::kCsv;
         else
-            throw std::invalid_argument("cannot tell the output format from '" + path +
-                                        "' (use .c3d, .trc or .csv)");
+            throw std::invalid_argument("cannot tell the output format from '" + path + "' (use .c3d, .trc or .csv)");
     }
     switch (format) {
-        case Format::kC3d: write_c3d(take, path); break;
-        case Format::kTrc: write_trc(take, path); break;
-        case Format::kCsv: write_csv(take, path); break;
+        case Format::kC3d:
+            write_c3d(take, path);
+            break;
+        case Format::kTrc:
+            write_trc(take, path);
+            break;
+        case Format::kCsv:
+            write_csv(take, path);
+            break;
         case Format::kViconCsv:
         case Format::kOptitrackCsv:
         case Format::kQtmTsv:

@@ -22,8 +22,7 @@ namespace io {
 /// A sample is three numbers or none: a row that gives only some of a
 /// marker's coordinates is malformed (a take has no half-present samples).
 /// \throws FormatError "<path>:<line>: ..." naming the marker.
-inline void check_whole_sample(const double* xyz, const detail::LineReader& reader,
-                               const std::string& marker) {
+inline void check_whole_sample(const double* xyz, const detail::LineReader& reader, const std::string& marker) {
     const int missing = std::isnan(xyz[0]) + std::isnan(xyz[1]) + std::isnan(xyz[2]);
     if (missing == 1 || missing == 2)
         reader.fail("marker '" + marker + "' has " + std::to_string(3 - missing) +
@@ -51,13 +50,12 @@ inline double rate_from_times(const std::vector<double>& t) {
 /// numbers that no column header describes: 0 (x,y,z each) or 2 (frame and
 /// time first).
 /// \throws FormatError "<path>:<line>: ..." when the count fits neither.
-inline std::size_t coordinate_offset(std::size_t fields, std::size_t markers,
-                                     const detail::LineReader& reader) {
+inline std::size_t coordinate_offset(std::size_t fields, std::size_t markers, const detail::LineReader& reader) {
     if (fields == 3 * markers) return 0;
     if (fields == 3 * markers + 2) return 2;
-    reader.fail("the first row has " + std::to_string(fields) + " fields, but " +
-                std::to_string(markers) + " markers need " + std::to_string(3 * markers) +
-                " (x,y,z each) or " + std::to_string(3 * markers + 2) + " (frame and time first)");
+    reader.fail("the first row has " + std::to_string(fields) + " fields, but " + std::to_string(markers) +
+                " markers need " + std::to_string(3 * markers) + " (x,y,z each) or " + std::to_string(3 * markers + 2) +
+                " (frame and time first)");
 }
 
 /// The frame column of a text format: numbers go up by one from row to row,
@@ -70,7 +68,8 @@ public:
     /// named `column`). \throws FormatError when it does not follow the last.
     void add(std::string_view cell, const detail::LineReader& reader, const char* column) {
         const long frame = detail::parse_integer(cell, reader, 0, column);
-        if (count_ == 0) first_ = frame;
+        if (count_ == 0)
+            first_ = frame;
         else if (frame != last_ + 1)
             reader.fail("frame " + std::to_string(frame) + " follows frame " + std::to_string(last_) +
                         " (frames must be consecutive)");
@@ -89,8 +88,8 @@ private:
 /// \throws FormatError naming the file.
 inline void check_frame_count(const std::string& path, const char* key, long declared, std::size_t rows) {
     if (declared >= 0 && static_cast<std::size_t>(declared) != rows)
-        throw FormatError(path + ": " + key + " says " + std::to_string(declared) + " but " +
-                          std::to_string(rows) + " data rows follow (truncated file?)");
+        throw FormatError(path + ": " + key + " says " + std::to_string(declared) + " but " + std::to_string(rows) +
+                          " data rows follow (truncated file?)");
 }
 
 /// Hands what the line reader worked around (a file read as Windows-1252)
@@ -130,8 +129,7 @@ inline std::vector<std::string> unlabeled_column_names(const Take& take) {
     for (std::size_t j = 0; j < src.size(); ++j) {
         if (!out[j].empty()) continue;
         const std::string base =
-                detail::is_unlabeled_name(src[j]) ? src[j]
-                                                  : "*" + (src[j].empty() ? std::to_string(j) : src[j]);
+                detail::is_unlabeled_name(src[j]) ? src[j] : "*" + (src[j].empty() ? std::to_string(j) : src[j]);
         std::string name = base;
         for (int k = 1; !used.insert(name).second; ++k) name = base + "_" + std::to_string(k);
         out[j] = name;
@@ -144,14 +142,13 @@ inline std::vector<std::string> unlabeled_column_names(const Take& take) {
 /// would not read back as the same name; nor, in a text file (`text`), one
 /// with a control character, which the text readers take for binary data.
 /// \throws std::invalid_argument naming the file and the name.
-inline void check_writable_names(const std::vector<std::string>& names,
-                                 const std::string& path, const char* format,
+inline void check_writable_names(const std::vector<std::string>& names, const std::string& path, const char* format,
                                  std::string_view forbidden, bool text = true) {
     for (const auto& n : names)
         if (n.find_first_of(forbidden) != std::string::npos || n != detail::trim(n) ||
             (text && detail::find_non_text_byte(n, false) != std::string_view::npos))
-            throw std::invalid_argument("cannot write '" + path + "' as " + format +
-                                        ": the name '" + n + "' holds a character " + format +
+            throw std::invalid_argument("cannot write '" + path + "' as " + format + ": the name '" + n +
+                                        "' holds a character " + format +
                                         " cannot carry in a name, or spaces at its ends");
 }
 

@@ -85,17 +85,23 @@ MotiveHeader read_header(detail::LineReader& reader) {
             break;
         }
         const std::string label = !cells[0].empty() ? cells[0] : cells.size() > 1 ? cells[1] : "";
-        if (label == "Type") h.type = std::move(cells);
-        else if (label == "Name") h.name = std::move(cells);
-        else if (label == "ID") id = std::move(cells);
-        else if (label.empty()) h.kind = std::move(cells);
+        if (label == "Type")
+            h.type = std::move(cells);
+        else if (label == "Name")
+            h.name = std::move(cells);
+        else if (label == "ID")
+            id = std::move(cells);
+        else if (label.empty())
+            h.kind = std::move(cells);
         else if (label != "Parent")
             reader.fail("unexpected header row '" + std::string(detail::utf8_prefix(label, 40)) +
                         "' (expected Type, Name, ID, Parent, the Position / Rotation row or 'Frame,...')");
     }
     if (h.type.empty() || h.name.empty() || h.kind.empty())
         reader.fail("the header lacks its " +
-                    std::string(h.type.empty() ? "Type" : h.name.empty() ? "Name" : "Position / Rotation") +
+                    std::string(h.type.empty()   ? "Type"
+                                : h.name.empty() ? "Name"
+                                                 : "Position / Rotation") +
                     " row");
     if (h.axis.size() < 2 || (h.axis[1] != "Time (Seconds)" && h.axis[1] != "Time"))
         reader.fail("expected 'Frame,Time (Seconds),...'");
@@ -132,10 +138,9 @@ std::vector<PointColumns> marker_columns(const MotiveHeader& h, const detail::Li
             ++c;
             continue;
         }
-        const bool xyz = c + 2 < h.columns && h.axis[c] == "X" && h.axis[c + 1] == "Y" &&
-                         h.axis[c + 2] == "Z" && h.type[c + 1] == type && h.type[c + 2] == type &&
-                         h.name[c + 1] == h.name[c] && h.name[c + 2] == h.name[c] &&
-                         h.kind[c + 1] == "Position" && h.kind[c + 2] == "Position";
+        const bool xyz = c + 2 < h.columns && h.axis[c] == "X" && h.axis[c + 1] == "Y" && h.axis[c + 2] == "Z" &&
+                         h.type[c + 1] == type && h.type[c + 2] == type && h.name[c + 1] == h.name[c] &&
+                         h.name[c + 2] == h.name[c] && h.kind[c + 1] == "Position" && h.kind[c + 2] == "Position";
         if (!xyz)
             reader.fail("column " + std::to_string(c + 1) + ": marker '" + h.name[c] +
                         "' needs Position X, Y, Z in three columns");
@@ -168,15 +173,14 @@ double motive_rate(const MotiveHeader& h, const ReadOptions& options, const std:
 std::string motive_units(const MotiveHeader& h, const ReadOptions& options, const std::string& path) {
     if (!options.units.empty()) return options.units;
     const auto it = h.info.find("Length Units");
-    if (it == h.info.end())
-        throw ReadOptionError(path + ": line 1 has no 'Length Units'", {ReadOption::kUnits});
+    if (it == h.info.end()) throw ReadOptionError(path + ": line 1 has no 'Length Units'", {ReadOption::kUnits});
     const std::string u = ascii_lower(it->second);
     if (u == "meters" || u == "m") return "m";
     if (u == "centimeters" || u == "cm") return "cm";
     if (u == "millimeters" || u == "mm") return "mm";
-    throw ReadOptionError(path + ": line 1: 'Length Units' is '" + it->second +
-                                  "' (expected Meters, Centimeters or Millimeters)",
-                          {ReadOption::kUnits});
+    throw ReadOptionError(
+            path + ": line 1: 'Length Units' is '" + it->second + "' (expected Meters, Centimeters or Millimeters)",
+            {ReadOption::kUnits});
 }
 
 std::string skipped_warning(const std::vector<std::string>& skipped) {
@@ -211,8 +215,7 @@ Take read_optitrack_csv(const std::string& path, const ReadOptions& options) {
         if (detail::trim(line).empty()) continue;
         detail::split(line, ',', cells);
         if (cells.size() < needed || cells.size() > h.columns + 1)
-            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " +
-                        std::to_string(h.columns));
+            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " + std::to_string(h.columns));
         frame_numbers.add(cells[0], reader, "Frame");
         times.push_back(detail::parse_cell(cells[1], reader, 1, "Time (Seconds)"));
         for (std::size_t m = 0; m < points.size(); ++m) {

@@ -43,8 +43,7 @@ struct QtmHeader {
 bool is_header_key(std::string_view cell) {
     if (cell.empty() || !std::isupper(static_cast<unsigned char>(cell[0]))) return false;
     for (char c : cell)
-        if (!(std::isupper(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) ||
-              c == '_'))
+        if (!(std::isupper(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) || c == '_'))
             return false;
     return true;
 }
@@ -98,8 +97,7 @@ double qtm_rate(const QtmHeader& h, const ReadOptions& options, const std::strin
     char* end = nullptr;
     const double rate = std::strtod(it->second.c_str(), &end);
     if (end == it->second.c_str() || *end != '\0' || !(rate > 0.0) || !std::isfinite(rate))
-        throw ReadOptionError(path + ": FREQUENCY is '" + it->second +
-                                      "' (an external timebase?), not a frame rate",
+        throw ReadOptionError(path + ": FREQUENCY is '" + it->second + "' (an external timebase?), not a frame rate",
                               {ReadOption::kRate});
     return rate;
 }
@@ -111,8 +109,7 @@ std::size_t first_coordinate_column(detail::LineReader& reader, const std::vecto
     std::string_view line;
     std::vector<std::string_view> cells;
     bool any = false;
-    while ((any = reader.next(line)) && detail::trim(line).empty()) {
-    }
+    while ((any = reader.next(line)) && detail::trim(line).empty()) {}
     if (!any) throw FormatError(reader.path() + ": no data rows after the header");
     detail::split(line, '\t', cells);
     while (cells.size() > 1 && detail::trim(cells.back()).empty()) cells.pop_back();

@@ -26,8 +26,7 @@ Take read_trc(const std::string& path) {
     std::string_view line;
     std::vector<std::string_view> cells;
     auto need = [&](const char* what) {
-        if (!reader.next(line))
-            throw FormatError(path + ": file ends before the " + std::string(what) + " line");
+        if (!reader.next(line)) throw FormatError(path + ": file ends before the " + std::string(what) + " line");
     };
     need("PathFileType");
     if (line.substr(0, 12) != "PathFileType")
@@ -37,19 +36,20 @@ Take read_trc(const std::string& path) {
     const std::vector<std::string> keys(cells.begin(), cells.end());  // outlives the line
     need("DataRate values");
     detail::split(line, '\t', cells);
-    if (cells.size() < keys.size())
-        reader.fail("the header values line has fewer fields than its keys line");
+    if (cells.size() < keys.size()) reader.fail("the header values line has fewer fields than its keys line");
     double rate = 0.0;
     long num_frames = -1, num_markers = -1;
     std::string units = "mm";
     for (std::size_t k = 0; k < keys.size(); ++k) {
         const std::string_view key = detail::trim(keys[k]);
-        if (key == "DataRate") rate = detail::parse_cell(cells[k], reader, k, key);
+        if (key == "DataRate")
+            rate = detail::parse_cell(cells[k], reader, k, key);
         else if (key == "NumFrames" || key == "NumMarkers") {
             const long v = detail::parse_integer(cells[k], reader, k, key);
             if (v < 0) reader.fail(std::string(key) + " is " + std::to_string(v) + " (must not be negative)");
             (key == "NumFrames" ? num_frames : num_markers) = v;
-        } else if (key == "Units") units = std::string(detail::trim(cells[k]));
+        } else if (key == "Units")
+            units = std::string(detail::trim(cells[k]));
     }
     if (!(rate > 0.0)) reader.fail("DataRate must be a positive number");
     need("marker names");
@@ -61,15 +61,15 @@ Take read_trc(const std::string& path) {
         const std::string_view n = detail::trim(cells[c]);
         if (!n.empty()) {
             if ((c - 2) % 3 != 0)
-                reader.fail("marker name '" + std::string(n) + "' in column " +
-                            std::to_string(c + 1) + " is not on an X column");
+                reader.fail("marker name '" + std::string(n) + "' in column " + std::to_string(c + 1) +
+                            " is not on an X column");
             names.emplace_back(n);
         }
     }
     if (names.empty()) reader.fail("no marker names");
     if (num_markers >= 0 && static_cast<std::size_t>(num_markers) != names.size())
-        reader.fail("NumMarkers says " + std::to_string(num_markers) + " but " +
-                    std::to_string(names.size()) + " marker names follow");
+        reader.fail("NumMarkers says " + std::to_string(num_markers) + " but " + std::to_string(names.size()) +
+                    " marker names follow");
     need("X1/Y1/Z1");
     const std::size_t ncol = 2 + names.size() * 3;
     detail::TakeBuilder builder(names, path);
@@ -92,26 +92,25 @@ Take read_trc(const std::string& path) {
             reader.fail("the rows give far fewer fields than the " + std::to_string(names.size()) +
                         " markers need: " + std::to_string(frames + 1) + " frames would take " +
                         std::to_string(((frames + 1) * frame_bytes) >> 20) + " MB for a file of " +
-                        std::to_string(file_bytes) + " bytes (short rows are padded with missing "
+                        std::to_string(file_bytes) +
+                        " bytes (short rows are padded with missing "
                         "samples)");
         detail::split(line, '\t', cells);
         // Some writers drop trailing empty fields of missing markers.
         if (cells.size() > ncol + 1 || cells.size() < 2)
-            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " +
-                        std::to_string(ncol));
+            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " + std::to_string(ncol));
         const long fr = detail::parse_integer(cells[0], reader, 0, "Frame#");
-        if (frames == 0) first_frame = fr;
+        if (frames == 0)
+            first_frame = fr;
         else if (fr != prev + 1)
-            reader.fail("frame " + std::to_string(fr) + " follows frame " +
-                        std::to_string(prev) + " (frames must be consecutive)");
+            reader.fail("frame " + std::to_string(fr) + " follows frame " + std::to_string(prev) +
+                        " (frames must be consecutive)");
         prev = fr;
         detail::parse_cell(cells[1], reader, 1, "Time");
         for (std::size_t m = 0; m < names.size(); ++m) {
             for (int c = 0; c < 3; ++c) {
                 const std::size_t k = 2 + m * 3 + c;
-                row[m * 3 + c] = k < cells.size()
-                                         ? detail::parse_cell(cells[k], reader, k, names[m])
-                                         : std::nan("");
+                row[m * 3 + c] = k < cells.size() ? detail::parse_cell(cells[k], reader, k, names[m]) : std::nan("");
             }
             check_whole_sample(&row[m * 3], reader, names[m]);
         }
@@ -145,14 +144,11 @@ void write_trc(const Take& take, const std::string& path) {
     out << "PathFileType\t4\t(X/Y/Z)\t" << base << "\n"
         << "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
            "OrigDataStartFrame\tOrigNumFrames\n"
-        << rate << '\t' << rate << '\t' << take.num_frames() << '\t' << n << '\t'
-        << take.units() << '\t' << rate << '\t' << take.first_frame() + 1 << '\t'
-        << take.num_frames() << "\nFrame#\tTime";
-    for (std::size_t j = 0; j < n; ++j)
-        out << '\t' << (j < m ? take.names()[j] : fragments[j - m]) << "\t\t";
+        << rate << '\t' << rate << '\t' << take.num_frames() << '\t' << n << '\t' << take.units() << '\t' << rate
+        << '\t' << take.first_frame() + 1 << '\t' << take.num_frames() << "\nFrame#\tTime";
+    for (std::size_t j = 0; j < n; ++j) out << '\t' << (j < m ? take.names()[j] : fragments[j - m]) << "\t\t";
     out << "\n\t";
-    for (std::size_t j = 0; j < n; ++j)
-        out << "\tX" << j + 1 << "\tY" << j + 1 << "\tZ" << j + 1;
+    for (std::size_t j = 0; j < n; ++j) out << "\tX" << j + 1 << "\tY" << j + 1 << "\tZ" << j + 1;
     out << "\n\n";
     std::string line;
     for (std::size_t f = 0; f < take.num_frames(); ++f) {
@@ -163,9 +159,7 @@ void write_trc(const Take& take, const std::string& path) {
             const bool ok = j < m ? take.present(f, j) : take.unlabeled_present(f, j - m);
             for (int c = 0; c < 3; ++c) {
                 line += '\t';
-                if (ok)
-                    detail::append_number(line, j < m ? take.at(f, j)[c]
-                                                      : take.unlabeled_at(f, j - m)[c]);
+                if (ok) detail::append_number(line, j < m ? take.at(f, j)[c] : take.unlabeled_at(f, j - m)[c]);
             }
         }
         line += '\n';

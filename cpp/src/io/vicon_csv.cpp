@@ -24,8 +24,7 @@ Take read_vicon_csv(const std::string& path) {
     std::string_view line;
     std::vector<std::string_view> cells;
     auto need = [&](const char* what) {
-        if (!reader.next(line))
-            throw FormatError(path + ": file ends before the " + std::string(what) + " row");
+        if (!reader.next(line)) throw FormatError(path + ": file ends before the " + std::string(what) + " row");
     };
     need("'Trajectories'");
     detail::split(line, ',', cells);
@@ -42,8 +41,7 @@ Take read_vicon_csv(const std::string& path) {
         std::string_view label = detail::trim(cells[c]);
         for (std::size_t k = 1; k < 3 && c + k < cells.size(); ++k)
             if (!detail::trim(cells[c + k]).empty())
-                reader.fail("column " + std::to_string(c + k + 1) +
-                            ": labels must stand every third column");
+                reader.fail("column " + std::to_string(c + k + 1) + ": labels must stand every third column");
         full.emplace_back(label);
     }
     while (!full.empty() && full.back().empty()) full.pop_back();
@@ -51,12 +49,11 @@ Take read_vicon_csv(const std::string& path) {
     if (names.empty()) reader.fail("no trajectory labels");
     need("'Frame,Sub Frame,X,Y,Z' header");
     detail::split(line, ',', cells);
-    if (detail::trim(cells[0]) != "Frame")
-        reader.fail("expected the 'Frame,Sub Frame,X,Y,Z,...' header row");
+    if (detail::trim(cells[0]) != "Frame") reader.fail("expected the 'Frame,Sub Frame,X,Y,Z,...' header row");
     const std::size_t ncol = 2 + names.size() * 3;
     if (cells.size() < ncol)
-        reader.fail("header row has " + std::to_string(cells.size()) +
-                    " fields, the labels need " + std::to_string(ncol));
+        reader.fail("header row has " + std::to_string(cells.size()) + " fields, the labels need " +
+                    std::to_string(ncol));
     need("units");
     detail::split(line, ',', cells);
     std::string units = cells.size() > 2 ? std::string(detail::trim(cells[2])) : "mm";
@@ -68,18 +65,17 @@ Take read_vicon_csv(const std::string& path) {
         if (detail::trim(line).empty()) break;  // end of the Trajectories section
         detail::split(line, ',', cells);
         if (cells.size() < ncol || cells.size() > ncol + 1)
-            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " +
-                        std::to_string(ncol));
+            reader.fail("row has " + std::to_string(cells.size()) + " fields, expected " + std::to_string(ncol));
         const long fr = detail::parse_integer(cells[0], reader, 0, "Frame");
-        if (frames == 0) first_frame = fr;
+        if (frames == 0)
+            first_frame = fr;
         else if (fr != prev + 1)
-            reader.fail("frame " + std::to_string(fr) + " follows frame " +
-                        std::to_string(prev) + " (frames must be consecutive)");
+            reader.fail("frame " + std::to_string(fr) + " follows frame " + std::to_string(prev) +
+                        " (frames must be consecutive)");
         prev = fr;
         for (std::size_t m = 0; m < names.size(); ++m) {
             for (int c = 0; c < 3; ++c)
-                row[m * 3 + c] = detail::parse_cell(cells[2 + m * 3 + c], reader,
-                                                    2 + m * 3 + c, names[m]);
+                row[m * 3 + c] = detail::parse_cell(cells[2 + m * 3 + c], reader, 2 + m * 3 + c, names[m]);
             check_whole_sample(&row[m * 3], reader, names[m]);
         }
         builder.add_frame(row.data());

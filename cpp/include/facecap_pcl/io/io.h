@@ -48,8 +48,8 @@ const char* read_option_name(ReadOption option);
 class ReadOptionError : public FormatError {
 public:
     enum class Advice { kPass, kDrop };
-    ReadOptionError(std::string problem, std::vector<ReadOption> options,
-                    Advice advice = Advice::kPass, std::vector<ReadOption> optional = {});
+    ReadOptionError(std::string problem, std::vector<ReadOption> options, Advice advice = Advice::kPass,
+                    std::vector<ReadOption> optional = {});
     const std::string& problem() const { return problem_; }
     const std::vector<ReadOption>& options() const { return options_; }
     const std::vector<ReadOption>& optional() const { return optional_; }
@@ -80,8 +80,7 @@ Take read(const std::string& path, const ReadOptions& options = {});
 /// Writes a take atomically (a temporary file beside it, then rename).
 /// \throws IoError when `path` is the file `take` was read from, or on any
 /// file-system error; the old file at `path` is left intact then.
-void write(const Take& take, const std::string& path,
-           const WriteOptions& options = {});
+void write(const Take& take, const std::string& path, const WriteOptions& options = {});
 
 // Per-format entry points (same contracts as read / write).
 /// What the C3D reader reads past (a renamed duplicate label, labels beyond
@@ -95,8 +94,7 @@ void write_trc(const Take& take, const std::string& path);
 /// what the file's metadata says. A file whose first line is numbers has no
 /// header: each row is a frame of x,y,z per marker (or frame,time and then
 /// those), named `names` or M1..Mn; the rate and units must be given.
-Take read_csv(const std::string& path, double rate_override = 0.0,
-              const std::string& units_override = "",
+Take read_csv(const std::string& path, double rate_override = 0.0, const std::string& units_override = "",
               const std::vector<std::string>& names = {});
 void write_csv(const Take& take, const std::string& path);
 Take read_vicon_csv(const std::string& path);
