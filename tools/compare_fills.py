@@ -21,6 +21,7 @@ error are printed too::
     .venv/bin/python tools/compare_fills.py --methods defaults noswaps:label_options.fix_swaps=0 \\
         --long-take /tmp/long.c3d --long-truth /tmp/long_clean.c3d
 """
+
 import argparse
 import time
 

@@ -142,7 +142,7 @@ def section_gap_filling(takes: Dict[str, "fc.Take"], meshes) -> Tuple[str, dict]
         bar = PROTOTYPE_BAR_MM[name]
         lm = res["local"][0]
         ok = lm < bar
-        verdict = (f"pass ({bar - lm:.2f} mm under)" if ok else f"FAIL ({lm - bar:.2f} mm over)")
+        verdict = f"pass ({bar - lm:.2f} mm under)" if ok else f"FAIL ({lm - bar:.2f} mm over)"
         cells = []
         for m in FILL_METHODS:
             mean, sd, unfilled = res[m]
@@ -204,14 +204,16 @@ def label_once(take, mesh, scenario: dict, seed: int) -> dict:
             notes.append(
                 f"wrong merge: {a.fragment} ({'ghost' if t is None else 'true ' + t}, {a.samples} samples, "
                 f"frames {a.first}..{a.last}) joined to {a.marker} at mean distance {a.mean_distance:.1f} mm "
-                f"(threshold {res.report.threshold:.1f} mm)")
+                f"(threshold {res.report.threshold:.1f} mm)"
+            )
     for r in res.report.rejections:
         t = truth.get(r.fragment)
         if t is not None:
             notes.append(
                 f"unassigned: {r.fragment} (true {t}, {r.samples} samples = "
                 f"{100.0 * r.samples / total_true:.2f}% of the true samples, frames {r.first}..{r.last}): "
-                f"\"{r.reason}\"")
+                f"\"{r.reason}\""
+            )
     # independent check: every labeled sample of the output must equal the original
     out = res.take.positions
     present = np.isfinite(out).all(axis=2)
@@ -237,9 +239,19 @@ def section_labeling(takes, meshes, seeds: Sequence[int]) -> Tuple[str, dict]:
             summary[(scen_name, name)] = [label_once(take, meshes[name], scen, s) for s in seeds]
 
     headers = [
-        "scenario", "take", "true frags", "ghosts", "% right (min)", "% right (mean)",
-        "wrong merges", "ghosts left unlabeled", "true frags unassigned", "swap fixes",
-        "output samples ≠ truth", "time/run (s)", "bar met?",
+        "scenario",
+        "take",
+        "true frags",
+        "ghosts",
+        "% right (min)",
+        "% right (mean)",
+        "wrong merges",
+        "ghosts left unlabeled",
+        "true frags unassigned",
+        "swap fixes",
+        "output samples ≠ truth",
+        "time/run (s)",
+        "bar met?",
     ]
     rows = []
     verdicts = []
@@ -262,23 +274,41 @@ def section_labeling(takes, meshes, seeds: Sequence[int]) -> Tuple[str, dict]:
                 verdicts.append((name, ok, "; ".join(why)))
             else:
                 bar = "(no bar)"
-            rows.append([
-                scen_name, name,
-                sum(r["n_true"] for r in runs), g,
-                pct(min(p)), pct(float(np.mean(p))), w,
-                f"{gl}/{g}", sum(r["true_unassigned"] for r in runs),
-                sum(r["swaps"] for r in runs), sum(r["bad_samples"] for r in runs),
-                f"{np.mean([r['time'] for r in runs]):.2f}", bar,
-            ])
+            rows.append(
+                [
+                    scen_name,
+                    name,
+                    sum(r["n_true"] for r in runs),
+                    g,
+                    pct(min(p)),
+                    pct(float(np.mean(p))),
+                    w,
+                    f"{gl}/{g}",
+                    sum(r["true_unassigned"] for r in runs),
+                    sum(r["swaps"] for r in runs),
+                    sum(r["bad_samples"] for r in runs),
+                    f"{np.mean([r['time'] for r in runs]):.2f}",
+                    bar,
+                ]
+            )
             agg.extend(runs)
-        rows.append([
-            scen_name, "**all**", sum(r["n_true"] for r in agg), sum(r["n_ghost"] for r in agg),
-            pct(min(r["pct_right"] for r in agg)), pct(float(np.mean([r["pct_right"] for r in agg]))),
-            sum(r["wrong"] for r in agg),
-            f"{sum(r['ghosts_left'] for r in agg)}/{sum(r['n_ghost'] for r in agg)}",
-            sum(r["true_unassigned"] for r in agg), sum(r["swaps"] for r in agg),
-            sum(r["bad_samples"] for r in agg), f"{np.mean([r['time'] for r in agg]):.2f}", "",
-        ])
+        rows.append(
+            [
+                scen_name,
+                "**all**",
+                sum(r["n_true"] for r in agg),
+                sum(r["n_ghost"] for r in agg),
+                pct(min(r["pct_right"] for r in agg)),
+                pct(float(np.mean([r["pct_right"] for r in agg]))),
+                sum(r["wrong"] for r in agg),
+                f"{sum(r['ghosts_left'] for r in agg)}/{sum(r['n_ghost'] for r in agg)}",
+                sum(r["true_unassigned"] for r in agg),
+                sum(r["swaps"] for r in agg),
+                sum(r["bad_samples"] for r in agg),
+                f"{np.mean([r['time'] for r in agg]):.2f}",
+                "",
+            ]
+        )
 
     n_ok = sum(v[1] for v in verdicts)
     details = []
@@ -308,7 +338,11 @@ def section_labeling(takes, meshes, seeds: Sequence[int]) -> Tuple[str, dict]:
         md_table(headers, rows, escape=False),
         "",
         f"Result: the standard-scenario bar is met on {n_ok} of {len(verdicts)} takes"
-        + ("." if n_ok == len(verdicts) else ": missed on " + ", ".join(f"{v[0]} ({v[2]})" for v in verdicts if not v[1]) + "."),
+        + (
+            "."
+            if n_ok == len(verdicts)
+            else ": missed on " + ", ".join(f"{v[0]} ({v[2]})" for v in verdicts if not v[1]) + "."
+        ),
         "",
         "Every true fragment left unassigned and every wrong merge, with the labeler's reason:",
         "",
@@ -362,9 +396,16 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         for label, opts in denoise_variants(cutoff):
             if opts is None:
                 p = noisy.positions
-                res[label] = dict(rms=rms_error(p, take.positions), edge=edge_distortion(p, take.positions, edges),
-                                  recall=None, precision=None, n_det=None, time=0.0, cutoff=None,
-                                  hf=error_above(p, take.positions, take.rate, split))
+                res[label] = dict(
+                    rms=rms_error(p, take.positions),
+                    edge=edge_distortion(p, take.positions, edges),
+                    recall=None,
+                    precision=None,
+                    n_det=None,
+                    time=0.0,
+                    cutoff=None,
+                    hf=error_above(p, take.positions, take.rate, split),
+                )
                 continue
             if label.startswith("ours"):
                 r, dt = ours, dt_ours
@@ -372,30 +413,65 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
                 r, dt = run_denoise(noisy, mesh, opts)
             p = r.take.positions
             rec, prec, n_det = spike_scores(take, r.report, mask)
-            res[label] = dict(rms=rms_error(p, take.positions), edge=edge_distortion(p, take.positions, edges),
-                              recall=rec, precision=prec, n_det=n_det, time=dt, cutoff=r.report.cutoff_hz,
-                              n_spikes=int(mask.sum()), hf=error_above(p, take.positions, take.rate, split))
+            res[label] = dict(
+                rms=rms_error(p, take.positions),
+                edge=edge_distortion(p, take.positions, edges),
+                recall=rec,
+                precision=prec,
+                n_det=n_det,
+                time=dt,
+                cutoff=r.report.cutoff_hz,
+                n_spikes=int(mask.sum()),
+                hf=error_above(p, take.positions, take.rate, split),
+            )
         summary[name] = res
 
     labels = [v[0] for v in denoise_variants(0.0)]
-    headers = ["take", "variant", "RMS error (mm)", "edge distortion (mm)", "error energy above cutoff", "spike recall", "spike precision",
-               "spikes flagged / injected", "cutoff (Hz)", "time (s)"]
+    headers = [
+        "take",
+        "variant",
+        "RMS error (mm)",
+        "edge distortion (mm)",
+        "error energy above cutoff",
+        "spike recall",
+        "spike precision",
+        "spikes flagged / injected",
+        "cutoff (Hz)",
+        "time (s)",
+    ]
     rows = []
     for name, res in summary.items():
         for lab in labels:
             r = res[lab]
-            rows.append([
-                name, lab, fmt(r["rms"], 3), fmt(r["edge"], 3), pct(100 * r["hf"], 0),
-                "—" if r["recall"] is None else pct(100 * r["recall"], 1),
-                "—" if r["precision"] is None else pct(100 * r["precision"], 1),
-                "—" if r["n_det"] is None else f"{r['n_det']} / {r['n_spikes']}",
-                "—" if r["cutoff"] is None else f"{r['cutoff']:.3f}",
-                "—" if r["cutoff"] is None else f"{r['time']:.2f}",
-            ])
+            rows.append(
+                [
+                    name,
+                    lab,
+                    fmt(r["rms"], 3),
+                    fmt(r["edge"], 3),
+                    pct(100 * r["hf"], 0),
+                    "—" if r["recall"] is None else pct(100 * r["recall"], 1),
+                    "—" if r["precision"] is None else pct(100 * r["precision"], 1),
+                    "—" if r["n_det"] is None else f"{r['n_det']} / {r['n_spikes']}",
+                    "—" if r["cutoff"] is None else f"{r['cutoff']:.3f}",
+                    "—" if r["cutoff"] is None else f"{r['time']:.2f}",
+                ]
+            )
     for lab in labels:
-        rows.append(["**mean**", lab, fmt(np.mean([summary[n][lab]["rms"] for n in summary]), 3),
-                     fmt(np.mean([summary[n][lab]["edge"] for n in summary]), 3),
-                     pct(100 * np.mean([summary[n][lab]["hf"] for n in summary]), 0), "", "", "", "", ""])
+        rows.append(
+            [
+                "**mean**",
+                lab,
+                fmt(np.mean([summary[n][lab]["rms"] for n in summary]), 3),
+                fmt(np.mean([summary[n][lab]["edge"] for n in summary]), 3),
+                pct(100 * np.mean([summary[n][lab]["hf"] for n in summary]), 0),
+                "",
+                "",
+                "",
+                "",
+                "",
+            ]
+        )
 
     # By name: a variant added to the list must not shift what the bars compare.
     def label_of(prefix: str) -> str:
@@ -410,12 +486,15 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         ratio = ro / rn
         b1 = ratio <= 0.5
         b2 = eo < eg
-        bar_rows.append([
-            name, f"{rn:.3f} → {ro:.3f} (×{ratio:.3f})",
-            ("met" if b1 else "MISSED") + f" ({'under' if b1 else 'over'} the half by {abs(0.5 * rn - ro):.3f} mm)",
-            f"{eo:.3f} vs {eg:.3f}",
-            ("met" if b2 else "MISSED") + f" ({'lower' if b2 else 'higher'} by {abs(eg - eo):.3f} mm)",
-        ])
+        bar_rows.append(
+            [
+                name,
+                f"{rn:.3f} → {ro:.3f} (×{ratio:.3f})",
+                ("met" if b1 else "MISSED") + f" ({'under' if b1 else 'over'} the half by {abs(0.5 * rn - ro):.3f} mm)",
+                f"{eo:.3f} vs {eg:.3f}",
+                ("met" if b2 else "MISSED") + f" ({'lower' if b2 else 'higher'} by {abs(eg - eo):.3f} mm)",
+            ]
+        )
     n1 = sum(r[2].startswith("met") for r in bar_rows)
     n2 = sum(r[4].startswith("met") for r in bar_rows)
     m_rms_o = np.mean([summary[n][ours_l]["rms"] for n in summary])
@@ -426,7 +505,8 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
     text = [
         "## 3. Denoising",
         "",
-        f"Each take gets `fc.simulate.add_noise(sigma_mm={NOISE['sigma_mm']}, spike_fraction={NOISE['spike_fraction']}, "
+        f"Each take gets `fc.simulate.add_noise(sigma_mm={NOISE['sigma_mm']}, "
+        f"spike_fraction={NOISE['spike_fraction']}, "
         f"spike_mm={NOISE['spike_mm']})` with `np.random.default_rng({NOISE_SEED})`: Gaussian noise of 1 mm per "
         "coordinate plus 10 mm spikes in random directions on 0.5% of the samples. Each variant of "
         "`fc.denoise` (default options unless named) is scored against the original take: RMS error = "
@@ -443,8 +523,9 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         "Bars: (a) our RMS error at most half the noisy input's; (b) our edge distortion lower than "
         "`butterworth_global`'s.",
         "",
-        md_table(["take", "RMS noisy → ours", "bar (a)", "edge distortion ours vs global", "bar (b)"], bar_rows,
-                 escape=False),
+        md_table(
+            ["take", "RMS noisy → ours", "bar (a)", "edge distortion ours vs global", "bar (b)"], bar_rows, escape=False
+        ),
         "",
         f"Result: bar (a) met on {n1} of {len(bar_rows)} takes, bar (b) met on {n2} of {len(bar_rows)} takes. "
         f"Without head motion the global low-pass has the lower RMS error (mean {m_rms_g:.3f} vs ours "
@@ -474,9 +555,11 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
                 "noisy input": nz,
                 "ours": ours.take,
                 "butterworth_global": fc.denoise(
-                    nz, mesh, fc.DenoiseOptions(kernel="butterworth_global", cutoff_hz=cutoff)).take,
+                    nz, mesh, fc.DenoiseOptions(kernel="butterworth_global", cutoff_hz=cutoff)
+                ).take,
                 "paper-exact": fc.denoise(
-                    nz, mesh, fc.DenoiseOptions(kernel="mean", iterations=1, weighting="uniform")).take,
+                    nz, mesh, fc.DenoiseOptions(kernel="mean", iterations=1, weighting="uniform")
+                ).take,
             }
             summary[(name, f)] = {
                 k: (rms_error(v.positions, ref.positions), edge_distortion(v.positions, ref.positions, edges))
@@ -484,23 +567,38 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
             }
             summary[(name, f)]["cutoff"] = cutoff
     # static references from section 3
-    static_map = {"noisy input": "noisy input", "ours": "ours (butterworth on d, 5 it.)",
-                  "butterworth_global": "butterworth_global (same cutoff)",
-                  "paper-exact": "paper-exact (mean, 1 it., uniform)"}
+    static_map = {
+        "noisy input": "noisy input",
+        "ours": "ours (butterworth on d, 5 it.)",
+        "butterworth_global": "butterworth_global (same cutoff)",
+        "paper-exact": "paper-exact (mean, 1 it., uniform)",
+    }
     keys = ["noisy input", "ours", "butterworth_global", "paper-exact"]
     headers = ["take", "head rotation"] + [f"{k} RMS / edge" for k in keys]
     rows = []
     for name in takes:
         if name in static:
-            rows.append([name, "none (Section 3)"] + [
-                f"{static[name][static_map[k]]['rms']:.3f} / {static[name][static_map[k]]['edge']:.3f}" for k in keys])
+            rows.append(
+                [name, "none (Section 3)"]
+                + [
+                    f"{static[name][static_map[k]]['rms']:.3f} / {static[name][static_map[k]]['edge']:.3f}"
+                    for k in keys
+                ]
+            )
         for f in freqs:
             r = summary[(name, f)]
-            rows.append([name, f"±{ROT_AMPLITUDE_DEG:.0f}° at {f:g} Hz"] + [f"{r[k][0]:.3f} / {r[k][1]:.3f}" for k in keys])
+            rows.append(
+                [name, f"±{ROT_AMPLITUDE_DEG:.0f}° at {f:g} Hz"] + [f"{r[k][0]:.3f} / {r[k][1]:.3f}" for k in keys]
+            )
     for f in freqs:
-        rows.append(["**mean**", f"±{ROT_AMPLITUDE_DEG:.0f}° at {f:g} Hz"] + [
-            f"{np.mean([summary[(n, f)][k][0] for n in takes]):.3f} / {np.mean([summary[(n, f)][k][1] for n in takes]):.3f}"
-            for k in keys])
+        rows.append(
+            ["**mean**", f"±{ROT_AMPLITUDE_DEG:.0f}° at {f:g} Hz"]
+            + [
+                f"{np.mean([summary[(n, f)][k][0] for n in takes]):.3f} / "
+                f"{np.mean([summary[(n, f)][k][1] for n in takes]):.3f}"
+                for k in keys
+            ]
+        )
 
     lines = []
     for f in freqs:
@@ -513,15 +611,20 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
         lines.append(
             f"- At {f:g} Hz: ours has lower RMS error than `butterworth_global` on {n_rms} of {len(takes)} takes "
             f"(mean {o_r:.3f} vs {g_r:.3f} mm) and lower edge distortion on {n_edge} of {len(takes)} "
-            f"(mean {o_e:.3f} vs {g_e:.3f} mm).")
+            f"(mean {o_e:.3f} vs {g_e:.3f} mm)."
+        )
     if static:
-        drift = max(abs(summary[(n, f)]["ours"][0] - static[n][static_map["ours"]]["rms"])
-                    for n in takes if n in static for f in freqs)
-        lines.append(f"- Largest change of our RMS error between no rotation and any rotation: {drift:.4f} mm "
-                     "(a filter on local coordinates should be close to rotation-invariant).")
-    peak_speed = {
-        f: np.deg2rad(ROT_AMPLITUDE_DEG) * 2 * np.pi * f for f in freqs
-    }
+        drift = max(
+            abs(summary[(n, f)]["ours"][0] - static[n][static_map["ours"]]["rms"])
+            for n in takes
+            if n in static
+            for f in freqs
+        )
+        lines.append(
+            f"- Largest change of our RMS error between no rotation and any rotation: {drift:.4f} mm "
+            "(a filter on local coordinates should be close to rotation-invariant)."
+        )
+    peak_speed = {f: np.deg2rad(ROT_AMPLITUDE_DEG) * 2 * np.pi * f for f in freqs}
     text = [
         "## 4. Fast head motion",
         "",
@@ -548,14 +651,11 @@ def section_rotation(takes, meshes, freqs: Sequence[float], static: dict) -> Tup
 # --------------------------------------------------------------------------- main
 
 
-
-
 def main(argv: Optional[Sequence[str]] = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=os.path.join("docs", "cleaning.md"), help="Markdown file to write")
     ap.add_argument("--seeds", type=int, default=5, help="labeling seeds 1..N (default 5)")
-    ap.add_argument("--quick", action="store_true",
-                    help="small subset: Jaw and Eyebrows, 1 seed, 1.5 Hz rotation only")
+    ap.add_argument("--quick", action="store_true", help="small subset: Jaw and Eyebrows, 1 seed, 1.5 Hz rotation only")
     args = ap.parse_args(argv)
 
     t_start = time.perf_counter()
@@ -590,7 +690,9 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     uname, nproc = machine_info()
     take_desc = ", ".join(
         f"{n} ({t.num_frames} frames, {t.num_markers} markers, {t.rate:g} Hz, {len(meshes[n].edges)} mesh edges, "
-        f"mean edge {meshes[n].mean_edge_length:.1f} mm)" for n, t in takes.items())
+        f"mean edge {meshes[n].mean_edge_length:.1f} mm)"
+        for n, t in takes.items()
+    )
     header = [
         "# Cleaning evaluation on the AnimFace takes" + (" (quick subset)" if args.quick else ""),
         "",
@@ -607,13 +709,14 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         "the installed build is what was measured), Python "
         f"{platform.python_version()}, numpy {np.__version__}",
         f"- Compiled core loaded: {build_at_start}"
-        + ("" if build_at_end == build_at_start else
-           f". WARNING: the installed core changed on disk during the run (now {build_at_end}); "
-           "the numbers are from the build loaded at start"),
-        f"- Data: {take_desc}; read from `data/animface/*MoCap.csv` (cm) and converted to mm. "
-        "All errors are in mm.",
-        f"- Run time: {total:.1f} s in total ("
-        + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")",
+        + (
+            ""
+            if build_at_end == build_at_start
+            else f". WARNING: the installed core changed on disk during the run (now {build_at_end}); "
+            "the numbers are from the build loaded at start"
+        ),
+        f"- Data: {take_desc}; read from `data/animface/*MoCap.csv` (cm) and converted to mm. All errors are in mm.",
+        f"- Run time: {total:.1f} s in total (" + ", ".join(f"{k} {v:.1f} s" for k, v in timings.items()) + ")",
         "",
     ]
     doc = "\n".join(header) + "\n" + "\n".join([s1, s2, s3, s4])

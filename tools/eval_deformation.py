@@ -96,16 +96,23 @@ def ground_truth_section(seeds, frames) -> list:
         "| model | all: mean | all: p95 | all: max | covered: mean | covered: p95 | covered: max | frames with flips |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for key, label in [("head", "head motion only (no face deformation)")] + [(len(s), LABEL[len(s)])
-                                                                                 for s in STAGE_SETS]:
-        out.append(f"| {label} | {fmt(avg(rows[key], 'mean'))} | {fmt(avg(rows[key], 'p95'))} | "
-                   f"{fmt(avg(rows[key], 'max'))} | {fmt(avg(inner_rows[key], 'mean'))} | "
-                   f"{fmt(avg(inner_rows[key], 'p95'))} | {fmt(avg(inner_rows[key], 'max'))} | "
-                   f"{flips[key] if key != 'head' else '-'} |")
+    for key, label in [("head", "head motion only (no face deformation)")] + [
+        (len(s), LABEL[len(s)]) for s in STAGE_SETS
+    ]:
+        out.append(
+            f"| {label} | {fmt(avg(rows[key], 'mean'))} | {fmt(avg(rows[key], 'p95'))} | "
+            f"{fmt(avg(rows[key], 'max'))} | {fmt(avg(inner_rows[key], 'mean'))} | "
+            f"{fmt(avg(inner_rows[key], 'p95'))} | {fmt(avg(inner_rows[key], 'max'))} | "
+            f"{flips[key] if key != 'head' else '-'} |"
+        )
     full, rigid = avg(rows[3], "mean"), avg(rows[1], "mean")
-    out += ["", f"The full model's mean error over all vertices is {100 * (1 - full / rigid):.0f}% below "
-            f"rigid-only ({fmt(full)} vs {fmt(rigid)} mm); over the covered vertices "
-            f"{100 * (1 - avg(inner_rows[3], 'mean') / avg(inner_rows[1], 'mean')):.0f}% below.", ""]
+    out += [
+        "",
+        f"The full model's mean error over all vertices is {100 * (1 - full / rigid):.0f}% below "
+        f"rigid-only ({fmt(full)} vs {fmt(rigid)} mm); over the covered vertices "
+        f"{100 * (1 - avg(inner_rows[3], 'mean') / avg(inner_rows[1], 'mean')):.0f}% below.",
+        "",
+    ]
     return out
 
 
@@ -140,16 +147,28 @@ def loo_section(step: int) -> list:
                     per_region.setdefault(r, []).append(float(np.nanmean([np.nanmean(res[m]) for m in members]) * 10))
         out.append(f"| {name} | {sub.num_frames} | " + " | ".join(cells) + " |")
     behind = [n for n, v in per_take.items() if v[3][0] > min(v[1][0], v[2][0])]
-    out += ["", "Mean over the four takes: " + ", ".join(
-        f"{LABEL[k]} {np.mean(v):.2f} mm" for k, v in means.items()) + ".", "",
-            ("The full model has the lowest mean on every take." if not behind else
-             "The full model has the lowest mean on every take but " + ", ".join(
-                 f"{n} (mean {per_take[n][3][0]:.2f} vs {min(per_take[n][1][0], per_take[n][2][0]):.2f} mm; "
-                 f"p95 {per_take[n][3][1]:.2f} vs {min(per_take[n][1][1], per_take[n][2][1]):.2f} mm)"
-                 for n in behind) + ", where the RBF spreads the neighbours' residuals, mostly noise after the "
-             "quadratic fit, onto the missing marker."), "",
-            "Full model, mean leave-one-out error per region (mm, mean of the four takes): " + ", ".join(
-                f"{r} {np.mean(v):.2f}" for r, v in per_region.items()) + ".", ""]
+    out += [
+        "",
+        "Mean over the four takes: " + ", ".join(f"{LABEL[k]} {np.mean(v):.2f} mm" for k, v in means.items()) + ".",
+        "",
+        (
+            "The full model has the lowest mean on every take."
+            if not behind
+            else "The full model has the lowest mean on every take but "
+            + ", ".join(
+                f"{n} (mean {per_take[n][3][0]:.2f} vs {min(per_take[n][1][0], per_take[n][2][0]):.2f} mm; "
+                f"p95 {per_take[n][3][1]:.2f} vs {min(per_take[n][1][1], per_take[n][2][1]):.2f} mm)"
+                for n in behind
+            )
+            + ", where the RBF spreads the neighbours' residuals, mostly noise after the "
+            "quadratic fit, onto the missing marker."
+        ),
+        "",
+        "Full model, mean leave-one-out error per region (mm, mean of the four takes): "
+        + ", ".join(f"{r} {np.mean(v):.2f}" for r, v in per_region.items())
+        + ".",
+        "",
+    ]
     return out
 
 
@@ -170,20 +189,34 @@ def takes_section() -> list:
         r = model.deform(take)
         rep = r.report
         if name == "Jaw":
-            fc.render_previews(r, os.path.join(REPO, "docs", "deformation", "jaw_previews.png"), fc.preview_frames(r),
-                               markers=take.positions, title="JawMoCap: the ICT face driven by the markers (dots)",
-                               overwrite=True)
+            fc.render_previews(
+                r,
+                os.path.join(REPO, "docs", "deformation", "jaw_previews.png"),
+                fc.preview_frames(r),
+                markers=take.positions,
+                title="JawMoCap: the ICT face driven by the markers (dots)",
+                overwrite=True,
+            )
         worst = max(rep.regions, key=lambda x: x.max_rms_residual)
-        out.append(f"| {name} | {rep.frames} | {rep.frames_with_flips} | {max(rep.flipped_triangles)} | "
-                   f"{sum(x.not_converged for x in rep.regions)} | {max(x.max_iterations for x in rep.regions)} | "
-                   f"{worst.name} {worst.max_rms_residual * 10:.2f} (frame {worst.worst_frame}) | "
-                   f"{rep.seconds:.1f} ({1000 * rep.seconds / rep.frames:.1f}) |")
-    out += ["", "Max iterations 51 is Ceres' limit of 50 reached (the not-converged region-frames); the wall "
-            "times come from a 2-core machine that may be running other work (docs/performance.md has the "
-            "benchmark).", "", "![Jaw take: the deformed ICT face with the captured markers](deformation/jaw_previews.png)", "",
-            "Registration of the ICT face to each take's first frame: a similarity from 14 landmark "
-            "correspondences, the other markers snapped to the closest surface point, then three snap-and-warp "
-            "passes so that the surface passes through the markers.", ""]
+        out.append(
+            f"| {name} | {rep.frames} | {rep.frames_with_flips} | {max(rep.flipped_triangles)} | "
+            f"{sum(x.not_converged for x in rep.regions)} | {max(x.max_iterations for x in rep.regions)} | "
+            f"{worst.name} {worst.max_rms_residual * 10:.2f} (frame {worst.worst_frame}) | "
+            f"{rep.seconds:.1f} ({1000 * rep.seconds / rep.frames:.1f}) |"
+        )
+    out += [
+        "",
+        "Max iterations 51 is Ceres' limit of 50 reached (the not-converged region-frames); the wall "
+        "times come from a 2-core machine that may be running other work (docs/performance.md has the "
+        "benchmark).",
+        "",
+        "![Jaw take: the deformed ICT face with the captured markers](deformation/jaw_previews.png)",
+        "",
+        "Registration of the ICT face to each take's first frame: a similarity from 14 landmark "
+        "correspondences, the other markers snapped to the closest surface point, then three snap-and-warp "
+        "passes so that the surface passes through the markers.",
+        "",
+    ]
     return out
 
 

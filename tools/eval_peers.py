@@ -79,8 +79,11 @@ def pooled(results: Sequence[Dict[str, Any]], method: str):
 
 
 def section_paper(paper: Dict[str, Dict[str, Any]], methods: List[str], plots: Dict[str, str]) -> Tuple[str, dict]:
-    headers = ["method", "kind"] + [f"{t} mean ± sd" for t in paper] + [
-        "mean over takes", "median (mean over takes)", "p95 (mean over takes)", "status"]
+    headers = (
+        ["method", "kind"]
+        + [f"{t} mean ± sd" for t in paper]
+        + ["mean over takes", "median (mean over takes)", "p95 (mean over takes)", "status"]
+    )
     rows, summary = [], {}
     for m in methods:
         cells, means, meds, p95s = [], [], [], []
@@ -90,24 +93,42 @@ def section_paper(paper: Dict[str, Dict[str, Any]], methods: List[str], plots: D
                 cells.append("—")
                 continue
             s = r["stats"]
-            cells.append(f"{s['mean']:.2f} ± {s['std']:.2f}" + ("" if s["unfilled"] == 0 else f" ({s['unfilled']} unfilled)"))
+            cells.append(
+                f"{s['mean']:.2f} ± {s['std']:.2f}" + ("" if s["unfilled"] == 0 else f" ({s['unfilled']} unfilled)")
+            )
             means.append(s["mean"])
             meds.append(s["median"])
             p95s.append(s["p95"])
         complete = len(means) == len(paper)
         fail = first_failure(paper.values(), m)
-        summary[m] = dict(mean=float(np.mean(means)) if complete else float("nan"),
-                          per_take={t: (ok_rec(res, m) or {}).get("stats", {}).get("mean") for t, res in paper.items()})
-        rows.append([f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`", ev.method_kind(m)] + cells + [
-            f2(np.mean(means)) if complete else "—", f2(np.mean(meds)) if complete else "—",
-            f2(np.mean(p95s)) if complete else "—", "ok" if not fail else fail])
+        summary[m] = dict(
+            mean=float(np.mean(means)) if complete else float("nan"),
+            per_take={t: (ok_rec(res, m) or {}).get("stats", {}).get("mean") for t, res in paper.items()},
+        )
+        rows.append(
+            [f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`", ev.method_kind(m)]
+            + cells
+            + [
+                f2(np.mean(means)) if complete else "—",
+                f2(np.mean(meds)) if complete else "—",
+                f2(np.mean(p95s)) if complete else "—",
+                "ok" if not fail else fail,
+            ]
+        )
     any_res = next(iter(paper.values()))
     ran = [m for m in methods if np.isfinite(summary[m]["mean"])]
     others = [m for m in ran if m != ev.OURS_FILL]
     best_other = min(others, key=lambda m: summary[m]["mean"]) if others else None
-    wins = [t for t in paper if ok_rec(paper[t], ev.OURS_FILL) is not None and all(
-        ok_rec(paper[t], m) is None or ok_rec(paper[t], m)["stats"]["mean"] >= ok_rec(paper[t], ev.OURS_FILL)["stats"]["mean"]
-        for m in others)]
+    wins = [
+        t
+        for t in paper
+        if ok_rec(paper[t], ev.OURS_FILL) is not None
+        and all(
+            ok_rec(paper[t], m) is None
+            or ok_rec(paper[t], m)["stats"]["mean"] >= ok_rec(paper[t], ev.OURS_FILL)["stats"]["mean"]
+            for m in others
+        )
+    ]
     best_per_take = {}
     for t, res in paper.items():
         cand = [(r["stats"]["mean"], r["method"]) for r in res["methods"] if r["status"] == "ok"]
@@ -116,7 +137,8 @@ def section_paper(paper: Dict[str, Dict[str, Any]], methods: List[str], plots: D
         "## 1. Gap filling, paper protocol",
         "",
         f"Each take (in mm) loses {' and '.join(any_res['markers'])} over frames {any_res['first']}..{any_res['last']} "
-        f"inclusive ({any_res['frames']} frames, {any_res['frames'] / any_res['rate']:.2f} s at {any_res['rate']:g} Hz; "
+        f"inclusive ({any_res['frames']} frames, {any_res['frames'] / any_res['rate']:.2f} s at {any_res['rate']:g} "
+        "Hz; "
         f"{any_res['deleted_samples']} deleted samples) with `fc.simulate.cut_gaps`, as in Park (2010) Table 1, and "
         "each method fills the damaged take. Cells: mean ± standard deviation of the 3-D error (mm) over the "
         "deleted samples; the last columns average the per-take mean, median and 95th percentile over the takes.",
@@ -129,9 +151,12 @@ def section_paper(paper: Dict[str, Dict[str, Any]], methods: List[str], plots: D
         b = summary[best_other]["mean"]
         text.append(
             f"Result: `{ev.OURS_FILL}` (ours) has the lowest mean error on {len(wins)} of {len(paper)} takes"
-            + (f" ({', '.join(wins)})" if wins else "") + f". Averaged over the takes, ours {o:.2f} mm against the best "
+            + (f" ({', '.join(wins)})" if wins else "")
+            + f". Averaged over the takes, ours {o:.2f} mm against the best "
             f"other method `{best_other}` {b:.2f} mm (ratio {o / b:.2f}). Lowest mean per take: "
-            + ", ".join(f"{t} `{m}`" for t, m in best_per_take.items()) + ".")
+            + ", ".join(f"{t} `{m}`" for t, m in best_per_take.items())
+            + "."
+        )
         text.append("")
     text.append("Error over the gap's frames (mean over the two markers), per method, as in the paper's Fig. 10:")
     text.append("")
@@ -151,13 +176,19 @@ PAPER_WINDOW_STARTS = (100, 150, 200, 250, 300)
 def paper_windows(take: "fc.Take", methods: List[str], mesh: "fc.MarkerMesh") -> List[Dict[str, Any]]:
     """``ev.fill_paper`` with the paper's cut moved to each of PAPER_WINDOW_STARTS that fits in the take."""
     length = ev.PAPER_LAST - ev.PAPER_FIRST
-    return [ev.fill_paper(take, methods, first=a, last=a + length, mesh=mesh)
-            for a in PAPER_WINDOW_STARTS if a + length < take.num_frames - 1]
+    return [
+        ev.fill_paper(take, methods, first=a, last=a + length, mesh=mesh)
+        for a in PAPER_WINDOW_STARTS
+        if a + length < take.num_frames - 1
+    ]
 
 
 def section_paper_windows(windows: Dict[str, List[Dict[str, Any]]], methods: List[str]) -> Tuple[str, dict]:
-    headers = ["method"] + [f"{t} (mean of {len(ws)} windows)" for t, ws in windows.items()] + [
-        "mean over takes", "windows where it is lowest"]
+    headers = (
+        ["method"]
+        + [f"{t} (mean of {len(ws)} windows)" for t, ws in windows.items()]
+        + ["mean over takes", "windows where it is lowest"]
+    )
     per_method: Dict[str, Dict[str, List[float]]] = {m: {t: [] for t in windows} for m in methods}
     lowest = {m: 0 for m in methods}
     n_windows = 0
@@ -174,9 +205,11 @@ def section_paper_windows(windows: Dict[str, List[Dict[str, Any]]], methods: Lis
         complete = all(len(v) == len(windows[t]) for t, v in per_method[m].items())
         means = {t: float(np.mean(v)) for t, v in per_method[m].items() if v}
         summary[m] = float(np.mean(list(means.values()))) if complete else float("nan")
-        rows.append([f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`"]
-                    + [f2(means[t]) if t in means else "—" for t in windows]
-                    + [f2(summary[m]) if complete else "—", str(lowest[m])])
+        rows.append(
+            [f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`"]
+            + [f2(means[t]) if t in means else "—" for t in windows]
+            + [f2(summary[m]) if complete else "—", str(lowest[m])]
+        )
     ran = [m for m in methods if np.isfinite(summary[m]) and m != ev.OURS_FILL]
     best_other = min(ran, key=lambda m: summary[m]) if ran else None
     any_res = next(iter(windows.values()))[0]
@@ -194,16 +227,20 @@ def section_paper_windows(windows: Dict[str, List[Dict[str, Any]]], methods: Lis
     ]
     if best_other and np.isfinite(summary[ev.OURS_FILL]):
         o, b = summary[ev.OURS_FILL], summary[best_other]
-        text += [f"Over the moved windows, ours {o:.2f} mm against the best other method `{best_other}` {b:.2f} mm "
-                 f"(ratio {o / b:.2f}); ours is lowest in {lowest[ev.OURS_FILL]} of {n_windows} windows.", ""]
+        text += [
+            f"Over the moved windows, ours {o:.2f} mm against the best other method `{best_other}` {b:.2f} mm "
+            f"(ratio {o / b:.2f}); ours is lowest in {lowest[ev.OURS_FILL]} of {n_windows} windows.",
+            "",
+        ]
     return "\n".join(text), dict(summary=summary, best_other=best_other, lowest=lowest, windows=n_windows)
 
 
 # --------------------------------------------------------------------------- section 2: random protocol
 
 
-def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[str], seeds: Sequence[int],
-                   plot: str) -> Tuple[str, dict]:
+def section_random(
+    random_runs: Dict[str, List[Dict[str, Any]]], methods: List[str], seeds: Sequence[int], plot: str
+) -> Tuple[str, dict]:
     all_runs = [r for runs in random_runs.values() for r in runs]
     labels = [ev.bin_label(b) for b in ev.GAP_BINS_S]
     pool = {m: pooled(all_runs, m) for m in methods}
@@ -212,12 +249,19 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         if p is None:
             continue
         e, b, bd = p["errors"], p["bins"], p["boundary"]
-        stats[m] = dict(all=ev.error_stats(e), bins={lab: ev.error_stats(e[b == i]) for i, lab in enumerate(labels)},
-                        boundary=ev.error_stats(e[bd]), interior=ev.error_stats(e[~bd]))
+        stats[m] = dict(
+            all=ev.error_stats(e),
+            bins={lab: ev.error_stats(e[b == i]) for i, lab in enumerate(labels)},
+            boundary=ev.error_stats(e[bd]),
+            interior=ev.error_stats(e[~bd]),
+        )
     ours = stats.get(ev.OURS_FILL)
     # table A: overall
-    headers = ["method", "kind"] + [f"{t} mean" for t in random_runs] + [
-        "all takes: mean ± sd", "median", "p95", "filled", "mean / ours"]
+    headers = (
+        ["method", "kind"]
+        + [f"{t} mean" for t in random_runs]
+        + ["all takes: mean ± sd", "median", "p95", "filled", "mean / ours"]
+    )
     rows = []
     for m in methods:
         per_take = []
@@ -227,8 +271,11 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         if m in stats:
             s = stats[m]["all"]
             ratio = s["mean"] / ours["all"]["mean"] if ours else float("nan")
-            rows.append([f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`", ev.method_kind(m)] + per_take + [
-                f"{s['mean']:.2f} ± {s['std']:.2f}", f2(s["median"]), f2(s["p95"]), pct(s["coverage"]), f2(ratio)])
+            rows.append(
+                [f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`", ev.method_kind(m)]
+                + per_take
+                + [f"{s['mean']:.2f} ± {s['std']:.2f}", f2(s["median"]), f2(s["p95"]), pct(s["coverage"]), f2(ratio)]
+            )
         else:
             rows.append([f"`{m}`", ev.method_kind(m)] + per_take + ["—", "—", "—", "—", first_failure(all_runs, m)])
     # table B: bins and boundary / interior
@@ -238,16 +285,22 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         if m not in stats:
             continue
         s = stats[m]
-        brows.append([f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`"] + [f2(s["bins"][lab]["mean"]) for lab in labels]
-                     + [f2(s["boundary"]["mean"]), f2(s["interior"]["mean"])])
+        brows.append(
+            [f"**`{m}`**" if m == ev.OURS_FILL else f"`{m}`"]
+            + [f2(s["bins"][lab]["mean"]) for lab in labels]
+            + [f2(s["boundary"]["mean"]), f2(s["interior"]["mean"])]
+        )
     if ours:
         n_gaps = [0] * len(labels)
         for res in all_runs:
             for g in res["gaps"]:
                 if g["bin"] is not None:
                     n_gaps[g["bin"]] += 1
-        brows.append(["*gaps / samples*"] + [f"{n_gaps[i]} / {ours['bins'][lab]['n']}" for i, lab in enumerate(labels)]
-                     + [str(ours["boundary"]["n"]), str(ours["interior"]["n"])])
+        brows.append(
+            ["*gaps / samples*"]
+            + [f"{n_gaps[i]} / {ours['bins'][lab]['n']}" for i, lab in enumerate(labels)]
+            + [str(ours["boundary"]["n"]), str(ours["interior"]["n"])]
+        )
     # goal
     others = [m for m in stats if m != ev.OURS_FILL]
     goal: Dict[str, Any] = {}
@@ -260,15 +313,34 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         for lab in labels:
             if not np.isfinite(ours["bins"][lab]["mean"]):
                 continue
-            bb = min(others, key=lambda m: stats[m]["bins"][lab]["mean"] if np.isfinite(stats[m]["bins"][lab]["mean"]) else np.inf)
+            bb = min(
+                others,
+                key=lambda m: stats[m]["bins"][lab]["mean"] if np.isfinite(stats[m]["bins"][lab]["mean"]) else np.inf,
+            )
             ob, vb = ours["bins"][lab]["mean"], stats[bb]["bins"][lab]["mean"]
             bin_ok[lab] = ob < vb
             bin_best[lab] = (bb, ob, vb)
             grows.append([lab, f2(ob), f"`{bb}` {f2(vb)}", f2(ob / vb), "yes" if ob < vb else "**no**"])
-        grows.insert(0, ["all gaps", f2(o), f"`{best}` {f2(b)}", f2(o / b),
-                         ("yes" if overall_ok else "**no**") + f" (needs ≤ {GOAL_RATIO:g}: ≤ {GOAL_RATIO * b:.2f} mm)"])
-        goal = dict(best=best, ours=o, best_mean=b, ratio=o / b, overall_ok=overall_ok, bin_ok=bin_ok, bin_best=bin_best,
-                    met=overall_ok and all(bin_ok.values()))
+        grows.insert(
+            0,
+            [
+                "all gaps",
+                f2(o),
+                f"`{best}` {f2(b)}",
+                f2(o / b),
+                ("yes" if overall_ok else "**no**") + f" (needs ≤ {GOAL_RATIO:g}: ≤ {GOAL_RATIO * b:.2f} mm)",
+            ],
+        )
+        goal = dict(
+            best=best,
+            ours=o,
+            best_mean=b,
+            ratio=o / b,
+            overall_ok=overall_ok,
+            bin_ok=bin_ok,
+            bin_best=bin_best,
+            met=overall_ok and all(bin_ok.values()),
+        )
     any_run = all_runs[0]
     rules = any_run["rules"]
     sim = [r["max_simultaneous"] for r in all_runs]
@@ -282,8 +354,10 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         "(boundary and interior alike, boundary = `mesh.on_boundary(i)`) over one span whose length is drawn "
         f"log-uniformly in {rules['length_s'][0]:g}-{rules['length_s'][1]:g} s (so that every length bin gets gaps). "
         "Events may overlap in time (that is how several markers go missing at once: up to "
-        f"{max(sim)} markers at once in these runs, {np.mean(msim):.1f} on average over the frames), but two gaps of the same marker stay at least "
-        f"{rules['separation_s']:g} s apart, so each gap keeps the length its event drew (an event that breaks the rule "
+        f"{max(sim)} markers at once in these runs, {np.mean(msim):.1f} on average over the frames), but two gaps of "
+        "the same marker stay at least "
+        f"{rules['separation_s']:g} s apart, so each gap keeps the length its event drew (an event that breaks the "
+        "rule "
         "is drawn again); no gap touches the first or the last frame. "
         f"In all: {sum(len(r['gaps']) for r in all_runs)} gaps, {sum(r['deleted_samples'] for r in all_runs)} deleted "
         "samples. Errors pool every deleted sample of every take and seed (mm); 'filled' is the share of deleted "
@@ -296,11 +370,18 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         "",
         ev.md_table(bh, brows),
         "",
-        *([("Methods that left deleted samples unfilled: "
-            + ", ".join(f"`{m}` {pct(stats[m]['all']['coverage'])} filled" for m in partial)
-            + "; their statistics are over the samples they filled, and the goal below compares them as they "
-            "are (which can only flatter them).")] if (partial := [m for m in stats if stats[m]["all"]["coverage"] < 1.0])
-          else []),
+        *(
+            [
+                (
+                    "Methods that left deleted samples unfilled: "
+                    + ", ".join(f"`{m}` {pct(stats[m]['all']['coverage'])} filled" for m in partial)
+                    + "; their statistics are over the samples they filled, and the goal below compares them as they "
+                    "are (which can only flatter them)."
+                )
+            ]
+            if (partial := [m for m in stats if stats[m]["all"]["coverage"] < 1.0])
+            else []
+        ),
         "",
         f"Error against gap length, every gap of every take and seed: [plot]({plot}).",
         "",
@@ -309,19 +390,28 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
         text += [
             "### The issue's goal",
             "",
-            f"\"On the random protocol over all real takes, the default method's mean error is at most {GOAL_RATIO:g} x "
-            "the best of all baselines and peers, and lower in every gap-length bin.\" Here the baselines and peers are "
+            f"\"On the random protocol over all real takes, the default method's mean error is at most {GOAL_RATIO:g} "
+            "x "
+            "the best of all baselines and peers, and lower in every gap-length bin.\" Here the baselines and peers "
+            "are "
             "every other method in the tables that ran on every take (library methods included).",
             "",
             ev.md_table(["gaps", "ours (`local`) mean", "best other (mean)", "ours / best", "goal met?"], grows),
             "",
             f"**Goal {'MET' if goal['met'] else 'NOT MET'}.** "
-            + (f"Ours is {goal['ratio']:.2f} x the best other method (`{goal['best']}`), "
-               + ("within" if goal["overall_ok"] else "not within") + f" the required {GOAL_RATIO:g} x; "
-               + f"ours is lower than every other method in {sum(goal['bin_ok'].values())} of {len(goal['bin_ok'])} "
-               + "gap-length bins"
-               + ("" if all(goal["bin_ok"].values()) else
-                  " (not in " + ", ".join(k for k, v in goal["bin_ok"].items() if not v) + ")") + "."),
+            + (
+                f"Ours is {goal['ratio']:.2f} x the best other method (`{goal['best']}`), "
+                + ("within" if goal["overall_ok"] else "not within")
+                + f" the required {GOAL_RATIO:g} x; "
+                + f"ours is lower than every other method in {sum(goal['bin_ok'].values())} of {len(goal['bin_ok'])} "
+                + "gap-length bins"
+                + (
+                    ""
+                    if all(goal["bin_ok"].values())
+                    else " (not in " + ", ".join(k for k, v in goal["bin_ok"].items() if not v) + ")"
+                )
+                + "."
+            ),
             "",
         ]
     return "\n".join(text), dict(stats=stats, goal=goal)
@@ -330,16 +420,40 @@ def section_random(random_runs: Dict[str, List[Dict[str, Any]]], methods: List[s
 # --------------------------------------------------------------------------- section 3: labeling
 
 
-def section_label(label_runs: Dict[str, List[Dict[str, Any]]], seeds: Sequence[int], plots: Dict[str, str]) -> Tuple[str, dict]:
-    headers = ["take", "labeler", "precision (samples)", "recall (samples)", "precision (fragments)",
-               "recall (fragments)", "wrong merges", "ghosts assigned", "true fragments unassigned",
-               "swap spans put right", "labeled output samples ≠ truth"]
+def section_label(
+    label_runs: Dict[str, List[Dict[str, Any]]], seeds: Sequence[int], plots: Dict[str, str]
+) -> Tuple[str, dict]:
+    headers = [
+        "take",
+        "labeler",
+        "precision (samples)",
+        "recall (samples)",
+        "precision (fragments)",
+        "recall (fragments)",
+        "wrong merges",
+        "ghosts assigned",
+        "true fragments unassigned",
+        "swap spans put right",
+        "labeled output samples ≠ truth",
+    ]
     rows = []
     totals: Dict[str, Dict[str, float]] = {}
 
     def agg(runs, lab):
-        acc = dict(assigned_samples=0, right_samples=0, true_samples=0, assigned=0, right=0, true=0, wrong=0,
-                   ghosts=0, swap_right=0, swap_present=0, swaps_fixed=0, bad=0)
+        acc = dict(
+            assigned_samples=0,
+            right_samples=0,
+            true_samples=0,
+            assigned=0,
+            right=0,
+            true=0,
+            wrong=0,
+            ghosts=0,
+            swap_right=0,
+            swap_present=0,
+            swaps_fixed=0,
+            bad=0,
+        )
         for r in runs:
             s = r["labelers"][lab]
             acc["assigned_samples"] += s["assigned_samples"]
@@ -353,8 +467,10 @@ def section_label(label_runs: Dict[str, List[Dict[str, Any]]], seeds: Sequence[i
             acc["bad"] += s["output_samples_wrong"]
             acc["swap_right"] += s.get("swap_samples_right", 0)
             acc["swap_present"] += s.get("swap_samples_present", 0)
-            acc["swaps_fixed"] += int(s.get("swap_samples_present", 0) > 0
-                                      and s.get("swap_samples_right", 0) == s.get("swap_samples_present", 0))
+            acc["swaps_fixed"] += int(
+                s.get("swap_samples_present", 0) > 0
+                and s.get("swap_samples_right", 0) == s.get("swap_samples_present", 0)
+            )
         return acc
 
     for t, runs in label_runs.items():
@@ -396,16 +512,19 @@ def section_label(label_runs: Dict[str, List[Dict[str, Any]]], seeds: Sequence[i
         f"{pct(ps(n), 2)} / {pct(rs(n), 2)} with {n['wrong']} wrong merges and {n['swaps_fixed']} of {n['swap_runs']} "
         "swaps put right.",
         "",
-        "Every swap not put right, every wrong merge (ours and naive) and every true fragment ours left "
-        "unlabeled:",
+        "Every swap not put right, every wrong merge (ours and naive) and every true fragment ours left unlabeled:",
         "",
         *(_label_details(label_runs, seeds) or ["- none"]),
         "",
         "Fragment timelines (seed " + str(seeds[0]) + "; rows = true marker, colour = assigned marker, red x = wrong, "
-        "grey outline = left unlabeled, orange = swap span): " + ", ".join(f"[{t}]({p})" for t, p in plots.items()) + ".",
+        "grey outline = left unlabeled, orange = swap span): "
+        + ", ".join(f"[{t}]({p})" for t, p in plots.items())
+        + ".",
         "",
     ]
-    return "\n".join(text), dict(ours=o, naive=n, precision=dict(ours=ps(o), naive=ps(n)), recall=dict(ours=rs(o), naive=rs(n)))
+    return "\n".join(text), dict(
+        ours=o, naive=n, precision=dict(ours=ps(o), naive=ps(n)), recall=dict(ours=rs(o), naive=rs(n))
+    )
 
 
 def _label_details(label_runs, seeds) -> List[str]:
@@ -416,20 +535,31 @@ def _label_details(label_runs, seeds) -> List[str]:
             for lab in ("ours", "naive"):
                 s = r["labelers"][lab]
                 for w in s["wrong"]:
-                    out.append(f"- {t}, seed {seed}, {lab}: wrong merge {w['fragment']} ({w['truth'] or 'ghost'}, "
-                               f"{w['samples']} samples) -> {w['assigned']}")
+                    out.append(
+                        f"- {t}, seed {seed}, {lab}: wrong merge {w['fragment']} ({w['truth'] or 'ghost'}, "
+                        f"{w['samples']} samples) -> {w['assigned']}"
+                    )
             s = r["labelers"]["ours"]
             if sw and s["swap_samples_right"] < s["swap_samples_present"]:
                 both = s["swap_samples_present"] == 2 * (sw["last"] - sw["first"] + 1)
                 rep = "; ".join(f"{x['a']}<->{x['b']} {x['first']}..{x['last']}" for x in s["swaps_reported"]) or "none"
-                out.append(f"- {t}, seed {seed}, ours: swap {sw['a']} <-> {sw['b']} frames {sw['first']}..{sw['last']} "
-                           f"{s['swap_samples_right']}/{s['swap_samples_present']} samples right"
-                           + ("" if both else " (one marker's occlusion starts inside the swap span, so part of "
-                              "the swap went into fragments)") + f"; swaps reported: {rep}")
+                out.append(
+                    f"- {t}, seed {seed}, ours: swap {sw['a']} <-> {sw['b']} frames {sw['first']}..{sw['last']} "
+                    f"{s['swap_samples_right']}/{s['swap_samples_present']} samples right"
+                    + (
+                        ""
+                        if both
+                        else " (one marker's occlusion starts inside the swap span, so part of "
+                        "the swap went into fragments)"
+                    )
+                    + f"; swaps reported: {rep}"
+                )
             unassigned = [f for f in r["fragments"] if f["truth"] is not None and f["ours"] is None]
             for f in unassigned:
-                out.append(f"- {t}, seed {seed}, ours: left unlabeled {f['name']} (true {f['truth']}, frames "
-                           f"{f['first']}..{f['last']})")
+                out.append(
+                    f"- {t}, seed {seed}, ours: left unlabeled {f['name']} (true {f['truth']}, frames "
+                    f"{f['first']}..{f['last']})"
+                )
     return out
 
 
@@ -439,8 +569,19 @@ def _label_row(t, lab, a, n_runs):
     rs = a["right_samples"] / a["true_samples"] if a["true_samples"] else float("nan")
     pf = a["right"] / a["assigned"] if a["assigned"] else float("nan")
     rf = a["right"] / a["true"] if a["true"] else float("nan")
-    return [t, lab, pct(ps, 2), pct(rs, 2), pct(pf, 1), pct(rf, 1), a["wrong"], a["ghosts"], a["true"] - a["right"],
-            f"{a['swaps_fixed']} / {n_runs}", a["bad"]]
+    return [
+        t,
+        lab,
+        pct(ps, 2),
+        pct(rs, 2),
+        pct(pf, 1),
+        pct(rf, 1),
+        a["wrong"],
+        a["ghosts"],
+        a["true"] - a["right"],
+        f"{a['swaps_fixed']} / {n_runs}",
+        a["bad"],
+    ]
 
 
 # --------------------------------------------------------------------------- section 4: denoising
@@ -455,9 +596,17 @@ def section_denoise(den: Dict[str, Dict[str, Any]], plots: Dict[str, str]) -> Tu
             if r["status"] != "ok":
                 rows.append([t, r["variant"], "—", "—", "—", "—", ev.status_cell(r)])
                 continue
-            rows.append([t, r["variant"], f2(r["rms_mm"], 3), f2(r["edge_distortion_mm"], 3),
-                         "n/a" if r["lag_frames"] is None else r["lag_frames"], f2(r["lag_ms"], 1),
-                         f2(r["peak_corr"], 3)])
+            rows.append(
+                [
+                    t,
+                    r["variant"],
+                    f2(r["rms_mm"], 3),
+                    f2(r["edge_distortion_mm"], 3),
+                    "n/a" if r["lag_frames"] is None else r["lag_frames"],
+                    f2(r["lag_ms"], 1),
+                    f2(r["peak_corr"], 3),
+                ]
+            )
     mean = {}
     for v in names:
         vals = []
@@ -468,7 +617,9 @@ def section_denoise(den: Dict[str, Dict[str, Any]], plots: Dict[str, str]) -> Tu
         if len(vals) == len(den):
             a = np.array(vals, float)
             mean[v] = dict(rms=a[:, 0].mean(), edge=a[:, 1].mean(), lag_frames=a[:, 2].mean(), lag_ms=a[:, 3].mean())
-    mrows = [[v, f2(m["rms"], 3), f2(m["edge"], 3), f2(m["lag_frames"], 2), f2(m["lag_ms"], 1)] for v, m in mean.items()]
+    mrows = [
+        [v, f2(m["rms"], 3), f2(m["edge"], 3), f2(m["lag_frames"], 2), f2(m["lag_ms"], 1)] for v, m in mean.items()
+    ]
     r0 = next(iter(den.values()))
     cut = ", ".join(f"{t} {res['cutoff_hz']:.3f} Hz" for t, res in den.items())
     descr = "\n".join(f"- *{v['variant']}*: {v['description']}" for v in r0["variants"])
@@ -476,7 +627,8 @@ def section_denoise(den: Dict[str, Dict[str, Any]], plots: Dict[str, str]) -> Tu
         "## 4. Denoising",
         "",
         f"Each take gets `fc.simulate.add_noise(take, np.random.default_rng({r0['seed']}), sigma_mm="
-        f"{r0['noise']['sigma_mm']:g}, spike_fraction={r0['noise']['spike_fraction']:g}, spike_mm={r0['noise']['spike_mm']:g})` "
+        f"{r0['noise']['sigma_mm']:g}, spike_fraction={r0['noise']['spike_fraction']:g}, "
+        f"spike_mm={r0['noise']['spike_mm']:g})` "
         "and each variant is scored against the clean take: RMS error = sqrt(mean squared 3-D error); edge "
         "distortion = RMS over frames and mesh edges of the change of edge length; lag = the lag of the peak of the "
         "cross-correlation between the clean and the denoised velocity (first differences), averaged over markers "
@@ -491,7 +643,9 @@ def section_denoise(den: Dict[str, Dict[str, Any]], plots: Dict[str, str]) -> Tu
         "",
         ev.md_table(["variant", "RMS error (mm)", "edge distortion (mm)", "lag (frames)", "lag (ms)"], mrows),
         "",
-        "Velocity cross-correlation against lag and a sample trace: " + ", ".join(f"[{t}]({p})" for t, p in plots.items()) + ".",
+        "Velocity cross-correlation against lag and a sample trace: "
+        + ", ".join(f"[{t}]({p})" for t, p in plots.items())
+        + ".",
         "",
     ]
     return "\n".join(text), mean
@@ -509,45 +663,71 @@ def summary_prose(paper_s, windows_s, random_s, label_s, den_s, peers_status: Di
         b = ps[bo]["mean"]
         verdict = "wins" if o < b else "loses"
         out.append(
-            f"- **Paper protocol**: ours (`local`) {verdict}: {o:.2f} mm mean over the takes against {b:.2f} mm for the "
+            f"- **Paper protocol**: ours (`local`) {verdict}: {o:.2f} mm mean over the takes against {b:.2f} mm for "
+            "the "
             f"best other method `{bo}` ({'lower' if o < b else 'higher'} by {abs(o - b):.2f} mm, ×{o / b:.2f}); it "
             f"has the lowest error on {len(paper_s['wins'])} of {len(ps[ev.OURS_FILL]['per_take'])} takes"
-            + (" (" + ", ".join(paper_s["wins"]) + ")" if paper_s["wins"] else "") + "."
-            + "".join(f" On {t} it loses to `{m}`: {ps[ev.OURS_FILL]['per_take'][t]:.2f} vs {ps[m]['per_take'][t]:.2f} mm."
-                      for t, m in paper_s["best_per_take"].items()
-                      if m != ev.OURS_FILL and ps[ev.OURS_FILL]["per_take"].get(t) is not None))
+            + (" (" + ", ".join(paper_s["wins"]) + ")" if paper_s["wins"] else "")
+            + "."
+            + "".join(
+                f" On {t} it loses to `{m}`: {ps[ev.OURS_FILL]['per_take'][t]:.2f} vs {ps[m]['per_take'][t]:.2f} mm."
+                for t, m in paper_s["best_per_take"].items()
+                if m != ev.OURS_FILL and ps[ev.OURS_FILL]["per_take"].get(t) is not None
+            )
+        )
     wb = windows_s["best_other"]
     if wb and np.isfinite(windows_s["summary"][ev.OURS_FILL]):
         wo, wbv = windows_s["summary"][ev.OURS_FILL], windows_s["summary"][wb]
-        out.append(f"- **The same cut, moved** ({windows_s['windows']} windows): ours {wo:.2f} mm against "
-                   f"`{wb}` {wbv:.2f} mm (×{wo / wbv:.2f}), lowest in {windows_s['lowest'][ev.OURS_FILL]} of "
-                   f"{windows_s['windows']} windows.")
+        out.append(
+            f"- **The same cut, moved** ({windows_s['windows']} windows): ours {wo:.2f} mm against "
+            f"`{wb}` {wbv:.2f} mm (×{wo / wbv:.2f}), lowest in {windows_s['lowest'][ev.OURS_FILL]} of "
+            f"{windows_s['windows']} windows."
+        )
     g = random_s["goal"]
     st = random_s["stats"]
     if g:
-        worse = sorted((m for m in st if m != ev.OURS_FILL and st[m]["all"]["mean"] < g["ours"]),
-                       key=lambda m: st[m]["all"]["mean"])
+        worse = sorted(
+            (m for m in st if m != ev.OURS_FILL and st[m]["all"]["mean"] < g["ours"]),
+            key=lambda m: st[m]["all"]["mean"],
+        )
         out.append(
             f"- **Random protocol** (all takes and seeds pooled): ours {g['ours']:.2f} mm against `{g['best']}` "
             f"{g['best_mean']:.2f} mm (×{g['ratio']:.2f}). "
-            + (f"Methods with a lower mean than ours: {', '.join('`%s` %.2f' % (m, st[m]['all']['mean']) for m in worse)}. "
-               if worse else "No other method has a lower mean. ")
+            + (
+                "Methods with a lower mean than ours: "
+                f"{', '.join('`%s` %.2f' % (m, st[m]['all']['mean']) for m in worse)}. "
+                if worse
+                else "No other method has a lower mean. "
+            )
             + "Per bin, ours is lower than every other method in "
             + f"{sum(g['bin_ok'].values())} of {len(g['bin_ok'])} bins"
-            + ("" if all(g["bin_ok"].values()) else
-               " (it loses in " + ", ".join(f"{k}: {g['bin_best'][k][1]:.2f} vs `{g['bin_best'][k][0]}` "
-                                           f"{g['bin_best'][k][2]:.2f} mm" for k, v in g["bin_ok"].items() if not v) + ")")
+            + (
+                ""
+                if all(g["bin_ok"].values())
+                else " (it loses in "
+                + ", ".join(
+                    f"{k}: {g['bin_best'][k][1]:.2f} vs `{g['bin_best'][k][0]}` {g['bin_best'][k][2]:.2f} mm"
+                    for k, v in g["bin_ok"].items()
+                    if not v
+                )
+                + ")"
+            )
             + f"; boundary markers {st[ev.OURS_FILL]['boundary']['mean']:.2f} mm, interior "
-            f"{st[ev.OURS_FILL]['interior']['mean']:.2f} mm.")
-        out.append(f"- **The issue's goal** (≤ {GOAL_RATIO:g} x the best baseline/peer overall and lower in every bin) "
-                   f"is **{'met' if g['met'] else 'not met'}**.")
+            f"{st[ev.OURS_FILL]['interior']['mean']:.2f} mm."
+        )
+        out.append(
+            f"- **The issue's goal** (≤ {GOAL_RATIO:g} x the best baseline/peer overall and lower in every bin) "
+            f"is **{'met' if g['met'] else 'not met'}**."
+        )
     out.append(
-        f"- **Labeling**: ours precision {pct(label_s['precision']['ours'], 2)} / recall {pct(label_s['recall']['ours'], 2)} "
+        f"- **Labeling**: ours precision {pct(label_s['precision']['ours'], 2)} / recall "
+        f"{pct(label_s['recall']['ours'], 2)} "
         f"(samples), {label_s['ours']['wrong']} wrong merges, {label_s['ours']['swaps_fixed']} of "
         f"{label_s['ours']['swap_runs']} swaps undone; the naive last-known-position labeler "
         f"{pct(label_s['precision']['naive'], 2)} / {pct(label_s['recall']['naive'], 2)}, {label_s['naive']['wrong']} "
         f"wrong merges, {label_s['naive']['swaps_fixed']} swaps undone ({label_s['naive']['bad']} labeled output "
-        f"samples differ from the truth against {label_s['ours']['bad']} for ours).")
+        f"samples differ from the truth against {label_s['ours']['bad']} for ours)."
+    )
     if "ours" in den_s:
         d = den_s
         parts = [f"ours RMS {d['ours']['rms']:.3f} mm, lag {d['ours']['lag_ms']:.1f} ms"]
@@ -558,25 +738,41 @@ def summary_prose(paper_s, windows_s, random_s, label_s, den_s, peers_status: Di
         cz = d.get("causal butterworth (scipy)")
         extra = ""
         if bg:
-            extra += (f" On a still head the zero-phase global low-pass has the lower RMS error "
-                      f"({bg['rms']:.3f} vs {d['ours']['rms']:.3f} mm)" if bg["rms"] < d["ours"]["rms"] else
-                      f" Ours has the lower RMS error than the global low-pass ({d['ours']['rms']:.3f} vs {bg['rms']:.3f} mm)")
-            extra += (f" and ours the lower edge distortion ({d['ours']['edge']:.3f} vs {bg['edge']:.3f} mm)."
-                      if d["ours"]["edge"] < bg["edge"] else
-                      f" and the lower edge distortion too ({bg['edge']:.3f} vs ours {d['ours']['edge']:.3f} mm).")
+            extra += (
+                f" On a still head the zero-phase global low-pass has the lower RMS error "
+                f"({bg['rms']:.3f} vs {d['ours']['rms']:.3f} mm)"
+                if bg["rms"] < d["ours"]["rms"]
+                else f" Ours has the lower RMS error than the global low-pass "
+                f"({d['ours']['rms']:.3f} vs {bg['rms']:.3f} mm)"
+            )
+            extra += (
+                f" and ours the lower edge distortion ({d['ours']['edge']:.3f} vs {bg['edge']:.3f} mm)."
+                if d["ours"]["edge"] < bg["edge"]
+                else f" and the lower edge distortion too ({bg['edge']:.3f} vs ours {d['ours']['edge']:.3f} mm)."
+            )
         if cz:
             zp = [k for k in ("ours", "paper-exact", "butterworth_global", "global mean (numpy)") if k in d]
             lagging = [k for k in zp if abs(d[k]["lag_frames"]) >= 0.5]
-            extra += (f" The causal (one-pass) Butterworth trails the motion by {cz['lag_ms']:.0f} ms "
-                      f"({cz['lag_frames']:.1f} frames), the lag the paper argues against; "
-                      + ("the zero-phase filters, ours included, lag by less than half a frame."
-                         if not lagging else "zero-phase filters with a lag of half a frame or more: "
-                         + ", ".join(f"{k} {d[k]['lag_frames']:.2f} frames" for k in lagging) + "."))
+            extra += (
+                f" The causal (one-pass) Butterworth trails the motion by {cz['lag_ms']:.0f} ms "
+                f"({cz['lag_frames']:.1f} frames), the lag the paper argues against; "
+                + (
+                    "the zero-phase filters, ours included, lag by less than half a frame."
+                    if not lagging
+                    else "zero-phase filters with a lag of half a frame or more: "
+                    + ", ".join(f"{k} {d[k]['lag_frames']:.2f} frames" for k in lagging)
+                    + "."
+                )
+            )
         out.append("- **Denoising** (mean over takes): " + "; ".join(parts) + "." + extra)
     ran = [k for k, v in peers_status.items() if not v.startswith("not available")]
     failed = {k: v for k, v in peers_status.items() if v.startswith("not available")}
-    out.append("- **Peers**: " + (", ".join(f"{k} {peers_status[k]}" for k in ran) + " ran" if ran else "none ran")
-               + ("; " + "; ".join(f"{k}: {v}" for k, v in failed.items()) if failed else "") + ".")
+    out.append(
+        "- **Peers**: "
+        + (", ".join(f"{k} {peers_status[k]}" for k in ran) + " ran" if ran else "none ran")
+        + ("; " + "; ".join(f"{k}: {v}" for k, v in failed.items()) if failed else "")
+        + "."
+    )
     if same:
         out.append("- Same numbers, same algorithm: " + "; ".join(same) + ".")
     out.append("")
@@ -588,7 +784,7 @@ def identical_methods(random_runs, paper, methods) -> List[str]:
     runs = list(paper.values()) + [r for rs in random_runs.values() for r in rs]
     same = []
     for i, a in enumerate(methods):
-        for b in methods[i + 1:]:
+        for b in methods[i + 1 :]:
             ok = True
             for res in runs:
                 ra, rb = ok_rec(res, a), ok_rec(res, b)
@@ -645,15 +841,26 @@ def main(argv=None) -> int:
     paper = {t: timed("1. paper protocol", lambda t=t: ev.fill_paper(takes[t], methods, mesh=meshes[t])) for t in takes}
     windows = {t: timed("1. paper protocol", lambda t=t: paper_windows(takes[t], methods, meshes[t])) for t in takes}
     print(f"paper protocol done ({timings['1. paper protocol']:.1f} s)", file=sys.stderr)
-    random_runs = {t: [timed("2. random protocol", lambda t=t, s=s: ev.fill_random(takes[t], methods, seed=s, events=args.events,
-                                                                                   mesh=meshes[t])) for s in seeds]
-                   for t in takes}
+    random_runs = {
+        t: [
+            timed(
+                "2. random protocol",
+                lambda t=t, s=s: ev.fill_random(takes[t], methods, seed=s, events=args.events, mesh=meshes[t]),
+            )
+            for s in seeds
+        ]
+        for t in takes
+    }
     print(f"random protocol done ({timings['2. random protocol']:.1f} s)", file=sys.stderr)
-    label_runs = {t: [timed("3. labeling", lambda t=t, s=s: ev.label_eval(takes[t], seed=s, mesh=meshes[t]))
-                      for s in label_seeds]
-                  for t in takes}
+    label_runs = {
+        t: [timed("3. labeling", lambda t=t, s=s: ev.label_eval(takes[t], seed=s, mesh=meshes[t])) for s in label_seeds]
+        for t in takes
+    }
     print(f"labeling done ({timings['3. labeling']:.1f} s)", file=sys.stderr)
-    den = {t: timed("4. denoising", lambda t=t: ev.denoise_eval(takes[t], seed=args.denoise_seed, mesh=meshes[t])) for t in takes}
+    den = {
+        t: timed("4. denoising", lambda t=t: ev.denoise_eval(takes[t], seed=args.denoise_seed, mesh=meshes[t]))
+        for t in takes
+    }
     print(f"denoising done ({timings['4. denoising']:.1f} s)", file=sys.stderr)
 
     t0 = time.perf_counter()
@@ -667,17 +874,27 @@ def main(argv=None) -> int:
     if have_mpl:
         for t in takes:
             p = plot_dir / f"fill_paper_{t}.png"
-            ev.plot_fill_paper(paper[t], p, f"{t}: gap filling, paper protocol (frames {paper[t]['first']}..{paper[t]['last']})")
+            ev.plot_fill_paper(
+                paper[t], p, f"{t}: gap filling, paper protocol (frames {paper[t]['first']}..{paper[t]['last']})"
+            )
             paper_plots[t] = rel(p)
             p = plot_dir / f"label_{t}.png"
-            ev.plot_label(label_runs[t][0], p, list(takes[t].names), f"{t}, seed {label_seeds[0]}: fragments by true marker "
-                          "(row), coloured by assigned marker; orange = swap span")
+            ev.plot_label(
+                label_runs[t][0],
+                p,
+                list(takes[t].names),
+                f"{t}, seed {label_seeds[0]}: fragments by true marker "
+                "(row), coloured by assigned marker; orange = swap span",
+            )
             label_plots[t] = rel(p)
             p = plot_dir / f"denoise_{t}.png"
             ev.plot_denoise(den[t], p, title=f"{t}: denoising, velocity lag and a sample trace")
             den_plots[t] = rel(p)
-        ev.plot_fill_random([r for rs in random_runs.values() for r in rs], random_plot,
-                            f"gap filling, random protocol: {', '.join(takes)}, seeds {seeds}")
+        ev.plot_fill_random(
+            [r for rs in random_runs.values() for r in rs],
+            random_plot,
+            f"gap filling, random protocol: {', '.join(takes)}, seeds {seeds}",
+        )
     timings["plots"] = time.perf_counter() - t0
 
     s1, paper_s = section_paper(paper, methods, paper_plots)
@@ -692,10 +909,12 @@ def main(argv=None) -> int:
 
     uname, nproc = ev.machine_info()
     head, dirty = git_head(), git_dirty()
-    data = ", ".join(f"{t} ({takes[t].num_frames} frames, {takes[t].num_markers} markers, {takes[t].rate:g} Hz, "
-                     f"{meshes[t].mean_edge_length:.1f} mm mean edge, "
-                     f"{sum(meshes[t].on_boundary(i) for i in range(takes[t].num_markers))} boundary markers)"
-                     for t in takes)
+    data = ", ".join(
+        f"{t} ({takes[t].num_frames} frames, {takes[t].num_markers} markers, {takes[t].rate:g} Hz, "
+        f"{meshes[t].mean_edge_length:.1f} mm mean edge, "
+        f"{sum(meshes[t].on_boundary(i) for i in range(takes[t].num_markers))} boundary markers)"
+        for t in takes
+    )
     mrows = [[f"`{m}`", ev.method_kind(m), ev.METHOD_DESCRIPTIONS.get(m, "")] for m in methods]
     header = [
         "# Evaluation against baselines and peers",
@@ -710,11 +929,15 @@ def main(argv=None) -> int:
         f"- Date: {env['date']}",
         f"- Machine: `{uname}`, nproc = {nproc}",
         f"- Package: facecap_pcl {env['facecap_pcl']} as installed in the venv (repository HEAD {head}"
-        + (", with uncommitted changes to tracked files" if dirty else "") + "; the installed build is what was "
+        + (", with uncommitted changes to tracked files" if dirty else "")
+        + "; the installed build is what was "
         f"measured), compiled core {build_at_start}"
-        + ("" if core_build() == build_at_start else
-           f" (the installed core was replaced during the run, now {core_build()}; the numbers are from the one "
-           "loaded at the start)")
+        + (
+            ""
+            if core_build() == build_at_start
+            else f" (the installed core was replaced during the run, now {core_build()}; the numbers are from the one "
+            "loaded at the start)"
+        )
         + f"; Python {env['python']}, numpy {env['numpy']}",
         "- Peers: " + ", ".join(f"{k} {v}" for k, v in env["peers"].items()) + " (PyPI, run as they are; gapfill "
         "0.0.7 needs `np.int = int` on numpy ≥ 1.24, set before it runs; kineticstoolkit's import-time version check "

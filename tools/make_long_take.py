@@ -35,9 +35,11 @@ def main() -> int:
     take = clean if args.clean else damaged
     fc.write(take, args.output)
     missing = float(np.isnan(take.positions).any(axis=2).mean())
-    print(f"{args.output}: {take.num_frames} frames ({args.minutes:g} min at {longtake.RATE:g} Hz), "
-          f"{take.num_markers} markers, {take.num_unlabeled} fragments, {100 * missing:.1f}% missing, "
-          f"in {time.time() - t0:.1f} s")
+    print(
+        f"{args.output}: {take.num_frames} frames ({args.minutes:g} min at {longtake.RATE:g} Hz), "
+        f"{take.num_markers} markers, {take.num_unlabeled} fragments, {100 * missing:.1f}% missing, "
+        f"in {time.time() - t0:.1f} s"
+    )
     return 0
 
 

@@ -18,6 +18,7 @@ Run it with the build before the change, then with the build after::
 
 With ``--compare`` it prints each output that differs and exits 1 if any does.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,10 +61,14 @@ def animface(name: str) -> "_core.Take":
 
 def demo_cleans() -> Iterator[Tuple[str, Callable[[], str]]]:
     for name in ANIMFACE:
+
         def run(name=name):
             take = animface(name)
-            _, damaged = simulate.damage_like_demo(take, np.random.default_rng(2010), mesh=fc.MarkerMesh.from_take(take))
+            _, damaged = simulate.damage_like_demo(
+                take, np.random.default_rng(2010), mesh=fc.MarkerMesh.from_take(take)
+            )
             return take_digest(fc.clean(damaged).take)
+
         yield f"clean {name}, damaged as the demo damages it", run
 
 
@@ -71,6 +76,7 @@ def long_clean() -> Iterator[Tuple[str, Callable[[], str]]]:
     def run():
         clean_take, damaged = longtake.long_take(10.0, 56, 0, fragments=True)
         return take_digest(fc.clean(damaged, _core.MarkerMesh.from_take(clean_take)).take)
+
     yield "clean of a 10-minute fragmented take (56 markers)", run
 
 
@@ -79,6 +85,7 @@ def jaw_deformation() -> Iterator[Tuple[str, Callable[[], str]]]:
         take = animface("Jaw")
         result = FaceModel(sample_mesh_path(), take).deform(take, _core.DeformOptions(), progress=False)
         return digest(np.asarray(result.vertices, dtype=float))
+
     yield "Jaw take's deformation of the shipped face mesh", run
 
 
@@ -87,6 +94,7 @@ def real_take_fills() -> Iterator[Tuple[str, Callable[[], str]]]:
     import real_data  # noqa: E402 - a tool beside this one
 
     for t in real_data.lab_takes():
+
         def run(t=t) -> Dict[str, str]:
             take = fc.read(t["path"], **t["kwargs"])
             mm = take.to_units("mm") if take.units != "mm" else take
@@ -100,6 +108,7 @@ def real_take_fills() -> Iterator[Tuple[str, Callable[[], str]]]:
                     res = _core.fill_gaps(damaged, mesh, _core.GapFillOptions(method=method))
                     out[f"{method}, seed {seed}"] = take_digest(res.take)
             return out
+
         yield f"fills of random gaps in {t['name']}", run
 
 

@@ -84,7 +84,16 @@ from ._core import (  # noqa: F401
     OnlineFrame,
     OnlineOptions,
 )
-from .export import obj_text, preview_frames, read_pc2, render_previews, write_glb, write_mesh_animation, write_obj_sequence, write_pc2  # noqa: F401
+from .export import (
+    obj_text,
+    preview_frames,
+    read_pc2,
+    render_previews,
+    write_glb,
+    write_mesh_animation,
+    write_obj_sequence,
+    write_pc2,
+)  # noqa: F401
 from .animate import animate_into  # noqa: F401
 from .face import (  # noqa: F401
     FaceModel,

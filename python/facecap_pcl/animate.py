@@ -14,31 +14,54 @@ from .io import write_text_atomic
 
 
 def _regions_report(rep) -> list:
-    return [{"name": r.name, "markers": list(r.markers), "not_converged": r.not_converged,
-             "fallback_frames": r.fallback_frames, "max_iterations": r.max_iterations,
-             "max_final_cost": r.max_final_cost, "mean_rms_residual": r.mean_rms_residual,
-             "max_rms_residual": r.max_rms_residual, "worst_frame": r.worst_frame}
-            for r in rep.regions]
+    return [
+        {
+            "name": r.name,
+            "markers": list(r.markers),
+            "not_converged": r.not_converged,
+            "fallback_frames": r.fallback_frames,
+            "max_iterations": r.max_iterations,
+            "max_final_cost": r.max_final_cost,
+            "mean_rms_residual": r.mean_rms_residual,
+            "max_rms_residual": r.max_rms_residual,
+            "worst_frame": r.worst_frame,
+        }
+        for r in rep.regions
+    ]
 
 
 def _deform_report(model: FaceModel, result, glb: Dict[str, Any], frames) -> Dict[str, Any]:
     """deform_report.json: the stages, flips, registration, glb check, previews, segmentation and regions."""
     rep = result.report
     return {
-        "stages": list(rep.stages), "frames": rep.frames, "seconds": rep.seconds,
+        "stages": list(rep.stages),
+        "frames": rep.frames,
+        "seconds": rep.seconds,
         "frames_with_flipped_triangles": rep.frames_with_flips,
         "max_flipped_triangles": int(max(rep.flipped_triangles, default=0)),
-        "registration": {"scale": model.alignment.scale, "reference_frame": model.reference_frame,
-                         "max_marker_to_surface": float(max(s.distance for s in model.surface_points))},
-        "glb": glb, "preview_frames": frames,
+        "registration": {
+            "scale": model.alignment.scale,
+            "reference_frame": model.reference_frame,
+            "max_marker_to_surface": float(max(s.distance for s in model.surface_points)),
+        },
+        "glb": glb,
+        "preview_frames": frames,
         "segmentation": model.segmentation,
         "regions": _regions_report(rep),
     }
 
 
-def animate_into(folder: Path, take, mesh, regions=None, correspondences=None,
-                 stages: Sequence[str] = _core.DEFORM_STAGES, obj: bool = False, progress: bool = True,
-                 quiet: bool = False) -> Dict[str, Any]:
+def animate_into(
+    folder: Path,
+    take,
+    mesh,
+    regions=None,
+    correspondences=None,
+    stages: Sequence[str] = _core.DEFORM_STAGES,
+    obj: bool = False,
+    progress: bool = True,
+    quiet: bool = False,
+) -> Dict[str, Any]:
     """Drive `mesh` with `take` and write into `folder`: animation.glb,
     animation.pc2, previews.png (mesh beside the markers), the registered
     reference mesh (reference.obj), the region map used (regions.json), the
@@ -52,11 +75,17 @@ def animate_into(folder: Path, take, mesh, regions=None, correspondences=None,
     if obj:
         write_obj_sequence(result, folder / "obj")
     frames = preview_frames(result)
-    render_previews(result, folder / "previews.png", frames, markers=take.positions,
-                    title="deformed mesh (shaded) and captured markers (dots)")
+    render_previews(
+        result,
+        folder / "previews.png",
+        frames,
+        markers=take.positions,
+        title="deformed mesh (shaded) and captured markers (dots)",
+    )
     write_text_atomic(folder / "regions.json", regions_to_json(model.regions))
-    reference = obj_text(model.reference_vertices, model.faces,
-                         "facecap_pcl: the mesh registered to the markers' reference pose")
+    reference = obj_text(
+        model.reference_vertices, model.faces, "facecap_pcl: the mesh registered to the markers' reference pose"
+    )
     write_text_atomic(folder / "reference.obj", reference)
     out = _deform_report(model, result, glb, frames)
     write_text_atomic(folder / "deform_report.json", json.dumps(out, indent=2) + "\n")

@@ -19,8 +19,19 @@ import numpy as np
 from . import _core
 from .io import read, write
 
-FILL_COMPARE = ["local", "local_neutral", "park2010", "pca_ph2006", "gloersen2016", "pattern", "rigid", "linear",
-                "gapfill.pattern", "gapfill.rigid", "ktk.cluster"]
+FILL_COMPARE = [
+    "local",
+    "local_neutral",
+    "park2010",
+    "pca_ph2006",
+    "gloersen2016",
+    "pattern",
+    "rigid",
+    "linear",
+    "gapfill.pattern",
+    "gapfill.rigid",
+    "ktk.cluster",
+]
 
 
 def _vm(key: str) -> float:
@@ -51,13 +62,25 @@ def measure(name: str, fn: Callable[[], Any], marker_frames: int) -> Dict[str, A
     out = fn()
     dt = time.perf_counter() - t0
     peak = max(_vm("VmHWM") - before, 0.0)
-    return {"stage": name, "seconds": dt, "marker_frames_per_s": marker_frames / dt if dt > 0 else float("inf"),
-            "peak_mb": peak, "_out": out}
+    return {
+        "stage": name,
+        "seconds": dt,
+        "marker_frames_per_s": marker_frames / dt if dt > 0 else float("inf"),
+        "peak_mb": peak,
+        "_out": out,
+    }
 
 
-def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Optional[Sequence[str]] = None,
-        deform: bool = True, online_frames: int = 2000, progress: Callable[[str], None] = print,
-        threads: int = 0) -> Dict[str, Any]:
+def run(
+    minutes: float = 1.0,
+    markers: int = 56,
+    seed: int = 0,
+    fill_methods: Optional[Sequence[str]] = None,
+    deform: bool = True,
+    online_frames: int = 2000,
+    progress: Callable[[str], None] = print,
+    threads: int = 0,
+) -> Dict[str, Any]:
     """Benchmark every stage on a `minutes`-long take of `markers` markers
     (facecap_pcl.longtake), the clean with `threads` threads (0: all cores)
     and, beside it, single-threaded. Returns {"take", "stages", "fill"}."""
@@ -68,8 +91,14 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     clean_take, damaged = longtake.long_take(minutes, markers, seed)
     raw_mb = damaged.positions.nbytes / 1e6
     mf = damaged.num_frames * damaged.num_markers
-    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers, "rate": damaged.rate,
-            "raw_mb": raw_mb, "missing_pct": 100.0 * float(np.isnan(damaged.positions).any(axis=2).mean())}
+    info = {
+        "minutes": minutes,
+        "frames": damaged.num_frames,
+        "markers": damaged.num_markers,
+        "rate": damaged.rate,
+        "raw_mb": raw_mb,
+        "missing_pct": 100.0 * float(np.isnan(damaged.positions).any(axis=2).mean()),
+    }
     stages: List[Dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.c3d")
@@ -79,27 +108,36 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
         progress(f"  read C3D {stages[-1]['seconds']:.2f} s")
     mesh = _core.MarkerMesh.from_take(clean_take)
     fo = _core.GapFillOptions(threads=threads)
-    filled = measure(f"fill (local, {threads or os.cpu_count()} threads)", lambda: _core.fill_gaps(damaged, mesh, fo), mf)
+    filled = measure(
+        f"fill (local, {threads or os.cpu_count()} threads)", lambda: _core.fill_gaps(damaged, mesh, fo), mf
+    )
     stages.append(filled)
     progress(f"  fill {filled['seconds']:.2f} s")
-    den = measure(f"denoise ({threads or os.cpu_count()} threads)",
-                  lambda: _core.denoise(filled["_out"].take, mesh, _core.DenoiseOptions(threads=threads)), mf)
+    den = measure(
+        f"denoise ({threads or os.cpu_count()} threads)",
+        lambda: _core.denoise(filled["_out"].take, mesh, _core.DenoiseOptions(threads=threads)),
+        mf,
+    )
     stages.append(den)
     progress(f"  denoise {den['seconds']:.2f} s")
     from .pipeline import clean as clean_fn
 
-    full = measure(f"clean (label, fill, denoise; {threads or os.cpu_count()} threads)",
-                   lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)), mf)
+    full = measure(
+        f"clean (label, fill, denoise; {threads or os.cpu_count()} threads)",
+        lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=threads)),
+        mf,
+    )
     stages.append(full)
     progress(f"  clean {full['seconds']:.2f} s")
     one = measure("clean, 1 thread", lambda: clean_fn(damaged, mesh, _core.CleanOptions(threads=1)), mf)
     stages.append(one)
     progress(f"  clean, 1 thread {one['seconds']:.2f} s")
-    info["threads_identical"] = bool(np.array_equal(one["_out"].take.positions, full["_out"].take.positions,
-                                                    equal_nan=True))
+    info["threads_identical"] = bool(
+        np.array_equal(one["_out"].take.positions, full["_out"].take.positions, equal_nan=True)
+    )
     truth = clean_take.positions
     err = np.linalg.norm(full["_out"].take.positions - truth, axis=2)
-    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
+    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err**2)))
     n = min(online_frames, damaged.num_frames)
     oc = _core.OnlineCleaner(clean_take, _core.OnlineOptions())
 
@@ -112,8 +150,10 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
     stages.append(on)
     progress(f"  online {on['us_per_frame']:.0f} us/frame")
     if deform and damaged.num_markers == 41:
-        model = FaceModel(sample_mesh_path(), _core.Take(clean_take.positions[:1].copy(), list(clean_take.names),
-                                                         clean_take.rate, "mm"))
+        model = FaceModel(
+            sample_mesh_path(),
+            _core.Take(clean_take.positions[:1].copy(), list(clean_take.names), clean_take.rate, "mm"),
+        )
         k = min(damaged.num_frames, 1200)
         part = _core.Take(full["_out"].take.positions[:k].copy(), list(clean_take.names), clean_take.rate, "mm")
         d = measure(f"deform ({k} frames, 9,409 vertices)", lambda: model.deform(part), k * 41)
@@ -127,7 +167,7 @@ def run(minutes: float = 1.0, markers: int = 56, seed: int = 0, fill_methods: Op
         row = {"method": method, "status": rec.status, "seconds": rec.time_s, "message": rec.message}
         if rec.positions is not None:
             e = np.linalg.norm(rec.positions - truth, axis=2)[missing]
-            row["rms_mm"] = float(np.sqrt(np.nanmean(e ** 2)))
+            row["rms_mm"] = float(np.sqrt(np.nanmean(e**2)))
             row["unfilled_pct"] = 100.0 * float(np.isnan(e).mean())
         fills.append(row)
         progress(f"  fill {method}: {row['seconds']:.2f} s, {row.get('rms_mm', float('nan')):.2f} mm")
@@ -142,8 +182,12 @@ def io_only(minutes: float, markers: int = 56, seed: int = 0) -> Dict[str, Any]:
 
     _, damaged = longtake.long_take(minutes, markers, seed)
     mf = damaged.num_frames * damaged.num_markers
-    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
-            "raw_mb": damaged.positions.nbytes / 1e6}
+    info = {
+        "minutes": minutes,
+        "frames": damaged.num_frames,
+        "markers": damaged.num_markers,
+        "raw_mb": damaged.positions.nbytes / 1e6,
+    }
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "long.c3d")
         w = measure("write C3D", lambda take=damaged: write(take, path), mf)
@@ -162,8 +206,9 @@ def _clean_options(fast: bool, threads: int) -> "_core.CleanOptions":
     return options
 
 
-def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 0,
-               fragments: bool = False, fast: bool = False) -> Dict[str, Any]:
+def clean_only(
+    minutes: float, markers: int = 56, seed: int = 0, threads: int = 0, fragments: bool = False, fast: bool = False
+) -> Dict[str, Any]:
     """The full clean (label, fill, denoise) of a long take (the clean
     target): wall and CPU seconds, its own peak memory, and the RMS error
     against the undamaged take. With `fragments`, the occluded samples also
@@ -175,18 +220,27 @@ def clean_only(minutes: float, markers: int = 56, seed: int = 0, threads: int = 
     clean_take, damaged = longtake.long_take(minutes, markers, seed, fragments=fragments)
     mf = damaged.num_frames * damaged.num_markers
     mesh = _core.MarkerMesh.from_take(clean_take)
-    info = {"minutes": minutes, "frames": damaged.num_frames, "markers": damaged.num_markers,
-            "raw_mb": damaged.positions.nbytes / 1e6, "threads": threads or os.cpu_count(),
-            "fragments": damaged.num_unlabeled, "preset": "fast" if fast else "default"}
+    info = {
+        "minutes": minutes,
+        "frames": damaged.num_frames,
+        "markers": damaged.num_markers,
+        "raw_mb": damaged.positions.nbytes / 1e6,
+        "threads": threads or os.cpu_count(),
+        "fragments": damaged.num_unlabeled,
+        "preset": "fast" if fast else "default",
+    }
     options = _clean_options(fast, threads)
     cpu0 = time.process_time()
     n = info["threads"]
-    c = measure(f"clean{', fast preset' if fast else ''} (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
-                lambda: clean_fn(damaged, mesh, options), mf)
+    c = measure(
+        f"clean{', fast preset' if fast else ''} (label, fill, denoise; {n} thread{'s' if n != 1 else ''})",
+        lambda: clean_fn(damaged, mesh, options),
+        mf,
+    )
     c["cpu_seconds"] = time.process_time() - cpu0
     res = c.pop("_out")
     err = np.linalg.norm(res.take.positions - clean_take.positions, axis=2)
-    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err ** 2)))
+    info["clean_rms_mm"] = float(np.sqrt(np.nanmean(err**2)))
     info["left_missing"] = int(np.isnan(err).sum())
     info["left_missing_at_edges"] = missing_at_edges(res.report)
     # Samples the fill built mostly from filled neighbors (GapFillReport.from_fills).
@@ -223,23 +277,35 @@ def presets_on_real_takes(data_dir=None, seed: int = 2010, threads: int = 0) -> 
             res = clean_fn(damaged, mesh, _clean_options(fast, threads))
             cpu = time.process_time() - cpu0
             err = np.linalg.norm(res.take.positions - take.positions, axis=2)
-            rows.append({"take": name, "preset": "fast" if fast else "default", "frames": take.num_frames,
-                         "fragments": damaged.num_unlabeled, "cpu_seconds": cpu,
-                         "rms_mm": float(np.sqrt(np.nanmean(err ** 2))),
-                         "rms_removed_mm": float(np.sqrt(np.nanmean(err[cut] ** 2))),
-                         "left_missing": int(np.isnan(err).sum() - np.isnan(take.positions[..., 0]).sum()),
-                         "left_missing_at_edges": missing_at_edges(res.report)})
+            rows.append(
+                {
+                    "take": name,
+                    "preset": "fast" if fast else "default",
+                    "frames": take.num_frames,
+                    "fragments": damaged.num_unlabeled,
+                    "cpu_seconds": cpu,
+                    "rms_mm": float(np.sqrt(np.nanmean(err**2))),
+                    "rms_removed_mm": float(np.sqrt(np.nanmean(err[cut] ** 2))),
+                    "left_missing": int(np.isnan(err).sum() - np.isnan(take.positions[..., 0]).sum()),
+                    "left_missing_at_edges": missing_at_edges(res.report),
+                }
+            )
     return rows
 
 
 def presets_table(rows: List[Dict[str, Any]]) -> str:
     """Markdown for presets_on_real_takes."""
-    lines = ["| take | options | frames | fragments | CPU seconds | RMS error, mm | at the removed samples, mm | "
-             "left missing |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "| take | options | frames | fragments | CPU seconds | RMS error, mm | at the removed samples, mm | "
+        "left missing |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in rows:
-        lines.append(f"| {r['take']} | {'fast preset' if r['preset'] == 'fast' else 'defaults'} | {r['frames']} | "
-                     f"{r['fragments']} | {r['cpu_seconds']:.2f} | {r['rms_mm']:.3f} | {r['rms_removed_mm']:.3f} | "
-                     f"{r['left_missing']} |")
+        lines.append(
+            f"| {r['take']} | {'fast preset' if r['preset'] == 'fast' else 'defaults'} | {r['frames']} | "
+            f"{r['fragments']} | {r['cpu_seconds']:.2f} | {r['rms_mm']:.3f} | {r['rms_removed_mm']:.3f} | "
+            f"{r['left_missing']} |"
+        )
     return "\n".join(lines + [""])
 
 
@@ -251,39 +317,53 @@ def clean_table(results) -> str:
     lines = [
         f"{t['frames']} frames x {t['markers']} markers, raw positions {t['raw_mb']:.0f} MB, "
         f"{t.get('fragments', 0)} unlabeled fragments; `pipeline.clean` on {t['threads']} threads with the default "
-        "options, or with `CleanOptions.fast()` where the row says fast preset.", "",
+        "options, or with `CleanOptions.fast()` where the row says fast preset.",
+        "",
         "| stage | wall seconds | CPU seconds | marker-frames/s | peak MB (x raw) | RMS error, mm | left missing | "
         "filled from fills |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for r in results:
         t, c = r["take"], r["stages"][0]
-        lines.append(f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
-                     f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | "
-                     f"{t['left_missing']} | {t['from_fills']} |")
+        lines.append(
+            f"| {c['stage']} | {c['seconds']:.1f} | {c['cpu_seconds']:.1f} | {c['marker_frames_per_s']:.3g} | "
+            f"{c['peak_mb']:.0f} ({c['peak_mb'] / t['raw_mb']:.2f}) | {t['clean_rms_mm']:.3f} | "
+            f"{t['left_missing']} | {t['from_fills']} |"
+        )
     return "\n".join(lines + [""])
 
 
 def table(result: Dict[str, Any]) -> str:
     t = result["take"]
-    lines = [f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "
-             f"{t['missing_pct']:.1f}% missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
-             f"{t['clean_rms_mm']:.2f} mm; the clean with all threads and with one thread "
-             f"{'agree exactly' if t.get('threads_identical') else 'DIFFER'}",
-             "", "| stage | seconds | marker-frames/s | peak MB (x raw) |", "| --- | --- | --- | --- |"]
+    lines = [
+        f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "
+        f"{t['missing_pct']:.1f}% missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
+        f"{t['clean_rms_mm']:.2f} mm; the clean with all threads and with one thread "
+        f"{'agree exactly' if t.get('threads_identical') else 'DIFFER'}",
+        "",
+        "| stage | seconds | marker-frames/s | peak MB (x raw) |",
+        "| --- | --- | --- | --- |",
+    ]
     for s in result["stages"]:
         extra = f" ({s['us_per_frame']:.0f} us/frame)" if "us_per_frame" in s else ""
-        lines.append(f"| {s['stage']}{extra} | {s['seconds']:.2f} | {s['marker_frames_per_s']:.3g} | "
-                     f"{s['peak_mb']:.0f} ({s['peak_mb'] / max(t['raw_mb'], 1e-9):.1f}) |")
+        lines.append(
+            f"| {s['stage']}{extra} | {s['seconds']:.2f} | {s['marker_frames_per_s']:.3g} | "
+            f"{s['peak_mb']:.0f} ({s['peak_mb'] / max(t['raw_mb'], 1e-9):.1f}) |"
+        )
     ours = next((f for f in result["fill"] if f["method"] == "local"), None)  # run_fill: all cores
-    lines += ["", "| fill method | seconds | our speed-up | RMS error at the gaps, mm | unfilled % |",
-              "| --- | --- | --- | --- | --- |"]
+    lines += [
+        "",
+        "| fill method | seconds | our speed-up | RMS error at the gaps, mm | unfilled % |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for f in result["fill"]:
         if f["status"] != "ok":
             lines.append(f"| {f['method']} | - | - | {f['status']}: {f['message']} | - |")
             continue
         speed = f["seconds"] / ours["seconds"] if ours and ours["seconds"] > 0 else float("nan")
-        lines.append(f"| {f['method']} | {f['seconds']:.2f} | {speed:.2f}x | {f['rms_mm']:.2f} | "
-                     f"{f['unfilled_pct']:.1f} |")
+        lines.append(
+            f"| {f['method']} | {f['seconds']:.2f} | {speed:.2f}x | {f['rms_mm']:.2f} | {f['unfilled_pct']:.1f} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -312,11 +392,14 @@ def _clean_target(results) -> tuple:
     parts = []
     for r in rows:
         t, c = r["take"], r["stages"][0]
-        parts.append(f"{'fast preset' if t['preset'] == 'fast' else 'defaults'}: {c['seconds']:.1f} s wall, "
-                     f"{c['cpu_seconds']:.1f} CPU s, RMS error {t['clean_rms_mm']:.3f} mm")
+        parts.append(
+            f"{'fast preset' if t['preset'] == 'fast' else 'defaults'}: {c['seconds']:.1f} s wall, "
+            f"{c['cpu_seconds']:.1f} CPU s, RMS error {t['clean_rms_mm']:.3f} mm"
+        )
     seconds = default[0]["stages"][0]["seconds"]
-    return "; ".join(parts) + f" ({seconds / CLEAN_TARGET_S:.1f}x the target with the defaults)", \
-        seconds <= CLEAN_TARGET_S
+    return "; ".join(
+        parts
+    ) + f" ({seconds / CLEAN_TARGET_S:.1f}x the target with the defaults)", seconds <= CLEAN_TARGET_S
 
 
 def _io_target(results) -> tuple:
@@ -334,8 +417,10 @@ def _peak_target(results) -> tuple:
         return "no long clean in this run", None
     worst, r = max(ratios, key=lambda x: x[0])
     t = r["take"]
-    return (f"the clean's own peak at most {worst:.2f}x the raw positions ({t['minutes']:g} min, "
-            f"{t['fragments']} fragments, {t['preset']} options)"), worst <= PEAK_TARGET_X_RAW
+    return (
+        f"the clean's own peak at most {worst:.2f}x the raw positions ({t['minutes']:g} min, "
+        f"{t['fragments']} fragments, {t['preset']} options)"
+    ), worst <= PEAK_TARGET_X_RAW
 
 
 def _peer_target(results) -> tuple:

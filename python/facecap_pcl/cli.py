@@ -34,10 +34,7 @@ def _print_info(path: str, stats: dict, out=None) -> None:
     total = stats["markers"] * stats["frames"]
     pct = 100.0 * stats["missing_samples"] / total if total else 0.0
     p(f"  missing samples {stats['missing_samples']} of {total} ({pct:.2f} %)")
-    p(
-        f"  unlabeled: {stats['unlabeled_columns']} columns, "
-        f"{stats['unlabeled_fragments']} fragments"
-    )
+    p(f"  unlabeled: {stats['unlabeled_columns']} columns, {stats['unlabeled_fragments']} fragments")
     for w in stats.get("warnings", []):
         p(f"  warning: {w}")
     width = max([len(m["name"]) for m in stats["per_marker"]] + [6])
@@ -56,8 +53,10 @@ def select_frames(take, frames: slice):
     n = take.num_frames
     for end in (frames.start, frames.stop):
         if end is not None and not -n <= end <= n:
-            raise ValueError(f"--frames {_frames_text(frames)}: frame {end} is outside the take's {n} frames "
-                             f"(0 to {n - 1}, or -{n} to -1 from the end)")
+            raise ValueError(
+                f"--frames {_frames_text(frames)}: frame {end} is outside the take's {n} frames "
+                f"(0 to {n - 1}, or -{n} to -1 from the end)"
+            )
     part = take[frames]
     if part.num_frames == 0:
         raise ValueError(f"--frames {_frames_text(frames)} selects none of the take's {n} frames")
@@ -144,8 +143,9 @@ def _progress_bar(take, enabled: bool):
         if stage != state["stage"]:
             if state["bar"] is not None:
                 state["bar"].close()
-            state["bar"] = tqdm(total=100, desc=f"{stage:<16}", unit="%", leave=False,
-                                bar_format="{desc} {bar} {percentage:3.0f}%")
+            state["bar"] = tqdm(
+                total=100, desc=f"{stage:<16}", unit="%", leave=False, bar_format="{desc} {bar} {percentage:3.0f}%"
+            )
             state["stage"] = stage
         bar = state["bar"]
         bar.update(int(round(100 * fraction)) - bar.n)
@@ -162,39 +162,53 @@ def print_clean_summary(take, result, out=None) -> None:
     out = out or sys.stdout
     rep = result.report
     p = lambda *a: print(*a, file=out)  # noqa: E731
-    p(f"  {rep.frames} frames x {rep.markers} markers; mesh {result.mesh.triangles.shape[0]} triangles, "
-      f"mean edge {result.mesh.mean_edge_length:.2f} {take.units}")
+    p(
+        f"  {rep.frames} frames x {rep.markers} markers; mesh {result.mesh.triangles.shape[0]} triangles, "
+        f"mean edge {result.mesh.mean_edge_length:.2f} {take.units}"
+    )
     p(f"  missing samples: {rep.missing_before} before, {rep.missing_after} after")
     for w in rep.warnings:
         p(f"  warning: {w}")
     if rep.left_out:
-        p(f"  left out of the marker mesh ({len(rep.left_out)}; the stages leave them as they are): "
-          + "; ".join(f"{m.name} ({m.reason})" for m in rep.left_out))
+        p(
+            f"  left out of the marker mesh ({len(rep.left_out)}; the stages leave them as they are): "
+            + "; ".join(f"{m.name} ({m.reason})" for m in rep.left_out)
+        )
     if rep.labeled:
         lab = rep.label
-        p(f"  label:   {len(lab.assignments)} fragments joined ({lab.labeled_samples} samples), "
-          f"{len(lab.rejections)} left unlabeled, {len(lab.swaps)} swaps undone")
+        p(
+            f"  label:   {len(lab.assignments)} fragments joined ({lab.labeled_samples} samples), "
+            f"{len(lab.rejections)} left unlabeled, {len(lab.swaps)} swaps undone"
+        )
     if rep.filled:
         fill = rep.fill
-        p(f"  fill:    {fill.filled} samples filled ({fill.method}), {fill.still_missing} still missing "
-          f"in {len(fill.unfilled)} gaps")
+        p(
+            f"  fill:    {fill.filled} samples filled ({fill.method}), {fill.still_missing} still missing "
+            f"in {len(fill.unfilled)} gaps"
+        )
         worst = sorted(fill.unfilled, key=lambda g: -g.length)[:3]
         for g in worst:
             p(f"           left: {g.marker} frames {g.first}..{g.first + g.length - 1} ({g.reason})")
         if fill.from_fills:
             per = np.array(fill.from_fills_per_marker)
             top = ", ".join(f"{take.names[i]} ({per[i]})" for i in np.argsort(-per)[:3] if per[i] > 0)
-            p(f"  warning: {fill.from_fills} samples were filled mostly from neighbors that were filled "
-              f"themselves, where their error is not bounded: {top}; --max-gap limits the gaps filled")
+            p(
+                f"  warning: {fill.from_fills} samples were filled mostly from neighbors that were filled "
+                f"themselves, where their error is not bounded: {top}; --max-gap limits the gaps filled"
+            )
     if rep.denoised:
         dn = rep.denoise
         cutoff = f"cutoff {dn.cutoff_hz:.2f} Hz" if dn.cutoff_hz > 0 else "no cutoff lowers the error: d kept"
-        p(f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, {cutoff}), "
-          f"{dn.spikes_removed} spikes removed, {dn.unfiltered} kept (no neighbors)")
+        p(
+            f"  denoise: {dn.filtered} samples filtered ({dn.kernel}, {cutoff}), "
+            f"{dn.spikes_removed} spikes removed, {dn.unfiltered} kept (no neighbors)"
+        )
         if dn.suspect_samples:
-            p(f"           {dn.suspect_samples} samples left as captured in {len(dn.suspects)} suspect runs: their "
-              f"correction would exceed max_correction ({dn.max_correction:.4g} {take.units}; noise level "
-              f"{dn.noise_level:.4g})")
+            p(
+                f"           {dn.suspect_samples} samples left as captured in {len(dn.suspects)} suspect runs: their "
+                f"correction would exceed max_correction ({dn.max_correction:.4g} {take.units}; noise level "
+                f"{dn.noise_level:.4g})"
+            )
     names = result.take.names
     if rep.filled and len(names):
         per = np.array(rep.fill.filled_per_marker)
@@ -210,8 +224,11 @@ def show_progress(args) -> bool:
 
 
 def cmd_clean(args) -> int:
-    prepare_outputs({"-o": args.output, "--report": args.report, "--save-mesh": args.save_mesh},
-                    {"input": args.input, "--mesh file": args.mesh, "--neutral file": args.neutral}, args.force)
+    prepare_outputs(
+        {"-o": args.output, "--report": args.report, "--save-mesh": args.save_mesh},
+        {"input": args.input, "--mesh file": args.mesh, "--neutral file": args.neutral},
+        args.force,
+    )
     if args.mesh and args.neutral:
         raise ValueError("pass --mesh or --neutral, not both: a mesh file takes its reference pose from the take")
     take = read_take(args, args.input)
@@ -251,8 +268,17 @@ def cmd_animate(args) -> int:
         take = clean(take).take
     mesh = args.mesh or sample_mesh_path()
     with new_output_folder(out, args.force, "animate", inputs) as tmp:
-        animate_into(tmp, take, mesh, regions=args.regions, correspondences=args.landmarks, stages=args.stages,
-                     obj=args.obj, progress=show_progress(args), quiet=args.quiet)
+        animate_into(
+            tmp,
+            take,
+            mesh,
+            regions=args.regions,
+            correspondences=args.landmarks,
+            stages=args.stages,
+            obj=args.obj,
+            progress=show_progress(args),
+            quiet=args.quiet,
+        )
     print(f"facecap animate: outputs in {out}/")
     return 0
 
@@ -262,12 +288,14 @@ def cmd_bench(args) -> int:
 
     prepare_outputs({"--json": args.json}, {}, args.force)
     if args.clean_only:
-        result = bench.clean_only(args.minutes, args.markers, threads=args.threads, fragments=args.fragments,
-                                  fast=args.fast)
+        result = bench.clean_only(
+            args.minutes, args.markers, threads=args.threads, fragments=args.fragments, fast=args.fast
+        )
         print(bench.clean_table(result), end="")
     else:
-        result = bench.run(args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41,
-                           threads=args.threads)
+        result = bench.run(
+            args.minutes, args.markers, fill_methods=args.fill_methods, deform=args.markers == 41, threads=args.threads
+        )
         print(bench.table(result), end="")
     if args.json:
         write_text_atomic(args.json, json.dumps(result, indent=1) + "\n")
@@ -291,8 +319,7 @@ def cmd_demo(args) -> int:
             target = tmp / f"JawMoCap_mm{suffix}"
             write(mm, target)
             back = read(target)
-            print(f"  converted -> {target.name}: {back.num_markers} markers, "
-                  f"{back.num_frames} frames, {back.units}")
+            print(f"  converted -> {target.name}: {back.num_markers} markers, {back.num_frames} frames, {back.units}")
         # The main job: damage the clean sample the way a far-away body setup
         # does (occlusions that come back as unlabeled fragments, ghosts,
         # noise and spikes), clean it, and score it against the original.
@@ -323,14 +350,17 @@ def cmd_demo(args) -> int:
         print("  cleaned a damaged copy (JawMoCap_damaged.c3d -> JawMoCap_cleaned.c3d):")
         print_clean_summary(mm, result)
         sc = report["demo_score"]
-        print(f"  score vs the original: {sc['fragment_samples_labeled_correctly_pct']:.2f}% of "
-              f"{sc['fragments']} fragments' samples labeled right, {sc['wrong_merges']} wrong merges; "
-              f"RMS error {sc['rms_error_mm_damaged']:.2f} mm -> {sc['rms_error_mm_cleaned']:.2f} mm")
+        print(
+            f"  score vs the original: {sc['fragment_samples_labeled_correctly_pct']:.2f}% of "
+            f"{sc['fragments']} fragments' samples labeled right, {sc['wrong_merges']} wrong merges; "
+            f"RMS error {sc['rms_error_mm_damaged']:.2f} mm -> {sc['rms_error_mm_cleaned']:.2f} mm"
+        )
         # Then the animation: the shipped ICT-FaceKit face driven by the cleaned markers.
         print("  animating the ICT-FaceKit face with the cleaned markers (animation/):")
         (tmp / "animation").mkdir()
-        animate_into(tmp / "animation", result.take, data / "meshes" / "ict_face_area_neutral.obj",
-                     progress=show_progress(args))
+        animate_into(
+            tmp / "animation", result.take, data / "meshes" / "ict_face_area_neutral.obj", progress=show_progress(args)
+        )
     print(f"outputs in {out}/")
     return 0
 
@@ -340,8 +370,19 @@ def cmd_evaluate(args) -> int:
 
     from . import evaluation
 
-    words = ["facecap", "evaluate", str(args.take), "--task", args.task, "--protocol", args.protocol,
-             "--seed", str(args.seed), "--out", str(args.out)]
+    words = [
+        "facecap",
+        "evaluate",
+        str(args.take),
+        "--task",
+        args.task,
+        "--protocol",
+        args.protocol,
+        "--seed",
+        str(args.seed),
+        "--out",
+        str(args.out),
+    ]
     if args.methods:
         words += ["--methods", *args.methods]
     if args.markers:
@@ -350,16 +391,30 @@ def cmd_evaluate(args) -> int:
         words += ["--events", str(args.events)]
     command = shlex.join(words)
     result = evaluation.run(
-        args.take, args.task, args.protocol, args.methods, args.seed, args.out,
-        markers=args.markers, events=args.events, force=args.force,
-        read_options=_read_options(args), command=command,
+        args.take,
+        args.task,
+        args.protocol,
+        args.methods,
+        args.seed,
+        args.out,
+        markers=args.markers,
+        events=args.events,
+        force=args.force,
+        read_options=_read_options(args),
+        command=command,
     )
-    print(f"facecap evaluate: {args.take}, task {args.task}"
-          + (f", {args.protocol} protocol" if args.task == "fill" else "") + f" ({result.run_time_s:.1f} s)")
+    print(
+        f"facecap evaluate: {args.take}, task {args.task}"
+        + (f", {args.protocol} protocol" if args.task == "fill" else "")
+        + f" ({result.run_time_s:.1f} s)"
+    )
     for line in evaluation.summary_lines(result):
         print(line)
-    print(f"outputs in {args.out}/ (results.md, results.json"
-          + (", " + ", ".join(result.plots) if result.plots else "") + ")")
+    print(
+        f"outputs in {args.out}/ (results.md, results.json"
+        + (", " + ", ".join(result.plots) if result.plots else "")
+        + ")"
+    )
     return 0
 
 
@@ -368,6 +423,7 @@ def cmd_evaluate(args) -> int:
 
 def _number(kind, lowest, lowest_allowed: bool, what: str):
     """An argparse type for finite numbers of `kind` from `lowest` on."""
+
     def parse(text: str):
         try:
             value = kind(text)
@@ -392,8 +448,9 @@ def frame_range(text: str) -> slice:
     be left out, and a negative one counts from the end."""
     m = re.fullmatch(r"\s*(-?\d+)?\s*:\s*(-?\d+)?\s*", text)
     if not m:
-        raise argparse.ArgumentTypeError(f"expected A:B, frame indices with B excluded (e.g. 100:400, 100:, :-60), "
-                                         f"got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected A:B, frame indices with B excluded (e.g. 100:400, 100:, :-60), got {text!r}"
+        )
     return slice(*(None if g is None else int(g) for g in m.groups()))
 
 
@@ -401,8 +458,9 @@ def marker_names(text: str) -> List[str]:
     """--markers A,B,...: distinct marker names, separated by commas."""
     names = [n.strip() for n in text.split(",")]
     if not all(names):
-        raise argparse.ArgumentTypeError(f"expected marker names separated by commas (e.g. Chin,Mouth_Up), "
-                                         f"got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected marker names separated by commas (e.g. Chin,Mouth_Up), got {text!r}"
+        )
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
         raise argparse.ArgumentTypeError(f"marker {repeated[0]!r} is named twice in {text!r}")
@@ -415,11 +473,24 @@ def marker_names(text: str) -> List[str]:
 # "pass force=True"); on the command line they name the flag that sets that
 # argument. A name the command has no flag for is left as the library wrote it.
 HINT_FLAGS = {
-    "rate": "--rate", "units": "--units", "format": "--format", "names": "--names", "force": "--force",
-    "data_dir": "--data", "reference_frame": "--reference-frame", "threshold_ratio": "--threshold",
-    "max_gap_s": "--max-gap", "half_width_s": "--half-width", "cutoff_hz": "--cutoff", "method": "--fill-method",
-    "kernel": "--kernel", "threads": "--threads", "methods": "--methods", "task": "--task",
-    "protocol": "--protocol", "markers": "--markers",
+    "rate": "--rate",
+    "units": "--units",
+    "format": "--format",
+    "names": "--names",
+    "force": "--force",
+    "data_dir": "--data",
+    "reference_frame": "--reference-frame",
+    "threshold_ratio": "--threshold",
+    "max_gap_s": "--max-gap",
+    "half_width_s": "--half-width",
+    "cutoff_hz": "--cutoff",
+    "method": "--fill-method",
+    "kernel": "--kernel",
+    "threads": "--threads",
+    "methods": "--methods",
+    "task": "--task",
+    "protocol": "--protocol",
+    "markers": "--markers",
 }
 _HINT = re.compile(r"\b(" + "|".join(HINT_FLAGS) + r")=(\.\.\.|True|\"[^\"]*\"|'[^']*'|[^\s,;)]+)")
 
@@ -457,12 +528,17 @@ def version_text() -> str:
 
 
 def _add_read_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--format", choices=["c3d", "trc", "csv", "vicon_csv", "optitrack_csv", "qtm_tsv"],
-                   help="input format")
+    p.add_argument(
+        "--format", choices=["c3d", "trc", "csv", "vicon_csv", "optitrack_csv", "qtm_tsv"], help="input format"
+    )
     p.add_argument("--rate", type=positive_float, metavar="HZ", help="override the frame rate (Hz)")
     p.add_argument("--units", choices=["mm", "cm", "m"], metavar="mm|cm|m", help="override the input units")
-    p.add_argument("--names", type=lambda text: [n.strip() for n in text.split(",")], metavar="A,B,C",
-                   help="marker names of a headerless CSV's columns, in order (default M1..Mn)")
+    p.add_argument(
+        "--names",
+        type=lambda text: [n.strip() for n in text.split(",")],
+        metavar="A,B,C",
+        help="marker names of a headerless CSV's columns, in order (default M1..Mn)",
+    )
 
 
 def _read_options(args) -> dict:
@@ -490,11 +566,19 @@ def _error_text(e: Exception, command: argparse.ArgumentParser) -> str:
 
 
 def _add_selection_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--frames", type=frame_range, metavar="A:B",
-                   help="only frames A to B-1 (0-based indices as in Python; A: and :B and negative ends work, "
-                        "a negative A as --frames=-60:)")
-    p.add_argument("--markers", type=marker_names, metavar="NAMES",
-                   help="only these markers, in this order, separated by commas (unlabeled fragments are kept)")
+    p.add_argument(
+        "--frames",
+        type=frame_range,
+        metavar="A:B",
+        help="only frames A to B-1 (0-based indices as in Python; A: and :B and negative ends work, "
+        "a negative A as --frames=-60:)",
+    )
+    p.add_argument(
+        "--markers",
+        type=marker_names,
+        metavar="NAMES",
+        help="only these markers, in this order, separated by commas (unlabeled fragments are kept)",
+    )
 
 
 def _add_force_option(p: argparse.ArgumentParser, what: str) -> None:
@@ -531,37 +615,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-mesh", help="write the marker mesh used to this file")
     p.add_argument("--report", help="write the JSON report here")
     _add_force_option(p, "the output, report and mesh files")
-    p.add_argument("--fast", action="store_true",
-                   help="the preview preset (CleanOptions.fast): 2-6x less CPU time, less accurate; "
-                        "the options below still apply on top")
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="the preview preset (CleanOptions.fast): 2-6x less CPU time, less accurate; "
+        "the options below still apply on top",
+    )
     p.add_argument("--no-label", action="store_true", help="skip labeling")
     p.add_argument("--no-fill", action="store_true", help="skip gap filling")
     p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
     p.add_argument("--threshold", type=positive_float, help="labeling radius, x mean edge length (default 0.5)")
     p.add_argument("--fill-method", choices=_core.FILL_METHODS)
-    p.add_argument("--max-gap", type=positive_float, metavar="S",
-                   help="longest gap to fill, seconds (default: no limit)")
+    p.add_argument(
+        "--max-gap", type=positive_float, metavar="S", help="longest gap to fill, seconds (default: no limit)"
+    )
     p.add_argument("--kernel", choices=_core.DENOISE_KERNELS)
     p.add_argument("--half-width", type=non_negative_float, metavar="S", help="denoise window half-width, seconds")
     p.add_argument("--cutoff", type=positive_float, metavar="HZ", help="butterworth cutoff, Hz")
     p.add_argument("--no-spikes", action="store_true", help="keep spikes")
-    p.add_argument("--max-correction", type=positive_float, metavar="X",
-                   help="move no captured sample by more than X (take units; default: the take's noise level); "
-                        "a larger correction leaves it as captured, reported as a suspect")
-    p.add_argument("--max-edge-gap", type=non_negative_float, metavar="S",
-                   help="extrapolate an edge gap (before a marker's first sample or after its last) up to S "
-                        "seconds (default 0.5; 0: no limit); longer ones stay missing and are reported")
-    p.add_argument("--reference-frame", type=non_negative_int, metavar="N",
-                   help="the frame of the reference pose (default: the first frame with every marker that can "
-                        "be placed, or the robust pose of many frames)")
-    p.add_argument("--neutral", metavar="FILE",
-                   help="take the reference pose from this take of the same actor (a neutral or range-of-motion "
-                        "take of the session)")
-    p.add_argument("--drop-unseen", action="store_true",
-                   help="drop the markers the reference pose cannot place (never present, or too rarely) from "
-                        "the output; by default they stay in it as they are")
-    p.add_argument("--threads", type=non_negative_int, default=0, metavar="N",
-                   help="threads (default 0: all cores); same result")
+    p.add_argument(
+        "--max-correction",
+        type=positive_float,
+        metavar="X",
+        help="move no captured sample by more than X (take units; default: the take's noise level); "
+        "a larger correction leaves it as captured, reported as a suspect",
+    )
+    p.add_argument(
+        "--max-edge-gap",
+        type=non_negative_float,
+        metavar="S",
+        help="extrapolate an edge gap (before a marker's first sample or after its last) up to S "
+        "seconds (default 0.5; 0: no limit); longer ones stay missing and are reported",
+    )
+    p.add_argument(
+        "--reference-frame",
+        type=non_negative_int,
+        metavar="N",
+        help="the frame of the reference pose (default: the first frame with every marker that can "
+        "be placed, or the robust pose of many frames)",
+    )
+    p.add_argument(
+        "--neutral",
+        metavar="FILE",
+        help="take the reference pose from this take of the same actor (a neutral or range-of-motion "
+        "take of the session)",
+    )
+    p.add_argument(
+        "--drop-unseen",
+        action="store_true",
+        help="drop the markers the reference pose cannot place (never present, or too rarely) from "
+        "the output; by default they stay in it as they are",
+    )
+    p.add_argument(
+        "--threads", type=non_negative_int, default=0, metavar="N", help="threads (default 0: all cores); same result"
+    )
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     _add_selection_options(p)
@@ -570,10 +677,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("animate", help="drive a face mesh with a (clean) take: glTF, PC2, OBJ, previews")
     p.add_argument("take")
     p.add_argument("--mesh", help="the neutral face mesh (OBJ, PLY, ...; default: the shipped ICT-FaceKit face)")
-    p.add_argument("--regions", help="region map JSON (default: the 7-region AnimFace map when the markers match, "
-                                     "else an automatic segmentation, saved as regions.json)")
-    p.add_argument("--landmarks", help="correspondence JSON: markers to mesh vertices or landmark names "
-                                       "(default: AnimFace to the shipped ICT mesh)")
+    p.add_argument(
+        "--regions",
+        help="region map JSON (default: the 7-region AnimFace map when the markers match, "
+        "else an automatic segmentation, saved as regions.json)",
+    )
+    p.add_argument(
+        "--landmarks",
+        help="correspondence JSON: markers to mesh vertices or landmark names "
+        "(default: AnimFace to the shipped ICT mesh)",
+    )
     p.add_argument("--stages", nargs="+", choices=_core.DEFORM_STAGES, default=list(_core.DEFORM_STAGES))
     p.add_argument("--clean", action="store_true", help="clean the take first (label, fill, denoise)")
     p.add_argument("--obj", action="store_true", help="also write one OBJ per frame (obj/)")
@@ -589,18 +702,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--markers", type=positive_int, default=56, help="41, 56 or up to 200 (default 56)")
     p.add_argument("--fill-methods", nargs="+", metavar="M", help="fill methods and peers to compare")
     p.add_argument("--threads", type=non_negative_int, default=0, metavar="N", help="threads (default 0: all cores)")
-    p.add_argument("--clean-only", action="store_true",
-                   help="time only the full clean, with its CPU time, memory and error (for long takes)")
+    p.add_argument(
+        "--clean-only",
+        action="store_true",
+        help="time only the full clean, with its CPU time, memory and error (for long takes)",
+    )
     p.add_argument("--fast", action="store_true", help="with --clean-only: the preview preset (CleanOptions.fast)")
-    p.add_argument("--fragments", action="store_true",
-                   help="with --clean-only: the occluded samples also come back as unlabeled fragments")
+    p.add_argument(
+        "--fragments",
+        action="store_true",
+        help="with --clean-only: the occluded samples also come back as unlabeled fragments",
+    )
     p.add_argument("--json", help="also write the results here")
     _add_force_option(p, "the --json file")
     p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("demo", help="run the main job on the shipped sample")
-    p.add_argument("--data", metavar="DIR",
-                   help="the sample data folder (default: the copy installed with the package)")
+    p.add_argument(
+        "--data", metavar="DIR", help="the sample data folder (default: the copy installed with the package)"
+    )
     p.add_argument("--out", default="facecap-demo-out", help="output folder (new)")
     p.add_argument("--force", action="store_true", help="replace an earlier demo output")
     p.set_defaults(func=cmd_demo)
@@ -608,16 +728,29 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("evaluate", help="score gap filling, labeling or denoising against baselines and peers")
     p.add_argument("take", help="a clean take (the ground truth); errors are reported in mm")
     p.add_argument("--task", choices=["fill", "label", "denoise"], default="fill")
-    p.add_argument("--protocol", choices=["paper", "random"], default="paper",
-                   help="fill: 'paper' (two markers over frames 200..700) or 'random' (seeded random gaps)")
-    p.add_argument("--methods", nargs="+", metavar="M",
-                   help="fill methods: library names (local park2010 linear spline ...), peers "
-                        "(gapfill.spline gapfill.pattern gapfill.rigid ktk.linear ktk.cubic ktk.cluster) "
-                        "or the groups all, library, peers (default: all)")
-    p.add_argument("--markers", nargs=2, metavar=("A", "B"), help="paper protocol: the two markers to delete "
-                   "(default Chin_L2 Chin_R2)")
-    p.add_argument("--seed", type=non_negative_int, default=0,
-                   help="np.random.default_rng seed (random, label, denoise)")
+    p.add_argument(
+        "--protocol",
+        choices=["paper", "random"],
+        default="paper",
+        help="fill: 'paper' (two markers over frames 200..700) or 'random' (seeded random gaps)",
+    )
+    p.add_argument(
+        "--methods",
+        nargs="+",
+        metavar="M",
+        help="fill methods: library names (local park2010 linear spline ...), peers "
+        "(gapfill.spline gapfill.pattern gapfill.rigid ktk.linear ktk.cubic ktk.cluster) "
+        "or the groups all, library, peers (default: all)",
+    )
+    p.add_argument(
+        "--markers",
+        nargs=2,
+        metavar=("A", "B"),
+        help="paper protocol: the two markers to delete (default Chin_L2 Chin_R2)",
+    )
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="np.random.default_rng seed (random, label, denoise)"
+    )
     p.add_argument("--events", type=positive_int, default=40, help="random protocol: occlusion events (default 40)")
     p.add_argument("--out", default="facecap-eval-out", help="output folder (new)")
     p.add_argument("--force", action="store_true", help="replace an earlier evaluate output")

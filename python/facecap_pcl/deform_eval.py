@@ -43,8 +43,9 @@ def virtual_marker_vertices(reference_take: "_core.Take", mesh) -> Dict[str, int
     return out
 
 
-def expression_weights(frames: int, names: Sequence[str], rate: float = 60.0, seed: int = 0,
-                       mean_events: float = 2.0) -> np.ndarray:
+def expression_weights(
+    frames: int, names: Sequence[str], rate: float = 60.0, seed: int = 0, mean_events: float = 2.0
+) -> np.ndarray:
     """Smooth random blend weights (frames x shapes) in [0, 1]: each shape
     rises and falls (raised-cosine bumps of 0.4-1.5 s, peaks 0.3-1.0) a few
     times; frame 0 is neutral."""
@@ -61,8 +62,9 @@ def expression_weights(frames: int, names: Sequence[str], rate: float = 60.0, se
     return w
 
 
-def head_motion(frames: int, rate: float = 60.0, seed: int = 0, degrees: float = 10.0,
-                translation: float = 2.0) -> Tuple[np.ndarray, np.ndarray]:
+def head_motion(
+    frames: int, rate: float = 60.0, seed: int = 0, degrees: float = 10.0, translation: float = 2.0
+) -> Tuple[np.ndarray, np.ndarray]:
     """A smooth rigid head motion: rotations (frames x 3 x 3) up to
     `degrees` about each axis and translations (frames x 3, mesh units)."""
     rng = np.random.default_rng(seed + 1000)
@@ -87,8 +89,14 @@ def head_motion(frames: int, rate: float = 60.0, seed: int = 0, degrees: float =
     return rot, trans
 
 
-def ground_truth_take(marker_vertices: Dict[str, int], frames: int = 600, rate: float = 60.0, seed: int = 0,
-                      with_head_motion: bool = True, expressions=None) -> Tuple["_core.Take", np.ndarray, np.ndarray]:
+def ground_truth_take(
+    marker_vertices: Dict[str, int],
+    frames: int = 600,
+    rate: float = 60.0,
+    seed: int = 0,
+    with_head_motion: bool = True,
+    expressions=None,
+) -> Tuple["_core.Take", np.ndarray, np.ndarray]:
     """Markers on the blended ICT expressions: returns the take (cm), the
     true mesh per frame (frames x V x 3, float32) and the blend weights."""
     neutral, shapes = expressions or load_expressions()
@@ -106,8 +114,9 @@ def ground_truth_take(marker_vertices: Dict[str, int], frames: int = 600, rate: 
     return take, truth.astype(np.float32), w
 
 
-def vertex_error_stats(vertices: np.ndarray, truth: np.ndarray, mask: Optional[np.ndarray] = None,
-                       scale_mm: float = 10.0) -> dict:
+def vertex_error_stats(
+    vertices: np.ndarray, truth: np.ndarray, mask: Optional[np.ndarray] = None, scale_mm: float = 10.0
+) -> dict:
     """Mean, p95 and max of the vertex error (mm) of `vertices` (frames x V
     x 3, e.g. a DeformResult's) over frames and vertices (those of `mask`,
     when given)."""
@@ -117,8 +126,9 @@ def vertex_error_stats(vertices: np.ndarray, truth: np.ndarray, mask: Optional[n
     return {"mean": float(err.mean()), "p95": float(np.percentile(err, 95)), "max": float(err.max())}
 
 
-def leave_one_out(model: FaceModel, take: "_core.Take", stages: Sequence[str],
-                  markers: Optional[Sequence[str]] = None) -> Dict[str, np.ndarray]:
+def leave_one_out(
+    model: FaceModel, take: "_core.Take", stages: Sequence[str], markers: Optional[Sequence[str]] = None
+) -> Dict[str, np.ndarray]:
     """For each marker m: drive the mesh without m and measure, per frame,
     the distance between m's captured position and the surface point bound
     to m (take units; NaN where m is missing)."""
@@ -128,8 +138,9 @@ def leave_one_out(model: FaceModel, take: "_core.Take", stages: Sequence[str],
     for m in markers or names:
         r = model.deform(take, _core.DeformOptions(stages=tuple(stages), exclude_markers=[m], count_flipped=False))
         k = names.index(m)
-        out[m] = np.linalg.norm(r.marker_surface[:, k, :].astype(np.float64) - captured[:, take.marker_index(m), :],
-                                axis=1)
+        out[m] = np.linalg.norm(
+            r.marker_surface[:, k, :].astype(np.float64) - captured[:, take.marker_index(m), :], axis=1
+        )
     return out
 
 
@@ -139,5 +150,14 @@ def ict_setup(reference_take: "_core.Take", mesh_path=None):
     return mesh, virtual_marker_vertices(reference_take, mesh)
 
 
-__all__ = ["load_expressions", "virtual_marker_vertices", "expression_weights", "head_motion", "ground_truth_take",
-           "vertex_error_stats", "leave_one_out", "ict_setup", "default_regions"]
+__all__ = [
+    "load_expressions",
+    "virtual_marker_vertices",
+    "expression_weights",
+    "head_motion",
+    "ground_truth_take",
+    "vertex_error_stats",
+    "leave_one_out",
+    "ict_setup",
+    "default_regions",
+]

@@ -38,8 +38,9 @@ def obj_text(vertices: np.ndarray, faces: np.ndarray, header: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_obj_sequence(result, folder: PathLike, frames: Optional[Sequence[int]] = None,
-                       overwrite: bool = False) -> Path:
+def write_obj_sequence(
+    result, folder: PathLike, frames: Optional[Sequence[int]] = None, overwrite: bool = False
+) -> Path:
     """One OBJ per frame (``frame_000000.obj`` ...; the number is the take's
     frame number) in `folder`. The folder is written beside its final place
     and renamed into it, so it appears complete or not at all."""
@@ -49,7 +50,10 @@ def write_obj_sequence(result, folder: PathLike, frames: Optional[Sequence[int]]
         for f in _frames(result, frames):
             n = result.first_frame + int(f)
             (tmp / f"frame_{n:06d}.obj").write_text(
-                obj_text(result.vertices[f], result.faces, f"facecap_pcl deformed mesh, frame {n}, units {result.units}"))
+                obj_text(
+                    result.vertices[f], result.faces, f"facecap_pcl deformed mesh, frame {n}, units {result.units}"
+                )
+            )
     return Path(folder)
 
 
@@ -71,8 +75,17 @@ def write_pc2(result, path: PathLike, frames: Optional[Sequence[int]] = None, ov
     _refuse_existing(path, overwrite)
     idx = _frames(result, frames)
     with atomic_output(path, "wb") as fh:
-        fh.write(struct.pack("<12siiffi", b"POINTCACHE2\0", 1, result.num_vertices,
-                             float(result.first_frame + (idx[0] if len(idx) else 0)), 1.0, len(idx)))
+        fh.write(
+            struct.pack(
+                "<12siiffi",
+                b"POINTCACHE2\0",
+                1,
+                result.num_vertices,
+                float(result.first_frame + (idx[0] if len(idx) else 0)),
+                1.0,
+                len(idx),
+            )
+        )
         for f in idx:
             fh.write(np.ascontiguousarray(result.vertices[f], dtype="<f4").tobytes())
     return Path(path)
@@ -110,7 +123,7 @@ def motion_basis(result, tolerance: float, max_components: int = 64, frames=None
     evals, evecs = np.clip(evals[order], 0.0, None), evecs[:, order]
     rank = int(np.sum(evals > evals[0] * 1e-14)) if len(evals) and evals[0] > 0 else 0
     k_max = min(max_components, rank)
-    weights_all = evecs[:, :k_max] * np.sqrt(evals[:k_max])           # F x K (U S)
+    weights_all = evecs[:, :k_max] * np.sqrt(evals[:k_max])  # F x K (U S)
     comps_all = (evecs[:, :k_max].T @ d) / np.sqrt(evals[:k_max])[:, None]  # K x 3V (V^T)
 
     def error(k: int) -> float:
@@ -131,8 +144,14 @@ def motion_basis(result, tolerance: float, max_components: int = 64, frames=None
     return base.reshape(v, 3), comps_all[:k].reshape(k, v, 3), weights_all[:, :k], err_hi
 
 
-def write_glb(result, path: PathLike, frames: Optional[Sequence[int]] = None, tolerance: Optional[float] = None,
-              max_components: int = 64, overwrite: bool = False) -> dict:
+def write_glb(
+    result,
+    path: PathLike,
+    frames: Optional[Sequence[int]] = None,
+    tolerance: Optional[float] = None,
+    max_components: int = 64,
+    overwrite: bool = False,
+) -> dict:
     """glTF 2.0 binary with the mesh and its animation, through pygltflib.
 
     The animation is stored as morph targets: the principal displacement
@@ -177,18 +196,29 @@ def write_glb(result, path: PathLike, frames: Optional[Sequence[int]] = None, to
     ind = add(faces.reshape(-1), g.ELEMENT_ARRAY_BUFFER, g.SCALAR, g.UNSIGNED_INT)
     targets = [{"POSITION": add(c.astype(np.float32), g.ARRAY_BUFFER, g.VEC3, g.FLOAT, True)} for c in comps]
     prim = g.Primitive(attributes=g.Attributes(POSITION=pos), indices=ind, targets=targets or None)
-    mesh = g.Mesh(primitives=[prim], weights=[0.0] * len(targets) if targets else None,
-                  extras={"targetNames": [f"motion_{i:02d}" for i in range(len(targets))]})
-    gltf = g.GLTF2(scene=0, scenes=[g.Scene(nodes=[0])], nodes=[g.Node(mesh=0, name="face")], meshes=[mesh],
-                   asset=g.Asset(generator="facecap_pcl", version="2.0"))
+    mesh = g.Mesh(
+        primitives=[prim],
+        weights=[0.0] * len(targets) if targets else None,
+        extras={"targetNames": [f"motion_{i:02d}" for i in range(len(targets))]},
+    )
+    gltf = g.GLTF2(
+        scene=0,
+        scenes=[g.Scene(nodes=[0])],
+        nodes=[g.Node(mesh=0, name="face")],
+        meshes=[mesh],
+        asset=g.Asset(generator="facecap_pcl", version="2.0"),
+    )
     if targets and len(idx) > 1:
         times = ((idx - idx[0]) / result.rate).astype(np.float32)
         t_acc = add(times, None, g.SCALAR, g.FLOAT, True)
         w_acc = add(weights.astype(np.float32).reshape(-1), None, g.SCALAR, g.FLOAT)
-        gltf.animations = [g.Animation(
-            name="facecap",
-            samplers=[g.AnimationSampler(input=t_acc, output=w_acc, interpolation="LINEAR")],
-            channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))])]
+        gltf.animations = [
+            g.Animation(
+                name="facecap",
+                samplers=[g.AnimationSampler(input=t_acc, output=w_acc, interpolation="LINEAR")],
+                channels=[g.AnimationChannel(sampler=0, target=g.AnimationChannelTarget(node=0, path="weights"))],
+            )
+        ]
     blob = b"".join(blobs)
     gltf.buffers = [g.Buffer(byteLength=len(blob))]
     gltf.bufferViews = views
@@ -199,8 +229,9 @@ def write_glb(result, path: PathLike, frames: Optional[Sequence[int]] = None, to
     return {"targets": len(targets), "max_error": err, "frames": int(len(idx))}
 
 
-def write_mesh_animation(result, path: PathLike, frames: Optional[Sequence[int]] = None, overwrite: bool = False,
-                         **kwargs):
+def write_mesh_animation(
+    result, path: PathLike, frames: Optional[Sequence[int]] = None, overwrite: bool = False, **kwargs
+):
     """Write a deformed mesh animation, the format taken from `path`: a
     ``.pc2`` point cache, a ``.glb`` glTF binary, or else a folder of OBJs.
     Nothing existing is replaced unless `overwrite`."""
@@ -210,13 +241,18 @@ def write_mesh_animation(result, path: PathLike, frames: Optional[Sequence[int]]
     if suffix == ".glb":
         return write_glb(result, path, frames, overwrite=overwrite, **kwargs)
     if suffix in (".obj", ".gltf", ".abc", ".fbx", ".mdd"):
-        raise ValueError(f"{os.fspath(path)}: write_mesh_animation writes .pc2, .glb or a folder of OBJs, "
-                         f"not {suffix}")
+        raise ValueError(f"{os.fspath(path)}: write_mesh_animation writes .pc2, .glb or a folder of OBJs, not {suffix}")
     return write_obj_sequence(result, path, frames, overwrite)
 
 
-def render_previews(result, path: PathLike, frames: Sequence[int], markers: Optional[np.ndarray] = None,
-                    title: str = "", overwrite: bool = False) -> Path:
+def render_previews(
+    result,
+    path: PathLike,
+    frames: Sequence[int],
+    markers: Optional[np.ndarray] = None,
+    title: str = "",
+    overwrite: bool = False,
+) -> Path:
     """One PNG with the deformed mesh at each of `frames` (front view,
     Lambert-shaded triangles drawn back to front), the markers' captured
     positions (`markers`, frames x markers x 3) over it as dots."""
@@ -260,5 +296,14 @@ def render_previews(result, path: PathLike, frames: Sequence[int], markers: Opti
     return Path(path)
 
 
-__all__ = ["write_mesh_animation", "write_obj_sequence", "obj_text", "preview_frames", "write_pc2", "read_pc2", "write_glb", "motion_basis",
-           "render_previews"]
+__all__ = [
+    "write_mesh_animation",
+    "write_obj_sequence",
+    "obj_text",
+    "preview_frames",
+    "write_pc2",
+    "read_pc2",
+    "write_glb",
+    "motion_basis",
+    "render_previews",
+]

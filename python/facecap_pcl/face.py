@@ -38,13 +38,17 @@ def find_data_dir(data_dir: Optional[PathLike] = None) -> Path:
     for given, where in ((data_dir, "data_dir=..."), (os.environ.get("FACECAP_DATA"), "FACECAP_DATA")):
         if given:
             if not (Path(given) / "animface").is_dir():
-                raise _core.IoError(f"'{os.fspath(given)}' (from {where}) is not a sample data folder: it has no "
-                                    "animface/ (the repository's data/ is one)")
+                raise _core.IoError(
+                    f"'{os.fspath(given)}' (from {where}) is not a sample data folder: it has no "
+                    "animface/ (the repository's data/ is one)"
+                )
             return Path(given)
     installed = package_data_dir()
     if not (installed / "animface").is_dir():
-        raise _core.IoError(f"the sample data is not installed with the package ('{installed}' has no animface/): "
-                            "reinstall it with pip, or pass data_dir=... or set FACECAP_DATA")
+        raise _core.IoError(
+            f"the sample data is not installed with the package ('{installed}' has no animface/): "
+            "reinstall it with pip, or pass data_dir=... or set FACECAP_DATA"
+        )
     return installed
 
 
@@ -70,8 +74,10 @@ def _check_markers_known(path: str, what: str, markers, take_names) -> None:
     if unknown:
         with open(path, encoding="utf-8") as fh:
             line = _line_of(fh.read(), json.dumps(unknown[0]))
-        raise _core.FormatError(f"{path}:{line}: the {what} names marker {unknown[0]!r}, which the take does not "
-                                f"have ({len(unknown)} unknown: {unknown[:5]}; the take's: {sorted(known)[:8]}...)")
+        raise _core.FormatError(
+            f"{path}:{line}: the {what} names marker {unknown[0]!r}, which the take does not "
+            f"have ({len(unknown)} unknown: {unknown[:5]}; the take's: {sorted(known)[:8]}...)"
+        )
 
 
 def _load_json(path: PathLike, what: str):
@@ -100,7 +106,9 @@ def _check_obj(path: str) -> None:
                 try:
                     xyz = [float(x) for x in fields[1:4]]
                 except ValueError:
-                    raise _core.FormatError(f"{path}:{lineno}: vertex coordinates are not numbers: {line.strip()!r}") from None
+                    raise _core.FormatError(
+                        f"{path}:{lineno}: vertex coordinates are not numbers: {line.strip()!r}"
+                    ) from None
                 if len(xyz) < 3 or not np.all(np.isfinite(xyz)):
                     raise _core.FormatError(f"{path}:{lineno}: a vertex needs 3 finite coordinates: {line.strip()!r}")
                 nv += 1
@@ -115,7 +123,8 @@ def _check_obj(path: str) -> None:
                         raise _core.FormatError(f"{path}:{lineno}: face vertex {item!r} is not an index") from None
                     if index == 0 or index > nv or index < -nv:
                         raise _core.FormatError(
-                            f"{path}:{lineno}: face vertex {index} is out of range (1..{nv} so far)")
+                            f"{path}:{lineno}: face vertex {index} is out of range (1..{nv} so far)"
+                        )
     if nv == 0:
         raise _core.FormatError(f"{path}: the OBJ has no vertices")
 
@@ -162,7 +171,8 @@ def load_landmarks(path: PathLike) -> Dict[str, int]:
         index = value.get("vertex") if isinstance(value, dict) else value
         if isinstance(index, bool) or not isinstance(index, int) or index < 0:
             raise _core.FormatError(
-                f"{os.fspath(path)}:{_line_of(text, json.dumps(name))}: landmark {name!r} needs a vertex index >= 0")
+                f"{os.fspath(path)}:{_line_of(text, json.dumps(name))}: landmark {name!r} needs a vertex index >= 0"
+            )
         out[name] = index
     return out
 
@@ -196,8 +206,10 @@ def load_correspondences(path: PathLike) -> Tuple[Dict[str, Union[int, str]], Op
     for marker, value in corr.items():
         ok = isinstance(value, str) or (isinstance(value, int) and not isinstance(value, bool) and value >= 0)
         if not ok:
-            raise _core.FormatError(f"{path}:{_line_of(text, json.dumps(marker))}: correspondence {marker!r} "
-                                    f"must be a vertex index >= 0 or a landmark name, got {value!r}")
+            raise _core.FormatError(
+                f"{path}:{_line_of(text, json.dumps(marker))}: correspondence {marker!r} "
+                f"must be a vertex index >= 0 or a landmark name, got {value!r}"
+            )
     landmarks = None
     if isinstance(data.get("landmarks"), str):
         landmarks = load_landmarks(os.path.join(os.path.dirname(os.path.abspath(path)), data["landmarks"]))
@@ -234,11 +246,13 @@ def load_regions(path: PathLike) -> "_core.RegionMap":
             raise _core.FormatError(f"{path}:{line}: marker {marker!r} needs a region name or {{region: weight}}")
         for region, w in value.items():
             if isinstance(w, bool) or not isinstance(w, (int, float)) or not np.isfinite(w) or w < 0:
-                raise _core.FormatError(f"{path}:{line}: marker {marker!r}: weight {w!r} for region {region!r} "
-                                        "must be a finite number >= 0")
+                raise _core.FormatError(
+                    f"{path}:{line}: marker {marker!r}: weight {w!r} for region {region!r} must be a finite number >= 0"
+                )
             if order and region not in order:
-                raise _core.FormatError(f"{path}:{line}: marker {marker!r} names region {region!r}, "
-                                        f"which is not in \"regions\" {order}")
+                raise _core.FormatError(
+                    f"{path}:{line}: marker {marker!r} names region {region!r}, which is not in \"regions\" {order}"
+                )
         if not sum(value.values()) > 0:
             raise _core.FormatError(f"{path}:{line}: marker {marker!r} has no positive region weight")
         weights[marker] = {r: float(w) for r, w in value.items()}
@@ -250,14 +264,17 @@ def load_regions(path: PathLike) -> "_core.RegionMap":
     head = data.get("head", [])
     if not isinstance(head, list) or any(h not in markers for h in head):
         bad = [h for h in head if h not in markers] if isinstance(head, list) else head
-        raise _core.FormatError(f"{path}:{_line_of(text, _HEAD_KEY)}: \"head\" must list markers of the map; "
-                                f"unknown: {bad}")
+        raise _core.FormatError(
+            f"{path}:{_line_of(text, _HEAD_KEY)}: \"head\" must list markers of the map; unknown: {bad}"
+        )
     rmap.head_markers = list(head)
     for region in regions:
         members = rmap.members(region)
         if len(members) < 3:
-            raise _core.FormatError(f"{path}:{_line_of(text, json.dumps(region))}: region {region!r} has "
-                                    f"{len(members)} marker(s) {members}; a region needs at least 3")
+            raise _core.FormatError(
+                f"{path}:{_line_of(text, json.dumps(region))}: region {region!r} has "
+                f"{len(members)} marker(s) {members}; a region needs at least 3"
+            )
     return rmap
 
 
@@ -305,8 +322,9 @@ def _stabilized(take: "_core.Take", markers: Sequence[int], ref: np.ndarray) -> 
     return out
 
 
-def segment_regions(take: "_core.Take", n_regions: int = 7, min_markers: int = 3,
-                    reference_frame: Optional[int] = None) -> Tuple["_core.RegionMap", dict]:
+def segment_regions(
+    take: "_core.Take", n_regions: int = 7, min_markers: int = 3, reference_frame: Optional[int] = None
+) -> Tuple["_core.RegionMap", dict]:
     """Regions for a new marker set: markers that move alike, together.
 
     With the head's rigid motion removed, the dissimilarity of two markers is
@@ -368,8 +386,9 @@ def segment_regions(take: "_core.Take", n_regions: int = 7, min_markers: int = 3
         sref = ref[labels == c]
         res = [np.sqrt(np.mean(np.sum((_core.horn_fit(sref, s).apply(sref) - s) ** 2, axis=1))) for s in sub[ok]]
         rigidity[region] = float(np.mean(res)) if res else float("nan")
-        report["regions"].append({"name": region, "markers": [names[k] for k in members],
-                                  "rigid_fit_rms": rigidity[region]})
+        report["regions"].append(
+            {"name": region, "markers": [names[k] for k in members], "rigid_fit_rms": rigidity[region]}
+        )
     head = min(rigidity, key=lambda r: rigidity[r])
     rmap.head_markers = rmap.members(head)
     report["head_region"] = head
@@ -417,8 +436,15 @@ class FaceModel(_core._FaceModel):
     options : FaceModelOptions, optional
     """
 
-    def __init__(self, mesh: MeshLike, reference_take: "_core.Take", regions=None, correspondences=None,
-                 landmarks=None, options: Optional["_core.FaceModelOptions"] = None):
+    def __init__(
+        self,
+        mesh: MeshLike,
+        reference_take: "_core.Take",
+        regions=None,
+        correspondences=None,
+        landmarks=None,
+        options: Optional["_core.FaceModelOptions"] = None,
+    ):
         vertices, faces, mesh_path = _resolve_mesh(mesh)
         names = list(reference_take.names)
         self.segmentation = None
@@ -436,8 +462,10 @@ class FaceModel(_core._FaceModel):
         if correspondences is None:
             corr = default_correspondences()
             if not set(corr) <= set(names) or len(vertices) != 9409:
-                raise ValueError("correspondences are needed: the default ones map the AnimFace markers onto the "
-                                 "shipped ICT-FaceKit mesh; give a marker -> vertex/landmark mapping (at least 3)")
+                raise ValueError(
+                    "correspondences are needed: the default ones map the AnimFace markers onto the "
+                    "shipped ICT-FaceKit mesh; give a marker -> vertex/landmark mapping (at least 3)"
+                )
             correspondences = corr
         elif not isinstance(correspondences, Mapping):
             corr_path = os.fspath(correspondences)
@@ -451,15 +479,18 @@ class FaceModel(_core._FaceModel):
         for marker, target in correspondences.items():
             if isinstance(target, str):
                 if target not in landmarks:
-                    raise ValueError(f"correspondence {marker!r} -> landmark {target!r}: the mesh has no such "
-                                     f"landmark (known: {sorted(landmarks)[:20]})")
+                    raise ValueError(
+                        f"correspondence {marker!r} -> landmark {target!r}: the mesh has no such "
+                        f"landmark (known: {sorted(landmarks)[:20]})"
+                    )
                 target = landmarks[target]
             corr[str(marker)] = int(target)
         super().__init__(vertices, faces, reference_take, regions, corr, options or _core.FaceModelOptions())
         self.mesh_path = mesh_path
 
-    def deform(self, take: "_core.Take", options: Optional["_core.DeformOptions"] = None,
-               progress=None) -> "_core.DeformResult":
+    def deform(
+        self, take: "_core.Take", options: Optional["_core.DeformOptions"] = None, progress=None
+    ) -> "_core.DeformResult":
         """Drive the mesh with `take` (same marker names). `progress` is a
         callable(stage, fraction), or True for a tqdm bar."""
         bar = None
@@ -491,6 +522,18 @@ def flipped_triangles(vertices: np.ndarray, faces: np.ndarray, reference: np.nda
     return np.sum(np.einsum("ftc,tc->ft", n, n_ref) < 0, axis=1)
 
 
-__all__ = ["FaceModel", "load_mesh", "load_regions", "save_regions", "load_correspondences", "load_landmarks",
-           "default_regions", "default_correspondences", "segment_regions", "sample_mesh_path", "find_data_dir",
-           "flipped_triangles", "regions_to_json"]
+__all__ = [
+    "FaceModel",
+    "load_mesh",
+    "load_regions",
+    "save_regions",
+    "load_correspondences",
+    "load_landmarks",
+    "default_regions",
+    "default_correspondences",
+    "segment_regions",
+    "sample_mesh_path",
+    "find_data_dir",
+    "flipped_triangles",
+    "regions_to_json",
+]

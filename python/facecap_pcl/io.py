@@ -68,8 +68,9 @@ def read(
         raise ValueError(f"rate must be positive, got {rate!r}")
     if isinstance(names, str):
         raise TypeError("names must be a sequence of marker names, not one string")
-    return _core._read(os.fspath(path), format or "", float(rate or 0.0), units or "", list(names or []),
-                       bool(computed_points))
+    return _core._read(
+        os.fspath(path), format or "", float(rate or 0.0), units or "", list(names or []), bool(computed_points)
+    )
 
 
 def write(take: "_core.Take", path: PathLike, format: Optional[str] = None) -> None:
@@ -161,8 +162,9 @@ def check_folder_writable(key: str, path: PathLike) -> None:
         raise _core.IoError(f"cannot write {key} '{path}': the folder '{folder}' is not writable")
 
 
-def prepare_outputs(outputs: Dict[str, Optional[PathLike]], inputs: Dict[str, Optional[PathLike]],
-                    force: bool = False) -> None:
+def prepare_outputs(
+    outputs: Dict[str, Optional[PathLike]], inputs: Dict[str, Optional[PathLike]], force: bool = False
+) -> None:
     """Before any work, the files a run will write: none may be one of its
     `inputs` (including through a hard or symbolic link), no two may be one
     file, each goes into a writable folder, and an existing one is replaced
@@ -175,8 +177,9 @@ def prepare_outputs(outputs: Dict[str, Optional[PathLike]], inputs: Dict[str, Op
     for i, (key, out) in enumerate(outs):
         for what, path in ins:
             if os.path.exists(path) and _same_file(out, path):
-                raise _core.IoError(f"refusing to write {key} '{out}': it is the {what} '{path}'; "
-                                    "write to a new path instead")
+                raise _core.IoError(
+                    f"refusing to write {key} '{out}': it is the {what} '{path}'; write to a new path instead"
+                )
         for key2, out2 in outs[:i]:
             if _same_file(out, out2):
                 raise _core.IoError(f"{key2} '{out2}' and {key} '{out}' are the same file; give each its own path")
@@ -189,8 +192,7 @@ def prepare_outputs(outputs: Dict[str, Optional[PathLike]], inputs: Dict[str, Op
         os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
 
 
-def check_output_folder(out: PathLike, force: bool, command: str,
-                        inputs: Sequence[Optional[PathLike]] = ()) -> None:
+def check_output_folder(out: PathLike, force: bool, command: str, inputs: Sequence[Optional[PathLike]] = ()) -> None:
     """An output folder of `facecap <command>` may be made: it is new, or
     `force` is given and an earlier `facecap <command>` made it (a stamp
     file inside says so), it holds none of the run's `inputs` (replacing
@@ -203,8 +205,10 @@ def check_output_folder(out: PathLike, force: bool, command: str,
             continue
         inside = os.path.realpath(os.fspath(path))
         if inside == real or inside.startswith(real.rstrip(os.sep) + os.sep):
-            raise _core.IoError(f"refusing to write the folder '{out}': it holds the input '{os.fspath(path)}', "
-                                "which replacing it would delete; write to another folder")
+            raise _core.IoError(
+                f"refusing to write the folder '{out}': it holds the input '{os.fspath(path)}', "
+                "which replacing it would delete; write to another folder"
+            )
     check_folder_writable("the output folder", out)
     refuse_existing(out, force)
     if os.path.exists(out) and not os.path.exists(os.path.join(out, f".facecap-{command}")):

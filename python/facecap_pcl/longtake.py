@@ -23,6 +23,7 @@ import numpy as np
 from . import _core, simulate
 from .face import find_data_dir
 from .io import read
+
 TAKES = ["Jaw", "Cheeks", "Eyebrows", "Nose"]
 RATE = 120.0
 BLEND_S = 0.25
@@ -55,11 +56,11 @@ def chain(frames: int) -> tuple:
             w = (0.5 - 0.5 * np.cos(np.linspace(0, np.pi, blend)))[:, None, None]
             last = out[filled - 1]
             n = min(blend, frames - filled)
-            out[filled:filled + n] = (1 - w[:n]) * last + w[:n] * piece[:n]
+            out[filled : filled + n] = (1 - w[:n]) * last + w[:n] * piece[:n]
             filled += n
             piece = piece[blend:]
         n = min(len(piece), frames - filled)
-        out[filled:filled + n] = piece[:n]
+        out[filled : filled + n] = piece[:n]
         filled += n
         k += 1
     return out, names
@@ -77,7 +78,7 @@ def densify(pos: np.ndarray, names: list, markers: int) -> tuple:
     if markers - len(names) > len(sources):
         raise ValueError(f"at most {len(names) + len(sources)} markers from this mesh")
     order = [names.index(n) for n in mesh.names]
-    extra = [pos[:, [order[i] for i in src]].mean(axis=1) for src in sources[:markers - len(names)]]
+    extra = [pos[:, [order[i] for i in src]].mean(axis=1) for src in sources[: markers - len(names)]]
     new_names = names + [f"X{i:03d}" for i in range(len(extra))]
     return np.concatenate([pos, np.stack(extra, axis=1)], axis=1), new_names
 
@@ -94,7 +95,7 @@ def damage(pos: np.ndarray, names: list, rng: np.random.Generator, fragments: bo
             starts = rng.integers(1, frames - 1, size=n)
             lengths = (rng.uniform(0.1, 3.0, size=n) * RATE).astype(int)
             for s, length in zip(starts, lengths):
-                p[s:s + length, m] = np.nan
+                p[s : s + length, m] = np.nan
     noisy, _ = simulate.add_noise(take, rng, sigma_mm=1.0)
     return noisy
 

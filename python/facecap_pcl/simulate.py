@@ -65,7 +65,7 @@ def fragment(
             cuts.append((int(s), min(frames, int(s) + max(length, 1))))
         # segments after each gap become fragments
         if cuts:
-            labeled[cuts[0][0]:, m] = np.nan
+            labeled[cuts[0][0] :, m] = np.nan
         for k, (a, b) in enumerate(cuts):
             seg_end = cuts[k + 1][0] if k + 1 < len(cuts) else frames
             if b >= seg_end:
@@ -101,9 +101,7 @@ def fragment(
     return Fragmented(out, truth, samples)
 
 
-def swap(
-    take: "_core.Take", a: int, b: int, first: int, last: int
-) -> "_core.Take":
+def swap(take: "_core.Take", a: int, b: int, first: int, last: int) -> "_core.Take":
     """A copy with markers a and b exchanged over frames first..last (inclusive)."""
     out = take.copy()
     p = out.positions
@@ -164,9 +162,7 @@ def _core_mm_per_unit(units: str) -> float:
     return {"mm": 1.0, "cm": 10.0, "m": 1000.0}[units]
 
 
-def cut_gaps(
-    take: "_core.Take", markers: Sequence[str], first: int, last: int
-) -> "_core.Take":
+def cut_gaps(take: "_core.Take", markers: Sequence[str], first: int, last: int) -> "_core.Take":
     """A copy with the named markers deleted over frames first..last (inclusive)."""
     out = take.copy()
     for name in markers:

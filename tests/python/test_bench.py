@@ -34,8 +34,9 @@ def test_dense_markers_move_with_the_face():
 
 
 def test_bench_runs_every_stage_and_compares_fills():
-    result = bench.run(0.05, 41, fill_methods=["linear", "park2010"], online_frames=100, progress=lambda s: None,
-                       threads=2)
+    result = bench.run(
+        0.05, 41, fill_methods=["linear", "park2010"], online_frames=100, progress=lambda s: None, threads=2
+    )
     stages = [s["stage"] for s in result["stages"]]
     assert stages[:3] == ["write C3D", "read C3D", "fill (local, 2 threads)"]
     assert stages[3:6] == ["denoise (2 threads)", "clean (label, fill, denoise; 2 threads)", "clean, 1 thread"]
@@ -66,14 +67,33 @@ def test_cli_bench_clean_only(tmp_path, capsys):
     from facecap_pcl.cli import main
 
     out = tmp_path / "clean.json"
-    assert main(["bench", "--minutes", "0.05", "--markers", "41", "--clean-only", "--threads", "1",
-                 "--fragments", "--json", str(out)]) == 0
+    assert (
+        main(
+            [
+                "bench",
+                "--minutes",
+                "0.05",
+                "--markers",
+                "41",
+                "--clean-only",
+                "--threads",
+                "1",
+                "--fragments",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "| clean (label, fill, denoise; 1 thread) |" in text and "RMS error, mm" in text
     import json
 
     saved = json.loads(out.read_text())
-    assert saved["take"]["left_missing"] == saved["take"]["left_missing_at_edges"] and saved["stages"][0]["cpu_seconds"] > 0
+    assert (
+        saved["take"]["left_missing"] == saved["take"]["left_missing_at_edges"]
+        and saved["stages"][0]["cpu_seconds"] > 0
+    )
     # The fragments were re-attached: the clean is as good as without them.
     assert saved["take"]["fragments"] > 0 and saved["take"]["clean_rms_mm"] < 1.5
 
@@ -90,8 +110,22 @@ def test_bench_tool_writes_the_whole_page_with_its_targets(tmp_path):
     tool = Path(__file__).resolve().parents[2] / "tools" / "bench.py"
     out = tmp_path / "perf.md"
     out.write_text("# old page\n\n## Where the time goes, and what is missing\n\nkept note\n")
-    r = subprocess.run([sys.executable, str(tool), "--minutes", "0.05", "--markers", "56",
-                        "--fragment-minutes", "0.05", "--out", str(out)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(tool),
+            "--minutes",
+            "0.05",
+            "--markers",
+            "56",
+            "--fragment-minutes",
+            "0.05",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     page = out.read_text()
     assert page.startswith("# Performance") and "old page" not in page and "kept note" not in page
@@ -99,11 +133,14 @@ def test_bench_tool_writes_the_whole_page_with_its_targets(tmp_path):
     assert "## How to reproduce" in page
     targets = page.split("## Against the targets", 1)[1].split("\n## ", 1)[0]
     # This run has no 1-hour clean and no C3D I/O run: those targets are not measured, and not claimed.
-    assert "| the default clean of a 1-hour 56-marker take in at most 10 s | no 1-hour clean in this run | " \
-           "not measured |" in targets
+    assert (
+        "| the default clean of a 1-hour 56-marker take in at most 10 s | no 1-hour clean in this run | "
+        "not measured |" in targets
+    )
     assert "| OnlineCleaner at most 100 us per frame for 56 markers | " in targets
-    assert targets.count("| met |") + targets.count("| not met |") + targets.count("| not measured |") == \
-        len(bench.TARGETS)
+    assert targets.count("| met |") + targets.count("| not met |") + targets.count("| not measured |") == len(
+        bench.TARGETS
+    )
     results = json.loads((tmp_path / "perf.json").read_text())
     last = results[-1]["take"]
     assert results[-1]["kind"] == "clean"
@@ -112,10 +149,13 @@ def test_bench_tool_writes_the_whole_page_with_its_targets(tmp_path):
 
 def test_targets_are_judged_from_the_measured_numbers():
     """A target is met or not by the run's own numbers."""
+
     def clean(seconds, peak_mb):
-        return {"kind": "clean", "take": {"minutes": 60, "fragments": 0, "preset": "default", "raw_mb": 100.0,
-                                          "clean_rms_mm": 0.9},
-                "stages": [{"seconds": seconds, "cpu_seconds": 2 * seconds, "peak_mb": peak_mb}]}
+        return {
+            "kind": "clean",
+            "take": {"minutes": 60, "fragments": 0, "preset": "default", "raw_mb": 100.0, "clean_rms_mm": 0.9},
+            "stages": [{"seconds": seconds, "cpu_seconds": 2 * seconds, "peak_mb": peak_mb}],
+        }
 
     def status(results, name):
         line = next(x for x in bench.targets_table(results).splitlines() if x.startswith(f"| {name}"))
@@ -155,9 +195,26 @@ def test_the_fit_counting_build_counts_and_the_default_one_does_not(tmp_path):
     symbols = {}
     for counting in (True, False):
         obj = tmp_path / f"local_coords_{counting}.o"
-        cmd = [cxx, "-std=c++17", "-O0", "-fopenmp", "-Wall", "-Wextra", "-Werror", "-Wno-psabi", "-c",
-               "-I", str(root / "cpp" / "include"), "-I", str(root / "cpp" / "src"), "-isystem", "/usr/include/eigen3",
-               str(root / "cpp" / "src" / "local_coords.cpp"), "-o", str(obj)]
+        cmd = [
+            cxx,
+            "-std=c++17",
+            "-O0",
+            "-fopenmp",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-Wno-psabi",
+            "-c",
+            "-I",
+            str(root / "cpp" / "include"),
+            "-I",
+            str(root / "cpp" / "src"),
+            "-isystem",
+            "/usr/include/eigen3",
+            str(root / "cpp" / "src" / "local_coords.cpp"),
+            "-o",
+            str(obj),
+        ]
         if counting:
             cmd.insert(1, "-DFACECAP_COUNT_FITS")
         r = subprocess.run(cmd, capture_output=True, text=True)
@@ -165,4 +222,3 @@ def test_the_fit_counting_build_counts_and_the_default_one_does_not(tmp_path):
         symbols[counting] = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
     assert " T facecap_fit_count" in symbols[True]
     assert "facecap_fit_count" not in symbols[False]
-

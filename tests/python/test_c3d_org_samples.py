@@ -121,8 +121,17 @@ def test_every_sample_reads_and_agrees_with_ezc3d(samples, capsys):
         # (test_evart_...), its frames are shifted and ours must differ.
         if bool(diff) != ("analog samples per frame from the header" in warning_kinds(take)):
             differ.append(f"{name}: {diff or 'agrees with a shifted ezc3d reading'}")
-        rows.append((name, str(take.num_frames), str(take.num_markers), str(compared), str(renamed),
-                     f"DIFFERS: {diff}" if diff else "agrees", ", ".join(warning_kinds(take))))
+        rows.append(
+            (
+                name,
+                str(take.num_frames),
+                str(take.num_markers),
+                str(compared),
+                str(renamed),
+                f"DIFFERS: {diff}" if diff else "agrees",
+                ", ".join(warning_kinds(take)),
+            )
+        )
     head = ("file", "frames", "markers", "named once", "shared label", "with ezc3d", "warnings")
     widths = [max(len(r[k]) for r in rows + [head]) for k in range(6)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r[:6], widths)) + "  " + r[6] for r in [head] + rows]

@@ -188,8 +188,9 @@ def test_screened_swap_check_undoes_the_swaps_of_the_full_check(nose):
     edges = [(i, j) for i in range(mesh.num_markers) for j in mesh.neighbors(i) if j > i]
     for f in range(30, nose.num_frames - 30, 70):
         i, j = edges[rng.integers(len(edges))]
-        noisy = fc.simulate.swap(noisy, nose.marker_index(mesh.names[i]), nose.marker_index(mesh.names[j]),
-                                 f, f + int(rng.integers(1, 15)))
+        noisy = fc.simulate.swap(
+            noisy, nose.marker_index(mesh.names[i]), nose.marker_index(mesh.names[j]), f, f + int(rng.integers(1, 15))
+        )
     every = fc.LabelOptions()
     every.swap_check_stride = 1
     assert fc.LabelOptions().swap_check_stride == 8
@@ -309,24 +310,53 @@ def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path):
     sim = fc.simulate.fragment(take, np.random.default_rng(2))
     fc.write(sim.take, tmp_path / "in.c3d")
     r = subprocess.run(
-        [sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o", str(tmp_path / "out.csv"),
-         "--report", str(tmp_path / "rep.json"), "--save-mesh", str(tmp_path / "mesh.txt")],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "facecap_pcl.cli",
+            "clean",
+            str(tmp_path / "in.c3d"),
+            "-o",
+            str(tmp_path / "out.csv"),
+            "--report",
+            str(tmp_path / "rep.json"),
+            "--save-mesh",
+            str(tmp_path / "mesh.txt"),
+        ],
+        capture_output=True,
+        text=True,
     )
     assert r.returncode == 0, r.stderr
     assert "fragments joined" in r.stdout and "samples filled" in r.stdout
     out = fc.read(tmp_path / "out.csv")
     rep_ = json.loads((tmp_path / "rep.json").read_text())
-    at_edges = {(g["marker"], f) for g in rep_["fill"]["unfilled"] for f in range(g["first"], g["first"] + g["length"])
-                if "max_edge_gap_s" in g["reason"]}
+    at_edges = {
+        (g["marker"], f)
+        for g in rep_["fill"]["unfilled"]
+        for f in range(g["first"], g["first"] + g["length"])
+        if "max_edge_gap_s" in g["reason"]
+    }
     assert {(out.names[m], f) for f, m in zip(*np.nonzero(np.isnan(out.positions).any(axis=2)))} == at_edges
     assert ((out.flags & fc.LABELED) > 0).any()  # flags survive CSV
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert rep["input"].endswith("in.c3d") and rep["label"]["assignments"]
     r2 = subprocess.run(
-        [sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o", str(tmp_path / "o2.c3d"),
-         "--mesh", str(tmp_path / "mesh.txt"), "--no-label", "--no-denoise", "-q"],
-        capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "facecap_pcl.cli",
+            "clean",
+            str(tmp_path / "in.c3d"),
+            "-o",
+            str(tmp_path / "o2.c3d"),
+            "--mesh",
+            str(tmp_path / "mesh.txt"),
+            "--no-label",
+            "--no-denoise",
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
     )
     assert r2.returncode == 0, r2.stderr
     assert fc.read(tmp_path / "o2.c3d").num_unlabeled == sim.take.num_unlabeled
@@ -348,15 +378,29 @@ def test_fast_preset_and_cli_flag(data_dir, tmp_path):
 
     def rms(r):
         e = np.linalg.norm(r.take.positions - take.positions, axis=2)
-        return float(np.sqrt(np.nanmean(e ** 2)))
+        return float(np.sqrt(np.nanmean(e**2)))
 
     noisy_rms = float(np.sqrt(np.nanmean(np.linalg.norm(noisy.positions - take.positions, axis=2) ** 2)))
     # Less accurate than the defaults, but a clean all the same.
     assert rms(full) < rms(fast) < noisy_rms
     fc.write(noisy, tmp_path / "in.c3d")
-    r = subprocess.run([sys.executable, "-m", "facecap_pcl.cli", "clean", str(tmp_path / "in.c3d"), "-o",
-                        str(tmp_path / "out.c3d"), "--fast", "--report", str(tmp_path / "rep.json"), "-q"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "facecap_pcl.cli",
+            "clean",
+            str(tmp_path / "in.c3d"),
+            "-o",
+            str(tmp_path / "out.c3d"),
+            "--fast",
+            "--report",
+            str(tmp_path / "rep.json"),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert rep["denoise"]["iterations"] == 1 and rep["fill"]["method"] == "local_neutral"

@@ -22,7 +22,10 @@ def run(*args, cwd=None):
     env = {k: v for k, v in os.environ.items() if k != "FACECAP_DATA"}  # the package's own data, not a folder's
     return subprocess.run(
         [sys.executable, "-m", "facecap_pcl.cli", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env,
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
     )
 
 
@@ -140,8 +143,12 @@ def test_animate_works_from_any_folder_with_the_installed_face(tmp_path):
 
 
 def test_installed_data_carries_its_readme_and_licences():
-    for name in ("README.md", "meshes/LICENSE-ICT-FaceKit-MIT.txt", "meshes/ict_face_area_neutral.obj",
-                 "animface/JawMoCap.c3d"):
+    for name in (
+        "README.md",
+        "meshes/LICENSE-ICT-FaceKit-MIT.txt",
+        "meshes/ict_face_area_neutral.obj",
+        "animface/JawMoCap.c3d",
+    ):
         assert (INSTALLED_DATA / name).is_file(), name
     assert fc.find_data_dir() == INSTALLED_DATA
     with pytest.raises(OSError, match=r"'/nowhere' \(from data_dir=...\) is not a sample data folder"):
@@ -158,20 +165,23 @@ def test_version_names_the_package_and_core_build():
     assert fc.__version__ == fc._core.__version__ == version
 
 
-@pytest.mark.parametrize("args, flag, expect", [
-    (["clean", "x.c3d", "-o", "y.c3d", "--threads", "-3"], "--threads", "an integer >= 0, got '-3'"),
-    (["clean", "x.c3d", "-o", "y.c3d", "--max-gap", "-1"], "--max-gap", "a number > 0, got '-1'"),
-    (["clean", "x.c3d", "-o", "y.c3d", "--cutoff", "nan"], "--cutoff", "a number > 0, got 'nan'"),
-    (["clean", "x.c3d", "-o", "y.c3d", "--half-width", "-0.1"], "--half-width", "a number >= 0"),
-    (["clean", "x.c3d", "-o", "y.c3d", "--threshold", "0"], "--threshold", "a number > 0, got '0'"),
-    (["info", "x.c3d", "--rate", "-60"], "--rate", "a number > 0, got '-60'"),
-    (["bench", "--minutes", "inf"], "--minutes", "a number > 0, got 'inf'"),
-    (["bench", "--markers", "0"], "--markers", "an integer >= 1, got '0'"),
-    (["evaluate", "x.c3d", "--events", "2.5"], "--events", "an integer >= 1, got '2.5'"),
-    (["info", "x.c3d", "--frames", "100-400"], "--frames", "expected A:B"),
-    (["info", "x.c3d", "--markers", "Chin,,Nose"], "--markers", "separated by commas"),
-    (["info", "x.c3d", "--markers", "Chin,Chin"], "--markers", "marker 'Chin' is named twice"),
-])
+@pytest.mark.parametrize(
+    "args, flag, expect",
+    [
+        (["clean", "x.c3d", "-o", "y.c3d", "--threads", "-3"], "--threads", "an integer >= 0, got '-3'"),
+        (["clean", "x.c3d", "-o", "y.c3d", "--max-gap", "-1"], "--max-gap", "a number > 0, got '-1'"),
+        (["clean", "x.c3d", "-o", "y.c3d", "--cutoff", "nan"], "--cutoff", "a number > 0, got 'nan'"),
+        (["clean", "x.c3d", "-o", "y.c3d", "--half-width", "-0.1"], "--half-width", "a number >= 0"),
+        (["clean", "x.c3d", "-o", "y.c3d", "--threshold", "0"], "--threshold", "a number > 0, got '0'"),
+        (["info", "x.c3d", "--rate", "-60"], "--rate", "a number > 0, got '-60'"),
+        (["bench", "--minutes", "inf"], "--minutes", "a number > 0, got 'inf'"),
+        (["bench", "--markers", "0"], "--markers", "an integer >= 1, got '0'"),
+        (["evaluate", "x.c3d", "--events", "2.5"], "--events", "an integer >= 1, got '2.5'"),
+        (["info", "x.c3d", "--frames", "100-400"], "--frames", "expected A:B"),
+        (["info", "x.c3d", "--markers", "Chin,,Nose"], "--markers", "separated by commas"),
+        (["info", "x.c3d", "--markers", "Chin,Chin"], "--markers", "marker 'Chin' is named twice"),
+    ],
+)
 def test_bad_option_values_are_argparse_errors_naming_the_flag(args, flag, expect):
     r = run(*args)
     assert r.returncode == 2 and "Traceback" not in r.stderr
@@ -184,7 +194,10 @@ def test_frames_and_markers_select_what_is_read(data_dir, tmp_path):
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
     assert (info["frames"], info["first_frame"], [m["name"] for m in info["per_marker"]]) == (
-        300, 100, ["Chin_R1", "Chin"])
+        300,
+        100,
+        ["Chin_R1", "Chin"],
+    )
     r = run("convert", sample, tmp_path / "tail.csv", "--frames=-60:", "--markers", "Chin")
     assert r.returncode == 0, r.stderr
     whole, tail = fc.read(sample), fc.read(tmp_path / "tail.csv")
@@ -192,11 +205,14 @@ def test_frames_and_markers_select_what_is_read(data_dir, tmp_path):
     np.testing.assert_array_equal(tail.positions[:, 0], whole.positions[-60:, whole.marker_index("Chin")])
 
 
-@pytest.mark.parametrize("args, expect", [
-    (["--frames", "0:99999"], "--frames 0:99999: frame 99999 is outside the take's 1590 frames"),
-    (["--frames", "500:100"], "--frames 500:100 selects none of the take's 1590 frames"),
-    (["--markers", "Chin,Nose"], "--markers: unknown marker 'Nose'; the take has ForeHead_M"),
-])
+@pytest.mark.parametrize(
+    "args, expect",
+    [
+        (["--frames", "0:99999"], "--frames 0:99999: frame 99999 is outside the take's 1590 frames"),
+        (["--frames", "500:100"], "--frames 500:100 selects none of the take's 1590 frames"),
+        (["--markers", "Chin,Nose"], "--markers: unknown marker 'Nose'; the take has ForeHead_M"),
+    ],
+)
 def test_selection_outside_the_take_names_the_option(data_dir, args, expect):
     r = run("info", data_dir / "animface" / "JawMoCap.c3d", *args)
     assert r.returncode == 2 and expect in r.stderr, r.stderr
@@ -210,9 +226,14 @@ def test_every_command_refuses_an_existing_output_without_force(data_dir, tmp_pa
     sample = data_dir / "animface" / "JawMoCap.c3d"
     existing = tmp_path / ("out" if command in ("animate", "demo", "evaluate") else "out.json")
     existing.mkdir() if existing.suffix == "" else existing.write_text("mine")
-    args = {"convert": ["convert", sample, existing], "clean": ["clean", sample, "-o", existing],
-            "bench": ["bench", "--json", existing], "animate": ["animate", sample, "-o", existing],
-            "demo": ["demo", "--out", existing], "evaluate": ["evaluate", sample, "--out", existing]}[command]
+    args = {
+        "convert": ["convert", sample, existing],
+        "clean": ["clean", sample, "-o", existing],
+        "bench": ["bench", "--json", existing],
+        "animate": ["animate", sample, "-o", existing],
+        "demo": ["demo", "--out", existing],
+        "evaluate": ["evaluate", sample, "--out", existing],
+    }[command]
     r = run(*args)
     assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == f"facecap {command}: error: '{existing}' exists; pass --force to replace it"
@@ -237,21 +258,29 @@ def test_outputs_are_checked_before_the_work(data_dir, tmp_path):
 
 def _command(name):
     """The parser of `facecap <name>`."""
-    positional = {"info": ["x"], "convert": ["x", "y"], "clean": ["x", "-o", "y"], "animate": ["x", "-o", "y"],
-                  "evaluate": ["x"]}.get(name, [])
+    positional = {
+        "info": ["x"],
+        "convert": ["x", "y"],
+        "clean": ["x", "-o", "y"],
+        "animate": ["x", "-o", "y"],
+        "evaluate": ["x"],
+    }.get(name, [])
     return build_parser().parse_args([name, *positional]).command_parser
 
 
-@pytest.mark.parametrize("command, library, cli", [
-    ("info", "x.csv: no '# units:' line; pass units=\"mm\" (or cm, m)", "pass --units mm (or cm, m)"),
-    ("info", "x.csv: no time_s column; pass rate=...", "pass --rate HZ"),
-    ("info", "unknown suffix (or pass format=...)", "pass --format {c3d,trc,csv,vicon_csv,optitrack_csv,qtm_tsv})"),
-    ("clean", "'y' exists; pass force=True to replace it", "pass --force to replace it"),
-    ("evaluate", 'methods=... applies to task="fill" only', "--methods M applies to --task fill only"),
-    # No such flag in this command: the library's words stay.
-    ("info", "pass reference_frame=... with a frame", "pass reference_frame=... with a frame"),
-    ("info", "first_frame=3 and frame_rate=60", "first_frame=3 and frame_rate=60"),
-])
+@pytest.mark.parametrize(
+    "command, library, cli",
+    [
+        ("info", "x.csv: no '# units:' line; pass units=\"mm\" (or cm, m)", "pass --units mm (or cm, m)"),
+        ("info", "x.csv: no time_s column; pass rate=...", "pass --rate HZ"),
+        ("info", "unknown suffix (or pass format=...)", "pass --format {c3d,trc,csv,vicon_csv,optitrack_csv,qtm_tsv})"),
+        ("clean", "'y' exists; pass force=True to replace it", "pass --force to replace it"),
+        ("evaluate", 'methods=... applies to task="fill" only', "--methods M applies to --task fill only"),
+        # No such flag in this command: the library's words stay.
+        ("info", "pass reference_frame=... with a frame", "pass reference_frame=... with a frame"),
+        ("info", "first_frame=3 and frame_rate=60", "first_frame=3 and frame_rate=60"),
+    ],
+)
 def test_library_hints_become_the_commands_flags(command, library, cli):
     assert cli in as_cli_hint(library, _command(command))
 

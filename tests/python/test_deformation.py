@@ -22,8 +22,10 @@ def test_horn_recovers_a_random_rigid_motion():
 
 def test_quadratic_stage_reproduces_a_bend_on_a_real_marker_region(data_dir):
     take = fc.read(data_dir / "animface" / "JawMoCap.csv").to_units("mm")
-    jaw = [take.marker_index(n) for n in ("Chin", "Chin_L1", "Chin_L2", "Chin_R1", "Chin_R2",
-                                          "Mouth_Down", "Mouth_DownL", "Mouth_DownR")]
+    jaw = [
+        take.marker_index(n)
+        for n in ("Chin", "Chin_L1", "Chin_L2", "Chin_R1", "Chin_R2", "Mouth_Down", "Mouth_DownL", "Mouth_DownR")
+    ]
     ref = take.positions[0, jaw]
     c = ref.mean(axis=0)
     u = ref - c

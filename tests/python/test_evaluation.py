@@ -166,7 +166,7 @@ def test_random_gaps_follow_the_rules(short_take):
         assert 1 <= len(e["markers"]) <= 4
         assert 0.1 - 1e-9 <= e["length_s"] <= 5.0 + 1e-9
         for name in e["markers"]:
-            assert mask[e["first"]: e["last"] + 1, short_take.marker_index(name)].all()
+            assert mask[e["first"] : e["last"] + 1, short_take.marker_index(name)].all()
     for m in range(short_take.num_markers):
         runs = ev.gap_runs(mask[:, m])
         for (a0, b0), (a1, b1) in zip(runs, runs[1:]):
@@ -229,8 +229,14 @@ def test_label_eval_counts_the_swap(short_take):
 def test_denoise_eval_variants(short_take):
     res = ev.denoise_eval(short_take, seed=0)
     rows = {v["variant"]: v for v in res["variants"]}
-    assert set(rows) >= {"noisy input", "ours", "paper-exact", "butterworth_global", "global mean (numpy)",
-                         "causal butterworth (scipy)"}
+    assert set(rows) >= {
+        "noisy input",
+        "ours",
+        "paper-exact",
+        "butterworth_global",
+        "global mean (numpy)",
+        "causal butterworth (scipy)",
+    }
     assert all(v["status"] == "ok" for v in rows.values())
     assert rows["ours"]["rms_mm"] < rows["noisy input"]["rms_mm"]
     assert rows["causal butterworth (scipy)"]["lag_frames"] > rows["butterworth_global"]["lag_frames"]
@@ -315,8 +321,20 @@ def test_paper_record_writes_the_keys_it_wrote_as_a_dict(short_take):
     assert isinstance(res, ev.PaperFillEvaluation) and isinstance(res.methods[0], ev.MethodScore)
     d, again = _round_trip(res)
     assert d == again
-    assert list(d) == ["task", "protocol", "markers", "first", "last", "clipped", "asked_frames", "frames", "rate",
-                       "deleted_samples", "take_frames", "methods"]
+    assert list(d) == [
+        "task",
+        "protocol",
+        "markers",
+        "first",
+        "last",
+        "clipped",
+        "asked_frames",
+        "frames",
+        "rate",
+        "deleted_samples",
+        "take_frames",
+        "methods",
+    ]
     assert list(d["methods"][0]) == BASE_KEYS + ["stats", "per_marker", "error_over_frames"]
     assert list(d["methods"][1]) == BASE_KEYS  # unavailable: no scores
     # the raw errors are an attribute, never JSON
@@ -332,9 +350,23 @@ def test_random_record_keeps_its_arrays_out_of_the_json(short_take):
     res = ev.fill_random(short_take, ["linear"], seed=2, events=6)
     d, again = _round_trip(res)
     assert d == again
-    assert list(d) == ["task", "protocol", "seed", "events", "n_events", "rate", "take_frames", "gaps",
-                       "deleted_samples", "max_simultaneous", "mean_simultaneous", "bins", "boundary_markers",
-                       "rules", "methods"]
+    assert list(d) == [
+        "task",
+        "protocol",
+        "seed",
+        "events",
+        "n_events",
+        "rate",
+        "take_frames",
+        "gaps",
+        "deleted_samples",
+        "max_simultaneous",
+        "mean_simultaneous",
+        "bins",
+        "boundary_markers",
+        "rules",
+        "methods",
+    ]
     assert list(d["methods"][0]) == BASE_KEYS + ["stats", "bins", "boundary", "interior", "per_gap_mean"]
     assert res.sample_bin.shape == res.sample_boundary.shape == res.methods[0].errors.shape
     assert json.loads(json.dumps(ev.to_jsonable(res))) == ev.to_jsonable(d)
@@ -344,8 +376,19 @@ def test_denoise_and_label_records_round_trip(short_take):
     den = ev.denoise_eval(short_take, seed=1)
     d, again = _round_trip(den)
     assert d == again and "clean" not in d and "noisy" not in d
-    assert list(d["variants"][1]) == ["variant", "description", "status", "message", "rms_mm", "edge_distortion_mm",
-                                      "time_s", "lag_frames", "lag_frames_fine", "lag_ms", "peak_corr"]
+    assert list(d["variants"][1]) == [
+        "variant",
+        "description",
+        "status",
+        "message",
+        "rms_mm",
+        "edge_distortion_mm",
+        "time_s",
+        "lag_frames",
+        "lag_frames_fine",
+        "lag_ms",
+        "peak_corr",
+    ]
     failed = ev.DenoiseVariant(variant="x", description="y", status="error", message="boom", time_s=0.5)
     assert list(failed.to_dict()) == ["variant", "description", "status", "message", "time_s"]
     lab = ev.label_eval(short_take, seed=1)
@@ -380,13 +423,15 @@ def test_md_table_escapes_cells_unless_told_not_to():
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "facecap_pcl.cli", "evaluate", *map(str, args)],
-                          capture_output=True, text=True, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "facecap_pcl.cli", "evaluate", *map(str, args)], capture_output=True, text=True, cwd=cwd
+    )
 
 
 def has_matplotlib():
     try:
         import matplotlib  # noqa: F401
+
         return True
     except ImportError:
         return False
@@ -401,12 +446,27 @@ def check_plots(out, result, name):
 
 
 def test_cli_fill_paper_end_to_end(short_csv, tmp_path):
-    r = run_cli(short_csv, "--task", "fill", "--protocol", "paper", "--methods", "local", "linear",
-                "gapfill.spline", "--out", "ev1", cwd=tmp_path)
+    r = run_cli(
+        short_csv,
+        "--task",
+        "fill",
+        "--protocol",
+        "paper",
+        "--methods",
+        "local",
+        "linear",
+        "gapfill.spline",
+        "--out",
+        "ev1",
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     out = tmp_path / "ev1"
     md = (out / "results.md").read_text()
-    assert "| method | kind | mean, unfilled = 50 mm (mm) | mean of filled (mm) | std (mm) | median (mm) | p95 (mm) |" in md
+    assert (
+        "| method | kind | mean, unfilled = 50 mm (mm) | mean of filled (mm) | std (mm) | median (mm) | p95 (mm) |"
+        in md
+    )
     assert "`local`" in md and "`linear`" in md and "`gapfill.spline`" in md
     assert "clipped" in md  # 400 frames: the protocol's 200..700 is cut to the take
     res = json.loads((out / "results.json").read_text())
@@ -443,8 +503,21 @@ def test_cli_label_end_to_end(short_csv, tmp_path):
 
 
 def test_cli_random_and_denoise_end_to_end(short_csv, tmp_path):
-    r = run_cli(short_csv, "--protocol", "random", "--events", "6", "--seed", "3", "--methods", "local", "spline",
-                "--out", "rnd", cwd=tmp_path)
+    r = run_cli(
+        short_csv,
+        "--protocol",
+        "random",
+        "--events",
+        "6",
+        "--seed",
+        "3",
+        "--methods",
+        "local",
+        "spline",
+        "--out",
+        "rnd",
+        cwd=tmp_path,
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "rnd" / "results.json").read_text())
     assert res["protocol"] == "random" and res["n_events"] == 6 and res["seed"] == 3
@@ -467,8 +540,12 @@ def test_cli_rejects_bad_combinations(short_csv, tmp_path):
 
 def _paper_result(first, means):
     """A fill_paper-shaped result: the paper's cut at `first`, one mean error per method."""
-    return dict(first=first, frames=501, markers=["Chin_L2", "Chin_R2"],
-                methods=[dict(method=m, status="ok", stats=dict(mean=v)) for m, v in means.items()])
+    return dict(
+        first=first,
+        frames=501,
+        markers=["Chin_L2", "Chin_R2"],
+        methods=[dict(method=m, status="ok", stats=dict(mean=v)) for m, v in means.items()],
+    )
 
 
 def _tool(name):
@@ -489,8 +566,10 @@ def _tool(name):
 
 def test_the_moved_paper_windows_are_averaged_per_take_and_counted_per_window():
     peers = _tool("eval_peers")
-    windows = {"Jaw": [_paper_result(100, {"local": 1.0, "rigid": 2.0}), _paper_result(150, {"local": 3.0, "rigid": 2.0})],
-               "Nose": [_paper_result(100, {"local": 0.5, "rigid": 1.5})]}
+    windows = {
+        "Jaw": [_paper_result(100, {"local": 1.0, "rigid": 2.0}), _paper_result(150, {"local": 3.0, "rigid": 2.0})],
+        "Nose": [_paper_result(100, {"local": 0.5, "rigid": 1.5})],
+    }
     text, s = peers.section_paper_windows(windows, ["local", "rigid"])
     assert s["summary"]["local"] == pytest.approx((2.0 + 0.5) / 2)
     assert s["summary"]["rigid"] == pytest.approx((2.0 + 1.5) / 2)

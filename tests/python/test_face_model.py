@@ -38,14 +38,30 @@ def jaw_result(jaw_model, jaw):
 BAD_FILES = [
     ("face.obj", "v 0 0 0\nv 1 0 0\nv 0 1 zero\nf 1 2 3\n", "load_mesh", r"face\.obj:3: vertex"),
     ("face.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", "load_mesh", r"face\.obj:4: face vertex 7 is out of range"),
-    ("regions.json", '{\n "markers": {\n  "A": "r1",\n  "B": "r1",\n  "C": {"r1": -1}\n }\n}\n', "load_regions",
-     r"regions\.json:5: marker 'C'.*-1"),
-    ("regions.json", '{\n "markers": {\n  "A": "r1",\n  "B": "r1"\n }\n}\n', "load_regions",
-     r"regions\.json:\d+: region 'r1' has 2 marker"),
-    ("regions.json", '{\n "markers": {\n  "A": "r1",,\n }\n}\n', "load_regions",
-     r"regions\.json:3:\d+: malformed region map"),
-    ("corr.json", '{"correspondences": {\n "NoseHead": 4857,\n "Chin": -3\n}}\n', "load_correspondences",
-     r"corr\.json:3: correspondence 'Chin'"),
+    (
+        "regions.json",
+        '{\n "markers": {\n  "A": "r1",\n  "B": "r1",\n  "C": {"r1": -1}\n }\n}\n',
+        "load_regions",
+        r"regions\.json:5: marker 'C'.*-1",
+    ),
+    (
+        "regions.json",
+        '{\n "markers": {\n  "A": "r1",\n  "B": "r1"\n }\n}\n',
+        "load_regions",
+        r"regions\.json:\d+: region 'r1' has 2 marker",
+    ),
+    (
+        "regions.json",
+        '{\n "markers": {\n  "A": "r1",,\n }\n}\n',
+        "load_regions",
+        r"regions\.json:3:\d+: malformed region map",
+    ),
+    (
+        "corr.json",
+        '{"correspondences": {\n "NoseHead": 4857,\n "Chin": -3\n}}\n',
+        "load_correspondences",
+        r"corr\.json:3: correspondence 'Chin'",
+    ),
 ]
 
 
@@ -121,8 +137,9 @@ def test_full_model_beats_rigid_on_ict_ground_truth(jaw):
     model = fc.FaceModel(mesh, take, correspondences=mv)
     err = {}
     for stages in [("rigid",), ("rigid", "quadratic"), ("rigid", "quadratic", "rbf")]:
-        err[len(stages)] = de.vertex_error_stats(model.deform(take, fc.DeformOptions(stages=stages)).vertices,
-                                                 truth)["mean"]
+        err[len(stages)] = de.vertex_error_stats(model.deform(take, fc.DeformOptions(stages=stages)).vertices, truth)[
+            "mean"
+        ]
     assert err[3] < 0.9 * err[1], err
     assert err[2] < err[1], err
 
@@ -137,8 +154,8 @@ def test_segmentation_finds_rigid_groups():
         for g in range(3):
             ang = 0.3 * np.sin(0.05 * f * (g + 1))
             rot = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]])
-            c = ref[5 * g:5 * g + 5].mean(axis=0)
-            pos[f, 5 * g:5 * g + 5] = (ref[5 * g:5 * g + 5] - c) @ rot.T + c + [0, 0, g * np.sin(0.1 * f)]
+            c = ref[5 * g : 5 * g + 5].mean(axis=0)
+            pos[f, 5 * g : 5 * g + 5] = (ref[5 * g : 5 * g + 5] - c) @ rot.T + c + [0, 0, g * np.sin(0.1 * f)]
     take = fc.Take(pos, [f"m{i}" for i in range(15)], 60.0, "cm")
     rmap, report = fc.segment_regions(take, n_regions=3)
     groups = sorted(sorted(int(m[1:]) for m in rmap.members(r)) for r in rmap.regions)
@@ -217,7 +234,7 @@ def test_previews_are_pictures_of_the_face(jaw_result, jaw, tmp_path):
     img = matplotlib.image.imread(path)
     assert img.shape[1] > img.shape[0] > 200
     # Skin-coloured shading covers a good part of the picture.
-    skin = (img[..., 0] > img[..., 2] + 0.05)
+    skin = img[..., 0] > img[..., 2] + 0.05
     assert 0.1 < skin.mean() < 0.9
 
 
@@ -230,8 +247,14 @@ def test_cli_animate(jaw, tmp_path, monkeypatch, capsys):
     fc.write(short, tmp_path / "short.csv")
     out = tmp_path / "anim"
     assert cli.main(["animate", str(tmp_path / "short.csv"), "-o", str(out), "-q"]) == 0
-    for name in ["animation.glb", "animation.pc2", "previews.png", "regions.json", "reference.obj",
-                 "deform_report.json"]:
+    for name in [
+        "animation.glb",
+        "animation.pc2",
+        "previews.png",
+        "regions.json",
+        "reference.obj",
+        "deform_report.json",
+    ]:
         assert (out / name).stat().st_size > 0, name
     report = json.loads((out / "deform_report.json").read_text())
     assert report["frames"] == 30 and report["frames_with_flipped_triangles"] == 0
@@ -242,8 +265,9 @@ def test_cli_animate(jaw, tmp_path, monkeypatch, capsys):
     assert "exists" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
     bad.write_text('{"markers": {"ForeHead_M": 3}}')
-    assert cli.main(["animate", str(tmp_path / "short.csv"), "-o", str(tmp_path / "x"), "--regions", str(bad),
-                     "-q"]) == 2
+    assert (
+        cli.main(["animate", str(tmp_path / "short.csv"), "-o", str(tmp_path / "x"), "--regions", str(bad), "-q"]) == 2
+    )
     assert "bad.json:1" in capsys.readouterr().err
 
 

@@ -33,7 +33,9 @@ def test_real_body_c3d_agrees_with_ezc3d(shared_real, name):
     path = shared_real / "body" / name
     c, pts, labels = ezc3d_points(path)
     t = fc.read(path)
-    assert t.num_frames == pts.shape[0] == c["header"]["points"]["last_frame"] - c["header"]["points"]["first_frame"] + 1
+    assert (
+        t.num_frames == pts.shape[0] == c["header"]["points"]["last_frame"] - c["header"]["points"]["first_frame"] + 1
+    )
     assert t.names == labels
     assert t.rate == pytest.approx(c["parameters"]["POINT"]["RATE"]["value"][0])
     assert t.first_frame == c["header"]["points"]["first_frame"]

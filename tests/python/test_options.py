@@ -1,6 +1,7 @@
 # SPDX-License-Identifier: MIT
 """The named options: each enum and its names' tuple come from one C++ table,
 and every option that names one takes the member or its documented name."""
+
 import numpy as np
 import pytest
 

@@ -22,8 +22,9 @@ SETTINGS = settings(max_examples=60, deadline=None, database=None, suppress_heal
 
 
 def cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "facecap_pcl.cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "facecap_pcl.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
 
 
 @pytest.fixture()
@@ -41,8 +42,12 @@ def leftovers(folder, keep):
 
 # --- round trips ----------------------------------------------------------------------------------------------
 
-names_st = st.lists(st.text("ABCXYZabcxyz019_.-", min_size=1, max_size=12).filter(lambda s: not s.startswith("*")),
-                    min_size=1, max_size=5, unique=True)
+names_st = st.lists(
+    st.text("ABCXYZabcxyz019_.-", min_size=1, max_size=12).filter(lambda s: not s.startswith("*")),
+    min_size=1,
+    max_size=5,
+    unique=True,
+)
 
 
 @st.composite
@@ -50,8 +55,11 @@ def takes(draw):
     names = draw(names_st)
     frames = draw(st.integers(1, 25))
     shape = (frames, len(names), 3)
-    pos = draw(st.lists(st.floats(-1e4, 1e4, allow_subnormal=False), min_size=int(np.prod(shape)),
-                        max_size=int(np.prod(shape)))).__iter__()
+    pos = draw(
+        st.lists(
+            st.floats(-1e4, 1e4, allow_subnormal=False), min_size=int(np.prod(shape)), max_size=int(np.prod(shape))
+        )
+    ).__iter__()
     pos = np.fromiter(pos, float).reshape(shape)
     gone = draw(st.lists(st.booleans(), min_size=frames * len(names), max_size=frames * len(names)))
     pos[np.array(gone).reshape(frames, len(names))] = np.nan
@@ -62,8 +70,15 @@ def takes(draw):
         b = draw(st.integers(a + 1, frames))
         un[a:b, u] = draw(st.tuples(*[st.floats(1.0, 100.0)] * 3))
     rate = draw(st.sampled_from([50.0, 60.0, 100.0, 120.0, 240.0]) | st.floats(1.0, 1000.0))
-    return fc.Take(pos, names, rate, draw(st.sampled_from(["mm", "cm", "m"])), un if fragments else None,
-                   [f"*{u + 1}" for u in range(fragments)] if fragments else None, draw(st.integers(0, 1000)))
+    return fc.Take(
+        pos,
+        names,
+        rate,
+        draw(st.sampled_from(["mm", "cm", "m"])),
+        un if fragments else None,
+        [f"*{u + 1}" for u in range(fragments)] if fragments else None,
+        draw(st.integers(0, 1000)),
+    )
 
 
 @SETTINGS
@@ -77,7 +92,11 @@ def test_what_is_written_reads_back(tmp_path_factory, take, suffix):
     fc.write(take, path)
     back = fc.read(path)
     assert (back.names, back.unlabeled_names, back.units, back.first_frame) == (
-        take.names, take.unlabeled_names, take.units, take.first_frame)
+        take.names,
+        take.unlabeled_names,
+        take.units,
+        take.first_frame,
+    )
     assert back.num_frames == take.num_frames
     expect, expect_un = take.positions.copy(), take.unlabeled.copy()
     if suffix == ".c3d":
@@ -116,8 +135,7 @@ UNWRITABLE = [
     ("trc", dict(names=["a\nb", "B"]), "a newline in a TRC name", False),
     ("csv", dict(names=[" a", "B"]), "a leading space, trimmed by the CSV reader", False),
     ("trc", dict(names=["a ", "B"]), "a trailing space, trimmed by the TRC reader", False),
-    ("c3d", dict(names=[" a", "B"]), "a leading space, trimmed by the C3D reader: ' a' would read back as 'a'",
-     False),
+    ("c3d", dict(names=[" a", "B"]), "a leading space, trimmed by the C3D reader: ' a' would read back as 'a'", False),
     ("csv", dict(unlabeled=["", "*0"]), "unlabeled '' was written '*0', beside '*0'", False),
     ("trc", dict(unlabeled=["a", "*a"]), "unlabeled 'a' was written '*a', beside '*a'", False),
     ("c3d", dict(unlabeled=["*1", ""]), "unlabeled '' (column 1) was written '*1', beside '*1'", False),
@@ -127,17 +145,30 @@ UNWRITABLE = [
 ]
 
 
-@pytest.mark.parametrize("fmt,spec", [
-    pytest.param(f, s, id=f"{f}: {w.split(':')[0]}",
-                 marks=[pytest.mark.xfail(strict=True, reason=f"cpp/src/io writer/reader: {w}")] if xfail else [])
-    for f, s, w, xfail in UNWRITABLE])
+@pytest.mark.parametrize(
+    "fmt,spec",
+    [
+        pytest.param(
+            f,
+            s,
+            id=f"{f}: {w.split(':')[0]}",
+            marks=[pytest.mark.xfail(strict=True, reason=f"cpp/src/io writer/reader: {w}")] if xfail else [],
+        )
+        for f, s, w, xfail in UNWRITABLE
+    ],
+)
 def test_writer_refuses_what_its_reader_cannot_read_back(tmp_path, fmt, spec):
     names = spec.get("names", ["A", "B"])
     frames = spec.get("frames", 3)
     un_names = spec.get("unlabeled")
     un = np.ones((frames, len(un_names), 3)) if un_names else None
-    t = fc.Take(np.arange(frames * len(names) * 3, dtype=float).reshape(frames, len(names), 3) + 1.0, names, 60.0,
-                unlabeled=un, unlabeled_names=un_names)
+    t = fc.Take(
+        np.arange(frames * len(names) * 3, dtype=float).reshape(frames, len(names), 3) + 1.0,
+        names,
+        60.0,
+        unlabeled=un,
+        unlabeled_names=un_names,
+    )
     path = tmp_path / f"t.{fmt}"
     try:
         fc.write(t, path)
@@ -159,8 +190,12 @@ def test_writer_refuses_what_its_reader_cannot_read_back(tmp_path, fmt, spec):
 def test_write_refuses_the_file_the_take_was_read_from(take_file, how):
     t = fc.read(take_file)
     folder = take_file.parent
-    target = {"same": take_file, "relative": os.path.relpath(take_file), "hardlink": folder / "hard.csv",
-              "symlink": folder / "sym.csv"}[how]
+    target = {
+        "same": take_file,
+        "relative": os.path.relpath(take_file),
+        "hardlink": folder / "hard.csv",
+        "symlink": folder / "sym.csv",
+    }[how]
     if how == "hardlink":
         os.link(take_file, target)
     if how == "symlink":
@@ -184,12 +219,21 @@ def test_writing_onto_another_symlink_replaces_the_link_not_its_target(take_file
     assert not link.is_symlink() and fc.read(link).num_frames == 200
 
 
-@pytest.mark.parametrize("args", [
-    ["-o", "{in}"], ["-o", "{hard}"], ["-o", "{sym}"],
-    ["-o", "{out}", "--report", "{in}"], ["-o", "{out}", "--save-mesh", "{in}"],
-    ["-o", "{out}", "--report", "{out}"], ["-o", "{out}", "--report", "{rep}", "--save-mesh", "{rep}"],
-    ["-o", "{out}", "--mesh", "{mesh}", "--save-mesh", "{mesh}"], ["-o", "{mesh}", "--mesh", "{mesh}"],
-], ids=lambda a: " ".join(a))
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["-o", "{in}"],
+        ["-o", "{hard}"],
+        ["-o", "{sym}"],
+        ["-o", "{out}", "--report", "{in}"],
+        ["-o", "{out}", "--save-mesh", "{in}"],
+        ["-o", "{out}", "--report", "{out}"],
+        ["-o", "{out}", "--report", "{rep}", "--save-mesh", "{rep}"],
+        ["-o", "{out}", "--mesh", "{mesh}", "--save-mesh", "{mesh}"],
+        ["-o", "{mesh}", "--mesh", "{mesh}"],
+    ],
+    ids=lambda a: " ".join(a),
+)
 def test_cli_clean_refuses_outputs_onto_inputs_before_any_work(take_file, args):
     """Regression: `--report IN` (or `--save-mesh IN`) replaced the input take
     with JSON after the clean, and `-o IN` was refused only after it. Now
@@ -198,9 +242,19 @@ def test_cli_clean_refuses_outputs_onto_inputs_before_any_work(take_file, args):
     os.link(take_file, folder / "hard.csv")
     os.symlink(take_file.name, folder / "sym.csv")
     fc.MarkerMesh.from_take(fc.read(take_file)).save(folder / "mesh.txt")
-    paths = {k: str(folder / v) for k, v in dict(
-        {"in": "in.csv", "hard": "hard.csv", "sym": "sym.csv", "out": "out.csv", "rep": "r.json",
-         "mesh": "mesh.txt"}).items()}
+    paths = {
+        k: str(folder / v)
+        for k, v in dict(
+            {
+                "in": "in.csv",
+                "hard": "hard.csv",
+                "sym": "sym.csv",
+                "out": "out.csv",
+                "rep": "r.json",
+                "mesh": "mesh.txt",
+            }
+        ).items()
+    }
     args = [a.format(**paths) for a in args]
     before = {n: (folder / n).read_bytes() for n in ("in.csv", "mesh.txt")}
     r = cli("clean", paths["in"], *args)
@@ -247,8 +301,9 @@ print("done", flush=True)
 
 
 def _start_writer(path, frames):
-    p = subprocess.Popen([sys.executable, "-c", WRITER, str(path), str(frames)], stdin=subprocess.PIPE,
-                         stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(path), str(frames)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     assert p.stdout.readline().strip() == "ready"
     return p
 

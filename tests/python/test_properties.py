@@ -84,13 +84,27 @@ def cleaned_own_mesh(damaged):
 
 def moved(take, rot, shift):
     """The take (labeled and unlabeled points) under x -> rot x + shift."""
-    return fc.Take(take.positions @ rot.T + shift, list(take.names), take.rate, take.units,
-                   take.unlabeled @ rot.T + shift, list(take.unlabeled_names), take.first_frame)
+    return fc.Take(
+        take.positions @ rot.T + shift,
+        list(take.names),
+        take.rate,
+        take.units,
+        take.unlabeled @ rot.T + shift,
+        list(take.unlabeled_names),
+        take.first_frame,
+    )
 
 
 def permuted(take, perm):
-    return fc.Take(take.positions[:, perm].copy(), [take.names[i] for i in perm], take.rate, take.units,
-                   take.unlabeled.copy(), list(take.unlabeled_names), take.first_frame)
+    return fc.Take(
+        take.positions[:, perm].copy(),
+        [take.names[i] for i in perm],
+        take.rate,
+        take.units,
+        take.unlabeled.copy(),
+        list(take.unlabeled_names),
+        take.first_frame,
+    )
 
 
 def assignments(result):
@@ -105,8 +119,11 @@ def triangles_by_name(m):
     return {frozenset(m.names[i] for i in t) for t in m.triangles}
 
 
-rotations = st.tuples(*[st.floats(-1.0, 1.0)] * 4).filter(lambda q: np.linalg.norm(q) > 0.1).map(
-    lambda q: Rotation.from_quat(np.array(q) / np.linalg.norm(q)).as_matrix())
+rotations = (
+    st.tuples(*[st.floats(-1.0, 1.0)] * 4)
+    .filter(lambda q: np.linalg.norm(q) > 0.1)
+    .map(lambda q: Rotation.from_quat(np.array(q) / np.linalg.norm(q)).as_matrix())
+)
 # Up to 10 m from the origin, in mm: a large capture volume.
 shifts = st.tuples(*[st.floats(-1e4, 1e4)] * 3).map(np.array)
 
@@ -114,8 +131,9 @@ shifts = st.tuples(*[st.floats(-1e4, 1e4)] * 3).map(np.array)
 def run_python(code, timeout=120):
     """Run code in a fresh interpreter: a crash (segfault, abort) is a failed
     test here, not a dead test run."""
-    return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 # --- rigid invariance ---------------------------------------------------------------------------
@@ -132,8 +150,12 @@ def test_local_coordinates_are_invariant_to_rigid_motion_per_frame(nose_start, m
     rng = np.random.default_rng(seed)
     turn = Rotation.from_rotvec(np.cumsum(rng.normal(0, 0.02, (FRAMES, 3)), axis=0)).as_matrix() @ rot
     drift = shift + np.cumsum(rng.normal(0, 2.0, (FRAMES, 3)), axis=0)
-    motion = fc.Take(np.einsum("fij,fmj->fmi", turn, nose_start.positions) + drift[:, None, :], list(nose_start.names),
-                     nose_start.rate, "mm")
+    motion = fc.Take(
+        np.einsum("fij,fmj->fmi", turn, nose_start.positions) + drift[:, None, :],
+        list(nose_start.names),
+        nose_start.rate,
+        "mm",
+    )
     a, edges = fc.local_coordinates(nose_start, mesh, method)
     b, edges_b = fc.local_coordinates(motion, mesh, method)
     assert edges == edges_b and np.isfinite(a).all()
@@ -274,8 +296,11 @@ samples = st.tuples(st.integers(0, FRAMES - 1), st.integers(0, 40))
 
 
 @FEW
-@given(hits=st.lists(st.tuples(samples, st.integers(0, 2), st.sampled_from([np.nan, np.inf, -np.inf])),
-                     min_size=1, max_size=40))
+@given(
+    hits=st.lists(
+        st.tuples(samples, st.integers(0, 2), st.sampled_from([np.nan, np.inf, -np.inf])), min_size=1, max_size=40
+    )
+)
 def test_nan_and_inf_written_into_the_take_count_as_missing(nose_start, mesh, hits):
     """NaN or +-Inf in any coordinate, written through the positions view
     (which bypasses the constructor's Inf -> NaN): the clean treats the sample
@@ -320,11 +345,17 @@ STAGES = {
 
 
 @MANY
-@given(where=samples, axis=st.integers(0, 2), sign=st.sampled_from([-1.0, 1.0]),
-       size=st.floats(1.000001e9, 1.7e308), stage=st.sampled_from(sorted(STAGES)),
-       units=st.sampled_from(["mm", "cm", "m"]))
-def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(nose_start, mesh, where, axis, sign, size, stage,
-                                                                      units):
+@given(
+    where=samples,
+    axis=st.integers(0, 2),
+    sign=st.sampled_from([-1.0, 1.0]),
+    size=st.floats(1.000001e9, 1.7e308),
+    stage=st.sampled_from(sorted(STAGES)),
+    units=st.sampled_from(["mm", "cm", "m"]),
+)
+def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(
+    nose_start, mesh, where, axis, sign, size, stage, units
+):
     """A coordinate beyond 1e9 mm (1000 km), in any units, is a corrupt
     sample: every stage refuses it with a ValueError naming the stage, the
     marker and the frame. Regression: 1e154 and more overflowed the squares
@@ -337,8 +368,11 @@ def test_huge_coordinates_are_a_clear_error_naming_marker_and_frame(nose_start, 
     m_mesh = fc.MarkerMesh(list(mesh.names), mesh.reference / scale, mesh.triangles)
     t.positions[f, m, axis] = sign * size / scale
     name = re.escape(nose_start.names[m])
-    expect = (rf"^OnlineCleaner\.push \(frame {f}\): marker '{name}' has coordinate" if stage == "OnlineCleaner.push"
-              else rf"^{stage}: marker '{name}' at frame {f} has coordinate")
+    expect = (
+        rf"^OnlineCleaner\.push \(frame {f}\): marker '{name}' has coordinate"
+        if stage == "OnlineCleaner.push"
+        else rf"^{stage}: marker '{name}' at frame {f} has coordinate"
+    )
     with pytest.raises(ValueError, match=expect + rf".* {units}, beyond the \+-\d+ {units} \(1000 km\)"):
         STAGES[stage](t, m_mesh)
 
@@ -505,10 +539,10 @@ def _c3d_with_labels(path, labels):
 
 DUPLICATE_FILES = {
     "dup.trc": "PathFileType\t4\t(X/Y/Z)\tx.trc\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\n"
-               "60\t60\t1\t2\tmm\nFrame#\tTime\tA\t\t\tA\t\t\n\t\tX1\tY1\tZ1\tX2\tY2\tZ2\n\n1\t0\t1\t2\t3\t4\t5\t6\n",
+    "60\t60\t1\t2\tmm\nFrame#\tTime\tA\t\t\tA\t\t\n\t\tX1\tY1\tZ1\tX2\tY2\tZ2\n\n1\t0\t1\t2\t3\t4\t5\t6\n",
     "dup.csv": "# units: mm\n# rate: 60\nframe,A_x,A_y,A_z,A_x,A_y,A_z\n0,1,2,3,4,5,6\n",
     "dup_vicon.csv": "Trajectories\n100\n,,S:A,,,S:A,,,\nFrame,Sub Frame,X,Y,Z,X,Y,Z\n,,mm,mm,mm,mm,mm,mm\n"
-                     "1,0,1,2,3,4,5,6\n",
+    "1,0,1,2,3,4,5,6\n",
 }
 
 
@@ -557,8 +591,13 @@ def test_mesh_naming_a_marker_the_take_lacks_is_a_clear_error(nose_start, mesh, 
     keep = [i for i, n in enumerate(nose_start.names) if n != "NoseTop"]
     t = fc.Take(nose_start.positions[:, keep].copy(), [nose_start.names[i] for i in keep], 60.0)
     t.positions[10:20, 0] = np.nan  # fill_gaps looks at the mesh only when there is a gap
-    fn = {"clean": fc.clean, "label": fc.label, "fill_gaps": fc.fill_gaps, "denoise": fc.denoise,
-          "local_coordinates": fc.local_coordinates}[stage]
+    fn = {
+        "clean": fc.clean,
+        "label": fc.label,
+        "fill_gaps": fc.fill_gaps,
+        "denoise": fc.denoise,
+        "local_coordinates": fc.local_coordinates,
+    }[stage]
     with pytest.raises(ValueError, match="the mesh names marker 'NoseTop', which the take does not have"):
         fn(t, mesh)
 
@@ -683,8 +722,9 @@ def test_csv_claiming_ten_million_frames(tmp_path):
     (tmp_path / "late.csv").write_text("# units: mm\n# rate: 60\nframe,A_x,A_y,A_z\n10000000,1,2,3\n10000001,1,2,3\n")
     first, grew = read_in_subprocess(tmp_path / "late.csv")
     assert first == "read 2 1 10000000" and grew < 50
-    (tmp_path / "meta.csv").write_text("# units: mm\n# rate: 60\n# first_frame: 99999999999999999999\n"
-                                       "frame,A_x,A_y,A_z\n0,1,2,3\n")
+    (tmp_path / "meta.csv").write_text(
+        "# units: mm\n# rate: 60\n# first_frame: 99999999999999999999\nframe,A_x,A_y,A_z\n0,1,2,3\n"
+    )
     first, grew = read_in_subprocess(tmp_path / "meta.csv")
     assert first.startswith("FormatError") and "first_frame" in first and grew < 50
 

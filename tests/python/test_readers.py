@@ -150,7 +150,8 @@ def test_cli_unknown_suffix_names_the_format_flag(tmp_path, capsys):
 # --- encodings ---------------------------------------------------------------------
 
 CSV_TEXT = "# units: mm\n# rate: 100\nframe,time_s,Lèvre_x,Lèvre_y,Lèvre_z,Nez_x,Nez_y,Nez_z\n" + "".join(
-    f"{f},{f / 100},1.5,2.5,{f},4,5,6\n" for f in range(5))
+    f"{f},{f / 100},1.5,2.5,{f},4,5,6\n" for f in range(5)
+)
 
 
 def _expect_same_as_utf8(tmp_path, raw, suffix=".csv"):
@@ -164,12 +165,16 @@ def _expect_same_as_utf8(tmp_path, raw, suffix=".csv"):
     return b
 
 
-@pytest.mark.parametrize("encode", [
-    lambda s: b"\xef\xbb\xbf" + s.encode("utf-8"),
-    lambda s: b"\xff\xfe" + s.replace("\n", "\r\n").encode("utf-16-le"),  # Excel's "Unicode text"
-    lambda s: b"\xfe\xff" + s.encode("utf-16-be"),
-    lambda s: s.encode("utf-16-le"),  # no BOM: the NUL after each ASCII byte tells
-], ids=["utf8_bom", "utf16le_bom_crlf", "utf16be_bom", "utf16le_no_bom"])
+@pytest.mark.parametrize(
+    "encode",
+    [
+        lambda s: b"\xef\xbb\xbf" + s.encode("utf-8"),
+        lambda s: b"\xff\xfe" + s.replace("\n", "\r\n").encode("utf-16-le"),  # Excel's "Unicode text"
+        lambda s: b"\xfe\xff" + s.encode("utf-16-be"),
+        lambda s: s.encode("utf-16-le"),  # no BOM: the NUL after each ASCII byte tells
+    ],
+    ids=["utf8_bom", "utf16le_bom_crlf", "utf16be_bom", "utf16le_no_bom"],
+)
 def test_unicode_encodings_read_as_utf8(tmp_path, encode):
     t = _expect_same_as_utf8(tmp_path, encode(CSV_TEXT))
     assert t.warnings == []
@@ -189,11 +194,15 @@ def test_windows_1252_punctuation_and_vicon_latin1_labels(tmp_path):
     assert t.warnings
 
 
-@pytest.mark.parametrize("raw,line,offset,byte", [
-    (CSV_TEXT.encode("latin-1").replace(b"4,5,6\n2,", b"4,5,6\n2,\x81", 1), 6, None, "0x81"),
-    (CSV_TEXT.encode().replace(b"# rate", b"# r\x01te", 1), 2, 15, "0x01"),
-    (CSV_TEXT.encode().replace(b"Nez_x", b"Nez\x00x", 1), 3, None, "0x00"),
-], ids=["undefined_cp1252_byte", "control_byte", "nul_byte"])
+@pytest.mark.parametrize(
+    "raw,line,offset,byte",
+    [
+        (CSV_TEXT.encode("latin-1").replace(b"4,5,6\n2,", b"4,5,6\n2,\x81", 1), 6, None, "0x81"),
+        (CSV_TEXT.encode().replace(b"# rate", b"# r\x01te", 1), 2, 15, "0x01"),
+        (CSV_TEXT.encode().replace(b"Nez_x", b"Nez\x00x", 1), 3, None, "0x00"),
+    ],
+    ids=["undefined_cp1252_byte", "control_byte", "nul_byte"],
+)
 def test_a_byte_that_fits_no_encoding_is_a_format_error(tmp_path, raw, line, offset, byte):
     p = tmp_path / "bad.csv"
     p.write_bytes(raw)
@@ -209,7 +218,7 @@ def test_unpaired_utf16_surrogate_is_a_format_error(tmp_path):
     raw = b"\xff\xfe" + CSV_TEXT.encode("utf-16-le")
     at = raw.index("Nez".encode("utf-16-le"))
     p = tmp_path / "s.csv"
-    p.write_bytes(raw[:at] + b"\x00\xd8" + raw[at + 2:])  # a high surrogate before 'e'
+    p.write_bytes(raw[:at] + b"\x00\xd8" + raw[at + 2 :])  # a high surrogate before 'e'
     with pytest.raises(fc.FormatError, match=f"s.csv:3: byte 0x00 at byte offset {at} .*UTF-16"):
         fc.read(p)
 
@@ -250,7 +259,8 @@ VICON = {  # frames, missing coordinates, sha256 of positions+names+meta (main a
 def test_real_vicon_csv_reads_as_before(shared_real, name):
     t = fc.read(shared_real / "facial" / "facemocap_static_vicon_csv" / name)
     pos = np.ascontiguousarray(t.positions)
-    digest = hashlib.sha256(pos.tobytes() + "|".join(t.names).encode()
-                            + repr((t.rate, t.units, t.first_frame, t.num_unlabeled)).encode()).hexdigest()[:16]
+    digest = hashlib.sha256(
+        pos.tobytes() + "|".join(t.names).encode() + repr((t.rate, t.units, t.first_frame, t.num_unlabeled)).encode()
+    ).hexdigest()[:16]
     assert (t.num_frames, int(np.isnan(pos).sum()), digest) == VICON[name]
     assert t.warnings == []

@@ -27,13 +27,16 @@ README = ROOT / "README.md"
 
 # The ```sh lines this test does not run, and why.
 NOT_RUN = {
-    "bash tools/setup.sh && .venv/bin/facecap demo --force":
-        "the setup itself; `facecap demo` is run by test_cli.py, from a folder outside the repository",
+    "bash tools/setup.sh && .venv/bin/facecap demo --force": (
+        "the setup itself; `facecap demo` is run by test_cli.py, from a folder outside the repository"
+    ),
     "bash tools/run_tests.sh": "the test command, which runs this test",
-    "cmake --install build/release --prefix /opt/facecap --component devel":
-        "tools/run_tests.sh installs the C++ package into a temporary prefix",
-    "cmake -S examples -B build/examples -DCMAKE_PREFIX_PATH=/opt/facecap -DPython_EXECUTABLE=$PWD/.venv/bin/python":
-        "tools/run_tests.sh builds and runs examples/ against that prefix",
+    "cmake --install build/release --prefix /opt/facecap --component devel": (
+        "tools/run_tests.sh installs the C++ package into a temporary prefix"
+    ),
+    (
+        "cmake -S examples -B build/examples -DCMAKE_PREFIX_PATH=/opt/facecap -DPython_EXECUTABLE=$PWD/.venv/bin/python"
+    ): "tools/run_tests.sh builds and runs examples/ against that prefix",
 }
 
 
@@ -82,7 +85,8 @@ def test_readme_shell_examples_run_or_say_why_not(readme_folder):
                 assert r.returncode == 0, f"README.md:{line}: `{command}` failed:\n{r.stderr}"
                 ran += 1
             else:
-                assert command in NOT_RUN, (f"README.md:{line}: `{command}` is neither run by this test nor "
-                                            "listed in its NOT_RUN")
+                assert command in NOT_RUN, (
+                    f"README.md:{line}: `{command}` is neither run by this test nor listed in its NOT_RUN"
+                )
     assert ran >= 5
     assert (readme_folder / "face" / "animation.glb").exists()

@@ -41,8 +41,12 @@ def test_every_real_take_cleans_and_does_no_harm(shared_real, path):
     assert rep.missing_after <= rep.missing_before
     change, captured = _captured_change(take, r)
     spikes = {(s.frame, take.marker_index(s.marker)) for s in rep.denoise.spikes}
-    swapped = {(f, take.marker_index(name)) for s in rep.label.swaps for name in (s.marker_a, s.marker_b)
-               for f in range(s.first, s.last + 1)}
+    swapped = {
+        (f, take.marker_index(name))
+        for s in rep.label.swaps
+        for name in (s.marker_a, s.marker_b)
+        for f in range(s.first, s.last + 1)
+    }
     # No captured sample moves by more than the bound, but the spikes taken out and refilled and the
     # labels of a swap undone (each reported).
     for f, m in zip(*np.nonzero(captured & (change > rep.denoise.max_correction + 1e-9))):
@@ -51,11 +55,15 @@ def test_every_real_take_cleans_and_does_no_harm(shared_real, path):
     lost = {(int(f), int(m)) for f, m in zip(*np.nonzero(captured & np.isnan(change)))}
     assert lost == {(s.frame, take.marker_index(s.marker)) for s in rep.denoise.spikes if not s.refilled}
     # Markers the reference pose cannot place are named with the reason, and left as they were.
-    never = [n for n, seen in zip(take.names, np.isfinite(np.asarray(take.positions)).all(axis=2).any(axis=0)) if not seen]
+    never = [
+        n for n, seen in zip(take.names, np.isfinite(np.asarray(take.positions)).all(axis=2).any(axis=0)) if not seen
+    ]
     assert set(never) <= {m.name for m in rep.left_out}
     for m in rep.left_out:
-        assert m.reason and np.array_equal(np.isnan(r.take.positions[:, take.marker_index(m.name)]),
-                                           np.isnan(take.positions[:, take.marker_index(m.name)]))
+        assert m.reason and np.array_equal(
+            np.isnan(r.take.positions[:, take.marker_index(m.name)]),
+            np.isnan(take.positions[:, take.marker_index(m.name)]),
+        )
     body = "/body/" in path
     # A suspect is something to look at: on a face take, few samples are.
     if not body:
@@ -103,7 +111,7 @@ def gappy_nose(data_dir):
     pos = take.positions
     for _ in range(30):
         m, a, length = rng.integers(0, take.num_markers), rng.integers(1, take.num_frames - 120), rng.integers(5, 110)
-        pos[a:a + length, m] = np.nan
+        pos[a : a + length, m] = np.nan
     return take
 
 
@@ -126,8 +134,12 @@ def test_a_rigid_motion_of_the_whole_take_moves_the_result_the_same_way(gappy_no
     if stage in ("clean", "label"):  # with unlabeled fragments and ghosts to label
         take = fc.simulate.fragment(gappy_nose, np.random.default_rng(1)).take
     here, there = _moved(take, np.eye(3), np.zeros(3)), _moved(take, rot, shift)
-    run = {"clean": lambda t: fc.clean(t).take, "fill": lambda t: fc.fill_gaps(t).take,
-           "denoise": lambda t: fc.denoise(t, None).take, "label": lambda t: fc.label(t).take}[stage]
+    run = {
+        "clean": lambda t: fc.clean(t).take,
+        "fill": lambda t: fc.fill_gaps(t).take,
+        "denoise": lambda t: fc.denoise(t, None).take,
+        "label": lambda t: fc.label(t).take,
+    }[stage]
     a = np.asarray(run(here).positions) @ rot.T + shift
     b = np.asarray(run(there).positions)
     assert np.array_equal(np.isnan(a).any(axis=2), np.isnan(b).any(axis=2))

@@ -11,8 +11,18 @@ from typing import Any, Dict, Iterator, List, Optional, Sequence, Tuple
 
 from .. import _core
 from ..io import check_output_folder, new_output_folder, read
-from .protocols import (PAPER_MARKERS, PROTOCOLS, RANDOM_EVENTS, TASKS, ProtocolResult, _mm, denoise_eval,
-                        fill_paper, fill_random, label_eval)
+from .protocols import (
+    PAPER_MARKERS,
+    PROTOCOLS,
+    RANDOM_EVENTS,
+    TASKS,
+    ProtocolResult,
+    _mm,
+    denoise_eval,
+    fill_paper,
+    fill_random,
+    label_eval,
+)
 from .records import OPTIONAL, Record, to_jsonable
 from .report import environment, make_plots, plots_unavailable, results_md
 
@@ -91,14 +101,26 @@ def run(
     t0 = time.perf_counter()
     result = _evaluate(mm, mesh, task, protocol, methods, seed, markers, events)
     run_time_s = time.perf_counter() - t0
-    ev = EvaluationRun(result=result, run_time_s=run_time_s, command=command or None,
-                       take=dict(path=str(take_path), frames=int(mm.num_frames), markers=int(mm.num_markers),
-                                 rate=float(mm.rate), units_read=take.units, mean_edge_mm=float(mesh.mean_edge_length)),
-                       environment=environment(), plots_skipped=plots_unavailable())
+    ev = EvaluationRun(
+        result=result,
+        run_time_s=run_time_s,
+        command=command or None,
+        take=dict(
+            path=str(take_path),
+            frames=int(mm.num_frames),
+            markers=int(mm.num_markers),
+            rate=float(mm.rate),
+            units_read=take.units,
+            mean_edge_mm=float(mesh.mean_edge_length),
+        ),
+        environment=environment(),
+        plots_skipped=plots_unavailable(),
+    )
     name = Path(str(take_path)).name
     with new_output_folder(out, force, "evaluate", inputs=[take_path]) as tmp:
-        ev.plots = make_plots(result, tmp, list(mm.names), title=f"{name}: {task}"
-                              + (f" ({protocol})" if task == "fill" else ""))
+        ev.plots = make_plots(
+            result, tmp, list(mm.names), title=f"{name}: {task}" + (f" ({protocol})" if task == "fill" else "")
+        )
         (tmp / "results.json").write_text(json.dumps(to_jsonable(ev), indent=2) + "\n")
         (tmp / "results.md").write_text(results_md(ev, name, ev.plots))
     return ev

@@ -30,12 +30,21 @@ def error_stats(errors: Iterable[float]) -> Dict[str, Any]:
     ok = np.isfinite(err)
     e = err[ok]
     n = int(err.size)
-    out = {"n": n, "filled": int(e.size), "unfilled": int(n - e.size),
-           "coverage": float(e.size / n) if n else float("nan"),
-           "mean_all": float(np.where(ok, err, UNFILLED_ERROR_MM).mean()) if n else float("nan")}
+    out = {
+        "n": n,
+        "filled": int(e.size),
+        "unfilled": int(n - e.size),
+        "coverage": float(e.size / n) if n else float("nan"),
+        "mean_all": float(np.where(ok, err, UNFILLED_ERROR_MM).mean()) if n else float("nan"),
+    }
     if e.size:
-        out.update(mean=float(e.mean()), std=float(e.std()), median=float(np.median(e)),
-                   p95=float(np.percentile(e, 95)), max=float(e.max()))
+        out.update(
+            mean=float(e.mean()),
+            std=float(e.std()),
+            median=float(np.median(e)),
+            p95=float(np.percentile(e, 95)),
+            max=float(e.max()),
+        )
     else:
         out.update(mean=float("nan"), std=float("nan"), median=float("nan"), p95=float("nan"), max=float("nan"))
     return out
@@ -75,9 +84,9 @@ def lag_curve(ref: np.ndarray, est: np.ndarray, max_lag: int) -> Tuple[np.ndarra
     max_lag = int(max(0, min(max_lag, (n - 3) // 2)))
     lags = np.arange(-max_lag, max_lag + 1)
     corr = np.full(lags.shape, np.nan)
-    x = vr[max_lag: n - max_lag]
+    x = vr[max_lag : n - max_lag]
     for i, lag in enumerate(lags):
-        y = ve[max_lag + lag: n - max_lag + lag]
+        y = ve[max_lag + lag : n - max_lag + lag]
         ok = np.isfinite(x) & np.isfinite(y)
         cnt = ok.sum(axis=0)
         xs, ys = np.where(ok, x, 0.0), np.where(ok, y, 0.0)
@@ -97,8 +106,14 @@ def velocity_lag(ref: np.ndarray, est: np.ndarray, rate: float, max_lag_s: float
     the peak correlation."""
     lags, corr = lag_curve(ref, est, int(round(max_lag_s * rate)))
     if not np.isfinite(corr).any():
-        return dict(lag_frames=None, lag_frames_fine=float("nan"), lag_ms=float("nan"), peak_corr=float("nan"),
-                    lags=lags.tolist(), corr=corr.tolist())
+        return dict(
+            lag_frames=None,
+            lag_frames_fine=float("nan"),
+            lag_ms=float("nan"),
+            peak_corr=float("nan"),
+            lags=lags.tolist(),
+            corr=corr.tolist(),
+        )
     i = int(np.nanargmax(corr))
     fine = float(lags[i])
     if 0 < i < len(lags) - 1 and np.isfinite(corr[i - 1]) and np.isfinite(corr[i + 1]):
@@ -106,8 +121,14 @@ def velocity_lag(ref: np.ndarray, est: np.ndarray, rate: float, max_lag_s: float
         den = a - 2.0 * b + c
         if den < 0:
             fine += float(0.5 * (a - c) / den)
-    return dict(lag_frames=int(lags[i]), lag_frames_fine=fine, lag_ms=1000.0 * fine / rate,
-                peak_corr=float(corr[i]), lags=lags.tolist(), corr=corr.tolist())
+    return dict(
+        lag_frames=int(lags[i]),
+        lag_frames_fine=fine,
+        lag_ms=1000.0 * fine / rate,
+        peak_corr=float(corr[i]),
+        lags=lags.tolist(),
+        corr=corr.tolist(),
+    )
 
 
 def gap_runs(mask: np.ndarray) -> List[Tuple[int, int]]:
@@ -131,8 +152,13 @@ def bin_label(b: Tuple[float, float]) -> str:
     return f"{b[0]:g}-{b[1]:g} s"
 
 
-def score_labeling(assign: Dict[str, str], ident: Dict[str, np.ndarray], names: Sequence[str],
-                   out_pos: np.ndarray, clean_pos: np.ndarray) -> Dict[str, Any]:
+def score_labeling(
+    assign: Dict[str, str],
+    ident: Dict[str, np.ndarray],
+    names: Sequence[str],
+    out_pos: np.ndarray,
+    clean_pos: np.ndarray,
+) -> Dict[str, Any]:
     """Precision/recall of fragment assignments by samples and by fragments,
     wrong merges, and labeled output samples that differ from the clean take."""
     index = {n: i for i, n in enumerate(names)}
@@ -153,20 +179,28 @@ def score_labeling(assign: Dict[str, str], ident: Dict[str, np.ndarray], names: 
             right_frags += 1
         else:
             t = truth_frag[f]
-            wrong.append(dict(fragment=f, assigned=mname, truth=None if t is None else names[t],
-                              samples=int((v >= -1).sum())))
+            wrong.append(
+                dict(fragment=f, assigned=mname, truth=None if t is None else names[t], samples=int((v >= -1).sum()))
+            )
     ghosts = [f for f, t in truth_frag.items() if t is None]
     present = np.isfinite(out_pos).all(axis=2)
     with np.errstate(invalid="ignore"):
         bad = present & ~(np.abs(out_pos - clean_pos) <= 1e-6).all(axis=2)
     return dict(
-        fragments=len(ident), true_fragments=n_true, ghosts=len(ghosts), assigned=len(assign),
+        fragments=len(ident),
+        true_fragments=n_true,
+        ghosts=len(ghosts),
+        assigned=len(assign),
         precision_samples=right_samples / assigned_samples if assigned_samples else float("nan"),
         recall_samples=right_samples / true_samples if true_samples else float("nan"),
         precision_fragments=right_frags / len(assign) if assign else float("nan"),
         recall_fragments=right_frags / n_true if n_true else float("nan"),
-        assigned_samples=assigned_samples, right_samples=right_samples, true_samples=true_samples,
+        assigned_samples=assigned_samples,
+        right_samples=right_samples,
+        true_samples=true_samples,
         right_fragments=right_frags,
-        wrong_merges=len(wrong), ghosts_assigned=sum(1 for f in assign if truth_frag[f] is None),
-        wrong=wrong, output_samples_wrong=int(bad.sum()),
+        wrong_merges=len(wrong),
+        ghosts_assigned=sum(1 for f in assign if truth_frag[f] is None),
+        wrong=wrong,
+        output_samples_wrong=int(bad.sum()),
     )

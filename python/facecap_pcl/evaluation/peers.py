@@ -36,15 +36,15 @@ METHOD_DESCRIPTIONS = {
     "rigid": "rigid-body fill from a marker cluster (library)",
     "gloersen2016": "PCA over the whole marker set, Gløersen & Federolf 2016 weighted R2 (library)",
     "gapfill.spline": "gapfill 0.0.7 `fill_marker_gap_interp` (cubic InterpolatedUnivariateSpline over the "
-                      "gap's neighbourhood), per marker",
+    "gap's neighbourhood), per marker",
     "gapfill.pattern": "gapfill 0.0.7 `fill_marker_gap_pattern`, donor = the nearest marker (reference pose) "
-                       "present over the gap",
+    "present over the gap",
     "gapfill.rigid": "gapfill 0.0.7 `fill_marker_gap_rbt` (Kabsch fit at both gap ends, blended), cluster = the "
-                     "mesh neighbours present over the gap (nearest present markers added to reach 3)",
+    "mesh neighbours present over the gap (nearest present markers added to reach 3)",
     "ktk.linear": "kineticstoolkit 0.17 `TimeSeries.fill_missing_samples(0, method='linear')`",
     "ktk.cubic": "kineticstoolkit 0.17 `TimeSeries.fill_missing_samples(0, method='cubic')`",
     "ktk.cluster": "kineticstoolkit 0.17 `kinematics.create_cluster` (over the take's frames where the cluster "
-                   "is complete) + `track_cluster` over the gap; cluster as for gapfill.rigid",
+    "is complete) + `track_cluster` over the gap; cluster as for gapfill.rigid",
 }
 
 
@@ -129,7 +129,7 @@ def _ranked(mesh, m: int) -> np.ndarray:
 
 def _present_over(pos: np.ndarray, a: int, b: int) -> np.ndarray:
     lo, hi = max(a - 1, 0), min(b + 1, pos.shape[0] - 1)
-    return np.isfinite(pos[lo: hi + 1]).all(axis=(0, 2))
+    return np.isfinite(pos[lo : hi + 1]).all(axis=(0, 2))
 
 
 def _cluster(mesh, pos: np.ndarray, m: int, a: int, b: int, k: int = 3) -> List[int]:
@@ -176,20 +176,22 @@ def _gapfill_spline(gf, pos, est, missing, m, mesh) -> None:
 
 def _gapfill_windowed(kind: str):
     """gapfill's pattern or rigid fill, gap by gap over the window up to the neighbouring gaps."""
+
     def fill(gf, pos, est, missing, m, mesh) -> None:
         for a, b, lo, hi in _gap_windows(missing[:, m]):
-            tgt = pos[lo: hi + 1, m].copy()
+            tgt = pos[lo : hi + 1, m].copy()
             if kind == "pattern":
                 j = _donor(mesh, pos, m, a, b)
                 if j is None:
                     continue
-                gf.fill_marker_gap_pattern(tgt, pos[lo: hi + 1, j].copy())
+                gf.fill_marker_gap_pattern(tgt, pos[lo : hi + 1, j].copy())
             else:
                 cl = _cluster(mesh, pos, m, a, b)
                 if len(cl) < 3:
                     continue
-                gf.fill_marker_gap_rbt(tgt, np.stack([pos[lo: hi + 1, j] for j in cl]).copy())
-            est[a: b + 1, m] = tgt[a - lo: b - lo + 1]
+                gf.fill_marker_gap_rbt(tgt, np.stack([pos[lo : hi + 1, j] for j in cl]).copy())
+            est[a : b + 1, m] = tgt[a - lo : b - lo + 1]
+
     return fill
 
 
@@ -228,11 +230,11 @@ def _ktk_cluster(ktk, pos, est, missing, markers, names, t, mesh) -> None:
             for j in members:
                 ts.data[names[j]] = homo[:, j].copy()
             cluster = ktk.kinematics.create_cluster(ts, names=[names[j] for j in members])
-            gap = ktk.TimeSeries(time=t[a: b + 1])
+            gap = ktk.TimeSeries(time=t[a : b + 1])
             for j in members:
-                gap.data[names[j]] = homo[a: b + 1, j].copy()
+                gap.data[names[j]] = homo[a : b + 1, j].copy()
             rec = ktk.kinematics.track_cluster(gap, cluster)
-            est[a: b + 1, m] = np.asarray(rec.data[names[m]])[:, :3]
+            est[a : b + 1, m] = np.asarray(rec.data[names[m]])[:, :3]
 
 
 def _peer_fill(method: str, damaged: "_core.Take", mesh) -> np.ndarray:
@@ -341,9 +343,9 @@ def naive_label(take: "_core.Take", threshold: float) -> Tuple[Dict[str, str], n
     frags.sort()
     assign: Dict[str, str] = {}
     for s, e, k, fname in frags:
-        here = present_u[s: e + 1, k]
+        here = present_u[s : e + 1, k]
         present = np.isfinite(pos).all(axis=2)
-        free = ~(present[s: e + 1][here]).any(axis=0)
+        free = ~(present[s : e + 1][here]).any(axis=0)
         best, best_d = None, threshold
         for m in np.flatnonzero(free):
             before = np.flatnonzero(present[:s, m])
@@ -393,6 +395,6 @@ def causal_butterworth(pos: np.ndarray, rate: float, cutoff_hz: float, order: in
         ok = np.isfinite(s)
         # each run of present samples on its own
         for a, b in gap_runs(ok):
-            seg = s[a: b + 1]
-            y[a: b + 1, c], _ = signal.sosfilt(sos, seg, zi=zi * seg[0])
+            seg = s[a : b + 1]
+            y[a : b + 1, c], _ = signal.sosfilt(sos, seg, zi=zi * seg[0])
     return y.reshape(x.shape)

@@ -39,8 +39,19 @@ from typing import Any, Callable, ClassVar, Dict, List, Optional, Sequence, Tupl
 import numpy as np
 
 from .. import _core, simulate
-from .metrics import (GAP_BINS_S, MAX_LAG_S, bin_label, edge_distortion, error_stats, gap_bin, gap_runs, rms_error,
-                      sample_errors, score_labeling, velocity_lag)
+from .metrics import (
+    GAP_BINS_S,
+    MAX_LAG_S,
+    bin_label,
+    edge_distortion,
+    error_stats,
+    gap_bin,
+    gap_runs,
+    rms_error,
+    sample_errors,
+    score_labeling,
+    velocity_lag,
+)
 from .peers import causal_butterworth, expand_methods, global_mean_filter, naive_label, run_fill
 from .records import ARRAY, OPTIONAL, Record, short_error
 
@@ -214,8 +225,10 @@ def _paper_frames(mm: "_core.Take", first: int, last: int) -> int:
     """The gap's last frame: a take shorter than the protocol ends the gap one frame before the take does."""
     clipped_last = min(int(last), mm.num_frames - 2)
     if not (0 < first <= clipped_last):
-        raise ValueError(f"frames {first}..{last} do not fit in this take ({mm.num_frames} frames): the gap "
-                         "must start after frame 0 and end before the last frame")
+        raise ValueError(
+            f"frames {first}..{last} do not fit in this take ({mm.num_frames} frames): the gap "
+            "must start after frame 0 and end before the last frame"
+        )
     return clipped_last
 
 
@@ -223,7 +236,7 @@ def _score_paper(run, est, truth, idx, markers, first, last, present) -> MethodS
     rec = _unscored(run)
     if run.status != "ok":
         return rec
-    err = sample_errors(est[first: last + 1][:, idx], truth[first: last + 1][:, idx])
+    err = sample_errors(est[first : last + 1][:, idx], truth[first : last + 1][:, idx])
     err = np.where(present, err, np.nan)
     scored = err[present]
     rec.stats = error_stats(scored)
@@ -256,15 +269,23 @@ def fill_paper(
     last = _paper_frames(mm, int(first), int(last))
     cut = simulate.cut_gaps(mm, markers, first, last)
     truth = np.array(mm.positions, dtype=float)
-    present = np.isfinite(truth[first: last + 1][:, idx]).all(axis=2)
+    present = np.isfinite(truth[first : last + 1][:, idx]).all(axis=2)
     rows = []
     for method in expand_methods(methods):
         run = run_fill(method, cut, mesh)
         rows.append(_score_paper(run, run.positions, truth, idx, markers, first, last, present))
-    return PaperFillEvaluation(markers=markers, first=int(first), last=int(last),
-                               clipped=asked != (int(first), int(last)), asked_frames=list(asked),
-                               frames=int(last - first + 1), rate=float(mm.rate), deleted_samples=int(present.sum()),
-                               take_frames=int(mm.num_frames), methods=rows)
+    return PaperFillEvaluation(
+        markers=markers,
+        first=int(first),
+        last=int(last),
+        clipped=asked != (int(first), int(last)),
+        asked_frames=list(asked),
+        frames=int(last - first + 1),
+        rate=float(mm.rate),
+        deleted_samples=int(present.sum()),
+        take_frames=int(mm.num_frames),
+        methods=rows,
+    )
 
 
 # --------------------------------------------------------------------------- fill: random protocol
@@ -300,9 +321,15 @@ def random_gaps(
             a, b = max(0, start - sep), min(n, start + length + sep)
             if mask[a:b][:, ms].any():
                 continue
-            mask[start: start + length, ms] = True
-            out.append(dict(first=start, last=start + length - 1, length_s=length / rate,
-                            markers=[take.names[int(m)] for m in ms]))
+            mask[start : start + length, ms] = True
+            out.append(
+                dict(
+                    first=start,
+                    last=start + length - 1,
+                    length_s=length / rate,
+                    markers=[take.names[int(m)] for m in ms],
+                )
+            )
             break
     return mask, out
 
@@ -317,10 +344,8 @@ def _bounded_by_captured(mask: np.ndarray, captured: np.ndarray) -> np.ndarray:
     for m in range(mask.shape[1]):
         for a, b in gap_runs(mask[:, m]):
             if a == 0 or b + 1 >= n or not (captured[a - 1, m] and captured[b + 1, m]):
-                out[a: b + 1, m] = False
+                out[a : b + 1, m] = False
     return out
-
-
 
 
 def _random_mask(mm: "_core.Take", seed: int, events: int, gap_options) -> Tuple[np.ndarray, List[Dict[str, Any]]]:
@@ -341,8 +366,8 @@ def _label_gaps(mm: "_core.Take", mask: np.ndarray, boundary: np.ndarray):
         for a, b in gap_runs(mask[:, m]):
             ls = (b - a + 1) / rate
             bi = gap_bin(ls)
-            sample_bin[a: b + 1, m] = -1 if bi is None else bi
-            sample_gap[a: b + 1, m] = len(gaps)
+            sample_bin[a : b + 1, m] = -1 if bi is None else bi
+            sample_gap[a : b + 1, m] = len(gaps)
             gaps.append(dict(marker=mm.names[m], first=a, last=b, length_s=ls, bin=bi, boundary=bool(boundary[m])))
     return gaps, sample_bin, sample_gap
 
@@ -368,11 +393,14 @@ def _score_random(run, truth, sel, s_bin, s_gap, s_bnd, n_gaps: int) -> MethodSc
 
 
 def _random_rules(events: int, gap_options) -> Dict[str, Any]:
-    return dict(events=events, length_s=list(gap_options.get("length_s", RANDOM_LENGTH_S)),
-                length_distribution="log-uniform",
-                markers_per_event=list(gap_options.get("markers_per_event", RANDOM_MARKERS)),
-                separation_s=gap_options.get("separation_s", RANDOM_SEPARATION_S),
-                first_and_last_frame_kept=True)
+    return dict(
+        events=events,
+        length_s=list(gap_options.get("length_s", RANDOM_LENGTH_S)),
+        length_distribution="log-uniform",
+        markers_per_event=list(gap_options.get("markers_per_event", RANDOM_MARKERS)),
+        separation_s=gap_options.get("separation_s", RANDOM_SEPARATION_S),
+        first_and_last_frame_kept=True,
+    )
 
 
 def fill_random(
@@ -398,15 +426,27 @@ def fill_random(
     sel = np.nonzero(mask)
     s_bin, s_gap, s_bnd = sample_bin[sel], sample_gap[sel], boundary[sel[1]]
     simultaneous = mask.sum(axis=1)
-    rows = [_score_random(run_fill(method, damaged, mesh), truth, sel, s_bin, s_gap, s_bnd, len(gaps))
-            for method in expand_methods(methods)]
+    rows = [
+        _score_random(run_fill(method, damaged, mesh), truth, sel, s_bin, s_gap, s_bnd, len(gaps))
+        for method in expand_methods(methods)
+    ]
     return RandomFillEvaluation(
-        seed=int(seed), events=evs, n_events=len(evs), rate=float(mm.rate), take_frames=int(mm.num_frames),
-        gaps=gaps, deleted_samples=int(mask.sum()),
+        seed=int(seed),
+        events=evs,
+        n_events=len(evs),
+        rate=float(mm.rate),
+        take_frames=int(mm.num_frames),
+        gaps=gaps,
+        deleted_samples=int(mask.sum()),
         max_simultaneous=int(simultaneous.max()) if simultaneous.size else 0,
         mean_simultaneous=float(simultaneous.mean()) if simultaneous.size else 0.0,
-        bins=[bin_label(b) for b in GAP_BINS_S], boundary_markers=[mm.names[i] for i in np.flatnonzero(boundary)],
-        rules=_random_rules(events, gap_options), sample_bin=s_bin, sample_boundary=s_bnd, methods=rows)
+        bins=[bin_label(b) for b in GAP_BINS_S],
+        boundary_markers=[mm.names[i] for i in np.flatnonzero(boundary)],
+        rules=_random_rules(events, gap_options),
+        sample_bin=s_bin,
+        sample_boundary=s_bnd,
+        methods=rows,
+    )
 
 
 # --------------------------------------------------------------------------- labeling
@@ -495,23 +535,42 @@ def label_eval(
     ours_assign = {a.fragment: a.marker for a in res.report.assignments}
     (naive_assign, naive_pos), t_naive = _timed(lambda: naive_label(frag.take, threshold))
     labelers = {}
-    for lname, assign, pos, dt in (("ours", ours_assign, np.array(res.take.positions, dtype=float), t_ours),
-                                   ("naive", naive_assign, naive_pos, t_naive)):
+    for lname, assign, pos, dt in (
+        ("ours", ours_assign, np.array(res.take.positions, dtype=float), t_ours),
+        ("naive", naive_assign, naive_pos, t_naive),
+    ):
         sc = score_labeling(assign, ident, names, pos, clean_pos)
         sc["time_s"] = dt
         if swap_info is not None:
             sc.update(_swap_score(pos, clean_pos, names, swap_info))
         labelers[lname] = sc
-    labelers["ours"]["swaps_reported"] = [dict(a=s.marker_a, b=s.marker_b, first=int(s.first), last=int(s.last))
-                                          for s in res.report.swaps]
+    labelers["ours"]["swaps_reported"] = [
+        dict(a=s.marker_a, b=s.marker_b, first=int(s.first), last=int(s.last)) for s in res.report.swaps
+    ]
     truth_frag = {}
     for f, v in ident.items():
         t = v[v >= 0]
         truth_frag[f] = names[int(np.bincount(t).argmax())] if t.size else None
-    fragments = [dict(name=f, first=spans[f][0], last=spans[f][1], truth=truth_frag[f],
-                      ours=ours_assign.get(f), naive=naive_assign.get(f)) for f in frag.take.unlabeled_names]
-    return LabelEvaluation(seed=int(seed), swap=swap_info, threshold_mm=threshold, rate=float(mm.rate),
-                           take_frames=int(mm.num_frames), labelers=labelers, fragments=fragments)
+    fragments = [
+        dict(
+            name=f,
+            first=spans[f][0],
+            last=spans[f][1],
+            truth=truth_frag[f],
+            ours=ours_assign.get(f),
+            naive=naive_assign.get(f),
+        )
+        for f in frag.take.unlabeled_names
+    ]
+    return LabelEvaluation(
+        seed=int(seed),
+        swap=swap_info,
+        threshold_mm=threshold,
+        rate=float(mm.rate),
+        take_frames=int(mm.num_frames),
+        labelers=labelers,
+        fragments=fragments,
+    )
 
 
 # --------------------------------------------------------------------------- denoising
@@ -526,15 +585,26 @@ def _denoise_variants(noisy, noisy_pos, mesh, rate: float, cutoff: float, k: int
     return [
         ("noisy input", "input", lambda: noisy_pos),
         ("ours", "fc.denoise() defaults: butterworth on the local deformation d, 5 rounds", None),
-        ("paper-exact", "fc.DenoiseOptions(kernel='mean', iterations=1, weighting='uniform')",
-         _library_variant(noisy, mesh, _core.DenoiseOptions(kernel="mean", iterations=1, weighting="uniform"))),
-        ("butterworth_global", f"fc.DenoiseOptions(kernel='butterworth_global', cutoff_hz={cutoff:.3f}): "
-                               "zero-phase global low-pass",
-         _library_variant(noisy, mesh, _core.DenoiseOptions(kernel="butterworth_global", cutoff_hz=cutoff))),
-        ("global mean (numpy)", f"moving average of the global positions over {2 * k + 1} frames",
-         lambda: global_mean_filter(noisy_pos, k)),
-        ("causal butterworth (scipy)", f"scipy.signal.sosfilt, order {order}, {cutoff:.3f} Hz, one forward pass",
-         lambda: causal_butterworth(noisy_pos, rate, cutoff, order)),
+        (
+            "paper-exact",
+            "fc.DenoiseOptions(kernel='mean', iterations=1, weighting='uniform')",
+            _library_variant(noisy, mesh, _core.DenoiseOptions(kernel="mean", iterations=1, weighting="uniform")),
+        ),
+        (
+            "butterworth_global",
+            f"fc.DenoiseOptions(kernel='butterworth_global', cutoff_hz={cutoff:.3f}): zero-phase global low-pass",
+            _library_variant(noisy, mesh, _core.DenoiseOptions(kernel="butterworth_global", cutoff_hz=cutoff)),
+        ),
+        (
+            "global mean (numpy)",
+            f"moving average of the global positions over {2 * k + 1} frames",
+            lambda: global_mean_filter(noisy_pos, k),
+        ),
+        (
+            "causal butterworth (scipy)",
+            f"scipy.signal.sosfilt, order {order}, {cutoff:.3f} Hz, one forward pass",
+            lambda: causal_butterworth(noisy_pos, rate, cutoff, order),
+        ),
     ]
 
 
@@ -588,6 +658,16 @@ def denoise_eval(
             continue
         _score_variant(rec, p, dt, clean_pos, edges, rate, max_lag_s, curves)
         rows.append(rec)
-    return DenoiseEvaluation(seed=int(seed), noise=noise, cutoff_hz=cutoff, half_width_frames=k,
-                             butterworth_order=order, rate=rate, take_frames=int(mm.num_frames), variants=rows,
-                             lag_curves=curves, clean=clean_pos, noisy=noisy_pos)
+    return DenoiseEvaluation(
+        seed=int(seed),
+        noise=noise,
+        cutoff_hz=cutoff,
+        half_width_frames=k,
+        butterworth_order=order,
+        rate=rate,
+        take_frames=int(mm.num_frames),
+        variants=rows,
+        lag_curves=curves,
+        clean=clean_pos,
+        noisy=noisy_pos,
+    )

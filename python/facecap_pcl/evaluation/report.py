@@ -67,13 +67,39 @@ def fill_table_md(result: Dict[str, Any]) -> str:
     for r in result["methods"]:
         if r["status"] == "ok":
             s = r["stats"]
-            rows.append([f"`{r['method']}`", r["kind"], fmt(s["mean_all"]), fmt(s["mean"]), fmt(s["std"]),
-                         fmt(s["median"]), fmt(s["p95"]), fpct(s["coverage"]), fmt(r["time_s"], 2), "ok"])
+            rows.append(
+                [
+                    f"`{r['method']}`",
+                    r["kind"],
+                    fmt(s["mean_all"]),
+                    fmt(s["mean"]),
+                    fmt(s["std"]),
+                    fmt(s["median"]),
+                    fmt(s["p95"]),
+                    fpct(s["coverage"]),
+                    fmt(r["time_s"], 2),
+                    "ok",
+                ]
+            )
         else:
-            rows.append([f"`{r['method']}`", r["kind"], "—", "—", "—", "—", "—", "—", fmt(r["time_s"], 2),
-                         status_cell(r)])
-    return md_table(["method", "kind", f"mean, unfilled = {UNFILLED_ERROR_MM:g} mm (mm)", "mean of filled (mm)",
-                     "std (mm)", "median (mm)", "p95 (mm)", "filled", "time (s)", "status"], rows)
+            rows.append(
+                [f"`{r['method']}`", r["kind"], "—", "—", "—", "—", "—", "—", fmt(r["time_s"], 2), status_cell(r)]
+            )
+    return md_table(
+        [
+            "method",
+            "kind",
+            f"mean, unfilled = {UNFILLED_ERROR_MM:g} mm (mm)",
+            "mean of filled (mm)",
+            "std (mm)",
+            "median (mm)",
+            "p95 (mm)",
+            "filled",
+            "time (s)",
+            "status",
+        ],
+        rows,
+    )
 
 
 def fill_bins_md(result: Dict[str, Any]) -> str:
@@ -83,8 +109,11 @@ def fill_bins_md(result: Dict[str, Any]) -> str:
     for r in result["methods"]:
         if r["status"] != "ok":
             continue
-        rows.append([f"`{r['method']}`"] + [fmt(r["bins"][b]["mean"]) for b in labels]
-                    + [fmt(r["boundary"]["mean"]), fmt(r["interior"]["mean"])])
+        rows.append(
+            [f"`{r['method']}`"]
+            + [fmt(r["bins"][b]["mean"]) for b in labels]
+            + [fmt(r["boundary"]["mean"]), fmt(r["interior"]["mean"])]
+        )
     ok = [r for r in result["methods"] if r["status"] == "ok"]
     counts = ["samples"] + [str(ok[0]["bins"][b]["n"]) if ok else "" for b in labels]
     counts += [str(ok[0]["boundary"]["n"]) if ok else "", str(ok[0]["interior"]["n"]) if ok else ""]
@@ -95,14 +124,38 @@ def fill_bins_md(result: Dict[str, Any]) -> str:
 def label_table_md(result: Dict[str, Any]) -> str:
     rows = []
     for name, s in result["labelers"].items():
-        swap = (f"{s['swap_samples_right']}/{s['swap_samples_present']}" if "swap_samples_present" in s else "—")
-        rows.append([name, fpct(s["precision_samples"], 2), fpct(s["recall_samples"], 2),
-                     fpct(s["precision_fragments"], 1), fpct(s["recall_fragments"], 1),
-                     f"{s['assigned']}/{s['true_fragments']}", s["wrong_merges"], s["ghosts_assigned"],
-                     s["output_samples_wrong"], swap, fmt(s["time_s"], 3)])
-    return md_table(["labeler", "precision (samples)", "recall (samples)", "precision (fragments)",
-                     "recall (fragments)", "assigned / true fragments", "wrong merges", "ghosts assigned",
-                     "output samples ≠ truth", "swap span right", "time (s)"], rows)
+        swap = f"{s['swap_samples_right']}/{s['swap_samples_present']}" if "swap_samples_present" in s else "—"
+        rows.append(
+            [
+                name,
+                fpct(s["precision_samples"], 2),
+                fpct(s["recall_samples"], 2),
+                fpct(s["precision_fragments"], 1),
+                fpct(s["recall_fragments"], 1),
+                f"{s['assigned']}/{s['true_fragments']}",
+                s["wrong_merges"],
+                s["ghosts_assigned"],
+                s["output_samples_wrong"],
+                swap,
+                fmt(s["time_s"], 3),
+            ]
+        )
+    return md_table(
+        [
+            "labeler",
+            "precision (samples)",
+            "recall (samples)",
+            "precision (fragments)",
+            "recall (fragments)",
+            "assigned / true fragments",
+            "wrong merges",
+            "ghosts assigned",
+            "output samples ≠ truth",
+            "swap span right",
+            "time (s)",
+        ],
+        rows,
+    )
 
 
 def denoise_table_md(result: Dict[str, Any]) -> str:
@@ -111,48 +164,100 @@ def denoise_table_md(result: Dict[str, Any]) -> str:
         if v["status"] != "ok":
             rows.append([v["variant"], "—", "—", "—", "—", "—", status_cell(v)])
             continue
-        rows.append([v["variant"], fmt(v["rms_mm"], 3), fmt(v["edge_distortion_mm"], 3),
-                     "n/a" if v["lag_frames"] is None else str(v["lag_frames"]), fmt(v["lag_frames_fine"], 2),
-                     fmt(v["lag_ms"], 1), fmt(v["peak_corr"], 3)])
-    return md_table(["variant", "RMS error (mm)", "edge distortion (mm)", "lag (frames)", "lag (frames, sub-frame)",
-                     "lag (ms)", "peak velocity correlation"], rows)
+        rows.append(
+            [
+                v["variant"],
+                fmt(v["rms_mm"], 3),
+                fmt(v["edge_distortion_mm"], 3),
+                "n/a" if v["lag_frames"] is None else str(v["lag_frames"]),
+                fmt(v["lag_frames_fine"], 2),
+                fmt(v["lag_ms"], 1),
+                fmt(v["peak_corr"], 3),
+            ]
+        )
+    return md_table(
+        [
+            "variant",
+            "RMS error (mm)",
+            "edge distortion (mm)",
+            "lag (frames)",
+            "lag (frames, sub-frame)",
+            "lag (ms)",
+            "peak velocity correlation",
+        ],
+        rows,
+    )
 
 
 def results_md(result: Dict[str, Any], take_name: str = "", plots: Sequence[str] = ()) -> str:
     """The Markdown report of one run (``results.md``)."""
-    lines = [f"# facecap evaluate: {result['task']}" + (f" ({result['protocol']} protocol)" if "protocol" in result
-                                                        else "") + (f" on {take_name}" if take_name else ""), ""]
+    lines = [
+        f"# facecap evaluate: {result['task']}"
+        + (f" ({result['protocol']} protocol)" if "protocol" in result else "")
+        + (f" on {take_name}" if take_name else ""),
+        "",
+    ]
     if "command" in result:
         lines += ["```sh", result["command"], "```", ""]
     lines += ["All errors in mm (the take converted with `take.to_units('mm')`).", ""]
     if result["task"] == "fill" and result["protocol"] == "paper":
-        lines += [f"Markers {', '.join(result['markers'])} deleted over frames {result['first']}..{result['last']} "
-                  f"({result['frames']} frames, {result['frames'] / result['rate']:.2f} s; "
-                  f"{result['deleted_samples']} samples)"
-                  + (f"; the protocol's frames {result['asked_frames'][0]}..{result['asked_frames'][1]} were "
-                     "clipped to this take" if result.get("clipped") else "") + ".", "", fill_table_md(result), ""]
+        lines += [
+            f"Markers {', '.join(result['markers'])} deleted over frames {result['first']}..{result['last']} "
+            f"({result['frames']} frames, {result['frames'] / result['rate']:.2f} s; "
+            f"{result['deleted_samples']} samples)"
+            + (
+                f"; the protocol's frames {result['asked_frames'][0]}..{result['asked_frames'][1]} were "
+                "clipped to this take"
+                if result.get("clipped")
+                else ""
+            )
+            + ".",
+            "",
+            fill_table_md(result),
+            "",
+        ]
     elif result["task"] == "fill":
-        lines += [f"Seed {result['seed']}: {result['n_events']} events, {len(result['gaps'])} gaps, "
-                  f"{result['deleted_samples']} deleted samples; up to {result['max_simultaneous']} markers missing "
-                  f"at once (mean {result['mean_simultaneous']:.1f}).", "", "Overall:", "",
-                  fill_table_md(result), "", "Mean error by gap length and by marker position:", "",
-                  fill_bins_md(result), ""]
+        lines += [
+            f"Seed {result['seed']}: {result['n_events']} events, {len(result['gaps'])} gaps, "
+            f"{result['deleted_samples']} deleted samples; up to {result['max_simultaneous']} markers missing "
+            f"at once (mean {result['mean_simultaneous']:.1f}).",
+            "",
+            "Overall:",
+            "",
+            fill_table_md(result),
+            "",
+            "Mean error by gap length and by marker position:",
+            "",
+            fill_bins_md(result),
+            "",
+        ]
     elif result["task"] == "label":
         sw = result["swap"]
         if sw:
             lines += [f"Swap: {sw['a']} <-> {sw['b']} over frames {sw['first']}..{sw['last']}.", ""]
-        lines += [f"Threshold {result['threshold_mm']:.2f} mm ({LABEL_THRESHOLD_RATIO} x mean edge).", "",
-                  label_table_md(result), ""]
+        lines += [
+            f"Threshold {result['threshold_mm']:.2f} mm ({LABEL_THRESHOLD_RATIO} x mean edge).",
+            "",
+            label_table_md(result),
+            "",
+        ]
         wrong = [(n, w) for n, s in result["labelers"].items() for w in s["wrong"]]
         if wrong:
             lines += ["Wrong merges:", ""]
-            lines += [f"- {n}: {w['fragment']} ({w['truth'] or 'ghost'}, {w['samples']} samples) -> {w['assigned']}"
-                      for n, w in wrong]
+            lines += [
+                f"- {n}: {w['fragment']} ({w['truth'] or 'ghost'}, {w['samples']} samples) -> {w['assigned']}"
+                for n, w in wrong
+            ]
             lines.append("")
     elif result["task"] == "denoise":
-        lines += [f"Noise {result['noise']}, seed {result['seed']}; our cutoff {result['cutoff_hz']:.3f} Hz, "
-                  f"half-width {result['half_width_frames']} frames. Lag: peak of the velocity cross-correlation "
-                  "with the clean take (positive = behind).", "", denoise_table_md(result), ""]
+        lines += [
+            f"Noise {result['noise']}, seed {result['seed']}; our cutoff {result['cutoff_hz']:.3f} Hz, "
+            f"half-width {result['half_width_frames']} frames. Lag: peak of the velocity cross-correlation "
+            "with the clean take (positive = behind).",
+            "",
+            denoise_table_md(result),
+            "",
+        ]
     for p in plots:
         lines += [f"![{p}]({p})", ""]
     if result.get("plots_skipped"):
@@ -167,19 +272,25 @@ def summary_lines(result: Dict[str, Any]) -> List[str]:
         for r in result["methods"]:
             if r["status"] == "ok":
                 s = r["stats"]
-                lines.append(f"  {r['method']:<16} mean {fmt(s['mean'])} ± {fmt(s['std'])} mm, median "
-                             f"{fmt(s['median'])}, p95 {fmt(s['p95'])}, filled {fpct(s['coverage'])}")
+                lines.append(
+                    f"  {r['method']:<16} mean {fmt(s['mean'])} ± {fmt(s['std'])} mm, median "
+                    f"{fmt(s['median'])}, p95 {fmt(s['p95'])}, filled {fpct(s['coverage'])}"
+                )
             else:
                 lines.append(f"  {r['method']:<16} {status_cell(r)}")
     elif result["task"] == "label":
         for n, s in result["labelers"].items():
-            lines.append(f"  {n:<6} precision {fpct(s['precision_samples'], 2)}, recall {fpct(s['recall_samples'], 2)} "
-                         f"(samples); {s['wrong_merges']} wrong merges")
+            lines.append(
+                f"  {n:<6} precision {fpct(s['precision_samples'], 2)}, recall {fpct(s['recall_samples'], 2)} "
+                f"(samples); {s['wrong_merges']} wrong merges"
+            )
     else:
         for v in result["variants"]:
             if v["status"] == "ok":
-                lines.append(f"  {v['variant']:<28} RMS {fmt(v['rms_mm'], 3)} mm, "
-                             f"edge {fmt(v['edge_distortion_mm'], 3)} mm, lag {fmt(v['lag_ms'], 1)} ms")
+                lines.append(
+                    f"  {v['variant']:<28} RMS {fmt(v['rms_mm'], 3)} mm, "
+                    f"edge {fmt(v['edge_distortion_mm'], 3)} mm, lag {fmt(v['lag_ms'], 1)} ms"
+                )
             else:
                 lines.append(f"  {v['variant']:<28} {status_cell(v)}")
     return lines
@@ -213,8 +324,7 @@ def _style(method: str) -> Dict[str, Any]:
 
     names = [m for m in ALL_FILL_METHODS if m != OURS_FILL]
     i = names.index(method) if method in names else len(names) + sum(map(ord, method)) % 7
-    return dict(color=colormaps["tab20"](i % 20), lw=1.0, alpha=0.9,
-                ls="--" if method_kind(method) == "peer" else "-")
+    return dict(color=colormaps["tab20"](i % 20), lw=1.0, alpha=0.9, ls="--" if method_kind(method) == "peer" else "-")
 
 
 def plot_fill_paper(result: Dict[str, Any], path, title: str = "") -> None:
@@ -236,8 +346,9 @@ def plot_fill_paper(result: Dict[str, Any], path, title: str = "") -> None:
     _save(fig, path)
 
 
-def plot_fill_random(results: Sequence[Dict[str, Any]], path, title: str = "",
-                     points: Optional[Sequence[str]] = None) -> None:
+def plot_fill_random(
+    results: Sequence[Dict[str, Any]], path, title: str = "", points: Optional[Sequence[str]] = None
+) -> None:
     """The per-bin mean error against gap length (lines) per method, and the
     per-gap mean error (points) of ``points`` (default: ours and the other
     method with the lowest pooled mean); ``results`` may pool several takes/seeds."""
@@ -248,8 +359,10 @@ def plot_fill_random(results: Sequence[Dict[str, Any]], path, title: str = "",
     if points is None:
         pooled_mean = {}
         for m in methods:
-            errs = [next((r.errors for r in res["methods"] if r["method"] == m and r["status"] == "ok"), None)
-                    for res in results]
+            errs = [
+                next((r.errors for r in res["methods"] if r["method"] == m and r["status"] == "ok"), None)
+                for res in results
+            ]
             if all(e is not None for e in errs):
                 e = np.concatenate(errs)
                 pooled_mean[m] = float(np.nanmean(e)) if np.isfinite(e).any() else np.inf
@@ -269,8 +382,15 @@ def plot_fill_random(results: Sequence[Dict[str, Any]], path, title: str = "",
             bins.append(getattr(res, "sample_bin", None))
         style = _style(m)
         if m in points:
-            ax.scatter(xs, ys, s=8, color=style.get("color"), alpha=0.6 if m == OURS_FILL else 0.45,
-                       label=f"{m}, per gap", marker="o" if m == OURS_FILL else "^")
+            ax.scatter(
+                xs,
+                ys,
+                s=8,
+                color=style.get("color"),
+                alpha=0.6 if m == OURS_FILL else 0.45,
+                label=f"{m}, per gap",
+                marker="o" if m == OURS_FILL else "^",
+            )
         if all(e is not None for e in errs) and all(b is not None for b in bins) and errs:
             e = np.concatenate(errs)
             b = np.concatenate(bins)
@@ -323,13 +443,17 @@ def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = 
             sw = result["swap"]
             ax.axvspan(sw["first"], sw["last"], color="orange", alpha=0.2)
         s = result["labelers"][lname]
-        ax.set_title(f"{lname}: precision {fpct(s['precision_samples'])}, recall {fpct(s['recall_samples'])}, "
-                     f"{nwrong} wrong", fontsize=9)
+        ax.set_title(
+            f"{lname}: precision {fpct(s['precision_samples'])}, recall {fpct(s['recall_samples'])}, {nwrong} wrong",
+            fontsize=9,
+        )
         ax.set_xlabel("frame")
     axes[0].set_yticks(list(range(nm)) + [nm + 1])
     axes[0].set_yticklabels(list(names) + ["ghost"], fontsize=5)
-    fig.suptitle(title or "labeling: fragments by true marker (row), coloured by assigned marker; "
-                          "orange = swap span", fontsize=10)
+    fig.suptitle(
+        title or "labeling: fragments by true marker (row), coloured by assigned marker; orange = swap span",
+        fontsize=10,
+    )
     _save(fig, path)
 
 
@@ -402,9 +526,15 @@ def environment() -> Dict[str, Any]:
     """Date, machine, versions: what a result was measured with."""
     from .. import __version__
 
-    return dict(date=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
-                machine=" ".join(platform.uname()), cpus=os.cpu_count(), python=platform.python_version(),
-                numpy=np.__version__, facecap_pcl=__version__, peers=peer_versions())
+    return dict(
+        date=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        machine=" ".join(platform.uname()),
+        cpus=os.cpu_count(),
+        python=platform.python_version(),
+        numpy=np.__version__,
+        facecap_pcl=__version__,
+        peers=peer_versions(),
+    )
 
 
 def command_output(args: Sequence[str]) -> str:
@@ -417,5 +547,7 @@ def command_output(args: Sequence[str]) -> str:
 
 def machine_info() -> Tuple[str, str]:
     """(``uname -a``, ``nproc``) of this machine, from Python where the commands are missing."""
-    return (command_output(["uname", "-a"]) or " ".join(platform.uname()),
-            command_output(["nproc"]) or str(os.cpu_count()))
+    return (
+        command_output(["uname", "-a"]) or " ".join(platform.uname()),
+        command_output(["nproc"]) or str(os.cpu_count()),
+    )
