@@ -8,6 +8,9 @@ cd "$(dirname "$0")/.."
 # GoogleTest suite too: the library is compiled once for both.
 FACECAP_BUILD_TESTS=ON bash tools/setup.sh
 
+echo "== Format (clang-format, ruff)"
+bash tools/check_format.sh
+
 echo "== C++ tests (ctest)"
 ctest --test-dir build/release --output-on-failure
 

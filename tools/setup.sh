@@ -37,5 +37,5 @@ fi
 echo "setup: building and installing facecap_pcl"
 CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
   .venv/bin/python -m pip install -q --no-build-isolation \
-  --config-settings=cmake.define.FACECAP_BUILD_TESTS="${FACECAP_BUILD_TESTS:-OFF}" ".[test,eval]"
+  --config-settings=cmake.define.FACECAP_BUILD_TESTS="${FACECAP_BUILD_TESTS:-OFF}" ".[test,eval,lint]"
 echo "setup: done ($(.venv/bin/python -c 'import facecap_pcl; print("facecap_pcl", facecap_pcl.__version__)'))"
