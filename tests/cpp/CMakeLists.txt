@@ -10,6 +10,7 @@ add_executable(facecap_tests
   test_c3d_blocks.cpp
   test_marker_mesh.cpp
   test_local_coords.cpp
+  test_rigid_fit.cpp
   test_gap_filling.cpp
   test_fill_models.cpp
   test_denoising.cpp

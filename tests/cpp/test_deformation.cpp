@@ -1,57 +1,19 @@
 // SPDX-License-Identifier: MIT
-// facecap_pcl tests: rigid (Horn), quadratic (Ceres) and RBF deformation.
+// facecap_pcl tests: quadratic (Ceres) and RBF deformation.
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <random>
 
 #include "facecap_pcl/deformation.h"
-#include "facecap_pcl/rigid_fit.h"
+#include "test_util.h"
 
 namespace facecap_pcl {
 namespace {
 
-RowMatrixX3d random_points(int n, std::mt19937& gen, double scale = 30.0) {
-    std::uniform_real_distribution<double> u(-scale, scale);
-    RowMatrixX3d p(n, 3);
-    for (Eigen::Index i = 0; i < p.size(); ++i) p.data()[i] = u(gen);
-    return p;
-}
-
-TEST(Horn, AgreesWithSvdOnRandomRotations) {
-    std::mt19937 gen(1);
-    for (int trial = 0; trial < 50; ++trial) {
-        const RowMatrixX3d src = random_points(12, gen);
-        const Eigen::Matrix3d r = Eigen::Quaterniond::UnitRandom().toRotationMatrix();
-        const Eigen::Vector3d t(5.0 * trial, -3.0, 100.0);
-        RowMatrixX3d dst = (src * r.transpose()).rowwise() + t.transpose();
-        std::normal_distribution<double> noise(0.0, 0.5);
-        for (Eigen::Index i = 0; i < dst.size(); ++i) dst.data()[i] += noise(gen);
-        const RigidTransform h = horn_fit(src, dst);
-        const Eigen::Matrix4d svd = Eigen::umeyama(src.transpose(), dst.transpose(), false);
-        EXPECT_LT((h.rotation - svd.topLeftCorner<3, 3>()).norm(), 1e-9) << trial;
-        EXPECT_LT((h.translation - svd.topRightCorner<3, 1>()).norm(), 1e-7) << trial;
-        EXPECT_NEAR(h.rotation.determinant(), 1.0, 1e-12);
-    }
-}
-
-TEST(Horn, HonorsWeightsAndRejectsBadInput) {
-    std::mt19937 gen(2);
-    const RowMatrixX3d src = random_points(6, gen);
-    RowMatrixX3d dst = src;
-    dst.row(5) += Eigen::RowVector3d(50, 0, 0);  // an outlier with zero weight
-    Eigen::VectorXd w = Eigen::VectorXd::Ones(6);
-    w(5) = 0.0;
-    const RigidTransform h = horn_fit(src, dst, w);
-    EXPECT_LT((h.rotation - Eigen::Matrix3d::Identity()).norm(), 1e-12);
-    EXPECT_LT(h.translation.norm(), 1e-12);
-    EXPECT_THROW(horn_fit(src.topRows(2), dst.topRows(2)), std::invalid_argument);
-    EXPECT_THROW(horn_fit(src, dst.topRows(5)), std::invalid_argument);
-}
-
 TEST(Quadratic, RigidlyMovedRegionIsReproducedExactly) {
     std::mt19937 gen(3);
-    const RowMatrixX3d ref = random_points(10, gen);
+    const RowMatrixX3d ref = testing::random_points(10, gen);
     const Eigen::Matrix3d r = Eigen::AngleAxisd(0.7, Eigen::Vector3d(1, 2, 3).normalized()).toRotationMatrix();
     const RowMatrixX3d cur = (ref * r.transpose()).rowwise() + Eigen::RowVector3d(10, 20, 30);
     const QuadraticFitResult fit = fit_quadratic(ref, cur);
@@ -66,7 +28,7 @@ TEST(Quadratic, RigidlyMovedRegionIsReproducedExactly) {
 
 TEST(Quadratic, PureBendIsReproducedByTheQuadraticStage) {
     std::mt19937 gen(4);
-    const RowMatrixX3d ref = random_points(25, gen);
+    const RowMatrixX3d ref = testing::random_points(25, gen);
     const Eigen::Vector3d c = ref.colwise().mean().transpose();
     RowMatrixX3d cur(ref.rows(), 3);
     for (Eigen::Index k = 0; k < ref.rows(); ++k) {
@@ -89,7 +51,7 @@ TEST(Quadratic, PureBendIsReproducedByTheQuadraticStage) {
 
 TEST(Quadratic, RobustLossKeepsOneBadMarkerFromWreckingTheRegion) {
     std::mt19937 gen(5);
-    const RowMatrixX3d ref = random_points(12, gen);
+    const RowMatrixX3d ref = testing::random_points(12, gen);
     RowMatrixX3d cur = ref.rowwise() + Eigen::RowVector3d(1, 2, 3);
     cur.row(0) += Eigen::RowVector3d(0, 40, 0);
     QuadraticFitOptions robust, plain;
@@ -103,8 +65,8 @@ TEST(Quadratic, RobustLossKeepsOneBadMarkerFromWreckingTheRegion) {
 
 TEST(Rbf, InterpolatesTheResidualsExactly) {
     std::mt19937 gen(6);
-    const RowMatrixX3d centers = random_points(20, gen);
-    const RowMatrixX3d values = random_points(20, gen, 2.0);
+    const RowMatrixX3d centers = testing::random_points(20, gen);
+    const RowMatrixX3d values = testing::random_points(20, gen, 2.0);
     const RbfInterpolant rbf(centers);
     const Eigen::MatrixX3d coef = rbf.solve(values);
     EXPECT_LT((rbf.evaluate(centers, coef) - values).cwiseAbs().maxCoeff(), 1e-9);
@@ -112,7 +74,7 @@ TEST(Rbf, InterpolatesTheResidualsExactly) {
     RowMatrixX3d affine(20, 3);
     for (int k = 0; k < 20; ++k)
         affine.row(k) = Eigen::RowVector3d(1.0 + 0.1 * centers(k, 0), 2.0, -0.2 * centers(k, 2));
-    const RowMatrixX3d probe = random_points(5, gen);
+    const RowMatrixX3d probe = testing::random_points(5, gen);
     const RowMatrixX3d got = rbf.evaluate(probe, rbf.solve(affine));
     for (int p = 0; p < 5; ++p)
         EXPECT_LT((got.row(p) - Eigen::RowVector3d(1.0 + 0.1 * probe(p, 0), 2.0, -0.2 * probe(p, 2))).norm(), 1e-8);

@@ -8,7 +8,6 @@
 #include <random>
 
 #include "facecap_pcl/face_model.h"
-#include "facecap_pcl/rigid_fit.h"
 
 namespace facecap_pcl {
 namespace {
@@ -89,20 +88,6 @@ FaceModel make_model(const SheetCase& s, FaceModelOptions o = sheet_options()) {
 Eigen::Vector3d vertex(const DeformResult& r, std::size_t f, std::size_t v) {
     const float* p = &r.vertices[(f * r.num_vertices + v) * 3];
     return {p[0], p[1], p[2]};
-}
-
-TEST(Similarity, RecoversScaleRotationAndTranslation) {
-    std::mt19937 gen(3);
-    std::uniform_real_distribution<double> u(-5.0, 5.0);
-    RowMatrixX3d src(10, 3);
-    for (Eigen::Index i = 0; i < src.size(); ++i) src.data()[i] = u(gen);
-    const Eigen::Matrix3d r = Eigen::Quaterniond::UnitRandom().toRotationMatrix();
-    const Eigen::Vector3d t(1.0, -2.0, 30.0);
-    const RowMatrixX3d dst = ((2.5 * src * r.transpose()).rowwise() + t.transpose()).eval();
-    const SimilarityTransform s = similarity_fit(src, dst);
-    EXPECT_NEAR(s.scale, 2.5, 1e-10);
-    EXPECT_LT((s.rotation - r).norm(), 1e-10);
-    EXPECT_LT((s.translation - t).norm(), 1e-9);
 }
 
 TEST(FaceModel, RegistrationFollowsTheMarkersUnderASimilarity) {

@@ -126,6 +126,14 @@ inline Take animface_mm(const std::string& name) {
     return io::read(std::string(FACECAP_DATA_DIR) + "/animface/" + name + "MoCap.csv").to_units("mm");
 }
 
+/// n points drawn uniformly from the cube [-scale, scale]^3.
+inline RowMatrixX3d random_points(int n, std::mt19937& gen, double scale = 30.0) {
+    std::uniform_real_distribution<double> u(-scale, scale);
+    RowMatrixX3d p(n, 3);
+    for (Eigen::Index i = 0; i < p.size(); ++i) p.data()[i] = u(gen);
+    return p;
+}
+
 /// `t` with Gaussian noise of `sd` (1 mm by default) on every coordinate, from `gen`.
 inline Take with_noise(const Take& t, std::mt19937& gen, double sd = 1.0) {
     std::normal_distribution<double> noise(0.0, sd);
