@@ -1,7 +1,9 @@
 # SPDX-License-Identifier: MIT
-"""Shared fixtures: the repository's data/ and the workplace's ../shared data."""
+"""Shared fixtures: the repository's data/, the workplace's ../shared data, and the command line."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -33,3 +35,15 @@ def shared_real() -> Path:
 def nose(data_dir):
     """The real AnimFace Nose take (41 markers, 60 Hz, gap-free), in mm."""
     return fc.read(data_dir / "animface" / "NoseMoCap.csv").to_units("mm")
+
+
+def _run_cli(*args, cwd=None):
+    return subprocess.run(
+        [sys.executable, "-m", "facecap_pcl.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd
+    )
+
+
+@pytest.fixture(scope="session")
+def run_cli():
+    """run_cli(*args, cwd=None): `facecap ARGS` in a fresh interpreter, as a CompletedProcess with its text output."""
+    return _run_cli

@@ -2,8 +2,6 @@
 """The cleaning stages from Python: mesh, local coordinates, fill, label, denoise, clean."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -305,27 +303,12 @@ def test_edge_cases_give_defined_results(nose, nose_mesh):
         fc.clean(one)
 
 
-def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path):
+def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path, run_cli):
+    d = tmp_path
     take = fc.read(data_dir / "animface" / "EyebrowsMoCap.csv").to_units("mm")
     sim = fc.simulate.fragment(take, np.random.default_rng(2))
     fc.write(sim.take, tmp_path / "in.c3d")
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "facecap_pcl.cli",
-            "clean",
-            str(tmp_path / "in.c3d"),
-            "-o",
-            str(tmp_path / "out.csv"),
-            "--report",
-            str(tmp_path / "rep.json"),
-            "--save-mesh",
-            str(tmp_path / "mesh.txt"),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = run_cli("clean", d / "in.c3d", "-o", d / "out.csv", "--report", d / "rep.json", "--save-mesh", d / "mesh.txt")
     assert r.returncode == 0, r.stderr
     assert "fragments joined" in r.stdout and "samples filled" in r.stdout
     out = fc.read(tmp_path / "out.csv")
@@ -340,29 +323,15 @@ def test_cli_clean_writes_take_report_and_mesh(data_dir, tmp_path):
     assert ((out.flags & fc.LABELED) > 0).any()  # flags survive CSV
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert rep["input"].endswith("in.c3d") and rep["label"]["assignments"]
-    r2 = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "facecap_pcl.cli",
-            "clean",
-            str(tmp_path / "in.c3d"),
-            "-o",
-            str(tmp_path / "o2.c3d"),
-            "--mesh",
-            str(tmp_path / "mesh.txt"),
-            "--no-label",
-            "--no-denoise",
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
+    r2 = run_cli(
+        "clean", d / "in.c3d", "-o", d / "o2.c3d", "--mesh", d / "mesh.txt", "--no-label", "--no-denoise", "-q"
     )
     assert r2.returncode == 0, r2.stderr
     assert fc.read(tmp_path / "o2.c3d").num_unlabeled == sim.take.num_unlabeled
 
 
-def test_fast_preset_and_cli_flag(data_dir, tmp_path):
+def test_fast_preset_and_cli_flag(data_dir, tmp_path, run_cli):
+    d = tmp_path
     # The preview preset: one round, the neutral-reference fill, no swap
     # check and no spike test; fragments are still re-attached.
     o = fc.CleanOptions.fast()
@@ -384,23 +353,7 @@ def test_fast_preset_and_cli_flag(data_dir, tmp_path):
     # Less accurate than the defaults, but a clean all the same.
     assert rms(full) < rms(fast) < noisy_rms
     fc.write(noisy, tmp_path / "in.c3d")
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "facecap_pcl.cli",
-            "clean",
-            str(tmp_path / "in.c3d"),
-            "-o",
-            str(tmp_path / "out.c3d"),
-            "--fast",
-            "--report",
-            str(tmp_path / "rep.json"),
-            "-q",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = run_cli("clean", d / "in.c3d", "-o", d / "out.c3d", "--fast", "--report", d / "rep.json", "-q")
     assert r.returncode == 0, r.stderr
     rep = json.loads((tmp_path / "rep.json").read_text())
     assert rep["denoise"]["iterations"] == 1 and rep["fill"]["method"] == "local_neutral"

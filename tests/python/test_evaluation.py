@@ -4,7 +4,6 @@ the protocols' rules, peers that are missing or fail, the result records'
 JSON, the old module's names, and the command end to end."""
 
 import json
-import subprocess
 import sys
 import types
 
@@ -422,12 +421,6 @@ def test_md_table_escapes_cells_unless_told_not_to():
 # --------------------------------------------------------------------------- the command
 
 
-def run_cli(*args, cwd):
-    return subprocess.run(
-        [sys.executable, "-m", "facecap_pcl.cli", "evaluate", *map(str, args)], capture_output=True, text=True, cwd=cwd
-    )
-
-
 def has_matplotlib():
     try:
         import matplotlib  # noqa: F401
@@ -445,8 +438,9 @@ def check_plots(out, result, name):
         assert "matplotlib" in result["plots_skipped"]
 
 
-def test_cli_fill_paper_end_to_end(short_csv, tmp_path):
+def test_cli_fill_paper_end_to_end(short_csv, tmp_path, run_cli):
     r = run_cli(
+        "evaluate",
         short_csv,
         "--task",
         "fill",
@@ -477,21 +471,21 @@ def test_cli_fill_paper_end_to_end(short_csv, tmp_path):
     check_plots(out, res, "fill_paper_error_over_frames.png")
     assert "local" in r.stdout
     # an existing folder is not replaced without --force
-    again = run_cli(short_csv, "--methods", "linear", "--out", "ev1", cwd=tmp_path)
+    again = run_cli("evaluate", short_csv, "--methods", "linear", "--out", "ev1", cwd=tmp_path)
     assert again.returncode == 2 and "--force" in again.stderr
-    again = run_cli(short_csv, "--methods", "linear", "--out", "ev1", "--force", cwd=tmp_path)
+    again = run_cli("evaluate", short_csv, "--methods", "linear", "--out", "ev1", "--force", cwd=tmp_path)
     assert again.returncode == 0, again.stderr
     assert [m["method"] for m in json.loads((out / "results.json").read_text())["methods"]] == ["linear"]
     # ... and a folder it did not make is never replaced
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "keep.txt").write_text("x")
-    r = run_cli(short_csv, "--methods", "linear", "--out", "mine", "--force", cwd=tmp_path)
+    r = run_cli("evaluate", short_csv, "--methods", "linear", "--out", "mine", "--force", cwd=tmp_path)
     assert r.returncode == 2 and (tmp_path / "mine" / "keep.txt").exists()
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ev1-") or p.name.startswith(".mine-")]
 
 
-def test_cli_label_end_to_end(short_csv, tmp_path):
-    r = run_cli(short_csv, "--task", "label", "--seed", "1", "--out", "lab", cwd=tmp_path)
+def test_cli_label_end_to_end(short_csv, tmp_path, run_cli):
+    r = run_cli("evaluate", short_csv, "--task", "label", "--seed", "1", "--out", "lab", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = tmp_path / "lab"
     md = (out / "results.md").read_text()
@@ -502,8 +496,9 @@ def test_cli_label_end_to_end(short_csv, tmp_path):
     check_plots(out, res, "label_timeline.png")
 
 
-def test_cli_random_and_denoise_end_to_end(short_csv, tmp_path):
+def test_cli_random_and_denoise_end_to_end(short_csv, tmp_path, run_cli):
     r = run_cli(
+        "evaluate",
         short_csv,
         "--protocol",
         "random",
@@ -523,17 +518,17 @@ def test_cli_random_and_denoise_end_to_end(short_csv, tmp_path):
     assert res["protocol"] == "random" and res["n_events"] == 6 and res["seed"] == 3
     assert "0.1-0.5 s (mm)" in (tmp_path / "rnd" / "results.md").read_text()
     check_plots(tmp_path / "rnd", res, "fill_random_error_vs_gap_length.png")
-    r = run_cli(short_csv, "--task", "denoise", "--out", "den", cwd=tmp_path)
+    r = run_cli("evaluate", short_csv, "--task", "denoise", "--out", "den", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     res = json.loads((tmp_path / "den" / "results.json").read_text())
     assert {v["variant"] for v in res["variants"]} >= {"ours", "causal butterworth (scipy)"}
     check_plots(tmp_path / "den", res, "denoise_lag.png")
 
 
-def test_cli_rejects_bad_combinations(short_csv, tmp_path):
-    r = run_cli(short_csv, "--task", "label", "--methods", "local", "--out", "x", cwd=tmp_path)
+def test_cli_rejects_bad_combinations(short_csv, tmp_path, run_cli):
+    r = run_cli("evaluate", short_csv, "--task", "label", "--methods", "local", "--out", "x", cwd=tmp_path)
     assert r.returncode == 2 and "--methods" in r.stderr
-    r = run_cli(short_csv, "--markers", "Chin_L2", "NoSuchMarker", "--out", "y", cwd=tmp_path)
+    r = run_cli("evaluate", short_csv, "--markers", "Chin_L2", "NoSuchMarker", "--out", "y", cwd=tmp_path)
     assert r.returncode == 2
     assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
 

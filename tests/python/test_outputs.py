@@ -21,12 +21,6 @@ from facecap_pcl.io import atomic_output, check_output_folder, write_text_atomic
 SETTINGS = settings(max_examples=60, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 
-def cli(*args, cwd=None):
-    return subprocess.run(
-        [sys.executable, "-m", "facecap_pcl.cli", *map(str, args)], capture_output=True, text=True, cwd=cwd, timeout=300
-    )
-
-
 @pytest.fixture()
 def take_file(data_dir, tmp_path):
     """A 200-frame copy of a real take, read from disk (so it has a source)."""
@@ -234,7 +228,7 @@ def test_writing_onto_another_symlink_replaces_the_link_not_its_target(take_file
     ],
     ids=lambda a: " ".join(a),
 )
-def test_cli_clean_refuses_outputs_onto_inputs_before_any_work(take_file, args):
+def test_cli_clean_refuses_outputs_onto_inputs_before_any_work(take_file, args, run_cli):
     """Regression: `--report IN` (or `--save-mesh IN`) replaced the input take
     with JSON after the clean, and `-o IN` was refused only after it. Now
     the run stops before reading: nothing at all is written."""
@@ -257,28 +251,28 @@ def test_cli_clean_refuses_outputs_onto_inputs_before_any_work(take_file, args):
     }
     args = [a.format(**paths) for a in args]
     before = {n: (folder / n).read_bytes() for n in ("in.csv", "mesh.txt")}
-    r = cli("clean", paths["in"], *args)
+    r = run_cli("clean", paths["in"], *args)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert re.search(r"refusing to write|are the same file", r.stderr), r.stderr
     assert {n: (folder / n).read_bytes() for n in before} == before
     assert leftovers(folder, {"in.csv", "hard.csv", "sym.csv", "mesh.txt"}) == []
 
 
-def test_cli_convert_refuses_a_hard_link_to_its_input(take_file):
+def test_cli_convert_refuses_a_hard_link_to_its_input(take_file, run_cli):
     os.link(take_file, take_file.parent / "hard.csv")
     before = take_file.read_bytes()
-    r = cli("convert", take_file, take_file.parent / "hard.csv")
+    r = run_cli("convert", take_file, take_file.parent / "hard.csv")
     assert r.returncode == 2 and "refusing to write" in r.stderr
     assert take_file.read_bytes() == before
 
 
-def test_output_folder_holding_an_input_is_not_replaced(take_file, tmp_path):
+def test_output_folder_holding_an_input_is_not_replaced(take_file, tmp_path, run_cli):
     """`--force` replaces an earlier output folder; not when the input lives
     in it (the folder is swapped out whole, so the input would go)."""
     out = tmp_path
     (out / ".facecap-evaluate").write_text("made by facecap evaluate\n")
     before = take_file.read_bytes()
-    r = cli("evaluate", take_file, "--out", out, "--force")
+    r = run_cli("evaluate", take_file, "--out", out, "--force")
     assert r.returncode == 2 and "holds the input" in r.stderr, r.stderr
     assert take_file.read_bytes() == before
     with pytest.raises(OSError, match="holds the input"):
