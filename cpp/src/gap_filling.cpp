@@ -237,14 +237,12 @@ bool is_neighbor_based(FillMethod method) {
         case FillMethod::kLocalNeutral:
         case FillMethod::kPark2010:
         case FillMethod::kPcaPh2006:
-        case FillMethod::kPcaGlobal:
-            return true;
+        case FillMethod::kPcaGlobal: return true;
         case FillMethod::kPattern:
         case FillMethod::kRigid:
         case FillMethod::kGloersen2016:
         case FillMethod::kLinear:
-        case FillMethod::kSpline:
-            return false;
+        case FillMethod::kSpline: return false;
     }
     return false;
 }
@@ -469,23 +467,15 @@ bool EstimatorSet::temporal(int i, std::size_t f, const Ends& ends, Eigen::Vecto
 bool EstimatorSet::from_frame(Estimator k, int i, const double* p, std::size_t f, const Ends& ends,
                               const LocalPredictor::NeighborFits* fits, Eigen::Vector3d* out_p) const {
     switch (k) {
-        case kLocalPca:
-            return pca_ && pca_->predict(i, p, out_p, fits) >= options_.min_neighbors;
-        case kGlobalPcaHead:
-            return gpca_ && gpca_->predict(i, p, out_p);
-        case kGlobalPcaPlain:
-            return gpca_plain_ && gpca_plain_->predict(i, p, out_p);
-        case kRigidCarry:
-            return rigid_carry(i, p, f, ends, out_p);
-        case kTemporal:
-            return temporal(i, f, ends, out_p);
-        case kDonorPattern:
-            return donors_of_ && donor_pattern(i, p, f, ends, out_p);
-        case kRigidDonors:
-            return donors_of_ && rigid_donors(i, p, f, ends, out_p);
+        case kLocalPca: return pca_ && pca_->predict(i, p, out_p, fits) >= options_.min_neighbors;
+        case kGlobalPcaHead: return gpca_ && gpca_->predict(i, p, out_p);
+        case kGlobalPcaPlain: return gpca_plain_ && gpca_plain_->predict(i, p, out_p);
+        case kRigidCarry: return rigid_carry(i, p, f, ends, out_p);
+        case kTemporal: return temporal(i, f, ends, out_p);
+        case kDonorPattern: return donors_of_ && donor_pattern(i, p, f, ends, out_p);
+        case kRigidDonors: return donors_of_ && rigid_donors(i, p, f, ends, out_p);
         case kNeutral:
-        case kEstimators:
-            break;
+        case kEstimators: break;
     }
     return false;
 }

@@ -96,14 +96,10 @@ void make_names_utf8(Take& take) {
 
 const char* read_option_name(ReadOption option) {
     switch (option) {
-        case ReadOption::kFormat:
-            return "format";
-        case ReadOption::kRate:
-            return "rate";
-        case ReadOption::kUnits:
-            return "units";
-        case ReadOption::kNames:
-            return "names";
+        case ReadOption::kFormat: return "format";
+        case ReadOption::kRate: return "rate";
+        case ReadOption::kUnits: return "units";
+        case ReadOption::kNames: return "names";
     }
     return "?";
 }
@@ -113,14 +109,10 @@ namespace {
 // "rate=<Hz>", as a C++ or Python caller writes the option.
 std::string option_example(ReadOption option) {
     switch (option) {
-        case ReadOption::kFormat:
-            return "format=\"...\"";
-        case ReadOption::kRate:
-            return "rate=<Hz>";
-        case ReadOption::kUnits:
-            return "units=\"mm\" (or \"cm\", \"m\")";
-        case ReadOption::kNames:
-            return "names=[...]";
+        case ReadOption::kFormat: return "format=\"...\"";
+        case ReadOption::kRate: return "rate=<Hz>";
+        case ReadOption::kUnits: return "units=\"mm\" (or \"cm\", \"m\")";
+        case ReadOption::kNames: return "names=[...]";
     }
     return "?";
 }
@@ -158,24 +150,12 @@ Take read(const std::string& path, const ReadOptions& options) {
                               {ReadOption::kNames}, ReadOptionError::Advice::kDrop);
     Take take;
     switch (format) {
-        case Format::kC3d:
-            take = read_c3d(path, options.computed_points);
-            break;
-        case Format::kTrc:
-            take = read_trc(path);
-            break;
-        case Format::kViconCsv:
-            take = read_vicon_csv(path);
-            break;
-        case Format::kOptitrackCsv:
-            take = read_optitrack_csv(path, options);
-            break;
-        case Format::kQtmTsv:
-            take = read_qtm_tsv(path, options);
-            break;
-        case Format::kCsv:
-            take = read_csv(path, options.rate, options.units, options.names);
-            break;
+        case Format::kC3d: take = read_c3d(path, options.computed_points); break;
+        case Format::kTrc: take = read_trc(path); break;
+        case Format::kViconCsv: take = read_vicon_csv(path); break;
+        case Format::kOptitrackCsv: take = read_optitrack_csv(path, options); break;
+        case Format::kQtmTsv: take = read_qtm_tsv(path, options); break;
+        case Format::kCsv: take = read_csv(path, options.rate, options.units, options.names); break;
     }
     if (options.rate > 0.0) take.set_rate(options.rate);
     if (!options.units.empty()) take.set_units(options.units);
@@ -199,15 +179,9 @@ void write(const Take& take, const std::string& path, const WriteOptions& option
             throw std::invalid_argument("cannot tell the output format from '" + path + "' (use .c3d, .trc or .csv)");
     }
     switch (format) {
-        case Format::kC3d:
-            write_c3d(take, path);
-            break;
-        case Format::kTrc:
-            write_trc(take, path);
-            break;
-        case Format::kCsv:
-            write_csv(take, path);
-            break;
+        case Format::kC3d: write_c3d(take, path); break;
+        case Format::kTrc: write_trc(take, path); break;
+        case Format::kCsv: write_csv(take, path); break;
         case Format::kViconCsv:
         case Format::kOptitrackCsv:
         case Format::kQtmTsv:
