@@ -420,6 +420,22 @@ def section_random(
 # --------------------------------------------------------------------------- section 3: labeling
 
 
+# The labeling totals: each total's name and the labeler's score it sums (a
+# swap's samples only where the take has a swap).
+LABEL_SUMS = {
+    "assigned_samples": "assigned_samples",
+    "right_samples": "right_samples",
+    "true_samples": "true_samples",
+    "assigned": "assigned",
+    "right": "right_fragments",
+    "true": "true_fragments",
+    "wrong": "wrong_merges",
+    "ghosts": "ghosts_assigned",
+    "swap_right": "swap_samples_right",
+    "swap_present": "swap_samples_present",
+}
+
+
 def section_label(
     label_runs: Dict[str, List[Dict[str, Any]]], seeds: Sequence[int], plots: Dict[str, str]
 ) -> Tuple[str, dict]:
@@ -440,37 +456,16 @@ def section_label(
     totals: Dict[str, Dict[str, float]] = {}
 
     def agg(runs, lab):
-        acc = dict(
-            assigned_samples=0,
-            right_samples=0,
-            true_samples=0,
-            assigned=0,
-            right=0,
-            true=0,
-            wrong=0,
-            ghosts=0,
-            swap_right=0,
-            swap_present=0,
-            swaps_fixed=0,
-            bad=0,
-        )
+        acc = {k: 0 for k in (*LABEL_SUMS, "swaps_fixed", "bad")}
         for r in runs:
             s = r["labelers"][lab]
-            acc["assigned_samples"] += s["assigned_samples"]
-            acc["right_samples"] += s["right_samples"]
-            acc["true_samples"] += s["true_samples"]
-            acc["assigned"] += s["assigned"]
-            acc["right"] += s["right_fragments"]
-            acc["true"] += s["true_fragments"]
-            acc["wrong"] += s["wrong_merges"]
-            acc["ghosts"] += s["ghosts_assigned"]
-            acc["bad"] += s["output_samples_wrong"]
-            acc["swap_right"] += s.get("swap_samples_right", 0)
-            acc["swap_present"] += s.get("swap_samples_present", 0)
+            for k, field in LABEL_SUMS.items():
+                acc[k] += s.get(field, 0) if field.startswith("swap_") else s[field]
             acc["swaps_fixed"] += int(
                 s.get("swap_samples_present", 0) > 0
                 and s.get("swap_samples_right", 0) == s.get("swap_samples_present", 0)
             )
+            acc["bad"] += s["output_samples_wrong"]
         return acc
 
     for t, runs in label_runs.items():
