@@ -393,36 +393,33 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         # the mean window's, which the window kernels share.
         split = mean_window_cutoff(take.rate, ours.report.half_width_frames)
         res = {}
+
+        def scores(p, **rest):
+            """A variant's errors against the take, with its spike scores and its run's facts in `rest`."""
+            return dict(
+                rms=rms_error(p, take.positions),
+                edge=edge_distortion(p, take.positions, edges),
+                **rest,
+                hf=error_above(p, take.positions, take.rate, split),
+            )
+
         for label, opts in denoise_variants(cutoff):
             if opts is None:
-                p = noisy.positions
-                res[label] = dict(
-                    rms=rms_error(p, take.positions),
-                    edge=edge_distortion(p, take.positions, edges),
-                    recall=None,
-                    precision=None,
-                    n_det=None,
-                    time=0.0,
-                    cutoff=None,
-                    hf=error_above(p, take.positions, take.rate, split),
-                )
+                res[label] = scores(noisy.positions, recall=None, precision=None, n_det=None, time=0.0, cutoff=None)
                 continue
             if label.startswith("ours"):
                 r, dt = ours, dt_ours
             else:
                 r, dt = run_denoise(noisy, mesh, opts)
-            p = r.take.positions
             rec, prec, n_det = spike_scores(take, r.report, mask)
-            res[label] = dict(
-                rms=rms_error(p, take.positions),
-                edge=edge_distortion(p, take.positions, edges),
+            res[label] = scores(
+                r.take.positions,
                 recall=rec,
                 precision=prec,
                 n_det=n_det,
                 time=dt,
                 cutoff=r.report.cutoff_hz,
                 n_spikes=int(mask.sum()),
-                hf=error_above(p, take.positions, take.rate, split),
             )
         summary[name] = res
 
