@@ -315,25 +315,22 @@ def _round_trip(record):
     return d, type(record)(**kwargs, **arrays).to_dict()
 
 
+# The JSON keys of the paper and random protocols' records, in the order the dicts had them.
+PAPER_KEYS = (
+    "task protocol markers first last clipped asked_frames frames rate deleted_samples take_frames methods"
+).split()
+RANDOM_KEYS = (
+    "task protocol seed events n_events rate take_frames gaps deleted_samples max_simultaneous "
+    "mean_simultaneous bins boundary_markers rules methods"
+).split()
+
+
 def test_paper_record_writes_the_keys_it_wrote_as_a_dict(short_take):
     res = ev.fill_paper(short_take, ["linear", "no_such_method"], first=100, last=300)
     assert isinstance(res, ev.PaperFillEvaluation) and isinstance(res.methods[0], ev.MethodScore)
     d, again = _round_trip(res)
     assert d == again
-    assert list(d) == [
-        "task",
-        "protocol",
-        "markers",
-        "first",
-        "last",
-        "clipped",
-        "asked_frames",
-        "frames",
-        "rate",
-        "deleted_samples",
-        "take_frames",
-        "methods",
-    ]
+    assert list(d) == PAPER_KEYS
     assert list(d["methods"][0]) == BASE_KEYS + ["stats", "per_marker", "error_over_frames"]
     assert list(d["methods"][1]) == BASE_KEYS  # unavailable: no scores
     # the raw errors are an attribute, never JSON
@@ -349,23 +346,7 @@ def test_random_record_keeps_its_arrays_out_of_the_json(short_take):
     res = ev.fill_random(short_take, ["linear"], seed=2, events=6)
     d, again = _round_trip(res)
     assert d == again
-    assert list(d) == [
-        "task",
-        "protocol",
-        "seed",
-        "events",
-        "n_events",
-        "rate",
-        "take_frames",
-        "gaps",
-        "deleted_samples",
-        "max_simultaneous",
-        "mean_simultaneous",
-        "bins",
-        "boundary_markers",
-        "rules",
-        "methods",
-    ]
+    assert list(d) == RANDOM_KEYS
     assert list(d["methods"][0]) == BASE_KEYS + ["stats", "bins", "boundary", "interior", "per_gap_mean"]
     assert res.sample_bin.shape == res.sample_boundary.shape == res.methods[0].errors.shape
     assert json.loads(json.dumps(ev.to_jsonable(res))) == ev.to_jsonable(d)
