@@ -8,6 +8,7 @@ add_executable(facecap_tests
   test_io_fuzz_regressions.cpp
   test_io_readers.cpp
   test_c3d_blocks.cpp
+  test_c3d_provenance.cpp
   test_marker_mesh.cpp
   test_local_coords.cpp
   test_rigid_fit.cpp

@@ -5,6 +5,7 @@
 // same refusal from every file, and the same bytes from every take.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cmath>
 #include <cstdint>
@@ -669,6 +670,8 @@ TEST(C3dBlocks, WritesTheBytesEzc3dWrites) {
     for (std::size_t i = 0; i < r.residuals().size(); ++i)
         r.residuals()[i] = values[i % (sizeof values / sizeof values[0])];
     expect_same_file(r, "residuals");
+    for (std::size_t i = 0; i < r.flags().size(); i += 3) r.flags()[i] = r.flags()[i] ? kFilled : 0;
+    expect_same_file(r, "residuals and filled samples");
     // 255 and more points go into LABELS2, ...
     std::vector<std::string> names;
     for (int i = 0; i < 300; ++i) names.push_back("M" + std::to_string(i));
@@ -737,7 +740,8 @@ TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
         for (std::size_t m = 0; m < t.num_markers(); ++m) {
             const std::size_t i = f * t.num_markers() + m;
             bad += b.flags()[i] != (t.present(f, m) ? kCaptured : 0);
-            bad += b.residuals()[i] != (t.present(f, m) ? t.residuals()[i] : -1.0);
+            // A measured sample's residual is written from 1 to 127 (residual_word).
+            bad += b.residuals()[i] != (t.present(f, m) ? std::clamp(t.residuals()[i], 1.0, 127.0) : -1.0);
         }
     EXPECT_EQ(bad, 0u);
     expect_same_take(b, io::read_c3d_objects(dir.file("rt.c3d")));

@@ -1049,21 +1049,39 @@ Take read_c3d_impl(const std::string& path, bool blocks, bool computed_points) {
 
 // --- writing ------------------------------------------------------------------
 
-// The low byte of ezc3d's residual word, static_cast<uint32_t>(r) & 0xFF
-// for r >= 0. That cast is undefined from 2^32 on; x86-64 compilers make it
-// a 64-bit conversion, whose low byte is trunc(r) mod 256 below 2^63 and 0
-// from there on (infinity too), which this gives without the undefined cast.
-std::uint32_t residual_byte(double r) {
-    if (r < 4294967296.0) return static_cast<std::uint32_t>(r) & 0xFFu;
-    if (!(r < 9223372036854775808.0)) return 0;
-    return static_cast<std::uint32_t>(std::fmod(r, 256.0));
+// The fourth word of a present sample, an integer (written as a float, POINT:SCALE
+// being -1). The C3D format (c3d.org, The C3D File Format User Guide: "3D Data -
+// Floating-point Format", "Notes for programmers - Integer 3D Data"): negative, the
+// point is invalid; else the low byte is the residual, 0 for a point that was
+// interpolated, filtered or otherwise computed rather than measured, and the high
+// byte the camera mask (seven bits, bit 15 being the sign), 0 for a computed point.
+// ezc3d 1.7.2 (Point.cpp) packs it the other way round, residual * 256 + camera
+// mask, and so does our reader; the c3d package reads it as the format says. A
+// filled sample is computed: 0. One only smoothed by noise removal (kFiltered)
+// stays measured: a default clean smooths nearly every sample, and 0 on them all
+// would hide the filled ones. The take keeps no camera masks, so a measured
+// sample has its residual in both bytes, from 1 (0 would read as computed) to 127:
+// every reader sees the same residual, and the camera bits that readers following
+// the format see are not a camera mask.
+std::uint32_t residual_word(bool filled, double r) {
+    if (filled) return 0;
+    const std::uint32_t b = r >= 127.0 ? 127u : r >= 1.0 ? static_cast<std::uint32_t>(r) : 1u;
+    return (b << 8) | b;
+}
+
+// The word of marker sample `at` (f * #M + j), or of a fragment's sample
+// (at == npos: measured, with no residual).
+std::uint32_t sample_word(const Take& take, std::size_t at) {
+    if (at == std::string::npos) return residual_word(false, 0.0);
+    const bool filled = take.flags().size() > at && (take.flags()[at] & kFilled);
+    return residual_word(filled, take.has_residuals() ? take.residuals()[at] : 0.0);
 }
 
 // Appends the 3-D point data of `take` to the header and parameters that
 // ezc3d wrote to `temp`, in blocks of frames, byte for byte as
 // ezc3d::DataNS::Points3dNS::Point::write writes them for POINT:SCALE -1:
-// a present sample as float x, y, z and float (residual byte << 8) (no
-// camera bits), a missing one as 0, 0, 0, -1.
+// a present sample as float x, y, z and float sample_word, a missing one as
+// 0, 0, 0, -1.
 void write_point_data(const Take& take, const std::string& temp) {
     std::fstream f(temp, std::ios::binary | std::ios::in | std::ios::out);
     if (!f) throw IoError("cannot reopen '" + temp + "' to write its data");
@@ -1080,14 +1098,13 @@ void write_point_data(const Take& take, const std::string& temp) {
     const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
     std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
     const double* pos = take.positions_data();
-    const double* res = take.has_residuals() ? take.residuals().data() : nullptr;
-    auto put = [](unsigned char* out, const double* xyz, double r) {
+    auto put = [](unsigned char* out, const double* xyz, std::uint32_t word) {
         float v[4] = {0.0f, 0.0f, 0.0f, -1.0f};  // a gap (residual -1)
         if (std::isfinite(xyz[0]) && std::isfinite(xyz[1]) && std::isfinite(xyz[2])) {
             v[0] = static_cast<float>(xyz[0]);
             v[1] = static_cast<float>(xyz[1]);
             v[2] = static_cast<float>(xyz[2]);
-            v[3] = static_cast<float>(residual_byte(r) << 8);
+            v[3] = static_cast<float>(word);
         }
         std::memcpy(out, v, sizeof v);
     };
@@ -1097,8 +1114,9 @@ void write_point_data(const Take& take, const std::string& temp) {
         unsigned char* out = block.data();
         for (std::size_t fr = f0; fr < f0 + n; ++fr) {
             for (std::size_t j = 0; j < m; ++j, out += 16)
-                put(out, pos + (fr * m + j) * 3, res ? std::max(0.0, res[fr * m + j]) : 0.0);
-            for (std::size_t j = 0; j < u; ++j, out += 16) put(out, take.unlabeled_at(fr, j).data(), 0.0);
+                put(out, pos + (fr * m + j) * 3, sample_word(take, fr * m + j));
+            const std::uint32_t fragment = sample_word(take, std::string::npos);
+            for (std::size_t j = 0; j < u; ++j, out += 16) put(out, take.unlabeled_at(fr, j).data(), fragment);
         }
         if (!f.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(n * stride)))
             throw IoError("write error while writing '" + temp + "' (disk full?)");
@@ -1144,9 +1162,10 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
                         p.set(0.0, 0.0, 0.0, -1.0);  // written as residual -1: a gap
                     } else {
                         const Eigen::Vector3d v = j < m ? Eigen::Vector3d(take.at(f, j)) : take.unlabeled_at(f, j - m);
-                        double r = 0.0;
-                        if (j < m && take.has_residuals()) r = std::max(0.0, take.residuals()[f * m + j]);
-                        p.set(v.x(), v.y(), v.z(), r);
+                        // ezc3d packs residual * 256 + camera mask (residual_word).
+                        const std::uint32_t w = sample_word(take, j < m ? f * m + j : std::string::npos);
+                        p.set(v.x(), v.y(), v.z(), static_cast<double>(w >> 8));
+                        p.cameraMask(static_cast<int>(w & 0x7Fu));
                     }
                     pts.point(p, j);
                 }
