@@ -21,6 +21,7 @@ add_library(facecap_pcl STATIC
   src/online.cpp
   src/io/io.cpp
   src/io/c3d.cpp
+  src/io/c3d_flags.cpp
   src/io/csv.cpp
   src/io/trc.cpp
   src/io/vicon_csv.cpp

@@ -1,7 +1,8 @@
 // SPDX-License-Identifier: MIT
-// facecap_pcl tests: the provenance a written C3D keeps (io/c3d.cpp):
-// residuals that tell filled samples (0) from measured ones (positive) and
-// gaps (negative).
+// facecap_pcl tests: the provenance a written C3D keeps (io/c3d.cpp,
+// io/c3d_flags.h): flags back exactly from our own reader, a
+// group that does not fit the take ignored with a warning, and residuals that
+// tell filled samples (0) from measured ones (positive) and gaps (negative).
 #include <ezc3d/Parameter.h>
 #include <ezc3d/Parameters.h>
 #include <ezc3d/ezc3d.h>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "facecap_pcl/io/io.h"
+#include "io/c3d_flags.h"
 #include "io/c3d_private.h"
 #include "test_util.h"
 
@@ -53,6 +55,57 @@ float fourth_word(const std::string& file, std::size_t points, std::size_t f, st
     return v;
 }
 
+TEST(C3dFlags, RunsRoundTrip) {
+    std::vector<std::uint8_t> flags(10000 * 3, kCaptured);
+    for (std::size_t i = 0; i < flags.size(); i += 7) flags[i] = kFilled | kFiltered;
+    for (std::size_t i = 5000 * 3; i < 9500 * 3; ++i) flags[i] = 0;  // a run longer than 4095 frames
+    const std::vector<std::uint16_t> words = io::encode_flag_runs(flags, 10000, 3);
+    ASSERT_FALSE(words.empty());
+    std::vector<std::uint8_t> back;
+    EXPECT_EQ(io::decode_flag_runs(words, 10000, 3, back), "");
+    EXPECT_EQ(back, flags);
+    std::vector<std::uint16_t> padded = words;
+    padded.resize(words.size() + 40, 0);
+    EXPECT_EQ(io::decode_flag_runs(padded, 10000, 3, back), "");
+    EXPECT_EQ(back, flags);
+}
+
+TEST(C3dFlags, RunsRefuseWhatTheyCannotHold) {
+    std::vector<std::uint8_t> flags(100, kCaptured);
+    EXPECT_EQ(io::encode_flag_runs(flags, 100, 1).size(), 1u);
+    flags[3] = 16;  // a bit SampleFlag does not have
+    EXPECT_TRUE(io::encode_flag_runs(flags, 100, 1).empty());
+    flags[3] = kFilled;
+    EXPECT_EQ(io::encode_flag_runs(flags, 100, 1).size(), 3u);
+    EXPECT_TRUE(io::encode_flag_runs(flags, 100, 1, 2).empty());
+}
+
+TEST(C3dFlags, DecodeNamesWhatIsWrong) {
+    std::vector<std::uint8_t> flags;
+    const std::uint16_t ten = (kCaptured << 12) | 10;
+    EXPECT_NE(io::decode_flag_runs({ten}, 10, 2, flags), "");                          // the second marker has no runs
+    EXPECT_NE(io::decode_flag_runs({ten, kCaptured << 12}, 10, 2, flags), "");         // a run of 0 frames
+    EXPECT_NE(io::decode_flag_runs({ten, (kCaptured << 12) | 11}, 10, 2, flags), "");  // past the last frame
+    EXPECT_NE(io::decode_flag_runs({ten, ten, ten}, 10, 2, flags), "");                // runs past the last marker
+    EXPECT_EQ(io::decode_flag_runs({ten, ten, 0}, 10, 2, flags), "");
+}
+
+TEST(C3dFlags, OurReaderRestoresTheFlagsExactly) {
+    const Take t = flagged_take();
+    TempDir dir;
+    for (const bool blocks : {true, false}) {
+        const std::string out = dir.file(blocks ? "b.c3d" : "o.c3d");
+        blocks ? io::write_c3d(t, out) : io::write_c3d_objects(t, out);
+        for (const Take& back : {io::read_c3d(out), io::read_c3d_objects(out)}) {
+            EXPECT_EQ(back.flags(), t.flags());
+            EXPECT_TRUE(back.warnings().empty());
+            for (std::size_t i = 0; i < t.positions().size(); ++i)
+                ASSERT_TRUE(std::isnan(t.positions()[i]) ? std::isnan(back.positions()[i])
+                                                         : back.positions()[i] == static_cast<float>(t.positions()[i]));
+        }
+    }
+}
+
 TEST(C3dFlags, ResidualsTellFilledFromMeasured) {
     Take t = flagged_take(200);
     const std::size_t m = t.num_markers();
@@ -85,6 +138,76 @@ TEST(C3dFlags, ResidualsTellFilledFromMeasured) {
     EXPECT_EQ(gaps, want_gaps);
     EXPECT_EQ(filled, want_filled);
     EXPECT_EQ(measured, t.flags().size() - want_filled - want_gaps);
+}
+
+// A file of ours with its FACECAP:FLAG_RUNS replaced by `values`.
+std::string with_flag_runs(const TempDir& dir, const Take& t, const std::vector<int>& values) {
+    const std::string good = dir.file("good.c3d"), bad = dir.file("bad.c3d");
+    io::write_c3d_objects(t, good);
+    ezc3d::c3d c(good);
+    ezc3d::ParametersNS::GroupNS::Parameter p("FLAG_RUNS");
+    p.set(values, {values.size()});
+    c.parameter("FACECAP", p);
+    c.write(bad);
+    return bad;
+}
+
+TEST(C3dFlags, AGroupThatDoesNotFitIsIgnoredWithAWarning) {
+    const Take t = flagged_take(300);
+    TempDir dir;
+    std::vector<std::uint8_t> plain(t.flags().size(), 0);  // what any C3D reads as: present, captured
+    for (std::size_t i = 0; i < plain.size(); ++i) plain[i] = t.flags()[i] ? kCaptured : 0;
+    const std::vector<std::vector<int>> bad = {
+            {(kCaptured << 12) | 300},  // runs for one marker of four
+            {(kCaptured << 12) | 300, (kCaptured << 12) | 300, (kCaptured << 12) | 300,
+             (kCaptured << 12) | 300},  // flags on the gaps
+    };
+    for (const auto& values : bad) {
+        const std::string file = with_flag_runs(dir, t, values);
+        const Take back = io::read_c3d(file);
+        EXPECT_EQ(back.flags(), plain);
+        ASSERT_EQ(back.warnings().size(), 1u);
+        EXPECT_NE(back.warnings()[0].find(file), std::string::npos) << back.warnings()[0];
+        EXPECT_NE(back.warnings()[0].find("FACECAP"), std::string::npos) << back.warnings()[0];
+    }
+}
+
+// A take whose flags change every frame: `frames` runs per marker.
+Take restless_take(std::size_t frames, std::size_t markers) {
+    std::vector<std::string> names;
+    for (std::size_t j = 0; j < markers; ++j) names.push_back("M" + std::to_string(j));
+    Take t(frames, names, 120.0);
+    for (std::size_t f = 0; f < frames; ++f)
+        for (std::size_t j = 0; j < markers; ++j) {
+            t.at(f, j) = Eigen::Vector3d(1.0 + j, 2.0, 3.0 + f);
+            t.flags()[f * markers + j] = f % 2 ? kFilled : kCaptured;
+        }
+    return t;
+}
+
+TEST(C3dFlags, RunsUpToTheCapFitTheParameterSectionAndPastItTheGroupIsLeftOut) {
+    TempDir dir;
+    const Take full = restless_take(io::kMaxFlagWords / 300, 300);  // and 300 labels
+    io::write_c3d(full, dir.file("full.c3d"));
+    EXPECT_EQ(io::read_c3d(dir.file("full.c3d")).flags(), full.flags());
+    const Take over = restless_take(io::kMaxFlagWords / 4 + 1, 4);
+    io::write_c3d(over, dir.file("over.c3d"));
+    EXPECT_FALSE(ezc3d::c3d(dir.file("over.c3d")).parameters().isGroup("FACECAP"));
+    const Take back = io::read_c3d(dir.file("over.c3d"));
+    EXPECT_TRUE(back.warnings().empty());
+    EXPECT_EQ(back.flags(), std::vector<std::uint8_t>(over.flags().size(), kCaptured));
+}
+
+TEST(C3dFlags, AFileCutShortKeepsTheFlagsOfItsWholeFrames) {
+    const Take t = flagged_take(300);
+    TempDir dir;
+    io::write_c3d(t, dir.file("t.c3d"));
+    std::ifstream in(dir.file("t.c3d"), std::ios::binary);
+    const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    std::ofstream(dir.file("cut.c3d"), std::ios::binary) << bytes.substr(0, bytes.size() - 20);
+    const Take back = io::read_c3d(dir.file("cut.c3d"));
+    ASSERT_EQ(back.num_frames(), 299u);
+    EXPECT_EQ(back.flags(), std::vector<std::uint8_t>(t.flags().begin(), t.flags().end() - t.num_markers()));
 }
 
 }  // namespace

@@ -43,6 +43,7 @@
 #include <stdexcept>
 #include <utility>
 
+#include "c3d_flags.h"
 #include "c3d_private.h"
 #include "detail/atomic_file.h"
 #include "detail/take_builder.h"
@@ -802,6 +803,7 @@ Take read_objects(const std::string& path, const C3dFileCheck& checked, bool com
     const std::string units = check_rate_and_units(lab, path);
     Take take = builder.build(lab.rate, units, static_cast<long>(c3d->header().firstFrame()));
     add_warnings(take, checked.warnings, short_count, lab);
+    restore_flags(take, c3d->parameters(), path);
     return take;
 }
 
@@ -1029,6 +1031,7 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
     }
     take.set_source_path(path);
     add_warnings(take, checked.warnings, short_count, lab);
+    restore_flags(take, layout.parameters(), path);
     return take;
 }
 
@@ -1125,6 +1128,20 @@ void write_point_data(const Take& take, const std::string& temp) {
     if (f.fail()) throw IoError("write error while writing '" + temp + "' (disk full?)");
 }
 
+// ezc3d writes the parameter section's length in blocks as one byte, which
+// wraps past 255 blocks; the data start it writes in the header does not.
+void check_parameter_blocks(const std::string& temp) {
+    std::ifstream in(temp, std::ios::binary);
+    unsigned char h[18], count = 0;
+    if (!in.read(reinterpret_cast<char*>(h), sizeof h) || h[0] == 0)
+        throw IoError("cannot read back the header of '" + temp + "'");
+    in.seekg(static_cast<std::streamoff>((h[0] - 1) * 512 + 2));
+    if (!in.read(reinterpret_cast<char*>(&count), 1))
+        throw IoError("cannot read back the parameters of '" + temp + "'");
+    if (h[0] + count != word_le(h + 16))
+        throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
+}
+
 void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
     const std::size_t m = take.num_markers();
     std::vector<std::string> names = take.names();
@@ -1181,12 +1198,14 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
         units.set(std::vector<std::string>{take.units()}, {1});
         c3d.parameter("POINT", units);
         c3d.setFirstFrame(static_cast<std::size_t>(take.first_frame()));
+        add_flag_parameters(take, c3d);
         if (blocks) {
             // The data are ours; ezc3d encodes them with POINT:SCALE -1.
             const auto& scale = c3d.parameters().group("POINT").parameter("SCALE").valuesAsDouble();
             if (scale.size() != 1 || scale[0] != -1.0) throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
         }
         c3d.write(file.temp_path());
+        check_parameter_blocks(file.temp_path());
         if (blocks) write_point_data(take, file.temp_path());
         fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
     } catch (const std::invalid_argument&) {
