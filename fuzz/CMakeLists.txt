@@ -70,6 +70,7 @@ add_library(facecap_io STATIC
   ${FACECAP_ROOT}/cpp/src/errors.cpp
   ${FACECAP_ROOT}/cpp/src/io/io.cpp
   ${FACECAP_ROOT}/cpp/src/io/c3d.cpp
+  ${FACECAP_ROOT}/cpp/src/io/c3d_flags.cpp
   ${FACECAP_ROOT}/cpp/src/io/csv.cpp
   ${FACECAP_ROOT}/cpp/src/io/trc.cpp
   ${FACECAP_ROOT}/cpp/src/io/vicon_csv.cpp

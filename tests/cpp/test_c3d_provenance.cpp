@@ -68,6 +68,8 @@ TEST(C3dFlags, RunsRoundTrip) {
     padded.resize(words.size() + 40, 0);
     EXPECT_EQ(io::decode_flag_runs(padded, 10000, 3, back), "");
     EXPECT_EQ(back, flags);
+    EXPECT_EQ(io::decode_flag_runs(words, 10000, 3, back, 6000), "");
+    EXPECT_EQ(back, std::vector<std::uint8_t>(flags.begin(), flags.begin() + 6000 * 3));
 }
 
 TEST(C3dFlags, RunsRefuseWhatTheyCannotHold) {

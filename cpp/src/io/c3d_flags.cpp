@@ -94,8 +94,9 @@ std::vector<std::uint16_t> encode_flag_runs(const std::vector<std::uint8_t>& fla
 }
 
 std::string decode_flag_runs(const std::vector<std::uint16_t>& words, std::size_t frames, std::size_t markers,
-                             std::vector<std::uint8_t>& flags) {
-    flags.assign(frames * markers, 0);
+                             std::vector<std::uint8_t>& flags, std::size_t keep) {
+    keep = std::min(keep, frames);
+    flags.assign(keep * markers, 0);
     std::size_t i = 0;
     for (std::size_t j = 0; j < markers; ++j) {
         for (std::size_t f = 0; f < frames;) {
@@ -104,7 +105,7 @@ std::string decode_flag_runs(const std::vector<std::uint16_t>& words, std::size_
             const auto v = static_cast<std::uint8_t>(words[i++] >> kRunFlagShift);
             if (run == 0) return "a run of no frames within marker " + std::to_string(j);
             if (f + run > frames) return "marker " + std::to_string(j) + "'s runs pass the last frame";
-            for (std::size_t k = f; k < f + run; ++k) flags[k * markers + j] = v;
+            for (std::size_t k = f; k < std::min(f + run, keep); ++k) flags[k * markers + j] = v;
             f += run;
         }
     }
@@ -133,8 +134,7 @@ void restore_flags(Take& take, const ezc3d::ParametersNS::Parameters& params, co
     const std::size_t frames = flag_frames(group);
     std::string why = frames < take.num_frames() ? "no FLAG_FRAMES of at least the frames read" : "";
     if (why.empty()) why = flag_words(group, words);
-    if (why.empty()) why = decode_flag_runs(words, frames, take.num_markers(), flags);
-    if (why.empty()) flags.resize(take.num_frames() * take.num_markers());
+    if (why.empty()) why = decode_flag_runs(words, frames, take.num_markers(), flags, take.num_frames());
     if (why.empty()) why = presence_mismatch(take, flags);
     if (!why.empty()) {
         take.add_warning(path + ": C3D group FACECAP ignored (" + why + "); the present samples read as captured");

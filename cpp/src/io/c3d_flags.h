@@ -38,10 +38,12 @@ constexpr std::size_t kMaxFlagWords = 3 * kFlagWordsPerParameter;
 std::vector<std::uint16_t> encode_flag_runs(const std::vector<std::uint8_t>& flags, std::size_t frames,
                                             std::size_t markers, std::size_t max_words = kMaxFlagWords);
 
-/// Decodes `words` into `flags` (#frames by #markers). Returns "" or why the
-/// words do not describe such a take (flags then unspecified).
+/// Decodes `words` into `flags`: the first `keep` of the #frames frames by
+/// #markers (a file cut short holds fewer frames than its runs describe,
+/// and a corrupt FLAG_FRAMES allocates no more than the take). Returns "" or
+/// why the words do not describe such a take (flags then unspecified).
 std::string decode_flag_runs(const std::vector<std::uint16_t>& words, std::size_t frames, std::size_t markers,
-                             std::vector<std::uint8_t>& flags);
+                             std::vector<std::uint8_t>& flags, std::size_t keep = SIZE_MAX);
 
 /// Adds the FACECAP group for `take`'s flags to `c3d`, when they fit.
 void add_flag_parameters(const Take& take, ezc3d::c3d& c3d);
