@@ -200,6 +200,21 @@ TEST(C3dFlags, RunsUpToTheCapFitTheParameterSectionAndPastItTheGroupIsLeftOut) {
     EXPECT_EQ(back.flags(), std::vector<std::uint8_t>(over.flags().size(), kCaptured));
 }
 
+TEST(C3dFlags, AGroupThatWouldOverfillTheParameterSectionIsLeftOut) {
+    Take t = restless_take(io::kMaxFlagWords / 600, 600);
+    for (std::size_t j = 0; j < t.num_markers(); ++j)
+        t.rename_marker(j, "M" + std::to_string(j) + std::string(60, 'x'));  // 600 long labels: 75 blocks
+    TempDir dir;
+    for (const bool blocks : {true, false}) {
+        const std::string out = dir.file(blocks ? "b.c3d" : "o.c3d");
+        blocks ? io::write_c3d(t, out) : io::write_c3d_objects(t, out);
+        EXPECT_FALSE(ezc3d::c3d(out).parameters().isGroup("FACECAP"));
+        const Take back = io::read_c3d(out);
+        EXPECT_EQ(back.names(), t.names());
+        EXPECT_EQ(back.flags(), std::vector<std::uint8_t>(t.flags().size(), kCaptured));
+    }
+}
+
 TEST(C3dFlags, AFileCutShortKeepsTheFlagsOfItsWholeFrames) {
     const Take t = flagged_take(300);
     TempDir dir;

@@ -1128,9 +1128,10 @@ void write_point_data(const Take& take, const std::string& temp) {
     if (f.fail()) throw IoError("write error while writing '" + temp + "' (disk full?)");
 }
 
-// ezc3d writes the parameter section's length in blocks as one byte, which
-// wraps past 255 blocks; the data start it writes in the header does not.
-void check_parameter_blocks(const std::string& temp) {
+// Whether the parameters ezc3d wrote to `temp` fit the section: ezc3d writes
+// its length in blocks as one byte, which wraps past 255 blocks; the data
+// start it writes in the header does not.
+bool parameters_fit(const std::string& temp) {
     std::ifstream in(temp, std::ios::binary);
     unsigned char h[18], count = 0;
     if (!in.read(reinterpret_cast<char*>(h), sizeof h) || h[0] == 0)
@@ -1138,8 +1139,7 @@ void check_parameter_blocks(const std::string& temp) {
     in.seekg(static_cast<std::streamoff>((h[0] - 1) * 512 + 2));
     if (!in.read(reinterpret_cast<char*>(&count), 1))
         throw IoError("cannot read back the parameters of '" + temp + "'");
-    if (h[0] + count != word_le(h + 16))
-        throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
+    return h[0] + count == word_le(h + 16);
 }
 
 void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
@@ -1205,7 +1205,13 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
             if (scale.size() != 1 || scale[0] != -1.0) throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
         }
         c3d.write(file.temp_path());
-        check_parameter_blocks(file.temp_path());
+        if (!parameters_fit(file.temp_path()) && c3d.parameters().isGroup("FACECAP")) {
+            // The flags are the first thing to go: the residuals still mark the filled samples.
+            c3d.remove("FACECAP");
+            c3d.write(file.temp_path());
+        }
+        if (!parameters_fit(file.temp_path()))
+            throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
         if (blocks) write_point_data(take, file.temp_path());
         fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
     } catch (const std::invalid_argument&) {
