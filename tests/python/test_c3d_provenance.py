@@ -4,6 +4,7 @@ per-sample flags back exactly (group FACECAP), and other readers (ezc3d, the
 ``c3d`` package) see the C3D residual convention: a filled sample 0
 (computed), a measured one positive, a gap negative."""
 
+import c3d
 import ezc3d
 import numpy as np
 import pytest
@@ -64,7 +65,6 @@ def test_ezc3d_reads_filled_as_computed(cleaned):
 
 
 def test_the_c3d_package_reads_filled_as_computed(cleaned):
-    c3d = pytest.importorskip("c3d")  # the test extra has it (c3d==0.6.0)
     take, path = cleaned
     m = len(take.names)
     with open(path, "rb") as f:
