@@ -25,10 +25,7 @@ void bind_denoising(py::module_& m) {
     def_named_option(opts, "kernel", &DenoiseOptions::kernel, &parse_denoise_kernel,
                      "A DenoiseKernel or its name: 'butterworth' (default), 'mean' (the paper's Eq. 5), 'gaussian', "
                      "'savgol', or 'butterworth_global' (DENOISE_KERNELS).");
-    def_named_option(opts, "frame_method", &DenoiseOptions::frame_method, &parse_frame_method,
-                     "A FrameMethod or its name: 'fit' or 'lipman'.");
-    def_named_option(opts, "weighting", &DenoiseOptions::weighting, &parse_weighting,
-                     "A NeighborWeighting or its name: 'uniform' or 'residual'.");
+    def_neighbor_options(opts);
     opts.def_readwrite("half_width_s", &DenoiseOptions::half_width_s,
                        "Window half-width in seconds (paper: 5 frames at 120 Hz).")
             .def_readwrite("cutoff_hz", &DenoiseOptions::cutoff_hz,

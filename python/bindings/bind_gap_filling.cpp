@@ -20,10 +20,7 @@ void bind_gap_filling(py::module_& m) {
     def_named_option(opts, "method", &GapFillOptions::method, &parse_fill_method,
                      "A FillMethod or its name: 'local' (default), 'local_neutral', 'pca_global', 'park2010', "
                      "'pca_ph2006', 'pattern', 'rigid', 'gloersen2016', 'linear' or 'spline' (FILL_METHODS).");
-    def_named_option(opts, "frame_method", &GapFillOptions::frame_method, &parse_frame_method,
-                     "'' (the method's own), or a FrameMethod or its name: 'fit' or 'lipman'.", true);
-    def_named_option(opts, "weighting", &GapFillOptions::weighting, &parse_weighting,
-                     "'' (the method's own), or a NeighborWeighting or its name: 'uniform' or 'residual'.", true);
+    def_neighbor_options(opts, true);
     opts.def_readwrite("max_gap_frames", &GapFillOptions::max_gap_frames, "Longer gaps stay missing (0: no limit).")
             .def_readwrite("max_gap_s", &GapFillOptions::max_gap_s, "The same limit in seconds (0: none).")
             .def_readwrite("max_edge_gap_s", &GapFillOptions::max_edge_gap_s,

@@ -17,10 +17,7 @@ namespace bindings {
 void bind_labeling(py::module_& m) {
     py::class_<LabelOptions> lo(m, "LabelOptions", "Options for label.");
     def_kwargs_init(lo);
-    def_named_option(lo, "frame_method", &LabelOptions::frame_method, &parse_frame_method,
-                     "A FrameMethod or its name: 'fit' or 'lipman'.");
-    def_named_option(lo, "weighting", &LabelOptions::weighting, &parse_weighting,
-                     "A NeighborWeighting or its name: 'uniform' or 'residual'.");
+    def_neighbor_options(lo);
     lo.def_readwrite("threshold_ratio", &LabelOptions::threshold_ratio,
                      "Candidate radius as a fraction of the mesh's mean edge length (paper: 0.5).")
             .def_readwrite("accept_ratio", &LabelOptions::accept_ratio,

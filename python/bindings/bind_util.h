@@ -6,6 +6,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include "facecap_pcl/local_coords.h"
 #include "facecap_pcl/progress.h"
 
 #include <cctype>
@@ -87,6 +88,20 @@ void def_named_option(py::class_<Options>& cls, const char* name, std::string Op
                 o.*field = checked_value_name(value, parse, empty_ok);
             },
             doc);
+}
+
+/// The frame_method and weighting options that every neighbour-based stage
+/// has, as named options. With `own_default`, '' leaves each to the method.
+template <typename Options>
+void def_neighbor_options(py::class_<Options>& cls, bool own_default = false) {
+    def_named_option(cls, "frame_method", &Options::frame_method, &parse_frame_method,
+                     own_default ? "'' (the method's own), or a FrameMethod or its name: 'fit' or 'lipman'."
+                                 : "A FrameMethod or its name: 'fit' or 'lipman'.",
+                     own_default);
+    def_named_option(cls, "weighting", &Options::weighting, &parse_weighting,
+                     own_default ? "'' (the method's own), or a NeighborWeighting or its name: 'uniform' or 'residual'."
+                                 : "A NeighborWeighting or its name: 'uniform' or 'residual'.",
+                     own_default);
 }
 
 /// The report's to_dict() (plain data, NaN as None) and to_json(**kwargs),
