@@ -4,7 +4,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/Eigenvalues>
-#include <cstdint>
+#include <cstddef>
 #include <stdexcept>
 
 #include "detail/point_weights.h"
@@ -13,21 +13,14 @@
 namespace facecap_pcl {
 
 // fit_rotation is defined beside the QCP kernel (local_coords.cpp), which the
-// local-frame predictions inline; fit_rigid reaches it through the batch.
+// local-frame predictions inline; fit_rigid is the stages' fit of point pairs.
 bool fit_rigid(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::Ref<const RowMatrixX3d>& dst,
                Eigen::Matrix3d* rotation, Eigen::Vector3d* translation) {
     if (src.rows() < 3 || src.rows() != dst.rows() || !src.allFinite() || !dst.allFinite()) return false;
-    const Eigen::RowVector3d cs = src.colwise().mean(), cd = dst.colwise().mean();
-    const RowMatrixX3d a = src.rowwise() - cs, b = dst.rowwise() - cd;
-    const Eigen::Matrix3d h = a.transpose() * b;
-    const double bound = 0.5 * (a.squaredNorm() + b.squaredNorm());
-    Eigen::Matrix3d r;
-    std::uint8_t ok = 0;
-    detail::fit_rotations(1, &h, &bound, &r, &ok);
-    if (!ok) return false;
-    *rotation = r;
-    *translation = cd.transpose() - r * cs.transpose();
-    return true;
+    const auto row = [](const Eigen::Ref<const RowMatrixX3d>& p) {
+        return [&p](std::size_t k) { return Eigen::Vector3d(p.row(static_cast<Eigen::Index>(k)).transpose()); };
+    };
+    return detail::fit_rigid_pairs(static_cast<std::size_t>(src.rows()), row(src), row(dst), rotation, translation);
 }
 
 RigidTransform horn_fit(const Eigen::Ref<const RowMatrixX3d>& src, const Eigen::Ref<const RowMatrixX3d>& dst,
