@@ -1205,13 +1205,14 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
             if (scale.size() != 1 || scale[0] != -1.0) throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
         }
         c3d.write(file.temp_path());
-        if (!parameters_fit(file.temp_path()) && c3d.parameters().isGroup("FACECAP")) {
+        bool fits = parameters_fit(file.temp_path());
+        if (!fits && c3d.parameters().isGroup("FACECAP")) {
             // The flags are the first thing to go: the residuals still mark the filled samples.
             c3d.remove("FACECAP");
             c3d.write(file.temp_path());
+            fits = parameters_fit(file.temp_path());
         }
-        if (!parameters_fit(file.temp_path()))
-            throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
+        if (!fits) throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
         if (blocks) write_point_data(take, file.temp_path());
         fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
     } catch (const std::invalid_argument&) {
