@@ -38,7 +38,7 @@ import numpy as np
 
 import facecap_pcl as fc
 from _docgen import command_line, core_build, git_head
-from facecap_pcl.evaluation import edge_distortion, fmt, machine_info, md_table, rms_error
+from facecap_pcl.evaluation import edge_distortion, fmt, fpct, machine_info, md_table, rms_error
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(REPO, "data", "animface")
@@ -73,8 +73,8 @@ def load_take(name: str) -> "fc.Take":
 
 
 def pct(x: Optional[float], digits: int = 2) -> str:
-    """A value already in percent (fpct takes a fraction)."""
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.{digits}f}%"
+    """A value already in percent, written as fpct writes a fraction (never rounded onto 0 % or 100 %)."""
+    return fpct(None if x is None else x / 100.0, digits)
 
 
 def error_above(est: np.ndarray, ref: np.ndarray, rate: float, cutoff_hz: float) -> float:
@@ -211,7 +211,7 @@ def label_once(take, mesh, scenario: dict, seed: int) -> dict:
         if t is not None:
             notes.append(
                 f"unassigned: {r.fragment} (true {t}, {r.samples} samples = "
-                f"{100.0 * r.samples / total_true:.2f}% of the true samples, frames {r.first}..{r.last}): "
+                f"{fpct(r.samples / total_true, 2)} of the true samples, frames {r.first}..{r.last}): "
                 f"\"{r.reason}\""
             )
     # independent check: every labeled sample of the output must equal the original
@@ -267,7 +267,7 @@ def section_labeling(takes, meshes, seeds: Sequence[int]) -> Tuple[str, dict]:
                 ok = min(p) >= LABEL_BAR_PCT and w == 0
                 why = []
                 if min(p) < LABEL_BAR_PCT:
-                    why.append(f"min {min(p):.2f}% < {LABEL_BAR_PCT}%")
+                    why.append(f"min {pct(min(p))} < {LABEL_BAR_PCT}%")
                 if w:
                     why.append(f"{w} wrong merges")
                 bar = "yes" if ok else "NO (" + "; ".join(why) + ")"
@@ -526,8 +526,8 @@ def section_denoising(takes, meshes) -> Tuple[str, dict]:
         "",
         f"Result: bar (a) met on {n1} of {len(bar_rows)} takes, bar (b) met on {n2} of {len(bar_rows)} takes. "
         f"Without head motion the global low-pass has the lower RMS error (mean {m_rms_g:.3f} vs ours "
-        f"{m_rms_o:.3f} mm); {m_hf_o * 100:.0f}% of our error energy lies above the cutoff against "
-        f"{m_hf_g * 100:.0f}% for the global filter, so part of the broadband noise passes through our filter.",
+        f"{m_rms_o:.3f} mm); {fpct(m_hf_o, 0)} of our error energy lies above the cutoff against "
+        f"{fpct(m_hf_g, 0)} for the global filter, so part of the broadband noise passes through our filter.",
         "",
     ]
     return "\n".join(text), summary

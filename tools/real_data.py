@@ -407,7 +407,7 @@ def section_fill(rows, seeds) -> List[str]:
             if s is None:
                 cells.append("fails")
                 continue
-            text = f"{f2(s['mean_all'])} ({f2(s['mean'])}, {100 * s['coverage']:.0f}%)"
+            text = f"{f2(s['mean_all'])} ({f2(s['mean'])}, {ev.fpct(s['coverage'], 0)})"
             cells.append(f"**{text}**" if m == ev.OURS_FILL else text)
         verdict = "—"
         if best_other and ev.OURS_FILL in st:

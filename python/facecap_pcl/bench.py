@@ -17,6 +17,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence
 import numpy as np
 
 from . import _core
+from .evaluation.report import fpct
 from .io import read, write
 
 FILL_COMPARE = [
@@ -337,7 +338,7 @@ def table(result: Dict[str, Any]) -> str:
     t = result["take"]
     lines = [
         f"take: {t['minutes']:g} min, {t['frames']} frames x {t['markers']} markers at {t['rate']:g} Hz, "
-        f"{t['missing_pct']:.1f}% missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
+        f"{fpct(t['missing_pct'] / 100.0)} missing, raw positions {t['raw_mb']:.0f} MB; clean RMS error "
         f"{t['clean_rms_mm']:.2f} mm; the clean with all threads and with one thread "
         f"{'agree exactly' if t.get('threads_identical') else 'DIFFER'}",
         "",

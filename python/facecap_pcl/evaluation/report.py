@@ -49,10 +49,32 @@ def fmt(x: Any, digits: int = 2, missing: str = "n/a") -> str:
     return f"{v:.{digits}f}" if math.isfinite(v) else missing
 
 
+# How many decimals past the asked ones a percentage may grow by before it is
+# written as a bound ("> 99.9999%"): enough for one sample in a million.
+_PCT_EXTRA_DIGITS = 3
+
+
+def _rounds_onto_bound(value: float, shown: str) -> bool:
+    """Whether ``shown`` (value rounded) reads as exactly 0 % or 100 % while value is not."""
+    return (float(shown) == 100.0 and value != 100.0) or (float(shown) == 0.0 and value != 0.0)
+
+
 def fpct(x: Any, digits: int = 1) -> str:
-    if x is None or not isinstance(x, (int, float, np.floating)) or not math.isfinite(float(x)):
+    """A fraction as a percentage with ``digits`` decimals, never rounded onto
+    0 % or 100 % when it is not: 0.9997 is "99.97%", not "100.0%", and 0.0003
+    is "0.03%", not "0.0%" (a reader takes "100.0%" for "every one"). Decimals
+    are added until the value shows; past ``_PCT_EXTRA_DIGITS`` more it is a
+    bound, "> 99.9999%" or "< 0.0001%". "n/a" for None, NaN and inf."""
+    if x is None or not isinstance(x, (int, float, np.floating, np.integer)) or not math.isfinite(float(x)):
         return "n/a"
-    return f"{100.0 * float(x):.{digits}f}%"
+    value = 100.0 * float(x)
+    for d in range(digits, digits + _PCT_EXTRA_DIGITS + 1):
+        shown = f"{value:.{d}f}"
+        if not _rounds_onto_bound(value, shown):
+            return f"{shown}%"
+    d = digits + _PCT_EXTRA_DIGITS
+    step = 10.0**-d
+    return f"> {100.0 - step:.{d}f}%" if value > 50.0 else f"< {step:.{d}f}%"
 
 
 def status_cell(rec: Dict[str, Any]) -> str:
