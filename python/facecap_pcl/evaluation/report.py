@@ -8,13 +8,14 @@ import math
 import os
 import platform
 import subprocess
+import zlib
 from pathlib import Path
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
 from .metrics import GAP_BINS_S, UNFILLED_ERROR_MM
-from .peers import ALL_FILL_METHODS, OURS_FILL, method_kind, peer_versions
+from .peers import OURS_FILL, method_kind, peer_versions
 from .protocols import LABEL_THRESHOLD_RATIO
 
 # The functions below read results with ``result["key"]``: a result record
@@ -320,6 +321,104 @@ def summary_lines(result: Dict[str, Any]) -> List[str]:
 
 # --------------------------------------------------------------------------- plots
 
+# One look per fill method and denoising variant, in every plot and panel, so
+# that a colour learnt in one figure holds in the next. Ours is black, thick
+# and drawn on top. The peers are dashed (gapfill) or dash-dotted (ktk) and
+# drawn over the library's solid lines, so a peer whose result equals a
+# library method's (gapfill.pattern and pattern) shows as a broken line over
+# the solid one instead of hiding it; the colours of such twins contrast.
+_OURS_LOOK: Dict[str, Any] = dict(color="black", lw=2.2, marker="o", zorder=10)
+_LOOKS: Dict[str, Dict[str, Any]] = {
+    OURS_FILL: _OURS_LOOK,
+    "park2010": dict(color="#1f77b4", marker="s"),
+    "pca_ph2006": dict(color="#ff7f0e", marker="D"),
+    "pattern": dict(color="#2ca02c", marker="^"),
+    "rigid": dict(color="#d62728", marker="v"),
+    "gloersen2016": dict(color="#9467bd", marker="P"),
+    "linear": dict(color="#8c564b", marker="<"),
+    "spline": dict(color="#e377c2", marker=">"),
+    "local_neutral": dict(color="#7f7f7f", marker="h"),
+    "pca_global": dict(color="#aec7e8", marker="H"),
+    "gapfill.spline": dict(color="#bcbd22", marker="X"),
+    "gapfill.pattern": dict(color="#393b79", marker="*"),
+    "gapfill.rigid": dict(color="#17becf", marker="d"),
+    "ktk.linear": dict(color="#7f7f7f", marker="p"),
+    "ktk.cubic": dict(color="#8c6d31", marker="x"),
+    "ktk.cluster": dict(color="#e6ab02", marker="+"),
+    # the denoising variants (protocols.denoise_eval) and the clean reference
+    "ours": _OURS_LOOK,
+    "noisy input": dict(color="#b0b0b0", lw=0.8, ls=":", marker=None, zorder=2),
+    "paper-exact": dict(color="#2ca02c", marker="^"),
+    "butterworth_global": dict(color="#d62728", marker="v"),
+    "global mean (numpy)": dict(color="#9467bd", marker="P", ls="--"),
+    "causal butterworth (scipy)": dict(color="#1f77b4", marker="s", ls="--"),
+    "clean": dict(color="#88ccee", lw=5.0, alpha=0.8, marker=None, zorder=1),
+}
+_PEER_LINESTYLES = {"gapfill": "--", "ktk": "-."}
+# for a name not in _LOOKS: a colour and marker picked by a stable hash of it
+_FALLBACK_COLORS = ["#4e79a7", "#f28e2b", "#59a14f", "#e15759", "#76b7b2", "#edc948", "#b07aa1"]
+_FALLBACK_MARKERS = ["o", "s", "^", "v", "D", "P", "X"]
+# markers every this fraction of the axes' diagonal, shifted per line so that
+# the markers of lines lying on each other sit side by side
+_MARKER_STEP = 0.12
+
+
+def _style(method: str) -> Dict[str, Any]:
+    """The look (colour, line style and width, marker, drawing order) of a fill
+    method or denoising variant: the same in every plot and panel."""
+    base = dict(lw=1.2, ls="-", alpha=0.9, zorder=3, ms=5)
+    if method_kind(method) == "peer":
+        base.update(ls=_PEER_LINESTYLES.get(method.split(".")[0], "--"), zorder=4)
+    look = _LOOKS.get(method)
+    if look is None:
+        h = zlib.crc32(method.encode())
+        look = dict(color=_FALLBACK_COLORS[h % len(_FALLBACK_COLORS)], marker=_FALLBACK_MARKERS[h % 7])
+    return {**base, **look}
+
+
+def _plot_method(ax, x, y, method: str, label: str, slot: int, slots: int, every: bool = False):
+    """One line of a method in its look; markers every _MARKER_STEP, offset by
+    its slot of ``slots``, or on every point with ``every``."""
+    markevery = None if every else (_MARKER_STEP * (slot % slots) / slots, _MARKER_STEP)
+    (line,) = ax.plot(x, y, label=label, markevery=markevery, **_style(method))
+    return line
+
+
+def _plain_number(v: float, _pos: Any = None) -> str:
+    """0.01, 0.5, 1, 20: a tick as people write it, not 10⁻² or 2×10⁻¹."""
+    return np.format_float_positional(float(v), trim="-")
+
+
+def _log_ticks(lo: float, hi: float) -> List[float]:
+    """Ticks 1, 2, 5 per decade within [lo, hi] when it spans at most two
+    decades, else 1 per decade (more would crowd the labels)."""
+    lo, hi = max(lo, 1e-12), max(hi, 1e-12)
+    mantissas = (1.0, 2.0, 5.0) if math.log10(hi / lo) <= 2.0 else (1.0,)
+    decades = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
+    return [float(f"{m}e{k}") for k in decades for m in mantissas if lo <= float(f"{m}e{k}") <= hi]
+
+
+def _plain_log_axis(axis, ticks: Optional[Sequence[float]] = None, unit: str = "") -> None:
+    """A log axis labelled at ``ticks`` (default: _log_ticks of its limits) in
+    plain numbers, with ``unit`` after each ("0.5 s"); no labels on minor ticks."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    if ticks is None:
+        ticks = _log_ticks(*sorted(axis.get_view_interval()))
+    suffix = f" {unit}" if unit else ""
+    axis.set_major_locator(FixedLocator(list(ticks)))
+    axis.set_major_formatter(FuncFormatter(lambda v, pos: _plain_number(v) + suffix))
+    axis.set_minor_formatter(NullFormatter())
+
+
+def _legend_outside(fig, axes: Sequence[Any], title: str = "") -> None:
+    """One legend for the figure, right of the plots (never over data), an entry per label once."""
+    handles: Dict[str, Any] = {}
+    for ax in axes:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(list(handles.values()), list(handles), loc="outside right upper", fontsize=7, title=title or None)
+
 
 def _figure(w: float = 9.0, h: float = 4.5):
     from matplotlib.figure import Figure
@@ -338,59 +437,60 @@ def _save(fig, path) -> None:
             tmp.unlink()
 
 
-def _style(method: str) -> Dict[str, Any]:
-    """The same colour for a method in every plot; peers dashed, ours thick black."""
-    if method == OURS_FILL:
-        return dict(color="black", lw=2.0, zorder=5)
-    from matplotlib import colormaps
-
-    names = [m for m in ALL_FILL_METHODS if m != OURS_FILL]
-    i = names.index(method) if method in names else len(names) + sum(map(ord, method)) % 7
-    return dict(color=colormaps["tab20"](i % 20), lw=1.0, alpha=0.9, ls="--" if method_kind(method) == "peer" else "-")
+def _ok_methods(result: Dict[str, Any]) -> List[Dict[str, Any]]:
+    return [r for r in result["methods"] if r["status"] == "ok"]
 
 
-def plot_fill_paper(result: Dict[str, Any], path, title: str = "") -> None:
-    """Error over the gap's frames per method (mean over the deleted markers), as Park (2010) Fig. 10."""
-    fig = _figure()
+def plot_fill_paper(result: Dict[str, Any], path, title: str = ""):
+    """Error over the gap's frames per method (mean over the deleted markers),
+    as Park (2010) Fig. 10. Returns the Figure."""
+    fig = _figure(11, 4.8)
     ax = fig.subplots()
     frames = np.arange(result["first"], result["last"] + 1)
-    for r in result["methods"]:
-        if r["status"] != "ok":
-            continue
+    ok = _ok_methods(result)
+    for slot, r in enumerate(ok):
         y = np.array([np.nan if v is None else v for v in r["error_over_frames"]])
-        ax.plot(frames, y, label=f"{r['method']} ({fmt(r['stats']['mean'])} mm)", **_style(r["method"]))
+        _plot_method(ax, frames, y, r["method"], f"{r['method']} ({fmt(r['stats']['mean'])} mm)", slot, len(ok))
     ax.set_xlabel("frame")
     ax.set_ylabel("error (mm), mean over " + ", ".join(result["markers"]))
     ax.set_title(title or f"gap filling, paper protocol: frames {result['first']}..{result['last']}")
     ax.set_yscale("log")
+    _plain_log_axis(ax.yaxis)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    _legend_outside(fig, [ax], "method (mean error)")
     _save(fig, path)
+    return fig
 
 
-def plot_fill_random(
-    results: Sequence[Dict[str, Any]], path, title: str = "", points: Optional[Sequence[str]] = None
-) -> None:
+def _best_other_pooled(results: Sequence[Dict[str, Any]], methods: Sequence[str]) -> List[str]:
+    """Ours and the other method with the lowest mean error pooled over results."""
+    pooled_mean = {}
+    for m in methods:
+        errs = [
+            next((r.errors for r in res["methods"] if r["method"] == m and r["status"] == "ok"), None)
+            for res in results
+        ]
+        if all(e is not None for e in errs):
+            e = np.concatenate(errs)
+            pooled_mean[m] = float(np.nanmean(e)) if np.isfinite(e).any() else np.inf
+    others = [m for m in pooled_mean if m != OURS_FILL]
+    return [OURS_FILL] + ([min(others, key=pooled_mean.get)] if others else [])
+
+
+def plot_fill_random(results: Sequence[Dict[str, Any]], path, title: str = "", points: Optional[Sequence[str]] = None):
     """The per-bin mean error against gap length (lines) per method, and the
     per-gap mean error (points) of ``points`` (default: ours and the other
-    method with the lowest pooled mean); ``results`` may pool several takes/seeds."""
-    fig = _figure(10, 5)
+    method with the lowest pooled mean); ``results`` may pool several
+    takes/seeds. A method's bin means sit a little left or right of the bin's
+    centre, the same shift in every bin, so equal means do not cover each
+    other. Returns the Figure."""
+    fig = _figure(12, 5.5)
     ax = fig.subplots()
-    methods = [r["method"] for r in results[0]["methods"] if r["status"] == "ok"]
-    centers = [math.sqrt(lo * hi) for lo, hi in GAP_BINS_S]
+    methods = [r["method"] for r in _ok_methods(results[0])]
+    centers = np.array([math.sqrt(lo * hi) for lo, hi in GAP_BINS_S])
     if points is None:
-        pooled_mean = {}
-        for m in methods:
-            errs = [
-                next((r.errors for r in res["methods"] if r["method"] == m and r["status"] == "ok"), None)
-                for res in results
-            ]
-            if all(e is not None for e in errs):
-                e = np.concatenate(errs)
-                pooled_mean[m] = float(np.nanmean(e)) if np.isfinite(e).any() else np.inf
-        others = [m for m in pooled_mean if m != OURS_FILL]
-        points = [OURS_FILL] + ([min(others, key=pooled_mean.get)] if others else [])
-    for m in methods:
+        points = _best_other_pooled(results, methods)
+    for slot, m in enumerate(methods):
         xs, ys, errs, bins = [], [], [], []
         for res in results:
             rec = next((r for r in res["methods"] if r["method"] == m and r["status"] == "ok"), None)
@@ -408,10 +508,12 @@ def plot_fill_random(
                 xs,
                 ys,
                 s=8,
-                color=style.get("color"),
-                alpha=0.6 if m == OURS_FILL else 0.45,
+                color=style["color"],
+                alpha=0.5 if m == OURS_FILL else 0.4,
                 label=f"{m}, per gap",
-                marker="o" if m == OURS_FILL else "^",
+                marker=style["marker"],
+                zorder=1,
+                linewidths=0,
             )
         if all(e is not None for e in errs) and all(b is not None for b in bins) and errs:
             e = np.concatenate(errs)
@@ -419,23 +521,29 @@ def plot_fill_random(
             means = [np.nanmean(e[b == k]) if np.isfinite(e[b == k]).any() else np.nan for k in range(len(GAP_BINS_S))]
         else:
             means = [np.nan for _ in GAP_BINS_S]
-        ax.plot(centers, means, marker="o", label=f"{m}, bin mean", **style)
+        dodge = math.exp(0.02 * (slot - (len(methods) - 1) / 2))
+        _plot_method(ax, centers * dodge, means, m, f"{m}, bin mean", slot, len(methods), every=True)
     for lo, _hi in GAP_BINS_S[1:]:
         ax.axvline(lo, color="grey", lw=0.5, ls=":")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("gap length (s)")
+    # the protocol's whole range of gap lengths, whatever lengths this run drew
+    ax.set_xlim(0.9 * GAP_BINS_S[0][0], 1.1 * GAP_BINS_S[-1][1])
+    _plain_log_axis(ax.xaxis, sorted({t for b in GAP_BINS_S for t in b}), "s")
+    _plain_log_axis(ax.yaxis)
+    ax.set_xlabel("gap length (s); dotted lines = bin edges")
     ax.set_ylabel("error (mm): points = mean per gap, lines = mean per bin")
     ax.set_title(title or "gap filling, random protocol")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
+    _legend_outside(fig, [ax])
     _save(fig, path)
+    return fig
 
 
-def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = "") -> None:
+def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = ""):
     """Timeline of fragments per labeler: one row per true marker (ghosts on
     top), each fragment a bar coloured by the marker it was assigned to
-    (grey outline: left unassigned; red x: wrong)."""
+    (grey outline: left unassigned; red x: wrong). Returns the Figure."""
     from matplotlib import colormaps
 
     cmap = colormaps["hsv"]
@@ -477,19 +585,26 @@ def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = 
         fontsize=10,
     )
     _save(fig, path)
+    return fig
 
 
-def plot_denoise(result: Dict[str, Any], path, marker: int = 0, title: str = "") -> None:
-    """Left: velocity cross-correlation against lag per variant; right: 2 s of one coordinate."""
-    fig = _figure(11, 4.5)
+# the variants drawn over the sample trace besides the noisy input and the clean take
+TRACE_VARIANTS = ("ours", "causal butterworth (scipy)", "butterworth_global")
+
+
+def plot_denoise(result: Dict[str, Any], path, marker: int = 0, title: str = ""):
+    """Left: velocity cross-correlation against lag per variant; right: 2 s of
+    one coordinate. A variant has one look in both panels and one legend
+    entry. Returns the Figure."""
+    fig = _figure(12, 4.8)
     ax1, ax2 = fig.subplots(1, 2)
     rate = result["rate"]
-    for name, c in result["lag_curves"].items():
-        ax1.plot(1000.0 * np.asarray(c["lags"]) / rate, c["corr"], label=name, lw=2 if name == "ours" else 1)
+    curves = result["lag_curves"]
+    for slot, (name, c) in enumerate(curves.items()):
+        _plot_method(ax1, 1000.0 * np.asarray(c["lags"]) / rate, c["corr"], name, name, slot, len(curves))
     ax1.axvline(0, color="grey", lw=0.5)
     ax1.set_xlabel("lag (ms), positive = behind the clean take")
     ax1.set_ylabel("velocity correlation (mean over markers, axes)")
-    ax1.legend(fontsize=7)
     ax1.grid(True, alpha=0.3)
     clean = getattr(result, "clean", None)
     if clean is not None:
@@ -497,16 +612,20 @@ def plot_denoise(result: Dict[str, Any], path, marker: int = 0, title: str = "")
         a = max(0, n // 2 - int(rate))
         b = min(n, a + int(2 * rate))
         t = np.arange(a, b) / rate
-        ax2.plot(t, result.noisy[a:b, marker, 1], color="lightgrey", lw=0.8, label="noisy input")
-        ax2.plot(t, clean[a:b, marker, 1], color="black", lw=1.5, label="clean")
+        ax2.plot(t, result.noisy[a:b, marker, 1], label="noisy input", **_style("noisy input"))
+        ax2.plot(t, clean[a:b, marker, 1], label="clean", **_style("clean"))
+        slots = list(curves) or list(TRACE_VARIANTS)
         for v in result["variants"]:
-            if v["status"] == "ok" and v["variant"] in ("ours", "causal butterworth (scipy)", "butterworth_global"):
-                ax2.plot(t, v.positions[a:b, marker, 1], lw=1, label=v["variant"])
+            if v["status"] == "ok" and v["variant"] in TRACE_VARIANTS:
+                slot = slots.index(v["variant"]) if v["variant"] in slots else 0
+                _plot_method(ax2, t, v.positions[a:b, marker, 1], v["variant"], v["variant"], slot, len(slots))
         ax2.set_xlabel("time (s)")
-        ax2.set_ylabel("y (mm) of marker %d" % marker)
-        ax2.legend(fontsize=7)
+        ax2.set_ylabel(f"y (mm) of marker {marker}")
+        ax2.grid(True, alpha=0.3)
+    _legend_outside(fig, [ax1, ax2], "variant")
     fig.suptitle(title or "denoising: lag and a sample trace", fontsize=10)
     _save(fig, path)
+    return fig
 
 
 def plots_unavailable() -> Optional[str]:
