@@ -550,7 +550,7 @@ def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = 
     nm = len(names)
     index = {n: i for i, n in enumerate(names)}
     labelers = list(result["labelers"])
-    fig = _figure(11, 7)
+    fig = _figure(11, 8.5)
     axes = fig.subplots(1, len(labelers), sharey=True, squeeze=False)[0]
     for ax, lname in zip(axes, labelers):
         for i in range(nm):
@@ -579,7 +579,7 @@ def plot_label(result: Dict[str, Any], path, names: Sequence[str], title: str = 
         )
         ax.set_xlabel("frame")
     axes[0].set_yticks(list(range(nm)) + [nm + 1])
-    axes[0].set_yticklabels(list(names) + ["ghost"], fontsize=5)
+    axes[0].set_yticklabels(list(names) + ["ghost"], fontsize=6.5)
     fig.suptitle(
         title or "labeling: fragments by true marker (row), coloured by assigned marker; orange = swap span",
         fontsize=10,
