@@ -826,6 +826,8 @@ def main(argv=None) -> int:
         meshes[t] = fc.MarkerMesh.from_take(takes[t])
     env = ev.environment()
     build_at_start = core_build()  # the build this process loaded and measures
+    # before this run writes its plots, which are tracked files too
+    head, dirty = git_head(), git_dirty()
 
     def timed(key, fn):
         t0 = time.perf_counter()
@@ -903,7 +905,6 @@ def main(argv=None) -> int:
     total = time.perf_counter() - t_start
 
     uname, nproc = ev.machine_info()
-    head, dirty = git_head(), git_dirty()
     data = ", ".join(
         f"{t} ({takes[t].num_frames} frames, {takes[t].num_markers} markers, {takes[t].rate:g} Hz, "
         f"{meshes[t].mean_edge_length:.1f} mm mean edge, "
