@@ -127,6 +127,18 @@ def test_denoise_panels_give_a_variant_one_look_and_one_legend_entry(short_mm, t
     assert len(labels) == len(set(labels)) and set(labels) == set(lag) | set(trace)
 
 
+def test_denoise_trace_is_scaled_to_the_clean_and_filtered_traces_not_to_a_spike(short_mm, tmp_path):
+    res = ev.denoise_eval(short_mm, seed=0)
+    res.noisy = np.array(res.noisy)
+    res.noisy[res.noisy.shape[0] // 2, 0, 1] += 1000.0  # a 1 m spike inside the 2 s shown
+    trace_ax = ev.plot_denoise(res, tmp_path / "d.png").axes[1]
+    (clean,) = [ln for ln in trace_ax.get_lines() if ln.get_label() == "clean"]
+    (noisy,) = [ln for ln in trace_ax.get_lines() if ln.get_label() == "noisy input"]
+    lo, hi = trace_ax.get_ylim()
+    assert np.max(noisy.get_ydata()) > hi  # the spike runs off the panel
+    assert lo <= np.min(clean.get_ydata()) and np.max(clean.get_ydata()) <= hi
+
+
 def test_fill_paper_methods_have_distinct_looks_and_ours_is_on_top(short_mm, tmp_path):
     methods = ["local", "linear", "ktk.linear", "pattern", "gapfill.pattern", "rigid", "gapfill.rigid"]
     res = ev.fill_paper(short_mm, methods)

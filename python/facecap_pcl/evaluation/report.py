@@ -615,10 +615,18 @@ def plot_denoise(result: Dict[str, Any], path, marker: int = 0, title: str = "")
         ax2.plot(t, result.noisy[a:b, marker, 1], label="noisy input", **_style("noisy input"))
         ax2.plot(t, clean[a:b, marker, 1], label="clean", **_style("clean"))
         slots = list(curves) or list(TRACE_VARIANTS)
+        shown = [clean[a:b, marker, 1]]
         for v in result["variants"]:
             if v["status"] == "ok" and v["variant"] in TRACE_VARIANTS:
                 slot = slots.index(v["variant"]) if v["variant"] in slots else 0
-                _plot_method(ax2, t, v.positions[a:b, marker, 1], v["variant"], v["variant"], slot, len(slots))
+                shown.append(v.positions[a:b, marker, 1])
+                _plot_method(ax2, t, shown[-1], v["variant"], v["variant"], slot, len(slots))
+        # the range of the clean and filtered traces: a spike of the noisy
+        # input runs off the panel instead of squashing what is compared
+        lo, hi = np.nanmin(np.concatenate(shown)), np.nanmax(np.concatenate(shown))
+        if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+            pad = 0.15 * (hi - lo)
+            ax2.set_ylim(lo - pad, hi + pad)
         ax2.set_xlabel("time (s)")
         ax2.set_ylabel(f"y (mm) of marker {marker}")
         ax2.grid(True, alpha=0.3)
