@@ -731,14 +731,20 @@ struct TemporalFilter {
     }
 };
 
+// A correction of marker m's sample at frame f, for DenoiseReport::largest_correction.
+void note_correction(DenoiseReport& rep, std::size_t m, std::size_t f, double size) {
+    if (size > rep.largest_correction[m]) rep.largest_correction[m] = size, rep.largest_correction_frame[m] = f;
+}
+
 // butterworth_global: each coordinate of each marker filtered over time as
 // it is, without the neighbors' estimate.
 void denoise_globally(Take& take, const TemporalFilter& filter, DenoiseReport& rep) {
     const std::size_t nf = take.num_frames(), nm = take.num_markers();
     std::vector<double> series(nf), work;
+    std::vector<Eigen::Vector3d> captured(nf);
     for (std::size_t m = 0; m < nm; ++m) {
         std::vector<std::uint8_t> here(nf);
-        for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m);
+        for (std::size_t f = 0; f < nf; ++f) here[f] = take.present(f, m), captured[f] = take.at(f, m);
         for (int c = 0; c < 3; ++c) {
             for (std::size_t f = 0; f < nf; ++f) series[f] = take.at(f, m)(c);
             filter.smooth(series.data(), work);
@@ -746,7 +752,10 @@ void denoise_globally(Take& take, const TemporalFilter& filter, DenoiseReport& r
                 if (here[f]) take.at(f, m)(c) = series[f];
         }
         for (std::size_t f = 0; f < nf; ++f)
-            if (here[f]) take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
+            if (here[f]) {
+                take.flags()[f * nm + m] |= kFiltered, ++rep.filtered;
+                note_correction(rep, m, f, (take.at(f, m) - captured[f]).norm());
+            }
     }
 }
 
@@ -1453,6 +1462,22 @@ void write_back(DenoiseState& s, double bound, DenoiseReport& rep) {
     rep.unfiltered += unfiltered;
 }
 
+// DenoiseReport::largest_correction: per marker, the largest offset
+// write_back put on a sample it kept (a corrected sample or a repaired
+// spike; not a suspect, nor a spike left missing). Markers in parallel.
+void report_largest_corrections(const DenoiseState& s, DenoiseReport& rep) {
+    const std::size_t nf = s.nf, mm = s.mm;
+#pragma omp parallel for schedule(static) num_threads(s.threads)
+    for (std::size_t i = 0; i < mm; ++i) {
+        const std::size_t m = static_cast<std::size_t>(s.cols[i]);
+        for (std::size_t f = 0; f < nf; ++f) {
+            const std::uint8_t st = s.state[f * mm + i];
+            if (!(st & kKept) || (st & (kSuspect | kBadRepair)) || !s.take.present(f, m)) continue;
+            note_correction(rep, m, f, Eigen::Map<const Eigen::Vector3f>(&s.cur[s.slot(f, i)]).cast<double>().norm());
+        }
+    }
+}
+
 // The samples left as captured, reported as suspects; a spike left as
 // captured is a suspect, not a spike.
 void report_suspects(const DenoiseState& s, DenoiseReport& rep) {
@@ -1489,6 +1514,7 @@ void write_result(DenoiseState& s, DenoiseReport& rep) {
                                  : s.o.max_correction_noise_ratio * std::max(rep.noise_level, rep.noise_correction);
     mark_bad_repairs(s, rep.noise_level);
     write_back(s, rep.max_correction, rep);
+    report_largest_corrections(s, rep);
     report_suspects(s, rep);
 }
 
@@ -1504,7 +1530,10 @@ DenoiseReport denoise_in_place(Take& take, const MarkerMesh* mesh_in, const Deno
     if (!(o.max_correction_noise_ratio > 0.0)) throw std::invalid_argument("max_correction_noise_ratio must be > 0");
     if (check) check_coordinates(take, "denoise");
     DenoiseReport rep;
+    rep.units = take.units();
     rep.kernel = to_string(kernel);
+    rep.largest_correction.assign(take.num_markers(), 0.0);
+    rep.largest_correction_frame.assign(take.num_markers(), 0);
     const std::size_t nf = take.num_frames();
     rep.half_width_frames = static_cast<int>(std::lround(o.half_width_s * take.rate()));
     const int k = rep.half_width_frames;

@@ -313,8 +313,15 @@ private:
 };
 
 // Keeps the best candidate fragment fr has met (marker i, judged ev), for
-// its rejection report.
+// its rejection report, and the latest mean distance to each marker judged.
 void note(Fragment& fr, int i, const Evaluation& ev) {
+    if (std::isfinite(ev.mean)) {
+        const auto it = std::find_if(fr.judged.begin(), fr.judged.end(), [i](const auto& j) { return j.first == i; });
+        if (it == fr.judged.end())
+            fr.judged.emplace_back(i, ev.mean);
+        else
+            it->second = ev.mean;
+    }
     if (fr.nearest < 0 || (std::isfinite(ev.mean) && !(ev.mean >= fr.nearest_mean))) {
         fr.nearest = i;
         fr.nearest_mean = ev.mean;
@@ -501,8 +508,28 @@ private:
         for (std::size_t q : index_.probes_of[pr.fragment])
             if (--index_.probes[q].owners == 0) incremental_.released(q);
         rep_.labeled_samples += fr.frames.size();
-        rep_.assignments.push_back({cx_.take.unlabeled_names()[fr.column], cx_.take.names()[m], fr.frames.front(),
-                                    fr.frames.back(), fr.frames.size(), pr.mean});
+        LabelAssignment a{cx_.take.unlabeled_names()[fr.column],
+                          cx_.take.names()[m],
+                          fr.frames.front(),
+                          fr.frames.back(),
+                          fr.frames.size(),
+                          pr.mean,
+                          "",
+                          kNaN};
+        runner_up(fr, pr.marker, &a);
+        rep_.assignments.push_back(a);
+    }
+
+    // The next best marker fragment fr was judged against, other than the
+    // one it joined (mesh index `joined`), into a's second_marker and margin.
+    void runner_up(const Fragment& fr, int joined, LabelAssignment* a) const {
+        int second = -1;
+        double second_mean = kNaN;
+        for (const auto& [i, mean] : fr.judged)
+            if (i != joined && !(mean >= second_mean)) second = i, second_mean = mean;
+        if (second < 0) return;
+        a->second_marker = cx_.mesh.names()[static_cast<std::size_t>(second)];
+        a->margin = second_mean - a->mean_distance;
     }
 
     const LabelContext& cx_;
@@ -556,6 +583,7 @@ LabelResult label_impl(const Take& take, const MarkerMesh* mesh_in, const LabelO
     const double thr = o.threshold_ratio * mesh.mean_edge_length();
     const double accept = o.accept_ratio * mesh.mean_edge_length();
     rep.threshold = thr;
+    rep.units = take.units();
     const int threads = o.threads > 0 ? o.threads : omp_get_max_threads();
     if (o.fix_swaps)
         rep.swaps = detail::fix_swaps(out, mesh, cols, pred, thr, o.min_neighbors, o.swap_check_stride, threads,

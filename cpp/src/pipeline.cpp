@@ -66,6 +66,7 @@ CleanResult clean_with(const Take& take, MarkerMesh mesh, const CleanOptions& op
     rep.warnings = take.warnings();
     if (std::string w = face_likeness_warning(result.mesh, take.units()); !w.empty())
         rep.warnings.push_back(std::move(w));
+    rep.units = take.units();
     rep.frames = take.num_frames();
     rep.markers = take.num_markers();
     rep.missing_before = take.num_frames() * take.num_markers() - take.count_present();

@@ -83,7 +83,8 @@ void bind_denoising(py::module_& m) {
                  [](py::object self) { return repr_fields(self, "Spike", {"marker", "frame", "size", "refilled"}); });
     py::class_<DenoiseReport> denoise_report(m, "DenoiseReport");
     def_serialization(denoise_report);
-    denoise_report.def_readonly("kernel", &DenoiseReport::kernel)
+    denoise_report.def_readonly("units", &DenoiseReport::units, "The take's units, those of every length here.")
+            .def_readonly("kernel", &DenoiseReport::kernel)
             .def_readonly("half_width_frames", &DenoiseReport::half_width_frames)
             .def_readonly("iterations", &DenoiseReport::iterations, "Rounds actually used.")
             .def_readonly("cutoff_hz", &DenoiseReport::cutoff_hz, "The cutoff used (butterworth kernels), Hz.")
@@ -102,6 +103,11 @@ void bind_denoising(py::module_& m) {
             .def_readonly("max_correction", &DenoiseReport::max_correction, "The bound applied (take units).")
             .def_readonly("suspect_samples", &DenoiseReport::suspect_samples, "Samples left as captured.")
             .def_readonly("suspects", &DenoiseReport::suspects)
+            .def_readonly("largest_correction", &DenoiseReport::largest_correction,
+                          "Per marker (take order): the largest |denoised - captured| over its captured samples "
+                          "(take units).")
+            .def_readonly("largest_correction_frame", &DenoiseReport::largest_correction_frame,
+                          "Per marker: the frame of it (0 where no sample moved).")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "DenoiseReport",
                                    {"kernel", "half_width_frames", "cutoff_hz", "filtered", "unfiltered",

@@ -48,9 +48,16 @@ void bind_labeling(py::module_& m) {
             .def_readonly("first", &LabelAssignment::first)
             .def_readonly("last", &LabelAssignment::last)
             .def_readonly("samples", &LabelAssignment::samples)
-            .def_readonly("mean_distance", &LabelAssignment::mean_distance)
+            .def_readonly("mean_distance", &LabelAssignment::mean_distance,
+                          "Mean distance to the marker's estimate over the fragment's span (take units).")
+            .def_readonly("second_marker", &LabelAssignment::second_marker,
+                          "The next best marker the fragment was judged against ('' if none).")
+            .def_readonly("margin", &LabelAssignment::margin,
+                          "second_marker's mean distance - mean_distance (take units); negative where a nearer "
+                          "marker was turned down, NaN if no other marker was judged.")
             .def("__repr__", [](py::object self) {
-                return repr_fields(self, "LabelAssignment", {"fragment", "marker", "first", "last", "mean_distance"});
+                return repr_fields(self, "LabelAssignment",
+                                   {"fragment", "marker", "first", "last", "mean_distance", "margin"});
             });
     py::class_<LabelRejection>(m, "LabelRejection")
             .def_readonly("fragment", &LabelRejection::fragment)
@@ -73,7 +80,8 @@ void bind_labeling(py::module_& m) {
             });
     py::class_<LabelReport> label_report(m, "LabelReport");
     def_serialization(label_report);
-    label_report.def_readonly("threshold", &LabelReport::threshold)
+    label_report.def_readonly("units", &LabelReport::units, "The take's units, those of every distance here.")
+            .def_readonly("threshold", &LabelReport::threshold)
             .def_readonly("labeled_samples", &LabelReport::labeled_samples)
             .def_readonly("rounds", &LabelReport::rounds)
             .def_readonly("assignments", &LabelReport::assignments)
@@ -139,7 +147,8 @@ LabelResult
                  [](py::object self) { return repr_fields(self, "CleanOptions", {"label", "fill", "denoise"}); });
     py::class_<CleanReport> clean_report(m, "CleanReport");
     def_serialization(clean_report);
-    clean_report.def_readonly("labeled", &CleanReport::labeled)
+    clean_report.def_readonly("units", &CleanReport::units, "The take's units, those of every length in the report.")
+            .def_readonly("labeled", &CleanReport::labeled)
             .def_readonly("filled", &CleanReport::filled)
             .def_readonly("denoised", &CleanReport::denoised)
             .def_readonly("left_out", &CleanReport::left_out,

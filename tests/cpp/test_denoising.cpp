@@ -95,6 +95,44 @@ TEST(Denoising, RemovesNoiseAndSpikes) {
     EXPECT_EQ(r.take.flag(10, 3), kCaptured | kFiltered);
 }
 
+// Per marker: the largest |after - before| over the samples captured in
+// `before` and present in `after`, and its frame.
+std::pair<std::vector<double>, std::vector<std::size_t>> largest_changes(const Take& before, const Take& after) {
+    std::vector<double> size(before.num_markers(), 0.0);
+    std::vector<std::size_t> frame(before.num_markers(), 0);
+    for (std::size_t m = 0; m < before.num_markers(); ++m)
+        for (std::size_t f = 0; f < before.num_frames(); ++f) {
+            if (!before.present(f, m) || !after.present(f, m)) continue;
+            const double d = (after.at(f, m) - before.at(f, m)).norm();
+            if (d > size[m]) size[m] = d, frame[m] = f;
+        }
+    return {size, frame};
+}
+
+TEST(Denoising, ReportsEachMarkersLargestCorrection) {
+    const Take truth = testing::make_face_take(600, 3.0);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take noisy = testing::with_noise(truth, 5);
+    noisy.at(300, 14) += Eigen::Vector3d(12.0, 0.0, 0.0);  // a spike, repaired
+    for (const char* kernel : {"butterworth", "butterworth_global", "savgol"}) {
+        DenoiseOptions o;
+        o.kernel = kernel;
+        const DenoiseResult r = denoise(noisy, &mesh, o);
+        EXPECT_EQ(r.report.units, "mm");
+        const auto [size, frame] = largest_changes(noisy, r.take);
+        ASSERT_EQ(r.report.largest_correction.size(), noisy.num_markers()) << kernel;
+        ASSERT_EQ(r.report.largest_correction_frame.size(), noisy.num_markers()) << kernel;
+        for (std::size_t m = 0; m < noisy.num_markers(); ++m) {
+            EXPECT_NEAR(r.report.largest_correction[m], size[m], 1e-9) << kernel << " " << m;
+            EXPECT_EQ(r.report.largest_correction_frame[m], frame[m]) << kernel << " " << m;
+            EXPECT_GT(size[m], 0.0) << kernel << " " << m;
+        }
+    }
+    const DenoiseResult r = denoise(noisy, &mesh, {});
+    EXPECT_EQ(r.report.largest_correction_frame[14], 300u);  // the spike's repair is its largest
+    EXPECT_GT(r.report.largest_correction[14], 9.0);
+}
+
 // A spike while its marker moves fast against its neighbours (d changes level
 // across it) still comes back to the line through d on either side; a spike
 // at the take's first frame jumps beyond the limit in d and in the marker's

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <map>
@@ -60,6 +61,37 @@ TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
     const LabelResult r = label(t, &mesh, o);
     ASSERT_EQ(r.report.assignments.size(), 1u);
     EXPECT_EQ(r.report.assignments[0].marker, "M22");
+}
+
+TEST(Labeling, AContestedJoinReportsItsMarginOverTheRunnerUp) {
+    const Take truth = testing::make_face_take(200);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    testing::fragment_after_gap(t, 14, 40, 50, 199, "*1");
+    for (std::size_t f = 40; f < 200; ++f) t.at(f, 15).setConstant(std::nan(""));
+    LabelOptions o;
+    o.threshold_ratio = 1.2;  // wide enough that marker 15 is a candidate too
+    const LabelResult r = label(t, &mesh, o);
+    EXPECT_EQ(r.report.units, "mm");
+    ASSERT_EQ(r.report.assignments.size(), 1u);
+    const LabelAssignment& a = r.report.assignments[0];
+    EXPECT_EQ(a.marker, "M22");
+    EXPECT_EQ(a.second_marker, "M23");
+    // M23's estimate is about a mesh edge away from the fragment, M22's on it.
+    EXPECT_GT(a.margin, 0.5 * mesh.mean_edge_length());
+    EXPECT_LT(a.mean_distance, 0.1 * mesh.mean_edge_length());
+}
+
+TEST(Labeling, AnUncontestedJoinHasNoMargin) {
+    const Take truth = testing::make_face_take(200);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    testing::fragment_after_gap(t, 14, 40, 50, 199, "*1");
+    const LabelResult r = label(t, &mesh, {});
+    ASSERT_EQ(r.report.assignments.size(), 1u);
+    EXPECT_EQ(r.report.assignments[0].marker, "M22");
+    EXPECT_EQ(r.report.assignments[0].second_marker, "");
+    EXPECT_TRUE(std::isnan(r.report.assignments[0].margin));
 }
 
 TEST(Labeling, UndoesASwapBetweenNeighbors) {

@@ -141,6 +141,7 @@ struct Suspect {
 };
 
 struct DenoiseReport {
+    std::string units;  ///< the take's units, those of every length here
     std::string kernel;
     int half_width_frames = 0;
     int iterations = 0;  ///< rounds actually used (see DenoiseOptions::iterations)
@@ -166,6 +167,12 @@ struct DenoiseReport {
     double max_correction = 0.0;      ///< the bound that was applied (take units)
     std::size_t suspect_samples = 0;  ///< samples left as captured (all suspects)
     std::vector<Suspect> suspects;    ///< in marker, then frame order
+    /// Per marker (take order): the largest |denoised - captured| over its
+    /// captured samples (take units; a repaired spike counts, a sample left
+    /// as captured or removed does not), and the frame of it (0 where no
+    /// sample moved, or when the take has no frames).
+    std::vector<double> largest_correction;
+    std::vector<std::size_t> largest_correction_frame;
 };
 
 struct DenoiseResult {

@@ -68,6 +68,15 @@ struct LabelAssignment {
     std::size_t first = 0, last = 0;  ///< frames (inclusive)
     std::size_t samples = 0;
     double mean_distance = 0.0;  ///< to the marker's estimate, take units
+    /// The labeler chooses, for a fragment, among the markers it was judged
+    /// against (mean distance to each one's estimate over the fragment's
+    /// span): the next best of those, and how much farther its estimate was
+    /// (second mean distance - mean_distance, take units; the judge's latest
+    /// verdict per marker counts). Negative where a nearer marker was turned
+    /// down (it drifted from its estimate, or was captured in the fragment's
+    /// frames). "" and NaN when no other marker was judged for this fragment.
+    std::string second_marker;
+    double margin = 0.0;
 };
 
 /// A fragment left unlabeled, and why.
@@ -86,6 +95,7 @@ struct SwapFix {
 };
 
 struct LabelReport {
+    std::string units;       ///< the take's units, those of every distance here
     double threshold = 0.0;  ///< take units
     std::size_t labeled_samples = 0;
     std::size_t rounds = 0;

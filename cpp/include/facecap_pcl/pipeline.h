@@ -42,6 +42,7 @@ struct CleanOptions {
 };
 
 struct CleanReport {
+    std::string units;                                       ///< the take's units, those of every length in the report
     bool labeled = false, filled = false, denoised = false;  ///< which stages ran
     /// The take's markers the marker mesh leaves out (never present, or too
     /// rarely to be placed): the stages leave them as they are.

@@ -29,6 +29,9 @@ struct Fragment {
     std::string reason = "no marker estimate within the threshold at any probe frame";
     int nearest = -1;
     double nearest_mean = std::numeric_limits<double>::quiet_NaN();
+    // Each mesh marker it was judged against, with the latest finite mean
+    // distance: the join's margin over the runner-up (LabelAssignment::margin).
+    std::vector<std::pair<int, double>> judged;
 };
 
 /// The whole-span check of a fragment as a marker.
