@@ -39,6 +39,9 @@ enum Estimator : int {
     kRigidDonors,     // the most rigidly attached markers carry them rigidly
     kEstimators
 };
+// Their names in FilledGap::estimators, in Estimator's order.
+constexpr const char* kEstimatorNames[kEstimators] = {"neutral",     "local_pca", "global_pca_head", "global_pca_plain",
+                                                      "rigid_carry", "temporal",  "donor_pattern",   "rigid_donors"};
 // The estimators built on the gap's end samples (exact there: d = 0 at the
 // ends); the others depend on the frame alone.
 constexpr bool anchored(int k) { return k >= kRigidCarry; }
@@ -164,6 +167,10 @@ struct BlendGap {
     // NaN for the other methods).
     ErrorMoments moments = ErrorMoments::Constant(std::numeric_limits<double>::quiet_NaN());
     double trust = 0.0;
+    // "local": the RMS error the calibration predicts for the combination,
+    // sqrt(combination_error(moments, weight)) (NaN for the other methods).
+    double predicted_rms = std::numeric_limits<double>::quiet_NaN();
+    double longer_by = 1.0;  // its length / the longest simulated gap's (kLongestSimulatedGapS), if > 1
 };
 
 std::size_t gap_limit(const Take& take, const GapFillOptions& o) {
@@ -817,6 +824,8 @@ BlendGap GapCalibration::calibrate(const Gap& g, int i) const {
         const bool longer = b.end - b.first > max_sim_;
         if (cross_validated_weights(sides, est_.available(), est_.eps(), longer, &w, &b.moments, &b.trust))
             b.weight = w;
+        b.predicted_rms = std::sqrt(combination_error(b.moments, b.weight));
+        if (longer) b.longer_by = static_cast<double>(b.end - b.first) / static_cast<double>(max_sim_);
     }
     if (blend_) {
         const Ends ends{b.e0, b.e1};
@@ -930,11 +939,14 @@ void fill_frames(const EstimatorSet& est, const Take& take, Take& out, const std
 // (GapCalibration), then every frame filled from its neighbors
 // (fill_frames). `take` and `out` may be the same take, filled in place:
 // `here` (#F x #M) says which samples were captured, and the fill reads
-// `take` only there, or at the frame it fills.
-void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
-                         const std::vector<int>& cols, const std::vector<Gap>& gaps,
-                         const std::vector<std::uint8_t>& blocked, const GapFillOptions& options, FillMethod method,
-                         ProgressTicker& ticker, std::vector<std::size_t>& from_fills) {
+// `take` only there, or at the frame it fills. The calibrated gaps, per
+// mesh marker in frame order, for the report.
+std::vector<std::vector<BlendGap>> fill_from_neighbors(const Take& take, Take& out,
+                                                       const std::vector<std::uint8_t>& here, const MarkerMesh& mesh,
+                                                       const std::vector<int>& cols, const std::vector<Gap>& gaps,
+                                                       const std::vector<std::uint8_t>& blocked,
+                                                       const GapFillOptions& options, FillMethod method,
+                                                       ProgressTicker& ticker, std::vector<std::size_t>& from_fills) {
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     const EstimatorSet est(take, here, mesh, cols, options, method, threads);
     const bool blend = method == FillMethod::kLocal || method == FillMethod::kLocalNeutral;
@@ -944,6 +956,7 @@ void fill_from_neighbors(const Take& take, Take& out, const std::vector<std::uin
     const std::vector<std::vector<BlendGap>> blend_of =
             calibrate_gaps(calibration, gaps, mesh_of, cols.size(), threads);
     fill_frames(est, take, out, here, mesh, cols, blocked, blend_of, options, threads, ticker, from_fills);
+    return blend_of;
 }
 
 // The options' method, once the options and (where `coordinates`) the take are checked.
@@ -972,12 +985,68 @@ std::vector<std::uint8_t> present_mask(const Take& take, int threads) {
     return mask;
 }
 
+// FilledGap's expected error is the predicted RMS error (BlendGap::
+// predicted_rms) x kExpectedPerPredicted, x longer_by^kLongerGapExponent for
+// a gap longer than the simulated ones (whose error grows beyond what they
+// show); its 90% bound is that x kBound90PerExpected. Measured by
+// `tools/calibrate_fill_confidence.py` (seeds 101-110, disjoint from
+// docs/evaluation.md's 1-3) on random gaps in the four AnimFace takes:
+// on the 3557 gaps of 0.1-5 s, actual / predicted has median 1.21 and 90%
+// quantile 2.86 (Spearman 0.81); on 868 gaps of 5-12 s (`--long`) the
+// median of actual / (1.21 predicted) grows from 1.05 (5-6 s) to 1.45
+// (10-12 s), about as longer_by^0.53 (least squares in logs); with the
+// exponent 0.5 its median is 1.02 and 89.7% of them fall under the bound.
+// The ratio does not narrow with the gap's length (its 90% quantile / median
+// is 1.8-2.6 in every length bin), so one factor serves all.
+constexpr double kExpectedPerPredicted = 1.21;
+constexpr double kLongerGapExponent = 0.5;
+constexpr double kBound90PerExpected = 2.37;
+
+// The report of gap g of `marker`, which was (partly) filled by `method`:
+// with the calibration `b` of "local", its estimators' weights and the
+// error they predict; without (the other methods), NaN and the method alone.
+FilledGap filled_gap(const std::string& marker, const Gap& g, const BlendGap* b, const std::string& method) {
+    constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+    FilledGap out{marker, g.first, g.length, kNaN, kNaN, {method}, {1.0}};
+    if (!b) return out;
+    out.estimators.clear();
+    out.weights.clear();
+    for (int k = 0; k < kEstimators; ++k)
+        if (b->weight[k] > 0.0) out.estimators.emplace_back(kEstimatorNames[k]), out.weights.push_back(b->weight[k]);
+    out.expected_error = kExpectedPerPredicted * std::pow(b->longer_by, kLongerGapExponent) * b->predicted_rms;
+    out.error_bound90 = kBound90PerExpected * out.expected_error;
+    return out;
+}
+
+// GapFillReport::gaps: each gap of `gaps` (found on `here`, in marker then
+// frame order) with a sample present in `after`; `blend_of` holds the
+// calibrated gaps of "local" per mesh marker (mesh_of: a take column's),
+// empty for the other methods.
+std::vector<FilledGap> filled_gaps(const Take& take, const std::vector<Gap>& gaps,
+                                   const std::vector<std::uint8_t>& after,
+                                   const std::vector<std::vector<BlendGap>>& blend_of, const std::vector<int>& mesh_of,
+                                   const std::string& method) {
+    const std::size_t nm = take.num_markers();
+    std::vector<FilledGap> out;
+    for (const Gap& g : gaps) {
+        bool filled = false;
+        for (std::size_t f = g.first; f < g.first + g.length && !filled; ++f) filled = after[f * nm + g.marker] != 0;
+        if (!filled) continue;
+        const int i = mesh_of[g.marker];
+        const BlendGap* b =
+                i >= 0 && !blend_of.empty() ? gap_holding(blend_of[static_cast<std::size_t>(i)], g.first) : nullptr;
+        out.push_back(filled_gap(take.names()[g.marker], g, b, method));
+    }
+    return out;
+}
+
 // Fills `take` into `out`, a copy of it, or `take` itself when `out` is
 // `take` (is_neighbor_based methods only).
 void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const GapFillOptions& options, FillMethod method,
                const ProgressFn& progress, GapFillReport& report) {
     ProgressTicker ticker(progress, "fill", take.num_frames());
     report.method = to_string(method);
+    report.units = take.units();
     const std::size_t nm = take.num_markers(), nf = take.num_frames();
     const int threads = options.threads > 0 ? options.threads : omp_get_max_threads();
     // Which samples were captured: `take` may be `out`, filled as it goes.
@@ -992,7 +1061,8 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
             for (std::size_t f = gaps[g].first; f < gaps[g].first + gaps[g].length; ++f)
                 blocked[f * nm + gaps[g].marker] = 1;
         }
-    std::vector<bool> in_mesh(nm, false);
+    std::vector<int> mesh_of(nm, -1);             // the mesh marker of each take column
+    std::vector<std::vector<BlendGap>> blend_of;  // the neighbor-based methods' gaps, per mesh marker
     const bool temporal = method == FillMethod::kLinear || method == FillMethod::kSpline;
     if (temporal) {
         fill_temporal(take, out, gaps, method == FillMethod::kSpline, blocked_gap);
@@ -1001,7 +1071,7 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
         if (!mesh_in) own = MarkerMesh::from_take(take);
         const MarkerMesh& mesh = mesh_in ? *mesh_in : *own;
         const std::vector<int> cols = mesh_to_take_columns(mesh, take);
-        for (int c : cols) in_mesh[c] = true;
+        for (std::size_t i = 0; i < cols.size(); ++i) mesh_of[cols[i]] = static_cast<int>(i);
         if (method == FillMethod::kPattern)
             detail::fill_pattern(take, out, cols, gaps, blocked_gap);
         else if (method == FillMethod::kRigid)
@@ -1009,8 +1079,8 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
         else if (method == FillMethod::kGloersen2016)
             detail::fill_gloersen(take, out, mesh, cols, blocked);
         else
-            fill_from_neighbors(take, out, here, mesh, cols, gaps, blocked, options, method, ticker,
-                                report.from_fills_per_marker);
+            blend_of = fill_from_neighbors(take, out, here, mesh, cols, gaps, blocked, options, method, ticker,
+                                           report.from_fills_per_marker);
     }
     // Report what was filled and what is left, with reasons.
     report.filled_per_marker.assign(nm, 0);
@@ -1020,6 +1090,8 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
     for (std::size_t f = 0; f < nf; ++f)
         for (std::size_t m = 0; m < nm; ++m)
             if (!here[f * nm + m] && after[f * nm + m]) ++report.filled_per_marker[m], ++report.filled;
+    if (method != FillMethod::kLocal) blend_of.clear();  // only "local" calibrates its gaps
+    report.gaps = filled_gaps(take, gaps, after, blend_of, mesh_of, report.method);
     for (const Gap& g : detail::find_gaps(after.data(), nf, nm)) {
         const std::size_t m = g.marker;
         UnfilledGap u;
@@ -1033,7 +1105,7 @@ void fill_into(const Take& take, Take& out, const MarkerMesh* mesh_in, const Gap
             u.reason = "longer than max_gap (" + std::to_string(limit) + " frames)";
         else if (temporal)
             u.reason = "touches the start or end of the take (no sample on one side)";
-        else if (!in_mesh[m])
+        else if (mesh_of[m] < 0)
             u.reason = "marker is not in the marker mesh";
         else
             u.reason = "no usable neighbors (fewer than " + std::to_string(options.min_neighbors) + " present)";

@@ -46,9 +46,27 @@ void bind_gap_filling(py::module_& m) {
                 return repr_fields(self, "UnfilledGap", {"marker", "first", "length", "reason"});
             });
 
+    py::class_<FilledGap>(m, "FilledGap",
+                          "A gap that was filled (fully or partly), with the fill's estimate of its error.")
+            .def_readonly("marker", &FilledGap::marker)
+            .def_readonly("first", &FilledGap::first, "First missing frame (0-based).")
+            .def_readonly("length", &FilledGap::length, "Frames of the gap.")
+            .def_readonly("expected_error", &FilledGap::expected_error,
+                          "Predicted RMS 3-D error per filled sample (take units), from the calibration 'local' "
+                          "runs to weigh its estimators; NaN for the other methods.")
+            .def_readonly("error_bound90", &FilledGap::error_bound90,
+                          "Calibrated 90% upper bound on the RMS error (take units); NaN for the other methods.")
+            .def_readonly("estimators", &FilledGap::estimators,
+                          "The estimators that got weight ([method] for a method without a calibration).")
+            .def_readonly("weights", &FilledGap::weights, "Their weights (summing to 1).")
+            .def("__repr__", [](py::object self) {
+                return repr_fields(self, "FilledGap", {"marker", "first", "length", "expected_error", "error_bound90"});
+            });
+
     py::class_<GapFillReport> gap_fill_report(m, "GapFillReport");
     def_serialization(gap_fill_report);
     gap_fill_report.def_readonly("method", &GapFillReport::method)
+            .def_readonly("units", &GapFillReport::units, "The take's units, those of every length in the report.")
             .def_readonly("filled", &GapFillReport::filled)
             .def_readonly("still_missing", &GapFillReport::still_missing)
             .def_readonly("unfilled", &GapFillReport::unfilled)
@@ -56,6 +74,7 @@ void bind_gap_filling(py::module_& m) {
             .def_readonly("from_fills", &GapFillReport::from_fills,
                           "samples filled with fewer than min_neighbors captured neighbors (from filled ones)")
             .def_readonly("from_fills_per_marker", &GapFillReport::from_fills_per_marker)
+            .def_readonly("gaps", &GapFillReport::gaps, "Every gap (partly) filled, in marker then frame order.")
             .def("__repr__", [](py::object self) {
                 return repr_fields(self, "GapFillReport", {"method", "filled", "still_missing", "from_fills"});
             });

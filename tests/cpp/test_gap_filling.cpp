@@ -412,5 +412,80 @@ TEST(GapFilling, OneMarkerTakeIsADefinedResult) {
     EXPECT_EQ(r.report.still_missing, 4u);
 }
 
+TEST(GapFilling, ReportsEachFilledGapWithItsExpectedErrorAndWeights) {
+    const Take truth = testing::animface_mm("Jaw");
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    Take t = truth;
+    const std::size_t chin = truth.marker_index("Chin_L2"), brow = truth.marker_index("Leyebrow_M");
+    cut(t, chin, 100, 105);  // 0.1 s
+    cut(t, chin, 300, 779);  // 8 s: longer than the simulated gaps
+    cut(t, brow, 600, 659);  // 1 s
+    const GapFillResult r = fill_gaps(t, &mesh, {});
+    EXPECT_EQ(r.report.units, "mm");
+    // In take order of the markers, then frames.
+    ASSERT_EQ(r.report.gaps.size(), 3u);
+    const std::size_t c = chin < brow ? 0 : 1;  // the index of the chin's first gap
+    const FilledGap &short_gap = r.report.gaps[c], &long_gap = r.report.gaps[c + 1];
+    EXPECT_EQ(short_gap.marker, "Chin_L2");
+    EXPECT_EQ(short_gap.first, 100u);
+    EXPECT_EQ(short_gap.length, 6u);
+    EXPECT_EQ(long_gap.marker, "Chin_L2");
+    EXPECT_EQ(long_gap.first, 300u);
+    EXPECT_EQ(long_gap.length, 480u);
+    EXPECT_EQ(r.report.gaps[chin < brow ? 2 : 0].marker, "Leyebrow_M");
+    for (const FilledGap& g : r.report.gaps) {
+        ASSERT_TRUE(std::isfinite(g.expected_error)) << g.marker << " " << g.first;
+        EXPECT_GT(g.expected_error, 0.0);
+        EXPECT_GT(g.error_bound90, g.expected_error);
+        ASSERT_EQ(g.estimators.size(), g.weights.size());
+        ASSERT_FALSE(g.weights.empty());
+        double sum = 0.0;
+        for (double w : g.weights) {
+            EXPECT_GT(w, 0.0);
+            sum += w;
+        }
+        EXPECT_NEAR(sum, 1.0, 1e-12);
+    }
+    // A gap whose ends are far apart is expected to go farther wrong, and does.
+    EXPECT_GT(long_gap.expected_error, 2.0 * short_gap.expected_error);
+    auto rms = [&](const FilledGap& g) {
+        double s = 0.0;
+        for (std::size_t f = g.first; f < g.first + g.length; ++f)
+            s += (r.take.at(f, chin) - truth.at(f, chin)).squaredNorm();
+        return std::sqrt(s / static_cast<double>(g.length));
+    };
+    EXPECT_GT(rms(long_gap), rms(short_gap));
+}
+
+TEST(GapFilling, MethodsWithoutACalibrationReportNoExpectedError) {
+    const Take truth = testing::make_face_take(120);
+    Take t = truth;
+    cut(t, 3, 10, 19);
+    for (const char* method : {"linear", "park2010", "pattern"}) {
+        const GapFillResult r = fill_with(t, method);
+        ASSERT_EQ(r.report.gaps.size(), 1u) << method;
+        const FilledGap& g = r.report.gaps[0];
+        EXPECT_EQ(g.first, 10u);
+        EXPECT_EQ(g.length, 10u);
+        EXPECT_TRUE(std::isnan(g.expected_error)) << method;
+        EXPECT_TRUE(std::isnan(g.error_bound90)) << method;
+        EXPECT_EQ(g.estimators, std::vector<std::string>{method});
+        EXPECT_EQ(g.weights, std::vector<double>{1.0});
+    }
+}
+
+TEST(GapFilling, AGapLeftMissingIsNotReportedAsFilled) {
+    const Take truth = testing::make_face_take(120);
+    Take t = truth;
+    cut(t, 3, 10, 19);  // 10 frames
+    cut(t, 5, 30, 89);  // 60 frames: beyond max_gap_s
+    GapFillOptions o;
+    o.max_gap_s = 0.25;
+    const GapFillResult r = fill_gaps(t, nullptr, o);
+    ASSERT_EQ(r.report.gaps.size(), 1u);
+    EXPECT_EQ(r.report.gaps[0].marker, t.names()[3]);
+    ASSERT_EQ(r.report.unfilled.size(), 1u);
+}
+
 }  // namespace
 }  // namespace facecap_pcl

@@ -282,6 +282,14 @@ def test_clean_pipeline_flags_report_and_progress(data_dir):
     assert rms(r.take) < 0.75 * rms(damaged)
     d = json.loads(r.report.to_json())
     assert d["label"]["assignments"] and d["fill"]["method"] == "local"
+    # The report states its units and carries each stage's confidence.
+    assert d["units"] == d["fill"]["units"] == d["label"]["units"] == d["denoise"]["units"] == take.units
+    assert len(d["fill"]["gaps"]) == len(r.report.fill.gaps) > 0
+    for g in d["fill"]["gaps"]:
+        assert g["expected_error"] > 0 and g["error_bound90"] > g["expected_error"]
+        assert len(g["estimators"]) == len(g["weights"]) and sum(g["weights"]) == pytest.approx(1.0)
+    assert all("margin" in a and "second_marker" in a for a in d["label"]["assignments"])
+    assert len(d["denoise"]["largest_correction"]) == take.num_markers
     # stages can be switched off
     only = fc.clean(damaged, r.mesh, fc.CleanOptions(label=False, denoise=False))
     assert not only.report.labeled and only.report.filled and not only.report.denoised

@@ -565,3 +565,35 @@ def test_output_digest_tells_outputs_apart_by_bytes_dtype_and_shape():
     assert od.digest(a.astype(np.float32)) != od.digest(a)
     assert od.differences({"x": "1", "y": "2"}, {"x": "1", "y": "3", "z": "4"}) == ["y", "z"]
     assert od.differences({"x": "1"}, {"x": "1"}) == []
+
+
+# --------------------------------------------------------------------------- fill confidence
+
+
+def test_fill_confidence_matches_every_cut_gap_and_scores_it(data_dir):
+    """On the Jaw take: each cut gap is matched to its FilledGap, its actual
+    RMS error is the fill's, and the rank correlation and coverage are those
+    of the per-gap numbers and in a sane range (the bound is calibrated on
+    other seeds to cover about 90%)."""
+    from scipy.stats import spearmanr
+
+    take = fc.read(data_dir / "animface" / "JawMoCap.csv")
+    res = ev.fill_confidence(take, seeds=(7,), events=30)
+    assert res.unmatched == 0 and res.gaps == res.expected.size == res.actual.size == res.bound.size > 30
+    assert np.all(res.expected > 0) and np.all(res.bound > res.expected) and np.all(res.actual > 0)
+    assert res.spearman == pytest.approx(spearmanr(res.expected, res.actual).statistic)
+    assert res.coverage == pytest.approx(np.mean(res.actual <= res.bound))
+    assert 0.4 < res.spearman <= 1.0
+    assert 0.7 <= res.coverage <= 1.0
+    assert 0.3 < res.median_ratio < 1.5
+    # One gap's actual error, computed here from the fill and the take.
+    mm = take.to_units("mm")
+    mask, _ = ev.protocols._random_mask(mm, 7, 30, {})
+    damaged = mm.copy()
+    damaged.positions[mask] = np.nan
+    filled = np.array(fc.fill_gaps(damaged, fc.MarkerMesh.from_take(mm)).take.positions)
+    m = int(np.flatnonzero(mask.any(axis=0))[0])
+    a, b = ev.gap_runs(mask[:, m])[0]
+    first = np.linalg.norm(filled[a : b + 1, m] - np.array(mm.positions)[a : b + 1, m], axis=1)
+    assert np.sqrt(np.mean(first**2)) in set(res.actual.tolist())
+    json.dumps(ev.to_jsonable(res))

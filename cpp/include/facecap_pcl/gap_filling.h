@@ -68,8 +68,28 @@ struct UnfilledGap {
     std::string reason;      ///< "longer than max_gap", "no usable neighbors", ...
 };
 
+/// A gap that was filled (fully or partly), with the fill's own estimate of
+/// how wrong it is.
+struct FilledGap {
+    std::string marker;
+    std::size_t first = 0;   ///< first missing frame (0-based)
+    std::size_t length = 0;  ///< frames of the gap (filled or not)
+    /// The predicted RMS 3-D error per filled sample (take units), from the
+    /// error moments of the gaps "local" simulates beside this one to weigh
+    /// its estimators; NaN for the methods without that calibration.
+    double expected_error = 0.0;
+    /// A calibrated 90% upper bound on the actual RMS error (take units): on
+    /// held-out random gaps, about 9 in 10 stay under it. NaN as above.
+    double error_bound90 = 0.0;
+    /// The estimators that got weight (> 0) and their weights (summing to 1);
+    /// {method} and {1} for a method without a calibration.
+    std::vector<std::string> estimators;
+    std::vector<double> weights;
+};
+
 struct GapFillReport {
     std::string method;
+    std::string units;              ///< the take's units, those of every length here
     std::size_t filled = 0;         ///< samples filled
     std::size_t still_missing = 0;  ///< samples still missing
     std::vector<UnfilledGap> unfilled;
@@ -80,6 +100,7 @@ struct GapFillReport {
     /// grow along such chains without bound. Bound them with max_gap_s.
     std::size_t from_fills = 0;
     std::vector<std::size_t> from_fills_per_marker;  ///< in take order
+    std::vector<FilledGap> gaps;  ///< every gap (partly) filled, in marker (take order), then frame order
 };
 
 struct GapFillResult {

@@ -20,6 +20,11 @@ the result with the original. Each returns a result dataclass: its
     is drawn again. On a take with gaps of its own, only the samples it
     captured are deleted, and a cut run that meets one of its gaps is left
     out (it would join it: every scored gap has captured samples at both ends).
+``fill_confidence(take, seeds)``
+    The random protocol's gaps (one cut per seed), filled by the default
+    fill; per gap the expected RMS error and the 90 % bound the fill reports
+    (``GapFillReport.gaps``) against the actual RMS error, their Spearman
+    rank correlation and the share of gaps whose error is under the bound.
 ``label_eval(take, seed)``
     Two neighbouring markers (a mesh edge) swapped for 1 s early in the take
     with ``simulate.swap``, then ``simulate.fragment``; ``fc.label`` against a
@@ -194,6 +199,29 @@ class DenoiseEvaluation(Record):
     lag_curves: Dict[str, Dict[str, List[float]]]
     clean: np.ndarray = field(metadata=ARRAY)
     noisy: np.ndarray = field(metadata=ARRAY)
+
+
+@dataclass
+class FillConfidenceEvaluation(Record):
+    """The default fill's reported confidence on held-out random gaps of one
+    take (errors in mm): per gap its expected RMS error, its 90 % bound and
+    its actual RMS error; their Spearman rank correlation and the share of
+    gaps whose actual error is under the bound."""
+
+    LEADING = ("task", "protocol")
+    task: ClassVar[str] = "fill"
+    protocol: ClassVar[str] = "confidence"
+    seeds: List[int]
+    rate: float
+    gaps: int
+    unmatched: int  # cut gaps the report has no FilledGap for (not scored)
+    spearman: float
+    coverage: float  # share of gaps with actual <= bound
+    median_ratio: float  # median of actual / expected
+    expected: np.ndarray = field(metadata=ARRAY)
+    bound: np.ndarray = field(metadata=ARRAY)
+    actual: np.ndarray = field(metadata=ARRAY)
+    length_s: np.ndarray = field(metadata=ARRAY)
 
 
 ProtocolResult = Union[PaperFillEvaluation, RandomFillEvaluation, LabelEvaluation, DenoiseEvaluation]
@@ -446,6 +474,62 @@ def fill_random(
         sample_bin=s_bin,
         sample_boundary=s_bnd,
         methods=rows,
+    )
+
+
+def _confidence_rows(mm: "_core.Take", mesh, seed: int, events: int, gap_options) -> np.ndarray:
+    """Per cut gap of one seed: expected, bound, actual RMS error (mm) and
+    length (s); a gap the report does not list as filled is a row of NaN."""
+    mask, _ = _random_mask(mm, seed, events, gap_options)
+    truth = np.array(mm.positions, dtype=float)
+    damaged = mm.copy()
+    damaged.positions[mask] = np.nan
+    res = _core.fill_gaps(damaged, mesh, _core.GapFillOptions())
+    filled = np.array(res.take.positions, dtype=float)
+    reported = {(g.marker, g.first, g.length): g for g in res.report.gaps}
+    rows = []
+    for m, name in enumerate(mm.names):
+        for a, b in gap_runs(mask[:, m]):
+            g = reported.get((name, a, b - a + 1))
+            err = np.linalg.norm(filled[a : b + 1, m] - truth[a : b + 1, m], axis=1)
+            if g is None or not np.isfinite(err).all():
+                rows.append((np.nan, np.nan, np.nan, (b - a + 1) / mm.rate))
+                continue
+            rows.append((g.expected_error, g.error_bound90, float(np.sqrt(np.mean(err**2))), (b - a + 1) / mm.rate))
+    return np.array(rows, dtype=float).reshape(-1, 4)
+
+
+def fill_confidence(
+    take: "_core.Take",
+    seeds: Sequence[int] = (0, 1, 2),
+    events: int = RANDOM_EVENTS,
+    mesh: Optional["_core.MarkerMesh"] = None,
+    **gap_options,
+) -> FillConfidenceEvaluation:
+    """The random protocol's gaps (:func:`random_gaps`, one cut per seed),
+    filled by the default fill, each matched to the ``FilledGap`` the fill
+    reports for it: how well its expected error ranks the actual ones
+    (Spearman) and how often the actual error is under its 90 % bound."""
+    from scipy.stats import spearmanr
+
+    mm = _mm(take)
+    mesh = _mesh_for(mm, mesh)
+    rows = np.concatenate([_confidence_rows(mm, mesh, s, events, gap_options) for s in seeds])
+    ok = np.isfinite(rows[:, :3]).all(axis=1)
+    exp, bnd, act, ls = (rows[ok, k] for k in range(4))
+    rho = float(spearmanr(exp, act).statistic) if ok.sum() >= 3 else float("nan")
+    return FillConfidenceEvaluation(
+        seeds=[int(s) for s in seeds],
+        rate=float(mm.rate),
+        gaps=int(ok.sum()),
+        unmatched=int((~ok).sum()),
+        spearman=rho,
+        coverage=float(np.mean(act <= bnd)) if ok.any() else float("nan"),
+        median_ratio=float(np.median(act / exp)) if ok.any() else float("nan"),
+        expected=exp,
+        bound=bnd,
+        actual=act,
+        length_s=ls,
     )
 
 
