@@ -11,6 +11,7 @@ installed package; the document and every plot are written atomically.
 Usage::
 
     .venv/bin/python tools/eval_peers.py --out docs/evaluation.md [--seeds 1 2 3] [--events 40] [--quick]
+    .venv/bin/python tools/eval_peers.py --only-confidence   # section 5 alone, the rest of the page kept
 
 The peers (``gapfill``, ``kineticstoolkit``) and matplotlib are evaluation
 extras: ``.venv/bin/pip install gapfill kineticstoolkit matplotlib``. A peer
@@ -798,6 +799,154 @@ def identical_methods(random_runs, paper, methods) -> List[str]:
 # --------------------------------------------------------------------------- main
 
 
+# --------------------------------------------------------------------------- fill confidence
+
+CONFIDENCE_TITLE = "## 5. Fill confidence"
+SPEARMAN_GOAL = 0.6
+COVERAGE_GOAL = (0.85, 0.95)
+
+
+def other_lab_takes() -> List[Tuple[str, "fc.Take"]]:
+    """The facial takes of ../shared/data/real from labs other than AnimFace
+    whose results may be published (tools/real_data.py's LABS), in mm."""
+    import real_data
+
+    out = []
+    for t in real_data.lab_takes():
+        if t["withheld"] or not t["path"].startswith(os.path.join(real_data.REAL, "facial")):
+            continue
+        if "animface" in t["path"]:
+            continue
+        take = fc.read(t["path"], **t["kwargs"])
+        out.append((f"{t['name']} ({t['lab'].split(',')[0]})", take.to_units("mm") if take.units != "mm" else take))
+    return out
+
+
+def confidence_runs(takes: Dict[str, "fc.Take"], seeds: Sequence[int], events: int) -> Dict[str, Any]:
+    """ev.fill_confidence per take (AnimFace and the other labs' facial takes)."""
+    runs = {t: ev.fill_confidence(take, seeds=seeds, events=events) for t, take in takes.items()}
+    for name, take in other_lab_takes():
+        runs[name] = ev.fill_confidence(take, seeds=seeds, events=events)
+    return runs
+
+
+def _confidence_row(name: str, rs: Sequence[Any]) -> List[str]:
+    from scipy.stats import spearmanr
+
+    exp = np.concatenate([r.expected for r in rs])
+    act = np.concatenate([r.actual for r in rs])
+    bnd = np.concatenate([r.bound for r in rs])
+    rho = float(spearmanr(exp, act).statistic) if exp.size >= 3 else float("nan")
+    cover = float(np.mean(act <= bnd)) if exp.size else float("nan")
+    ok = rho >= SPEARMAN_GOAL and COVERAGE_GOAL[0] <= cover <= COVERAGE_GOAL[1]
+    return [
+        name,
+        str(exp.size),
+        str(sum(r.unmatched for r in rs)),
+        f"{rho:.2f}",
+        pct(cover),
+        f2(float(np.median(act / exp))) if exp.size else "-",
+        f2(float(np.sqrt(np.mean(act**2)))) if exp.size else "-",
+        f2(float(np.sqrt(np.mean(exp**2)))) if exp.size else "-",
+        "yes" if ok else "**no**",
+    ]
+
+
+def section_confidence(runs: Dict[str, Any], animface: Sequence[str], seeds: Sequence[int], events: int) -> str:
+    rows = [_confidence_row(t, [runs[t]]) for t in runs]
+    rows.append(_confidence_row("AnimFace, pooled", [runs[t] for t in animface if t in runs]))
+    rows.append(_confidence_row("all takes, pooled", list(runs.values())))
+    lines = [
+        CONFIDENCE_TITLE,
+        "",
+        "Every gap the default fill (`local`) fills is reported in `GapFillReport.gaps` (`FilledGap`) with its "
+        "expected error (the RMS 3-D error per filled sample that the calibration's error moments predict for the "
+        "weighted estimators, take units) and a calibrated 90% upper bound of it. Here they are checked on held-out "
+        f"gaps: the random protocol of section 2 (seeds {list(seeds)}, {events} events per take and seed; the "
+        "bound's constants were measured on other seeds, see `kBound90PerExpected` in `cpp/src/gap_filling.cpp`), "
+        "each cut gap matched to its `FilledGap` and scored by its actual RMS error against the original samples. "
+        f"Goals (issue 26): Spearman rank correlation of expected and actual error ≥ {SPEARMAN_GOAL}, and "
+        f"{pct(COVERAGE_GOAL[0])}-{pct(COVERAGE_GOAL[1])} of the gaps under their 90% bound. Besides the four "
+        "AnimFace takes, the other lab's facial takes of `../shared/data/real` (OptiTrack, read at an assumed "
+        "120 Hz, in m; FaceMoCap's results are not published, see docs/real-data.md). This section was written "
+        f"by `{command_line()}`.",
+        "",
+        ev.md_table(
+            [
+                "take",
+                "gaps",
+                "unmatched",
+                "Spearman",
+                "under the 90% bound",
+                "median actual / expected",
+                "RMS actual (mm)",
+                "RMS expected (mm)",
+                "goals met?",
+            ],
+            rows,
+        ),
+        "",
+        "'unmatched': cut gaps with no `FilledGap` (not filled) or with a sample left missing; they are not scored.",
+    ]
+    missed = [t for t, r in rows_by_take(runs).items() if r[-1] != "yes"]
+    for t in missed:
+        lines += ["", *confidence_by_fifth(t, runs[t])]
+    return "\n".join(lines) + "\n"
+
+
+def rows_by_take(runs: Dict[str, Any]) -> Dict[str, List[str]]:
+    return {t: _confidence_row(t, [r]) for t, r in runs.items()}
+
+
+def confidence_by_fifth(name: str, r: Any) -> List[str]:
+    """Where a take misses the goals: its gaps by fifths of their expected error."""
+    edges = np.quantile(r.expected, np.linspace(0.0, 1.0, 6))
+    rows = []
+    for k in range(5):
+        s = (r.expected >= edges[k]) & (r.expected <= edges[k + 1])
+        rows.append(
+            [
+                f"{f2(edges[k], 3)}-{f2(edges[k + 1], 3)}",
+                str(int(s.sum())),
+                f2(float(np.median(r.actual[s])), 3),
+                f2(float(np.median(r.actual[s] / r.expected[s]))),
+                pct(float(np.mean(r.actual[s] <= r.bound[s]))),
+            ]
+        )
+    return [
+        f"{name} misses a goal. Its gaps by fifths of their expected error: where the fill expects to be nearly "
+        "exact, the actual error does not fall as far (the gaps simulated beside the real one do not show that "
+        "floor), so the bound is too tight there and loose for the larger errors:",
+        "",
+        ev.md_table(
+            ["expected error (mm)", "gaps", "median actual (mm)", "median actual / expected", "under the bound"], rows
+        ),
+    ]
+
+
+def replace_section(doc: str, title: str, section: str) -> str:
+    """`doc` with its section `title` (up to the next '## ' heading) replaced by `section`, or with it appended."""
+    lines = doc.rstrip("\n").split("\n")
+    if title in lines:
+        a = lines.index(title)
+        b = next((k for k in range(a + 1, len(lines)) if lines[k].startswith("## ")), len(lines))
+        lines = lines[:a] + section.rstrip("\n").split("\n") + ([""] + lines[b:] if b < len(lines) else [])
+        return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n\n" + section
+
+
+def main_confidence_only(out: Path, seeds: Sequence[int], events: int, takes_names: Sequence[str]) -> int:
+    """Section 5 alone, into the page as it is (the other sections untouched)."""
+    t0 = time.perf_counter()
+    takes = {t: fc.read(DATA / f"{t}MoCap.csv").to_units("mm") for t in takes_names}
+    runs = confidence_runs(takes, seeds, events)
+    section = section_confidence(runs, takes_names, seeds, events)
+    doc = out.read_text(encoding="utf-8") if out.exists() else ""
+    fc.write_text_atomic(out, replace_section(doc, CONFIDENCE_TITLE, section), make_parents=True)
+    print(f"wrote section 5 of {out} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(REPO / "docs" / "evaluation.md"), help="the Markdown document")
@@ -808,6 +957,11 @@ def main(argv=None) -> int:
     ap.add_argument("--events", type=int, default=ev.RANDOM_EVENTS, help="random-protocol events per take and seed")
     ap.add_argument("--methods", nargs="+", default=["all"], help="fill methods (default all)")
     ap.add_argument("--quick", action="store_true", help="one seed, two takes (a smoke run)")
+    ap.add_argument(
+        "--only-confidence",
+        action="store_true",
+        help="write only section 5 (fill confidence) into --out, leaving the rest of the page as it is",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out)
     plot_dir = Path(args.plots) if args.plots else out.with_suffix("")
@@ -817,6 +971,8 @@ def main(argv=None) -> int:
     seeds = args.seeds[:1] if args.quick else args.seeds
     label_seeds = args.label_seeds[:1] if args.quick else args.label_seeds
     methods = ev.expand_methods(args.methods)
+    if args.only_confidence:
+        return main_confidence_only(out, seeds, args.events, takes_names)
 
     t_start = time.perf_counter()
     timings: Dict[str, float] = {}
@@ -857,6 +1013,8 @@ def main(argv=None) -> int:
         for t in takes
     }
     print(f"denoising done ({timings['4. denoising']:.1f} s)", file=sys.stderr)
+    conf = timed("5. fill confidence", lambda: confidence_runs(takes, seeds, args.events))
+    print(f"fill confidence done ({timings['5. fill confidence']:.1f} s)", file=sys.stderr)
 
     t0 = time.perf_counter()
     paper_plots, label_plots, den_plots = {}, {}, {}
@@ -898,6 +1056,7 @@ def main(argv=None) -> int:
     s2, random_s = section_random(random_runs, methods, seeds, rel(random_plot) if have_mpl else "(matplotlib missing)")
     s3, label_s = section_label(label_runs, label_seeds, label_plots)
     s4, den_s = section_denoise(den, den_plots)
+    s5 = section_confidence(conf, list(takes), seeds, args.events)
     same = identical_methods(random_runs, paper, methods)
     prose = summary_prose(paper_s, windows_s, random_s, label_s, den_s, env["peers"], same)
     total = time.perf_counter() - t_start
@@ -949,7 +1108,7 @@ def main(argv=None) -> int:
         ev.md_table(["method", "kind", "what it is"], mrows),
         "",
     ]
-    doc = "\n".join(header) + "\n" + prose + "\n" + s1 + "\n" + s2 + "\n" + s3 + "\n" + s4
+    doc = "\n".join(header) + "\n" + prose + "\n" + s1 + "\n" + s2 + "\n" + s3 + "\n" + s4 + "\n" + s5
     fc.write_text_atomic(out, doc.rstrip() + "\n", make_parents=True)
     print(f"wrote {out} ({total:.1f} s)", file=sys.stderr)
     return 0
