@@ -886,7 +886,8 @@ def section_confidence(runs: Dict[str, Any], animface: Sequence[str], seeds: Seq
             rows,
         ),
         "",
-        "'unmatched': cut gaps with no `FilledGap` (not filled) or with a sample left missing; they are not scored.",
+        "'unmatched': cut gaps with no `FilledGap` (not filled), a sample left missing or no expected error (NaN); "
+        "they are not scored.",
     ]
     missed = [t for t, r in rows_by_take(runs).items() if r[-1] != "yes"]
     for t in missed:

@@ -214,7 +214,7 @@ class FillConfidenceEvaluation(Record):
     seeds: List[int]
     rate: float
     gaps: int
-    unmatched: int  # cut gaps the report has no FilledGap for (not scored)
+    unmatched: int  # cut gaps without a FilledGap, a filled sample or an expected error (not scored)
     spearman: float
     coverage: float  # share of gaps with actual <= bound
     median_ratio: float  # median of actual / expected
