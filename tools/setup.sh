@@ -9,6 +9,7 @@ APT_PACKAGES=(
   build-essential cmake ninja-build pkg-config
   libpcl-dev libceres-dev libflann-dev libeigen3-dev libqhull-dev libgtest-dev
   python3-venv
+  chromium chromium-driver  # the QA page tests open the pages in headless Chromium
 )
 
 missing=()

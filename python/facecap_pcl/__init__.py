@@ -116,6 +116,17 @@ from .stats import take_stats  # noqa: F401
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name: str):
+    # The QA page needs plotly and jinja2; import them only when it is asked for.
+    if name in ("qa", "write_qa_page"):
+        import importlib
+
+        qa = importlib.import_module(".qa", __name__)
+        return qa if name == "qa" else qa.write_qa_page
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "CAPTURED",
     "DENOISE_KERNELS",
@@ -216,4 +227,5 @@ __all__ = [
     "write_mesh_animation",
     "write_obj_sequence",
     "write_pc2",
+    "write_qa_page",
 ]

@@ -18,7 +18,7 @@ from .animate import animate_into
 from .face import find_data_dir
 from .io import check_output_folder, new_output_folder, prepare_outputs, read, write, write_text_atomic
 from .pipeline import clean
-from .report import to_dict
+from .report import to_dict, versions
 from .stats import take_stats
 
 
@@ -223,9 +223,16 @@ def show_progress(args) -> bool:
     return not getattr(args, "quiet", False) and sys.stderr.isatty()
 
 
+def _selection_record(args) -> dict:
+    """How the clean read its input, for `facecap report` to read it again
+    the same way: the read options and the --frames and --markers kept."""
+    frames = None if args.frames is None else [args.frames.start, args.frames.stop]
+    return dict(_read_options(args), frames=frames, markers=args.markers)
+
+
 def cmd_clean(args) -> int:
     prepare_outputs(
-        {"-o": args.output, "--report": args.report, "--save-mesh": args.save_mesh},
+        {"-o": args.output, "--report": args.report, "--save-mesh": args.save_mesh, "--html": args.html},
         {"input": args.input, "--mesh file": args.mesh, "--neutral file": args.neutral},
         args.force,
     )
@@ -248,12 +255,41 @@ def cmd_clean(args) -> int:
         report = to_dict(result.report)
         report["input"] = str(args.input)
         report["output"] = str(args.output)
+        report["read"] = _selection_record(args)
+        report["options"] = to_dict(options)
+        report["versions"] = versions()
         write_text_atomic(args.report, json.dumps(report, indent=2) + "\n")
     if args.save_mesh:
         result.mesh.save(args.save_mesh)
+    if args.html:
+        from .qa import write_qa_page
+
+        # prepare_outputs has refused an existing page without --force
+        write_qa_page(result, args.html, before=take, options=options, title=Path(args.input).name, force=True)
     if not args.quiet:
         print(f"cleaned {args.input} -> {args.output}")
         print_clean_summary(take, result)
+    return 0
+
+
+def cmd_report(args) -> int:
+    from . import qa
+
+    report = qa.load_report(args.result)
+    prepare_outputs(
+        {"-o": args.output},
+        {
+            "RESULT": args.result,
+            "--mesh file": args.mesh,
+            "input take": report.get("input"),
+            "output take": report.get("output"),
+        },
+        args.force,
+    )
+    source = qa.source_from_report(args.result, mesh_file=args.mesh)
+    qa.write_qa_page(source, args.output, force=True)  # prepare_outputs has refused an existing page
+    if not args.quiet:
+        print(f"wrote {args.output}: the QA page of {source.title}")
     return 0
 
 
@@ -669,10 +705,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--threads", type=non_negative_int, default=0, metavar="N", help="threads (default 0: all cores); same result"
     )
+    p.add_argument(
+        "--html",
+        metavar="PAGE",
+        help="also write the QA page of the clean here (one HTML file that opens offline; see facecap report)",
+    )
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     _add_selection_options(p)
     p.set_defaults(func=cmd_clean)
+
+    p = sub.add_parser(
+        "report",
+        help="the QA page of a clean: summary, per-marker timeline, filled gaps, labeling decisions, 3-D playback",
+    )
+    p.add_argument("result", metavar="RESULT", help="the JSON report of facecap clean --report (names the takes)")
+    p.add_argument("-o", "--output", required=True, metavar="PAGE", help="the page to write (.html)")
+    p.add_argument("--mesh", help="marker mesh topology file (default: triangulate the cleaned take)")
+    _add_force_option(p, "the page")
+    p.add_argument("-q", "--quiet", action="store_true")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("animate", help="drive a face mesh with a (clean) take: glTF, PC2, OBJ, previews")
     p.add_argument("take")

@@ -43,3 +43,10 @@ def to_json(obj: Any, **kwargs) -> str:
     """JSON text of a report (see to_dict)."""
     kwargs.setdefault("indent", 2)
     return json.dumps(to_dict(obj), **kwargs)
+
+
+def versions() -> dict:
+    """The versions a report or a QA page records: the package and its core."""
+    from . import __version__, _core
+
+    return {"facecap_pcl": __version__, "_core": _core.__version__}
