@@ -6,6 +6,7 @@ packages (tools/setup.sh installs them), never a downloaded browser."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass, field
@@ -42,6 +43,16 @@ def browser_available() -> bool:
     return os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)
 
 
+@contextlib.contextmanager
+def chromium(width: int = 1400, height: int = 1000):
+    """A headless Chromium under selenium, for one or more check_page calls."""
+    driver = _driver(width, height)
+    try:
+        yield driver
+    finally:
+        driver.quit()
+
+
 def _driver(width: int, height: int):
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
@@ -64,44 +75,44 @@ def _driver(width: int, height: int):
 
 
 def check_page(
-    page: os.PathLike, screenshot: Optional[os.PathLike] = None, width: int = 1400, timeout_s: float = 60.0
+    page: os.PathLike,
+    screenshot: Optional[os.PathLike] = None,
+    driver=None,
+    width: int = 1400,
+    timeout_s: float = 120.0,
 ) -> PageCheck:
     """Open `page` (a local HTML file), wait until its plots are drawn, and
     report the console's errors (SEVERE entries), the expected elements it
-    lacks, and a full-page screenshot written to `screenshot`."""
+    lacks, and a full-page screenshot written to `screenshot`. Opens its
+    own browser unless given one (`chromium()`)."""
+    if driver is None:
+        with chromium(width) as own:
+            return check_page(page, screenshot, own, width, timeout_s)
     from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
-    url = Path(page).resolve().as_uri()
-    driver = _driver(width, 1000)
     check = PageCheck()
+    driver.set_window_size(width, 1000)
+    driver.get_log("browser")  # drop what an earlier page left
+    driver.set_page_load_timeout(timeout_s)
+    start = time.monotonic()
+    driver.get(Path(page).resolve().as_uri())
     try:
-        driver.set_page_load_timeout(timeout_s)
-        start = time.monotonic()
-        driver.get(url)
-        try:
-            WebDriverWait(driver, timeout_s).until(
-                lambda d: (
-                    d.execute_script("return document.readyState") == "complete"
-                    and all(d.find_elements(By.CSS_SELECTOR, css) for css in EXPECTED_ELEMENTS.values())
-                )
-            )
-        except TimeoutException:
-            pass  # the missing ones are named below
-        check.load_seconds = time.monotonic() - start
-        check.missing_elements = [
-            name for name, css in EXPECTED_ELEMENTS.items() if not driver.find_elements(By.CSS_SELECTOR, css)
-        ]
-        check.console_errors = [
-            entry["message"] for entry in driver.get_log("browser") if entry.get("level") == "SEVERE"
-        ]
-        if screenshot is not None:
-            height = driver.execute_script("return document.documentElement.scrollHeight")
-            driver.set_window_size(width, min(int(height) + 20, 16000))
-            time.sleep(0.5)  # let the plots redraw at the new size
-            driver.save_screenshot(os.fspath(screenshot))
-            check.screenshot = Path(screenshot)
-    finally:
-        driver.quit()
+        WebDriverWait(driver, timeout_s).until(
+            lambda d: all(d.find_elements(By.CSS_SELECTOR, css) for css in EXPECTED_ELEMENTS.values())
+        )
+    except TimeoutException:
+        pass  # the missing ones are named below
+    check.load_seconds = time.monotonic() - start
+    check.missing_elements = [
+        name for name, css in EXPECTED_ELEMENTS.items() if not driver.find_elements(By.CSS_SELECTOR, css)
+    ]
+    if screenshot is not None:
+        height = driver.execute_script("return document.documentElement.scrollHeight")
+        driver.set_window_size(width, min(int(height) + 20, 16000))
+        time.sleep(1.0)  # let the plots redraw at the new size
+        driver.save_screenshot(os.fspath(screenshot))
+        check.screenshot = Path(screenshot)
+    check.console_errors = [entry["message"] for entry in driver.get_log("browser") if entry.get("level") == "SEVERE"]
     return check

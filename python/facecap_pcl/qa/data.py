@@ -129,6 +129,25 @@ def _optional_float(value: Any) -> Optional[float]:
     return None if math.isnan(value) else value
 
 
+def captured_trajectory(source: QaSource, name: str) -> Optional[np.ndarray]:
+    """(frames, 3) of marker `name` as captured: its column of the input and
+    the fragments the labeling joined to it (before any fill or filtering);
+    None when the input has no such marker."""
+    before = source.before
+    if name not in before.names:
+        return None
+    track = np.array(np.asarray(before.positions)[:, before.names.index(name)], dtype=np.float64)
+    fragments = {f: k for k, f in enumerate(before.unlabeled_names)}
+    for a in (source.report.get("label") or {}).get("assignments") or []:
+        k = fragments.get(a["fragment"])
+        if a["marker"] == name and k is not None:
+            first, xyz = before.fragment(k)
+            present = np.isfinite(xyz).all(axis=1)
+            rows = first + np.flatnonzero(present)
+            track[rows] = xyz[present]
+    return track
+
+
 def gap_rows(source: QaSource, states: np.ndarray) -> List[GapRow]:
     """The filled gaps, worst first: by expected error when the report has
     it (report.fill.gaps), else by length."""

@@ -15,7 +15,7 @@ from typing import Any, Dict, List, Optional
 
 import numpy as np
 
-from .data import GapRow, Playback, QaSource, SampleState
+from .data import GapRow, Playback, QaSource, SampleState, captured_trajectory
 
 # Okabe-Ito colours (told apart with the common colour-vision deficiencies);
 # plain captured samples stay pale so that what the clean did stands out.
@@ -131,9 +131,8 @@ def gap_figure(source: QaSource, row: GapRow, units: str) -> Figure:
     lo, hi = _window(row, after.shape[0], source.after.rate)
     stride = max(1, math.ceil((hi - lo) / 600))
     frames = np.arange(lo, hi, stride)
-    before = None
-    if row.marker in source.before.names:
-        before = np.asarray(source.before.positions)[frames, source.before.names.index(row.marker)]
+    captured = captured_trajectory(source, row.marker)
+    before = None if captured is None else captured[frames]
     in_gap = (frames >= row.first) & (frames < row.first + row.length)
     traces = []
     for axis in range(3):
@@ -163,7 +162,7 @@ def gap_figure(source: QaSource, row: GapRow, units: str) -> Figure:
                     axis,
                     mode="markers",
                     marker=dict(size=3, color=BEFORE_COLOUR),
-                    name="before (input)",
+                    name="as captured (joined fragments too)",
                     showlegend=shown,
                     legendgroup="before",
                 )
@@ -247,6 +246,26 @@ def playback_frame_bytes(playback: Playback, edges: np.ndarray) -> int:
     )
 
 
+def face_camera(positions: np.ndarray) -> Dict[str, Any]:
+    """A camera that looks at the face: along the direction in which the
+    markers' mean pose is thinnest (the face's normal), with the axis of the
+    largest extent up (a face is taller than it is deep or, mostly, wide)."""
+    mean = np.nanmean(positions, axis=0)
+    mean = mean[np.isfinite(mean).all(axis=1)]
+    if len(mean) < 3:
+        return {}
+    centred = mean - mean.mean(axis=0)
+    normal = np.linalg.svd(centred, full_matrices=False)[2][-1]
+    extent = np.ptp(mean, axis=0)
+    up_axis = int(np.argmax(np.where(np.abs(normal) > 0.7, -1.0, extent)))
+    up = np.eye(3)[up_axis]
+    # Of the two sides, the one the markers bulge towards (the nose, the lips) faces the camera.
+    side = 1.0 if np.mean((centred @ normal) ** 3) >= 0 else -1.0
+    eye = side * normal * 2.0 + up * 0.3
+    as_dict = lambda v: dict(x=float(v[0]), y=float(v[1]), z=float(v[2]))  # noqa: E731
+    return dict(eye=as_dict(eye), up=as_dict(up), projection=dict(type="orthographic"))
+
+
 def _axis_range(values: np.ndarray) -> Optional[list]:
     finite = values[np.isfinite(values)]
     if finite.size == 0:
@@ -304,7 +323,7 @@ def playback_figure(playback: Playback, edges: np.ndarray, names: List[str], uni
     layout = _layout(
         height=640,
         margin=dict(l=0, r=0, t=10, b=10),
-        scene=dict(aspectmode="data", **scene_axes),
+        scene=dict(aspectmode="data", camera=face_camera(playback.positions), **scene_axes),
         legend=dict(x=0.01, y=0.99, bgcolor="rgba(255,255,255,0.7)"),
         updatemenus=[
             dict(

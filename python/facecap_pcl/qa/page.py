@@ -62,11 +62,12 @@ def format_number(value: Any, digits: int = 3) -> str:
     return f"{value:.{digits}g}"
 
 
-def _figure_html(fig: dict, div_id: str) -> str:
-    """A figure's div and the call that draws it (plotly.js is on the page once)."""
-    return plotly.io.to_html(
-        fig, full_html=False, include_plotlyjs=False, div_id=div_id, config={"displaylogo": False}, validate=False
-    )
+def _figure_html(fig: dict, div_id: str, mode_bar: bool = False) -> str:
+    """A figure's div and the call that draws it (plotly.js is on the page
+    once). The mode bar (zoom, camera buttons) would cover the legends of the
+    small plots; drag zooms and a double click resets without it."""
+    config = {"displaylogo": False, "displayModeBar": mode_bar}
+    return plotly.io.to_html(fig, full_html=False, include_plotlyjs=False, div_id=div_id, config=config, validate=False)
 
 
 def _margin_text(assignment: Dict[str, Any]) -> str:
@@ -154,6 +155,7 @@ def page_context(source: qd.QaSource, limits: PageLimits) -> Dict[str, Any]:
         "playback_html": _figure_html(
             figures.playback_figure(playback, np.asarray(source.edges), after.names, units),
             "playback-plot",
+            mode_bar=True,
         ),
     }
 
