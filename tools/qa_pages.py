@@ -106,6 +106,17 @@ def make_page(spec: QaTake, pages: str, docs: str, driver) -> Dict[str, Any]:
     return row
 
 
+README_TAKE = "JawMoCap"  # the repository README shows the top of its page
+
+
+def top_of_page(screenshot: str, out: str, height: int = 1400) -> None:
+    """The summary and timeline of a page's screenshot, for the README."""
+    from PIL import Image  # matplotlib's dependency
+
+    with Image.open(screenshot) as im:
+        im.crop((0, 0, im.width, min(height, im.height))).save(out, optimize=True)
+
+
 def readme(rows: List[Dict[str, Any]]) -> str:
     lines = [
         "# QA pages of real takes",
@@ -156,6 +167,8 @@ def main() -> int:
             rows.append(make_page(spec, args.pages, args.docs, driver))
     if not args.only:
         fc.write_text_atomic(os.path.join(args.docs, "README.md"), readme(rows))
+    if any(t.name == README_TAKE for t in takes):
+        top_of_page(os.path.join(args.docs, f"{README_TAKE}.png"), os.path.join(args.docs, f"{README_TAKE}_top.png"))
     return 1 if any(r["console_errors"] or r["missing"] for r in rows) else 0
 
 

@@ -68,6 +68,15 @@ def test_a_bin_shows_its_worst_state():
     assert binned.tolist() == [[qd.SampleState.MISSING, qd.SampleState.CAPTURED], [0, qd.SampleState.LABELED]]
 
 
+def test_a_bin_shows_a_state_only_if_it_holds_its_share_but_any_missing_sample():
+    states = np.full((1000, 3), qd.SampleState.FILTERED, dtype=np.uint8)
+    states[500, 0] = qd.SampleState.SPIKE  # 1 of the bin's 1000 frames: under 1%
+    states[100:120, 1] = qd.SampleState.FILLED  # 2%
+    states[900, 2] = qd.SampleState.MISSING
+    binned, _ = qd.binned_states(states, 1, min_share=0.01)
+    assert binned[:, 0].tolist() == [qd.SampleState.FILTERED, qd.SampleState.FILLED, qd.SampleState.MISSING]
+
+
 def test_gaps_without_error_estimates_come_from_the_flags_longest_first(jaw_clean, jaw_source):
     _, result, _ = jaw_clean
     report = dict(jaw_source.report, fill={k: v for k, v in jaw_source.report["fill"].items() if k != "gaps"})
@@ -184,3 +193,12 @@ def test_chromium_opens_the_page_of_a_long_take(chromium, tmp_path):
     fc.write_qa_page(result, page, before=damaged)
     check = browser.check_page(page, tmp_path / "long.png", chromium)
     assert check.ok, (check.console_errors, check.missing_elements)
+
+
+def test_a_page_from_an_output_without_flags_says_so(jaw_source):
+    from facecap_pcl.qa import _with_provenance_warning
+
+    report = dict(jaw_source.report, output="take.trc")
+    warned = _with_provenance_warning(report, jaw_source.before)  # the input: no sample carries FILLED
+    assert "take.trc' keeps no per-sample flags" in warned["warnings"][-1]
+    assert _with_provenance_warning(report, jaw_source.after) is report

@@ -112,6 +112,7 @@ def source_from_report(
             f"{os.fspath(report_file)}: the input has {before.num_frames} frames, the output {after.num_frames}; "
             "pass the --frames the clean had"
         )
+    report = _with_provenance_warning(report, after)
     if mesh is None:
         mesh = (
             _core.MarkerMesh.load(os.fspath(mesh_file), after, None) if mesh_file else _core.MarkerMesh.from_take(after)
@@ -125,6 +126,20 @@ def source_from_report(
         versions=report.get("versions") or {},
         title=os.path.basename(os.fspath(report.get("input") or report_file)),
     )
+
+
+def _with_provenance_warning(report: Dict[str, Any], after: "_core.Take") -> Dict[str, Any]:
+    """The report, with a warning when its output was read back without the
+    per-sample flags (a TRC file keeps none): the timeline then cannot tell
+    filled samples from captured ones."""
+    filled = (report.get("fill") or {}).get("filled") or 0
+    if filled and not (np.asarray(after.flags) & _core.FILLED).any():
+        warning = (
+            f"the output '{report.get('output')}' keeps no per-sample flags (TRC keeps none; C3D and CSV do): "
+            f"the timeline and gaps below cannot show the {filled} filled samples the report counts"
+        )
+        report = dict(report, warnings=list(report.get("warnings") or []) + [warning])
+    return report
 
 
 def qa_page_html(source: QaSource, limits: Optional[PageLimits] = None) -> str:

@@ -99,13 +99,28 @@ def spike_samples(source: QaSource) -> List[tuple]:
     return [(int(s["frame"]), marker_index(source.after, s["marker"])) for s in spikes if s.get("refilled", True)]
 
 
-def binned_states(states: np.ndarray, max_bins: int) -> tuple:
-    """The worst state of each bin of frames: (markers, bins) codes and the
-    first frame of each bin, so that an hour of take fits a screen."""
+# A column of the timeline shows the worst state that holds at least this
+# share of its frames: on an hour of take a column spans hundreds of frames,
+# and the odd refilled spike in nearly every one would paint them all.
+# A still-missing sample is shown however few.
+BIN_MIN_SHARE = 0.01
+
+
+def binned_states(states: np.ndarray, max_bins: int, min_share: float = BIN_MIN_SHARE) -> tuple:
+    """The worst state of each bin of frames that holds at least `min_share`
+    of the bin's frames (still missing: any), as (markers, bins) codes, and
+    the bins' edges (first frames, then the end), so that an hour of take
+    fits a screen."""
     frames = states.shape[0]
     bins = max(1, min(frames, max_bins))
     edges = np.linspace(0, frames, bins + 1).astype(np.int64)
-    worst = np.maximum.reduceat(states, edges[:-1], axis=0)
+    starts = edges[:-1]
+    need = np.maximum(1, np.ceil(min_share * np.diff(edges))).astype(np.int64)[:, None]
+    worst = np.full((bins, states.shape[1]), int(SampleState.CAPTURED), dtype=np.uint8)
+    for s in SampleState:
+        count = np.add.reduceat((states == s).astype(np.int32), starts, axis=0)
+        enough = count >= (1 if s == SampleState.MISSING else need)
+        worst[enough] = s  # later states are worse and overwrite
     return worst.T, edges
 
 

@@ -151,6 +151,8 @@ def page_context(source: qd.QaSource, limits: PageLimits) -> Dict[str, Any]:
         "limits": limits,
         "playback": playback,
         "plotly_js": plotly.offline.get_plotlyjs(),
+        "timeline_binned": after.num_frames > limits.timeline_bins,
+        "bin_min_share": qd.BIN_MIN_SHARE,
         "timeline_html": _figure_html(figures.timeline_figure(after.names, binned, edges, after.rate), "timeline-plot"),
         "playback_html": _figure_html(
             figures.playback_figure(playback, np.asarray(source.edges), after.names, units),
