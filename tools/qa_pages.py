@@ -82,7 +82,9 @@ def make_page(spec: QaTake, pages: str, docs: str, driver) -> Dict[str, Any]:
     t0 = time.perf_counter()
     fc.write_qa_page(result, page, before=take, options=options, title=title, force=True)
     page_s = time.perf_counter() - t0
-    check = browser.check_page(page, os.path.join(docs, f"{spec.name}.png"), driver)
+    shot = os.path.join(docs, f"{spec.name}.png")
+    check = browser.check_page(page, shot, driver)
+    compact_png(shot)
     row = dict(
         name=spec.name,
         lab=spec.lab,
@@ -107,6 +109,16 @@ def make_page(spec: QaTake, pages: str, docs: str, driver) -> Dict[str, Any]:
 
 
 README_TAKE = "JawMoCap"  # the repository README shows the top of its page
+
+
+def compact_png(path: str) -> None:
+    """A screenshot in 256 colours (a third of its size; the plots' flat
+    colours survive), for the repository."""
+    from PIL import Image  # matplotlib's dependency
+
+    with Image.open(path) as im:
+        small = im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT)
+    small.save(path, optimize=True)
 
 
 def top_of_page(screenshot: str, out: str, height: int = 1400) -> None:
