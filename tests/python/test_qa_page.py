@@ -130,14 +130,23 @@ def test_the_page_stands_alone_and_says_what_it_thinned(jaw_source, tmp_path):
         fc.write_qa_page(jaw_source, path)
 
 
-def test_a_long_take_page_keeps_its_size(tmp_path):
-    _, damaged = longtake.long_take(1.0, 100, seed=1)
+@pytest.fixture(scope="module")
+def long_page(tmp_path_factory):
+    """The page of a 1-minute take of 100 markers (tools/make_long_take.py's,
+    fragments included), cleaned with the fast preset. The 1-hour take's
+    page is timed by tools/bench_qa_page.py; this one is thinned and binned
+    the same way (a page's size does not grow with the take)."""
+    _, damaged = longtake.long_take(1.0, 100, 1, True)
     result = fc.clean(damaged, options=fc.CleanOptions.fast())
-    path = tmp_path / "long.html"
-    fc.write_qa_page(result, path, before=damaged)
-    assert path.stat().st_size < 10_000_000
-    text = path.read_text(encoding="utf-8")
-    assert "Thinned:" in text and "per column" in text
+    path = tmp_path_factory.mktemp("long") / "long.html"
+    fc.write_qa_page(result, path, before=damaged, limits=qa.PageLimits(gap_plots=4))
+    return path
+
+
+def test_a_long_take_page_keeps_its_size(long_page):
+    assert long_page.stat().st_size < 10_000_000
+    text = long_page.read_text(encoding="utf-8")
+    assert "Thinned:" in text and "per column" in text and "ForeHead_M" in text
 
 
 def test_cli_clean_html_and_report_write_the_page(jaw_clean, tmp_path, run_cli):
@@ -178,20 +187,14 @@ def test_chromium_opens_the_page_of_a_real_take(jaw_source, chromium, tmp_path):
 def test_chromium_check_fails_on_a_page_with_a_script_error(chromium, tmp_path):
     page = tmp_path / "broken.html"
     page.write_text('<html><body><table id="gap-table"></table><script>noSuchFunction()</script></body></html>')
-    check = browser.check_page(page, driver=chromium, timeout_s=3)
+    check = browser.check_page(page, driver=chromium, draw_timeout_s=3)
     assert not check.ok
     assert any("noSuchFunction" in e for e in check.console_errors)
     assert set(check.missing_elements) == {"timeline", "playback"}
 
 
-def test_chromium_opens_the_page_of_a_long_take(chromium, tmp_path):
-    # The 1-hour take's page is timed in tools/bench_qa_page.py; a 2-minute
-    # one of 56 markers is thinned the same way (the page's size does not grow).
-    _, damaged = longtake.long_take(2.0, 56, seed=2)
-    result = fc.clean(damaged, options=fc.CleanOptions.fast())
-    page = tmp_path / "long.html"
-    fc.write_qa_page(result, page, before=damaged)
-    check = browser.check_page(page, tmp_path / "long.png", chromium)
+def test_chromium_opens_the_page_of_a_long_take(long_page, chromium, tmp_path):
+    check = browser.check_page(long_page, tmp_path / "long.png", chromium)
     assert check.ok, (check.console_errors, check.missing_elements)
 
 

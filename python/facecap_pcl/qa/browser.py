@@ -79,15 +79,17 @@ def check_page(
     screenshot: Optional[os.PathLike] = None,
     driver=None,
     width: int = 1400,
-    timeout_s: float = 120.0,
+    load_timeout_s: float = 300.0,
+    draw_timeout_s: float = 120.0,
 ) -> PageCheck:
     """Open `page` (a local HTML file), wait until its plots are drawn, and
     report the console's errors (SEVERE entries), the expected elements it
     lacks, and a full-page screenshot written to `screenshot`. Opens its
-    own browser unless given one (`chromium()`)."""
+    own browser unless given one (`chromium()`). A page that lacks an
+    element is given `draw_timeout_s` to draw it."""
     if driver is None:
         with chromium(width) as own:
-            return check_page(page, screenshot, own, width, timeout_s)
+            return check_page(page, screenshot, own, width, load_timeout_s, draw_timeout_s)
     from selenium.common.exceptions import TimeoutException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
@@ -95,11 +97,11 @@ def check_page(
     check = PageCheck()
     driver.set_window_size(width, 1000)
     driver.get_log("browser")  # drop what an earlier page left
-    driver.set_page_load_timeout(timeout_s)
+    driver.set_page_load_timeout(load_timeout_s)
     start = time.monotonic()
     driver.get(Path(page).resolve().as_uri())
     try:
-        WebDriverWait(driver, timeout_s).until(
+        WebDriverWait(driver, draw_timeout_s).until(
             lambda d: all(d.find_elements(By.CSS_SELECTOR, css) for css in EXPECTED_ELEMENTS.values())
         )
     except TimeoutException:
