@@ -78,6 +78,13 @@ void Take::set_rate(double rate) {
 
 void Take::set_units(const std::string& units) { units_ = normalize_units(units); }
 
+void Take::set_residual_scale(double scale) {
+    if (!(scale >= 0.0) || !std::isfinite(scale))
+        throw std::invalid_argument("residual scale must be 0 (unknown) or positive and finite, got " +
+                                    std::to_string(scale));
+    residual_scale_ = scale;
+}
+
 void Take::rename_marker(std::size_t marker, const std::string& name) {
     if (marker >= names_.size()) throw std::out_of_range("no marker " + std::to_string(marker));
     std::vector<std::string> renamed = names_;
@@ -234,6 +241,7 @@ Take Take::with_metadata(std::size_t frames, std::vector<std::string> names, lon
     out.rate_ = rate_;
     out.units_ = units_;
     out.first_frame_ = first_frame;
+    out.residual_scale_ = residual_scale_;
     out.source_path_ = source_path_;  // a part of a file is still that file: writers refuse it
     out.warnings_ = warnings_;
     return out;
@@ -246,6 +254,7 @@ Take Take::without_unlabeled() const {
     detail::copy_prefaulted(out.positions_, positions_);
     detail::copy_prefaulted(out.flags_, flags_);
     detail::copy_prefaulted(out.residuals_, residuals_);
+    detail::copy_prefaulted(out.camera_masks_, camera_masks_);
     return out;
 }
 
@@ -284,6 +293,7 @@ Take Take::slice_frames(std::size_t first, std::size_t last) const {
     copy_rows(out.positions_, positions_, first, last, nm * 3);
     copy_rows(out.flags_, flags_, first, last, nm);
     if (has_residuals()) copy_rows(out.residuals_, residuals_, first, last, nm);
+    if (has_camera_masks()) copy_rows(out.camera_masks_, camera_masks_, first, last, nm);
     for (std::size_t u = 0; u < num_unlabeled(); ++u) {
         const Fragment& fr = unlabeled_[u];
         const std::size_t lo = std::max(first, fr.first), hi = std::min(last, fr.first + fr.xyz.size() / 3);
@@ -308,6 +318,7 @@ Take Take::select_markers(const std::vector<std::string>& names) const {
     copy_columns(out.positions_, positions_, frames_, num_markers(), columns, 3);
     copy_columns(out.flags_, flags_, frames_, num_markers(), columns, 1);
     if (has_residuals()) copy_columns(out.residuals_, residuals_, frames_, num_markers(), columns, 1);
+    if (has_camera_masks()) copy_columns(out.camera_masks_, camera_masks_, frames_, num_markers(), columns, 1);
     out.unlabeled_names_ = unlabeled_names_;
     out.unlabeled_ = unlabeled_;
     return out;
@@ -321,6 +332,9 @@ Take Take::to_units(const std::string& units) const {
         for (double& v : out.positions_) v *= s;
         for (Fragment& fr : out.unlabeled_)
             for (double& v : fr.xyz) v *= s;
+        for (double& r : out.residuals_)
+            if (r >= 0.0) r *= s;  // -1 marks a gap in any units
+        out.residual_scale_ *= s;
     }
     out.units_ = target;
     return out;

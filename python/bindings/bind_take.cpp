@@ -197,7 +197,23 @@ for a duplicate name or a span past the take's last frame.)doc")
                                 {static_cast<py::ssize_t>(t.num_frames()), static_cast<py::ssize_t>(t.num_markers())},
                                 self);
                     },
-                    "frames x markers residuals from the source (C3D), -1 at gaps; None if absent.")
+                    "frames x markers residuals from the source (C3D), in the take's units, -1 at gaps; None "
+                    "if absent.")
+            .def_property_readonly("residual_scale", &Take::residual_scale,
+                                   "The step of the residuals as read (a C3D's |POINT:SCALE|, take units); 0 when "
+                                   "unknown. A C3D written from the take uses it, so each residual keeps its byte.")
+            .def_property_readonly(
+                    "camera_masks",
+                    [](py::object self) -> py::object {
+                        Take& t = self.cast<Take&>();
+                        if (!t.has_camera_masks()) return py::none();
+                        return view(
+                                t.camera_masks().data(),
+                                {static_cast<py::ssize_t>(t.num_frames()), static_cast<py::ssize_t>(t.num_markers())},
+                                self);
+                    },
+                    "frames x markers uint8 camera masks from the source (C3D): bit k set when camera k + 1 saw "
+                    "the sample (seven cameras), 0 at gaps; None if absent.")
             .def_property_readonly("names", &Take::names)
             .def_property_readonly("unlabeled_names", &Take::unlabeled_names)
             .def_property("rate", &Take::rate, &Take::set_rate, "Frame rate in Hz.")
@@ -228,7 +244,7 @@ for a duplicate name or a span past the take's last frame.)doc")
                     },
                     py::arg("frames"),
                     R"doc(take[a:b]: frames a to b - 1 as a new take (indices as in Python, negative ones
-from the end; step 1 only). The rate, units, flags, residuals and warnings are kept,
+from the end; step 1 only). The rate, units, flags, residuals, camera masks and warnings are kept,
 first_frame grows by a, and each unlabeled fragment is cut to the range (one with no
 sample in it is left out).)doc")
             .def("__getitem__",

@@ -93,9 +93,22 @@ public:
     void mark_present_as_captured();
 
     // --- optional residuals, #F by #M (empty when the source had none) -------
+    // In take units, -1 at gaps. A C3D stores a residual as a byte times
+    // |POINT:SCALE|: residual_scale() is that step (0 when unknown), so that
+    // a writer can give each residual back its byte.
     std::vector<double>& residuals() { return residuals_; }
     const std::vector<double>& residuals() const { return residuals_; }
     bool has_residuals() const { return !residuals_.empty(); }
+    double residual_scale() const { return residual_scale_; }
+    /// \throws std::invalid_argument unless `scale` is 0 or positive and finite.
+    void set_residual_scale(double scale);
+
+    // --- optional camera masks, #F by #M (empty when the source had none) ----
+    // Bit k set: camera k + 1 saw the sample (C3D keeps seven cameras); 0 at
+    // gaps and where the source recorded no camera.
+    std::vector<std::uint8_t>& camera_masks() { return camera_masks_; }
+    const std::vector<std::uint8_t>& camera_masks() const { return camera_masks_; }
+    bool has_camera_masks() const { return !camera_masks_.empty(); }
 
     // --- unlabeled fragments ---------------------------------------------------
     // Each fragment (unlabeled column) keeps only its span: the frames from its
@@ -138,7 +151,7 @@ public:
     Take without_unlabeled() const;
 
     /// Frames [first, last) as a new take (Python's take[first:last]): the
-    /// rate, units, flags, residuals, source and warnings are kept,
+    /// rate, units, flags, residuals, camera masks, source and warnings are kept,
     /// first_frame() grows by `first`, and each unlabeled fragment is cut to
     /// the range (one with no sample in it is left out).
     /// \throws std::out_of_range unless first <= last <= num_frames().
@@ -149,7 +162,8 @@ public:
     /// \throws std::invalid_argument naming an unknown or repeated marker.
     Take select_markers(const std::vector<std::string>& names) const;
 
-    /// A copy with positions (and unlabeled points) scaled to `units`.
+    /// A copy with positions (and unlabeled points), residuals and the
+    /// residual scale in `units`.
     Take to_units(const std::string& units) const;
 
     /// The file this take was read from ("" when built in memory). Writers
@@ -165,7 +179,7 @@ public:
     void add_warning(const std::string& warning);
 
 private:
-    /// A take with this one's rate, units, source and warnings, `frames`
+    /// A take with this one's rate, units, residual scale, source and warnings, `frames`
     /// frames of `names` from `first_frame`, and no buffers yet.
     Take with_metadata(std::size_t frames, std::vector<std::string> names, long first_frame) const;
 
@@ -177,6 +191,8 @@ private:
     std::vector<double> positions_;
     std::vector<std::uint8_t> flags_;
     std::vector<double> residuals_;
+    double residual_scale_ = 0.0;
+    std::vector<std::uint8_t> camera_masks_;
     struct Fragment {
         std::size_t first = 0;
         std::vector<double> xyz;  // #length by 3

@@ -35,6 +35,10 @@ void TakeBuilder::add_residuals(const double* residuals) {
     residuals_.insert(residuals_.end(), residuals, residuals + names_.size());
 }
 
+void TakeBuilder::add_camera_masks(const std::uint8_t* masks) {
+    camera_masks_.insert(camera_masks_.end(), masks, masks + names_.size());
+}
+
 std::size_t TakeBuilder::num_frames() const { return names_.empty() ? 0 : data_.size() / (names_.size() * 3); }
 
 void FragmentCollector::add(std::size_t f, std::size_t j, const double* xyz) {
@@ -76,7 +80,9 @@ Take TakeBuilder::build(double rate, const std::string& units, long first_frame)
     const std::size_t p = names_.size(), m = labeled.size(), u = unlabeled.size();
     const bool has_flags = flags_.size() == frames * p && frames > 0;
     const bool has_res = residuals_.size() == frames * p && frames > 0;
+    const bool has_masks = camera_masks_.size() == frames * p && frames > 0;
     if (has_res) take.residuals().assign(frames * m, 0.0);
+    if (has_masks) take.camera_masks().assign(frames * m, 0);
     FragmentCollector frag(u);
     for (std::size_t f = 0; f < frames; ++f) {
         const double* row = &data_[f * p * 3];
@@ -84,6 +90,7 @@ Take TakeBuilder::build(double rate, const std::string& units, long first_frame)
             for (int c = 0; c < 3; ++c) take.positions()[(f * m + j) * 3 + c] = row[labeled[j] * 3 + c];
             if (has_flags) take.flags()[f * m + j] = flags_[f * p + labeled[j]];
             if (has_res) take.residuals()[f * m + j] = residuals_[f * p + labeled[j]];
+            if (has_masks) take.camera_masks()[f * m + j] = camera_masks_[f * p + labeled[j]];
         }
         for (std::size_t j = 0; j < u; ++j) frag.add(f, j, row + unlabeled[j] * 3);
     }

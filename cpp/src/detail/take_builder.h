@@ -41,6 +41,7 @@ public:
     /// Appends one frame's per-point flags (optional; all or no frames).
     void add_flags(const std::uint8_t* flags);
     void add_residuals(const double* residuals);
+    void add_camera_masks(const std::uint8_t* masks);
     void reserve(std::size_t frames);
     std::size_t num_frames() const;
 
@@ -53,6 +54,7 @@ private:
     std::vector<double> data_;
     std::vector<std::uint8_t> flags_;
     std::vector<double> residuals_;
+    std::vector<std::uint8_t> camera_masks_;
 };
 
 }  // namespace detail
