@@ -69,6 +69,9 @@ inline void check_take(const Take& t, bool need_frames) {
     FUZZ_CHECK(t.positions().size() == f * m * 3, "positions size != frames*markers*3");
     FUZZ_CHECK(t.flags().size() == f * m, "flags size != frames*markers");
     FUZZ_CHECK(!t.has_residuals() || t.residuals().size() == f * m, "residuals size != frames*markers");
+    FUZZ_CHECK(!t.has_camera_masks() || t.camera_masks().size() == f * m, "camera masks size != frames*markers");
+    FUZZ_CHECK(std::isfinite(t.residual_scale()) && t.residual_scale() >= 0.0,
+               "a negative or non-finite residual scale");
     FUZZ_CHECK(t.unlabeled_samples() <= f * u, "more fragment samples than frames*fragments");
     FUZZ_CHECK(t.unlabeled_names().size() == u, "unlabeled names size");
     FUZZ_CHECK(m + u > 0, "a take without any point");
@@ -97,6 +100,9 @@ inline void check_take(const Take& t, bool need_frames) {
         if (t.has_residuals() && present)
             FUZZ_CHECK(std::isfinite(t.residuals()[i]) && t.residuals()[i] >= 0.0,
                        "a present sample with a negative or non-finite residual");
+        if (t.has_camera_masks())
+            FUZZ_CHECK(t.camera_masks()[i] <= 0x7F && (present || t.camera_masks()[i] == 0),
+                       "a camera mask past seven cameras, or on a missing sample");
     }
     // Each fragment's span lies in the take and starts and ends with a
     // present sample (the readers trim it).

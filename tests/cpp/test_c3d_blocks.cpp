@@ -53,6 +53,8 @@ void expect_same_take(const Take& a, const Take& b) {
     EXPECT_TRUE(same_bits(a.positions(), b.positions())) << "positions differ";
     EXPECT_TRUE(same_bits(a.flags(), b.flags())) << "flags differ";
     EXPECT_TRUE(same_bits(a.residuals(), b.residuals())) << "residuals differ";
+    EXPECT_TRUE(same_bits(a.camera_masks(), b.camera_masks())) << "camera masks differ";
+    EXPECT_EQ(a.residual_scale(), b.residual_scale());
     EXPECT_TRUE(same_bits(a.unlabeled_dense(), b.unlabeled_dense())) << "unlabeled points differ";
     EXPECT_EQ(a.warnings(), b.warnings());
 }
@@ -373,12 +375,12 @@ TEST(C3dBlocks, FloatDataWithGapsNegativeResidualsAndZeros) {
         if (k % 13 == 0) x = y = z = 0.0f, w = 0.0f;  // (0,0,0): a gap for us
         if (k % 23 == 0) y = std::numeric_limits<float>::quiet_NaN();
         if (k % 29 == 0) z = std::numeric_limits<float>::infinity();
-        if (k % 31 == 0) w = 0.7f;   // rounds to 1: residual 0
+        if (k % 31 == 0) w = 0.7f;   // rounds to 1: residual 1, no camera
         if (k % 37 == 0) w = 1e30f;  // out of range for the packing
         if (k % 41 == 0) w = std::numeric_limits<float>::quiet_NaN();
         if (k % 43 == 0) x = -0.0f, y = 0.0f, z = 0.0f, w = 256.0f;
-        if (k % 47 == 0) w = 255 * 256.0f + 255;  // residual 255
-        if (k % 53 == 0) w = 511.5f;              // rounds up to residual 2
+        if (k % 47 == 0) w = 255 * 256.0f + 255;  // the sign bit set in a float: still valid
+        if (k % 53 == 0) w = 511.5f;              // rounds up to 512: cameras 2, residual 0
         addf(out, x);
         addf(out, y);
         addf(out, z);
@@ -393,7 +395,14 @@ TEST(C3dBlocks, FloatDataWithGapsNegativeResidualsAndZeros) {
     EXPECT_FALSE(t.present(2, 3));  // k = 17
     EXPECT_TRUE(t.present(0, 1));
     EXPECT_DOUBLE_EQ(t.at(0, 1).x(), 10.0);
-    EXPECT_DOUBLE_EQ(t.residuals()[1], 5.0);
+    // w = 5 * 256 + 7: cameras 5 (the high byte), residual 7 (the low byte) times |POINT:SCALE| 1.
+    EXPECT_DOUBLE_EQ(t.residuals()[1], 7.0);
+    EXPECT_EQ(t.camera_masks()[1], 5u);
+    EXPECT_EQ(t.residual_scale(), 1.0);
+    EXPECT_DOUBLE_EQ(t.residuals()[47 / 7 * 6 + 47 % 7], 255.0);  // k = 47: 255 * 256 + 255
+    EXPECT_EQ(t.camera_masks()[47 / 7 * 6 + 47 % 7], 0x7Fu);      // the sign bit is no camera
+    EXPECT_DOUBLE_EQ(t.residuals()[53 / 7 * 6 + 53 % 7], 0.0);    // k = 53: 511.5 rounds to 512, residual 0
+    EXPECT_EQ(t.camera_masks()[53 / 7 * 6 + 53 % 7], 2u);
     EXPECT_LT(t.count_present(), 300u * 6u);
     EXPECT_GT(t.count_present(), 300u * 6u / 2);
 }
@@ -410,13 +419,13 @@ TEST(C3dBlocks, Int16ScaledDataWithResidualBytes) {
         const std::size_t k = f * 5 + p;
         int x = static_cast<int>(300 * p) - static_cast<int>(f), y = static_cast<int>(f * 60 % 65536) - 32768,
             z = 12000 + static_cast<int>(p);
-        int res = static_cast<int>(k % 256);  // 128 and up: negative, invalid
+        int res = static_cast<int>(k % 256);  // 128 and up: a negative word, invalid
         if (k % 11 == 0) x = y = z = 0;
         add16(out, x);
         add16(out, y);
         add16(out, z);
-        out += static_cast<char>((k * 37) & 0xFF);  // camera mask
-        out += static_cast<char>(res);
+        out += static_cast<char>((k * 37) & 0xFF);  // the low byte: the residual
+        out += static_cast<char>(res);              // the high byte: sign and camera mask
     };
     testing::write_text(dir.file("i.c3d"), make_c3d(s));
     const Outcome o = expect_same_reading(dir.file("i.c3d"));
@@ -425,7 +434,9 @@ TEST(C3dBlocks, Int16ScaledDataWithResidualBytes) {
     EXPECT_EQ(t.num_frames(), 500u);
     EXPECT_TRUE(t.present(0, 1));  // k = 1
     EXPECT_DOUBLE_EQ(t.at(0, 1).x(), static_cast<float>(300) * static_cast<double>(0.1f));
-    EXPECT_DOUBLE_EQ(t.residuals()[1], static_cast<float>(1) * static_cast<double>(0.1f));
+    EXPECT_DOUBLE_EQ(t.residuals()[1], 37 * static_cast<double>(0.1f));
+    EXPECT_EQ(t.camera_masks()[1], 1u);
+    EXPECT_EQ(t.residual_scale(), static_cast<double>(0.1f));
     EXPECT_FALSE(t.present(0, 0));              // k = 0: (0,0,0)
     EXPECT_FALSE(t.present(128 / 5, 128 % 5));  // k = 128: residual byte -128
 }
@@ -661,15 +672,19 @@ TEST(C3dBlocks, WritesTheBytesEzc3dWrites) {
     expect_same_file(testing::make_gappy_take(), "gappy take, first frame 7, a fragment");
     expect_same_file(testing::make_face_take(300, 2.0).to_units("m"), "face take in m");
     expect_same_file(long_take(1, 5, 0), "one frame");
+    // ezc3d's objects hold seven bits of the low byte (its camera mask, the
+    // format's residual), so residuals of 128 steps and more are written
+    // only by write_c3d (RoundTripIsExactAtFloatPrecision).
     Take r = testing::make_face_take(40);
+    r.set_residual_scale(0.5);
     r.residuals().assign(r.num_frames() * r.num_markers(), 0.0);
-    const double values[] = {
-            0.0,          0.4,          1.0,         1.6,         37.9, 255.0,
-            255.9,        256.0,        300.25,      1e6,         -3.0, std::nan(""),
-            4294967295.0, 4294967296.5, 1e10 + 77.0, 5e15 + 13.0, 1e19, std::numeric_limits<double>::infinity()};
-    for (std::size_t i = 0; i < r.residuals().size(); ++i)
+    r.camera_masks().assign(r.num_frames() * r.num_markers(), 0);
+    const double values[] = {0.0, 0.1, 0.4, 1.0, 1.6, 37.9, 63.5, 63.74, -3.0, std::nan("")};
+    for (std::size_t i = 0; i < r.residuals().size(); ++i) {
         r.residuals()[i] = values[i % (sizeof values / sizeof values[0])];
-    expect_same_file(r, "residuals");
+        r.camera_masks()[i] = static_cast<std::uint8_t>(i * 37);
+    }
+    expect_same_file(r, "residuals and camera masks");
     for (std::size_t i = 0; i < r.flags().size(); i += 3) r.flags()[i] = r.flags()[i] ? kFilled : 0;
     expect_same_file(r, "residuals and filled samples");
     // 255 and more points go into LABELS2, ...
@@ -714,8 +729,13 @@ TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
     Take t = long_take(70000, 4, 3);
     const std::size_t k = t.add_unlabeled("*9");
     for (std::size_t f = 500; f < 900; ++f) t.set_unlabeled_at(f, k, Eigen::Vector3d(0.3 * f, -1.0 / 3.0, 7.0));
+    t.set_residual_scale(0.25);
     t.residuals().assign(t.num_frames() * t.num_markers(), 0.0);
-    for (std::size_t i = 0; i < t.residuals().size(); ++i) t.residuals()[i] = static_cast<double>(i % 256);
+    t.camera_masks().assign(t.num_frames() * t.num_markers(), 0);
+    for (std::size_t i = 0; i < t.residuals().size(); ++i) {
+        t.residuals()[i] = 0.25 * static_cast<double>(i % 256);
+        t.camera_masks()[i] = static_cast<std::uint8_t>(i % 128);
+    }
     TempDir dir;
     io::write_c3d(t, dir.file("rt.c3d"));
     const Take b = io::read_c3d(dir.file("rt.c3d"));
@@ -725,6 +745,7 @@ TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
     EXPECT_EQ(b.rate(), t.rate());
     EXPECT_EQ(b.units(), t.units());
     EXPECT_EQ(b.first_frame(), 3);
+    EXPECT_EQ(b.residual_scale(), 0.25);
     auto as_float = [](double v) { return std::isnan(v) ? v : static_cast<double>(static_cast<float>(v)); };
     std::size_t bad = 0;
     for (std::size_t i = 0; i < t.positions().size(); ++i) {
@@ -740,8 +761,9 @@ TEST(C3dBlocks, RoundTripIsExactAtFloatPrecision) {
         for (std::size_t m = 0; m < t.num_markers(); ++m) {
             const std::size_t i = f * t.num_markers() + m;
             bad += b.flags()[i] != (t.present(f, m) ? kCaptured : 0);
-            // A measured sample's residual is written from 1 to 127 (residual_word).
-            bad += b.residuals()[i] != (t.present(f, m) ? std::clamp(t.residuals()[i], 1.0, 127.0) : -1.0);
+            // Each residual byte (0 to 255) and camera mask as they were.
+            bad += b.residuals()[i] != (t.present(f, m) ? t.residuals()[i] : -1.0);
+            bad += b.camera_masks()[i] != (t.present(f, m) ? t.camera_masks()[i] : 0);
         }
     EXPECT_EQ(bad, 0u);
     expect_same_take(b, io::read_c3d_objects(dir.file("rt.c3d")));

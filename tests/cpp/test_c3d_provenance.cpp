@@ -1,13 +1,16 @@
 // SPDX-License-Identifier: MIT
 // facecap_pcl tests: the provenance a written C3D keeps (io/c3d.cpp,
 // io/c3d_flags.h): flags back exactly from our own reader, a
-// group that does not fit the take ignored with a warning, and residuals that
-// tell filled samples (0) from measured ones (positive) and gaps (negative).
+// group that does not fit the take ignored with a warning, and the fourth
+// word of each point as the C3D format lays it out: a filled sample 0
+// (computed), a measured one its residual byte and camera mask, a gap -1.
+#include <ezc3d/Header.h>
 #include <ezc3d/Parameter.h>
 #include <ezc3d/Parameters.h>
 #include <ezc3d/ezc3d.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstring>
@@ -108,15 +111,31 @@ TEST(C3dFlags, OurReaderRestoresTheFlagsExactly) {
     }
 }
 
-TEST(C3dFlags, ResidualsTellFilledFromMeasured) {
+TEST(C3dFlags, TheFourthWordIsTheFormatsResidualAndCameraMask) {
     Take t = flagged_take(200);
     const std::size_t m = t.num_markers();
-    t.residuals().assign(t.num_frames() * m, 0.4);
-    t.residuals()[1] = 37.9;
-    t.residuals()[2] = 300.0;
+    t.set_residual_scale(0.5);
+    t.residuals().assign(t.num_frames() * m, 0.4);  // 0.8 steps: 1
+    t.camera_masks().assign(t.num_frames() * m, 0x55);
+    // Find present, measured samples of marker 1 and 2 for the special cases.
+    auto measured = [&](std::size_t j, std::size_t from) {
+        for (std::size_t f = from; f < t.num_frames(); ++f)
+            if (t.present(f, j) && !(t.flags()[f * m + j] & kFilled)) return f;
+        return t.num_frames();
+    };
+    const std::size_t a = measured(1, 0), b = measured(2, 0), c = measured(3, 0), d = measured(3, c + 1),
+                      e = measured(1, a + 1);
+    ASSERT_LT(std::max({a, b, d, e}), t.num_frames());
+    t.residuals()[a * m + 1] = 37.9;   // 75.8 steps: 76
+    t.residuals()[b * m + 2] = 300.0;  // past 255 steps: 255
+    t.residuals()[c * m + 3] = 0.0;    // computed in the source: stays 0
+    t.residuals()[d * m + 3] = -1.0;   // none recorded: 1
+    t.residuals()[e * m + 1] = 0.1;    // 0.2 steps, but measured: 1
+    t.camera_masks()[a * m + 1] = 0x7F;
+    t.camera_masks()[b * m + 2] = 0xFF;  // an eighth bit the format has no room for
     TempDir dir;
     io::write_c3d(t, dir.file("r.c3d"));
-    std::size_t filled = 0, measured = 0, gaps = 0;
+    std::size_t filled = 0, measured_ok = 0, gaps = 0;
     for (std::size_t f = 0; f < t.num_frames(); ++f)
         for (std::size_t j = 0; j < m; ++j) {
             const float w = fourth_word(dir.file("r.c3d"), m + t.num_unlabeled(), f, j);
@@ -126,8 +145,11 @@ TEST(C3dFlags, ResidualsTellFilledFromMeasured) {
             } else if (v & kFilled) {
                 filled += w == 0.0f;
             } else {
-                const unsigned b = f == 0 && j == 1 ? 37 : f == 0 && j == 2 ? 127 : 1;
-                measured += w == static_cast<float>(b << 8 | b);
+                unsigned res = 1, cams = 0x55;
+                if (f == a && j == 1) res = 76, cams = 0x7F;
+                if (f == b && j == 2) res = 255, cams = 0x7F;
+                if (f == c && j == 3) res = 0;
+                measured_ok += w == static_cast<float>(cams << 8 | res);
             }
         }
     std::size_t want_filled = 0, want_gaps = 0;
@@ -139,7 +161,67 @@ TEST(C3dFlags, ResidualsTellFilledFromMeasured) {
     EXPECT_GT(want_gaps, 0u);
     EXPECT_EQ(gaps, want_gaps);
     EXPECT_EQ(filled, want_filled);
-    EXPECT_EQ(measured, t.flags().size() - want_filled - want_gaps);
+    EXPECT_EQ(measured_ok, t.flags().size() - want_filled - want_gaps);
+    // Our reader reads them back: the residual in steps of POINT:SCALE 0.5.
+    const Take back = io::read_c3d(dir.file("r.c3d"));
+    EXPECT_EQ(back.residual_scale(), 0.5);
+    EXPECT_EQ(back.residuals()[a * m + 1], 38.0);
+    EXPECT_EQ(back.camera_masks()[a * m + 1], 0x7F);
+    EXPECT_EQ(back.residuals()[c * m + 3], 0.0);
+    EXPECT_EQ(back.residuals()[d * m + 3], 0.5);
+}
+
+TEST(C3dFlags, WithoutAResidualScaleTheWriterTakesTheFormatsLargestCoordinateOver32000) {
+    Take t = flagged_take(200);
+    double largest = 0.0;  // over the markers and the fragments
+    for (const std::vector<double>& xyz : {t.positions(), t.unlabeled_dense()})
+        for (double v : xyz)
+            if (std::isfinite(v)) largest = std::max(largest, std::abs(v));
+    t.residuals().assign(t.num_frames() * t.num_markers(), 3.0);
+    TempDir dir;
+    io::write_c3d(t, dir.file("s.c3d"));
+    const Take back = io::read_c3d(dir.file("s.c3d"));
+    const double scale = static_cast<float>(largest / 32000.0);
+    EXPECT_EQ(back.residual_scale(), scale);
+    ezc3d::c3d c(dir.file("s.c3d"));
+    EXPECT_EQ(c.parameters().group("POINT").parameter("SCALE").valuesAsDouble()[0], -scale);
+    EXPECT_EQ(c.header().scaleFactor(), static_cast<float>(-scale));  // the header agrees
+    for (std::size_t i = 0; i < t.flags().size(); ++i) {
+        if (t.flags()[i] && !(t.flags()[i] & kFilled)) {
+            ASSERT_EQ(back.residuals()[i], std::min(255.0, std::round(3.0 / scale)) * scale);
+        }
+    }
+}
+
+TEST(C3dFlags, CopiesSlicesAndSelectionsKeepResidualsAndCameraMasks) {
+    Take t = flagged_take(100);
+    const std::size_t m = t.num_markers();
+    t.set_residual_scale(0.25);
+    t.residuals().resize(t.num_frames() * m);
+    t.camera_masks().resize(t.num_frames() * m);
+    for (std::size_t i = 0; i < t.residuals().size(); ++i) {
+        t.residuals()[i] = t.flags()[i] ? 0.25 * (i % 200) : -1.0;
+        t.camera_masks()[i] = t.flags()[i] ? static_cast<std::uint8_t>(i % 128) : 0;
+    }
+    const Take cut = t.slice_frames(10, 30);
+    EXPECT_EQ(cut.residuals(), std::vector<double>(t.residuals().begin() + 10 * m, t.residuals().begin() + 30 * m));
+    EXPECT_EQ(cut.camera_masks(),
+              std::vector<std::uint8_t>(t.camera_masks().begin() + 10 * m, t.camera_masks().begin() + 30 * m));
+    EXPECT_EQ(cut.residual_scale(), 0.25);
+    const Take one = t.select_markers({t.names()[2]});
+    for (std::size_t f = 0; f < t.num_frames(); ++f) {
+        EXPECT_EQ(one.residuals()[f], t.residuals()[f * m + 2]);
+        EXPECT_EQ(one.camera_masks()[f], t.camera_masks()[f * m + 2]);
+    }
+    EXPECT_EQ(t.without_unlabeled().camera_masks(), t.camera_masks());
+    // Residuals are lengths: to_units scales them and their step, not a gap's -1.
+    const Take cm = t.to_units("cm");
+    EXPECT_EQ(cm.camera_masks(), t.camera_masks());
+    EXPECT_DOUBLE_EQ(cm.residual_scale(), 0.025);
+    for (std::size_t i = 0; i < t.residuals().size(); ++i)
+        ASSERT_DOUBLE_EQ(cm.residuals()[i], t.residuals()[i] < 0 ? -1.0 : t.residuals()[i] / 10.0);
+    EXPECT_THROW(t.set_residual_scale(-1.0), std::invalid_argument);
+    EXPECT_THROW(t.set_residual_scale(std::nan("")), std::invalid_argument);
 }
 
 // A file of ours with its FACECAP:FLAG_RUNS replaced by `values`.

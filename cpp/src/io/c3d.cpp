@@ -537,11 +537,14 @@ std::string c3d_units(const std::string& raw, const std::string& path, std::vect
     }
 }
 
-// ezc3d's setFirstFrame moves only the header's first frame, so its last
-// frame word would still say num_frames (1-based) and other readers would see
-// too few frames. Patch word 5 of our own temporary file: first + frames, 1-based,
-// capped at 0xFFFF as the C3D standard asks (POINT:FRAMES then holds the count).
-void fix_last_frame(const std::string& path, long first_frame, std::size_t frames) {
+// What ezc3d leaves wrong in the header of our own temporary file. Its
+// setFirstFrame moves only the first frame, so the last frame word would
+// still say num_frames (1-based) and other readers would see too few frames:
+// word 5 becomes first + frames, 1-based, capped at 0xFFFF as the C3D
+// standard asks (POINT:FRAMES then holds the count). And it writes the
+// scale (words 7-8) as -1 whatever POINT:SCALE says: it becomes POINT:SCALE,
+// -scale as an Intel float.
+void finish_header(const std::string& path, long first_frame, std::size_t frames, double scale) {
     if (frames == 0) return;
     const std::size_t last = std::min<std::size_t>(static_cast<std::size_t>(first_frame) + frames, 0xFFFF);
     std::fstream f(path, std::ios::binary | std::ios::in | std::ios::out);
@@ -549,6 +552,11 @@ void fix_last_frame(const std::string& path, long first_frame, std::size_t frame
     const unsigned char w[2] = {static_cast<unsigned char>(last & 0xFF), static_cast<unsigned char>(last >> 8)};
     f.seekp(8);
     f.write(reinterpret_cast<const char*>(w), 2);
+    const float s = static_cast<float>(-scale);
+    unsigned char b[4];
+    std::memcpy(b, &s, sizeof b);
+    f.seekp(12);
+    f.write(reinterpret_cast<const char*>(b), sizeof b);
     if (!f) throw IoError("cannot finish the header of '" + path + "'");
 }
 
@@ -754,59 +762,6 @@ void add_warnings(Take& take, const std::vector<std::string>& file, const std::v
         for (const std::string& w : *list) take.add_warning(w);
 }
 
-// The reference path: every frame through ezc3d::c3d's objects.
-Take read_objects(const std::string& path, const C3dFileCheck& checked, bool computed_points) {
-    // ezc3d reads the analog samples too, indexing their parameters by channel.
-    if (!checked.analog_misfit.empty())
-        throw FormatError(path + ": cannot read C3D through ezc3d's objects: " + checked.analog_misfit);
-    if (checked.analog_samples_per_frame != 0)
-        throw FormatError(path + ": cannot read C3D through ezc3d's objects, which step over " +
-                          "floor(ANALOG:RATE / POINT:RATE) analog samples per frame instead of the header's " +
-                          std::to_string(checked.analog_samples_per_frame));
-    std::unique_ptr<ezc3d::c3d> c3d;
-    C3dFrameCount count;
-    try {
-        c3d = std::make_unique<ezc3d::c3d>(path);
-        // The count ezc3d went by (its header now holds the frames it read).
-        count = c3d_frame_count(C3dLayout(path).header());
-    } catch (const std::exception& e) {
-        throw FormatError(path + ": cannot read C3D: " + e.what());
-    }
-    const std::size_t frames = c3d->data().nbFrames();
-    std::vector<std::string> short_count;
-    check_whole_frames(path, count, frames, short_count);
-    const std::size_t npts = c3d->header().nb3dPoints();
-    C3dLabels lab = c3d_labels(*c3d, path, npts, computed_points);
-    check_frames_read(frames, path);
-    detail::TakeBuilder builder(lab.names, path);
-    builder.reserve(frames);
-    const std::vector<std::size_t>& keep = lab.keep;
-    std::vector<double> row(keep.size() * 3), res(keep.size());
-    for (std::size_t f = 0; f < frames; ++f) {
-        const auto& pts = c3d->data().frame(f).points();
-        if (pts.nbPoints() < npts)
-            throw FormatError(path + ": frame " + std::to_string(f) + " has " + std::to_string(pts.nbPoints()) +
-                              " points, expected " + std::to_string(npts));
-        for (std::size_t j = 0; j < keep.size(); ++j) {
-            const auto& p = pts.point(keep[j]);
-            const double x = p.x(), y = p.y(), z = p.z(), r = p.residual();
-            const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) ||
-                             !std::isfinite(y) || !std::isfinite(z);
-            row[j * 3] = gap ? kNaN : x;
-            row[j * 3 + 1] = gap ? kNaN : y;
-            row[j * 3 + 2] = gap ? kNaN : z;
-            res[j] = gap ? -1.0 : r;
-        }
-        builder.add_frame(row.data());
-        builder.add_residuals(res.data());
-    }
-    const std::string units = check_rate_and_units(lab, path);
-    Take take = builder.build(lab.rate, units, static_cast<long>(c3d->header().firstFrame()));
-    add_warnings(take, checked.warnings, short_count, lab);
-    restore_flags(take, c3d->parameters(), path);
-    return take;
-}
-
 // Where one kept point lies in a frame of the data section, how ezc3d
 // decodes it, and where it goes in the take.
 struct PointSlot {
@@ -818,50 +773,98 @@ struct PointSlot {
     std::size_t index = 0;   // its marker or fragment index
 };
 
-// ezc3d's int16 word and byte (c3d::readInt: two's complement, Intel order).
+// ezc3d's int16 word (c3d::readInt: two's complement, Intel order).
 inline double int_word(const unsigned char* b) {
     const int w = b[0] | (b[1] << 8);
     return static_cast<float>(w > 0x7FFF ? w - 0x10000 : w);
 }
-inline double int_byte(unsigned char b) { return static_cast<float>(b > 0x7F ? b - 0x100 : b); }
 
-// One point as ezc3d::DataNS::Points3dNS::Point's constructor decodes it
-// for an Intel or DEC file (their integers are alike), with the reader's
-// rule for a gap on top: position and residual, or NaN and -1.
-inline void decode_point(const unsigned char* b, const PointSlot& s, double* xyz, double& res) {
-    double x, y, z, r;
+// A point's fourth word as the C3D format lays it out (c3d.org, The C3D File
+// Format User Guide: "3D Data - Floating-point Format", "Notes for
+// programmers - Integer 3D Data"): a signed 16-bit integer, stored as a float
+// in float files; negative, the point is invalid; else the low byte is the
+// residual in |POINT:SCALE| steps (0: computed, not measured) and bits 8 to
+// 14 the cameras that saw the point. The vendors' files agree (the camera
+// byte changes seldom and one bit at a time, the residual byte nearly every
+// frame: README, File formats); ezc3d 1.7.2 reads the two bytes the other way
+// round, so neither the residual nor the camera mask is taken from its objects.
+struct PointWord {
+    bool invalid = true;
+    std::uint8_t residual = 0;
+    std::uint8_t cameras = 0;
+};
+
+constexpr double kMaxPointWord = 2147483647.0;
+
+PointWord split_point_word(long word) {
+    PointWord w;
+    w.invalid = word < 0;
+    if (!w.invalid) {
+        w.residual = static_cast<std::uint8_t>(word & 0xFF);
+        w.cameras = static_cast<std::uint8_t>((word >> 8) & 0x7F);
+    }
+    return w;
+}
+
+// The fourth word of a float point: the float made an integer (to the
+// nearest, as ezc3d does; a value past any integer has no bits to give).
+PointWord float_point_word(float v) {
+    if (v < 0) return PointWord{};
+    return split_point_word(v < kMaxPointWord ? std::lround(v) : 0);
+}
+
+// The fourth word of an integer point: int16, Intel order (DEC's integers are alike).
+PointWord int_point_word(const unsigned char* b) {
+    const int w = b[0] | (b[1] << 8);
+    return split_point_word(w > 0x7FFF ? w - 0x10000 : w);
+}
+
+// The four floats of a float point, from the processor's format.
+void point_floats(const unsigned char* b, unsigned proc, float* v) {
+    if (proc == 84) {
+        std::memcpy(v, b, 4 * sizeof(float));
+    } else {
+        for (int k = 0; k < 4; ++k) v[k] = static_cast<float>(c3d_float(b + 4 * k, proc));
+    }
+}
+
+// The fourth word of the point at `b`.
+PointWord point_word(const unsigned char* b, const PointSlot& s) {
+    if (!s.is_float) return int_point_word(b + 6);
+    float v[4];
+    point_floats(b, s.proc, v);
+    return float_point_word(v[3]);
+}
+
+// One point as ezc3d::DataNS::Points3dNS::Point's constructor decodes its
+// position for an Intel or DEC file, with the reader's rule for a gap on
+// top, and its fourth word as the C3D format has it (PointWord): position,
+// residual (take units) and camera mask, or NaN, -1 and 0.
+inline void decode_point(const unsigned char* b, const PointSlot& s, double* xyz, double& res, std::uint8_t& cameras) {
+    double x, y, z;
+    PointWord w;
     if (s.is_float) {
-        // x, y, z, then a float residual*256 + camera mask; negative: invalid.
         float v[4];
-        if (s.proc == 84) {
-            std::memcpy(v, b, sizeof v);
-        } else {
-            for (int k = 0; k < 4; ++k) v[k] = static_cast<float>(c3d_float(b + 4 * k, s.proc));
-        }
+        point_floats(b, s.proc, v);
         x = v[0];
         y = v[1];
         z = v[2];
-        if (v[3] < 0) {
-            r = v[3];
-        } else {
-            const auto packed = static_cast<std::uint32_t>(std::lround(v[3]));
-            r = static_cast<float>((packed >> 8) & 0xFFu) * -s.scale;
-        }
+        w = float_point_word(v[3]);
     } else {
-        // int16 x, y, z times the scale, then a camera-mask byte and a
-        // signed residual byte (times the scale; negative: invalid).
+        // int16 x, y, z times the scale.
         x = int_word(b) * s.scale;
         y = int_word(b + 2) * s.scale;
         z = int_word(b + 4) * s.scale;
-        r = int_byte(b[7]) * s.scale;
+        w = int_point_word(b + 6);
     }
-    // ezc3d makes a negative-residual point NaN; the rule below covers it.
-    const bool gap = !(r >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) || !std::isfinite(y) ||
+    // ezc3d makes an invalid point NaN; the rule below covers it.
+    const bool gap = w.invalid || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) || !std::isfinite(y) ||
                      !std::isfinite(z);
     xyz[0] = gap ? kNaN : x;
     xyz[1] = gap ? kNaN : y;
     xyz[2] = gap ? kNaN : z;
-    res = gap ? -1.0 : r;
+    res = gap ? -1.0 : w.residual * std::abs(s.scale);
+    cameras = gap ? 0 : w.cameras;
 }
 
 // The POINT:SCALE values, from what ezc3d::DataNS::Data builds before it
@@ -948,42 +951,118 @@ std::vector<PointSlot> point_slots(const C3dLabels& lab, const std::vector<std::
     return slots;
 }
 
-// Reads the data section in blocks of about 8 MB and decodes each frame's
-// points: markers straight into the take (residuals for every marker),
-// fragments into `frag`.
-void decode_point_blocks(std::ifstream& in, const std::string& path, std::uintmax_t data_at, std::size_t stride,
-                         std::size_t frames, const std::vector<PointSlot>& slots, std::size_t m, Take& take,
-                         detail::FragmentCollector& frag) {
-    double* pos = take.positions_data();
-    double* res = take.residuals().data();
-    std::uint8_t* flags = take.flags().data();
+// Reads `frames` frames of `stride` bytes from `data_at` in blocks of about
+// 8 MB and calls fn(f, frame bytes) for each.
+template <class Fn>
+void for_each_frame(std::ifstream& in, const std::string& path, std::uintmax_t data_at, std::size_t stride,
+                    std::size_t frames, Fn fn) {
     const std::size_t block_frames = std::max<std::size_t>(1, (std::size_t{8} << 20) / stride);
     std::vector<unsigned char> block(std::min(block_frames, frames) * stride);
     in.seekg(static_cast<std::streamoff>(data_at));
-    double unused = 0.0;
     for (std::size_t f0 = 0; f0 < frames; f0 += block_frames) {
         const std::size_t n = std::min(block_frames, frames - f0);
         if (!in.read(reinterpret_cast<char*>(block.data()), static_cast<std::streamsize>(n * stride)))
             throw FormatError(path + ": truncated C3D: the data section ends within frame " +
                               std::to_string(f0 + static_cast<std::size_t>(in.gcount()) / stride) +
                               " (the file changed while it was read?)");
-        for (std::size_t k = 0; k < n; ++k) {
-            const std::size_t f = f0 + k;
-            const unsigned char* frame = block.data() + k * stride;
-            for (const PointSlot& s : slots) {
-                if (s.labeled) {
-                    const std::size_t at = f * m + s.index;
-                    decode_point(frame + s.offset, s, pos + at * 3, res[at]);
-                    // Present samples are captured (TakeBuilder::build).
-                    flags[at] = std::isnan(pos[at * 3]) ? 0 : kCaptured;
-                } else {
-                    double xyz[3];
-                    decode_point(frame + s.offset, s, xyz, unused);
-                    frag.add(f, s.index, xyz);
-                }
+        for (std::size_t k = 0; k < n; ++k) fn(f0 + k, block.data() + k * stride);
+    }
+}
+
+// Decodes each frame's points: markers straight into the take (residuals
+// and camera masks for every marker), fragments into `frag`.
+void decode_point_blocks(std::ifstream& in, const std::string& path, std::uintmax_t data_at, std::size_t stride,
+                         std::size_t frames, const std::vector<PointSlot>& slots, std::size_t m, Take& take,
+                         detail::FragmentCollector& frag) {
+    double* pos = take.positions_data();
+    double* res = take.residuals().data();
+    std::uint8_t* cameras = take.camera_masks().data();
+    std::uint8_t* flags = take.flags().data();
+    double unused = 0.0;
+    std::uint8_t unused_cameras = 0;
+    for_each_frame(in, path, data_at, stride, frames, [&](std::size_t f, const unsigned char* frame) {
+        for (const PointSlot& s : slots) {
+            if (s.labeled) {
+                const std::size_t at = f * m + s.index;
+                decode_point(frame + s.offset, s, pos + at * 3, res[at], cameras[at]);
+                // Present samples are captured (TakeBuilder::build).
+                flags[at] = std::isnan(pos[at * 3]) ? 0 : kCaptured;
+            } else {
+                double xyz[3];
+                decode_point(frame + s.offset, s, xyz, unused, unused_cameras);
+                frag.add(f, s.index, xyz);
             }
         }
+    });
+}
+
+// The reference path: every frame through ezc3d::c3d's objects.
+Take read_objects(const std::string& path, const C3dFileCheck& checked, bool computed_points) {
+    // ezc3d reads the analog samples too, indexing their parameters by channel.
+    if (!checked.analog_misfit.empty())
+        throw FormatError(path + ": cannot read C3D through ezc3d's objects: " + checked.analog_misfit);
+    if (checked.analog_samples_per_frame != 0)
+        throw FormatError(path + ": cannot read C3D through ezc3d's objects, which step over " +
+                          "floor(ANALOG:RATE / POINT:RATE) analog samples per frame instead of the header's " +
+                          std::to_string(checked.analog_samples_per_frame));
+    std::unique_ptr<ezc3d::c3d> c3d;
+    C3dFrameCount count;
+    try {
+        c3d = std::make_unique<ezc3d::c3d>(path);
+        // The count ezc3d went by (its header now holds the frames it read).
+        count = c3d_frame_count(C3dLayout(path).header());
+    } catch (const std::exception& e) {
+        throw FormatError(path + ": cannot read C3D: " + e.what());
     }
+    const std::size_t frames = c3d->data().nbFrames();
+    std::vector<std::string> short_count;
+    check_whole_frames(path, count, frames, short_count);
+    const std::size_t npts = c3d->header().nb3dPoints();
+    C3dLabels lab = c3d_labels(*c3d, path, npts, computed_points);
+    check_frames_read(frames, path);
+    detail::TakeBuilder builder(lab.names, path);
+    builder.reserve(frames);
+    const std::vector<std::size_t>& keep = lab.keep;
+    std::vector<double> row(keep.size() * 3), res(keep.size());
+    std::vector<std::uint8_t> cameras(keep.size());
+    // ezc3d's objects give the positions and which points are valid; the
+    // residuals and camera masks are the file's words (PointWord).
+    const std::vector<double> scales = ezc3d::DataNS::Points3dNS::Info(*c3d).scaleFactors();
+    const C3dFrameBytes bytes = c3d_frame_bytes(c3d->header(), scales, checked);
+    const unsigned proc = c3d->parameters().processorType() == ezc3d::PROCESSOR_TYPE::DEC ? 85 : 84;
+    std::vector<std::string> markers, fragments;
+    const std::vector<PointSlot> slots = point_slots(lab, bytes.offsets, scales, proc, markers, fragments);
+    std::ifstream in;
+    std::uintmax_t data_at = 0;
+    if (frames_to_read(path, c3d->header(), bytes.stride, count, in, data_at) < frames)
+        throw FormatError(path + ": ezc3d read more frames than the data section holds");
+    for_each_frame(in, path, data_at, bytes.stride, frames, [&](std::size_t f, const unsigned char* frame) {
+        const auto& pts = c3d->data().frame(f).points();
+        if (pts.nbPoints() < npts)
+            throw FormatError(path + ": frame " + std::to_string(f) + " has " + std::to_string(pts.nbPoints()) +
+                              " points, expected " + std::to_string(npts));
+        for (std::size_t j = 0; j < keep.size(); ++j) {
+            const auto& p = pts.point(keep[j]);
+            const double x = p.x(), y = p.y(), z = p.z();
+            const bool gap = !(p.residual() >= 0.0) || (x == 0.0 && y == 0.0 && z == 0.0) || !std::isfinite(x) ||
+                             !std::isfinite(y) || !std::isfinite(z);
+            const PointWord w = point_word(frame + slots[j].offset, slots[j]);
+            row[j * 3] = gap ? kNaN : x;
+            row[j * 3 + 1] = gap ? kNaN : y;
+            row[j * 3 + 2] = gap ? kNaN : z;
+            res[j] = gap ? -1.0 : w.residual * std::abs(slots[j].scale);
+            cameras[j] = gap ? 0 : w.cameras;
+        }
+        builder.add_frame(row.data());
+        builder.add_residuals(res.data());
+        builder.add_camera_masks(cameras.data());
+    });
+    const std::string units = check_rate_and_units(lab, path);
+    Take take = builder.build(lab.rate, units, static_cast<long>(c3d->header().firstFrame()));
+    take.set_residual_scale(std::abs(scales[0]));
+    add_warnings(take, checked.warnings, short_count, lab);
+    restore_flags(take, c3d->parameters(), path);
+    return take;
 }
 
 // The fast path for Intel and DEC files without rotation data: ezc3d reads the
@@ -1022,6 +1101,8 @@ Take read_blocks(const std::string& path, C3dLayout& layout, const C3dFrameCount
     }
     const std::size_t m = markers.size(), u = fragments.size();
     take.residuals().assign(frames * m, 0.0);
+    take.camera_masks().assign(frames * m, 0);
+    take.set_residual_scale(std::abs(scales[0]));
     detail::FragmentCollector frag(u);
     decode_point_blocks(in, path, data_at, stride, frames, slots, m, take, frag);
     try {
@@ -1052,32 +1133,62 @@ Take read_c3d_impl(const std::string& path, bool blocks, bool computed_points) {
 
 // --- writing ------------------------------------------------------------------
 
-// The fourth word of a present sample, an integer (written as a float, POINT:SCALE
-// being -1). The C3D format (c3d.org, The C3D File Format User Guide: "3D Data -
-// Floating-point Format", "Notes for programmers - Integer 3D Data"): negative, the
-// point is invalid; else the low byte is the residual, 0 for a point that was
-// interpolated, filtered or otherwise computed rather than measured, and the high
-// byte the camera mask (seven bits, bit 15 being the sign), 0 for a computed point.
-// ezc3d 1.7.2 (Point.cpp) packs it the other way round, residual * 256 + camera
-// mask, and so does our reader; the c3d package reads it as the format says. A
-// filled sample is computed: 0. One only smoothed by noise removal (kFiltered)
-// stays measured: a default clean smooths nearly every sample, and 0 on them all
-// would hide the filled ones. The take keeps no camera masks, so a measured
-// sample has its residual in both bytes, from 1 (0 would read as computed) to 127:
-// every reader sees the same residual, and the camera bits that readers following
-// the format see are not a camera mask.
-std::uint32_t residual_word(bool filled, double r) {
+// The |POINT:SCALE| a take is written with: the step of its residuals as
+// read (so that each residual gets its byte back), else as the C3D format
+// asks, the largest coordinate / 32000 (1 when nothing is present), as a
+// float, the way it is stored.
+double output_point_scale(const Take& take) {
+    double s = take.residual_scale();
+    if (!(s > 0.0)) {
+        double largest = 0.0;
+        for (double v : take.positions())
+            if (std::isfinite(v)) largest = std::max(largest, std::abs(v));
+        for (std::size_t u = 0; u < take.num_unlabeled(); ++u) {
+            const Take::Span sp = take.unlabeled_span(u);
+            for (std::size_t k = 0; k < 3 * sp.length; ++k)
+                if (std::isfinite(sp.xyz[k])) largest = std::max(largest, std::abs(sp.xyz[k]));
+        }
+        s = largest > 0.0 ? largest / 32000.0 : 1.0;
+    }
+    const auto f = static_cast<float>(s);
+    return f > 0.0f && std::isfinite(f) ? f : 1.0;
+}
+
+// The residual byte a measured sample gets when the take recorded none
+// (a fragment's sample, or a take from CSV or TRC): one |POINT:SCALE|
+// step, the least that still reads as measured.
+constexpr std::uint32_t kUnrecordedResidual = 1;
+
+// The fourth word of a present sample, the C3D format's (PointWord): a
+// filled sample is computed, 0. A measured one gets back the camera mask it
+// was read with and its residual in steps of `scale` (the output
+// |POINT:SCALE|): the byte it was read with when the scale is the one it was
+// read with, else the nearest step from 1 (a measured residual stays
+// measured) to 255; a residual read as 0 (computed in the source) stays 0,
+// and none recorded (negative) is kUnrecordedResidual. One only smoothed by
+// noise removal (kFiltered) stays measured, though the format would have it
+// computed: a default clean smooths nearly every sample, and 0 on them all
+// would hide the filled ones. ezc3d 1.7.2 reads the two bytes the other way
+// round (Point.cpp: its residual is the camera mask times |POINT:SCALE|,
+// its camera mask the residual's low seven bits); the c3d package, our
+// reader and the vendors' files follow the format.
+std::uint32_t residual_word(bool filled, double r, std::uint8_t cameras, double scale) {
     if (filled) return 0;
-    const std::uint32_t b = r >= 127.0 ? 127u : r >= 1.0 ? static_cast<std::uint32_t>(r) : 1u;
-    return (b << 8) | b;
+    std::uint32_t b = kUnrecordedResidual;
+    if (r == 0.0)
+        b = 0;
+    else if (r > 0.0)
+        b = static_cast<std::uint32_t>(std::clamp(std::round(r / scale), 1.0, 255.0));
+    return (static_cast<std::uint32_t>(cameras & 0x7Fu) << 8) | b;
 }
 
 // The word of marker sample `at` (f * #M + j), or of a fragment's sample
-// (at == npos: measured, with no residual).
-std::uint32_t sample_word(const Take& take, std::size_t at) {
-    if (at == std::string::npos) return residual_word(false, 0.0);
+// (at == npos: measured, with no residual and no camera mask).
+std::uint32_t sample_word(const Take& take, std::size_t at, double scale) {
+    if (at == std::string::npos) return residual_word(false, -1.0, 0, scale);
     const bool filled = take.flags().size() > at && (take.flags()[at] & kFilled);
-    return residual_word(filled, take.has_residuals() ? take.residuals()[at] : 0.0);
+    const double r = take.has_residuals() ? take.residuals()[at] : -1.0;
+    return residual_word(filled, r, take.has_camera_masks() ? take.camera_masks()[at] : 0, scale);
 }
 
 // Appends the 3-D point data of `take` to the header and parameters that
@@ -1085,7 +1196,7 @@ std::uint32_t sample_word(const Take& take, std::size_t at) {
 // ezc3d::DataNS::Points3dNS::Point::write writes them for POINT:SCALE -1:
 // a present sample as float x, y, z and float sample_word, a missing one as
 // 0, 0, 0, -1.
-void write_point_data(const Take& take, const std::string& temp) {
+void write_point_data(const Take& take, const std::string& temp, double scale) {
     std::fstream f(temp, std::ios::binary | std::ios::in | std::ios::out);
     if (!f) throw IoError("cannot reopen '" + temp + "' to write its data");
     unsigned char h[18];
@@ -1117,8 +1228,8 @@ void write_point_data(const Take& take, const std::string& temp) {
         unsigned char* out = block.data();
         for (std::size_t fr = f0; fr < f0 + n; ++fr) {
             for (std::size_t j = 0; j < m; ++j, out += 16)
-                put(out, pos + (fr * m + j) * 3, sample_word(take, fr * m + j));
-            const std::uint32_t fragment = sample_word(take, std::string::npos);
+                put(out, pos + (fr * m + j) * 3, sample_word(take, fr * m + j, scale));
+            const std::uint32_t fragment = sample_word(take, std::string::npos, scale);
             for (std::size_t j = 0; j < u; ++j, out += 16) put(out, take.unlabeled_at(fr, j).data(), fragment);
         }
         if (!f.write(reinterpret_cast<const char*>(block.data()), static_cast<std::streamsize>(n * stride)))
@@ -1153,6 +1264,7 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
     if (take.first_frame() < 0)
         throw std::invalid_argument("cannot write '" + path + "': C3D frames start at 0 or later, first_frame is " +
                                     std::to_string(take.first_frame()));
+    const double scale = output_point_scale(take);
     try {
         ezc3d::c3d c3d;
         ezc3d::ParametersNS::GroupNS::Parameter rate("RATE");
@@ -1179,9 +1291,12 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
                         p.set(0.0, 0.0, 0.0, -1.0);  // written as residual -1: a gap
                     } else {
                         const Eigen::Vector3d v = j < m ? Eigen::Vector3d(take.at(f, j)) : take.unlabeled_at(f, j - m);
-                        // ezc3d packs residual * 256 + camera mask (residual_word).
-                        const std::uint32_t w = sample_word(take, j < m ? f * m + j : std::string::npos);
-                        p.set(v.x(), v.y(), v.z(), static_cast<double>(w >> 8));
+                        // ezc3d writes int(residual / |POINT:SCALE|) * 256 + its seven
+                        // camera bits (residual_word): our word's high byte goes in as its
+                        // residual (half a step up, against the truncation), and the low
+                        // byte as its camera mask, of which it keeps seven bits.
+                        const std::uint32_t w = sample_word(take, j < m ? f * m + j : std::string::npos, scale);
+                        p.set(v.x(), v.y(), v.z(), (static_cast<double>(w >> 8) + 0.5) * scale);
                         p.cameraMask(static_cast<int>(w & 0x7Fu));
                     }
                     pts.point(p, j);
@@ -1198,12 +1313,14 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
         units.set(std::vector<std::string>{take.units()}, {1});
         c3d.parameter("POINT", units);
         c3d.setFirstFrame(static_cast<std::size_t>(take.first_frame()));
+        // Float data (negative); its magnitude is the residuals' step.
+        ezc3d::ParametersNS::GroupNS::Parameter point_scale("SCALE");
+        point_scale.set(std::vector<double>{-scale}, {1});
+        c3d.parameter("POINT", point_scale);
         add_flag_parameters(take, c3d);
-        if (blocks) {
-            // The data are ours; ezc3d encodes them with POINT:SCALE -1.
-            const auto& scale = c3d.parameters().group("POINT").parameter("SCALE").valuesAsDouble();
-            if (scale.size() != 1 || scale[0] != -1.0) throw std::runtime_error("ezc3d's POINT:SCALE is not -1");
-        }
+        const auto& written_scale = c3d.parameters().group("POINT").parameter("SCALE").valuesAsDouble();
+        if (written_scale.size() != 1 || written_scale[0] != -scale)
+            throw std::runtime_error("ezc3d's POINT:SCALE is not the " + std::to_string(-scale) + " set");
         c3d.write(file.temp_path());
         bool fits = parameters_fit(file.temp_path());
         if (!fits && c3d.parameters().isGroup("FACECAP")) {
@@ -1213,8 +1330,8 @@ void write_c3d_impl(const Take& take, const std::string& path, bool blocks) {
             fits = parameters_fit(file.temp_path());
         }
         if (!fits) throw IoError("its parameters take more than the 255 blocks of 512 bytes a C3D file allows");
-        if (blocks) write_point_data(take, file.temp_path());
-        fix_last_frame(file.temp_path(), take.first_frame(), take.num_frames());
+        if (blocks) write_point_data(take, file.temp_path(), scale);
+        finish_header(file.temp_path(), take.first_frame(), take.num_frames(), scale);
     } catch (const std::invalid_argument&) {
         throw;
     } catch (const std::exception& e) {
