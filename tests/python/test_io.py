@@ -110,7 +110,7 @@ def quirky_c3d(path):
     c["data"]["points"] = pts
     res = np.zeros((1, 4, frames))
     res[0, 1, 3] = -1.0  # a gap stored as a negative residual
-    res[0, 0, 4] = 3.0  # float C3Ds store residuals as integer words
+    res[0, 0, 4] = 3.0  # ezc3d writes it as the word's high byte, the format's camera mask
     c["data"]["meta_points"]["residuals"] = res
     c.write(str(path))
     return pts
@@ -125,7 +125,8 @@ def test_c3d_zeros_negative_residuals_and_unlabeled(tmp_path):
     expect[2, 0] = expect[3, 1] = True
     np.testing.assert_array_equal(missing(t), expect)
     np.testing.assert_allclose(t.unlabeled[:, 0], pts[:3, 2].T, rtol=1e-6)
-    assert t.residuals[4, 0] == 3.0 and t.residuals[2, 0] == -1
+    # The word ezc3d wrote, 3 * 256, is cameras 1 and 2 and residual 0 as the C3D format reads it.
+    assert t.residuals[4, 0] == 0.0 and t.camera_masks[4, 0] == 3 and t.residuals[2, 0] == -1
     # written back: gaps become residual -1, which ezc3d reads as NaN
     fc.write(t, tmp_path / "out.c3d")
     c = ezc3d.c3d(str(tmp_path / "out.c3d"))
