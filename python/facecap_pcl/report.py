@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import Any
@@ -29,14 +30,21 @@ def to_dict(obj: Any) -> Any:
         return {str(k): to_dict(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [to_dict(v) for v in obj]
-    out = {}
-    for name in dir(type(obj)):
+    return {name: to_dict(getattr(obj, name)) for name in _property_names(type(obj))}
+
+
+@functools.lru_cache(maxsize=None)
+def _property_names(cls: type) -> tuple:
+    """The public properties of a bound struct, found once per type: a long
+    take's report holds a hundred thousand spikes of one type."""
+    names = []
+    for name in dir(cls):
         if name.startswith("_"):
             continue
-        attr = getattr(type(obj), name)
+        attr = getattr(cls, name)
         if isinstance(attr, property) or type(attr).__name__ == "property":
-            out[name] = to_dict(getattr(obj, name))
-    return out
+            names.append(name)
+    return tuple(names)
 
 
 def to_json(obj: Any, **kwargs) -> str:

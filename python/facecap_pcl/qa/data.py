@@ -77,26 +77,30 @@ def sample_states(source: QaSource) -> np.ndarray:
     states[(flags & _core.FILTERED) != 0] = SampleState.FILTERED
     states[(flags & _core.LABELED) != 0] = SampleState.LABELED
     states[(flags & _core.FILLED) != 0] = SampleState.FILLED
-    for frame, marker in spike_samples(source):
-        states[frame, marker] = SampleState.SPIKE
+    frames, markers = spike_samples(source)
+    states[frames, markers] = SampleState.SPIKE
     states[~present] = SampleState.MISSING
     return states
 
 
-def marker_index(take: "_core.Take", marker: Any) -> int:
-    """A report names a marker, or gives its index; either way its column."""
+def marker_index(take: "_core.Take", marker: Any, index: Optional[Dict[str, int]] = None) -> int:
+    """A report names a marker, or gives its index; either way its column
+    (`index`: the take's name -> column, when many are looked up)."""
     if isinstance(marker, (int, np.integer)):
         return int(marker)
-    try:
-        return take.names.index(marker)
-    except ValueError:
-        raise ValueError(f"the report names marker {marker!r}, which the cleaned take does not have") from None
+    index = index if index is not None else {n: k for k, n in enumerate(take.names)}
+    if marker not in index:
+        raise ValueError(f"the report names marker {marker!r}, which the cleaned take does not have")
+    return index[marker]
 
 
-def spike_samples(source: QaSource) -> List[tuple]:
-    """(frame, marker column) of each refilled spike."""
-    spikes = (source.report.get("denoise") or {}).get("spikes") or []
-    return [(int(s["frame"]), marker_index(source.after, s["marker"])) for s in spikes if s.get("refilled", True)]
+def spike_samples(source: QaSource) -> tuple:
+    """Frames and marker columns of the refilled spikes, as two arrays."""
+    spikes = [s for s in ((source.report.get("denoise") or {}).get("spikes") or []) if s.get("refilled", True)]
+    index = {n: k for k, n in enumerate(source.after.names)}
+    frames = np.array([int(s["frame"]) for s in spikes], dtype=np.int64)
+    markers = np.array([marker_index(source.after, s["marker"], index) for s in spikes], dtype=np.int64)
+    return frames, markers
 
 
 # A column of the timeline shows the worst state that holds at least this
@@ -111,15 +115,18 @@ def binned_states(states: np.ndarray, max_bins: int, min_share: float = BIN_MIN_
     of the bin's frames (still missing: any), as (markers, bins) codes, and
     the bins' edges (first frames, then the end), so that an hour of take
     fits a screen."""
-    frames = states.shape[0]
+    frames, markers = states.shape
     bins = max(1, min(frames, max_bins))
     edges = np.linspace(0, frames, bins + 1).astype(np.int64)
-    starts = edges[:-1]
+    # One count of every (bin, marker, state) in a single pass over the samples.
+    bin_of_frame = np.repeat(np.arange(bins), np.diff(edges))
+    cell = (bin_of_frame[:, None] * markers + np.arange(markers)) * len(SampleState) + states
+    count = np.bincount(cell.ravel(), minlength=bins * markers * len(SampleState))
+    count = count.reshape(bins, markers, len(SampleState))
     need = np.maximum(1, np.ceil(min_share * np.diff(edges))).astype(np.int64)[:, None]
-    worst = np.full((bins, states.shape[1]), int(SampleState.CAPTURED), dtype=np.uint8)
+    worst = np.full((bins, markers), int(SampleState.CAPTURED), dtype=np.uint8)
     for s in SampleState:
-        count = np.add.reduceat((states == s).astype(np.int32), starts, axis=0)
-        enough = count >= (1 if s == SampleState.MISSING else need)
+        enough = count[:, :, s] >= (1 if s == SampleState.MISSING else need)
         worst[enough] = s  # later states are worse and overwrite
     return worst.T, edges
 
@@ -170,8 +177,9 @@ def gap_rows(source: QaSource, states: np.ndarray) -> List[GapRow]:
     listed = (source.report.get("fill") or {}).get("gaps")
     if listed is not None:
         rows = []
+        index = {n: k for k, n in enumerate(names)}
         for g in listed:
-            m = marker_index(source.after, g["marker"])
+            m = marker_index(source.after, g["marker"], index)
             rows.append(
                 GapRow(
                     names[m],

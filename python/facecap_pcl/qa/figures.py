@@ -262,8 +262,11 @@ def face_camera(positions: np.ndarray) -> Dict[str, Any]:
     # Of the two sides, the one the markers bulge towards (the nose, the lips) faces the camera.
     side = 1.0 if np.mean((centred @ normal) ** 3) >= 0 else -1.0
     eye = side * normal * 2.0 + up * 0.3
-    as_dict = lambda v: dict(x=float(v[0]), y=float(v[1]), z=float(v[2]))  # noqa: E731
-    return dict(eye=as_dict(eye), up=as_dict(up), projection=dict(type="orthographic"))
+    return dict(eye=_xyz_dict(eye), up=_xyz_dict(up), projection=dict(type="orthographic"))
+
+
+def _xyz_dict(v: np.ndarray) -> Dict[str, float]:
+    return dict(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
 def _axis_range(values: np.ndarray) -> Optional[list]:
