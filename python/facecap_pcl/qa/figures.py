@@ -261,8 +261,7 @@ def face_camera(positions: np.ndarray) -> Dict[str, Any]:
     up = np.eye(3)[up_axis]
     # Of the two sides, the one the markers bulge towards (the nose, the lips) faces the camera.
     side = 1.0 if np.mean((centred @ normal) ** 3) >= 0 else -1.0
-    # Far enough that an orthographic view holds the whole box of the take's motion.
-    eye = side * normal * 2.6 + up * 0.4
+    eye = side * normal * 2.0 + up * 0.3
     return dict(eye=_xyz_dict(eye), up=_xyz_dict(up), projection=dict(type="orthographic"))
 
 
