@@ -48,17 +48,21 @@ TEST(Labeling, RecoversGroundTruthOnSyntheticFragments) {
     EXPECT_EQ(r.report.labeled_samples, 179u + 169u + 109u);
 }
 
-TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
-    // Two missing neighbors at once; one fragment belongs to 14. Marker 15
-    // may also see it within the radius, but 14 fits over the whole span.
-    const Take truth = testing::make_face_take(200);
-    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+// Two missing neighbors at once; one fragment belongs to 14. Marker 15 may
+// also see it within the radius, but 14 fits over the whole span.
+LabelResult label_contested_fragment(const MarkerMesh& mesh, const Take& truth) {
     Take t = truth;
     testing::fragment_after_gap(t, 14, 40, 50, 199, "*1");
     for (std::size_t f = 40; f < 200; ++f) t.at(f, 15).setConstant(std::nan(""));
     LabelOptions o;
     o.threshold_ratio = 1.2;  // wide enough that marker 15 is a candidate too
-    const LabelResult r = label(t, &mesh, o);
+    return label(t, &mesh, o);
+}
+
+TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
+    const Take truth = testing::make_face_take(200);
+    const MarkerMesh mesh = MarkerMesh::from_take(truth);
+    const LabelResult r = label_contested_fragment(mesh, truth);
     ASSERT_EQ(r.report.assignments.size(), 1u);
     EXPECT_EQ(r.report.assignments[0].marker, "M22");
 }
@@ -66,12 +70,7 @@ TEST(Labeling, BetterTotalFitWinsAContestedFragment) {
 TEST(Labeling, AContestedJoinReportsItsMarginOverTheRunnerUp) {
     const Take truth = testing::make_face_take(200);
     const MarkerMesh mesh = MarkerMesh::from_take(truth);
-    Take t = truth;
-    testing::fragment_after_gap(t, 14, 40, 50, 199, "*1");
-    for (std::size_t f = 40; f < 200; ++f) t.at(f, 15).setConstant(std::nan(""));
-    LabelOptions o;
-    o.threshold_ratio = 1.2;  // wide enough that marker 15 is a candidate too
-    const LabelResult r = label(t, &mesh, o);
+    const LabelResult r = label_contested_fragment(mesh, truth);
     EXPECT_EQ(r.report.units, "mm");
     ASSERT_EQ(r.report.assignments.size(), 1u);
     const LabelAssignment& a = r.report.assignments[0];

@@ -228,14 +228,7 @@ def test_label_eval_counts_the_swap(short_take):
 def test_denoise_eval_variants(short_take):
     res = ev.denoise_eval(short_take, seed=0)
     rows = {v["variant"]: v for v in res["variants"]}
-    assert set(rows) >= {
-        "noisy input",
-        "ours",
-        "paper-exact",
-        "butterworth_global",
-        "global mean (numpy)",
-        "causal butterworth (scipy)",
-    }
+    assert set(rows) >= set(ev.DENOISE_VARIANTS)
     assert all(v["status"] == "ok" for v in rows.values())
     assert rows["ours"]["rms_mm"] < rows["noisy input"]["rms_mm"]
     assert rows["causal butterworth (scipy)"]["lag_frames"] > rows["butterworth_global"]["lag_frames"]

@@ -164,14 +164,6 @@ def test_a_method_looks_the_same_in_the_fill_figures(short_mm, tmp_path):
 def test_every_compared_method_and_variant_has_its_own_colour():
     fill = [report._style(m)["color"] for m in ev.ALL_FILL_METHODS]
     assert len(set(fill)) == len(fill)
-    variants = [
-        "noisy input",
-        "ours",
-        "paper-exact",
-        "butterworth_global",
-        "global mean (numpy)",
-        "causal butterworth (scipy)",
-        "clean",
-    ]
+    variants = [*ev.DENOISE_VARIANTS, "clean"]
     colours = [report._style(v)["color"] for v in variants]
     assert len(set(colours)) == len(colours)

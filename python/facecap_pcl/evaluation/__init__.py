@@ -51,6 +51,7 @@ from .peers import (
     run_fill,
 )
 from .protocols import (
+    DENOISE_VARIANTS,
     LABEL_THRESHOLD_RATIO,
     NOISE,
     PAPER_FIRST,
@@ -147,6 +148,7 @@ __all__ = [
     "peer_versions",
     "run_fill",
     # protocols
+    "DENOISE_VARIANTS",
     "LABEL_THRESHOLD_RATIO",
     "NOISE",
     "PAPER_FIRST",

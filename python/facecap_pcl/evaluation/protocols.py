@@ -664,6 +664,17 @@ def _library_variant(noisy, mesh, opts) -> Callable[[], np.ndarray]:
     return lambda: np.array(_core.denoise(noisy, mesh, opts).take.positions, dtype=float)
 
 
+# The variants denoise_eval scores, in its order (named by _denoise_variants).
+DENOISE_VARIANTS = (
+    "noisy input",
+    "ours",
+    "paper-exact",
+    "butterworth_global",
+    "global mean (numpy)",
+    "causal butterworth (scipy)",
+)
+
+
 def _denoise_variants(noisy, noisy_pos, mesh, rate: float, cutoff: float, k: int, order: int):
     """(name, description, positions function) of each variant; ours (None) is run once, before."""
     return [

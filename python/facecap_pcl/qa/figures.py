@@ -278,6 +278,19 @@ def _axis_range(values: np.ndarray) -> Optional[list]:
     return [lo - pad, hi + pad]
 
 
+def _marker_trace(legend: str, state: str, size: int, colour: str, names: List[str], xyz: dict) -> dict:
+    """The playback's markers of one state, named on hover."""
+    return dict(
+        type="scatter3d",
+        mode="markers",
+        marker=dict(size=size, color=colour),
+        name=legend,
+        text=list(names),
+        hovertemplate=f"%{{text}}<extra>{state}</extra>",
+        **xyz,
+    )
+
+
 def playback_figure(playback: Playback, edges: np.ndarray, names: List[str], units: str) -> Figure:
     """The marker mesh, scrubbable over the shown frames; captured markers
     in one colour, filled ones in another."""
@@ -291,24 +304,8 @@ def playback_figure(playback: Playback, edges: np.ndarray, names: List[str], uni
             hoverinfo="skip",
             **mesh,
         ),
-        dict(
-            type="scatter3d",
-            mode="markers",
-            marker=dict(size=4, color=CAPTURED_COLOUR),
-            name="captured / labeled",
-            text=list(names),
-            hovertemplate="%{text}<extra>captured</extra>",
-            **captured,
-        ),
-        dict(
-            type="scatter3d",
-            mode="markers",
-            marker=dict(size=5, color=FILLED_COLOUR),
-            name="filled",
-            text=list(names),
-            hovertemplate="%{text}<extra>filled</extra>",
-            **filled,
-        ),
+        _marker_trace("captured / labeled", "captured", 4, CAPTURED_COLOUR, names, captured),
+        _marker_trace("filled", "filled", 5, FILLED_COLOUR, names, filled),
     ]
     names_of_frames = [str(int(f)) for f in playback.frames]
     frames = [
