@@ -132,12 +132,16 @@ def test_the_page_stands_alone_and_says_what_it_thinned(jaw_source, tmp_path):
 
 @pytest.fixture(scope="module")
 def long_page(tmp_path_factory):
-    """The page of a 1-minute take of 100 markers (tools/make_long_take.py's,
-    fragments included), cleaned with the fast preset. The 1-hour take's
-    page is timed by tools/bench_qa_page.py; this one is thinned and binned
-    the same way (a page's size does not grow with the take)."""
-    _, damaged = longtake.long_take(1.0, 100, 1, True)
-    result = fc.clean(damaged, options=fc.CleanOptions.fast())
+    """The page of a 1-hour take of 56 markers (tools/make_long_take.py's),
+    filled by linear interpolation alone: the page's thinning and binning
+    meet an hour of data as they would after a default clean, which takes
+    minutes here (tools/bench_qa_page.py times that page against its clean)."""
+    _, damaged = longtake.long_take(60.0, 56, 1, False)
+    options = fc.CleanOptions()
+    options.label = options.denoise = False
+    options.fill_options.method = fc.FillMethod.LINEAR
+    result = fc.clean(damaged, options=options)
+    assert result.report.fill.filled > 1_000_000
     path = tmp_path_factory.mktemp("long") / "long.html"
     fc.write_qa_page(result, path, before=damaged, limits=qa.PageLimits(gap_plots=4))
     return path
