@@ -90,6 +90,8 @@ def make_page(spec: QaTake, pages: str, docs: str, driver) -> Dict[str, Any]:
         lab=spec.lab,
         frames=take.num_frames,
         markers=take.num_markers,
+        missing_before=result.report.missing_before,
+        missing_after=result.report.missing_after,
         clean_s=clean_s,
         page_s=page_s,
         page_mb=os.path.getsize(page) / 1e6,
@@ -144,13 +146,20 @@ def readme(rows: List[Dict[str, Any]]) -> str:
         "sample (occlusions that come back as unlabeled fragments, ghosts, 1 mm noise, 0.5 % spikes of "
         "10 mm; seed 2010); the numediart body take is cleaned as captured.",
         "",
-        "| take | lab | frames x markers | clean (s) | page written (s) | page (MB) | Chromium load (s) "
-        "| console errors | screenshot |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "That damage unlabels each marker from its first occlusion on, about 4 a minute. On the 57-s "
+        "OptiTrack take it leaves hardly a marker labeled in the second half, and its 17 markers make a mesh "
+        "of few neighbours: there the labeling has too few labeled neighbours to predict a marker from, and "
+        "the page shows what follows, the fragments left unlabeled (with that reason) and the markers "
+        "still missing to the end of the take. A limit of the labeling, which the page makes visible.",
+        "",
+        "| take | lab | frames x markers | missing samples, before -> after | clean (s) | page written (s) "
+        "| page (MB) | Chromium load (s) | console errors | screenshot |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['name']} | {r['lab']} | {r['frames']} x {r['markers']} | {r['clean_s']:.1f} | {r['page_s']:.1f} "
+            f"| {r['name']} | {r['lab']} | {r['frames']} x {r['markers']} "
+            f"| {r['missing_before']:,} -> {r['missing_after']:,} | {r['clean_s']:.1f} | {r['page_s']:.1f} "
             f"| {r['page_mb']:.1f} | {r['load_s']:.1f} | {len(r['console_errors'])} | [png]({r['name']}.png) |"
         )
     lines += [
