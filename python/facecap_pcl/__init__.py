@@ -116,7 +116,10 @@ from .stats import take_stats  # noqa: F401
 
 __version__ = "0.1.0"
 
+from .batch import batch  # noqa: E402,F401  (after __version__, which the manifest records)
+
 __all__ = [
+    "batch",
     "CAPTURED",
     "DENOISE_KERNELS",
     "FILL_METHODS",

@@ -257,6 +257,46 @@ def cmd_clean(args) -> int:
     return 0
 
 
+# facecap batch: 0 when every take is done, else the number of takes that
+# failed (at most BATCH_MAX_FAILED); a batch that cannot start exits BATCH_CANNOT_RUN.
+BATCH_MAX_FAILED = 100
+BATCH_CANNOT_RUN = 101
+
+
+def cmd_batch(args) -> int:
+    from .batch import batch
+    from .batch.config import option_actions
+
+    given = {k: v for k, v in vars(args).items() if k in option_actions()}
+    log = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+    try:
+        result = batch(
+            args.inputs,
+            args.output,
+            given,
+            config=args.config,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            force=args.force,
+            retry_failed=args.retry_failed,
+            output_format=args.to,
+            progress=show_progress(args),
+            log=log,
+        )
+    except (OSError, ValueError) as e:
+        print(f"facecap batch: error: {_error_text(e, args.command_parser)}", file=sys.stderr)
+        return BATCH_CANNOT_RUN
+    for record in result.records:
+        if record["status"] == "failed":
+            print(f"failed: {record['take']}: {record['error']}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"facecap batch: {len(result.done)} takes cleaned, {len(result.failed)} failed, "
+            f"{len(result.skipped)} already done (skipped); outputs and manifest.jsonl in {args.output}/"
+        )
+    return min(len(result.failed), BATCH_MAX_FAILED)
+
+
 def cmd_animate(args) -> int:
     from .face import sample_mesh_path
 
@@ -527,13 +567,25 @@ def version_text() -> str:
     return f"facecap {__version__} (facecap_pcl._core {_core.__version__})"
 
 
-def _add_read_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--format", choices=["c3d", "trc", "csv", "vicon_csv", "optitrack_csv", "qtm_tsv"], help="input format"
-    )
-    p.add_argument("--rate", type=positive_float, metavar="HZ", help="override the frame rate (Hz)")
-    p.add_argument("--units", choices=["mm", "cm", "m"], metavar="mm|cm|m", help="override the input units")
-    p.add_argument(
+def _option_adder(p: argparse.ArgumentParser, defaults: bool):
+    """`p.add_argument`, or without `defaults` one whose flags are absent
+    from the parsed arguments when not given (so that a batch can tell the
+    flags given from a config file's values, which they override)."""
+
+    def add(*flags, **kwargs):
+        if not defaults:
+            kwargs["default"] = argparse.SUPPRESS
+        p.add_argument(*flags, **kwargs)
+
+    return add
+
+
+def _add_read_options(p: argparse.ArgumentParser, defaults: bool = True) -> None:
+    add = _option_adder(p, defaults)
+    add("--format", choices=["c3d", "trc", "csv", "vicon_csv", "optitrack_csv", "qtm_tsv"], help="input format")
+    add("--rate", type=positive_float, metavar="HZ", help="override the frame rate (Hz)")
+    add("--units", choices=["mm", "cm", "m"], metavar="mm|cm|m", help="override the input units")
+    add(
         "--names",
         type=lambda text: [n.strip() for n in text.split(",")],
         metavar="A,B,C",
@@ -585,6 +637,63 @@ def _add_force_option(p: argparse.ArgumentParser, what: str) -> None:
     p.add_argument("--force", action="store_true", help=f"replace {what} if it exists")
 
 
+def _add_clean_options(p: argparse.ArgumentParser, defaults: bool = True) -> None:
+    """The options of a clean, shared by `facecap clean` and `facecap batch`
+    (`defaults`: see _option_adder)."""
+    add = _option_adder(p, defaults)
+    add("--mesh", help="marker mesh topology file (default: triangulate the first complete frame)")
+    add(
+        "--fast",
+        action="store_true",
+        help="the preview preset (CleanOptions.fast): 2-6x less CPU time, less accurate; "
+        "the options below still apply on top",
+    )
+    add("--no-label", action="store_true", help="skip labeling")
+    add("--no-fill", action="store_true", help="skip gap filling")
+    add("--no-denoise", action="store_true", help="skip noise removal")
+    add("--threshold", type=positive_float, help="labeling radius, x mean edge length (default 0.5)")
+    add("--fill-method", choices=_core.FILL_METHODS)
+    add("--max-gap", type=positive_float, metavar="S", help="longest gap to fill, seconds (default: no limit)")
+    add("--kernel", choices=_core.DENOISE_KERNELS)
+    add("--half-width", type=non_negative_float, metavar="S", help="denoise window half-width, seconds")
+    add("--cutoff", type=positive_float, metavar="HZ", help="butterworth cutoff, Hz")
+    add("--no-spikes", action="store_true", help="keep spikes")
+    add(
+        "--max-correction",
+        type=positive_float,
+        metavar="X",
+        help="move no captured sample by more than X (take units; default: the take's noise level); "
+        "a larger correction leaves it as captured, reported as a suspect",
+    )
+    add(
+        "--max-edge-gap",
+        type=non_negative_float,
+        metavar="S",
+        help="extrapolate an edge gap (before a marker's first sample or after its last) up to S "
+        "seconds (default 0.5; 0: no limit); longer ones stay missing and are reported",
+    )
+    add(
+        "--reference-frame",
+        type=non_negative_int,
+        metavar="N",
+        help="the frame of the reference pose (default: the first frame with every marker that can "
+        "be placed, or the robust pose of many frames)",
+    )
+    add(
+        "--neutral",
+        metavar="FILE",
+        help="take the reference pose from this take of the same actor (a neutral or range-of-motion "
+        "take of the session)",
+    )
+    add(
+        "--drop-unseen",
+        action="store_true",
+        help="drop the markers the reference pose cannot place (never present, or too rarely) from "
+        "the output; by default they stay in it as they are",
+    )
+    add("--threads", type=non_negative_int, default=0, metavar="N", help="threads (default 0: all cores); same result")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="facecap", description="Clean facial motion-capture marker data (facecap_pcl)."
@@ -611,68 +720,43 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("clean", help="label fragments, fill gaps and denoise a take")
     p.add_argument("input")
     p.add_argument("-o", "--output", required=True, help="the cleaned take (.c3d, .trc, .csv)")
-    p.add_argument("--mesh", help="marker mesh topology file (default: triangulate the first complete frame)")
     p.add_argument("--save-mesh", help="write the marker mesh used to this file")
     p.add_argument("--report", help="write the JSON report here")
     _add_force_option(p, "the output, report and mesh files")
-    p.add_argument(
-        "--fast",
-        action="store_true",
-        help="the preview preset (CleanOptions.fast): 2-6x less CPU time, less accurate; "
-        "the options below still apply on top",
-    )
-    p.add_argument("--no-label", action="store_true", help="skip labeling")
-    p.add_argument("--no-fill", action="store_true", help="skip gap filling")
-    p.add_argument("--no-denoise", action="store_true", help="skip noise removal")
-    p.add_argument("--threshold", type=positive_float, help="labeling radius, x mean edge length (default 0.5)")
-    p.add_argument("--fill-method", choices=_core.FILL_METHODS)
-    p.add_argument(
-        "--max-gap", type=positive_float, metavar="S", help="longest gap to fill, seconds (default: no limit)"
-    )
-    p.add_argument("--kernel", choices=_core.DENOISE_KERNELS)
-    p.add_argument("--half-width", type=non_negative_float, metavar="S", help="denoise window half-width, seconds")
-    p.add_argument("--cutoff", type=positive_float, metavar="HZ", help="butterworth cutoff, Hz")
-    p.add_argument("--no-spikes", action="store_true", help="keep spikes")
-    p.add_argument(
-        "--max-correction",
-        type=positive_float,
-        metavar="X",
-        help="move no captured sample by more than X (take units; default: the take's noise level); "
-        "a larger correction leaves it as captured, reported as a suspect",
-    )
-    p.add_argument(
-        "--max-edge-gap",
-        type=non_negative_float,
-        metavar="S",
-        help="extrapolate an edge gap (before a marker's first sample or after its last) up to S "
-        "seconds (default 0.5; 0: no limit); longer ones stay missing and are reported",
-    )
-    p.add_argument(
-        "--reference-frame",
-        type=non_negative_int,
-        metavar="N",
-        help="the frame of the reference pose (default: the first frame with every marker that can "
-        "be placed, or the robust pose of many frames)",
-    )
-    p.add_argument(
-        "--neutral",
-        metavar="FILE",
-        help="take the reference pose from this take of the same actor (a neutral or range-of-motion "
-        "take of the session)",
-    )
-    p.add_argument(
-        "--drop-unseen",
-        action="store_true",
-        help="drop the markers the reference pose cannot place (never present, or too rarely) from "
-        "the output; by default they stay in it as they are",
-    )
-    p.add_argument(
-        "--threads", type=non_negative_int, default=0, metavar="N", help="threads (default 0: all cores); same result"
-    )
+    _add_clean_options(p)
     p.add_argument("-q", "--quiet", action="store_true")
     _add_read_options(p)
     _add_selection_options(p)
     p.set_defaults(func=cmd_clean)
+
+    p = sub.add_parser(
+        "batch",
+        help="clean many takes on Dask into a mirrored output tree, resumable (docs/batch.md)",
+        description="Clean files, folders (recursive) and globs of takes on a Dask cluster. Exit status: 0 when "
+        f"every take is done, else the number that failed (at most {BATCH_MAX_FAILED}); {BATCH_CANNOT_RUN} when "
+        "the batch cannot start.",
+    )
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="take files, folders (searched recursively) or globs")
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUT", help="the output folder (new, or an earlier batch's)"
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML: [options] and [[override]] pattern = ... tables")
+    p.add_argument(
+        "--scheduler", metavar="ADDRESS", help="an existing Dask scheduler, tcp://HOST:8786 (default: a local cluster)"
+    )
+    p.add_argument(
+        "--workers", type=positive_int, metavar="N", help="local cluster: worker processes (default: one per core)"
+    )
+    p.add_argument("--to", choices=["c3d", "trc", "csv"], help="cleaned takes' format (default: the input's, or c3d)")
+    p.add_argument(
+        "--force", action="store_true", help="redo every take, even those done before with the same input and options"
+    )
+    p.add_argument("--retry-failed", action="store_true", help="redo the takes that failed before")
+    p.add_argument("-q", "--quiet", action="store_true")
+    _add_clean_options(p, defaults=False)
+    _add_read_options(p, defaults=False)
+    p.set_defaults(func=cmd_batch)
+    p.error = lambda message, p=p: p.exit(BATCH_CANNOT_RUN, f"{p.format_usage()}{p.prog}: error: {message}\n")
 
     p = sub.add_parser("animate", help="drive a face mesh with a (clean) take: glTF, PC2, OBJ, previews")
     p.add_argument("take")
