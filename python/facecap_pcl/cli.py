@@ -261,6 +261,7 @@ def cmd_clean(args) -> int:
 # failed (at most BATCH_MAX_FAILED); a batch that cannot start exits BATCH_CANNOT_RUN.
 BATCH_MAX_FAILED = 100
 BATCH_CANNOT_RUN = 101
+BATCH_INTERRUPTED = 130  # as a shell reports a command stopped by Ctrl-C
 
 
 def cmd_batch(args) -> int:
@@ -286,6 +287,13 @@ def cmd_batch(args) -> int:
     except (OSError, ValueError) as e:
         print(f"facecap batch: error: {_error_text(e, args.command_parser)}", file=sys.stderr)
         return BATCH_CANNOT_RUN
+    except KeyboardInterrupt:
+        print(
+            "facecap batch: interrupted; the takes finished so far are in manifest.jsonl, and the same command "
+            "finishes the rest",
+            file=sys.stderr,
+        )
+        return BATCH_INTERRUPTED
     for record in result.records:
         if record["status"] == "failed":
             print(f"failed: {record['take']}: {record['error']}", file=sys.stderr)
@@ -734,7 +742,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="clean many takes on Dask into a mirrored output tree, resumable (docs/batch.md)",
         description="Clean files, folders (recursive) and globs of takes on a Dask cluster. Exit status: 0 when "
         f"every take is done, else the number that failed (at most {BATCH_MAX_FAILED}); {BATCH_CANNOT_RUN} when "
-        "the batch cannot start.",
+        f"the batch cannot start, {BATCH_INTERRUPTED} when it is interrupted (Ctrl-C).",
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="take files, folders (searched recursively) or globs")
     p.add_argument(

@@ -140,6 +140,16 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
     assert record["stats"]["frames"] == 420 and record["stats"]["markers"] == 41
     assert record["stats"]["filled"] == 61  # the one marker cut over frames 100..160
 
+    summary = (out / "summary.md").read_text().splitlines()
+    rows = [line for line in summary if line.startswith("| ") and not line.startswith(("| take", "| ---"))]
+    assert len(rows) == 8 and rows[0].startswith(f"| {CORRUPT} | failed |")
+    assert all(" | n/a | " in row for row in rows[1:])  # the fill report has no per-gap expected error yet
+    lines = (out / "summary.csv").read_text().splitlines()
+    assert lines[0].startswith("take,status,duration_s,markers,filled_pct,expected_error,")
+    jaw = next(line for line in lines if line.startswith("anna/Jaw.c3d,done,7.0,41,"))
+    assert jaw.split(",")[4] == f"{100 * 61 / (420 * 41):.2f}"
+    assert not (out / "index.html").exists()  # no QA pages
+
     mtimes = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.suffix != ".lock"}
     again = fc.batch([str(takes)], str(out), scheduler=c.scheduler_address)
     assert not again.done and not again.failed and len(again.skipped) == 8 and not again.records
@@ -203,28 +213,31 @@ def test_a_take_that_kills_its_worker_every_time_is_failed_and_the_batch_finishe
     assert "worker process died" in record["error"]
 
 
-def test_an_interrupted_client_is_finished_by_the_next_run(takes, cluster, tmp_path):
+@pytest.mark.parametrize("stop", [signal.SIGKILL, signal.SIGINT], ids=["killed", "ctrl-c"])
+def test_an_interrupted_client_is_finished_by_the_next_run(takes, cluster, tmp_path, stop):
     c, client = cluster
     out = tmp_path / "out"
     release = tmp_path / "release"
 
-    def hold():  # keeps the client's run from finishing before it is killed
+    def hold():  # keeps the client's run from finishing before it is stopped
         while not release.exists():
             time.sleep(0.05)
 
     client.register_plugin(_Hook(SLOW, hold), name="hold")
     try:
         command = [sys.executable, "-m", "facecap_pcl.cli", "batch", str(takes), "-o", str(out)]
-        proc = subprocess.Popen(command + ["--scheduler", c.scheduler_address, "-q"])
+        proc = subprocess.Popen(command + ["--scheduler", c.scheduler_address, "-q"], stderr=subprocess.PIPE, text=True)
         deadline = time.time() + 60
         while time.time() < deadline and not (out / "manifest.jsonl").exists() or not _manifest(out):
             assert time.time() < deadline and proc.poll() is None
             time.sleep(0.05)
-        proc.kill()
-        proc.wait()
+        proc.send_signal(stop)
+        _, stderr = proc.communicate(timeout=60)
         release.write_text("")
     finally:
         client.unregister_worker_plugin("hold")
+    if stop == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted" in stderr, stderr
     first = _manifest(out)
     assert 1 <= len(first) < 8
     result = fc.batch([str(takes)], str(out), scheduler=c.scheduler_address)

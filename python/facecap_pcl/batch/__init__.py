@@ -23,6 +23,7 @@ from .jobs import is_current, make_job
 from .manifest import MANIFEST_NAME, ManifestWriter, Status, latest_by_take, read_records
 from .runner import DEFAULT_ALLOWED_FAILURES, Progress, dask_client, output_lock, remove_stale_temporaries, run_jobs
 from .runner import dashboard_text, _threads_per_take
+from .summary import write_summary
 
 __all__ = ["batch", "BatchResult", "Status"]
 
@@ -113,24 +114,31 @@ def batch(
         jobs = [make_job(t, cfg.for_take(t.rel, given), out, suffix) for t in takes]
         _check_distinct_outputs(jobs)
         todo = [j for j in jobs if force or not is_current(latest.get(j.take), j, retry_failed)]
-        result.skipped = [j.take for j in jobs if j not in todo]
-        with ManifestWriter(str(manifest)) as writer:
-            if todo:
-                with dask_client(scheduler, workers, allowed_failures) as client:
-                    log(dashboard_text(client))
-                    threads = _threads_per_take(client)
-                    for job in todo:
-                        if "threads" not in given and not job.settings.threads:
-                            job.settings.threads = threads
-                    bar = Progress(len(todo), progress)
-                    try:
-                        counts = run_jobs(client, todo, writer.append, bar)
-                    finally:
-                        bar.close()
-                result.records = counts.records
-                result.done = [r["take"] for r in counts.records if r["status"] == Status.DONE.value]
-                result.failed = [r["take"] for r in counts.records if r["status"] == Status.FAILED.value]
+        todo_ids = {id(j) for j in todo}
+        result.skipped = [j.take for j in jobs if id(j) not in todo_ids]
+        if todo:
+            with ManifestWriter(str(manifest)) as writer:
+                result.records = _run_on_dask(todo, writer, given, scheduler, workers, allowed_failures, progress, log)
+            result.done = [r["take"] for r in result.records if r["status"] == Status.DONE.value]
+            result.failed = [r["take"] for r in result.records if r["status"] == Status.FAILED.value]
+        latest.update(latest_by_take(result.records))
+        result.summary = write_summary([latest[j.take] for j in jobs if j.take in latest], out)
     return result
+
+
+def _run_on_dask(todo, writer, given, scheduler, workers, allowed_failures, progress, log) -> List[dict]:
+    """Clean the `todo` jobs on the cluster; the manifest records written."""
+    with dask_client(scheduler, workers, allowed_failures) as client:
+        log(dashboard_text(client))
+        threads = _threads_per_take(client)
+        for job in todo:
+            if "threads" not in given and not job.settings.threads:
+                job.settings.threads = threads
+        bar = Progress(len(todo), progress)
+        try:
+            return run_jobs(client, todo, writer.append, bar).records
+        finally:
+            bar.close()
 
 
 def _check_distinct_outputs(jobs) -> None:
