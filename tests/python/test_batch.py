@@ -314,3 +314,29 @@ def test_config_overrides_by_pattern_and_names_the_bad_key(tmp_path):
     with pytest.raises(ValueError, match="fill-method = 'magic': expected one of"):
         load_config(str(cfg))
     assert np.isfinite(anna.max_gap)
+
+
+def test_a_neutral_take_given_once_in_the_config_applies_to_the_takes_it_matches(takes, cluster, tmp_path, data_dir):
+    c, _ = cluster
+    neutral = tmp_path / "neutral" / "bob_neutral.c3d"
+    neutral.parent.mkdir()
+    fc.write(fc.read(data_dir / "animface" / "CheeksMoCap.csv")[:120], neutral)
+    cfg = tmp_path / "batch.toml"
+    cfg.write_text('[[override]]\npattern = "bob/*"\nneutral = "neutral/bob_neutral.c3d"\n')
+    out = tmp_path / "out"
+
+    def run():
+        return fc.batch([str(takes)], str(out), config=str(cfg), scheduler=c.scheduler_address)
+
+    assert len(run().done) == 7
+    assert (out / "anna" / "Jaw.c3d").read_bytes() == _alone(takes / "anna" / "Jaw.c3d", tmp_path)[0]
+    with_neutral = fc.clean(fc.read(takes / "bob" / "Eyebrows.c3d"), neutral=fc.read(neutral))
+    fc.write(with_neutral.take, tmp_path / "expected.c3d")
+    assert (out / "bob" / "Eyebrows.c3d").read_bytes() == (tmp_path / "expected.c3d").read_bytes()
+    assert (out / "bob" / "Eyebrows.c3d").read_bytes() != _alone(takes / "bob" / "Eyebrows.c3d", tmp_path)[0]
+    neutral.write_bytes(neutral.read_bytes())  # rewritten, same content: nothing to redo
+    assert len(run().skipped) == 8
+    fc.write(fc.read(data_dir / "animface" / "CheeksMoCap.csv")[120:240], neutral)  # a new neutral: bob's redone
+    again = run()
+    assert sorted(again.done) == ["bob/Cheeks.c3d", "bob/Eyebrows.c3d", "bob/Jaw.c3d"]
+    assert again.failed == [CORRUPT]  # its options changed too, so it is tried again
