@@ -6,6 +6,7 @@ clean itself, which runs on a Dask worker."""
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -69,6 +70,18 @@ def read_options_of(settings: argparse.Namespace) -> dict:
     return _read_options(settings)
 
 
+@functools.lru_cache(maxsize=64)
+def _sha256_of_version(path: str, size: int, mtime_ns: int) -> str:
+    return file_sha256(path)
+
+
+def shared_file_sha256(path: str) -> str:
+    """The sha256 of a file that many takes share (a neutral take, a marker
+    mesh), read once per version of the file rather than once per take."""
+    st = os.stat(path)
+    return _sha256_of_version(path, st.st_size, st.st_mtime_ns)
+
+
 def options_hash(settings: argparse.Namespace, outputs: Dict[str, str]) -> str:
     """A stable hash of what decides a take's outputs besides the take
     itself: the clean options (sorted JSON of their dict), the read options,
@@ -76,8 +89,8 @@ def options_hash(settings: argparse.Namespace, outputs: Dict[str, str]) -> str:
     what = {
         "clean": _without_threads(to_dict(clean_options_of(settings))),
         "read": read_options_of(settings),
-        "neutral": file_sha256(settings.neutral) if settings.neutral else None,
-        "mesh": file_sha256(settings.mesh) if settings.mesh else None,
+        "neutral": shared_file_sha256(settings.neutral) if settings.neutral else None,
+        "mesh": shared_file_sha256(settings.mesh) if settings.mesh else None,
         "output_suffix": Path(outputs["take"]).suffix,
     }
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode("utf-8")).hexdigest()

@@ -31,7 +31,6 @@ LOCK_NAME = ".facecap-batch.lock"
 class Counts:
     done: int = 0
     failed: int = 0
-    skipped: int = 0
     records: List[dict] = field(default_factory=list)
 
 
