@@ -15,6 +15,7 @@ import pytest
 
 import facecap_pcl as fc
 from facecap_pcl import simulate
+from facecap_pcl.batch import jobs, summary
 from facecap_pcl.batch.config import load_config
 from facecap_pcl.batch.discovery import find_takes
 from facecap_pcl.batch.manifest import ManifestWriter, read_records
@@ -143,7 +144,15 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
     summary = (out / "summary.md").read_text().splitlines()
     rows = [line for line in summary if line.startswith("| ") and not line.startswith(("| take", "| ---"))]
     assert len(rows) == 8 and rows[0].startswith(f"| {CORRUPT} | failed |")
-    assert all(" | n/a | " in row for row in rows[1:])  # the fill report has no per-gap expected error yet
+    for row in rows[1:]:
+        take = row.split(" | ")[0][2:]
+        gaps = json.loads((out / f"{take}.report.json").read_text())["fill"].get("gaps", [])
+        gaps = [g for g in gaps if g.get("expected_error") is not None]
+        if gaps:  # the length-weighted mean of the filled gaps' expected errors, in the take's units
+            mean = sum(g["expected_error"] * g["length"] for g in gaps) / sum(g["length"] for g in gaps)
+            assert f" | {mean:.3g} cm | " in row, row
+        else:
+            assert " | n/a | " in row, row
     lines = (out / "summary.csv").read_text().splitlines()
     assert lines[0].startswith("take,status,duration_s,markers,filled_pct,expected_error,")
     jaw = next(line for line in lines if line.startswith("anna/Jaw.c3d,done,7.0,41,"))
@@ -262,6 +271,23 @@ def test_the_command_line_exit_code_counts_the_failed_takes(takes, tmp_path):
         text=True,
     )
     assert run.returncode == 101 and "bad.toml' [options]: max-gap = 'long'" in run.stderr
+
+
+def test_summary_puts_failed_takes_first_then_the_largest_expected_error():
+    def record(take, status, error=None, share=0.01):
+        stats = {"duration_s": 7.0, "markers": 41, "share_filled": share, "units": "mm", "warnings": 0}
+        stats.update(joins=0, spikes=0, expected_error=error)
+        return {"take": take, "status": status, "stats": stats if status == "done" else None, "error": ""}
+
+    rows = summary.rows_of(
+        [record("a", "done", None, 0.5), record("b", "done", 0.4), record("c", "failed"), record("d", "done", 1.2)]
+    )
+    assert [r["take"] for r in rows] == ["c", "d", "b", "a"]
+    text = summary.markdown(rows)
+    assert "| d | done | 7.0 | 41 | 1.00 | 1.2 mm |" in text and "| a | done | 7.0 | 41 | 50.00 | n/a |" in text
+    gaps = [{"length": 10, "expected_error": 1.0}, {"length": 30, "expected_error": 2.0}, {"length": 5}]
+    assert jobs._expected_error({"gaps": gaps}) == pytest.approx(1.75)
+    assert jobs._expected_error({"gaps": [{"length": 5, "expected_error": None}]}) is None
 
 
 def test_manifest_skips_a_torn_last_line_and_appends_after_it(tmp_path):
