@@ -366,3 +366,19 @@ def test_a_neutral_take_given_once_in_the_config_applies_to_the_takes_it_matches
     again = run()
     assert sorted(again.done) == ["bob/Cheeks.c3d", "bob/Eyebrows.c3d", "bob/Jaw.c3d"]
     assert again.failed == [CORRUPT]  # its options changed too, so it is tried again
+
+
+def test_a_marker_mesh_given_on_the_command_line_applies_to_every_take(takes, cluster, tmp_path):
+    c, _ = cluster
+    mesh = tmp_path / "anna_mesh.txt"
+    fc.clean(fc.read(takes / "anna" / "Jaw.c3d")).mesh.save(str(mesh))
+    out = tmp_path / "out"
+    command = [sys.executable, "-m", "facecap_pcl.cli", "batch", str(takes / "anna"), "-o", str(out)]
+    run = subprocess.run(command + ["--mesh", str(mesh), "--scheduler", c.scheduler_address], capture_output=True)
+    assert run.returncode == 0, run.stderr
+    for name in ("Jaw.c3d", "Nose.c3d"):
+        take = fc.read(takes / "anna" / name)
+        expected = fc.clean(take, fc.MarkerMesh.load(str(mesh), take, None))
+        fc.write(expected.take, tmp_path / name)
+        assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
+    assert (out / "Nose.c3d").read_bytes() != _alone(takes / "anna" / "Nose.c3d", tmp_path)[0]  # the mesh mattered
