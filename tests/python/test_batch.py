@@ -382,3 +382,19 @@ def test_a_marker_mesh_given_on_the_command_line_applies_to_every_take(takes, cl
         fc.write(expected.take, tmp_path / name)
         assert (out / name).read_bytes() == (tmp_path / name).read_bytes(), name
     assert (out / "Nose.c3d").read_bytes() != _alone(takes / "anna" / "Nose.c3d", tmp_path)[0]  # the mesh mattered
+
+
+def test_one_batch_at_a_time_writes_into_an_output_folder_and_a_foreign_folder_is_refused(takes, tmp_path):
+    from facecap_pcl.batch.runner import output_lock
+
+    out = tmp_path / "out"
+    out.mkdir()
+    with output_lock(out):
+        with pytest.raises(fc.IoError, match="another facecap batch is writing into"):
+            fc.batch([str(takes / "anna")], str(out))
+    foreign = tmp_path / "foreign"
+    foreign.mkdir()
+    (foreign / "notes.txt").write_text("mine")
+    with pytest.raises(fc.IoError, match="not made by facecap batch"):
+        fc.batch([str(takes / "anna")], str(foreign))
+    assert (foreign / "notes.txt").read_text() == "mine"

@@ -19,9 +19,17 @@ from typing import Any, Callable, List, Mapping, Optional, Sequence
 from .. import _core
 from .config import BatchConfig, check_settings, load_config
 from .discovery import find_takes
-from .jobs import is_current, make_job
+from .jobs import check_outputs, is_current, make_job
 from .manifest import MANIFEST_NAME, ManifestWriter, Status, latest_by_take, read_records
-from .runner import DEFAULT_ALLOWED_FAILURES, Progress, dask_client, output_lock, remove_stale_temporaries, run_jobs
+from .runner import (
+    DEFAULT_ALLOWED_FAILURES,
+    LOCK_NAME,
+    Progress,
+    dask_client,
+    output_lock,
+    remove_stale_temporaries,
+    run_jobs,
+)
 from .runner import dashboard_text, _threads_per_take
 from .summary import write_summary
 
@@ -42,10 +50,12 @@ class BatchResult:
 
 
 def _check_output_folder(out: Path) -> None:
-    """`out` is new, empty, or an earlier batch's (it has a manifest)."""
+    """`out` is new, empty, or an earlier batch's (it has a manifest, or the
+    lock of a batch stopped before its first take)."""
     if out.exists() and not out.is_dir():
         raise _core.IoError(f"batch output '{out}' is a file; give a folder")
-    if out.is_dir() and any(out.iterdir()) and not (out / MANIFEST_NAME).exists():
+    ours = (out / MANIFEST_NAME).exists() or (out / LOCK_NAME).exists()
+    if out.is_dir() and any(out.iterdir()) and not ours:
         raise _core.IoError(
             f"batch output '{out}' holds files but no {MANIFEST_NAME}: it was not made by facecap batch; "
             "give a new or empty folder"
@@ -114,6 +124,8 @@ def batch(
         jobs = [make_job(t, cfg.for_take(t.rel, given), out, suffix) for t in takes]
         _check_distinct_outputs(jobs)
         todo = [j for j in jobs if force or not is_current(latest.get(j.take), j, retry_failed)]
+        for job in todo:
+            check_outputs(job)
         todo_ids = {id(j) for j in todo}
         result.skipped = [j.take for j in jobs if id(j) not in todo_ids]
         if todo:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Dict, Optional
 
 from .. import __version__, _core
-from ..io import read, write, write_text_atomic
+from ..io import prepare_outputs, read, write, write_text_atomic
 from ..pipeline import clean
 from ..report import to_dict
 from .discovery import TakeInput
@@ -173,22 +173,31 @@ def _clean_and_write(job: Job) -> dict:
     return key_stats(take, report)
 
 
-def run_job(job: Job) -> dict:
-    """Clean one take and write its outputs (each atomically); runs on a
-    worker. An error of the take (a corrupt file) is returned in the record,
-    not raised, so the batch goes on."""
-    started = time.time()
-    record = {
+def record_head(job: Job) -> dict:
+    """What every manifest record of `job` says, whatever became of it."""
+    return {
         "take": job.take,
         "input": job.input,
         "sha256": job.sha256,
         "options_hash": job.options_hash,
         "version": LIBRARY_VERSION,
         "outputs": job.outputs,
-        "host": os.uname().nodename,
-        "pid": os.getpid(),
-        "started": started,
     }
+
+
+def check_outputs(job: Job) -> None:
+    """Before any work: no output of `job` is one of its inputs (a link to
+    one either), and their folders are made."""
+    inputs = {"input": job.input, "--neutral": job.settings.neutral, "--mesh": job.settings.mesh}
+    prepare_outputs(job.outputs, inputs, force=True)
+
+
+def run_job(job: Job) -> dict:
+    """Clean one take and write its outputs (each atomically); runs on a
+    worker. An error of the take (a corrupt file) is returned in the record,
+    not raised, so the batch goes on."""
+    started = time.time()
+    record = {**record_head(job), "host": os.uname().nodename, "pid": os.getpid(), "started": started}
     cpu = time.process_time()
     try:
         record["stats"] = _clean_and_write(job)

@@ -17,8 +17,7 @@ from pathlib import Path
 from typing import Callable, Iterator, List, Optional
 
 from .. import _core
-from ..io import prepare_outputs
-from .jobs import LIBRARY_VERSION, Job, run_job
+from .jobs import Job, record_head, run_job
 from .manifest import Status
 
 # How often a take may be on a worker that dies (killed, out of memory)
@@ -135,18 +134,7 @@ def _lost_record(job: Job, error: BaseException) -> dict:
         )
     else:
         message = f"{job.input}: {type(error).__name__}: {error}"
-    return {
-        "take": job.take,
-        "input": job.input,
-        "sha256": job.sha256,
-        "options_hash": job.options_hash,
-        "version": LIBRARY_VERSION,
-        "outputs": job.outputs,
-        "status": Status.FAILED.value,
-        "error": message,
-        "started": None,
-        "seconds": None,
-    }
+    return {**record_head(job), "status": Status.FAILED.value, "error": message, "started": None, "seconds": None}
 
 
 def _remove_outputs(record: dict) -> None:
@@ -161,12 +149,6 @@ def run_jobs(client, jobs: List[Job], append: Callable[[dict], None], progress: 
     finish). The client alone writes the manifest."""
     from distributed import as_completed
 
-    for job in jobs:
-        prepare_outputs(
-            job.outputs,
-            {"input": job.input, "--neutral": job.settings.neutral, "--mesh": job.settings.mesh},
-            force=True,
-        )
     slots = sum(w["nthreads"] for w in client.scheduler_info(n_workers=-1)["workers"].values()) or 1
     futures = {
         client.submit(
