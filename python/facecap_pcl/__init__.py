@@ -118,6 +118,17 @@ __version__ = "0.1.0"
 
 from .batch import batch  # noqa: E402,F401  (after __version__, which the manifest records)
 
+
+def __getattr__(name: str):
+    # The QA page needs plotly and jinja2; import them only when it is asked for.
+    if name in ("qa", "write_qa_page"):
+        import importlib
+
+        qa = importlib.import_module(".qa", __name__)
+        return qa if name == "qa" else qa.write_qa_page
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
     "batch",
     "CAPTURED",
@@ -219,4 +230,5 @@ __all__ = [
     "write_mesh_animation",
     "write_obj_sequence",
     "write_pc2",
+    "write_qa_page",
 ]

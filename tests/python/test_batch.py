@@ -9,12 +9,13 @@ import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import facecap_pcl as fc
-from facecap_pcl import simulate
+from facecap_pcl import cli, simulate
 from facecap_pcl.batch import jobs, summary
 from facecap_pcl.batch.config import load_config
 from facecap_pcl.batch.discovery import find_takes
@@ -79,7 +80,7 @@ def _assert_each_once(out, takes_root):
     for take, statuses in per_take.items():
         assert statuses == (["failed"] if take == CORRUPT else ["done"]), take
     for take in expected - {CORRUPT}:
-        assert (out / take).exists() and (out / f"{take}.report.json").exists()
+        assert all((out / f"{take}{suffix}").exists() for suffix in ("", ".report.json", ".qa.html"))
         fc.read(out / take)  # complete
     assert not list(out.rglob(".*.tmp-*"))
 
@@ -131,11 +132,19 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
     assert str(takes / CORRUPT) in failed["error"] and "truncated" in failed["error"]
     assert not (out / CORRUPT).exists()
     for take in result.done:
-        data, report = _alone(takes / take, tmp_path)
-        assert (out / take).read_bytes() == data, take
+        assert (out / take).read_bytes() == _alone(takes / take, tmp_path)[0], take
+        # facecap clean of the take alone, on the one thread a batch take gets on 2 workers of 2 cores
+        # (the take is the same on every thread count; the report and page list the options)
+        alone = tmp_path / "alone" / take
+        alone.parent.mkdir(parents=True, exist_ok=True)
+        argv = ["clean", str(takes / take), "-o", str(alone), "--report", f"{alone}.json", "--html", f"{alone}.html"]
+        assert cli.main(argv + ["--threads", "1", "-q"]) == 0
+        assert (out / take).read_bytes() == alone.read_bytes(), take
         written = json.loads((out / f"{take}.report.json").read_text())
+        expected = json.loads(Path(f"{alone}.json").read_text())
         assert written.pop("input") == str(takes / take) and written.pop("output") == str(out / take)
-        assert written == json.loads(json.dumps(report)), take
+        assert {k: v for k, v in expected.items() if k not in ("input", "output")} == written, take
+        assert (out / f"{take}.qa.html").read_bytes() == Path(f"{alone}.html").read_bytes(), take
     _assert_each_once(out, takes)
     record = next(r for r in result.records if r["take"] == "anna/Jaw.c3d")
     assert record["stats"]["frames"] == 420 and record["stats"]["markers"] == 41
@@ -157,7 +166,8 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
     assert lines[0].startswith("take,status,duration_s,markers,filled_pct,expected_error,")
     jaw = next(line for line in lines if line.startswith("anna/Jaw.c3d,done,7.0,41,"))
     assert jaw.split(",")[4] == f"{100 * 61 / (420 * 41):.2f}"
-    assert not (out / "index.html").exists()  # no QA pages
+    index = (out / "index.html").read_text()
+    assert index.count('.qa.html">') == 7 and index.index(CORRUPT) < index.index("anna/Jaw.c3d")
 
     mtimes = {p: p.stat().st_mtime_ns for p in out.rglob("*") if p.is_file() and p.suffix != ".lock"}
     again = fc.batch([str(takes)], str(out), scheduler=c.scheduler_address)

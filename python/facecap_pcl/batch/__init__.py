@@ -73,6 +73,7 @@ def batch(
     force: bool = False,
     retry_failed: bool = False,
     output_format: Optional[str] = None,
+    html: bool = True,
     allowed_failures: int = DEFAULT_ALLOWED_FAILURES,
     progress: bool = False,
     log: Callable[[str], None] = lambda text: None,
@@ -94,6 +95,8 @@ def batch(
     retry_failed : redo the takes that failed before (by default a take that
         failed is, like one done, redone only when it or its options change)
     output_format : "c3d", "trc" or "csv" (default: the input's when writable, else c3d)
+    html : write each take's QA page (NAME.qa.html, facecap_pcl.qa) beside
+        its report, and OUT/index.html linking them
     allowed_failures : how often a take may be on a worker that dies before
         it is recorded as failed (a local cluster; an existing cluster's
         scheduler has its own setting)
@@ -121,7 +124,7 @@ def batch(
         if torn:
             log(f"{manifest}: skipped {torn} torn line(s) left by an interrupted run")
         latest = latest_by_take(records)
-        jobs = [make_job(t, cfg.for_take(t.rel, given), out, suffix) for t in takes]
+        jobs = [make_job(t, cfg.for_take(t.rel, given), out, suffix, html) for t in takes]
         _check_distinct_outputs(jobs)
         todo = [j for j in jobs if force or not is_current(latest.get(j.take), j, retry_failed)]
         for job in todo:

@@ -18,7 +18,7 @@ from typing import Dict, Optional
 from .. import __version__, _core
 from ..io import prepare_outputs, read, write, write_text_atomic
 from ..pipeline import clean
-from ..report import to_dict
+from ..report import clean_report, to_dict
 from .discovery import TakeInput
 from .manifest import Status, file_sha256
 
@@ -42,14 +42,17 @@ class Job:
     outputs: Dict[str, str] = field(default_factory=dict)  # "take", "report": absolute paths
 
 
-def output_paths(take: TakeInput, out: Path, suffix: Optional[str]) -> Dict[str, str]:
+def output_paths(take: TakeInput, out: Path, suffix: Optional[str], html: bool) -> Dict[str, str]:
     """The cleaned take keeps its name (its suffix is `suffix` when given,
-    or C3D for a format that is only read); the report is beside it."""
+    or C3D for a format that is only read); the report and, with `html`,
+    the QA page are beside it."""
     rel = take.rel
     if suffix is None:
         suffix = rel.suffix.lower() if rel.suffix.lower() in WRITABLE_SUFFIXES else DEFAULT_SUFFIX
-    cleaned = out / rel.with_suffix(suffix)
-    return {"take": str(cleaned), "report": str(out / f"{rel}.report.json")}
+    outputs = {"take": str(out / rel.with_suffix(suffix)), "report": str(out / f"{rel}.report.json")}
+    if html:
+        outputs["qa"] = str(out / f"{rel}.qa.html")
+    return outputs
 
 
 def _without_threads(options: dict) -> dict:
@@ -82,6 +85,12 @@ def shared_file_sha256(path: str) -> str:
     return _sha256_of_version(path, st.st_size, st.st_mtime_ns)
 
 
+def _read_record(settings: argparse.Namespace) -> dict:
+    """The report's record of how the input was read (a batch keeps every
+    frame and marker)."""
+    return dict(read_options_of(settings), frames=None, markers=None)
+
+
 def options_hash(settings: argparse.Namespace, outputs: Dict[str, str]) -> str:
     """A stable hash of what decides a take's outputs besides the take
     itself: the clean options (sorted JSON of their dict), the read options,
@@ -96,13 +105,13 @@ def options_hash(settings: argparse.Namespace, outputs: Dict[str, str]) -> str:
     return hashlib.sha256(json.dumps(what, sort_keys=True).encode("utf-8")).hexdigest()
 
 
-def make_job(take: TakeInput, settings: argparse.Namespace, out: Path, suffix: Optional[str]) -> Job:
+def make_job(take: TakeInput, settings: argparse.Namespace, out: Path, suffix: Optional[str], html: bool) -> Job:
     if settings.mesh and settings.neutral:
         raise ValueError(
             f"{take.path}: both a mesh and a neutral take are set for it; a mesh file takes its reference pose "
             "from the take, so give one of them"
         )
-    outputs = output_paths(take, out, suffix)
+    outputs = output_paths(take, out, suffix, html)
     return Job(
         take=take.rel.as_posix(),
         input=str(take.path),
@@ -166,10 +175,13 @@ def _clean_and_write(job: Job) -> dict:
     neutral = read(settings.neutral) if settings.neutral else None
     result = clean(take, mesh, options, neutral=neutral)
     write(result.take, job.outputs["take"])
-    report = to_dict(result.report)
-    report["input"] = job.input
-    report["output"] = job.outputs["take"]
+    report = clean_report(result, options, job.input, job.outputs["take"], _read_record(settings))
     write_text_atomic(job.outputs["report"], json.dumps(report, indent=2) + "\n")
+    if "qa" in job.outputs:
+        from ..qa import write_qa_page
+
+        # The batch replaces its own earlier outputs; check_outputs refused any that is an input.
+        write_qa_page(result, job.outputs["qa"], before=take, options=options, title=Path(job.input).name, force=True)
     return key_stats(take, report)
 
 
