@@ -4,7 +4,7 @@
 Usage::
 
     .venv/bin/python tools/bench.py --minutes 1 --markers 41 56 --io-minutes 60 --clean-minutes 60 \
-        --fragment-minutes 10 60 --out docs/performance.md
+        --fragment-minutes 10 60 --batch-takes 40 --out docs/performance.md
 """
 
 from __future__ import annotations
@@ -63,6 +63,10 @@ def main() -> int:
         default=[],
         help="also time the full clean of 56-marker takes this long whose occlusions come back as unlabeled fragments",
     )
+    ap.add_argument(
+        "--batch-takes", type=int, default=0, help="also time fc.batch on this many takes against a serial loop"
+    )
+    ap.add_argument("--batch-minutes", type=float, default=1.0, help="the length of each batch take (default 1)")
     ap.add_argument("--out", default=os.path.join(REPO, "docs", "performance.md"))
     args = ap.parse_args()
     t0 = time.time()
@@ -139,6 +143,13 @@ def main() -> int:
             "",
             bench.presets_table(rows),
         ]
+    if args.batch_takes:
+        import bench_batch
+
+        print(f"== batch, {args.batch_takes} takes of {args.batch_minutes:g} min", flush=True)
+        r = bench_batch.run(args.batch_takes, args.batch_minutes)
+        results.append(r)
+        sections += bench_batch.section(r)
     head = [
         "# Performance",
         "",

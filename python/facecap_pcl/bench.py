@@ -456,6 +456,23 @@ def _online_target(results) -> tuple:
     return f"{us:.0f} us per frame", us <= ONLINE_TARGET_US
 
 
+BATCH_OVERHEAD_TARGET_PCT = 10.0
+
+
+def _batch_target(results) -> tuple:
+    runs = _of_kind(results, "batch")
+    if not runs:
+        return "no batch run", None
+    r = runs[0]
+    one = r["dask"][0]
+    overhead = 100.0 * (one["seconds"] - r["serial_seconds"]) / r["serial_seconds"]
+    return (
+        f"{r['takes']} takes of {r['minutes']:g} min: 1 worker {overhead:+.1f}% over the serial loop "
+        f"({one['seconds']:.1f} s against {r['serial_seconds']:.1f} s)",
+        overhead < BATCH_OVERHEAD_TARGET_PCT,
+    )
+
+
 TARGETS = [
     (f"the default clean of a 1-hour 56-marker take in at most {CLEAN_TARGET_S:g} s", _clean_target),
     (f"C3D write and read of the 1-hour take in at most {IO_TARGET_S:g} s each", _io_target),
@@ -463,6 +480,7 @@ TARGETS = [
     (f"a fill at least {PEER_SPEEDUP_TARGET:g}x faster than the fastest peer, and as accurate", _peer_target),
     ("the same result on every thread count", _threads_target),
     (f"OnlineCleaner at most {ONLINE_TARGET_US:g} us per frame for 56 markers", _online_target),
+    (f"fc.batch on 1 worker at most {BATCH_OVERHEAD_TARGET_PCT:g}% slower than a serial loop", _batch_target),
 ]
 
 
