@@ -4,6 +4,7 @@ processes, on 8 small takes cut from the AnimFace captures (one corrupt)."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -85,6 +86,11 @@ def _assert_each_once(out, takes_root):
     assert not list(out.rglob(".*.tmp-*"))
 
 
+def _undated(page: bytes) -> bytes:
+    """A QA page without the minute it was made at."""
+    return re.sub(rb"made \d{4}-\d\d-\d\d \d\d:\d\d UTC", b"made", page)
+
+
 def _alone(path, tmp):
     """The take cleaned by itself, as `facecap clean` does: its file's bytes and report."""
     result = fc.clean(fc.read(path))
@@ -144,7 +150,7 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
         expected = json.loads(Path(f"{alone}.json").read_text())
         assert written.pop("input") == str(takes / take) and written.pop("output") == str(out / take)
         assert {k: v for k, v in expected.items() if k not in ("input", "output")} == written, take
-        assert (out / f"{take}.qa.html").read_bytes() == Path(f"{alone}.html").read_bytes(), take
+        assert _undated((out / f"{take}.qa.html").read_bytes()) == _undated(Path(f"{alone}.html").read_bytes()), take
     _assert_each_once(out, takes)
     record = next(r for r in result.records if r["take"] == "anna/Jaw.c3d")
     assert record["stats"]["frames"] == 420 and record["stats"]["markers"] == 41
