@@ -7,7 +7,7 @@ The serial loop runs in one process what each batch worker runs per take
 (read, clean on every core, write the take, its JSON report and its QA
 page), so the difference is what Dask and the batch's bookkeeping cost:
 starting the cluster, hashing the inputs, shipping the jobs, the manifest. Each worker's peak memory is its own
-high-water mark (ru_maxrss), read from the workers before the cluster closes.
+high-water mark (VmHWM), read from the workers before the cluster closes.
 """
 
 from __future__ import annotations
@@ -51,7 +51,15 @@ def serial_loop(folder: Path, out: Path) -> float:
 
 
 def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+    """This process's own peak resident memory: VmHWM, which a new program
+    starts afresh (ru_maxrss carries the peak of the process that started
+    it across fork and exec, so every Dask worker would report the
+    client's)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0  # kB
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # not Linux: KiB (Linux) or bytes (macOS)
 
 
 def on_dask(folder: Path, out: Path, workers: int) -> dict:
@@ -118,7 +126,7 @@ def section(r: dict) -> list:
         "seeds 0 on), cleaned with the default options into a fresh output folder: by a plain serial loop (read, "
         "clean, write the take, its report and its QA page, in one process), and by `fc.batch` on a new local "
         "Dask cluster, timed from the cluster's start to the last manifest line. Each worker's peak memory is its own "
-        "high-water mark (ru_maxrss).",
+        "high-water mark (VmHWM).",
         "",
         "| run | wall seconds | speed vs the loop | of it, cluster start s | peak RSS per worker, MB |",
         "| --- | --- | --- | --- | --- |",

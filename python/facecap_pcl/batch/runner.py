@@ -89,17 +89,15 @@ def dask_client(scheduler: Optional[str], workers: Optional[int], allowed_failur
             yield client
         return
     with dask.config.set({"distributed.scheduler.allowed-failures": allowed_failures}):
-        with (
-            LocalCluster(
-                n_workers=workers or os.cpu_count() or 1,
-                threads_per_worker=1,
-                processes=True,
-                # The workers' log lines of their own shutdown are noise; what
-                # becomes of each take is in the manifest.
-                silence_logs=logging.CRITICAL,
-            ) as cluster,
-            Client(cluster) as client,
-        ):
+        cluster = LocalCluster(
+            n_workers=workers or os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            # The workers' log lines of their own shutdown are noise; what
+            # becomes of each take is in the manifest.
+            silence_logs=logging.CRITICAL,
+        )
+        with cluster, Client(cluster) as client:
             yield client
 
 
