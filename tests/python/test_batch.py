@@ -181,6 +181,8 @@ def test_batch_is_byte_identical_to_cleaning_alone_reports_the_corrupt_take_and_
     assert {p: p.stat().st_mtime_ns for p in mtimes} == mtimes  # nothing rewritten, the manifest neither
     forced = fc.batch([str(takes / "anna" / "Jaw.c3d")], str(out), scheduler=c.scheduler_address, force=True)
     assert forced.done == ["Jaw.c3d"]
+    rows = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| ")]
+    assert len(rows) == 2 + 9  # the 8 takes of the first run and the one of this run
 
 
 def test_changed_options_redo_the_takes(takes, cluster, tmp_path):

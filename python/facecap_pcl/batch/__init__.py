@@ -137,7 +137,8 @@ def batch(
             result.done = [r["take"] for r in result.records if r["status"] == Status.DONE.value]
             result.failed = [r["take"] for r in result.records if r["status"] == Status.FAILED.value]
         latest.update(latest_by_take(result.records))
-        result.summary = write_summary([latest[j.take] for j in jobs if j.take in latest], out)
+        # Every take the folder holds, not only this run's: a run on some of the takes keeps the others' rows.
+        result.summary = write_summary(list(latest.values()), out)
     return result
 
 

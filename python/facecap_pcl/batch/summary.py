@@ -91,10 +91,11 @@ def _text(row: dict, key: str) -> str:
 
 
 def markdown(rows: List[dict]) -> str:
+    failed = sum(r["status"] == Status.FAILED.value for r in rows)
     lines = [
         "# Batch summary",
         "",
-        f"{len(rows)} takes, {sum(r['status'] == Status.FAILED.value for r in rows)} failed; worst first "
+        f"{len(rows)} take{'' if len(rows) == 1 else 's'}, {failed} failed; worst first "
         "(failed, then the largest expected error, share filled and warnings). The expected error is the mean "
         "over a take's filled gaps, weighted by their length, in the take's units (n/a: not in the report).",
         "",
