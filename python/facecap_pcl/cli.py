@@ -903,7 +903,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        # An unknown flag of facecap batch exits with the batch's own status for
+        # a batch that cannot start, not argparse's 2 (which would read as 2 failed takes).
+        (args.command_parser if args.command == "batch" else parser).error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.func(args)
     except BrokenPipeError:

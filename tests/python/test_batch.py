@@ -289,6 +289,22 @@ def test_the_command_line_exit_code_counts_the_failed_takes(takes, tmp_path):
         text=True,
     )
     assert run.returncode == 101 and "bad.toml' [options]: max-gap = 'long'" in run.stderr
+    for wrong in (["--max-gap", "-1"], ["--no-such-flag"], []):
+        run = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "facecap_pcl.cli",
+                "batch",
+                *([str(takes)] if wrong else []),
+                "-o",
+                str(out),
+                *wrong,
+            ],
+            capture_output=True,
+            text=True,
+        )
+        assert run.returncode == 101, (wrong, run.stderr)
 
 
 def test_summary_puts_failed_takes_first_then_the_largest_expected_error():
