@@ -255,7 +255,7 @@ def test_an_interrupted_client_is_finished_by_the_next_run(takes, cluster, tmp_p
         command = [sys.executable, "-m", "facecap_pcl.cli", "batch", str(takes), "-o", str(out)]
         proc = subprocess.Popen(command + ["--scheduler", c.scheduler_address, "-q"], stderr=subprocess.PIPE, text=True)
         deadline = time.time() + 60
-        while time.time() < deadline and not (out / "manifest.jsonl").exists() or not _manifest(out):
+        while not read_records(str(out / "manifest.jsonl"))[0]:  # (a line being appended may be seen torn)
             assert time.time() < deadline and proc.poll() is None
             time.sleep(0.05)
         proc.send_signal(stop)
@@ -322,6 +322,17 @@ def test_summary_puts_failed_takes_first_then_the_largest_expected_error():
     gaps = [{"length": 10, "expected_error": 1.0}, {"length": 30, "expected_error": 2.0}, {"length": 5}]
     assert jobs._expected_error({"gaps": gaps}) == pytest.approx(1.75)
     assert jobs._expected_error({"gaps": [{"length": 5, "expected_error": None}]}) is None
+
+
+def test_only_old_temporaries_are_removed(tmp_path):
+    from facecap_pcl.batch.runner import STALE_TEMPORARY_AGE_S, remove_stale_temporaries
+
+    old, fresh = tmp_path / "a" / ".Jaw.c3d.tmp-1-x", tmp_path / ".Nose.c3d.tmp-2-y"
+    old.parent.mkdir()
+    for path in (old, fresh):
+        path.write_bytes(b"half a take")
+    os.utime(old, (time.time() - STALE_TEMPORARY_AGE_S - 60,) * 2)
+    assert remove_stale_temporaries(tmp_path) == 1 and not old.exists() and fresh.exists()
 
 
 def test_manifest_skips_a_torn_last_line_and_appends_after_it(tmp_path):

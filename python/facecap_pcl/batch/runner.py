@@ -47,12 +47,19 @@ def output_lock(out: Path) -> Iterator[None]:
         os.close(fd)
 
 
+# A temporary file this old has no live writer: a take's writes go on
+# without pause, while a task of an earlier client that is still finishing on
+# a shared cluster may be writing one right now, and must not lose it.
+STALE_TEMPORARY_AGE_S = 600.0
+
+
 def remove_stale_temporaries(out: Path) -> int:
     """Delete the temporary files (.NAME.tmp-*) of writes that a killed
     worker or client left unfinished; their complete outputs never appeared."""
     removed = 0
+    now = time.time()
     for path in out.rglob(".*.tmp-*"):
-        if path.is_file():
+        if path.is_file() and now - path.stat().st_mtime > STALE_TEMPORARY_AGE_S:
             path.unlink()
             removed += 1
     return removed
