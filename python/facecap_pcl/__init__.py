@@ -116,6 +116,8 @@ from .stats import take_stats  # noqa: F401
 
 __version__ = "0.1.0"
 
+from .batch import batch  # noqa: E402,F401  (after __version__, which the manifest records)
+
 
 def __getattr__(name: str):
     # The QA page needs plotly and jinja2; import them only when it is asked for.
@@ -128,6 +130,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "batch",
     "CAPTURED",
     "DENOISE_KERNELS",
     "FILL_METHODS",

@@ -58,3 +58,16 @@ def versions() -> dict:
     from . import __version__, _core
 
     return {"facecap_pcl": __version__, "_core": _core.__version__}
+
+
+def clean_report(result, options, input, output, read_record: dict) -> dict:
+    """The JSON report of a clean, as `facecap clean --report` and `facecap
+    batch` write it: the stages' report, the takes, how the input was read,
+    the options and the versions (what `facecap report` needs)."""
+    report = to_dict(result.report)
+    report["input"] = str(input)
+    report["output"] = str(output)
+    report["read"] = read_record
+    report["options"] = to_dict(options)
+    report["versions"] = versions()
+    return report
