@@ -47,27 +47,24 @@ def _glob_root(pattern: str) -> Path:
     return Path(*fixed) if fixed else Path(".")
 
 
+def _takes_below(spec: str, root: Path, files: List[Path], what: str) -> Iterator[Tuple[Path, Path]]:
+    """The take files among `files` with `root`, or an error naming the input."""
+    takes = [f for f in files if _is_take_file(f)]
+    if not takes:
+        raise FileNotFoundError(f"batch input '{spec}': {what} no take file ({', '.join(READABLE_SUFFIXES)})")
+    for f in takes:
+        yield f, root
+
+
 def _found(spec: str) -> Iterator[Tuple[Path, Path]]:
     """(file, the folder its mirrored path is taken below) for one input."""
     if glob.has_magic(spec):
         root = _glob_root(spec)
         files = [Path(f) for f in sorted(glob.glob(spec, recursive=True))]
-        takes = [f for f in files if _is_take_file(f)]
-        if not takes:
-            raise FileNotFoundError(
-                f"batch input '{spec}': the glob matches no take file ({', '.join(READABLE_SUFFIXES)})"
-            )
-        for f in takes:
-            yield f, root
+        yield from _takes_below(spec, root, files, "the glob matches")
     elif os.path.isdir(spec):
         root = Path(spec)
-        takes = sorted(f for f in root.rglob("*") if _is_take_file(f))
-        if not takes:
-            raise FileNotFoundError(
-                f"batch input '{spec}': the folder holds no take file ({', '.join(READABLE_SUFFIXES)})"
-            )
-        for f in takes:
-            yield f, root
+        yield from _takes_below(spec, root, sorted(root.rglob("*")), "the folder holds")
     elif os.path.isfile(spec):
         yield Path(spec), Path(spec).parent
     else:
