@@ -269,6 +269,27 @@ def _xyz_dict(v: np.ndarray) -> Dict[str, float]:
     return dict(x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
+# The longest side of the playback's box at most, in Plotly's scene units.
+# Its aspect "data" makes the box's volume 1, so an elongated box (a body
+# take that rolls along the floor: 2.5) leaves the orthographic view, in
+# which the box's size, not the eye's distance, sets the zoom; a face's box
+# is about 1.4 and stays as "data" draws it.
+PLAYBACK_BOX_MAX = 1.5
+
+
+def _scene_box(positions: np.ndarray) -> dict:
+    """The scene's aspect: the data's proportions at a volume of 1, the
+    longest side no more than PLAYBACK_BOX_MAX."""
+    sides = []
+    for i in range(3):
+        r = _axis_range(positions[..., i])
+        sides.append(r[1] - r[0] if r else 1.0)
+    sides = np.maximum(np.array(sides), 1e-3 * max(sides))
+    sides = sides / np.cbrt(np.prod(sides))
+    sides *= min(1.0, PLAYBACK_BOX_MAX / sides.max())
+    return dict(aspectmode="manual", aspectratio=dict(x=float(sides[0]), y=float(sides[1]), z=float(sides[2])))
+
+
 def _axis_range(values: np.ndarray) -> Optional[list]:
     finite = values[np.isfinite(values)]
     if finite.size == 0:
@@ -323,7 +344,7 @@ def playback_figure(playback: Playback, edges: np.ndarray, names: List[str], uni
     layout = _layout(
         height=640,
         margin=dict(l=0, r=0, t=10, b=10),
-        scene=dict(aspectmode="data", camera=face_camera(playback.positions), **scene_axes),
+        scene=dict(camera=face_camera(playback.positions), **_scene_box(playback.positions), **scene_axes),
         legend=dict(x=0.01, y=0.99, bgcolor="rgba(255,255,255,0.7)"),
         updatemenus=[
             dict(
